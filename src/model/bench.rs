@@ -1,0 +1,177 @@
+//! The virtual spring test bench: characterises a configured spring the way a bench does.
+//!
+//! Owns the bench procedures (small symmetric displacements about the design position for the
+//! rates, a quasi-static sweep for the shortening curve, sine cycles for the friction loop).
+//! Rates are elastic (friction and damper have no history in a non-committing solve). Pure
+//! computation over [`LeafSpring`]; no I/O.
+
+use serde::Serialize;
+
+use super::AxisMode::{Displacement as D, Force as F};
+use super::spring::{AX_BRAKE, AX_ROLL, AX_WINDUP, AX_Y, AX_YAW, AX_Z, LeafSpring, SpringState};
+use super::units::MM;
+use super::{AxisMode, Model};
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct ShorteningPoint {
+    pub z_mm: f64,
+    pub fz_n: f64,
+    pub seat_x_mm: f64,
+    pub front_shortening_mm: f64,
+    pub rear_shortening_mm: f64,
+    pub rear_eye_swing_mm: f64,
+}
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Hysteresis {
+    pub amplitude_mm: f64,
+    pub frequency_hz: f64,
+    /// ∮ F dz over the second cycle [J].
+    pub loop_area_j: f64,
+    /// Force mismatch after one full cycle [N]: a closed loop is ~0.
+    pub closure_n: f64,
+}
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct BenchReport {
+    pub design_load_n: f64,
+    pub vertical_rate_n_per_m: f64,
+    pub torsional_rate_nm_per_rad: f64,
+    pub windup_rate_nm_per_rad: f64,
+    pub lateral_rate_n_per_m: f64,
+    pub longitudinal_rate_n_per_m: f64,
+    pub shortening_curve: Vec<ShorteningPoint>,
+    pub hysteresis: Option<Hysteresis>,
+}
+
+/// Bench settings.
+#[derive(Debug, Clone, Copy)]
+pub struct BenchSettings {
+    /// Vertical travel of the shortening sweep, ± [m].
+    pub travel: f64,
+    pub sweep_points: usize,
+    /// Friction loop amplitude [m] and frequency [Hz].
+    pub amplitude: f64,
+    pub frequency: f64,
+    pub dt: f64,
+}
+
+/// Rig set-up for a rate: the measured axis displacement-driven, the vertical axis held at the
+/// design position, brake and wind-up free (the seat finds its own x and wind-up), the rest as
+/// a bench holds them.
+fn setup(axis: usize, value: f64) -> [(AxisMode, f64); 6] {
+    let mut t = [(F, 0.0); 6];
+    t[AX_Z] = (D, 0.0);
+    t[AX_ROLL] = (D, 0.0);
+    t[AX_YAW] = (D, 0.0);
+    t[axis] = (D, value);
+    t
+}
+
+fn solve(s: &mut LeafSpring, t: &[(AxisMode, f64); 6]) -> Result<SpringState, String> {
+    s.solve(t, false)
+        .ok_or_else(|| format!("bench solve did not converge at {t:?}"))
+}
+
+/// Central-difference rate of `axis` about the design position, step `h` (SI).
+pub fn rate(s: &mut LeafSpring, axis: usize, h: f64) -> Result<f64, String> {
+    s.reset();
+    let p = solve(s, &setup(axis, h))?;
+    let m = solve(s, &setup(axis, -h))?;
+    let pick = |st: &SpringState| {
+        if axis == AX_Z {
+            st.fz_elastic
+        } else {
+            st.f_rig[axis]
+        }
+    };
+    Ok((pick(&p) - pick(&m)) / (2.0 * h))
+}
+
+pub fn vertical_rate(s: &mut LeafSpring) -> Result<f64, String> {
+    rate(s, AX_Z, 1.0 * MM)
+}
+
+pub fn run(s: &mut LeafSpring, design_load: f64, set: &BenchSettings) -> Result<BenchReport, String> {
+    let vertical = vertical_rate(s)?;
+    let torsional = rate(s, AX_ROLL, 1e-3)?;
+    let windup = rate(s, AX_WINDUP, 1e-3)?;
+    let lateral = rate(s, AX_Y, 1.0 * MM)?;
+    let longitudinal = rate(s, AX_BRAKE, 0.1 * MM)?;
+    let mut curve = Vec::with_capacity(set.sweep_points);
+    s.reset();
+    let n = set.sweep_points.max(2);
+    for i in 0..n {
+        let z = -set.travel + 2.0 * set.travel * i as f64 / (n - 1) as f64;
+        let st = solve(s, &setup(AX_Z, z))?;
+        curve.push(ShorteningPoint {
+            z_mm: z / MM,
+            fz_n: st.fz_elastic,
+            seat_x_mm: st.u[0] / MM,
+            front_shortening_mm: st.shortening[0] / MM,
+            rear_shortening_mm: st.shortening[1] / MM,
+            rear_eye_swing_mm: st.eye_swing[1] / MM,
+        });
+    }
+    let hysteresis = if s.has_friction() {
+        Some(friction_loop(s, set.amplitude, set.frequency, set.dt)?)
+    } else {
+        None
+    };
+    s.reset();
+    Ok(BenchReport {
+        design_load_n: design_load,
+        vertical_rate_n_per_m: vertical,
+        torsional_rate_nm_per_rad: torsional,
+        windup_rate_nm_per_rad: windup,
+        lateral_rate_n_per_m: lateral,
+        longitudinal_rate_n_per_m: longitudinal,
+        shortening_curve: curve,
+        hysteresis,
+    })
+}
+
+/// Drives z with a sine through the model's own step (friction committed every step) and
+/// integrates the work of the vertical force over the second cycle.
+pub fn friction_loop(s: &mut LeafSpring, amp: f64, freq: f64, dt: f64) -> Result<Hysteresis, String> {
+    s.reset();
+    let per = (1.0 / (freq * dt)).round().max(8.0) as usize;
+    let mut input = s.default_inputs();
+    let mut output = vec![0.0; s.outputs().len()];
+    let zi = s.input_index("z.z_mm").ok_or("no z.z_mm port")?;
+    let zm = s.input_index("z.mode").ok_or("no z.mode port")?;
+    let fo = s.output_index("z.fz_n").ok_or("no z.fz_n port")?;
+    input[zm] = AxisMode::Displacement.code();
+    let mut area = 0.0;
+    let mut prev: Option<(f64, f64)> = None;
+    let mut f_start = 0.0;
+    let mut f_end = 0.0;
+    for k in 0..=(3 * per) {
+        let z = amp * (2.0 * std::f64::consts::PI * k as f64 / per as f64).sin();
+        input[zi] = z / MM;
+        let st = s.step(&input, &mut output);
+        if !st.ok() {
+            return Err(format!("friction loop step {k} failed: {st:?}"));
+        }
+        let f = output[fo];
+        if k == per {
+            f_start = f;
+        }
+        if k == 2 * per {
+            f_end = f;
+        }
+        if k > per && k <= 2 * per {
+            if let Some((z0, f0)) = prev {
+                area += 0.5 * (f + f0) * (z - z0);
+            }
+        }
+        prev = Some((z, f));
+    }
+    s.reset();
+    Ok(Hysteresis {
+        amplitude_mm: amp / MM,
+        frequency_hz: freq,
+        loop_area_j: area.abs(),
+        closure_n: (f_end - f_start).abs(),
+    })
+}

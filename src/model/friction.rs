@@ -1,0 +1,195 @@
+//! UMTRI leaf-friction hysteresis (seed 004, eq. 1.1), written for the fixed step, and the
+//! damper table F_DAMP(dh/dt) of seed 000 eq. 5.
+//!
+//! Owns the envelope F_ENV = F_stiff(δ) + A(δ̇)·F_coul(δ), the approach coefficient
+//! β = β_c + δ·β_s per direction of motion, the smooth sign A(δ̇) (ADAMS STEP5 scaled over
+//! 1.85·V_limit so that its slope at rest is 1/V_limit) and the blend to the viscous model
+//! below V_viscous. The stiffness curve is the elastic force of the beam model itself, so the
+//! hysteresis sits on the physical spring. The seed's first-order delay filter for variable-step
+//! integrators is not needed: the previous step's force and deflection are the state.
+//! No allocation, no clock (the step size is a constructor argument).
+
+use super::table::Table;
+
+/// UMTRI parameters, SI units.
+#[derive(Debug, Clone)]
+pub struct UmtriParams {
+    /// Coulomb force [N] against deflection [m] (half-width of the envelope).
+    pub coulomb: Table,
+    /// β_c while the deflection grows (approach to the upper envelope) [m].
+    pub beta_c_loading: f64,
+    /// β_s while the deflection grows [-].
+    pub beta_s_loading: f64,
+    /// β_c while the deflection shrinks [m].
+    pub beta_c_unloading: f64,
+    /// β_s while the deflection shrinks [-].
+    pub beta_s_unloading: f64,
+    /// Velocity that scales the smooth sign A(δ̇) [m/s]; linear damping at rest is F_coul/V_limit.
+    pub v_limit: f64,
+    /// Below 0.1·V_viscous the viscous model is used, above V_viscous the UMTRI model [m/s];
+    /// ≤ 0 means UMTRI always.
+    pub v_viscous: f64,
+}
+
+/// ADAMS STEP5 from (x0, h0) to (x1, h1), with its derivative.
+#[inline]
+fn step5(x: f64, x0: f64, h0: f64, x1: f64, h1: f64) -> (f64, f64) {
+    if x <= x0 {
+        return (h0, 0.0);
+    }
+    if x >= x1 {
+        return (h1, 0.0);
+    }
+    let w = x1 - x0;
+    let d = (x - x0) / w;
+    let s = d * d * d * (10.0 - 15.0 * d + 6.0 * d * d);
+    let ds = 30.0 * d * d * (1.0 - d) * (1.0 - d) / w;
+    (h0 + (h1 - h0) * s, (h1 - h0) * ds)
+}
+
+/// Smooth sign of the velocity: −1 … +1 over ±1.85·V_limit.
+#[inline]
+pub fn smooth_sign(v: f64, v_limit: f64) -> (f64, f64) {
+    let a = 1.85 * v_limit.max(1e-12);
+    step5(v, -a, -1.0, a, 1.0)
+}
+
+/// Friction state per spring: the previous step's total force and deflection.
+#[derive(Debug, Clone)]
+pub struct Umtri {
+    pub p: UmtriParams,
+    dt: f64,
+    f_prev: f64,
+    d_prev: f64,
+    started: bool,
+}
+
+/// A friction evaluation that has not been committed yet.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct FrictionEval {
+    /// Total force (elastic + friction) [N].
+    pub force: f64,
+    /// d force / d deflection [N/m].
+    pub slope: f64,
+}
+
+impl Umtri {
+    pub fn new(p: UmtriParams, dt: f64) -> Self {
+        Self {
+            p,
+            dt,
+            f_prev: 0.0,
+            d_prev: 0.0,
+            started: false,
+        }
+    }
+
+    pub fn reset(&mut self) {
+        self.started = false;
+        self.f_prev = 0.0;
+        self.d_prev = 0.0;
+    }
+
+    /// Total force at deflection `d` given the elastic force `f_el` and its slope `k_el`.
+    pub fn eval(&self, d: f64, f_el: f64, k_el: f64) -> FrictionEval {
+        if !self.started {
+            // The first sample starts on the elastic curve: no history, no friction.
+            return FrictionEval {
+                force: f_el,
+                slope: k_el,
+            };
+        }
+        let p = &self.p;
+        let s = d - self.d_prev;
+        let v = s / self.dt;
+        let (a, da_dv) = smooth_sign(v, p.v_limit);
+        let (c, dc) = p.coulomb.eval(d);
+        let env = f_el + a * c;
+        let denv = k_el + da_dv / self.dt * c + a * dc;
+        // Viscous model: the envelope itself, no memory.
+        let visc = FrictionEval {
+            force: env,
+            slope: denv,
+        };
+        let (bc, bs) = if s >= 0.0 {
+            (p.beta_c_loading, p.beta_s_loading)
+        } else {
+            (p.beta_c_unloading, p.beta_s_unloading)
+        };
+        let beta = (bc + d * bs).max(1e-9);
+        let e = (-s.abs() / beta).exp();
+        let um_force = env + (self.f_prev - env) * e;
+        let de_dd = e * (-s.signum() / beta + s.abs() * bs / (beta * beta));
+        let um = FrictionEval {
+            force: um_force,
+            slope: denv * (1.0 - e) + (self.f_prev - env) * de_dd,
+        };
+        if p.v_viscous <= 0.0 {
+            return um;
+        }
+        let (w, dw_dv) = step5(v.abs(), 0.1 * p.v_viscous, 0.0, p.v_viscous, 1.0);
+        let dw = dw_dv * v.signum() / self.dt;
+        FrictionEval {
+            force: w * um.force + (1.0 - w) * visc.force,
+            slope: w * um.slope + (1.0 - w) * visc.slope + dw * (um.force - visc.force),
+        }
+    }
+
+    pub fn commit(&mut self, d: f64, force: f64) {
+        self.d_prev = d;
+        self.f_prev = force;
+        self.started = true;
+    }
+}
+
+/// Damper force from a table of force [N] against deflection rate [m/s].
+#[derive(Debug, Clone)]
+pub struct Damper {
+    table: Table,
+    dt: f64,
+    z_prev: f64,
+    started: bool,
+}
+
+impl Damper {
+    pub fn new(table: Table, dt: f64) -> Self {
+        Self {
+            table,
+            dt,
+            z_prev: 0.0,
+            started: false,
+        }
+    }
+    pub fn reset(&mut self) {
+        self.started = false;
+        self.z_prev = 0.0;
+    }
+    /// Force and d force / d z at deflection `z` (backward difference over one step).
+    pub fn eval(&self, z: f64) -> (f64, f64) {
+        if !self.started {
+            return (0.0, 0.0);
+        }
+        let (f, k) = self.table.eval((z - self.z_prev) / self.dt);
+        (f, k / self.dt)
+    }
+    pub fn commit(&mut self, z: f64) {
+        self.z_prev = z;
+        self.started = true;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn smooth_sign_has_unit_slope_over_v_limit_at_rest() {
+        let vl = 0.1;
+        let (a, da) = smooth_sign(0.0, vl);
+        assert_eq!(a, 0.0);
+        // 1.875 / 1.85 — the seed's "scaled over 1.85 to obtain a unit slope".
+        assert!((da * vl - 1.875 / 1.85).abs() < 1e-12);
+        assert_eq!(smooth_sign(1.0, vl).0, 1.0);
+        assert_eq!(smooth_sign(-1.0, vl).0, -1.0);
+    }
+}

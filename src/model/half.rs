@@ -1,0 +1,424 @@
+//! One half of a leaf spring (seed 001, Fig. 3): a cantilever of massless beam elements from
+//! the rigid clamp to the eye, Guyan-reduced onto the eye.
+//!
+//! Owns construction (non-equidistant nodes, element assembly, the eye transformation T(r),
+//! the eye bushing in series, the reduction) and the per-step static solve of the reduced
+//! system with the shortening effect and the S-bump contact. At construction it allocates
+//! freely; `solve` works on fixed-size matrices only and never allocates, never panics, and
+//! its iteration count is bounded.
+//!
+//! Frame: x from the seat centre to the eye, z up, y lateral. Masters are the eye pin's
+//! x, y, z and the beam end's torsion α (seed 001); the end slopes β, γ are moment-free slaves.
+//! The S-bump node's vertical DOF is kept as an extra master so that contact is a scalar law
+//! on the reduced system (its force is zero while the contact is open).
+//!
+//! Shortening: bending shortens the chord by Δ = ½∫(w′² + v′²) ds, a quadratic form
+//! Δ = ½ pᵀ D p of the reduced coordinates p (the second reduction). The eye pin then sits at
+//! x_pin = x_b − Δ, where x_b is the arc coordinate of the reduced model. The solve is the
+//! stationary point of ½ pᵀ K p under that constraint; its multiplier is the axial pin force,
+//! so a shackle (free pin) moves while a fixed eye takes the shortening as force.
+
+use nalgebra::{DMatrix, Matrix3, Matrix4, SMatrix, Vector3, Vector4};
+
+use super::ModelError;
+use super::beam::{self, Section};
+use super::table::Table;
+
+/// Reduced coordinates: x_b, y, z, α, c (S-bump node vertical displacement).
+pub const NR: usize = 5;
+pub type Mat5 = SMatrix<f64, NR, NR>;
+pub type Vec5 = SMatrix<f64, NR, 1>;
+
+/// Maximum number of elements in one half (seed 001: "up to 10").
+pub const MAX_ELEMENTS: usize = 10;
+
+/// The cross-section law along the flexible part of one half.
+pub trait SectionLaw {
+    /// Section at distance `x` [m] from the seat centre.
+    fn section(&self, x: f64) -> Section;
+    /// Positions [m] where the section changes abruptly (leaf ends): nodes go there.
+    fn breakpoints(&self) -> Vec<f64>;
+}
+
+/// An S-bump (wind-up stop) fixed to the seat, acting on one node.
+#[derive(Debug, Clone)]
+pub struct SBumpDef {
+    /// Position from the seat centre [m].
+    pub x: f64,
+    /// Free gap between leaf and stop [m].
+    pub gap: f64,
+    /// +1: the stop is above the leaf; −1: below.
+    pub direction: f64,
+    /// Contact force [N] against penetration [m]; zero at zero penetration.
+    pub law: Table,
+}
+
+/// The eye bushing in series with the beam end.
+#[derive(Debug, Clone, Copy)]
+pub struct Bushing {
+    /// Radial stiffness (x and z) [N/m].
+    pub radial: f64,
+    /// Axial stiffness (y) [N/m].
+    pub axial: f64,
+}
+
+/// Everything needed to build one half, SI units.
+pub struct HalfDef {
+    /// Seat centre to eye centre [m].
+    pub length: f64,
+    /// Rigid length from the seat centre (half of the U-bolt seat) [m].
+    pub clamp: f64,
+    /// Number of beam elements over the flexible part.
+    pub elements: usize,
+    /// Eye centre above the beam axis [m] (negative: below).
+    pub eye_radius: f64,
+    /// Eye bushing; `None`: the pin is rigid to the beam end.
+    pub bushing: Option<Bushing>,
+    pub s_bump: Option<SBumpDef>,
+    pub sections: Box<dyn SectionLaw>,
+}
+
+/// The reduced half spring, ready to step.
+#[derive(Debug, Clone)]
+pub struct HalfSpring {
+    /// Reduced stiffness over p = (x_b, y, z, α, c) [SI].
+    pub k: Mat5,
+    /// Shortening form: Δ = ½ pᵀ D p [1/m].
+    pub d: Mat5,
+    /// Node positions from the seat centre [m], clamp root first.
+    pub nodes: Vec<f64>,
+    /// Index of the S-bump node, if any.
+    pub contact_node: Option<usize>,
+    s_bump: Option<SBumpDef>,
+    /// Warm start (x_b, c, λ) from the previous solve.
+    state: Vector3<f64>,
+    /// Full (unreduced) system kept for verification: stiffness, shortening, master indices.
+    pub full: FullSystem,
+}
+
+/// The unreduced system after the eye transformation, for tests and the bench.
+#[derive(Debug, Clone)]
+pub struct FullSystem {
+    pub k: DMatrix<f64>,
+    pub h: DMatrix<f64>,
+    /// DOF index of each reduced coordinate (x_b, y, z, α, c); c absent without S-bump.
+    pub masters: Vec<usize>,
+}
+
+/// Result of one half solve.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct HalfSolution {
+    /// Holding force on the pin (Fx, Fy, Fz [N], Mα [N·m]) in the half frame.
+    pub force: Vector4<f64>,
+    /// d force / d (x_pin, y, z, α).
+    pub tangent: Matrix4<f64>,
+    /// Force of the S-bump on the leaf [N], ≥ 0.
+    pub contact_force: f64,
+    /// Shortening Δ [m].
+    pub shortening: f64,
+    pub iterations: u32,
+    pub converged: bool,
+}
+
+const MAX_ITER: u32 = 30;
+
+fn place_nodes(def: &HalfDef) -> Result<(Vec<f64>, Option<usize>), ModelError> {
+    let (x0, x1) = (def.clamp, def.length);
+    let mut pts: Vec<f64> = def
+        .sections
+        .breakpoints()
+        .into_iter()
+        .filter(|&x| x > x0 + 1e-9 && x < x1 - 1e-9)
+        .collect();
+    if let Some(sb) = &def.s_bump {
+        if !(sb.x > x0 && sb.x < x1) {
+            return Err(ModelError::Geometry(format!(
+                "S-bump at {:.1} mm lies outside the flexible part {:.1}..{:.1} mm",
+                sb.x * 1e3,
+                x0 * 1e3,
+                x1 * 1e3
+            )));
+        }
+        pts.push(sb.x);
+    }
+    pts.push(x0);
+    pts.push(x1);
+    pts.sort_by(f64::total_cmp);
+    pts.dedup_by(|a, b| (*a - *b).abs() < 1e-9);
+    let needed = pts.len() - 1;
+    if needed > def.elements {
+        return Err(ModelError::Geometry(format!(
+            "{} elements requested but the leaf ends and S-bump need {needed}",
+            def.elements
+        )));
+    }
+    // Split the longest element until the count is reached: nodes stay where they must be.
+    while pts.len() - 1 < def.elements {
+        let (i, _) = pts
+            .windows(2)
+            .enumerate()
+            .map(|(i, w)| (i, w[1] - w[0]))
+            .fold((0, 0.0), |acc, (i, l)| if l > acc.1 { (i, l) } else { acc });
+        let mid = 0.5 * (pts[i] + pts[i + 1]);
+        pts.insert(i + 1, mid);
+    }
+    let contact = def
+        .s_bump
+        .as_ref()
+        .and_then(|sb| pts.iter().position(|&x| (x - sb.x).abs() < 1e-9));
+    Ok((pts, contact))
+}
+
+impl HalfSpring {
+    pub fn new(def: HalfDef) -> Result<Self, ModelError> {
+        if def.elements == 0 || def.elements > MAX_ELEMENTS {
+            return Err(ModelError::Geometry(format!(
+                "elements = {}: must be 1..={MAX_ELEMENTS}",
+                def.elements
+            )));
+        }
+        let (nodes, contact_node) = place_nodes(&def)?;
+        let n = nodes.len() - 1; // free nodes 1..=n
+        let nd = 6 * n;
+        let mut kb = DMatrix::<f64>::zeros(nd, nd);
+        let mut hb = DMatrix::<f64>::zeros(nd, nd);
+        for e in 0..n {
+            let (xa, xb) = (nodes[e], nodes[e + 1]);
+            let len = xb - xa;
+            let ke = beam::element_stiffness(len, &|xi| def.sections.section(xa + xi));
+            for i in 0..12 {
+                if !ke[(i, i)].is_finite() || ke[(i, i)] < 0.0 {
+                    return Err(ModelError::Geometry(format!(
+                        "element {} ({:.1}..{:.1} mm) has a non-physical section",
+                        e + 1,
+                        xa * 1e3,
+                        xb * 1e3
+                    )));
+                }
+            }
+            beam::assemble_cantilever(&mut kb, &ke, e);
+            beam::assemble_cantilever(&mut hb, &beam::element_shortening(len), e);
+        }
+        // T(r): replace the end translations by those of the offset point P = end + θ × (0,0,r).
+        let end = 6 * (n - 1);
+        let r = def.eye_radius;
+        let mut t = DMatrix::<f64>::identity(nd, nd);
+        t[(end, end + 4)] = -r; // u_end = P_x − r θy
+        t[(end + 1, end + 3)] = r; // v_end = P_y + r θx
+        let mut k = t.transpose() * &kb * &t;
+        let mut h = t.transpose() * &hb * &t;
+        let mut pin = [end, end + 1, end + 2];
+        if let Some(b) = def.bushing {
+            let m = nd + 3;
+            k = k.resize(m, m, 0.0);
+            h = h.resize(m, m, 0.0);
+            for (i, kk) in [b.radial, b.axial, b.radial].into_iter().enumerate() {
+                let (p, q) = (end + i, nd + i);
+                k[(p, p)] += kk;
+                k[(q, q)] += kk;
+                k[(p, q)] -= kk;
+                k[(q, p)] -= kk;
+            }
+            pin = [nd, nd + 1, nd + 2];
+        }
+        let mut masters = vec![pin[0], pin[1], pin[2], end + 3];
+        if let Some(cn) = contact_node {
+            masters.push(6 * (cn - 1) + 2);
+        }
+        let (kr, dr) = reduce(&k, &h, &masters)?;
+        let mut kk = Mat5::zeros();
+        let mut dd = Mat5::zeros();
+        for i in 0..masters.len() {
+            for j in 0..masters.len() {
+                kk[(i, j)] = kr[(i, j)];
+                dd[(i, j)] = dr[(i, j)];
+            }
+        }
+        Ok(Self {
+            k: kk,
+            d: dd,
+            nodes,
+            contact_node,
+            s_bump: def.s_bump,
+            state: Vector3::zeros(),
+            full: FullSystem { k, h, masters },
+        })
+    }
+
+    pub fn reset(&mut self) {
+        self.state = Vector3::zeros();
+    }
+
+    /// Contact potential derivative and curvature at node displacement `c`.
+    #[inline]
+    fn contact(&self, c: f64) -> (f64, f64, f64) {
+        match &self.s_bump {
+            Some(sb) => {
+                let pen = sb.direction * c - sb.gap;
+                if pen > 0.0 {
+                    let (f, k) = sb.law.eval(pen);
+                    let f = f.max(0.0);
+                    (sb.direction * f, k.max(0.0), f)
+                } else {
+                    (0.0, 0.0, 0.0)
+                }
+            }
+            None => (0.0, 0.0, 0.0),
+        }
+    }
+
+    /// Static solve for pin displacement `e = (x_pin, y, z, α)` [m, rad] in the half frame.
+    pub fn solve(&mut self, e: &Vector4<f64>) -> HalfSolution {
+        let has_c = self.s_bump.is_some();
+        let (k, d) = (&self.k, &self.d);
+        let mut w = self.state;
+        let mut converged = false;
+        let mut iterations = 0;
+        let p_of = |w: &Vector3<f64>| Vec5::new(w[0], e[1], e[2], e[3], w[1]);
+        for it in 1..=MAX_ITER {
+            iterations = it;
+            let p = p_of(&w);
+            let (kp, dp) = (k * p, d * p);
+            let short = 0.5 * p.dot(&dp);
+            let lam = w[2];
+            let (phi1, phi2, _) = self.contact(w[1]);
+            let r = Vector3::new(
+                kp[0] - lam * (1.0 - dp[0]),
+                if has_c {
+                    kp[4] + phi1 + lam * dp[4]
+                } else {
+                    w[1]
+                },
+                -(w[0] - short - e[0]),
+            );
+            let a = Matrix3::new(
+                k[(0, 0)] + lam * d[(0, 0)],
+                k[(0, 4)] + lam * d[(0, 4)],
+                -(1.0 - dp[0]),
+                if has_c { k[(4, 0)] + lam * d[(4, 0)] } else { 0.0 },
+                if has_c {
+                    k[(4, 4)] + phi2 + lam * d[(4, 4)]
+                } else {
+                    1.0
+                },
+                if has_c { dp[4] } else { 0.0 },
+                -(1.0 - dp[0]),
+                if has_c { dp[4] } else { 0.0 },
+                0.0,
+            );
+            let Some(dw) = a.lu().solve(&(-r)) else { break };
+            w += dw;
+            if !w.iter().all(|v| v.is_finite()) {
+                break;
+            }
+            // Displacements to 1 nm, force to 1 mN: far below what any rig resolves.
+            if dw[0].abs() < 1e-9 && dw[1].abs() < 1e-9 && dw[2].abs() < 1e-3 {
+                converged = true;
+                break;
+            }
+        }
+        if !converged || !w.iter().all(|v| v.is_finite()) {
+            // Keep the last good warm start; report, never hide.
+            return HalfSolution {
+                iterations,
+                converged: false,
+                ..HalfSolution::default()
+            };
+        }
+        self.state = w;
+        let p = p_of(&w);
+        let (kp, dp) = (k * p, d * p);
+        let lam = w[2];
+        let (_, phi2, fc) = self.contact(w[1]);
+        let force = Vector4::new(
+            lam,
+            kp[1] + lam * dp[1],
+            kp[2] + lam * dp[2],
+            kp[3] + lam * dp[3],
+        );
+        // Implicit tangent: dF/de = ∂F/∂e − ∂F/∂w · A⁻¹ · ∂R/∂e.
+        let a = Matrix3::new(
+            k[(0, 0)] + lam * d[(0, 0)],
+            k[(0, 4)] + lam * d[(0, 4)],
+            -(1.0 - dp[0]),
+            if has_c { k[(4, 0)] + lam * d[(4, 0)] } else { 0.0 },
+            if has_c {
+                k[(4, 4)] + phi2 + lam * d[(4, 4)]
+            } else {
+                1.0
+            },
+            if has_c { dp[4] } else { 0.0 },
+            -(1.0 - dp[0]),
+            if has_c { dp[4] } else { 0.0 },
+            0.0,
+        );
+        let mut re = SMatrix::<f64, 3, 4>::zeros();
+        let mut fw = SMatrix::<f64, 4, 3>::zeros();
+        let mut fe = Matrix4::<f64>::zeros();
+        re[(2, 0)] = 1.0;
+        fw[(0, 2)] = 1.0;
+        for j in 1..4 {
+            re[(0, j)] = k[(0, j)] + lam * d[(0, j)];
+            if has_c {
+                re[(1, j)] = k[(4, j)] + lam * d[(4, j)];
+            }
+            re[(2, j)] = dp[j];
+            fw[(j, 0)] = k[(j, 0)] + lam * d[(j, 0)];
+            if has_c {
+                fw[(j, 1)] = k[(j, 4)] + lam * d[(j, 4)];
+            }
+            fw[(j, 2)] = dp[j];
+            for m in 1..4 {
+                fe[(j, m)] = k[(j, m)] + lam * d[(j, m)];
+            }
+        }
+        let dwde = a.lu().solve(&re).unwrap_or_else(SMatrix::<f64, 3, 4>::zeros);
+        let tangent = fe - fw * dwde;
+        HalfSolution {
+            force,
+            tangent,
+            contact_force: fc,
+            shortening: 0.5 * p.dot(&dp),
+            iterations,
+            converged: true,
+        }
+    }
+}
+
+/// Guyan reduction of (K, H) onto `masters`: K_red = K_mm − K_ms K_ss⁻¹ K_sm, and the slave
+/// recovery u_s = −K_ss⁻¹ K_sm u_m carried into the shortening form.
+pub fn reduce(
+    k: &DMatrix<f64>,
+    h: &DMatrix<f64>,
+    masters: &[usize],
+) -> Result<(DMatrix<f64>, DMatrix<f64>), ModelError> {
+    let n = k.nrows();
+    let slaves: Vec<usize> = (0..n).filter(|i| !masters.contains(i)).collect();
+    let (nm, ns) = (masters.len(), slaves.len());
+    let sub = |m: &DMatrix<f64>, r: &[usize], c: &[usize]| {
+        DMatrix::from_fn(r.len(), c.len(), |i, j| m[(r[i], c[j])])
+    };
+    let kss = sub(k, &slaves, &slaves);
+    let ksm = sub(k, &slaves, masters);
+    let chol = kss.cholesky().ok_or_else(|| {
+        ModelError::Geometry("slave stiffness is not positive definite".to_string())
+    })?;
+    let g = -chol.solve(&ksm); // ns × nm
+    // Full displacement for unit masters: rows in original DOF order.
+    let mut phi = DMatrix::<f64>::zeros(n, nm);
+    for (j, &m) in masters.iter().enumerate() {
+        phi[(m, j)] = 1.0;
+    }
+    for (i, &s) in slaves.iter().enumerate() {
+        for j in 0..nm {
+            phi[(s, j)] = g[(i, j)];
+        }
+    }
+    let _ = ns;
+    let kr = phi.transpose() * k * &phi;
+    let dr = phi.transpose() * h * &phi;
+    // Symmetrise away round-off so the tangent stays exactly symmetric.
+    let kr = (&kr + kr.transpose()) * 0.5;
+    let dr = (&dr + dr.transpose()) * 0.5;
+    Ok((kr, dr))
+}

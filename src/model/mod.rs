@@ -1,0 +1,154 @@
+//! The physics of leafhil: pure, deterministic, no I/O, no clock, no allocation per step.
+//!
+//! Owns the massless leaf-spring model (seed 001), the tandem equalizer (seed 000), the UMTRI
+//! leaf friction (seed 004), the damper table, the two parameterizations and the virtual test
+//! bench. Everything here is a function of its inputs and its own state: it must not import
+//! the CAN layer, the runtime or anything that reads time; the step size is a number handed
+//! in at construction.
+//!
+//! The seam to the rest of the crate is [`Model`]: a step function over preallocated input
+//! and output slices whose meaning is given by named, unit-carrying [`Port`]s, so a DBC map
+//! can bind signals to ports from config without code changes.
+
+pub mod beam;
+pub mod bench;
+pub mod equalizer;
+pub mod friction;
+pub mod half;
+pub mod param;
+pub mod spring;
+pub mod table;
+
+use thiserror::Error;
+
+/// Errors while building a model. Steps never return errors: they report in [`StepStatus`].
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum ModelError {
+    #[error("table {what}: {reason}")]
+    Table { what: String, reason: String },
+    #[error("geometry: {0}")]
+    Geometry(String),
+    #[error("parameter {name} = {value}: {reason}")]
+    Parameter {
+        name: String,
+        value: f64,
+        reason: String,
+    },
+    #[error("stiffness target not reachable: {0}")]
+    Unreachable(String),
+}
+
+/// Whether a port is read or written by the model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Direction {
+    Input,
+    Output,
+}
+
+/// A named model port: `axle2.left.fz_n`, unit `N`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Port {
+    pub name: String,
+    pub unit: &'static str,
+    pub direction: Direction,
+    /// Value before the first frame arrives (inputs) or before the first step (outputs).
+    pub default: f64,
+    pub doc: &'static str,
+}
+
+impl Port {
+    pub fn input(name: impl Into<String>, unit: &'static str, default: f64, doc: &'static str) -> Self {
+        Self {
+            name: name.into(),
+            unit,
+            direction: Direction::Input,
+            default,
+            doc,
+        }
+    }
+    pub fn output(name: impl Into<String>, unit: &'static str, doc: &'static str) -> Self {
+        Self {
+            name: name.into(),
+            unit,
+            direction: Direction::Output,
+            default: 0.0,
+            doc,
+        }
+    }
+}
+
+/// What one step did. A step that did not converge or saw invalid input leaves its outputs at
+/// the last good values and its state untouched, and says so here.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct StepStatus {
+    pub converged: bool,
+    /// Newton iterations of the outer (rig) solve.
+    pub iterations: u32,
+    /// An input was NaN, infinite, a mode other than 0/1, or the slices had the wrong length.
+    pub invalid_input: bool,
+}
+
+impl StepStatus {
+    pub fn ok(&self) -> bool {
+        self.converged && !self.invalid_input
+    }
+}
+
+/// Axis control mode, carried on an input port as 0 (displacement) or 1 (force).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AxisMode {
+    /// The rig prescribes the displacement; the model returns the force.
+    Displacement,
+    /// The rig prescribes the force; the model returns the displacement.
+    Force,
+}
+
+impl AxisMode {
+    pub fn code(self) -> f64 {
+        match self {
+            AxisMode::Displacement => 0.0,
+            AxisMode::Force => 1.0,
+        }
+    }
+    pub fn from_code(v: f64) -> Option<Self> {
+        if v == 0.0 {
+            Some(AxisMode::Displacement)
+        } else if v == 1.0 {
+            Some(AxisMode::Force)
+        } else {
+            None
+        }
+    }
+}
+
+/// A steppable model over named ports. The loop drives it without knowing which spring it is.
+pub trait Model: Send {
+    fn inputs(&self) -> &[Port];
+    fn outputs(&self) -> &[Port];
+    /// One fixed step. `input.len()` and `output.len()` must match the port lists.
+    /// Must not allocate, block or panic.
+    fn step(&mut self, input: &[f64], output: &mut [f64]) -> StepStatus;
+    /// Back to the state right after construction.
+    fn reset(&mut self);
+
+    fn input_index(&self, name: &str) -> Option<usize> {
+        self.inputs().iter().position(|p| p.name == name)
+    }
+    fn output_index(&self, name: &str) -> Option<usize> {
+        self.outputs().iter().position(|p| p.name == name)
+    }
+    fn default_inputs(&self) -> Vec<f64> {
+        self.inputs().iter().map(|p| p.default).collect()
+    }
+}
+
+/// Millimetres to metres, and the other unit conversions at the port boundary.
+pub mod units {
+    pub const MM: f64 = 1e-3;
+    pub const MRAD: f64 = 1e-3;
+    /// N/mm to N/m.
+    pub const N_PER_MM: f64 = 1e3;
+    /// MPa to Pa.
+    pub const MPA: f64 = 1e6;
+}

@@ -1,0 +1,165 @@
+//! The two parameterizations of seed 001: geometry-based (a leaf stack, or tables of width
+//! and thickness along the half) and stiffness-based (a parabolic, constant-stress profile
+//! from C_z0, width, σ_B, F_N and h_max/h_min, adjusted until the rate meets C_z0, Fig. 2).
+//!
+//! Owns the section laws handed to the beam assembly and the fitting iteration. Pure, runs at
+//! construction only.
+
+use super::ModelError;
+use super::beam::{Leaf, Section, stack_section};
+use super::half::SectionLaw;
+use super::table::Table;
+
+/// A stack of leaves; each leaf reaches `extent` [m] from the seat centre.
+pub struct LeafStack {
+    pub leaves: Vec<(Leaf, f64)>,
+    pub e: f64,
+    pub g: f64,
+}
+
+impl SectionLaw for LeafStack {
+    fn section(&self, x: f64) -> Section {
+        stack_section(
+            self.leaves.iter().filter(|(_, ext)| *ext > x).map(|(l, _)| *l),
+            self.e,
+            self.g,
+        )
+    }
+    fn breakpoints(&self) -> Vec<f64> {
+        self.leaves.iter().map(|(_, ext)| *ext).collect()
+    }
+}
+
+/// Width and thickness as tables over the distance from the seat centre, `count` equal leaves.
+pub struct Profile {
+    pub width: Table,
+    pub thickness: Table,
+    pub count: usize,
+    pub e: f64,
+    pub g: f64,
+}
+
+impl SectionLaw for Profile {
+    fn section(&self, x: f64) -> Section {
+        let leaf = Leaf {
+            width: self.width.eval(x).0,
+            thickness: self.thickness.eval(x).0,
+        };
+        stack_section(std::iter::repeat_n(leaf, self.count), self.e, self.g)
+    }
+    fn breakpoints(&self) -> Vec<f64> {
+        Vec::new()
+    }
+}
+
+/// Constant-stress (parabolic) leaves: h(ξ) = √(6 F ξ / (n b σ)), ξ the distance from the eye,
+/// never thinner than h_max / ratio, with h_max taken at the clamp edge.
+#[derive(Debug, Clone, Copy)]
+pub struct Parabolic {
+    /// Seat centre to eye [m].
+    pub length: f64,
+    /// Clamp edge from the seat centre [m].
+    pub clamp: f64,
+    /// Eye load at the design load [N].
+    pub eye_load: f64,
+    pub width: f64,
+    pub count: usize,
+    /// Bending stress at the design load [Pa].
+    pub sigma: f64,
+    /// h_max / h_min.
+    pub ratio: f64,
+    pub e: f64,
+    pub g: f64,
+}
+
+impl Parabolic {
+    fn raw(&self, xi: f64) -> f64 {
+        (6.0 * self.eye_load * xi.max(0.0) / (self.count as f64 * self.width * self.sigma)).sqrt()
+    }
+    pub fn h_max(&self) -> f64 {
+        self.raw(self.length - self.clamp)
+    }
+    pub fn h_min(&self) -> f64 {
+        self.h_max() / self.ratio
+    }
+    pub fn thickness(&self, x: f64) -> f64 {
+        self.raw(self.length - x).max(self.h_min())
+    }
+    /// Where the parabola meets h_min, as distance from the seat centre [m].
+    pub fn transition(&self) -> f64 {
+        let h = self.h_min();
+        let xi0 = h * h * self.count as f64 * self.width * self.sigma / (6.0 * self.eye_load);
+        self.length - xi0
+    }
+}
+
+impl SectionLaw for Parabolic {
+    fn section(&self, x: f64) -> Section {
+        let leaf = Leaf {
+            width: self.width,
+            thickness: self.thickness(x),
+        };
+        stack_section(std::iter::repeat_n(leaf, self.count), self.e, self.g)
+    }
+    fn breakpoints(&self) -> Vec<f64> {
+        vec![self.transition()]
+    }
+}
+
+/// Result of the stiffness-based fit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Fit {
+    /// Bending stress at F_N that meets the target [Pa].
+    pub sigma: f64,
+    /// Achieved vertical rate [N/m].
+    pub rate: f64,
+    pub iterations: u32,
+}
+
+/// Adjusts σ (Fig. 2 of seed 001) until `rate_of(σ)` is within `tol` (relative) of `target`.
+/// The rate of a parabolic spring scales as σ^(−3/2), so σ ← σ·(C/C_z0)^(2/3) converges in a
+/// few steps. σ may not exceed `sigma_max`: a softer spring would be overstressed at F_N.
+pub fn fit_stiffness(
+    target: f64,
+    sigma_max: f64,
+    tol: f64,
+    mut rate_of: impl FnMut(f64) -> Result<f64, ModelError>,
+) -> Result<Fit, ModelError> {
+    let mut sigma = sigma_max;
+    for it in 1..=60 {
+        let rate = rate_of(sigma)?;
+        if !rate.is_finite() || rate <= 0.0 {
+            return Err(ModelError::Unreachable(format!(
+                "rate {rate} N/m at σ = {:.1} MPa",
+                sigma / 1e6
+            )));
+        }
+        if ((rate - target) / target).abs() <= tol {
+            return Ok(Fit {
+                sigma,
+                rate,
+                iterations: it,
+            });
+        }
+        let next = sigma * (rate / target).powf(2.0 / 3.0);
+        if next > sigma_max * (1.0 + 1e-12) {
+            if sigma >= sigma_max * (1.0 - 1e-12) {
+                return Err(ModelError::Unreachable(format!(
+                    "C_z0 = {:.1} N/mm needs a bending stress above sigma_b = {:.0} MPa at the \
+                     design load (at sigma_b the rate is already {:.1} N/mm); raise the target, \
+                     lower the load or allow a higher stress",
+                    target / 1e3,
+                    sigma_max / 1e6,
+                    rate / 1e3
+                )));
+            }
+            sigma = sigma_max;
+        } else {
+            sigma = next;
+        }
+    }
+    Err(ModelError::Unreachable(format!(
+        "C_z0 = {:.1} N/mm not met within 60 iterations",
+        target / 1e3
+    )))
+}

@@ -1,0 +1,553 @@
+//! A whole leaf spring on the leaf-spring test rig of seed 001 (Fig. 5): a front and a rear
+//! half clamped to the axle seat, each eye fixed or on a shackle, with optional UMTRI friction
+//! and damper on the vertical axis, driven by six rig axes in mixed boundary conditions.
+//!
+//! Owns the rig kinematics (seat rigid-body motion → eye pin motion in each half's frame),
+//! the brake lever, the shackle pendulum, the design-load preload and the bounded Newton solve
+//! over the force-driven axes and shackle swings. The step is fixed-size linear algebra on the
+//! stack: no allocation, no panic, a bounded iteration count.
+//!
+//! Frames: global x forward (towards the front eye), y left, z up, origin at the seat centre.
+//! Rig axes, in port order: `brake` (x at the brake lever point, h_b below the seat: the
+//! brake cylinder), `y`, `z`, `roll` (about x), `windup` (about y), `yaw` (about z).
+//! Forces are those the rig applies to the spring at the seat; the seat carries +F_N at the
+//! design position (z = 0, the flat spring the beam model describes).
+
+use nalgebra::{Matrix3, SMatrix, SVector, Vector4, Vector6};
+
+use super::friction::{Damper, Umtri, UmtriParams};
+use super::half::{HalfDef, HalfSolution, HalfSpring};
+use super::table::Table;
+use super::units::{MM, MRAD};
+use super::{AxisMode, Model, ModelError, Port, StepStatus};
+
+/// How an eye is held by the rig frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum EndKind {
+    /// Pin fixed to the frame: the shortening becomes an axial force.
+    Fixed,
+    /// Pin on a swinging link of `length` [m]; `hanging` links (frame bracket above the eye)
+    /// are in compression under load and destabilise, standing links are in tension.
+    Shackle { length: f64, hanging: bool },
+}
+
+pub struct SpringDef {
+    pub front: HalfDef,
+    pub rear: HalfDef,
+    pub front_end: EndKind,
+    pub rear_end: EndKind,
+    /// Vertical seat load at the design position [N].
+    pub design_load: f64,
+    /// Brake lever: distance of the brake force line below the seat [m].
+    pub brake_lever: f64,
+    pub friction: Option<UmtriParams>,
+    /// Damper force [N] against vertical deflection rate [m/s].
+    pub damper: Option<Table>,
+    /// Fixed step [s], for deflection rates.
+    pub dt: f64,
+    /// Axis modes used before the rig says otherwise.
+    pub modes: [AxisMode; 6],
+}
+
+/// Port names and units of the six rig axes.
+pub struct AxisSpec {
+    pub name: &'static str,
+    pub pos: &'static str,
+    pub force: &'static str,
+    pub pos_unit: &'static str,
+    pub force_unit: &'static str,
+    pub pos_scale: f64,
+}
+
+pub const AXES: [AxisSpec; 6] = [
+    AxisSpec {
+        name: "brake",
+        pos: "x_mm",
+        force: "fx_n",
+        pos_unit: "mm",
+        force_unit: "N",
+        pos_scale: MM,
+    },
+    AxisSpec {
+        name: "y",
+        pos: "y_mm",
+        force: "fy_n",
+        pos_unit: "mm",
+        force_unit: "N",
+        pos_scale: MM,
+    },
+    AxisSpec {
+        name: "z",
+        pos: "z_mm",
+        force: "fz_n",
+        pos_unit: "mm",
+        force_unit: "N",
+        pos_scale: MM,
+    },
+    AxisSpec {
+        name: "roll",
+        pos: "angle_mrad",
+        force: "mx_nm",
+        pos_unit: "mrad",
+        force_unit: "N·m",
+        pos_scale: MRAD,
+    },
+    AxisSpec {
+        name: "windup",
+        pos: "angle_mrad",
+        force: "my_nm",
+        pos_unit: "mrad",
+        force_unit: "N·m",
+        pos_scale: MRAD,
+    },
+    AxisSpec {
+        name: "yaw",
+        pos: "angle_mrad",
+        force: "mz_nm",
+        pos_unit: "mrad",
+        force_unit: "N·m",
+        pos_scale: MRAD,
+    },
+];
+pub const AX_BRAKE: usize = 0;
+pub const AX_Y: usize = 1;
+pub const AX_Z: usize = 2;
+pub const AX_ROLL: usize = 3;
+pub const AX_WINDUP: usize = 4;
+pub const AX_YAW: usize = 5;
+
+/// Output port indices past the 12 axis outputs.
+pub mod out {
+    pub const SEAT: usize = 12; // fx fy fz mx my mz
+    pub const SEAT_X: usize = 18;
+    pub const FRONT_EYE: usize = 19; // fx fy fz
+    pub const REAR_EYE: usize = 22; // fx fy fz
+    pub const FRONT_EYE_X: usize = 25;
+    pub const REAR_EYE_X: usize = 26;
+    pub const FRONT_CONTACT: usize = 27;
+    pub const REAR_CONTACT: usize = 28;
+    pub const FRONT_SHORT: usize = 29;
+    pub const REAR_SHORT: usize = 30;
+    pub const FRICTION: usize = 31;
+    pub const DAMPER: usize = 32;
+    pub const ITER: usize = 33;
+    pub const CONVERGED: usize = 34;
+    pub const COUNT: usize = 35;
+}
+
+/// A converged static state of the spring on the rig.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct SpringState {
+    /// Rig coordinates (brake x, y, z [m]; roll, windup, yaw [rad]).
+    pub r: Vector6<f64>,
+    /// Seat motion (x, y, z, α, β, γ).
+    pub u: Vector6<f64>,
+    /// Generalized rig forces conjugate to `r` (N, N·m), friction and damper included.
+    pub f_rig: Vector6<f64>,
+    /// Seat forces and moments (Fx, Fy, Fz, Mx, My, Mz).
+    pub f_seat: Vector6<f64>,
+    /// Elastic vertical seat force without friction and damper [N].
+    pub fz_elastic: f64,
+    pub friction: f64,
+    pub damper: f64,
+    /// Eye pin holding forces in the global frame [N].
+    pub eye_force: [[f64; 3]; 2],
+    /// Shackle swing of each pin along its half's x [m].
+    pub eye_swing: [f64; 2],
+    pub contact: [f64; 2],
+    pub shortening: [f64; 2],
+    pub iterations: u32,
+}
+
+type M8 = SMatrix<f64, 8, 8>;
+type V8 = SVector<f64, 8>;
+type J46 = SMatrix<f64, 4, 6>;
+
+const MAX_OUTER: u32 = 25;
+/// Residual tolerance for forces [N] and moments [N·m]: far below a rig load cell.
+const FORCE_TOL: f64 = 1e-3;
+
+pub struct LeafSpring {
+    halves: [HalfSpring; 2],
+    ends: [EndKind; 2],
+    /// e_i = J_i u + s_i e_x.
+    jac: [J46; 2],
+    rot: [Matrix3<f64>; 2],
+    /// Design-load holding force on each pin, z, [N].
+    preload: [f64; 2],
+    t: SMatrix<f64, 6, 6>,
+    friction: Option<Umtri>,
+    damper: Option<Damper>,
+    /// Warm start.
+    r: Vector6<f64>,
+    s: [f64; 2],
+    inputs: Vec<Port>,
+    outputs: Vec<Port>,
+    pub lengths: [f64; 2],
+}
+
+fn skew(r: &nalgebra::Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::new(0.0, -r.z, r.y, r.z, 0.0, -r.x, -r.y, r.x, 0.0)
+}
+
+impl LeafSpring {
+    pub fn new(def: SpringDef) -> Result<Self, ModelError> {
+        if def.front_end != EndKind::Fixed && def.rear_end != EndKind::Fixed {
+            return Err(ModelError::Geometry(
+                "both eyes on shackles: at least one eye must be fixed".to_string(),
+            ));
+        }
+        let (lf, lr) = (def.front.length, def.rear.length);
+        let radii = [def.front.eye_radius, def.rear.eye_radius];
+        let rot = [
+            Matrix3::identity(),
+            Matrix3::from_diagonal(&nalgebra::Vector3::new(-1.0, -1.0, 1.0)),
+        ];
+        let mut jac = [J46::zeros(); 2];
+        for i in 0..2 {
+            let len = [lf, lr][i];
+            let r = rot[i] * nalgebra::Vector3::new(len, 0.0, radii[i]);
+            let rt = rot[i].transpose();
+            let trans = rt * (-Matrix3::identity());
+            let rotp = rt * skew(&r);
+            for a in 0..3 {
+                for b in 0..3 {
+                    jac[i][(a, b)] = trans[(a, b)];
+                    jac[i][(a, 3 + b)] = rotp[(a, b)];
+                }
+            }
+            for b in 0..3 {
+                jac[i][(3, 3 + b)] = -rt[(0, b)];
+            }
+        }
+        let mut t = SMatrix::<f64, 6, 6>::identity();
+        t[(0, AX_WINDUP)] = def.brake_lever; // x_seat = x_brake + h_b β
+        let total = lf + lr;
+        let preload = [-def.design_load * lr / total, -def.design_load * lf / total];
+        let front = HalfSpring::new(def.front)?;
+        let rear = HalfSpring::new(def.rear)?;
+        let mut inputs = Vec::with_capacity(18);
+        for (k, a) in AXES.iter().enumerate() {
+            inputs.push(Port::input(
+                format!("{}.mode", a.name),
+                "",
+                def.modes[k].code(),
+                "axis control mode: 0 displacement-driven, 1 force-driven",
+            ));
+            inputs.push(Port::input(
+                format!("{}.{}", a.name, a.pos),
+                a.pos_unit,
+                0.0,
+                "displacement setpoint (used when displacement-driven)",
+            ));
+            inputs.push(Port::input(
+                format!("{}.{}", a.name, a.force),
+                a.force_unit,
+                0.0,
+                "force setpoint (used when force-driven)",
+            ));
+        }
+        let mut outputs = Vec::with_capacity(out::COUNT);
+        for a in &AXES {
+            outputs.push(Port::output(
+                format!("{}.{}", a.name, a.pos),
+                a.pos_unit,
+                "axis displacement",
+            ));
+            outputs.push(Port::output(
+                format!("{}.{}", a.name, a.force),
+                a.force_unit,
+                "axis force (rig on spring)",
+            ));
+        }
+        for (n, u, d) in [
+            ("seat.fx_n", "N", "longitudinal seat force"),
+            ("seat.fy_n", "N", "lateral seat force"),
+            ("seat.fz_n", "N", "vertical seat force incl. friction and damper"),
+            ("seat.mx_nm", "N·m", "roll moment at the seat"),
+            ("seat.my_nm", "N·m", "wind-up moment at the seat"),
+            ("seat.mz_nm", "N·m", "yaw moment at the seat"),
+            ("seat.x_mm", "mm", "longitudinal seat displacement"),
+            ("front_eye.fx_n", "N", "front eye pin force x"),
+            ("front_eye.fy_n", "N", "front eye pin force y"),
+            ("front_eye.fz_n", "N", "front eye pin force z"),
+            ("rear_eye.fx_n", "N", "rear eye pin force x"),
+            ("rear_eye.fy_n", "N", "rear eye pin force y"),
+            ("rear_eye.fz_n", "N", "rear eye pin force z"),
+            ("front_eye.swing_mm", "mm", "front shackle swing along the half"),
+            ("rear_eye.swing_mm", "mm", "rear shackle swing along the half"),
+            ("front.sbump_n", "N", "front S-bump contact force"),
+            ("rear.sbump_n", "N", "rear S-bump contact force"),
+            ("front.shortening_mm", "mm", "front half shortening"),
+            ("rear.shortening_mm", "mm", "rear half shortening"),
+            ("friction_n", "N", "leaf friction force (vertical)"),
+            ("damper_n", "N", "damper force (vertical)"),
+            ("solver.iterations", "", "Newton iterations of the last step"),
+            ("solver.converged", "", "1 if the last step converged"),
+        ] {
+            outputs.push(Port::output(n, u, d));
+        }
+        debug_assert_eq!(outputs.len(), out::COUNT);
+        Ok(Self {
+            halves: [front, rear],
+            ends: [def.front_end, def.rear_end],
+            jac,
+            rot,
+            preload,
+            t,
+            friction: def.friction.map(|p| Umtri::new(p, def.dt)),
+            damper: def.damper.map(|t| Damper::new(t, def.dt)),
+            r: Vector6::zeros(),
+            s: [0.0; 2],
+            inputs,
+            outputs,
+            lengths: [lf, lr],
+        })
+    }
+
+    pub fn half(&self, i: usize) -> &HalfSpring {
+        &self.halves[i]
+    }
+
+    pub fn has_friction(&self) -> bool {
+        self.friction.is_some()
+    }
+
+    /// Solves the rig for `(mode, target)` per axis (SI) and commits friction/damper state if
+    /// `commit`. Returns `None` if the solve did not converge (state untouched).
+    pub fn solve(&mut self, targets: &[(AxisMode, f64); 6], commit: bool) -> Option<SpringState> {
+        let mut r = self.r;
+        let mut s = self.s;
+        for (k, (m, v)) in targets.iter().enumerate() {
+            if *m == AxisMode::Displacement {
+                r[k] = *v;
+            }
+        }
+        for it in 1..=MAX_OUTER {
+            let u = self.t * r;
+            let mut sols = [HalfSolution::default(); 2];
+            let mut f_u = Vector6::zeros();
+            let mut k_u = SMatrix::<f64, 6, 6>::zeros();
+            let mut e_all = [Vector4::zeros(); 2];
+            for i in 0..2 {
+                let mut e = self.jac[i] * u;
+                e[0] += s[i];
+                e_all[i] = e;
+                let sol = self.halves[i].solve(&e);
+                if !sol.converged {
+                    return None;
+                }
+                let mut f = sol.force;
+                f[2] += self.preload[i];
+                f_u += self.jac[i].transpose() * f;
+                k_u += self.jac[i].transpose() * sol.tangent * self.jac[i];
+                sols[i] = sol;
+            }
+            let mut f_r = self.t.transpose() * f_u;
+            let mut k_r = self.t.transpose() * k_u * self.t;
+            let fz_el = f_r[AX_Z];
+            let kz_el = k_r[(AX_Z, AX_Z)];
+            let z = r[AX_Z];
+            let (mut fz, mut kz) = (fz_el, kz_el);
+            if let Some(fr) = &self.friction {
+                let ev = fr.eval(z, fz_el, kz_el);
+                fz = ev.force;
+                kz = ev.slope;
+            }
+            let mut fd = 0.0;
+            if let Some(d) = &self.damper {
+                let (f, k) = d.eval(z);
+                fd = f;
+                fz += f;
+                kz += k;
+            }
+            let friction = fz - fd - fz_el;
+            f_r[AX_Z] = fz;
+            k_r[(AX_Z, AX_Z)] = kz;
+
+            let mut res = V8::zeros();
+            let mut jm = M8::zeros();
+            for k in 0..6 {
+                let (m, v) = targets[k];
+                if m == AxisMode::Force {
+                    res[k] = f_r[k] - v;
+                    for j in 0..6 {
+                        jm[(k, j)] = k_r[(k, j)];
+                    }
+                } else {
+                    jm[(k, k)] = 1.0;
+                }
+            }
+            for i in 0..2 {
+                let row = 6 + i;
+                match self.ends[i] {
+                    EndKind::Fixed => jm[(row, row)] = 1.0,
+                    EndKind::Shackle { length, hanging } => {
+                        let sg = if hanging { 1.0 } else { -1.0 };
+                        let fz_pin = sols[i].force[2] + self.preload[i];
+                        let kap = sg * fz_pin / length;
+                        res[row] = sols[i].force[0] + kap * s[i];
+                        let g: SMatrix<f64, 1, 4> = sols[i].tangent.row(0)
+                            + sols[i].tangent.row(2) * (sg * s[i] / length);
+                        let gr = g * self.jac[i] * self.t;
+                        for j in 0..6 {
+                            jm[(row, j)] = gr[j];
+                        }
+                        jm[(row, row)] = g[0] + kap;
+                        // Force-driven rig rows feel the swing through the pin's x force.
+                        let col = self.t.transpose() * self.jac[i].transpose() * sols[i].tangent.column(0);
+                        for k in 0..6 {
+                            if targets[k].0 == AxisMode::Force {
+                                jm[(k, row)] = col[k];
+                            }
+                        }
+                    }
+                }
+            }
+            let done = res.iter().all(|v| v.abs() < FORCE_TOL);
+            if done {
+                let mut st = SpringState {
+                    r,
+                    u,
+                    f_rig: f_r,
+                    f_seat: f_u,
+                    fz_elastic: fz_el,
+                    friction,
+                    damper: fd,
+                    iterations: it,
+                    ..SpringState::default()
+                };
+                st.f_seat[2] = f_u[2] + (fz - fz_el);
+                for i in 0..2 {
+                    let mut f = nalgebra::Vector3::new(
+                        sols[i].force[0],
+                        sols[i].force[1],
+                        sols[i].force[2] + self.preload[i],
+                    );
+                    f = self.rot[i] * f;
+                    st.eye_force[i] = [f.x, f.y, f.z];
+                    st.eye_swing[i] = s[i];
+                    st.contact[i] = sols[i].contact_force;
+                    st.shortening[i] = sols[i].shortening;
+                }
+                let _ = e_all;
+                if commit {
+                    self.r = r;
+                    self.s = s;
+                    if let Some(fr) = &mut self.friction {
+                        fr.commit(z, fz - fd);
+                    }
+                    if let Some(d) = &mut self.damper {
+                        d.commit(z);
+                    }
+                }
+                return Some(st);
+            }
+            let dv = jm.lu().solve(&(-res))?;
+            if !dv.iter().all(|v| v.is_finite()) {
+                return None;
+            }
+            for k in 0..6 {
+                r[k] += dv[k];
+            }
+            s[0] += dv[6];
+            s[1] += dv[7];
+        }
+        None
+    }
+
+    fn read_targets(input: &[f64]) -> Option<[(AxisMode, f64); 6]> {
+        let mut t = [(AxisMode::Displacement, 0.0); 6];
+        for (k, a) in AXES.iter().enumerate() {
+            let mode = AxisMode::from_code(input[3 * k])?;
+            let v = match mode {
+                AxisMode::Displacement => input[3 * k + 1] * a.pos_scale,
+                AxisMode::Force => input[3 * k + 2],
+            };
+            if !v.is_finite() {
+                return None;
+            }
+            t[k] = (mode, v);
+        }
+        Some(t)
+    }
+
+    fn write_outputs(st: &SpringState, o: &mut [f64]) {
+        for (k, a) in AXES.iter().enumerate() {
+            o[2 * k] = st.r[k] / a.pos_scale;
+            o[2 * k + 1] = st.f_rig[k];
+        }
+        for k in 0..6 {
+            o[out::SEAT + k] = st.f_seat[k];
+        }
+        o[out::SEAT_X] = st.u[0] / MM;
+        for k in 0..3 {
+            o[out::FRONT_EYE + k] = st.eye_force[0][k];
+            o[out::REAR_EYE + k] = st.eye_force[1][k];
+        }
+        o[out::FRONT_EYE_X] = st.eye_swing[0] / MM;
+        o[out::REAR_EYE_X] = st.eye_swing[1] / MM;
+        o[out::FRONT_CONTACT] = st.contact[0];
+        o[out::REAR_CONTACT] = st.contact[1];
+        o[out::FRONT_SHORT] = st.shortening[0] / MM;
+        o[out::REAR_SHORT] = st.shortening[1] / MM;
+        o[out::FRICTION] = st.friction;
+        o[out::DAMPER] = st.damper;
+        o[out::ITER] = st.iterations as f64;
+        o[out::CONVERGED] = 1.0;
+    }
+}
+
+impl Model for LeafSpring {
+    fn inputs(&self) -> &[Port] {
+        &self.inputs
+    }
+    fn outputs(&self) -> &[Port] {
+        &self.outputs
+    }
+    fn step(&mut self, input: &[f64], output: &mut [f64]) -> StepStatus {
+        if input.len() != self.inputs.len() || output.len() != self.outputs.len() {
+            return StepStatus {
+                invalid_input: true,
+                ..StepStatus::default()
+            };
+        }
+        let Some(targets) = Self::read_targets(input) else {
+            return StepStatus {
+                invalid_input: true,
+                ..StepStatus::default()
+            };
+        };
+        match self.solve(&targets, true) {
+            Some(st) => {
+                Self::write_outputs(&st, output);
+                StepStatus {
+                    converged: true,
+                    iterations: st.iterations,
+                    invalid_input: false,
+                }
+            }
+            None => {
+                output[out::CONVERGED] = 0.0;
+                StepStatus {
+                    converged: false,
+                    iterations: MAX_OUTER,
+                    invalid_input: false,
+                }
+            }
+        }
+    }
+    fn reset(&mut self) {
+        self.r = Vector6::zeros();
+        self.s = [0.0; 2];
+        for h in &mut self.halves {
+            h.reset();
+        }
+        if let Some(f) = &mut self.friction {
+            f.reset();
+        }
+        if let Some(d) = &mut self.damper {
+            d.reset();
+        }
+    }
+}

@@ -1,0 +1,119 @@
+//! Piecewise-linear characteristic curves (S-bump force, Coulomb friction, damper force).
+//!
+//! Owns interpolation with linear extrapolation past both ends, the way the UMTRI splines of
+//! seed 004 are extended. Construction validates (finite, strictly increasing abscissae) so a
+//! lookup can never fail; lookups do not allocate.
+
+use super::ModelError;
+
+/// A strictly monotonic piecewise-linear table `y(x)`, extrapolated linearly beyond its ends.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Table {
+    x: Vec<f64>,
+    y: Vec<f64>,
+}
+
+impl Table {
+    /// Builds a table; `what` names the table in an error (for example `friction.coulomb`).
+    pub fn new(what: &str, x: Vec<f64>, y: Vec<f64>) -> Result<Self, ModelError> {
+        if x.len() != y.len() {
+            return Err(ModelError::Table {
+                what: what.to_string(),
+                reason: format!("{} abscissae but {} values", x.len(), y.len()),
+            });
+        }
+        if x.len() < 2 {
+            return Err(ModelError::Table {
+                what: what.to_string(),
+                reason: "needs at least two points".to_string(),
+            });
+        }
+        for (i, (xi, yi)) in x.iter().zip(&y).enumerate() {
+            if !xi.is_finite() || !yi.is_finite() {
+                return Err(ModelError::Table {
+                    what: what.to_string(),
+                    reason: format!("point {i} is not finite ({xi}, {yi})"),
+                });
+            }
+        }
+        for i in 1..x.len() {
+            if x[i] <= x[i - 1] {
+                return Err(ModelError::Table {
+                    what: what.to_string(),
+                    reason: format!(
+                        "abscissae must increase strictly: point {} ({}) <= point {} ({})",
+                        i,
+                        x[i],
+                        i - 1,
+                        x[i - 1]
+                    ),
+                });
+            }
+        }
+        Ok(Self { x, y })
+    }
+
+    /// A straight line through the origin with slope `k`, for a constant characteristic.
+    pub fn linear(k: f64) -> Self {
+        Self {
+            x: vec![0.0, 1.0],
+            y: vec![0.0, k],
+        }
+    }
+
+    /// Value and slope at `x`.
+    #[inline]
+    pub fn eval(&self, x: f64) -> (f64, f64) {
+        let n = self.x.len();
+        // Segment index by binary search: tables are short, but this keeps the cost flat.
+        let i = match self.x.binary_search_by(|p| p.total_cmp(&x)) {
+            Ok(i) => i.min(n - 2),
+            Err(0) => 0,
+            Err(i) => (i - 1).min(n - 2),
+        };
+        let (x0, x1, y0, y1) = (self.x[i], self.x[i + 1], self.y[i], self.y[i + 1]);
+        let k = (y1 - y0) / (x1 - x0);
+        (y0 + k * (x - x0), k)
+    }
+
+    /// `true` if the values never decrease (a physical force-penetration curve).
+    pub fn is_nondecreasing(&self) -> bool {
+        self.y.windows(2).all(|w| w[1] >= w[0])
+    }
+
+    pub fn xs(&self) -> &[f64] {
+        &self.x
+    }
+
+    pub fn ys(&self) -> &[f64] {
+        &self.y
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn interpolates_and_extrapolates_linearly() {
+        let t = Table::new("t", vec![0.0, 1.0, 3.0], vec![0.0, 2.0, 3.0]).unwrap();
+        assert_eq!(t.eval(0.5), (1.0, 2.0));
+        assert_eq!(t.eval(2.0), (2.5, 0.5));
+        assert_eq!(t.eval(5.0), (4.0, 0.5));
+        assert_eq!(t.eval(-1.0), (-2.0, 2.0));
+        assert_eq!(t.eval(1.0).0, 2.0);
+    }
+
+    #[test]
+    fn rejects_non_monotonic_abscissae() {
+        let e = Table::new("damper", vec![0.0, 2.0, 1.0], vec![0.0, 1.0, 2.0]).unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.contains("damper") && msg.contains("increase"), "{msg}");
+    }
+
+    #[test]
+    fn rejects_nan_and_length_mismatch() {
+        assert!(Table::new("t", vec![0.0, f64::NAN], vec![0.0, 1.0]).is_err());
+        assert!(Table::new("t", vec![0.0, 1.0], vec![0.0]).is_err());
+    }
+}
