@@ -1,1 +1,7 @@
+//! leafhil: a real-time hardware-in-the-loop emulator of truck leaf-spring suspensions.
+//!
+//! Rooms: [`model`] (pure physics), [`config`] (files into models), [`cli`] (the commands).
+
+pub mod cli;
+pub mod config;
 pub mod model;

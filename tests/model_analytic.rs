@@ -16,7 +16,15 @@ fn stack(leaves: &[(f64, f64, f64)]) -> Box<LeafStack> {
     Box::new(LeafStack {
         leaves: leaves
             .iter()
-            .map(|&(b, h, ext)| (Leaf { width: b, thickness: h }, ext))
+            .map(|&(b, h, ext)| {
+                (
+                    Leaf {
+                        width: b,
+                        thickness: h,
+                    },
+                    ext,
+                )
+            })
             .collect(),
         e: E,
         g: G,
@@ -49,7 +57,10 @@ fn uniform_cantilever_vertical_rate_is_3ei_over_l3() {
     for n in [1, 3, 10] {
         let hs = HalfSpring::new(half(l, c, n, &[(b, h, l)])).unwrap();
         let lf = l - c;
-        assert!(rel(hs.k[(2, 2)], 3.0 * ei(b, h) / lf.powi(3)) < 1e-9, "n={n}");
+        assert!(
+            rel(hs.k[(2, 2)], 3.0 * ei(b, h) / lf.powi(3)) < 1e-9,
+            "n={n}"
+        );
     }
 }
 
@@ -60,7 +71,10 @@ fn whole_spring_rate_is_sum_of_halves_for_symmetric_spring() {
         front: half(l, c, 6, &[(b, h, l)]),
         rear: half(l, c, 6, &[(b, h, l)]),
         front_end: EndKind::Fixed,
-        rear_end: EndKind::Shackle { length: 0.12, hanging: true },
+        rear_end: EndKind::Shackle {
+            length: 0.12,
+            hanging: true,
+        },
         design_load: 0.0,
         brake_lever: 0.5,
         friction: None,
@@ -86,8 +100,16 @@ fn stepped_beam_matches_closed_form() {
     let tip = l - x2; // length of the single-leaf part
     // Unit tip load: δ = tip³/(3EI_tip) + (lf³ − tip³)/(3EI_root).
     let delta = tip.powi(3) / (3.0 * ei_tip) + (lf.powi(3) - tip.powi(3)) / (3.0 * ei_root);
-    assert!(rel(hs.k[(2, 2)], 1.0 / delta) < 1e-9, "{} vs {}", hs.k[(2, 2)], 1.0 / delta);
-    assert!(hs.nodes.iter().any(|&x| (x - x2).abs() < 1e-12), "a node at the leaf end");
+    assert!(
+        rel(hs.k[(2, 2)], 1.0 / delta) < 1e-9,
+        "{} vs {}",
+        hs.k[(2, 2)],
+        1.0 / delta
+    );
+    assert!(
+        hs.nodes.iter().any(|&x| (x - x2).abs() < 1e-12),
+        "a node at the leaf end"
+    );
 }
 
 #[test]
@@ -120,7 +142,12 @@ fn parabolic_constant_stress_beam_matches_closed_form() {
     // δ/F = ξ0³/(3 E I_min) + (2/3) L^1.5 (L^1.5 − ξ0^1.5)/(E I0), L the flexible length.
     let flex = xi0.powi(3) / (3.0 * E * imin)
         + (2.0 / 3.0) * lf.powf(1.5) * (lf.powf(1.5) - xi0.powf(1.5)) / (E * i0);
-    assert!(rel(hs.k[(2, 2)], 1.0 / flex) < 1e-5, "{} vs {}", hs.k[(2, 2)], 1.0 / flex);
+    assert!(
+        rel(hs.k[(2, 2)], 1.0 / flex) < 1e-5,
+        "{} vs {}",
+        hs.k[(2, 2)],
+        1.0 / flex
+    );
     // The stress really is constant on the parabolic part: σ = 6 F ξ / (b h²).
     for xi in [0.2, 0.4, 0.6] {
         let h = p.thickness(p.length - xi);
@@ -131,16 +158,26 @@ fn parabolic_constant_stress_beam_matches_closed_form() {
 
 #[test]
 fn guyan_reduction_equals_full_solve() {
-    let mut d = half(0.72, 0.06, 7, &[(0.09, 0.02, 0.72), (0.09, 0.018, 0.5), (0.09, 0.016, 0.3)]);
+    let mut d = half(
+        0.72,
+        0.06,
+        7,
+        &[(0.09, 0.02, 0.72), (0.09, 0.018, 0.5), (0.09, 0.016, 0.3)],
+    );
     d.eye_radius = 0.025;
-    d.bushing = Some(leafhil::model::half::Bushing { radial: 2e7, axial: 1e7 });
+    d.bushing = Some(leafhil::model::half::Bushing {
+        radial: 2e7,
+        axial: 1e7,
+    });
     let hs = HalfSpring::new(d).unwrap();
     let full = &hs.full;
     let n = full.k.nrows();
     let m = [3e-4, -2e-3, 0.03, 0.01];
     // Full solve: masters prescribed, slaves free (zero force).
     let slaves: Vec<usize> = (0..n).filter(|i| !full.masters.contains(i)).collect();
-    let kss = DMatrix::from_fn(slaves.len(), slaves.len(), |i, j| full.k[(slaves[i], slaves[j])]);
+    let kss = DMatrix::from_fn(slaves.len(), slaves.len(), |i, j| {
+        full.k[(slaves[i], slaves[j])]
+    });
     let mut rhs = DMatrix::zeros(slaves.len(), 1);
     for (i, &s) in slaves.iter().enumerate() {
         for (j, &mm) in full.masters.iter().enumerate() {
@@ -159,7 +196,10 @@ fn guyan_reduction_equals_full_solve() {
     for j in 0..4 {
         let red: f64 = (0..4).map(|c| hs.k[(j, c)] * m[c]).sum();
         let fullf = f[(full.masters[j], 0)];
-        assert!((red - fullf).abs() <= 1e-9 * fullf.abs().max(1.0), "master {j}: {red} vs {fullf}");
+        assert!(
+            (red - fullf).abs() <= 1e-9 * fullf.abs().max(1.0),
+            "master {j}: {red} vs {fullf}"
+        );
     }
     // Shortening: the full form on the full displacement equals the reduced form.
     let short_full = 0.5 * (u.transpose() * &full.h * &u)[(0, 0)];
@@ -177,12 +217,25 @@ fn shortening_of_uniform_cantilever_is_three_fifths_delta_squared_over_l() {
     // A free (shackle-like) pin sits at x = −Δ with no axial force.
     let sol = hs.solve(&Vector4::new(-expect, 0.0, delta, 0.0));
     assert!(sol.converged);
-    assert!(rel(sol.shortening, expect) < 1e-9, "{} vs {expect}", sol.shortening);
-    assert!(sol.force[0].abs() < 1e-3 * sol.force[2].abs(), "axial {}", sol.force[0]);
+    assert!(
+        rel(sol.shortening, expect) < 1e-9,
+        "{} vs {expect}",
+        sol.shortening
+    );
+    assert!(
+        sol.force[0].abs() < 1e-3 * sol.force[2].abs(),
+        "axial {}",
+        sol.force[0]
+    );
     // A fixed pin takes the shortening as tension: EA·Δ/L to first order.
     let sol = hs.solve(&Vector4::new(0.0, 0.0, delta, 0.0));
     let ea = E * 0.09 * 0.02;
-    assert!(rel(sol.force[0], ea * expect / l) < 1e-2, "{} vs {}", sol.force[0], ea * expect / l);
+    assert!(
+        rel(sol.force[0], ea * expect / l) < 1e-2,
+        "{} vs {}",
+        sol.force[0],
+        ea * expect / l
+    );
 }
 
 #[test]
@@ -249,7 +302,10 @@ fn vertical_force_depends_on_axis_modes_consistently() {
         front: half(l, 0.08, 6, &[(0.09, 0.02, l), (0.09, 0.02, 0.5)]),
         rear: half(0.8, 0.08, 6, &[(0.09, 0.02, 0.8), (0.09, 0.02, 0.55)]),
         front_end: EndKind::Fixed,
-        rear_end: EndKind::Shackle { length: 0.12, hanging: true },
+        rear_end: EndKind::Shackle {
+            length: 0.12,
+            hanging: true,
+        },
         design_load: 40e3,
         brake_lever: 0.5,
         friction: None,
@@ -258,7 +314,14 @@ fn vertical_force_depends_on_axis_modes_consistently() {
         modes: [F, F, D, D, F, D],
     };
     let mut s = LeafSpring::new(def()).unwrap();
-    let mut t: [(AxisMode, f64); 6] = [(F, 3000.0), (F, 0.0), (D, 0.04), (D, 0.0), (F, 0.0), (D, 0.0)];
+    let mut t: [(AxisMode, f64); 6] = [
+        (F, 3000.0),
+        (F, 0.0),
+        (D, 0.04),
+        (D, 0.0),
+        (F, 0.0),
+        (D, 0.0),
+    ];
     let st = s.solve(&t, false).unwrap();
     t[AX_Z] = (F, st.f_rig[AX_Z]);
     let mut s2 = LeafSpring::new(def()).unwrap();
@@ -266,7 +329,12 @@ fn vertical_force_depends_on_axis_modes_consistently() {
     assert!((st2.r[AX_Z] - 0.04).abs() < 1e-7, "{}", st2.r[AX_Z]);
     assert!((st2.f_seat[0] - 3000.0).abs() < 1e-2);
     // The design load is carried at the design position.
-    let st0 = s.solve(&[(F, 0.0), (F, 0.0), (D, 0.0), (D, 0.0), (F, 0.0), (D, 0.0)], false).unwrap();
+    let st0 = s
+        .solve(
+            &[(F, 0.0), (F, 0.0), (D, 0.0), (D, 0.0), (F, 0.0), (D, 0.0)],
+            false,
+        )
+        .unwrap();
     assert!((st0.f_seat[2] - 40e3).abs() < 1e-6);
     let _ = stack_section(std::iter::empty(), E, G);
 }

@@ -92,7 +92,11 @@ pub fn vertical_rate(s: &mut LeafSpring) -> Result<f64, String> {
     rate(s, AX_Z, 1.0 * MM)
 }
 
-pub fn run(s: &mut LeafSpring, design_load: f64, set: &BenchSettings) -> Result<BenchReport, String> {
+pub fn run(
+    s: &mut LeafSpring,
+    design_load: f64,
+    set: &BenchSettings,
+) -> Result<BenchReport, String> {
     let vertical = vertical_rate(s)?;
     let torsional = rate(s, AX_ROLL, 1e-3)?;
     let windup = rate(s, AX_WINDUP, 1e-3)?;
@@ -133,7 +137,12 @@ pub fn run(s: &mut LeafSpring, design_load: f64, set: &BenchSettings) -> Result<
 
 /// Drives z with a sine through the model's own step (friction committed every step) and
 /// integrates the work of the vertical force over the second cycle.
-pub fn friction_loop(s: &mut LeafSpring, amp: f64, freq: f64, dt: f64) -> Result<Hysteresis, String> {
+pub fn friction_loop(
+    s: &mut LeafSpring,
+    amp: f64,
+    freq: f64,
+    dt: f64,
+) -> Result<Hysteresis, String> {
     s.reset();
     let per = (1.0 / (freq * dt)).round().max(8.0) as usize;
     let mut input = s.default_inputs();

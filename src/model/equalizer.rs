@@ -106,7 +106,11 @@ impl Bogie {
             }
         }
         for a in AXLES {
-            outputs.push(Port::output(format!("{a}.fz_n"), "N", "axle vertical force"));
+            outputs.push(Port::output(
+                format!("{a}.fz_n"),
+                "N",
+                "axle vertical force",
+            ));
             outputs.push(Port::output(
                 format!("{a}.mx_nm"),
                 "N·m",
@@ -171,7 +175,10 @@ impl Model for Bogie {
             return bad;
         }
         // h[axle][side]
-        let h = [[input[0] * MM, input[1] * MM], [input[2] * MM, input[3] * MM]];
+        let h = [
+            [input[0] * MM, input[1] * MM],
+            [input[2] * MM, input[3] * MM],
+        ];
         let mut end_force = [0.0; 2];
         for j in 0..2 {
             let dphi = (h[0][j] + h[1][j]) / self.arm;

@@ -295,7 +295,11 @@ impl HalfSpring {
                 k[(0, 0)] + lam * d[(0, 0)],
                 k[(0, 4)] + lam * d[(0, 4)],
                 -(1.0 - dp[0]),
-                if has_c { k[(4, 0)] + lam * d[(4, 0)] } else { 0.0 },
+                if has_c {
+                    k[(4, 0)] + lam * d[(4, 0)]
+                } else {
+                    0.0
+                },
                 if has_c {
                     k[(4, 4)] + phi2 + lam * d[(4, 4)]
                 } else {
@@ -341,7 +345,11 @@ impl HalfSpring {
             k[(0, 0)] + lam * d[(0, 0)],
             k[(0, 4)] + lam * d[(0, 4)],
             -(1.0 - dp[0]),
-            if has_c { k[(4, 0)] + lam * d[(4, 0)] } else { 0.0 },
+            if has_c {
+                k[(4, 0)] + lam * d[(4, 0)]
+            } else {
+                0.0
+            },
             if has_c {
                 k[(4, 4)] + phi2 + lam * d[(4, 4)]
             } else {
@@ -372,7 +380,10 @@ impl HalfSpring {
                 fe[(j, m)] = k[(j, m)] + lam * d[(j, m)];
             }
         }
-        let dwde = a.lu().solve(&re).unwrap_or_else(SMatrix::<f64, 3, 4>::zeros);
+        let dwde = a
+            .lu()
+            .solve(&re)
+            .unwrap_or_else(SMatrix::<f64, 3, 4>::zeros);
         let tangent = fe - fw * dwde;
         HalfSolution {
             force,

@@ -57,7 +57,12 @@ pub struct Port {
 }
 
 impl Port {
-    pub fn input(name: impl Into<String>, unit: &'static str, default: f64, doc: &'static str) -> Self {
+    pub fn input(
+        name: impl Into<String>,
+        unit: &'static str,
+        default: f64,
+        doc: &'static str,
+    ) -> Self {
         Self {
             name: name.into(),
             unit,

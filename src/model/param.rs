@@ -20,7 +20,10 @@ pub struct LeafStack {
 impl SectionLaw for LeafStack {
     fn section(&self, x: f64) -> Section {
         stack_section(
-            self.leaves.iter().filter(|(_, ext)| *ext > x).map(|(l, _)| *l),
+            self.leaves
+                .iter()
+                .filter(|(_, ext)| *ext > x)
+                .map(|(l, _)| *l),
             self.e,
             self.g,
         )

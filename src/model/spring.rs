@@ -13,7 +13,7 @@
 //! Forces are those the rig applies to the spring at the seat; the seat carries +F_N at the
 //! design position (z = 0, the flat spring the beam model describes).
 
-use nalgebra::{Matrix3, SMatrix, SVector, Vector4, Vector6};
+use nalgebra::{Matrix3, SMatrix, SVector, Vector6};
 
 use super::friction::{Damper, Umtri, UmtriParams};
 use super::half::{HalfDef, HalfSolution, HalfSpring};
@@ -164,6 +164,7 @@ type V8 = SVector<f64, 8>;
 type J46 = SMatrix<f64, 4, 6>;
 
 const MAX_OUTER: u32 = 25;
+const MAX_SUBSTEPS: u32 = 16;
 /// Residual tolerance for forces [N] and moments [N·m]: far below a rig load cell.
 const FORCE_TOL: f64 = 1e-3;
 
@@ -181,6 +182,10 @@ pub struct LeafSpring {
     /// Warm start.
     r: Vector6<f64>,
     s: [f64; 2],
+    /// Rig forces of the last committed state, the start of a continuation.
+    f: Vector6<f64>,
+    /// The state at rest (design position), for `reset`.
+    f_rest: Vector6<f64>,
     inputs: Vec<Port>,
     outputs: Vec<Port>,
     pub lengths: [f64; 2],
@@ -263,7 +268,11 @@ impl LeafSpring {
         for (n, u, d) in [
             ("seat.fx_n", "N", "longitudinal seat force"),
             ("seat.fy_n", "N", "lateral seat force"),
-            ("seat.fz_n", "N", "vertical seat force incl. friction and damper"),
+            (
+                "seat.fz_n",
+                "N",
+                "vertical seat force incl. friction and damper",
+            ),
             ("seat.mx_nm", "N·m", "roll moment at the seat"),
             ("seat.my_nm", "N·m", "wind-up moment at the seat"),
             ("seat.mz_nm", "N·m", "yaw moment at the seat"),
@@ -274,15 +283,27 @@ impl LeafSpring {
             ("rear_eye.fx_n", "N", "rear eye pin force x"),
             ("rear_eye.fy_n", "N", "rear eye pin force y"),
             ("rear_eye.fz_n", "N", "rear eye pin force z"),
-            ("front_eye.swing_mm", "mm", "front shackle swing along the half"),
-            ("rear_eye.swing_mm", "mm", "rear shackle swing along the half"),
+            (
+                "front_eye.swing_mm",
+                "mm",
+                "front shackle swing along the half",
+            ),
+            (
+                "rear_eye.swing_mm",
+                "mm",
+                "rear shackle swing along the half",
+            ),
             ("front.sbump_n", "N", "front S-bump contact force"),
             ("rear.sbump_n", "N", "rear S-bump contact force"),
             ("front.shortening_mm", "mm", "front half shortening"),
             ("rear.shortening_mm", "mm", "rear half shortening"),
             ("friction_n", "N", "leaf friction force (vertical)"),
             ("damper_n", "N", "damper force (vertical)"),
-            ("solver.iterations", "", "Newton iterations of the last step"),
+            (
+                "solver.iterations",
+                "",
+                "Newton iterations of the last step",
+            ),
             ("solver.converged", "", "1 if the last step converged"),
         ] {
             outputs.push(Port::output(n, u, d));
@@ -299,6 +320,8 @@ impl LeafSpring {
             damper: def.damper.map(|t| Damper::new(t, def.dt)),
             r: Vector6::zeros(),
             s: [0.0; 2],
+            f: Vector6::new(0.0, 0.0, def.design_load, 0.0, 0.0, 0.0),
+            f_rest: Vector6::new(0.0, 0.0, def.design_load, 0.0, 0.0, 0.0),
             inputs,
             outputs,
             lengths: [lf, lr],
@@ -315,9 +338,60 @@ impl LeafSpring {
 
     /// Solves the rig for `(mode, target)` per axis (SI) and commits friction/damper state if
     /// `commit`. Returns `None` if the solve did not converge (state untouched).
+    ///
+    /// Newton from the last state first; if that fails (a large jump: a cold start, a rig
+    /// step), the same targets are approached from the last committed state in 2, 4, … 16
+    /// increments (continuation), so the worst case stays bounded.
     pub fn solve(&mut self, targets: &[(AxisMode, f64); 6], commit: bool) -> Option<SpringState> {
-        let mut r = self.r;
-        let mut s = self.s;
+        let mut found = self.newton(targets, self.r, self.s);
+        let mut n = 2;
+        while found.is_none() && n <= MAX_SUBSTEPS {
+            found = self.continuation(targets, n);
+            n *= 2;
+        }
+        let st = found?;
+        if commit {
+            self.r = st.r;
+            self.s = st.eye_swing;
+            self.f = st.f_rig;
+            let z = st.r[AX_Z];
+            if let Some(fr) = &mut self.friction {
+                fr.commit(z, st.f_rig[AX_Z] - st.damper);
+            }
+            if let Some(d) = &mut self.damper {
+                d.commit(z);
+            }
+        }
+        Some(st)
+    }
+
+    fn continuation(&mut self, targets: &[(AxisMode, f64); 6], n: u32) -> Option<SpringState> {
+        let (mut r, mut s) = (self.r, self.s);
+        let mut last = None;
+        for k in 1..=n {
+            let w = k as f64 / n as f64;
+            let mut t = *targets;
+            for (j, (m, v)) in t.iter_mut().enumerate() {
+                let from = match m {
+                    AxisMode::Displacement => self.r[j],
+                    AxisMode::Force => self.f[j],
+                };
+                *v = from + w * (*v - from);
+            }
+            let st = self.newton(&t, r, s)?;
+            r = st.r;
+            s = st.eye_swing;
+            last = Some(st);
+        }
+        last
+    }
+
+    fn newton(
+        &mut self,
+        targets: &[(AxisMode, f64); 6],
+        mut r: Vector6<f64>,
+        mut s: [f64; 2],
+    ) -> Option<SpringState> {
         for (k, (m, v)) in targets.iter().enumerate() {
             if *m == AxisMode::Displacement {
                 r[k] = *v;
@@ -328,11 +402,9 @@ impl LeafSpring {
             let mut sols = [HalfSolution::default(); 2];
             let mut f_u = Vector6::zeros();
             let mut k_u = SMatrix::<f64, 6, 6>::zeros();
-            let mut e_all = [Vector4::zeros(); 2];
             for i in 0..2 {
                 let mut e = self.jac[i] * u;
                 e[0] += s[i];
-                e_all[i] = e;
                 let sol = self.halves[i].solve(&e);
                 if !sol.converged {
                     return None;
@@ -387,15 +459,17 @@ impl LeafSpring {
                         let fz_pin = sols[i].force[2] + self.preload[i];
                         let kap = sg * fz_pin / length;
                         res[row] = sols[i].force[0] + kap * s[i];
-                        let g: SMatrix<f64, 1, 4> = sols[i].tangent.row(0)
-                            + sols[i].tangent.row(2) * (sg * s[i] / length);
+                        let g: SMatrix<f64, 1, 4> =
+                            sols[i].tangent.row(0) + sols[i].tangent.row(2) * (sg * s[i] / length);
                         let gr = g * self.jac[i] * self.t;
                         for j in 0..6 {
                             jm[(row, j)] = gr[j];
                         }
                         jm[(row, row)] = g[0] + kap;
                         // Force-driven rig rows feel the swing through the pin's x force.
-                        let col = self.t.transpose() * self.jac[i].transpose() * sols[i].tangent.column(0);
+                        let col = self.t.transpose()
+                            * self.jac[i].transpose()
+                            * sols[i].tangent.column(0);
                         for k in 0..6 {
                             if targets[k].0 == AxisMode::Force {
                                 jm[(k, row)] = col[k];
@@ -429,17 +503,6 @@ impl LeafSpring {
                     st.eye_swing[i] = s[i];
                     st.contact[i] = sols[i].contact_force;
                     st.shortening[i] = sols[i].shortening;
-                }
-                let _ = e_all;
-                if commit {
-                    self.r = r;
-                    self.s = s;
-                    if let Some(fr) = &mut self.friction {
-                        fr.commit(z, fz - fd);
-                    }
-                    if let Some(d) = &mut self.damper {
-                        d.commit(z);
-                    }
                 }
                 return Some(st);
             }
@@ -481,10 +544,8 @@ impl LeafSpring {
             o[out::SEAT + k] = st.f_seat[k];
         }
         o[out::SEAT_X] = st.u[0] / MM;
-        for k in 0..3 {
-            o[out::FRONT_EYE + k] = st.eye_force[0][k];
-            o[out::REAR_EYE + k] = st.eye_force[1][k];
-        }
+        o[out::FRONT_EYE..out::FRONT_EYE + 3].copy_from_slice(&st.eye_force[0]);
+        o[out::REAR_EYE..out::REAR_EYE + 3].copy_from_slice(&st.eye_force[1]);
         o[out::FRONT_EYE_X] = st.eye_swing[0] / MM;
         o[out::REAR_EYE_X] = st.eye_swing[1] / MM;
         o[out::FRONT_CONTACT] = st.contact[0];
@@ -540,6 +601,7 @@ impl Model for LeafSpring {
     fn reset(&mut self) {
         self.r = Vector6::zeros();
         self.s = [0.0; 2];
+        self.f = self.f_rest;
         for h in &mut self.halves {
             h.reset();
         }

@@ -61,6 +61,14 @@ impl Table {
         }
     }
 
+    /// A constant characteristic.
+    pub fn constant(c: f64) -> Self {
+        Self {
+            x: vec![0.0, 1.0],
+            y: vec![c, c],
+        }
+    }
+
     /// Value and slope at `x`.
     #[inline]
     pub fn eval(&self, x: f64) -> (f64, f64) {

@@ -1,0 +1,31 @@
+//! The `leafhil` command line: argument parsing and the subcommands' I/O.
+//!
+//! Owns what a user types and what they read back; the work itself lives in the library
+//! rooms. Errors are `anyhow` here and only here.
+
+mod bench;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "leafhil",
+    version,
+    about = "Real-time HIL emulator of truck leaf-spring suspensions over CAN"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Characterise a configured spring on the virtual test bench.
+    Bench(bench::BenchArgs),
+}
+
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Bench(a) => bench::run(a),
+    }
+}

@@ -1,0 +1,382 @@
+//! The config file schema: every key, its unit and its default. Unknown keys are errors.
+
+use serde::Deserialize;
+
+use crate::model::AxisMode;
+
+/// Top level of a model config file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelFile {
+    /// Which model the file describes: `"spring"` (one leaf spring on the leaf-spring test rig)
+    /// or `"bogie"` (tandem equalizer). Required.
+    pub kind: ModelKind,
+    /// Fixed model step [µs], the HIL cycle. Default 1000 (1 kHz).
+    #[serde(default = "default_step_us")]
+    pub step_us: u32,
+    /// The leaf spring (kind = "spring").
+    pub spring: Option<SpringConfig>,
+    /// The test rig around the spring (kind = "spring"). Default: see [`RigConfig`].
+    pub rig: Option<RigConfig>,
+    /// UMTRI leaf friction on the vertical axis (kind = "spring"). Default: none.
+    pub friction: Option<FrictionConfig>,
+    /// Vertical damper (kind = "spring"). Default: none.
+    pub damper: Option<DamperConfig>,
+    /// Settings of `leafhil bench`.
+    #[serde(default)]
+    pub bench: BenchConfig,
+    /// The tandem equalizer bogie (kind = "bogie").
+    pub bogie: Option<BogieConfig>,
+}
+
+fn default_step_us() -> u32 {
+    1000
+}
+
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum ModelKind {
+    Spring,
+    Bogie,
+}
+
+/// One leaf spring: material, clamp, discretisation and its two halves.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SpringConfig {
+    /// Vertical seat load at the design (flat) position, F_N [N]. Default 0.
+    #[serde(default)]
+    pub design_load_n: f64,
+    /// Total length of the rigid U-bolt seat (centre clamp) [mm]; half of it is rigid on each
+    /// side of the seat centre. Default 150.
+    #[serde(default = "default_clamp")]
+    pub clamp_length_mm: f64,
+    /// Young's modulus E [MPa]. Default 206000 (spring steel).
+    #[serde(default = "default_e")]
+    pub youngs_modulus_mpa: f64,
+    /// Shear modulus G [MPa]. Default 79300.
+    #[serde(default = "default_g")]
+    pub shear_modulus_mpa: f64,
+    /// Beam elements per half, 1..=10 (seed 001). Nodes are placed at leaf ends and the
+    /// S-bump first, then by halving the longest element. Default 8.
+    #[serde(default = "default_elements")]
+    pub elements: usize,
+    /// Front half (towards +x, the fixed eye on most trucks). Required.
+    pub front: HalfConfig,
+    /// Rear half. Required.
+    pub rear: HalfConfig,
+    /// Stiffness-based parameterization instead of per-half geometry. Default: none.
+    pub stiffness: Option<StiffnessConfig>,
+}
+
+fn default_clamp() -> f64 {
+    150.0
+}
+fn default_e() -> f64 {
+    206_000.0
+}
+fn default_g() -> f64 {
+    79_300.0
+}
+fn default_elements() -> usize {
+    8
+}
+
+/// One half of the spring, seat centre to eye.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HalfConfig {
+    /// Seat centre to eye centre [mm]. Required.
+    pub length_mm: f64,
+    /// How the eye is held: `"fixed"` or `"shackle"`. Default `"fixed"`.
+    #[serde(default)]
+    pub end: EndConfig,
+    /// Shackle link length, pin to pin [mm]. Required for a shackle end.
+    pub shackle_length_mm: Option<f64>,
+    /// `"hanging"` (frame bracket above the eye: link in compression, the usual truck rear
+    /// shackle) or `"standing"` (link in tension). Default `"hanging"`.
+    #[serde(default)]
+    pub shackle: ShackleKind,
+    /// Eye centre above the beam axis [mm]; negative for a down-turned eye. Default 0.
+    #[serde(default)]
+    pub eye_radius_mm: f64,
+    /// Radial (x, z) stiffness of the eye bushing in series with the leaf [N/mm].
+    /// Default: none (rigid).
+    pub eye_radial_stiffness_n_per_mm: Option<f64>,
+    /// Axial (y) stiffness of the eye bushing [N/mm]. Required with the radial one.
+    pub eye_axial_stiffness_n_per_mm: Option<f64>,
+    /// Leaf width for `leaves` [mm].
+    pub width_mm: Option<f64>,
+    /// Geometry: a leaf stack, main leaf first. Exclusive with `profile`.
+    pub leaves: Option<Vec<LeafConfig>>,
+    /// Geometry: width and thickness tables along the half. Exclusive with `leaves`.
+    pub profile: Option<ProfileConfig>,
+    /// S-bump (wind-up stop on the seat) acting on this half. Default: none.
+    pub s_bump: Option<SBumpConfig>,
+}
+
+#[derive(Debug, Clone, Copy, Default, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum EndConfig {
+    #[default]
+    Fixed,
+    Shackle,
+}
+
+#[derive(Debug, Clone, Copy, Default, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum ShackleKind {
+    #[default]
+    Hanging,
+    Standing,
+}
+
+/// One leaf of a stack.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LeafConfig {
+    /// Leaf thickness [mm]. Required.
+    pub thickness_mm: f64,
+    /// Reach of the leaf from the seat centre in this half [mm]; the main leaf reaches the
+    /// eye. Required.
+    pub length_mm: f64,
+    /// Width of this leaf [mm]. Default: the half's `width_mm`.
+    pub width_mm: Option<f64>,
+}
+
+/// Width and thickness along the half, interpolated linearly.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProfileConfig {
+    /// Positions from the seat centre [mm], strictly increasing. Required.
+    pub x_mm: Vec<f64>,
+    /// Width at each position [mm]. Required.
+    pub width_mm: Vec<f64>,
+    /// Thickness at each position [mm]. Required.
+    pub thickness_mm: Vec<f64>,
+    /// Number of identical leaves with this profile. Default 1.
+    #[serde(default = "one")]
+    pub count: usize,
+}
+
+fn one() -> usize {
+    1
+}
+
+/// The S-bump: a gap at a node; constant contact stiffness or a force table.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SBumpConfig {
+    /// Position from the seat centre [mm]; a node is placed here. Required.
+    pub x_mm: f64,
+    /// Free gap at the design position [mm]. Required.
+    pub gap_mm: f64,
+    /// `"up"` (stop above the leaf) or `"down"`. Default `"up"`.
+    #[serde(default)]
+    pub direction: BumpDirection,
+    /// Constant contact stiffness [N/mm]. Exclusive with `force_table`.
+    pub stiffness_n_per_mm: Option<f64>,
+    /// Contact force against penetration, from (0, 0), never decreasing.
+    pub force_table: Option<PenetrationTable>,
+}
+
+#[derive(Debug, Clone, Copy, Default, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum BumpDirection {
+    #[default]
+    Up,
+    Down,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PenetrationTable {
+    /// Penetration [mm].
+    pub penetration_mm: Vec<f64>,
+    /// Contact force [N].
+    pub force_n: Vec<f64>,
+}
+
+/// Stiffness-based parameterization (seed 001, Fig. 2): parabolic leaves from a rate.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StiffnessConfig {
+    /// Required vertical rate at the seat, C_z0 [N/mm]. Required.
+    pub vertical_rate_n_per_mm: f64,
+    /// Leaf width b [mm]. Required.
+    pub width_mm: f64,
+    /// Maximum bending stress at the design load, σ_B [MPa]. Required.
+    pub sigma_b_mpa: f64,
+    /// Number of identical parabolic leaves. Default 1.
+    #[serde(default = "one")]
+    pub leaf_count: usize,
+    /// h_max / h_min (clamp edge to eye). Default 3.
+    #[serde(default = "default_ratio")]
+    pub thickness_ratio: f64,
+    /// Relative tolerance on C_z0. Default 0.005.
+    #[serde(default = "default_tol")]
+    pub tolerance: f64,
+}
+
+fn default_ratio() -> f64 {
+    3.0
+}
+fn default_tol() -> f64 {
+    0.005
+}
+
+/// The leaf-spring test rig.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RigConfig {
+    /// Distance of the brake force line below the seat (brake lever) [mm]. Default 500.
+    #[serde(default = "default_brake_lever")]
+    pub brake_lever_mm: f64,
+    /// Control mode of each axis before the rig commands one.
+    #[serde(default)]
+    pub modes: RigModes,
+}
+
+pub fn default_brake_lever() -> f64 {
+    500.0
+}
+
+/// Axis modes: `"displacement"` or `"force"`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RigModes {
+    /// Brake cylinder. Default `"force"`.
+    pub brake: AxisMode,
+    /// Lateral. Default `"force"`.
+    pub y: AxisMode,
+    /// Vertical. Default `"displacement"`.
+    pub z: AxisMode,
+    /// Roll about x. Default `"displacement"` (held).
+    pub roll: AxisMode,
+    /// Wind-up about y. Default `"force"` (free).
+    pub windup: AxisMode,
+    /// Yaw about z. Default `"displacement"` (held).
+    pub yaw: AxisMode,
+}
+
+/// UMTRI friction (seed 004, eq. 1.1).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrictionConfig {
+    /// Constant Coulomb force, the envelope half-width [N]. Exclusive with `coulomb`.
+    pub coulomb_n: Option<f64>,
+    /// Coulomb force against deflection. Exclusive with `coulomb_n`.
+    pub coulomb: Option<CoulombTable>,
+    /// β_c while loading [mm]. Default 1.0 (seed: 1e-3 m).
+    #[serde(default = "one_f")]
+    pub beta_c_loading_mm: f64,
+    /// β_s while loading [-]. Default 1e-3 (seed).
+    #[serde(default = "milli")]
+    pub beta_s_loading: f64,
+    /// β_c while unloading [mm]. Default 1.0.
+    #[serde(default = "one_f")]
+    pub beta_c_unloading_mm: f64,
+    /// β_s while unloading [-]. Default 1e-3.
+    #[serde(default = "milli")]
+    pub beta_s_unloading: f64,
+    /// V_limit of the smooth sign [mm/s]. Default 1.0: the seed's ADAMS default (100 mm/s)
+    /// would make the loop rate-dependent, against its own finding of frequency independence.
+    #[serde(default = "one_f")]
+    pub v_limit_mm_per_s: f64,
+    /// V_viscous [mm/s]: viscous model below 0.1·V_viscous; ≤ 0 is UMTRI always. Default 0.
+    #[serde(default)]
+    pub v_viscous_mm_per_s: f64,
+}
+
+fn one_f() -> f64 {
+    1.0
+}
+fn milli() -> f64 {
+    1e-3
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CoulombTable {
+    /// Deflection [mm].
+    pub deflection_mm: Vec<f64>,
+    /// Coulomb force [N], ≥ 0.
+    pub force_n: Vec<f64>,
+}
+
+/// Damper F_DAMP(dh/dt) (seed 000, eq. 5).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DamperConfig {
+    /// Deflection rate [mm/s], strictly increasing.
+    pub velocity_mm_per_s: Vec<f64>,
+    /// Damper force [N].
+    pub force_n: Vec<f64>,
+}
+
+/// `leafhil bench` settings.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BenchConfig {
+    /// Vertical travel of the shortening sweep, ± [mm]. Default 80.
+    pub travel_mm: f64,
+    /// Points of the sweep. Default 17.
+    pub sweep_points: usize,
+    /// Amplitude of the friction loop [mm]. Default 20.
+    pub amplitude_mm: f64,
+    /// Frequency of the friction loop [Hz]. Default 1.
+    pub frequency_hz: f64,
+}
+
+impl Default for BenchConfig {
+    fn default() -> Self {
+        Self {
+            travel_mm: 80.0,
+            sweep_points: 17,
+            amplitude_mm: 20.0,
+            frequency_hz: 1.0,
+        }
+    }
+}
+
+/// Tandem equalizer bogie (seed 000, eq. 7–8).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BogieConfig {
+    /// One of the four springs of seed 000 Table 1: `"few_leaf_3"`, `"few_leaf_5"`,
+    /// `"multi_leaf_9"`, `"multi_leaf_12"`. Sets the rate and the friction level.
+    pub preset: Option<Preset>,
+    /// Spring track B1 [mm]. Default 1000.
+    #[serde(default = "default_track")]
+    pub spring_track_mm: f64,
+    /// Equalizer spring length l_b, end to end [mm]. Default 1400.
+    #[serde(default = "default_lb")]
+    pub equalizer_length_mm: f64,
+    /// Bench rate at the trunnion seat [N/mm]; C_M = rate·l_b²/16. Overrides the preset.
+    pub bench_rate_n_per_mm: Option<f64>,
+    /// Angular bending stiffness C_M [N·m/rad]. Overrides the preset.
+    pub c_m_nm_per_rad: Option<f64>,
+    /// Trunnion load per side at the design position [N]. Default 0.
+    #[serde(default)]
+    pub design_load_per_side_n: f64,
+    /// Leaf friction per side; overrides the preset's level.
+    pub friction: Option<FrictionConfig>,
+    /// Damper per axle end. Default: none.
+    pub damper: Option<DamperConfig>,
+}
+
+fn default_track() -> f64 {
+    1000.0
+}
+fn default_lb() -> f64 {
+    1400.0
+}
+
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum Preset {
+    FewLeaf3,
+    FewLeaf5,
+    MultiLeaf9,
+    MultiLeaf12,
+}
