@@ -158,14 +158,14 @@ pub enum Built {
         bench: BenchSettings,
         fit: Option<param::Fit>,
     },
-    Bogie(Bogie),
+    Bogie(Box<Bogie>),
 }
 
 impl Built {
     pub fn into_model(self) -> Box<dyn Model> {
         match self {
             Built::Spring { model, .. } => model,
-            Built::Bogie(b) => Box::new(b),
+            Built::Bogie(b) => b,
         }
     }
 }
@@ -666,7 +666,7 @@ fn build_bogie(src: &Source, b: &BogieConfig, dt: f64) -> Result<Built, ConfigEr
         damper,
         dt,
     })
-    .map(Built::Bogie)
+    .map(|b| Built::Bogie(Box::new(b)))
     .map_err(|e| src.model("bogie", e))
 }
 
