@@ -1,1 +1,67 @@
-fn main() {}
+//! Step cost of the model: one spring with the contact open and closed, and the whole bogie
+//! with friction. `cargo bench --bench model_step`; medians are quoted in the README.
+
+use std::hint::black_box;
+use std::path::Path;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use leafhil::config;
+
+fn spring_bench(c: &mut Criterion, name: &str, z0_mm: f64, brake_n: f64) {
+    let mut m = config::load(Path::new("config/rig_spring.toml"))
+        .unwrap()
+        .into_model();
+    let mut input = m.default_inputs();
+    let mut output = vec![0.0; m.outputs().len()];
+    let zi = m.input_index("z.z_mm").unwrap();
+    let bi = m.input_index("brake.fx_n").unwrap();
+    let ci = m.output_index("front.sbump_n").unwrap();
+    input[zi] = z0_mm;
+    input[bi] = brake_n;
+    // Settle at the operating point, then ripple ±0.5 mm per step like a 1 kHz rig sine.
+    for _ in 0..50 {
+        m.step(&input, &mut output);
+    }
+    let contact = output[ci] > 0.0;
+    assert_eq!(
+        contact,
+        name.contains("closed"),
+        "{name}: contact {}",
+        output[ci]
+    );
+    let mut k = 0u64;
+    c.bench_function(name, |b| {
+        b.iter(|| {
+            k += 1;
+            input[zi] = z0_mm + 0.5 * ((k % 16) as f64 / 8.0 - 1.0);
+            black_box(m.step(black_box(&input), &mut output))
+        })
+    });
+}
+
+fn benches(c: &mut Criterion) {
+    spring_bench(c, "spring_step_contact_open", 20.0, 5_000.0);
+    spring_bench(c, "spring_step_contact_closed", -100.0, 5_000.0);
+    let mut m = config::load(Path::new("config/bogie_multi_leaf_12.toml"))
+        .unwrap()
+        .into_model();
+    let mut input = m.default_inputs();
+    let mut output = vec![0.0; m.outputs().len()];
+    let mut k = 0u64;
+    c.bench_function("bogie_step_with_friction", |b| {
+        b.iter(|| {
+            k += 1;
+            for (i, v) in input.iter_mut().enumerate() {
+                *v = ((k + i as u64) % 32) as f64 - 16.0;
+            }
+            black_box(m.step(black_box(&input), &mut output))
+        })
+    });
+}
+
+criterion_group! {
+    name = g;
+    config = Criterion::default().sample_size(50).measurement_time(std::time::Duration::from_secs(3));
+    targets = benches
+}
+criterion_main!(g);

@@ -375,8 +375,12 @@ fn default_lb() -> f64 {
 #[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "snake_case")]
 pub enum Preset {
+    #[serde(rename = "few_leaf_3")]
     FewLeaf3,
+    #[serde(rename = "few_leaf_5")]
     FewLeaf5,
+    #[serde(rename = "multi_leaf_9")]
     MultiLeaf9,
+    #[serde(rename = "multi_leaf_12")]
     MultiLeaf12,
 }

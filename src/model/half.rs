@@ -267,6 +267,40 @@ impl HalfSpring {
         }
     }
 
+    /// Jacobian of the stationarity conditions in w = (x_b, c, λ) at `p` (a symmetric saddle
+    /// system; without S-bump the c row is the identity).
+    #[inline]
+    fn jacobian(&self, dp: &Vec5, lam: f64, phi2: f64) -> Matrix3<f64> {
+        let (k, d) = (&self.k, &self.d);
+        let g = -(1.0 - dp[0]);
+        if self.s_bump.is_some() {
+            let c0 = k[(0, 4)] + lam * d[(0, 4)];
+            Matrix3::new(
+                k[(0, 0)] + lam * d[(0, 0)],
+                c0,
+                g,
+                c0,
+                k[(4, 4)] + phi2 + lam * d[(4, 4)],
+                dp[4],
+                g,
+                dp[4],
+                0.0,
+            )
+        } else {
+            Matrix3::new(
+                k[(0, 0)] + lam * d[(0, 0)],
+                0.0,
+                g,
+                0.0,
+                1.0,
+                0.0,
+                g,
+                0.0,
+                0.0,
+            )
+        }
+    }
+
     /// Static solve for pin displacement `e = (x_pin, y, z, α)` [m, rad] in the half frame.
     pub fn solve(&mut self, e: &Vector4<f64>) -> HalfSolution {
         let has_c = self.s_bump.is_some();
@@ -274,6 +308,7 @@ impl HalfSpring {
         let mut w = self.state;
         let mut converged = false;
         let mut iterations = 0;
+        let mut a_inv = Matrix3::zeros();
         let p_of = |w: &Vector3<f64>| Vec5::new(w[0], e[1], e[2], e[3], w[1]);
         for it in 1..=MAX_ITER {
             iterations = it;
@@ -291,37 +326,26 @@ impl HalfSpring {
                 },
                 -(w[0] - short - e[0]),
             );
-            let a = Matrix3::new(
-                k[(0, 0)] + lam * d[(0, 0)],
-                k[(0, 4)] + lam * d[(0, 4)],
-                -(1.0 - dp[0]),
-                if has_c {
-                    k[(4, 0)] + lam * d[(4, 0)]
-                } else {
-                    0.0
-                },
-                if has_c {
-                    k[(4, 4)] + phi2 + lam * d[(4, 4)]
-                } else {
-                    1.0
-                },
-                if has_c { dp[4] } else { 0.0 },
-                -(1.0 - dp[0]),
-                if has_c { dp[4] } else { 0.0 },
-                0.0,
-            );
-            let Some(dw) = a.lu().solve(&(-r)) else { break };
+            let Some(inv) = self.jacobian(&dp, lam, phi2).try_inverse() else {
+                break;
+            };
+            a_inv = inv;
+            let dw = -(a_inv * r);
             w += dw;
             if !w.iter().all(|v| v.is_finite()) {
                 break;
             }
-            // Displacements to 1 nm, force to 1 mN: far below what any rig resolves.
-            if dw[0].abs() < 1e-9 && dw[1].abs() < 1e-9 && dw[2].abs() < 1e-3 {
+            // The conditions are quadratic in w (the shortening) and piecewise linear in c (the
+            // contact table): after a Newton step of |dw| < 1 µm that stayed on one contact
+            // segment, what is left is of order D·|dw|² < 1e-11 m — far below anything a rig
+            // resolves — so one step from a warm start is enough.
+            let same_segment = self.contact(w[1]).1 == phi2;
+            if same_segment && dw[0].abs() < 1e-6 && dw[1].abs() < 1e-6 {
                 converged = true;
                 break;
             }
         }
-        if !converged || !w.iter().all(|v| v.is_finite()) {
+        if !converged {
             // Keep the last good warm start; report, never hide.
             return HalfSolution {
                 iterations,
@@ -333,33 +357,15 @@ impl HalfSpring {
         let p = p_of(&w);
         let (kp, dp) = (k * p, d * p);
         let lam = w[2];
-        let (_, phi2, fc) = self.contact(w[1]);
+        let (_, _, fc) = self.contact(w[1]);
         let force = Vector4::new(
             lam,
             kp[1] + lam * dp[1],
             kp[2] + lam * dp[2],
             kp[3] + lam * dp[3],
         );
-        // Implicit tangent: dF/de = ∂F/∂e − ∂F/∂w · A⁻¹ · ∂R/∂e.
-        let a = Matrix3::new(
-            k[(0, 0)] + lam * d[(0, 0)],
-            k[(0, 4)] + lam * d[(0, 4)],
-            -(1.0 - dp[0]),
-            if has_c {
-                k[(4, 0)] + lam * d[(4, 0)]
-            } else {
-                0.0
-            },
-            if has_c {
-                k[(4, 4)] + phi2 + lam * d[(4, 4)]
-            } else {
-                1.0
-            },
-            if has_c { dp[4] } else { 0.0 },
-            -(1.0 - dp[0]),
-            if has_c { dp[4] } else { 0.0 },
-            0.0,
-        );
+        // Implicit tangent: dF/de = ∂F/∂e − ∂F/∂w · A⁻¹ · ∂R/∂e, with the last iteration's A
+        // (it moved by less than the tolerance since).
         let mut re = SMatrix::<f64, 3, 4>::zeros();
         let mut fw = SMatrix::<f64, 4, 3>::zeros();
         let mut fe = Matrix4::<f64>::zeros();
@@ -369,22 +375,16 @@ impl HalfSpring {
             re[(0, j)] = k[(0, j)] + lam * d[(0, j)];
             if has_c {
                 re[(1, j)] = k[(4, j)] + lam * d[(4, j)];
+                fw[(j, 1)] = k[(j, 4)] + lam * d[(j, 4)];
             }
             re[(2, j)] = dp[j];
             fw[(j, 0)] = k[(j, 0)] + lam * d[(j, 0)];
-            if has_c {
-                fw[(j, 1)] = k[(j, 4)] + lam * d[(j, 4)];
-            }
             fw[(j, 2)] = dp[j];
             for m in 1..4 {
                 fe[(j, m)] = k[(j, m)] + lam * d[(j, m)];
             }
         }
-        let dwde = a
-            .lu()
-            .solve(&re)
-            .unwrap_or_else(SMatrix::<f64, 3, 4>::zeros);
-        let tangent = fe - fw * dwde;
+        let tangent = fe - fw * (a_inv * re);
         HalfSolution {
             force,
             tangent,

@@ -15,6 +15,7 @@ pub mod bench;
 pub mod equalizer;
 pub mod friction;
 pub mod half;
+pub mod linalg;
 pub mod param;
 pub mod spring;
 pub mod table;

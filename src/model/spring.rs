@@ -13,10 +13,11 @@
 //! Forces are those the rig applies to the spring at the seat; the seat carries +F_N at the
 //! design position (z = 0, the flat spring the beam model describes).
 
-use nalgebra::{Matrix3, SMatrix, SVector, Vector6};
+use nalgebra::{Matrix3, SMatrix, Vector6};
 
 use super::friction::{Damper, Umtri, UmtriParams};
 use super::half::{HalfDef, HalfSolution, HalfSpring};
+use super::linalg::solve_in_place;
 use super::table::Table;
 use super::units::{MM, MRAD};
 use super::{AxisMode, Model, ModelError, Port, StepStatus};
@@ -159,20 +160,20 @@ pub struct SpringState {
     pub iterations: u32,
 }
 
-type M8 = SMatrix<f64, 8, 8>;
-type V8 = SVector<f64, 8>;
 type J46 = SMatrix<f64, 4, 6>;
 
 const MAX_OUTER: u32 = 25;
 const MAX_SUBSTEPS: u32 = 16;
 /// Residual tolerance for forces [N] and moments [N·m]: far below a rig load cell.
-const FORCE_TOL: f64 = 1e-3;
+const FORCE_TOL: f64 = 1e-2;
 
 pub struct LeafSpring {
     halves: [HalfSpring; 2],
     ends: [EndKind; 2],
     /// e_i = J_i u + s_i e_x.
     jac: [J46; 2],
+    /// J_i T: pin motion straight from the rig coordinates.
+    jac_t: [J46; 2],
     rot: [Matrix3<f64>; 2],
     /// Design-load holding force on each pin, z, [N].
     preload: [f64; 2],
@@ -313,6 +314,7 @@ impl LeafSpring {
             halves: [front, rear],
             ends: [def.front_end, def.rear_end],
             jac,
+            jac_t: [jac[0] * t, jac[1] * t],
             rot,
             preload,
             t,
@@ -392,18 +394,35 @@ impl LeafSpring {
         mut r: Vector6<f64>,
         mut s: [f64; 2],
     ) -> Option<SpringState> {
+        // Unknowns: the force-driven axes and the shackle swings; displacement-driven axes are
+        // set outright, so the Newton system is only as large as the rig leaves free.
+        let mut active = [0usize; 8];
+        let mut n = 0;
         for (k, (m, v)) in targets.iter().enumerate() {
-            if *m == AxisMode::Displacement {
-                r[k] = *v;
+            match m {
+                AxisMode::Displacement => r[k] = *v,
+                AxisMode::Force => {
+                    active[n] = k;
+                    n += 1;
+                }
+            }
+        }
+        for (i, end) in self.ends.iter().enumerate() {
+            match end {
+                EndKind::Shackle { .. } => {
+                    active[n] = 6 + i;
+                    n += 1;
+                }
+                EndKind::Fixed => s[i] = 0.0,
             }
         }
         for it in 1..=MAX_OUTER {
-            let u = self.t * r;
             let mut sols = [HalfSolution::default(); 2];
-            let mut f_u = Vector6::zeros();
-            let mut k_u = SMatrix::<f64, 6, 6>::zeros();
+            let mut f_r = Vector6::zeros();
+            let mut k_r = SMatrix::<f64, 6, 6>::zeros();
             for i in 0..2 {
-                let mut e = self.jac[i] * u;
+                let jt = &self.jac_t[i];
+                let mut e = jt * r;
                 e[0] += s[i];
                 let sol = self.halves[i].solve(&e);
                 if !sol.converged {
@@ -411,12 +430,10 @@ impl LeafSpring {
                 }
                 let mut f = sol.force;
                 f[2] += self.preload[i];
-                f_u += self.jac[i].transpose() * f;
-                k_u += self.jac[i].transpose() * sol.tangent * self.jac[i];
+                f_r += jt.transpose() * f;
+                k_r += jt.transpose() * (sol.tangent * jt);
                 sols[i] = sol;
             }
-            let mut f_r = self.t.transpose() * f_u;
-            let mut k_r = self.t.transpose() * k_u * self.t;
             let fz_el = f_r[AX_Z];
             let kz_el = k_r[(AX_Z, AX_Z)];
             let z = r[AX_Z];
@@ -433,90 +450,101 @@ impl LeafSpring {
                 fz += f;
                 kz += k;
             }
-            let friction = fz - fd - fz_el;
             f_r[AX_Z] = fz;
             k_r[(AX_Z, AX_Z)] = kz;
 
-            let mut res = V8::zeros();
-            let mut jm = M8::zeros();
-            for k in 0..6 {
-                let (m, v) = targets[k];
-                if m == AxisMode::Force {
+            // Residual and Jacobian rows over the full 8 unknowns, gathered below.
+            let mut res = [0.0; 8];
+            let mut jm = [[0.0; 8]; 8];
+            for (k, (m, v)) in targets.iter().enumerate() {
+                if *m == AxisMode::Force {
                     res[k] = f_r[k] - v;
                     for j in 0..6 {
-                        jm[(k, j)] = k_r[(k, j)];
+                        jm[k][j] = k_r[(k, j)];
                     }
-                } else {
-                    jm[(k, k)] = 1.0;
                 }
             }
             for i in 0..2 {
+                let EndKind::Shackle { length, hanging } = self.ends[i] else {
+                    continue;
+                };
                 let row = 6 + i;
-                match self.ends[i] {
-                    EndKind::Fixed => jm[(row, row)] = 1.0,
-                    EndKind::Shackle { length, hanging } => {
-                        let sg = if hanging { 1.0 } else { -1.0 };
-                        let fz_pin = sols[i].force[2] + self.preload[i];
-                        let kap = sg * fz_pin / length;
-                        res[row] = sols[i].force[0] + kap * s[i];
-                        let g: SMatrix<f64, 1, 4> =
-                            sols[i].tangent.row(0) + sols[i].tangent.row(2) * (sg * s[i] / length);
-                        let gr = g * self.jac[i] * self.t;
-                        for j in 0..6 {
-                            jm[(row, j)] = gr[j];
-                        }
-                        jm[(row, row)] = g[0] + kap;
-                        // Force-driven rig rows feel the swing through the pin's x force.
-                        let col = self.t.transpose()
-                            * self.jac[i].transpose()
-                            * sols[i].tangent.column(0);
-                        for k in 0..6 {
-                            if targets[k].0 == AxisMode::Force {
-                                jm[(k, row)] = col[k];
-                            }
-                        }
+                let sg = if hanging { 1.0 } else { -1.0 };
+                let fz_pin = sols[i].force[2] + self.preload[i];
+                let kap = sg * fz_pin / length;
+                res[row] = sols[i].force[0] + kap * s[i];
+                let g: SMatrix<f64, 1, 4> =
+                    sols[i].tangent.row(0) + sols[i].tangent.row(2) * (sg * s[i] / length);
+                let gr = g * self.jac_t[i];
+                jm[row][..6].copy_from_slice(gr.as_slice());
+                jm[row][row] = g[0] + kap;
+                // Force-driven rig rows feel the swing through the pin's x force.
+                let col = self.jac_t[i].transpose() * sols[i].tangent.column(0);
+                for (k, (m, _)) in targets.iter().enumerate() {
+                    if *m == AxisMode::Force {
+                        jm[k][row] = col[k];
                     }
                 }
             }
-            let done = res.iter().all(|v| v.abs() < FORCE_TOL);
-            if done {
-                let mut st = SpringState {
-                    r,
-                    u,
-                    f_rig: f_r,
-                    f_seat: f_u,
-                    fz_elastic: fz_el,
-                    friction,
-                    damper: fd,
-                    iterations: it,
-                    ..SpringState::default()
-                };
-                st.f_seat[2] = f_u[2] + (fz - fz_el);
-                for i in 0..2 {
-                    let mut f = nalgebra::Vector3::new(
-                        sols[i].force[0],
-                        sols[i].force[1],
-                        sols[i].force[2] + self.preload[i],
-                    );
-                    f = self.rot[i] * f;
-                    st.eye_force[i] = [f.x, f.y, f.z];
-                    st.eye_swing[i] = s[i];
-                    st.contact[i] = sols[i].contact_force;
-                    st.shortening[i] = sols[i].shortening;
-                }
-                return Some(st);
+            if active[..n].iter().all(|&k| res[k].abs() < FORCE_TOL) {
+                return Some(self.state(r, s, &sols, f_r, fz_el, fd, it));
             }
-            let dv = jm.lu().solve(&(-res))?;
-            if !dv.iter().all(|v| v.is_finite()) {
+            let mut a = [[0.0; 8]; 8];
+            let mut b = [0.0; 8];
+            for (p, &ip) in active[..n].iter().enumerate() {
+                b[p] = -res[ip];
+                for (q, &iq) in active[..n].iter().enumerate() {
+                    a[p][q] = jm[ip][iq];
+                }
+            }
+            if !solve_in_place(&mut a, &mut b, n) {
                 return None;
             }
-            for k in 0..6 {
-                r[k] += dv[k];
+            for (p, &ip) in active[..n].iter().enumerate() {
+                if ip < 6 {
+                    r[ip] += b[p];
+                } else {
+                    s[ip - 6] += b[p];
+                }
             }
-            s[0] += dv[6];
-            s[1] += dv[7];
         }
         None
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn state(
+        &self,
+        r: Vector6<f64>,
+        s: [f64; 2],
+        sols: &[HalfSolution; 2],
+        f_r: Vector6<f64>,
+        fz_el: f64,
+        fd: f64,
+        iterations: u32,
+    ) -> SpringState {
+        let u = self.t * r;
+        let mut st = SpringState {
+            r,
+            u,
+            f_rig: f_r,
+            fz_elastic: fz_el,
+            friction: f_r[AX_Z] - fd - fz_el,
+            damper: fd,
+            iterations,
+            ..SpringState::default()
+        };
+        for i in 0..2 {
+            let mut f = sols[i].force;
+            f[2] += self.preload[i];
+            st.f_seat += self.jac[i].transpose() * f;
+            let g = self.rot[i] * nalgebra::Vector3::new(f[0], f[1], f[2]);
+            st.eye_force[i] = [g.x, g.y, g.z];
+            st.eye_swing[i] = s[i];
+            st.contact[i] = sols[i].contact_force;
+            st.shortening[i] = sols[i].shortening;
+        }
+        st.f_seat[2] += f_r[AX_Z] - fz_el;
+        st
     }
 
     fn read_targets(input: &[f64]) -> Option<[(AxisMode, f64); 6]> {

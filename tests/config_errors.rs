@@ -1,0 +1,137 @@
+//! Wrong config ends with a message naming file, line, key and value — never a panic.
+
+use std::path::Path;
+
+use leafhil::config::{self, ConfigError};
+
+const GOOD: &str = include_str!("../config/rig_spring.toml");
+
+fn err(text: &str) -> ConfigError {
+    match config::parse(Path::new("cfg/test_spring.toml"), text) {
+        Ok(_) => panic!("config was accepted"),
+        Err(e) => e,
+    }
+}
+
+fn line_of(text: &str, needle: &str) -> usize {
+    text.lines()
+        .position(|l| l.contains(needle))
+        .expect("needle")
+        + 1
+}
+
+#[test]
+fn shipped_configs_load() {
+    for f in std::fs::read_dir("config").unwrap() {
+        let p = f.unwrap().path();
+        if p.extension().is_some_and(|e| e == "toml") && !p.to_string_lossy().contains("loadcases")
+        {
+            config::load(&p).unwrap_or_else(|e| panic!("{e}"));
+        }
+    }
+}
+
+#[test]
+fn unknown_key_is_named_with_its_line() {
+    let text = GOOD.replace(
+        "eye_radius_mm = 24\neye_radial",
+        "eye_radius_mm = 24\neye_radus_mm = 3\neye_radial",
+    );
+    let e = err(&text);
+    let msg = e.to_string();
+    assert!(msg.contains("cfg/test_spring.toml"), "{msg}");
+    assert!(msg.contains("eye_radus_mm"), "{msg}");
+    assert_eq!(e.line, Some(line_of(&text, "eye_radus_mm")), "{msg}");
+}
+
+#[test]
+fn nan_is_rejected_with_key_and_value() {
+    let text = GOOD.replace("design_load_n = 50000", "design_load_n = nan");
+    let e = err(&text);
+    let msg = e.to_string();
+    assert_eq!(e.key.as_deref(), Some("spring.design_load_n"), "{msg}");
+    assert!(msg.contains("NaN"), "{msg}");
+    assert_eq!(e.line, Some(line_of(&text, "design_load_n")));
+}
+
+#[test]
+fn negative_length_is_rejected() {
+    let text = GOOD.replace("length_mm = 800\nend", "length_mm = -800\nend");
+    let e = err(&text);
+    let msg = e.to_string();
+    assert_eq!(e.key.as_deref(), Some("spring.rear.length_mm"), "{msg}");
+    assert!(msg.contains("-800"), "{msg}");
+    assert_eq!(e.line, Some(line_of(&text, "length_mm = -800")));
+}
+
+#[test]
+fn negative_leaf_thickness_names_the_leaf() {
+    let text = GOOD.replace(
+        "{ thickness_mm = 15, length_mm = 620 }",
+        "{ thickness_mm = -15, length_mm = 620 }",
+    );
+    let e = err(&text);
+    assert_eq!(
+        e.key.as_deref(),
+        Some("spring.front.leaves[2].thickness_mm"),
+        "{e}"
+    );
+    assert!(e.to_string().contains("-15"));
+    assert!(e.line.is_some());
+}
+
+#[test]
+fn more_than_ten_elements_is_rejected() {
+    let text = GOOD.replace("elements = 8", "elements = 11");
+    let e = err(&text);
+    let msg = e.to_string();
+    assert_eq!(e.key.as_deref(), Some("spring.elements"), "{msg}");
+    assert!(msg.contains("11") && msg.contains("1..=10"), "{msg}");
+    assert_eq!(e.line, Some(line_of(&text, "elements = 11")));
+}
+
+#[test]
+fn non_monotonic_table_is_rejected() {
+    let text = GOOD.replace(
+        "coulomb_n = 2500",
+        "coulomb = { deflection_mm = [-50, 10, 0, 50], force_n = [2000, 2500, 2500, 2000] }",
+    );
+    let e = err(&text);
+    let msg = e.to_string();
+    assert_eq!(e.key.as_deref(), Some("friction.coulomb"), "{msg}");
+    assert!(msg.contains("increase"), "{msg}");
+    assert!(msg.contains("[-50.0, 10.0, 0.0, 50.0]"), "{msg}");
+}
+
+#[test]
+fn unreachable_stiffness_target_is_rejected() {
+    let text = include_str!("../config/parabolic_spring.toml").replace(
+        "vertical_rate_n_per_mm = 300",
+        "vertical_rate_n_per_mm = 40",
+    );
+    let e = match config::parse(Path::new("p.toml"), &text) {
+        Ok(_) => panic!("accepted"),
+        Err(e) => e,
+    };
+    let msg = e.to_string();
+    assert!(
+        msg.contains("vertical_rate_n_per_mm") && msg.contains("40"),
+        "{msg}"
+    );
+    assert!(msg.contains("not reachable"), "{msg}");
+}
+
+#[test]
+fn sbump_outside_the_half_is_rejected() {
+    let text = GOOD.replace("x_mm = 330", "x_mm = 900");
+    let msg = err(&text).to_string();
+    assert!(msg.contains("S-bump"), "{msg}");
+}
+
+#[test]
+fn missing_file_is_named() {
+    let e = config::load(Path::new("config/does_not_exist.toml"))
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("does_not_exist.toml"));
+}
