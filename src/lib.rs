@@ -2,6 +2,8 @@
 //!
 //! Rooms: [`model`] (pure physics), [`config`] (files into models), [`cli`] (the commands).
 
+pub mod can;
 pub mod cli;
 pub mod config;
 pub mod model;
+pub mod rt;

@@ -4,6 +4,8 @@
 //! rooms. Errors are `anyhow` here and only here.
 
 mod bench;
+pub mod dbc;
+pub mod run;
 
 use clap::{Parser, Subcommand};
 
@@ -22,10 +24,17 @@ pub struct Cli {
 pub enum Command {
     /// Characterise a configured spring on the virtual test bench.
     Bench(bench::BenchArgs),
+    /// Run the HIL loop against a rig controller.
+    Run(run::RunArgs),
+    /// DBC tools.
+    #[command(subcommand)]
+    Dbc(dbc::DbcCommand),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Bench(a) => bench::run(a),
+        Command::Run(a) => run::run(a),
+        Command::Dbc(c) => dbc::run(c),
     }
 }

@@ -5,6 +5,7 @@
 //! the line where it can be found; nothing here panics on input. It must not touch CAN,
 //! threads or clocks: the result is a model ready to step.
 
+pub mod hil;
 mod schema;
 
 use std::fmt;

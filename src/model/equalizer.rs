@@ -45,6 +45,7 @@ pub struct Bogie {
     damper: [[Option<Damper>; 2]; 2],
     inputs: Vec<Port>,
     outputs: Vec<Port>,
+    dt: f64,
 }
 
 /// Output layout: per axle side fz (4), per axle fz and mx (4), per side Δφ, M_b, friction,
@@ -155,6 +156,7 @@ impl Bogie {
             damper: [[damper(), damper()], [damper(), damper()]],
             inputs,
             outputs,
+            dt: def.dt,
         })
     }
 }
@@ -225,6 +227,9 @@ impl Model for Bogie {
             iterations: 1,
             invalid_input: false,
         }
+    }
+    fn step_ns(&self) -> u64 {
+        (self.dt * 1e9).round() as u64
     }
     fn reset(&mut self) {
         for f in self.friction.iter_mut().flatten() {

@@ -137,6 +137,8 @@ pub trait Model: Send {
     fn step(&mut self, input: &[f64], output: &mut [f64]) -> StepStatus;
     /// Back to the state right after construction.
     fn reset(&mut self);
+    /// The fixed step the model was built for [ns]: the loop's cycle.
+    fn step_ns(&self) -> u64;
 
     fn input_index(&self, name: &str) -> Option<usize> {
         self.inputs().iter().position(|p| p.name == name)

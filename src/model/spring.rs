@@ -190,6 +190,7 @@ pub struct LeafSpring {
     inputs: Vec<Port>,
     outputs: Vec<Port>,
     pub lengths: [f64; 2],
+    dt: f64,
 }
 
 fn skew(r: &nalgebra::Vector3<f64>) -> Matrix3<f64> {
@@ -327,6 +328,7 @@ impl LeafSpring {
             inputs,
             outputs,
             lengths: [lf, lr],
+            dt: def.dt,
         })
     }
 
@@ -625,6 +627,9 @@ impl Model for LeafSpring {
                 }
             }
         }
+    }
+    fn step_ns(&self) -> u64 {
+        (self.dt * 1e9).round() as u64
     }
     fn reset(&mut self) {
         self.r = Vector6::zeros();

@@ -1,0 +1,82 @@
+//! The bus seam: a non-blocking send and receive over [`Frame`]s, with counters.
+
+use thiserror::Error;
+
+use super::Frame;
+
+#[derive(Debug, Error)]
+pub enum BusError {
+    #[error("cannot open CAN interface {iface}: {source}")]
+    Open {
+        iface: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("CAN interface {iface} is down: {source}")]
+    Down {
+        iface: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("CAN I/O on {iface}: {source}")]
+    Io {
+        iface: String,
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+/// Error frames by cause (linux/can/error.h classes), and what the backend dropped.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct BusStats {
+    pub tx_frames: u64,
+    pub rx_frames: u64,
+    /// Frames the backend could not queue (transmit buffer full, peer queue full).
+    pub tx_dropped: u64,
+    pub err_tx_timeout: u64,
+    pub err_lost_arbitration: u64,
+    pub err_controller: u64,
+    pub err_protocol: u64,
+    pub err_transceiver: u64,
+    pub err_no_ack: u64,
+    pub err_bus_off: u64,
+    pub err_bus_error: u64,
+    pub err_restarted: u64,
+    /// Times the interface was reopened after going down.
+    pub reopens: u64,
+}
+
+impl BusStats {
+    /// Counts an error frame by its class bits.
+    pub fn count_error_class(&mut self, class: u32) {
+        let pairs: [(u32, &mut u64); 9] = [
+            (0x001, &mut self.err_tx_timeout),
+            (0x002, &mut self.err_lost_arbitration),
+            (0x004, &mut self.err_controller),
+            (0x008, &mut self.err_protocol),
+            (0x010, &mut self.err_transceiver),
+            (0x020, &mut self.err_no_ack),
+            (0x040, &mut self.err_bus_off),
+            (0x080, &mut self.err_bus_error),
+            (0x100, &mut self.err_restarted),
+        ];
+        for (bit, c) in pairs {
+            if class & bit != 0 {
+                *c += 1;
+            }
+        }
+    }
+}
+
+/// A CAN bus endpoint. Both calls return at once: the loop must never block on the bus.
+pub trait Bus: Send {
+    /// Queues a frame; a full queue counts as dropped rather than waiting.
+    fn send(&mut self, frame: &Frame) -> Result<(), BusError>;
+    /// The next received data frame, or `None` if nothing is waiting. Error frames are counted
+    /// in [`BusStats`] and not returned.
+    fn try_recv(&mut self) -> Result<Option<Frame>, BusError>;
+    fn stats(&self) -> BusStats;
+    /// Tries to bring the endpoint back after an error; `Ok(true)` if it is up again.
+    fn reopen(&mut self) -> Result<bool, BusError>;
+    fn name(&self) -> &str;
+}

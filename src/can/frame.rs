@@ -1,0 +1,143 @@
+//! A small `Copy` CAN frame (classic or FD), like socketcan-rs's, with `embedded-can` and
+//! `TryFrom` conversions that say what was wrong.
+
+use embedded_can::{ExtendedId, Id, StandardId};
+use thiserror::Error;
+
+/// Largest payload (CAN FD).
+pub const MAX_DATA: usize = 64;
+
+#[derive(Debug, Error, Clone, Copy, PartialEq, Eq)]
+pub enum FrameError {
+    #[error("CAN ID {0:#x} does not fit {1} bits")]
+    IdOutOfRange(u32, u8),
+    #[error("payload of {0} bytes is too long (classic CAN 8, CAN FD 64)")]
+    TooLong(usize),
+    #[error("remote and error frames carry no signals")]
+    NotData,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub struct Frame {
+    id: u32,
+    extended: bool,
+    fd: bool,
+    len: u8,
+    data: [u8; MAX_DATA],
+    /// Kernel receive time [ns since the Unix epoch], 0 where the interface gave none.
+    pub timestamp_ns: u64,
+}
+
+impl std::fmt::Debug for Frame {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}", crate::can::frame::candump_text(self))
+    }
+}
+
+/// `123#DEADBEEF` (classic) or `123##0DEADBEEF` (FD), the can-utils notation.
+pub fn candump_text(f: &Frame) -> String {
+    let mut s = if f.extended {
+        format!("{:08X}#", f.id)
+    } else {
+        format!("{:03X}#", f.id)
+    };
+    if f.fd {
+        s.push_str("#0");
+    }
+    for b in f.data() {
+        s.push_str(&format!("{b:02X}"));
+    }
+    s
+}
+
+impl Frame {
+    /// A data frame; `fd` allows up to 64 bytes.
+    pub fn new(id: u32, extended: bool, data: &[u8]) -> Result<Self, FrameError> {
+        let max_id = if extended { 0x1FFF_FFFF } else { 0x7FF };
+        if id > max_id {
+            return Err(FrameError::IdOutOfRange(id, if extended { 29 } else { 11 }));
+        }
+        if data.len() > MAX_DATA {
+            return Err(FrameError::TooLong(data.len()));
+        }
+        let mut d = [0u8; MAX_DATA];
+        d[..data.len()].copy_from_slice(data);
+        Ok(Self {
+            id,
+            extended,
+            fd: data.len() > 8,
+            len: data.len() as u8,
+            data: d,
+            timestamp_ns: 0,
+        })
+    }
+
+    pub fn raw_id(&self) -> u32 {
+        self.id
+    }
+    pub fn is_extended(&self) -> bool {
+        self.extended
+    }
+    pub fn is_fd(&self) -> bool {
+        self.fd
+    }
+    pub fn data(&self) -> &[u8] {
+        &self.data[..self.len as usize]
+    }
+    pub fn data_mut(&mut self) -> &mut [u8] {
+        &mut self.data[..self.len as usize]
+    }
+}
+
+impl embedded_can::Frame for Frame {
+    fn new(id: impl Into<Id>, data: &[u8]) -> Option<Self> {
+        let (raw, ext) = match id.into() {
+            Id::Standard(s) => (s.as_raw() as u32, false),
+            Id::Extended(e) => (e.as_raw(), true),
+        };
+        if data.len() > 8 {
+            return None;
+        }
+        Frame::new(raw, ext, data).ok()
+    }
+    fn new_remote(_id: impl Into<Id>, _dlc: usize) -> Option<Self> {
+        None
+    }
+    fn is_extended(&self) -> bool {
+        self.extended
+    }
+    fn is_remote_frame(&self) -> bool {
+        false
+    }
+    fn id(&self) -> Id {
+        if self.extended {
+            ExtendedId::new(self.id).map_or(Id::Standard(StandardId::ZERO), Id::Extended)
+        } else {
+            StandardId::new(self.id as u16).map_or(Id::Standard(StandardId::ZERO), Id::Standard)
+        }
+    }
+    fn dlc(&self) -> usize {
+        self.len as usize
+    }
+    fn data(&self) -> &[u8] {
+        Frame::data(self)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rejects_bad_ids_and_lengths() {
+        assert_eq!(
+            Frame::new(0x800, false, &[]),
+            Err(FrameError::IdOutOfRange(0x800, 11))
+        );
+        assert!(Frame::new(0x800, true, &[]).is_ok());
+        assert_eq!(Frame::new(1, false, &[0; 65]), Err(FrameError::TooLong(65)));
+        let f = Frame::new(0x123, false, &[0xDE, 0xAD]).unwrap();
+        assert_eq!(candump_text(&f), "123#DEAD");
+        assert_eq!(<Frame as embedded_can::Frame>::dlc(&f), 2);
+    }
+}

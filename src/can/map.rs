@@ -1,0 +1,558 @@
+//! Binding DBC signals to named ports: which frames the node receives (with E2E and a receive
+//! watchdog) and which it sends (period, alive counter, CRC, multiplexing), compiled once from
+//! config so that per frame it is index arithmetic only — no lookups by name, no allocation.
+//!
+//! The map is symmetric: the emulator receives the rig's commands and sends forces; the
+//! replayer playing the rig does the opposite with the same code.
+
+use std::collections::BTreeMap;
+
+use serde::Deserialize;
+use thiserror::Error;
+
+use super::dbc::{Database, Message, Mux};
+use super::e2e::{self, Checker, Counter, Verdict};
+use super::frame::Frame;
+
+/// One received message as config writes it.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RxSpec {
+    /// DBC message name. Required.
+    pub message: String,
+    /// Receive watchdog [ms]: no valid frame for this long flags a timeout. Default: 20× the
+    /// DBC cycle time, or 20 ms without one.
+    pub timeout_ms: Option<f64>,
+    /// Name of the 8-bit, byte-aligned CRC signal. Default: none (no E2E).
+    pub crc: Option<String>,
+    /// Name of the 4-bit alive counter signal; required with `crc`.
+    pub alive: Option<String>,
+    /// Largest accepted alive-counter step (frames lost + 1). Default 2.
+    #[serde(default = "two")]
+    pub max_counter_jump: u8,
+    /// Signal name → port name.
+    #[serde(default)]
+    pub bind: BTreeMap<String, String>,
+}
+
+/// One sent message as config writes it.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TxSpec {
+    /// DBC message name. Required.
+    pub message: String,
+    /// Send period [ms], a whole number of cycles. Default: the DBC's GenMsgCycleTime.
+    pub period_ms: Option<f64>,
+    /// CRC signal to fill (see [`RxSpec::crc`]). Default: none.
+    pub crc: Option<String>,
+    /// Alive counter signal to count. Default: none.
+    pub alive: Option<String>,
+    /// Signal name → port name, or `@field` for a runtime value (`@state`, `@cycle`, …).
+    #[serde(default)]
+    pub bind: BTreeMap<String, String>,
+}
+
+fn two() -> u8 {
+    2
+}
+
+#[derive(Debug, Error, PartialEq)]
+pub enum MapError {
+    #[error("message `{0}` is not in the DBC")]
+    NoMessage(String),
+    #[error("message {message}: no signal `{signal}` in the DBC")]
+    NoSignal { message: String, signal: String },
+    #[error("message {message}, signal {signal}: no port `{port}` (known: {known})")]
+    NoPort {
+        message: String,
+        signal: String,
+        port: String,
+        known: String,
+    },
+    #[error(
+        "message {message}, signal {signal}: unit `{dbc}` in the DBC but `{port_unit}` on port {port}"
+    )]
+    Unit {
+        message: String,
+        signal: String,
+        port: String,
+        dbc: String,
+        port_unit: String,
+    },
+    #[error("message {message}: {reason}")]
+    Invalid { message: String, reason: String },
+}
+
+/// Compares units loosely: `N·m` = `Nm` = `N.m`, case-insensitive.
+pub fn same_unit(a: &str, b: &str) -> bool {
+    let norm = |s: &str| -> String {
+        s.chars()
+            .filter(|c| !matches!(c, '·' | '.' | ' ' | '*'))
+            .flat_map(char::to_lowercase)
+            .collect()
+    };
+    norm(a) == norm(b)
+}
+
+struct E2e {
+    /// CRC signal and the byte it occupies; `None` for a message with an alive counter only.
+    crc: Option<(usize, usize)>,
+    alive: usize,
+    data_id: u16,
+}
+
+struct Rx {
+    msg: usize,
+    e2e: Option<E2e>,
+    checker: Checker,
+    binds: Vec<(usize, usize)>,
+    timeout_ns: u64,
+    last_ok_ns: Option<u64>,
+}
+
+/// Where a sent signal's value comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Source {
+    Port(usize),
+    /// Index into the runtime values handed to [`CanMap::encode_due`].
+    Runtime(usize),
+}
+
+struct Tx {
+    msg: usize,
+    period: u64,
+    e2e: Option<E2e>,
+    counter: Counter,
+    binds: Vec<(usize, Source)>,
+    mux_values: Vec<u64>,
+    mux_pos: usize,
+}
+
+/// What happened to a received frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RxOutcome {
+    /// Decoded into the inputs; `clamped` if a value was outside its DBC range.
+    Accepted { rx: usize, clamped: bool },
+    /// Rejected by E2E; no signal changed.
+    Rejected { rx: usize, verdict: Verdict },
+    /// An ID the map does not receive.
+    Unknown,
+}
+
+pub struct CanMap {
+    pub db: Database,
+    rx: Vec<Rx>,
+    tx: Vec<Tx>,
+    /// Receive message index by (id, extended), kept sorted for a binary search.
+    rx_index: Vec<(u32, bool, usize)>,
+    rx_names: Vec<String>,
+}
+
+fn e2e_spec(
+    m: &Message,
+    crc: &Option<String>,
+    alive: &Option<String>,
+) -> Result<Option<E2e>, MapError> {
+    let invalid = |reason: String| MapError::Invalid {
+        message: m.name.clone(),
+        reason,
+    };
+    let alive_sig = |a: &String| -> Result<usize, MapError> {
+        let (ai, asg) = m.signal(a).ok_or_else(|| MapError::NoSignal {
+            message: m.name.clone(),
+            signal: a.clone(),
+        })?;
+        if asg.size != 4 {
+            return Err(invalid(format!("alive counter {a} must be 4 bits")));
+        }
+        Ok(ai)
+    };
+    match (crc, alive) {
+        (None, None) => Ok(None),
+        (None, Some(a)) => Ok(Some(E2e {
+            crc: None,
+            alive: alive_sig(a)?,
+            data_id: m.id as u16,
+        })),
+        (Some(c), Some(a)) => {
+            let (ci, cs) = m.signal(c).ok_or_else(|| MapError::NoSignal {
+                message: m.name.clone(),
+                signal: c.clone(),
+            })?;
+            let aligned = cs.size == 8
+                && match cs.order {
+                    super::dbc::ByteOrder::Intel => cs.start_bit % 8 == 0,
+                    super::dbc::ByteOrder::Motorola => cs.start_bit % 8 == 7,
+                };
+            if !aligned {
+                return Err(invalid(format!(
+                    "CRC signal {c} must be 8 bits on a byte boundary"
+                )));
+            }
+            Ok(Some(E2e {
+                crc: Some((ci, cs.start_bit as usize / 8)),
+                alive: alive_sig(a)?,
+                data_id: m.id as u16,
+            }))
+        }
+        (Some(_), None) => Err(invalid("a CRC needs an alive counter (`alive`)".into())),
+    }
+}
+
+/// Port lookup for binding: name → (index, unit).
+pub struct PortTable<'a> {
+    pub names: Vec<(&'a str, &'a str)>,
+}
+
+impl PortTable<'_> {
+    fn find(&self, name: &str) -> Option<(usize, &str)> {
+        self.names
+            .iter()
+            .position(|(n, _)| *n == name)
+            .map(|i| (i, self.names[i].1))
+    }
+    fn known(&self) -> String {
+        let v: Vec<&str> = self.names.iter().map(|(n, _)| *n).collect();
+        v.join(", ")
+    }
+}
+
+impl CanMap {
+    /// Compiles the map. `inputs` are the ports received signals write, `outputs` those sent
+    /// signals read; `runtime` names the `@fields` a sent signal may carry.
+    pub fn new(
+        db: Database,
+        rx: &[RxSpec],
+        tx: &[TxSpec],
+        inputs: &PortTable,
+        outputs: &PortTable,
+        runtime: &[&str],
+        cycle_ns: u64,
+    ) -> Result<Self, MapError> {
+        let mut rxs = Vec::new();
+        let mut rx_names = Vec::new();
+        for spec in rx {
+            let (mi, m) = db
+                .messages
+                .iter()
+                .enumerate()
+                .find(|(_, m)| m.name == spec.message)
+                .ok_or_else(|| MapError::NoMessage(spec.message.clone()))?;
+            let e2e = e2e_spec(m, &spec.crc, &spec.alive)?;
+            let mut binds = Vec::new();
+            for (sig, port) in &spec.bind {
+                let (si, s) = m.signal(sig).ok_or_else(|| MapError::NoSignal {
+                    message: m.name.clone(),
+                    signal: sig.clone(),
+                })?;
+                let (pi, unit) = inputs.find(port).ok_or_else(|| MapError::NoPort {
+                    message: m.name.clone(),
+                    signal: sig.clone(),
+                    port: port.clone(),
+                    known: inputs.known(),
+                })?;
+                if !same_unit(&s.unit, unit) {
+                    return Err(MapError::Unit {
+                        message: m.name.clone(),
+                        signal: sig.clone(),
+                        port: port.clone(),
+                        dbc: s.unit.clone(),
+                        port_unit: unit.to_string(),
+                    });
+                }
+                binds.push((si, pi));
+            }
+            let timeout_ms = spec
+                .timeout_ms
+                .unwrap_or_else(|| m.cycle_ms.map_or(20.0, |c| 20.0 * c as f64));
+            if !(timeout_ms.is_finite() && timeout_ms > 0.0) {
+                return Err(MapError::Invalid {
+                    message: m.name.clone(),
+                    reason: format!("timeout_ms = {timeout_ms}: must be > 0"),
+                });
+            }
+            rx_names.push(m.name.clone());
+            rxs.push(Rx {
+                msg: mi,
+                e2e,
+                checker: Checker::new(spec.max_counter_jump),
+                binds,
+                timeout_ns: (timeout_ms * 1e6) as u64,
+                last_ok_ns: None,
+            });
+        }
+        let mut txs = Vec::new();
+        for spec in tx {
+            let (mi, m) = db
+                .messages
+                .iter()
+                .enumerate()
+                .find(|(_, m)| m.name == spec.message)
+                .ok_or_else(|| MapError::NoMessage(spec.message.clone()))?;
+            let e2e = e2e_spec(m, &spec.crc, &spec.alive)?;
+            let mut binds = Vec::new();
+            let mut mux_values = Vec::new();
+            for (sig, port) in &spec.bind {
+                let (si, s) = m.signal(sig).ok_or_else(|| MapError::NoSignal {
+                    message: m.name.clone(),
+                    signal: sig.clone(),
+                })?;
+                let src = if let Some(field) = port.strip_prefix('@') {
+                    let ri = runtime.iter().position(|f| *f == field).ok_or_else(|| {
+                        MapError::NoPort {
+                            message: m.name.clone(),
+                            signal: sig.clone(),
+                            port: port.clone(),
+                            known: runtime
+                                .iter()
+                                .map(|f| format!("@{f}"))
+                                .collect::<Vec<_>>()
+                                .join(", "),
+                        }
+                    })?;
+                    Source::Runtime(ri)
+                } else {
+                    let (pi, unit) = outputs.find(port).ok_or_else(|| MapError::NoPort {
+                        message: m.name.clone(),
+                        signal: sig.clone(),
+                        port: port.clone(),
+                        known: outputs.known(),
+                    })?;
+                    if !same_unit(&s.unit, unit) {
+                        return Err(MapError::Unit {
+                            message: m.name.clone(),
+                            signal: sig.clone(),
+                            port: port.clone(),
+                            dbc: s.unit.clone(),
+                            port_unit: unit.to_string(),
+                        });
+                    }
+                    Source::Port(pi)
+                };
+                if let Mux::Multiplexed(v) = s.mux {
+                    if !mux_values.contains(&v) {
+                        mux_values.push(v);
+                    }
+                }
+                binds.push((si, src));
+            }
+            mux_values.sort_unstable();
+            let period_ms = spec
+                .period_ms
+                .or(m.cycle_ms.map(|c| c as f64))
+                .ok_or_else(|| MapError::Invalid {
+                    message: m.name.clone(),
+                    reason: "no period_ms in config and no GenMsgCycleTime in the DBC".into(),
+                })?;
+            let period = (period_ms * 1e6 / cycle_ns as f64).round();
+            if !(period >= 1.0 && (period * cycle_ns as f64 - period_ms * 1e6).abs() < 1.0) {
+                return Err(MapError::Invalid {
+                    message: m.name.clone(),
+                    reason: format!(
+                        "period {period_ms} ms is not a whole number of {} µs cycles",
+                        cycle_ns / 1000
+                    ),
+                });
+            }
+            txs.push(Tx {
+                msg: mi,
+                period: period as u64,
+                e2e,
+                counter: Counter::default(),
+                binds,
+                mux_values,
+                mux_pos: 0,
+            });
+        }
+        let mut rx_index: Vec<(u32, bool, usize)> = rxs
+            .iter()
+            .enumerate()
+            .map(|(i, r)| (db.messages[r.msg].id, db.messages[r.msg].extended, i))
+            .collect();
+        rx_index.sort_unstable();
+        Ok(Self {
+            db,
+            rx: rxs,
+            tx: txs,
+            rx_index,
+            rx_names,
+        })
+    }
+
+    pub fn rx_names(&self) -> &[String] {
+        &self.rx_names
+    }
+
+    pub fn rx_count(&self) -> usize {
+        self.rx.len()
+    }
+
+    /// The received frame's E2E check and, if it passes, its bound signals into `inputs`.
+    pub fn on_frame(&mut self, f: &Frame, now_ns: u64, inputs: &mut [f64]) -> RxOutcome {
+        let key = (f.raw_id(), f.is_extended());
+        let Ok(pos) = self
+            .rx_index
+            .binary_search_by(|(id, ext, _)| (*id, *ext).cmp(&key))
+        else {
+            return RxOutcome::Unknown;
+        };
+        let ri = self.rx_index[pos].2;
+        let rx = &mut self.rx[ri];
+        let m = &self.db.messages[rx.msg];
+        let data = f.data();
+        if data.len() < m.dlc as usize {
+            return RxOutcome::Rejected {
+                rx: ri,
+                verdict: Verdict::BadCrc,
+            };
+        }
+        if let Some(e) = &rx.e2e {
+            let counter = m.signals[e.alive].get_raw(data) as u8;
+            let v = match e.crc {
+                Some((ci, byte)) => {
+                    let crc = m.signals[ci].get_raw(data) as u8;
+                    rx.checker
+                        .check(e.data_id, &data[..m.dlc as usize], byte, crc, counter)
+                }
+                None => rx.checker.check_counter(counter),
+            };
+            if v != Verdict::Ok {
+                return RxOutcome::Rejected { rx: ri, verdict: v };
+            }
+        }
+        let mut clamped = false;
+        for &(si, pi) in &rx.binds {
+            let s = &m.signals[si];
+            if !m.present(s, data) {
+                continue;
+            }
+            let (v, c) = s.decode(data);
+            clamped |= c;
+            if let Some(slot) = inputs.get_mut(pi) {
+                *slot = v;
+            }
+        }
+        rx.last_ok_ns = Some(now_ns);
+        RxOutcome::Accepted { rx: ri, clamped }
+    }
+
+    /// Bit i set: receive message i has had no valid frame within its timeout (or never).
+    pub fn timeouts(&self, now_ns: u64) -> u32 {
+        let mut bits = 0;
+        for (i, r) in self.rx.iter().enumerate() {
+            let stale = match r.last_ok_ns {
+                None => true,
+                Some(t) => now_ns.saturating_sub(t) > r.timeout_ns,
+            };
+            if stale && i < 32 {
+                bits |= 1 << i;
+            }
+        }
+        bits
+    }
+
+    /// Bit i set: receive message i has never been valid.
+    pub fn never_seen(&self) -> u32 {
+        self.rx.iter().enumerate().fold(0, |b, (i, r)| {
+            if r.last_ok_ns.is_none() && i < 32 {
+                b | 1 << i
+            } else {
+                b
+            }
+        })
+    }
+
+    pub fn reset_rx(&mut self) {
+        for r in &mut self.rx {
+            r.last_ok_ns = None;
+            r.checker.reset();
+        }
+    }
+
+    /// Encodes every message due in `cycle` and hands each frame to `send`. Returns whether a
+    /// value had to be clamped to its signal range.
+    pub fn encode_due(
+        &mut self,
+        cycle: u64,
+        outputs: &[f64],
+        runtime: &[f64],
+        mut send: impl FnMut(&Frame),
+    ) -> bool {
+        let mut clamped = false;
+        for tx in &mut self.tx {
+            if cycle % tx.period != 0 {
+                continue;
+            }
+            let m = &self.db.messages[tx.msg];
+            let Ok(mut f) = Frame::new(m.id, m.extended, &[0u8; 64][..m.dlc as usize]) else {
+                continue;
+            };
+            let data = f.data_mut();
+            let mux = if tx.mux_values.is_empty() {
+                None
+            } else {
+                let v = tx.mux_values[tx.mux_pos % tx.mux_values.len()];
+                tx.mux_pos = tx.mux_pos.wrapping_add(1);
+                if let Some(ms) = m.multiplexor() {
+                    ms.set_raw(data, v);
+                }
+                Some(v)
+            };
+            for &(si, src) in &tx.binds {
+                let s = &m.signals[si];
+                if let (Mux::Multiplexed(v), Some(cur)) = (s.mux, mux) {
+                    if v != cur {
+                        continue;
+                    }
+                }
+                let v = match src {
+                    Source::Port(i) => outputs.get(i).copied().unwrap_or(0.0),
+                    Source::Runtime(i) => runtime.get(i).copied().unwrap_or(0.0),
+                };
+                clamped |= s.encode(data, v);
+            }
+            if let Some(e) = &tx.e2e {
+                let c = tx.counter.advance();
+                m.signals[e.alive].set_raw(data, c as u64);
+                if let Some((ci, byte)) = e.crc {
+                    let crc = e2e::crc8(e.data_id, data, byte);
+                    m.signals[ci].set_raw(data, crc as u64);
+                }
+            }
+            send(&f);
+        }
+        clamped
+    }
+
+    /// Bus load [bits per second] of the sent and received messages at their periods.
+    pub fn bus_bits_per_s(&self, cycle_ns: u64, rx_period_ms: &[f64]) -> f64 {
+        let per_s = 1e9 / cycle_ns as f64;
+        let tx: f64 = self
+            .tx
+            .iter()
+            .map(|t| self.db.messages[t.msg].worst_case_bits() as f64 * per_s / t.period as f64)
+            .sum();
+        let rx: f64 = self
+            .rx
+            .iter()
+            .zip(rx_period_ms)
+            .map(|(r, p)| self.db.messages[r.msg].worst_case_bits() as f64 * 1000.0 / p)
+            .sum();
+        tx + rx
+    }
+
+    /// (message name, period [ms], worst-case bits) of every sent message.
+    pub fn tx_table(&self, cycle_ns: u64) -> Vec<(String, f64, u32)> {
+        self.tx
+            .iter()
+            .map(|t| {
+                let m = &self.db.messages[t.msg];
+                (
+                    m.name.clone(),
+                    t.period as f64 * cycle_ns as f64 / 1e6,
+                    m.worst_case_bits(),
+                )
+            })
+            .collect()
+    }
+}

@@ -1,0 +1,160 @@
+//! `leafhil run`: the HIL entry point a bench engineer starts next to a rig controller.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use anyhow::Context;
+use clap::Args;
+
+use crate::can::Bus;
+use crate::config;
+use crate::rt::hil::{Hil, RunSummary};
+use crate::rt::{MonotonicClock, jitter, sched};
+
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// HIL config (model, DBC, bindings, watchdog, real-time set-up).
+    #[arg(long, default_value = "config/hil.toml")]
+    pub config: PathBuf,
+    /// `sim` for the in-process bus; any other name is a kernel CAN interface (vcan0, can0).
+    #[arg(long, default_value = "sim")]
+    pub iface: String,
+    /// Stop after this many seconds (default: run until Ctrl-C / SIGTERM).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Write the jitter histograms and summary as JSON.
+    #[arg(long)]
+    pub jitter_json: Option<PathBuf>,
+    /// Write every cycle's timing as CSV.
+    #[arg(long)]
+    pub jitter_csv: Option<PathBuf>,
+    /// Skip mlockall / SCHED_FIFO / affinity (for shared CI machines).
+    #[arg(long)]
+    pub no_rt: bool,
+    /// No progress line.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+pub fn open_bus(iface: &str) -> anyhow::Result<Box<dyn Bus>> {
+    if iface == "sim" {
+        let mut nodes = crate::can::sim::bus(1, 1024);
+        Ok(Box::new(nodes.remove(0)))
+    } else {
+        Ok(Box::new(crate::can::socket::SocketCanBus::open(iface)?))
+    }
+}
+
+pub fn run(a: RunArgs) -> anyhow::Result<()> {
+    let hil = config::hil::load(&a.config)?;
+    let model = config::load(&hil.model_path)?.into_model();
+    let period = model.step_ns();
+    let map = hil.emulator_map(model.as_ref(), period)?;
+    let bus = open_bus(&a.iface)?;
+    let rx_names = map.rx_names().to_vec();
+    let logger = jitter::start(a.jitter_csv.clone(), !a.quiet, period, rx_names.clone())
+        .context("starting the jitter logger")?;
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        ctrlc::set_handler(move || stop.store(true, std::sync::atomic::Ordering::SeqCst))
+            .context("installing the SIGINT/SIGTERM handler")?;
+    }
+    let max_cycles = a.duration.map(|d| (d * 1e9 / period as f64).round() as u64);
+    let mut rt = hil.spec.realtime;
+    rt.disabled |= a.no_rt;
+    eprintln!(
+        "leafhil run: {} on {} at {:.0} Hz, rx {} ({})",
+        hil.model_path.display(),
+        a.iface,
+        1e9 / period as f64,
+        rx_names.join(", "),
+        if a.iface == "sim" {
+            "in-process bus: waiting for a rig node"
+        } else {
+            "waiting for the rig"
+        }
+    );
+    let jtx = logger.tx.clone();
+    let stop_loop = stop.clone();
+    let handle = std::thread::Builder::new()
+        .name("leafhil-rt".into())
+        .stack_size(8 << 20)
+        .spawn(move || {
+            for w in sched::apply(&rt) {
+                eprintln!("warning: {w}");
+            }
+            let mut hil = Hil::new(
+                model,
+                map,
+                bus,
+                Box::new(MonotonicClock),
+                hil.loop_settings(period),
+            )
+            .with_jitter(jtx);
+            let summary = hil.run(&stop_loop, max_cycles);
+            let hist: Vec<(String, Vec<(u32, u32)>)> = hil
+                .histograms()
+                .iter()
+                .map(|(n, h)| (n.to_string(), h.buckets()))
+                .collect();
+            (summary, hist)
+        })?;
+    let (summary, hist) = handle
+        .join()
+        .map_err(|_| anyhow::anyhow!("the loop thread panicked"))?;
+    logger.finish().context("writing the jitter log")?;
+    print_summary(&summary);
+    if let Some(p) = &a.jitter_json {
+        let v = serde_json::json!({ "summary": summary, "histograms_us": hist.into_iter().collect::<std::collections::BTreeMap<_, _>>() });
+        std::fs::write(p, serde_json::to_string_pretty(&v)?)
+            .with_context(|| format!("writing {}", p.display()))?;
+    }
+    Ok(())
+}
+
+pub fn print_summary(s: &RunSummary) {
+    println!(
+        "leafhil run summary: state {:?}, {} cycles at {:.0} µs",
+        s.state, s.counters.cycles, s.period_us
+    );
+    println!(
+        "  {:<18} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
+        "µs", "min", "p50", "p90", "p99", "p99.9", "max"
+    );
+    for (n, h) in [
+        ("wake latency", &s.wake_latency),
+        ("execution", &s.execution),
+        ("wake→tx done", &s.wake_to_tx_done),
+    ] {
+        println!(
+            "  {:<18} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.1}",
+            n, h.min_us, h.p50_us, h.p90_us, h.p99_us, h.p999_us, h.max_us
+        );
+    }
+    let c = &s.counters;
+    println!(
+        "  overruns {} (longest run {}), faults {}, bad frames {}, unknown IDs {}, clamped inputs {}, model faults {}, jitter records dropped {}",
+        c.overruns,
+        c.max_consecutive_overruns,
+        c.fault_entries,
+        c.bad_frames,
+        c.unknown_ids,
+        c.clamped_inputs,
+        c.model_faults,
+        c.jitter_drops
+    );
+    let b = &s.bus;
+    println!(
+        "  bus: tx {} rx {} dropped {} errors: bus-off {} no-ack {} protocol {} controller {} reopens {}",
+        b.tx_frames,
+        b.rx_frames,
+        b.tx_dropped,
+        b.err_bus_off,
+        b.err_no_ack,
+        b.err_protocol,
+        b.err_controller,
+        b.reopens
+    );
+}

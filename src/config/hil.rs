@@ -1,0 +1,187 @@
+//! The HIL config: which model, which DBC, how signals bind to ports, the watchdog and the
+//! real-time set-up. Paths are relative to the config file.
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use super::ConfigError;
+use crate::can::map::{RxSpec, TxSpec};
+use crate::rt::hil::OutputPolicy;
+use crate::rt::sched::RtSetup;
+
+/// Top level of a HIL config (`config/hil.toml`).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HilFile {
+    /// Model config file. Required.
+    pub model: PathBuf,
+    /// DBC file. Required.
+    pub dbc: PathBuf,
+    /// Bus bitrate [bit/s], for the bus-load check. Default 500000.
+    #[serde(default = "default_bitrate")]
+    pub bitrate: u32,
+    /// Largest bus load `leafhil dbc check` accepts [%]. Default 50.
+    #[serde(default = "default_load")]
+    pub max_bus_load_percent: f64,
+    #[serde(default)]
+    pub watchdog: WatchdogConfig,
+    #[serde(default)]
+    pub realtime: RtSetup,
+    /// Messages the emulator receives.
+    #[serde(default)]
+    pub rx: Vec<RxSpec>,
+    /// Messages the emulator sends.
+    #[serde(default)]
+    pub tx: Vec<TxSpec>,
+}
+
+fn default_bitrate() -> u32 {
+    500_000
+}
+fn default_load() -> f64 {
+    50.0
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WatchdogConfig {
+    /// Outputs in FAULT: `"hold"` the last values or `"ramp"` them to zero. Default `"hold"`.
+    pub policy: OutputPolicy,
+    /// Ramp time with `policy = "ramp"` [ms]. Default 200.
+    pub ramp_ms: f64,
+    /// Consecutive overruns that fault the loop. Default 10.
+    pub overrun_fault_after: u32,
+    /// Start-up grace before overruns fault [ms]. Default 1000.
+    pub grace_ms: f64,
+    /// On-time running that clears an overrun fault [ms]. Default 500.
+    pub recover_ms: f64,
+}
+
+impl Default for WatchdogConfig {
+    fn default() -> Self {
+        Self {
+            policy: OutputPolicy::Hold,
+            ramp_ms: 200.0,
+            overrun_fault_after: 10,
+            grace_ms: 1000.0,
+            recover_ms: 500.0,
+        }
+    }
+}
+
+/// A parsed HIL config with its paths made absolute-ish (joined to the file's folder).
+#[derive(Debug, Clone)]
+pub struct Hil {
+    pub file: PathBuf,
+    pub model_path: PathBuf,
+    pub dbc_path: PathBuf,
+    pub spec: HilFile,
+}
+
+pub fn load(path: &Path) -> Result<Hil, ConfigError> {
+    let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+        file: path.to_path_buf(),
+        line: None,
+        key: None,
+        value: None,
+        reason: format!("cannot read: {e}"),
+    })?;
+    let spec: HilFile = toml::from_str(&text).map_err(|e| ConfigError {
+        file: path.to_path_buf(),
+        line: e
+            .span()
+            .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1),
+        key: None,
+        value: None,
+        reason: e.message().to_string(),
+    })?;
+    let src = super::Source { path, text: &text };
+    for (k, v) in [
+        ("watchdog.ramp_ms", spec.watchdog.ramp_ms),
+        ("watchdog.grace_ms", spec.watchdog.grace_ms),
+        ("watchdog.recover_ms", spec.watchdog.recover_ms),
+    ] {
+        src.nonneg(k, v)?;
+    }
+    if spec.watchdog.overrun_fault_after == 0 {
+        return Err(src.err("watchdog.overrun_fault_after", 0, "must be ≥ 1"));
+    }
+    let dir = path.parent().unwrap_or(Path::new("."));
+    Ok(Hil {
+        file: path.to_path_buf(),
+        model_path: dir.join(&spec.model),
+        dbc_path: dir.join(&spec.dbc),
+        spec,
+    })
+}
+
+/// Errors building the CAN side of a HIL config.
+#[derive(Debug, thiserror::Error)]
+pub enum HilError {
+    #[error(transparent)]
+    Config(#[from] Box<ConfigError>),
+    #[error(transparent)]
+    Dbc(#[from] crate::can::dbc::DbcError),
+    #[error("{file}: {source}")]
+    Map {
+        file: PathBuf,
+        #[source]
+        source: Box<crate::can::map::MapError>,
+    },
+}
+
+impl Hil {
+    /// Compiles the emulator's CAN map for `model` at the model's cycle `period_ns`.
+    pub fn emulator_map(
+        &self,
+        model: &dyn crate::model::Model,
+        period_ns: u64,
+    ) -> Result<crate::can::map::CanMap, HilError> {
+        let db = crate::can::dbc::Database::load(&self.dbc_path)?;
+        let inputs = crate::can::map::PortTable {
+            names: model
+                .inputs()
+                .iter()
+                .map(|p| (p.name.as_str(), p.unit))
+                .collect(),
+        };
+        let outputs = crate::can::map::PortTable {
+            names: model
+                .outputs()
+                .iter()
+                .map(|p| (p.name.as_str(), p.unit))
+                .collect(),
+        };
+        let rx_names: Vec<String> = self.spec.rx.iter().map(|r| r.message.clone()).collect();
+        let runtime = crate::rt::hil::runtime_names(&rx_names);
+        let rt: Vec<&str> = runtime.iter().map(String::as_str).collect();
+        crate::can::map::CanMap::new(
+            db,
+            &self.spec.rx,
+            &self.spec.tx,
+            &inputs,
+            &outputs,
+            &rt,
+            period_ns,
+        )
+        .map_err(|source| HilError::Map {
+            file: self.file.clone(),
+            source,
+        })
+    }
+
+    pub fn loop_settings(&self, period_ns: u64) -> crate::rt::hil::LoopSettings {
+        let w = &self.spec.watchdog;
+        let ms = |v: f64| (v * 1e6) as u64;
+        crate::rt::hil::LoopSettings {
+            period_ns,
+            overrun_fault_after: w.overrun_fault_after,
+            grace_ns: ms(w.grace_ms),
+            recover_ns: ms(w.recover_ms),
+            policy: w.policy,
+            ramp_ns: ms(w.ramp_ms),
+            max_rx_per_cycle: 256,
+        }
+    }
+}

@@ -1,0 +1,114 @@
+//! Injectable clocks in integer nanoseconds: the real monotonic clock with absolute-deadline
+//! sleeps, and a mock that jumps to each deadline at once (copper-rs `RobotClock::mock()`), so
+//! every loop-level test runs faster than real time and replays byte for byte.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+pub trait Clock: Send {
+    /// Monotonic time [ns].
+    fn now_ns(&self) -> u64;
+    /// Sleeps until the absolute time `deadline_ns`; returns at once if it has passed.
+    fn sleep_until(&self, deadline_ns: u64);
+}
+
+/// CLOCK_MONOTONIC with `clock_nanosleep(TIMER_ABSTIME)`: no drift from relative sleeps.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct MonotonicClock;
+
+impl Clock for MonotonicClock {
+    fn now_ns(&self) -> u64 {
+        let mut ts = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        // SAFETY: a valid pointer to a timespec; CLOCK_MONOTONIC always exists on Linux.
+        unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+        ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+    }
+
+    fn sleep_until(&self, deadline_ns: u64) {
+        let ts = libc::timespec {
+            tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+            tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+        };
+        loop {
+            // SAFETY: valid timespec; a null remainder is allowed with TIMER_ABSTIME.
+            let r = unsafe {
+                libc::clock_nanosleep(
+                    libc::CLOCK_MONOTONIC,
+                    libc::TIMER_ABSTIME,
+                    &ts,
+                    std::ptr::null_mut(),
+                )
+            };
+            // EINTR (a signal): sleep on to the same absolute deadline.
+            if r != libc::EINTR {
+                break;
+            }
+        }
+    }
+}
+
+/// A clock that only moves when told: `sleep_until` jumps to the deadline plus an optional
+/// wake latency, `advance` adds time (a test's stand-in for execution time).
+#[derive(Debug, Clone, Default)]
+pub struct MockClock {
+    t: Arc<AtomicU64>,
+    wake_latency: Arc<AtomicU64>,
+}
+
+impl MockClock {
+    pub fn new(start_ns: u64) -> Self {
+        Self {
+            t: Arc::new(AtomicU64::new(start_ns)),
+            wake_latency: Arc::new(AtomicU64::new(0)),
+        }
+    }
+    pub fn advance(&self, ns: u64) {
+        self.t.fetch_add(ns, Ordering::SeqCst);
+    }
+    pub fn set_wake_latency(&self, ns: u64) {
+        self.wake_latency.store(ns, Ordering::SeqCst);
+    }
+}
+
+impl Clock for MockClock {
+    fn now_ns(&self) -> u64 {
+        self.t.load(Ordering::SeqCst)
+    }
+    fn sleep_until(&self, deadline_ns: u64) {
+        let now = self.t.load(Ordering::SeqCst);
+        if deadline_ns > now {
+            self.t.store(
+                deadline_ns + self.wake_latency.load(Ordering::SeqCst),
+                Ordering::SeqCst,
+            );
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mock_jumps_to_deadlines_and_never_goes_back() {
+        let c = MockClock::new(100);
+        c.sleep_until(1_000);
+        assert_eq!(c.now_ns(), 1_000);
+        c.sleep_until(500);
+        assert_eq!(c.now_ns(), 1_000);
+        c.set_wake_latency(7);
+        c.sleep_until(2_000);
+        assert_eq!(c.now_ns(), 2_007);
+    }
+
+    #[test]
+    fn monotonic_sleeps_to_an_absolute_deadline() {
+        let c = MonotonicClock;
+        let t0 = c.now_ns();
+        c.sleep_until(t0 + 2_000_000);
+        assert!(c.now_ns() >= t0 + 2_000_000);
+    }
+}

@@ -1,0 +1,455 @@
+//! The HIL loop: one thread, absolute deadlines. Each cycle: drain receive → sample-and-hold
+//! the inputs → model step → encode → transmit, then account the timing. An overrun is
+//! counted, flagged and skipped to the next future deadline, never burst to catch up; a run
+//! of them (after a start-up grace period) drives the state machine to FAULT, as do receive
+//! timeouts; both recover by themselves.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use crossbeam_channel::Sender;
+use serde::Serialize;
+
+use super::clock::Clock;
+use super::histogram::{Histogram, Summary};
+use super::jitter::CycleRecord;
+use crate::can::map::{CanMap, RxOutcome};
+use crate::can::{Bus, BusStats};
+use crate::model::Model;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "SCREAMING_SNAKE_CASE")]
+pub enum State {
+    Init = 0,
+    WaitRig = 1,
+    Run = 2,
+    Fault = 3,
+}
+
+/// What the outputs do while in FAULT.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OutputPolicy {
+    /// Keep sending the last outputs from before the fault.
+    Hold,
+    /// Ramp the last outputs linearly to zero.
+    Ramp,
+}
+
+#[derive(Debug, Clone, Copy)]
+pub struct LoopSettings {
+    pub period_ns: u64,
+    /// Consecutive overruns that drive the state to FAULT.
+    pub overrun_fault_after: u32,
+    /// Start-up time during which overruns are counted but do not fault [ns].
+    pub grace_ns: u64,
+    /// On-time running that clears an overrun fault [ns].
+    pub recover_ns: u64,
+    pub policy: OutputPolicy,
+    pub ramp_ns: u64,
+    /// Most frames read in one cycle, so a flooded bus cannot starve the step.
+    pub max_rx_per_cycle: usize,
+}
+
+impl Default for LoopSettings {
+    fn default() -> Self {
+        Self {
+            period_ns: 1_000_000,
+            overrun_fault_after: 10,
+            grace_ns: 1_000_000_000,
+            recover_ns: 500_000_000,
+            policy: OutputPolicy::Hold,
+            ramp_ns: 200_000_000,
+            max_rx_per_cycle: 256,
+        }
+    }
+}
+
+/// Runtime values a sent signal can carry as `@name`; `timeout.<message>` follow per receive
+/// message.
+pub const RUNTIME: [&str; 12] = [
+    "state",
+    "input_clamped",
+    "model_fault",
+    "overrun",
+    "overruns",
+    "cycle",
+    "last_latency_us",
+    "max_latency_us",
+    "bad_frames",
+    "unknown_ids",
+    "last_exec_us",
+    "max_exec_us",
+];
+
+pub fn runtime_names(rx_names: &[String]) -> Vec<String> {
+    RUNTIME
+        .iter()
+        .map(|s| s.to_string())
+        .chain(rx_names.iter().map(|n| format!("timeout.{n}")))
+        .collect()
+}
+
+#[derive(Debug, Clone, Copy, Default, Serialize, PartialEq, Eq)]
+pub struct Counters {
+    pub cycles: u64,
+    pub overruns: u64,
+    pub max_consecutive_overruns: u32,
+    pub bad_frames: u64,
+    pub unknown_ids: u64,
+    pub clamped_inputs: u64,
+    pub clamped_outputs: u64,
+    pub model_faults: u64,
+    pub jitter_drops: u64,
+    pub bus_errors: u64,
+    pub fault_entries: u64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct RunSummary {
+    pub state: State,
+    pub counters: Counters,
+    pub bus: BusStats,
+    pub wake_latency: Summary,
+    pub execution: Summary,
+    pub wake_to_tx_done: Summary,
+    pub period_us: f64,
+}
+
+/// Sees what the loop used and produced every cycle (the recorder of a run).
+pub trait CycleObserver: Send {
+    fn on_cycle(&mut self, cycle: u64, inputs: &[f64], outputs: &[f64]);
+}
+
+pub struct Hil {
+    pub model: Box<dyn Model>,
+    pub map: CanMap,
+    pub bus: Box<dyn Bus>,
+    clock: Box<dyn Clock>,
+    set: LoopSettings,
+    inputs: Vec<f64>,
+    outputs: Vec<f64>,
+    sent: Vec<f64>,
+    held: Vec<f64>,
+    rt: Vec<f64>,
+    state: State,
+    fault_since_ns: u64,
+    overrun_latched: bool,
+    consecutive_overruns: u32,
+    on_time_since_ns: u64,
+    deadline: u64,
+    start_ns: u64,
+    cycle: u64,
+    input_clamped: bool,
+    model_fault: bool,
+    last_overrun: bool,
+    pub counters: Counters,
+    hist_latency: Histogram,
+    hist_exec: Histogram,
+    hist_w2tx: Histogram,
+    last_latency_ns: u64,
+    max_latency_ns: u64,
+    last_exec_ns: u64,
+    max_exec_ns: u64,
+    jitter: Option<Sender<CycleRecord>>,
+    observer: Option<Box<dyn CycleObserver>>,
+}
+
+impl Hil {
+    pub fn new(
+        model: Box<dyn Model>,
+        map: CanMap,
+        bus: Box<dyn Bus>,
+        clock: Box<dyn Clock>,
+        set: LoopSettings,
+    ) -> Self {
+        let inputs = model.default_inputs();
+        let n_out = model.outputs().len();
+        let n_rt = RUNTIME.len() + map.rx_count();
+        let start = clock.now_ns();
+        Self {
+            model,
+            map,
+            bus,
+            clock,
+            set,
+            inputs,
+            outputs: vec![0.0; n_out],
+            sent: vec![0.0; n_out],
+            held: vec![0.0; n_out],
+            rt: vec![0.0; n_rt],
+            state: State::Init,
+            fault_since_ns: 0,
+            overrun_latched: false,
+            consecutive_overruns: 0,
+            on_time_since_ns: start,
+            deadline: start + set.period_ns,
+            start_ns: start,
+            cycle: 0,
+            input_clamped: false,
+            model_fault: false,
+            last_overrun: false,
+            counters: Counters::default(),
+            hist_latency: Histogram::new(),
+            hist_exec: Histogram::new(),
+            hist_w2tx: Histogram::new(),
+            last_latency_ns: 0,
+            max_latency_ns: 0,
+            last_exec_ns: 0,
+            max_exec_ns: 0,
+            jitter: None,
+            observer: None,
+        }
+    }
+
+    pub fn with_jitter(mut self, tx: Sender<CycleRecord>) -> Self {
+        self.jitter = Some(tx);
+        self
+    }
+
+    pub fn with_observer(mut self, o: Box<dyn CycleObserver>) -> Self {
+        self.observer = Some(o);
+        self
+    }
+
+    pub fn state(&self) -> State {
+        self.state
+    }
+    pub fn inputs(&self) -> &[f64] {
+        &self.inputs
+    }
+    pub fn outputs(&self) -> &[f64] {
+        &self.outputs
+    }
+    /// What went on the bus (after the FAULT policy).
+    pub fn sent(&self) -> &[f64] {
+        &self.sent
+    }
+
+    fn drain(&mut self, now: u64) {
+        self.input_clamped = false;
+        for _ in 0..self.set.max_rx_per_cycle {
+            match self.bus.try_recv() {
+                Ok(Some(f)) => match self.map.on_frame(&f, now, &mut self.inputs) {
+                    RxOutcome::Accepted { clamped, .. } => {
+                        if clamped {
+                            self.input_clamped = true;
+                            self.counters.clamped_inputs += 1;
+                        }
+                    }
+                    RxOutcome::Rejected { .. } => self.counters.bad_frames += 1,
+                    RxOutcome::Unknown => self.counters.unknown_ids += 1,
+                },
+                Ok(None) => break,
+                Err(_) => {
+                    // Interface down or bus-off: try to bring it back, never wait for it.
+                    self.counters.bus_errors += 1;
+                    let _ = self.bus.reopen();
+                    break;
+                }
+            }
+        }
+    }
+
+    fn update_state(&mut self, now: u64, timeouts: u32) {
+        let next = match self.state {
+            State::Init => State::WaitRig,
+            State::WaitRig if self.map.never_seen() == 0 && timeouts == 0 => State::Run,
+            State::WaitRig => State::WaitRig,
+            State::Run if timeouts != 0 || self.overrun_latched => State::Fault,
+            State::Run => State::Run,
+            State::Fault if timeouts == 0 && !self.overrun_latched => State::Run,
+            State::Fault => State::Fault,
+        };
+        if next == State::Fault && self.state != State::Fault {
+            self.fault_since_ns = now;
+            self.counters.fault_entries += 1;
+        }
+        self.state = next;
+    }
+
+    fn apply_policy(&mut self, now: u64) {
+        if self.state == State::Fault {
+            match self.set.policy {
+                OutputPolicy::Hold => self.sent.copy_from_slice(&self.held),
+                OutputPolicy::Ramp => {
+                    let t = now.saturating_sub(self.fault_since_ns) as f64;
+                    let k = (1.0 - t / self.set.ramp_ns.max(1) as f64).clamp(0.0, 1.0);
+                    for (s, h) in self.sent.iter_mut().zip(&self.held) {
+                        *s = h * k;
+                    }
+                }
+            }
+        } else {
+            self.sent.copy_from_slice(&self.outputs);
+            self.held.copy_from_slice(&self.outputs);
+        }
+    }
+
+    fn fill_runtime(&mut self, timeouts: u32) {
+        let us = |ns: u64| (ns as f64 / 1e3).round();
+        let v = [
+            self.state as u8 as f64,
+            self.input_clamped as u8 as f64,
+            self.model_fault as u8 as f64,
+            self.last_overrun as u8 as f64,
+            self.counters.overruns as f64,
+            self.cycle as f64 % 65536.0,
+            us(self.last_latency_ns),
+            us(self.max_latency_ns),
+            self.counters.bad_frames as f64,
+            self.counters.unknown_ids as f64,
+            us(self.last_exec_ns),
+            us(self.max_exec_ns),
+        ];
+        self.rt[..v.len()].copy_from_slice(&v);
+        for i in 0..self.rt.len() - v.len() {
+            self.rt[v.len() + i] = ((timeouts >> i) & 1) as f64;
+        }
+    }
+
+    /// One cycle: sleep to the deadline, then the work. Returns its record.
+    pub fn cycle(&mut self) -> CycleRecord {
+        let deadline = self.deadline;
+        self.clock.sleep_until(deadline);
+        let wake = self.clock.now_ns();
+        let latency = wake.saturating_sub(deadline);
+        self.drain(wake);
+        let timeouts = self.map.timeouts(wake);
+        self.update_state(wake, timeouts);
+        let st = self.model.step(&self.inputs, &mut self.outputs);
+        self.model_fault = !st.ok();
+        if self.model_fault {
+            self.counters.model_faults += 1;
+        }
+        self.apply_policy(wake);
+        self.fill_runtime(timeouts);
+        if let Some(o) = &mut self.observer {
+            o.on_cycle(self.cycle, &self.inputs, &self.sent);
+        }
+        let tx0 = self.clock.now_ns();
+        let bus = &mut self.bus;
+        let mut bus_err = 0;
+        let clamped = self.map.encode_due(self.cycle, &self.sent, &self.rt, |f| {
+            if bus.send(f).is_err() {
+                bus_err += 1;
+            }
+        });
+        if bus_err > 0 {
+            self.counters.bus_errors += bus_err;
+            let _ = self.bus.reopen();
+        }
+        if clamped {
+            self.counters.clamped_outputs += 1;
+        }
+        let end = self.clock.now_ns();
+        let exec = end.saturating_sub(wake);
+        let next = deadline + self.set.period_ns;
+        let overrun = end > next;
+        self.account(
+            wake,
+            latency,
+            exec,
+            end.saturating_sub(tx0),
+            end.saturating_sub(deadline),
+            overrun,
+        );
+        // Next deadline: the first one still ahead — skipped cycles are not made up.
+        self.deadline = if end >= next {
+            let behind = (end - next) / self.set.period_ns + 1;
+            next + behind * self.set.period_ns
+        } else {
+            next
+        };
+        let rec = CycleRecord {
+            cycle: self.cycle,
+            deadline_ns: deadline - self.start_ns,
+            latency_ns: latency,
+            exec_ns: exec,
+            tx_ns: end.saturating_sub(tx0),
+            overrun,
+            state: self.state as u8,
+            timeouts,
+        };
+        if let Some(j) = &self.jitter {
+            if j.try_send(rec).is_err() {
+                self.counters.jitter_drops += 1;
+            }
+        }
+        self.cycle += 1;
+        self.counters.cycles += 1;
+        rec
+    }
+
+    fn account(&mut self, wake: u64, latency: u64, exec: u64, _tx: u64, w2tx: u64, overrun: bool) {
+        self.hist_latency.record(latency);
+        self.hist_exec.record(exec);
+        self.hist_w2tx.record(w2tx);
+        self.last_latency_ns = latency;
+        self.max_latency_ns = self.max_latency_ns.max(latency);
+        self.last_exec_ns = exec;
+        self.max_exec_ns = self.max_exec_ns.max(exec);
+        self.last_overrun = overrun;
+        if overrun {
+            self.counters.overruns += 1;
+            self.consecutive_overruns += 1;
+            self.counters.max_consecutive_overruns = self
+                .counters
+                .max_consecutive_overruns
+                .max(self.consecutive_overruns);
+            self.on_time_since_ns = u64::MAX;
+            let past_grace = wake.saturating_sub(self.start_ns) >= self.set.grace_ns;
+            if past_grace && self.consecutive_overruns >= self.set.overrun_fault_after {
+                self.overrun_latched = true;
+            }
+        } else {
+            self.consecutive_overruns = 0;
+            if self.on_time_since_ns == u64::MAX {
+                self.on_time_since_ns = wake;
+            }
+            if self.overrun_latched
+                && wake.saturating_sub(self.on_time_since_ns) >= self.set.recover_ns
+            {
+                self.overrun_latched = false;
+            }
+        }
+    }
+
+    /// Runs until `stop` is set or `max_cycles` have run, then sends a last round of frames
+    /// (the state among them) and returns the summary.
+    pub fn run(&mut self, stop: &AtomicBool, max_cycles: Option<u64>) -> RunSummary {
+        while !stop.load(Ordering::Relaxed) && max_cycles.is_none_or(|m| self.counters.cycles < m) {
+            self.cycle();
+        }
+        self.final_frames();
+        self.summary()
+    }
+
+    /// Every sent message once, whatever its period.
+    pub fn final_frames(&mut self) {
+        self.fill_runtime(self.map.timeouts(self.clock.now_ns()));
+        let bus = &mut self.bus;
+        self.map.encode_due(0, &self.sent, &self.rt, |f| {
+            let _ = bus.send(f);
+        });
+    }
+
+    pub fn summary(&self) -> RunSummary {
+        RunSummary {
+            state: self.state,
+            counters: self.counters,
+            bus: self.bus.stats(),
+            wake_latency: self.hist_latency.summary(),
+            execution: self.hist_exec.summary(),
+            wake_to_tx_done: self.hist_w2tx.summary(),
+            period_us: self.set.period_ns as f64 / 1e3,
+        }
+    }
+
+    pub fn histograms(&self) -> [(&'static str, &Histogram); 3] {
+        [
+            ("wake_latency", &self.hist_latency),
+            ("execution", &self.hist_exec),
+            ("wake_to_tx_done", &self.hist_w2tx),
+        ]
+    }
+}

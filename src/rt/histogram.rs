@@ -1,0 +1,118 @@
+//! A fixed-bucket histogram of durations at 1 µs resolution up to 20 ms (plus an overflow
+//! bucket), allocated once, O(1) per sample: the loop's own exact timing record.
+
+use serde::Serialize;
+
+const BUCKETS: usize = 20_000;
+
+#[derive(Clone)]
+pub struct Histogram {
+    counts: Vec<u32>,
+    overflow: u64,
+    n: u64,
+    min_ns: u64,
+    max_ns: u64,
+}
+
+impl Default for Histogram {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// Percentiles of a histogram [µs].
+#[derive(Debug, Clone, Copy, Default, Serialize, PartialEq)]
+pub struct Summary {
+    pub count: u64,
+    pub min_us: f64,
+    pub p50_us: f64,
+    pub p90_us: f64,
+    pub p99_us: f64,
+    pub p999_us: f64,
+    pub max_us: f64,
+}
+
+impl Histogram {
+    pub fn new() -> Self {
+        Self {
+            counts: vec![0; BUCKETS],
+            overflow: 0,
+            n: 0,
+            min_ns: u64::MAX,
+            max_ns: 0,
+        }
+    }
+
+    #[inline]
+    pub fn record(&mut self, ns: u64) {
+        let b = (ns / 1000) as usize;
+        match self.counts.get_mut(b) {
+            Some(c) => *c = c.saturating_add(1),
+            None => self.overflow += 1,
+        }
+        self.n += 1;
+        self.min_ns = self.min_ns.min(ns);
+        self.max_ns = self.max_ns.max(ns);
+    }
+
+    /// The value at quantile `q` [µs]: the upper edge of the bucket it falls in.
+    pub fn quantile_us(&self, q: f64) -> f64 {
+        if self.n == 0 {
+            return 0.0;
+        }
+        let rank = ((q * self.n as f64).ceil() as u64).clamp(1, self.n);
+        let mut acc = 0u64;
+        for (i, c) in self.counts.iter().enumerate() {
+            acc += *c as u64;
+            if acc >= rank {
+                return ((i + 1) as f64).min(self.max_ns as f64 / 1000.0);
+            }
+        }
+        self.max_ns as f64 / 1000.0
+    }
+
+    pub fn summary(&self) -> Summary {
+        if self.n == 0 {
+            return Summary::default();
+        }
+        Summary {
+            count: self.n,
+            min_us: self.min_ns as f64 / 1000.0,
+            p50_us: self.quantile_us(0.5),
+            p90_us: self.quantile_us(0.9),
+            p99_us: self.quantile_us(0.99),
+            p999_us: self.quantile_us(0.999),
+            max_us: self.max_ns as f64 / 1000.0,
+        }
+    }
+
+    /// Non-empty buckets as (upper edge [µs], count), for plots and the full JSON.
+    pub fn buckets(&self) -> Vec<(u32, u32)> {
+        self.counts
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| **c > 0)
+            .map(|(i, c)| ((i + 1) as u32, *c))
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quantiles_of_a_known_distribution() {
+        let mut h = Histogram::new();
+        for us in 1..=1000u64 {
+            h.record(us * 1000 - 500);
+        }
+        let s = h.summary();
+        assert_eq!(s.count, 1000);
+        assert_eq!(s.p50_us, 500.0);
+        assert_eq!(s.p99_us, 990.0);
+        assert_eq!(s.max_us, 999.5);
+        h.record(1_000_000_000);
+        assert_eq!(h.summary().max_us, 1e6);
+    }
+}

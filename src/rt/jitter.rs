@@ -1,0 +1,144 @@
+//! The jitter log: one record per cycle handed to a logger thread over a bounded channel the
+//! loop never waits on (a full channel counts a drop), a progress line while running, and
+//! the per-cycle CSV. The exact histograms live in the loop itself ([`super::hil`]).
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::thread::JoinHandle;
+
+use crossbeam_channel::{Receiver, Sender, bounded};
+
+/// What one cycle did, in the loop's clock.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct CycleRecord {
+    pub cycle: u64,
+    pub deadline_ns: u64,
+    /// Wake time minus deadline.
+    pub latency_ns: u64,
+    /// Wake to end of transmit.
+    pub exec_ns: u64,
+    /// Time spent in the transmit calls.
+    pub tx_ns: u64,
+    pub overrun: bool,
+    /// State machine code (0 INIT, 1 WAIT_RIG, 2 RUN, 3 FAULT).
+    pub state: u8,
+    /// Receive timeout bits.
+    pub timeouts: u32,
+}
+
+pub struct Logger {
+    pub tx: Sender<CycleRecord>,
+    handle: JoinHandle<std::io::Result<()>>,
+}
+
+/// Starts the logger thread. `csv` gets every record; `progress` prints a status line to
+/// stderr about once a second of loop time.
+pub fn start(
+    csv: Option<PathBuf>,
+    progress: bool,
+    period_ns: u64,
+    rx_names: Vec<String>,
+) -> std::io::Result<Logger> {
+    let (tx, rx) = bounded::<CycleRecord>(8192);
+    let mut out = match &csv {
+        Some(p) => {
+            let mut w = std::io::BufWriter::new(std::fs::File::create(p)?);
+            writeln!(
+                w,
+                "cycle,deadline_ns,latency_ns,exec_ns,tx_ns,overrun,state,timeouts"
+            )?;
+            Some(w)
+        }
+        None => None,
+    };
+    let handle = std::thread::Builder::new()
+        .name("leafhil-log".into())
+        .spawn(move || {
+            run(&rx, out.as_mut(), progress, period_ns, &rx_names)?;
+            if let Some(w) = out.as_mut() {
+                w.flush()?;
+            }
+            Ok(())
+        })?;
+    Ok(Logger { tx, handle })
+}
+
+fn state_name(s: u8) -> &'static str {
+    match s {
+        0 => "INIT",
+        1 => "WAIT_RIG",
+        2 => "RUN",
+        _ => "FAULT",
+    }
+}
+
+fn run(
+    rx: &Receiver<CycleRecord>,
+    mut csv: Option<&mut std::io::BufWriter<std::fs::File>>,
+    progress: bool,
+    period_ns: u64,
+    rx_names: &[String],
+) -> std::io::Result<()> {
+    let every = (1_000_000_000 / period_ns.max(1)).max(1);
+    let (mut max_lat, mut max_exec, mut overruns) = (0u64, 0u64, 0u64);
+    for r in rx.iter() {
+        if let Some(w) = csv.as_deref_mut() {
+            writeln!(
+                w,
+                "{},{},{},{},{},{},{},{}",
+                r.cycle,
+                r.deadline_ns,
+                r.latency_ns,
+                r.exec_ns,
+                r.tx_ns,
+                r.overrun as u8,
+                r.state,
+                r.timeouts
+            )?;
+        }
+        max_lat = max_lat.max(r.latency_ns);
+        max_exec = max_exec.max(r.exec_ns);
+        overruns += r.overrun as u64;
+        if progress && r.cycle % every == 0 && r.cycle > 0 {
+            let waiting: Vec<&str> = rx_names
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| r.timeouts & (1 << i) != 0)
+                .map(|(_, n)| n.as_str())
+                .collect();
+            let wd = if waiting.is_empty() {
+                "ok".to_string()
+            } else {
+                format!("timeout {}", waiting.join(","))
+            };
+            let hint = if r.state == 1 {
+                "  (waiting for the rig)"
+            } else {
+                ""
+            };
+            eprintln!(
+                "t={:>7.1} s  {:<8} watchdog {}  max latency {:.0} µs  max exec {:.0} µs  overruns {}{}",
+                r.cycle as f64 * period_ns as f64 / 1e9,
+                state_name(r.state),
+                wd,
+                max_lat as f64 / 1e3,
+                max_exec as f64 / 1e3,
+                overruns,
+                hint
+            );
+            max_lat = 0;
+            max_exec = 0;
+        }
+    }
+    Ok(())
+}
+
+impl Logger {
+    /// Closes the channel and waits for the thread to write everything out.
+    pub fn finish(self) -> std::io::Result<()> {
+        drop(self.tx);
+        self.handle
+            .join()
+            .unwrap_or_else(|_| Err(std::io::Error::other("logger thread panicked")))
+    }
+}

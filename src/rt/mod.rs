@@ -1,0 +1,15 @@
+//! The real-time side: the 1 kHz loop, the clocks it runs on, real-time scheduling set-up,
+//! the state machine with its watchdogs, and the jitter log.
+//!
+//! Owns time. It drives a [`crate::model::Model`] through its ports and a
+//! [`crate::can::Bus`] through the [`crate::can::map::CanMap`]; it never knows which spring
+//! it runs. Inside the loop nothing allocates, locks or blocks except the sleep and the CAN
+//! calls; logging leaves the loop over a bounded channel that drops rather than waits.
+
+pub mod clock;
+pub mod hil;
+pub mod histogram;
+pub mod jitter;
+pub mod sched;
+
+pub use clock::{Clock, MockClock, MonotonicClock};
