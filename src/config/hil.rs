@@ -167,7 +167,7 @@ impl Hil {
         )
         .map_err(|source| HilError::Map {
             file: self.file.clone(),
-            source,
+            source: Box::new(source),
         })
     }
 
