@@ -24,8 +24,19 @@ fn line_of(text: &str, needle: &str) -> usize {
 fn shipped_configs_load() {
     for f in std::fs::read_dir("config").unwrap() {
         let p = f.unwrap().path();
-        if p.extension().is_some_and(|e| e == "toml") && !p.to_string_lossy().contains("loadcases")
+        if p.extension().is_none_or(|e| e != "toml") {
+            continue;
+        }
+        if p.file_name()
+            .is_some_and(|n| n.to_string_lossy().starts_with("hil"))
         {
+            let h = config::hil::load(&p).unwrap_or_else(|e| panic!("{e}"));
+            let m = config::load(&h.model_path)
+                .unwrap_or_else(|e| panic!("{e}"))
+                .into_model();
+            h.emulator_map(m.as_ref(), m.step_ns())
+                .unwrap_or_else(|e| panic!("{e}"));
+        } else {
             config::load(&p).unwrap_or_else(|e| panic!("{e}"));
         }
     }
