@@ -6,6 +6,8 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::path::Path;
 
+mod common;
+
 use leafhil::config;
 use leafhil::model::Model;
 
@@ -100,4 +102,27 @@ fn the_counter_counts() {
     let v = std::hint::black_box(vec![1u8; 100]);
     assert!(allocated().0 - before.0 >= 100);
     drop(v);
+}
+
+#[test]
+fn hil_loop_cycles_allocate_nothing() {
+    let mut b = common::bench();
+    // Warm up: the first frames of each message, the state machine into RUN.
+    for _ in 0..300 {
+        b.step();
+    }
+    let before = allocated();
+    for k in 0..5000 {
+        b.rig.set("z.z_mm", 50.0 * (k as f64 * 3e-3).sin());
+        b.rig.set("brake.fx_n", 10_000.0 * (k as f64 * 1e-3).cos());
+        b.step();
+    }
+    let after = allocated();
+    assert_eq!(b.hil.state(), leafhil::rt::hil::State::Run);
+    assert!(b.rig.frames_seen > 5000);
+    assert_eq!(
+        (after.0 - before.0, after.1 - before.1),
+        (0, 0),
+        "allocations in the loop"
+    );
 }

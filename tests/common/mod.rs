@@ -1,0 +1,200 @@
+//! A test rig: the emulator from `config/hil.toml` on the in-process bus with a mock clock,
+//! and a rig node that speaks the other side of `dbc/leafhil.dbc`.
+#![allow(dead_code)]
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use leafhil::can::dbc::Database;
+use leafhil::can::map::{CanMap, PortTable, RxSpec, TxSpec};
+use leafhil::can::sim::{self, SimNode};
+use leafhil::can::{Bus, Frame};
+use leafhil::config;
+use leafhil::model::Model;
+use leafhil::rt::MockClock;
+use leafhil::rt::hil::{Hil, LoopSettings};
+
+pub const RIG_OUT: [(&str, &str); 9] = [
+    ("z.mode", ""),
+    ("brake.mode", ""),
+    ("y.mode", ""),
+    ("z.z_mm", "mm"),
+    ("brake.fx_n", "N"),
+    ("y.fy_n", "N"),
+    ("z.fz_n", "N"),
+    ("brake.x_mm", "mm"),
+    ("y.y_mm", "mm"),
+];
+pub const RIG_IN: [(&str, &str); 3] = [("fz_n", "N"), ("brake_x_mm", "mm"), ("state", "")];
+
+fn bind(pairs: &[(&str, &str)]) -> BTreeMap<String, String> {
+    pairs
+        .iter()
+        .map(|(a, b)| (a.to_string(), b.to_string()))
+        .collect()
+}
+
+pub struct Rig {
+    pub map: CanMap,
+    pub node: SimNode,
+    /// What the rig sends, in RIG_OUT order.
+    pub out: Vec<f64>,
+    /// What the rig received, in RIG_IN order.
+    pub got: Vec<f64>,
+    pub cycle: u64,
+    pub frames_seen: usize,
+}
+
+impl Rig {
+    pub fn new(node: SimNode) -> Self {
+        let db = Database::load(Path::new("dbc/leafhil.dbc")).unwrap();
+        let tx = vec![
+            TxSpec {
+                message: "RIG_CMD_A".into(),
+                period_ms: None,
+                crc: Some("CMD_A_CRC".into()),
+                alive: Some("CMD_A_ALIVE".into()),
+                bind: bind(&[
+                    ("MODE_VERT", "z.mode"),
+                    ("MODE_BRAKE", "brake.mode"),
+                    ("MODE_LAT", "y.mode"),
+                    ("VERT_Z_MM", "z.z_mm"),
+                    ("BRAKE_FX_N", "brake.fx_n"),
+                    ("LAT_FY_N", "y.fy_n"),
+                ]),
+            },
+            TxSpec {
+                message: "RIG_CMD_B".into(),
+                period_ms: None,
+                crc: Some("CMD_B_CRC".into()),
+                alive: Some("CMD_B_ALIVE".into()),
+                bind: bind(&[
+                    ("VERT_FZ_N_SP", "z.fz_n"),
+                    ("BRAKE_X_MM_SP", "brake.x_mm"),
+                    ("LAT_Y_MM_SP", "y.y_mm"),
+                ]),
+            },
+        ];
+        let rx = vec![
+            RxSpec {
+                message: "EMU_FORCE".into(),
+                timeout_ms: None,
+                crc: None,
+                alive: None,
+                max_counter_jump: 2,
+                bind: bind(&[("VERT_FZ_N", "fz_n"), ("BRAKE_X_MM", "brake_x_mm")]),
+            },
+            RxSpec {
+                message: "EMU_STATE".into(),
+                timeout_ms: None,
+                crc: None,
+                alive: Some("STATE_ALIVE".into()),
+                max_counter_jump: 2,
+                bind: bind(&[("STATE", "state")]),
+            },
+        ];
+        let map = CanMap::new(
+            db,
+            &rx,
+            &tx,
+            &PortTable {
+                names: RIG_IN.to_vec(),
+            },
+            &PortTable {
+                names: RIG_OUT.to_vec(),
+            },
+            &[],
+            1_000_000,
+        )
+        .unwrap();
+        let mut out = vec![0.0; RIG_OUT.len()];
+        out[1] = 1.0; // brake force-driven
+        out[2] = 1.0; // lateral force-driven
+        Self {
+            map,
+            node,
+            out,
+            got: vec![f64::NAN; RIG_IN.len()],
+            cycle: 0,
+            frames_seen: 0,
+        }
+    }
+
+    pub fn set(&mut self, port: &str, v: f64) {
+        let i = RIG_OUT.iter().position(|(n, _)| *n == port).unwrap();
+        self.out[i] = v;
+    }
+
+    pub fn get(&self, port: &str) -> f64 {
+        self.got[RIG_IN.iter().position(|(n, _)| *n == port).unwrap()]
+    }
+
+    /// Sends what is due this cycle.
+    pub fn send(&mut self) {
+        let node = &mut self.node;
+        self.map
+            .encode_due(self.cycle, &self.out, &[], |f| node.send(f).unwrap());
+        self.cycle += 1;
+    }
+
+    /// Reads what the emulator sent.
+    pub fn recv(&mut self) {
+        while let Some(f) = self.node.try_recv().unwrap() {
+            self.frames_seen += 1;
+            self.map.on_frame(&f, 0, &mut self.got);
+        }
+    }
+
+    pub fn send_raw(&mut self, f: &Frame) {
+        self.node.send(f).unwrap();
+    }
+}
+
+pub struct Bench {
+    pub hil: Hil,
+    pub rig: Rig,
+    pub clock: MockClock,
+}
+
+pub fn model() -> Box<dyn Model> {
+    config::load(Path::new("config/rig_spring.toml"))
+        .unwrap()
+        .into_model()
+}
+
+pub fn bench_with(model: Box<dyn Model>, tweak: impl FnOnce(&mut LoopSettings)) -> Bench {
+    bench_clocked(|_| model, tweak)
+}
+
+/// As [`bench_with`], with the model built knowing the bench's mock clock.
+pub fn bench_clocked(
+    make: impl FnOnce(&MockClock) -> Box<dyn Model>,
+    tweak: impl FnOnce(&mut LoopSettings),
+) -> Bench {
+    let clock = MockClock::new(1_000_000_000);
+    let model = make(&clock);
+    let h = config::hil::load(Path::new("config/hil.toml")).unwrap();
+    let period = model.step_ns();
+    let map = h.emulator_map(model.as_ref(), period).unwrap();
+    let mut nodes = sim::bus(2, 4096);
+    let rig = Rig::new(nodes.pop().unwrap());
+    let emu = nodes.pop().unwrap();
+    let mut set = h.loop_settings(period);
+    tweak(&mut set);
+    let hil = Hil::new(model, map, Box::new(emu), Box::new(clock.clone()), set);
+    Bench { hil, rig, clock }
+}
+
+pub fn bench() -> Bench {
+    bench_with(model(), |_| {})
+}
+
+impl Bench {
+    /// One rig cycle then one emulator cycle, then the rig reads the answer.
+    pub fn step(&mut self) -> leafhil::rt::jitter::CycleRecord {
+        self.rig.send();
+        let r = self.hil.cycle();
+        self.rig.recv();
+        r
+    }
+}
