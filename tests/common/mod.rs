@@ -7,7 +7,7 @@ use std::path::Path;
 
 use leafhil::can::dbc::Database;
 use leafhil::can::map::{CanMap, PortTable, RxSpec, TxSpec};
-use leafhil::can::sim::{self, SimNode};
+use leafhil::can::sim;
 use leafhil::can::{Bus, Frame};
 use leafhil::config;
 use leafhil::model::Model;
@@ -36,7 +36,7 @@ fn bind(pairs: &[(&str, &str)]) -> BTreeMap<String, String> {
 
 pub struct Rig {
     pub map: CanMap,
-    pub node: SimNode,
+    pub node: Box<dyn Bus>,
     /// What the rig sends, in RIG_OUT order.
     pub out: Vec<f64>,
     /// What the rig received, in RIG_IN order.
@@ -46,7 +46,7 @@ pub struct Rig {
 }
 
 impl Rig {
-    pub fn new(node: SimNode) -> Self {
+    pub fn new(node: Box<dyn Bus>) -> Self {
         let db = Database::load(Path::new("dbc/leafhil.dbc")).unwrap();
         let tx = vec![
             TxSpec {
@@ -177,12 +177,33 @@ pub fn bench_clocked(
     let period = model.step_ns();
     let map = h.emulator_map(model.as_ref(), period).unwrap();
     let mut nodes = sim::bus(2, 4096);
-    let rig = Rig::new(nodes.pop().unwrap());
+    let rig = Rig::new(Box::new(nodes.pop().unwrap()));
     let emu = nodes.pop().unwrap();
     let mut set = h.loop_settings(period);
     tweak(&mut set);
     let hil = Hil::new(model, map, Box::new(emu), Box::new(clock.clone()), set);
     Bench { hil, rig, clock }
+}
+
+/// The bench on given buses (two sockets on vcan0, say).
+pub fn bench_on(emu: Box<dyn Bus>, rig: Box<dyn Bus>) -> Bench {
+    let clock = MockClock::new(1_000_000_000);
+    let model = model();
+    let h = config::hil::load(Path::new("config/hil.toml")).unwrap();
+    let period = model.step_ns();
+    let map = h.emulator_map(model.as_ref(), period).unwrap();
+    let hil = Hil::new(
+        model,
+        map,
+        emu,
+        Box::new(clock.clone()),
+        h.loop_settings(period),
+    );
+    Bench {
+        hil,
+        rig: Rig::new(rig),
+        clock,
+    }
 }
 
 pub fn bench() -> Bench {

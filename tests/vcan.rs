@@ -1,0 +1,143 @@
+//! The SocketCAN suite on a real `vcan0` (`--features vcan`; `tools/vcan-vm` provides one
+//! where the kernel has no CAN). can-utils is the outside peer. Without vcan0 these fail:
+//! they never pass silently.
+#![cfg(feature = "vcan")]
+
+mod common;
+
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use leafhil::can::socket::SocketCanBus;
+use leafhil::can::{Bus, Frame};
+use leafhil::rt::hil::State;
+
+fn open() -> SocketCanBus {
+    SocketCanBus::open("vcan0").expect("vcan0 must exist for the vcan suite")
+}
+
+fn recv_within(bus: &mut SocketCanBus, ms: u64) -> Option<Frame> {
+    let t = Instant::now();
+    while t.elapsed() < Duration::from_millis(ms) {
+        if let Some(f) = bus.try_recv().unwrap() {
+            return Some(f);
+        }
+        std::thread::sleep(Duration::from_micros(200));
+    }
+    None
+}
+
+#[test]
+fn two_sockets_see_each_other_with_kernel_timestamps() {
+    let mut a = open();
+    let mut b = open();
+    let f = Frame::new(0x123, false, &[0xDE, 0xAD, 0xBE, 0xEF]).unwrap();
+    a.send(&f).unwrap();
+    let got = recv_within(&mut b, 1000).expect("frame on vcan0");
+    assert_eq!(got.data(), f.data());
+    assert_eq!(got.raw_id(), 0x123);
+    assert!(
+        got.timestamp_ns > 1_600_000_000_000_000_000,
+        "kernel receive timestamp {}",
+        got.timestamp_ns
+    );
+    assert_eq!(recv_within(&mut a, 50), None, "no echo of our own frame");
+}
+
+#[test]
+fn cansend_reaches_the_emulator() {
+    let mut b = common::bench_on(Box::new(open()), Box::new(open()));
+    // A RIG_CMD_A with a good CRC: alive 0, all displacement-driven, z = 25.00 mm (raw 2500).
+    let mut d = [0u8; 8];
+    d[2..4].copy_from_slice(&2500i16.to_le_bytes());
+    d[0] = leafhil::can::e2e::crc8(0x100, &d, 0);
+    let hex: String = d.iter().map(|x| format!("{x:02X}")).collect();
+    let st = Command::new("cansend")
+        .args(["vcan0", &format!("100#{hex}")])
+        .status()
+        .expect("cansend (can-utils)");
+    assert!(st.success());
+    let zi = b.hil.model.input_index("z.z_mm").unwrap();
+    let t = Instant::now();
+    while b.hil.inputs()[zi] != 25.0 && t.elapsed() < Duration::from_secs(2) {
+        b.hil.cycle();
+        std::thread::sleep(Duration::from_micros(500));
+    }
+    assert_eq!(b.hil.inputs()[zi], 25.0);
+    assert_eq!(b.hil.counters.bad_frames, 0);
+}
+
+#[test]
+fn candump_sees_what_the_emulator_publishes() {
+    let dump = Command::new("candump")
+        .args(["-L", "-n", "20", "vcan0,200:7FF"])
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("candump (can-utils)");
+    std::thread::sleep(Duration::from_millis(300));
+    let mut b = common::bench_on(Box::new(open()), Box::new(open()));
+    for _ in 0..40 {
+        b.hil.cycle();
+    }
+    let out = dump.wait_with_output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    let lines: Vec<&str> = text.lines().filter(|l| l.contains(" vcan0 200#")).collect();
+    assert_eq!(lines.len(), 20, "{text}");
+    // candump -L: "(sec.usec) vcan0 200#DATA", the format canplayer reads back.
+    let data = lines[0].split('#').nth(1).unwrap();
+    let fz = i16::from_le_bytes([
+        u8::from_str_radix(&data[0..2], 16).unwrap(),
+        u8::from_str_radix(&data[2..4], 16).unwrap(),
+    ]);
+    assert_eq!(fz as f64 * 5.0, 50_000.0, "design load at rest");
+}
+
+#[test]
+fn rig_and_emulator_run_over_vcan0() {
+    let mut b = common::bench_on(Box::new(open()), Box::new(open()));
+    for k in 0..400 {
+        b.rig.set("z.z_mm", 20.0 * (k as f64 * 0.01).sin());
+        b.step();
+        // The kernel delivers asynchronously: give each frame a moment, like a 1 kHz rig.
+        std::thread::sleep(Duration::from_micros(300));
+    }
+    assert_eq!(b.hil.state(), State::Run);
+    let fz = b.hil.sent()[b.hil.model.output_index("z.fz_n").unwrap()];
+    assert!(
+        (b.rig.get("fz_n") - fz).abs() < 2_000.0,
+        "{} vs {fz}",
+        b.rig.get("fz_n")
+    );
+    assert_eq!(b.hil.counters.bad_frames, 0);
+}
+
+#[test]
+fn interface_down_is_reported_and_reopened() {
+    let mut b = common::bench_on(Box::new(open()), Box::new(open()));
+    for _ in 0..10 {
+        b.hil.cycle();
+    }
+    let ip = |s: &str| {
+        Command::new("ip")
+            .args(["link", "set", s, "vcan0"])
+            .status()
+            .unwrap()
+            .success()
+    };
+    assert!(ip("down"));
+    for _ in 0..10 {
+        b.hil.cycle();
+    }
+    assert!(ip("up"));
+    let errors = b.hil.counters.bus_errors;
+    assert!(errors > 0, "sending on a down interface is reported");
+    for _ in 0..10 {
+        b.hil.cycle();
+    }
+    let s = b.hil.summary();
+    assert!(s.bus.tx_frames > 0);
+    assert!(
+        s.bus.reopens > 0 || b.hil.counters.bus_errors == errors,
+        "reopened or never lost the socket"
+    );
+}
