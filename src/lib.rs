@@ -6,4 +6,5 @@ pub mod can;
 pub mod cli;
 pub mod config;
 pub mod model;
+pub mod replay;
 pub mod rt;

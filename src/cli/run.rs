@@ -9,8 +9,9 @@ use clap::Args;
 
 use crate::can::Bus;
 use crate::config;
+use crate::replay::rig::{RigPlayer, Sine};
 use crate::rt::hil::{Hil, RunSummary};
-use crate::rt::{MonotonicClock, jitter, sched};
+use crate::rt::{Clock, MonotonicClock, jitter, sched};
 
 #[derive(Debug, Args)]
 pub struct RunArgs {
@@ -35,6 +36,10 @@ pub struct RunArgs {
     /// No progress line.
     #[arg(long)]
     pub quiet: bool,
+    /// With `--iface sim`: also start an in-process rig that drives a vertical sine
+    /// (±30 mm at 1.5 Hz), so the whole stack runs without hardware.
+    #[arg(long, value_parser = ["sine"])]
+    pub rig: Option<String>,
 }
 
 pub fn open_bus(iface: &str) -> anyhow::Result<Box<dyn Bus>> {
@@ -51,11 +56,51 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     let model = config::load(&hil.model_path)?.into_model();
     let period = model.step_ns();
     let map = hil.emulator_map(model.as_ref(), period)?;
-    let bus = open_bus(&a.iface)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let (bus, rig_thread): (Box<dyn Bus>, Option<std::thread::JoinHandle<()>>) =
+        match (&a.rig, a.iface.as_str()) {
+            (None, iface) => (open_bus(iface)?, None),
+            (Some(_), "sim") => {
+                let mut nodes = crate::can::sim::bus(2, 1024);
+                let rig_node = nodes.pop().ok_or_else(|| anyhow::anyhow!("sim bus"))?;
+                let rig_map = hil.rig_map(model.as_ref(), period)?;
+                let zi = model
+                    .input_index("z.z_mm")
+                    .ok_or_else(|| anyhow::anyhow!("the model has no z.z_mm port to drive"))?;
+                let mut player = RigPlayer::new(
+                    rig_map,
+                    Box::new(rig_node),
+                    model.default_inputs(),
+                    model.outputs().len(),
+                );
+                let stop = stop.clone();
+                let h = std::thread::Builder::new()
+                    .name("leafhil-rig".into())
+                    .spawn(move || {
+                        let clock = MonotonicClock;
+                        let mut stim = Sine {
+                            port: zi,
+                            amplitude: 30.0,
+                            frequency_hz: 1.5,
+                            dt: period as f64 * 1e-9,
+                        };
+                        // The rig runs half a cycle out of phase with the emulator, like a real peer.
+                        let mut next = clock.now_ns() + period / 2;
+                        while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                            clock.sleep_until(next);
+                            player.tick(&mut stim, clock.now_ns());
+                            next += period;
+                        }
+                    })?;
+                (Box::new(nodes.remove(0)), Some(h))
+            }
+            (Some(_), other) => {
+                anyhow::bail!("--rig runs an in-process rig and needs --iface sim, not {other}")
+            }
+        };
     let rx_names = map.rx_names().to_vec();
     let logger = jitter::start(a.jitter_csv.clone(), !a.quiet, period, rx_names.clone())
         .context("starting the jitter logger")?;
-    let stop = Arc::new(AtomicBool::new(false));
     {
         let stop = stop.clone();
         ctrlc::set_handler(move || stop.store(true, std::sync::atomic::Ordering::SeqCst))
@@ -104,6 +149,10 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     let (summary, hist) = handle
         .join()
         .map_err(|_| anyhow::anyhow!("the loop thread panicked"))?;
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    if let Some(h) = rig_thread {
+        let _ = h.join();
+    }
     logger.finish().context("writing the jitter log")?;
     print_summary(&summary);
     if let Some(p) = &a.jitter_json {

@@ -185,3 +185,66 @@ impl Hil {
         }
     }
 }
+
+impl Hil {
+    /// The rig controller's side of the same map: it sends what the emulator receives and
+    /// receives what the emulator sends, on ports named like the model's (`z.z_mm` …).
+    pub fn rig_map(
+        &self,
+        model: &dyn crate::model::Model,
+        period_ns: u64,
+    ) -> Result<crate::can::map::CanMap, HilError> {
+        use crate::can::map::{PortTable, RxSpec, TxSpec};
+        let db = crate::can::dbc::Database::load(&self.dbc_path)?;
+        let tx: Vec<TxSpec> = self
+            .spec
+            .rx
+            .iter()
+            .map(|r| TxSpec {
+                message: r.message.clone(),
+                period_ms: None,
+                crc: r.crc.clone(),
+                alive: r.alive.clone(),
+                bind: r.bind.clone(),
+            })
+            .collect();
+        let rx: Vec<RxSpec> = self
+            .spec
+            .tx
+            .iter()
+            .map(|t| RxSpec {
+                message: t.message.clone(),
+                timeout_ms: None,
+                crc: t.crc.clone(),
+                alive: t.alive.clone(),
+                max_counter_jump: 2,
+                bind: t
+                    .bind
+                    .iter()
+                    .filter(|(_, p)| !p.starts_with('@'))
+                    .map(|(s, p)| (s.clone(), p.clone()))
+                    .collect(),
+            })
+            .collect();
+        let outs = PortTable {
+            names: model
+                .inputs()
+                .iter()
+                .map(|p| (p.name.as_str(), p.unit))
+                .collect(),
+        };
+        let ins = PortTable {
+            names: model
+                .outputs()
+                .iter()
+                .map(|p| (p.name.as_str(), p.unit))
+                .collect(),
+        };
+        crate::can::map::CanMap::new(db, &rx, &tx, &ins, &outs, &[], period_ns).map_err(|source| {
+            HilError::Map {
+                file: self.file.clone(),
+                source: Box::new(source),
+            }
+        })
+    }
+}

@@ -81,56 +81,75 @@ fn run(
 ) -> std::io::Result<()> {
     let every = (1_000_000_000 / period_ns.max(1)).max(1);
     let (mut max_lat, mut max_exec, mut overruns) = (0u64, 0u64, 0u64);
-    for r in rx.iter() {
-        if let Some(w) = csv.as_deref_mut() {
-            writeln!(
-                w,
-                "{},{},{},{},{},{},{},{}",
-                r.cycle,
-                r.deadline_ns,
-                r.latency_ns,
-                r.exec_ns,
-                r.tx_ns,
-                r.overrun as u8,
-                r.state,
-                r.timeouts
-            )?;
+    // Poll rather than block: a blocked receiver would make the loop's every send a futex
+    // wake-up (a syscall and an IPI from the real-time thread); polling costs the loop nothing.
+    let mut batch = Vec::with_capacity(8192);
+    loop {
+        let mut closed = false;
+        loop {
+            match rx.try_recv() {
+                Ok(r) => batch.push(r),
+                Err(crossbeam_channel::TryRecvError::Empty) => break,
+                Err(crossbeam_channel::TryRecvError::Disconnected) => {
+                    closed = true;
+                    break;
+                }
+            }
         }
-        max_lat = max_lat.max(r.latency_ns);
-        max_exec = max_exec.max(r.exec_ns);
-        overruns += r.overrun as u64;
-        if progress && r.cycle % every == 0 && r.cycle > 0 {
-            let waiting: Vec<&str> = rx_names
-                .iter()
-                .enumerate()
-                .filter(|(i, _)| r.timeouts & (1 << i) != 0)
-                .map(|(_, n)| n.as_str())
-                .collect();
-            let wd = if waiting.is_empty() {
-                "ok".to_string()
-            } else {
-                format!("timeout {}", waiting.join(","))
-            };
-            let hint = if r.state == 1 {
-                "  (waiting for the rig)"
-            } else {
-                ""
-            };
-            eprintln!(
-                "t={:>7.1} s  {:<8} watchdog {}  max latency {:.0} µs  max exec {:.0} µs  overruns {}{}",
-                r.cycle as f64 * period_ns as f64 / 1e9,
-                state_name(r.state),
-                wd,
-                max_lat as f64 / 1e3,
-                max_exec as f64 / 1e3,
-                overruns,
-                hint
-            );
-            max_lat = 0;
-            max_exec = 0;
+        for r in batch.drain(..) {
+            if let Some(w) = csv.as_deref_mut() {
+                writeln!(
+                    w,
+                    "{},{},{},{},{},{},{},{}",
+                    r.cycle,
+                    r.deadline_ns,
+                    r.latency_ns,
+                    r.exec_ns,
+                    r.tx_ns,
+                    r.overrun as u8,
+                    r.state,
+                    r.timeouts
+                )?;
+            }
+            max_lat = max_lat.max(r.latency_ns);
+            max_exec = max_exec.max(r.exec_ns);
+            overruns += r.overrun as u64;
+            if progress && r.cycle % every == 0 && r.cycle > 0 {
+                let waiting: Vec<&str> = rx_names
+                    .iter()
+                    .enumerate()
+                    .filter(|(i, _)| r.timeouts & (1 << i) != 0)
+                    .map(|(_, n)| n.as_str())
+                    .collect();
+                let wd = if waiting.is_empty() {
+                    "ok".to_string()
+                } else {
+                    format!("timeout {}", waiting.join(","))
+                };
+                let hint = if r.state == 1 {
+                    "  (waiting for the rig)"
+                } else {
+                    ""
+                };
+                eprintln!(
+                    "t={:>7.1} s  {:<8} watchdog {}  max latency {:.0} µs  max exec {:.0} µs  overruns {}{}",
+                    r.cycle as f64 * period_ns as f64 / 1e9,
+                    state_name(r.state),
+                    wd,
+                    max_lat as f64 / 1e3,
+                    max_exec as f64 / 1e3,
+                    overruns,
+                    hint
+                );
+                max_lat = 0;
+                max_exec = 0;
+            }
         }
+        if closed {
+            return Ok(());
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
     }
-    Ok(())
 }
 
 impl Logger {

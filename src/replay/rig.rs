@@ -1,0 +1,72 @@
+//! The rig player: every tick it writes the stimulus into the rig's command ports, sends the
+//! frames due, and reads back what the emulator sent. The stimulus is indexed by loop tick,
+//! never paced by sleeps between frames.
+
+use crate::can::Bus;
+use crate::can::map::CanMap;
+
+/// A stimulus: the command port values at tick `k` (ports named like the model's inputs).
+pub trait Stimulus: Send {
+    /// Writes the commands for tick `k` into `cmd`; `false` once the stimulus has ended.
+    fn at(&mut self, k: u64, cmd: &mut [f64]) -> bool;
+}
+
+/// A vertical sine, for a quick live rig: z = A·sin(2π f t), everything else at defaults.
+pub struct Sine {
+    pub port: usize,
+    pub amplitude: f64,
+    pub frequency_hz: f64,
+    pub dt: f64,
+}
+
+impl Stimulus for Sine {
+    fn at(&mut self, k: u64, cmd: &mut [f64]) -> bool {
+        let t = k as f64 * self.dt;
+        cmd[self.port] =
+            self.amplitude * (2.0 * std::f64::consts::PI * self.frequency_hz * t).sin();
+        true
+    }
+}
+
+pub struct RigPlayer {
+    pub map: CanMap,
+    pub bus: Box<dyn Bus>,
+    /// Command ports (the model's input names), preset to the model's defaults.
+    pub cmd: Vec<f64>,
+    /// Feedback ports (the model's output names).
+    pub fb: Vec<f64>,
+    pub tick: u64,
+    pub frames_in: u64,
+}
+
+impl RigPlayer {
+    pub fn new(map: CanMap, bus: Box<dyn Bus>, defaults: Vec<f64>, n_fb: usize) -> Self {
+        Self {
+            map,
+            bus,
+            cmd: defaults,
+            fb: vec![f64::NAN; n_fb],
+            tick: 0,
+            frames_in: 0,
+        }
+    }
+
+    /// One rig tick at time `now_ns`: stimulus → frames out, frames in → feedback.
+    pub fn tick(&mut self, stim: &mut dyn Stimulus, now_ns: u64) -> bool {
+        let more = stim.at(self.tick, &mut self.cmd);
+        let bus = &mut self.bus;
+        self.map.encode_due(self.tick, &self.cmd, &[], |f| {
+            let _ = bus.send(f);
+        });
+        self.drain(now_ns);
+        self.tick += 1;
+        more
+    }
+
+    pub fn drain(&mut self, now_ns: u64) {
+        while let Ok(Some(f)) = self.bus.try_recv() {
+            self.frames_in += 1;
+            self.map.on_frame(&f, now_ns, &mut self.fb);
+        }
+    }
+}
