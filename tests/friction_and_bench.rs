@@ -29,7 +29,7 @@ fn drive(a: f64, cycles: usize) -> Vec<(f64, f64)> {
     for i in 0..=(cycles * per) {
         let z = a * (2.0 * std::f64::consts::PI * i as f64 / per as f64).sin();
         let f = u.eval(z, k * z, k).force;
-        u.commit(z, f);
+        u.commit(z, f - k * z);
         out.push((z, f));
     }
     out
@@ -59,14 +59,10 @@ fn umtri_loops_close_and_stay_inside_the_envelope() {
             "z {z} f {f}"
         );
     }
-    // While loading steadily, eq. 1.1 trails the upper envelope by k·β (the envelope moves
-    // k·dδ per step, the force closes a fraction dδ/β of the gap): 400 N here.
+    // Loading steadily, the friction part has closed on the envelope: on it to within 1 N.
     let quarter = pts[per + per / 4 - 10];
     let gap = 400e3 * quarter.0 + 2000.0 - quarter.1;
-    assert!(
-        gap > 0.0 && gap < 1.05 * 400e3 * 1e-3,
-        "gap to the upper envelope {gap}"
-    );
+    assert!((0.0..1.0).contains(&gap), "gap to the upper envelope {gap}");
 }
 
 #[test]
@@ -79,7 +75,7 @@ fn loop_area_grows_with_amplitude() {
     assert!(areas[0] < areas[1] && areas[1] < areas[2], "{areas:?}");
     // Approaches the Coulomb rectangle 4·C·a at large amplitude.
     assert!(
-        areas[2] < 4.0 * 2000.0 * 0.02 && areas[2] > 0.6 * 4.0 * 2000.0 * 0.02,
+        areas[2] < 4.0 * 2000.0 * 0.02 && areas[2] > 0.9 * 4.0 * 2000.0 * 0.02,
         "{areas:?}"
     );
 }

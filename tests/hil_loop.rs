@@ -64,17 +64,23 @@ fn receive_timeout_faults_holds_outputs_and_recovers() {
         b.step();
     }
     assert_eq!(b.hil.state(), State::Run);
-    let held = out(&b, "z.fz_n");
     // The rig goes silent: 20 ms later the watchdog trips.
+    let mut held = f64::NAN;
     for k in 0..25 {
-        let r = b.hil.cycle();
+        b.hil.cycle();
         if k < 19 {
             assert_eq!(b.hil.state(), State::Run, "cycle {k}");
         }
-        let _ = r;
+        if b.hil.state() == State::Run {
+            held = out(&b, "z.fz_n");
+        }
     }
     assert_eq!(b.hil.state(), State::Fault);
-    assert_eq!(out(&b, "z.fz_n"), held, "hold policy");
+    assert_eq!(
+        out(&b, "z.fz_n"),
+        held,
+        "hold policy: the last value sent in RUN"
+    );
     // It comes back by itself when valid frames return.
     b.rig.set("z.z_mm", -10.0);
     for _ in 0..3 {

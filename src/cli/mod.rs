@@ -5,6 +5,7 @@
 
 mod bench;
 pub mod dbc;
+pub mod replay;
 pub mod run;
 
 use clap::{Parser, Subcommand};
@@ -26,6 +27,10 @@ pub enum Command {
     Bench(bench::BenchArgs),
     /// Run the HIL loop against a rig controller.
     Run(run::RunArgs),
+    /// Play the rig: load cases and traces through the DBC against the emulator.
+    Replay(replay::ReplayArgs),
+    /// Recompute a recorded run offline and check every output bit for bit.
+    Verify(replay::VerifyArgs),
     /// DBC tools.
     #[command(subcommand)]
     Dbc(dbc::DbcCommand),
@@ -36,5 +41,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench(a) => bench::run(a),
         Command::Run(a) => run::run(a),
         Command::Dbc(c) => dbc::run(c),
+        Command::Replay(a) => replay::run(a),
+        Command::Verify(a) => replay::verify(a),
     }
 }

@@ -213,7 +213,7 @@ impl Model for Bogie {
         // Commit only after every output is written: nothing above can fail.
         for j in 0..2 {
             if let Some(fr) = &mut self.friction[j] {
-                fr.commit(0.5 * (h[0][j] + h[1][j]), end_force[j]);
+                fr.commit(0.5 * (h[0][j] + h[1][j]), o[out::side(j) + 2]);
             }
             for (i, hi) in h.iter().enumerate() {
                 if let Some(d) = &mut self.damper[i][j] {

@@ -54,12 +54,12 @@ pub fn smooth_sign(v: f64, v_limit: f64) -> (f64, f64) {
     step5(v, -a, -1.0, a, 1.0)
 }
 
-/// Friction state per spring: the previous step's total force and deflection.
+/// Friction state per spring: the previous step's friction force and deflection.
 #[derive(Debug, Clone)]
 pub struct Umtri {
     pub p: UmtriParams,
     dt: f64,
-    f_prev: f64,
+    h_prev: f64,
     d_prev: f64,
     started: bool,
 }
@@ -78,7 +78,7 @@ impl Umtri {
         Self {
             p,
             dt,
-            f_prev: 0.0,
+            h_prev: 0.0,
             d_prev: 0.0,
             started: false,
         }
@@ -86,11 +86,17 @@ impl Umtri {
 
     pub fn reset(&mut self) {
         self.started = false;
-        self.f_prev = 0.0;
+        self.h_prev = 0.0;
         self.d_prev = 0.0;
     }
 
     /// Total force at deflection `d` given the elastic force `f_el` and its slope `k_el`.
+    ///
+    /// Eq. 1.1 is applied to the friction part h = F − F_stiff: h = A·F_coul + (h₋₁ − A·F_coul)·
+    /// e^(−|δ−δ₋₁|/β). Where F_stiff depends on δ alone this is the seed's equation up to the
+    /// elastic increment of the step; written on h, a change of elastic force at constant
+    /// deflection (wind-up under braking changes the vertical load) passes through instead of
+    /// being held by friction that has not slipped.
     pub fn eval(&self, d: f64, f_el: f64, k_el: f64) -> FrictionEval {
         if !self.started {
             // The first sample starts on the elastic curve: no history, no friction.
@@ -104,8 +110,8 @@ impl Umtri {
         let v = s / self.dt;
         let (a, da_dv) = smooth_sign(v, p.v_limit);
         let (c, dc) = p.coulomb.eval(d);
-        let env = f_el + a * c;
-        let denv = k_el + da_dv / self.dt * c + a * dc;
+        let env = a * c;
+        let denv = da_dv / self.dt * c + a * dc;
         // Viscous model: the envelope itself, no memory.
         let visc = FrictionEval {
             force: env,
@@ -118,26 +124,31 @@ impl Umtri {
         };
         let beta = (bc + d * bs).max(1e-9);
         let e = (-s.abs() / beta).exp();
-        let um_force = env + (self.f_prev - env) * e;
         let de_dd = e * (-s.signum() / beta + s.abs() * bs / (beta * beta));
         let um = FrictionEval {
-            force: um_force,
-            slope: denv * (1.0 - e) + (self.f_prev - env) * de_dd,
+            force: env + (self.h_prev - env) * e,
+            slope: denv * (1.0 - e) + (self.h_prev - env) * de_dd,
         };
-        if p.v_viscous <= 0.0 {
-            return um;
-        }
-        let (w, dw_dv) = step5(v.abs(), 0.1 * p.v_viscous, 0.0, p.v_viscous, 1.0);
-        let dw = dw_dv * v.signum() / self.dt;
+        let h = if p.v_viscous <= 0.0 {
+            um
+        } else {
+            let (w, dw_dv) = step5(v.abs(), 0.1 * p.v_viscous, 0.0, p.v_viscous, 1.0);
+            let dw = dw_dv * v.signum() / self.dt;
+            FrictionEval {
+                force: w * um.force + (1.0 - w) * visc.force,
+                slope: w * um.slope + (1.0 - w) * visc.slope + dw * (um.force - visc.force),
+            }
+        };
         FrictionEval {
-            force: w * um.force + (1.0 - w) * visc.force,
-            slope: w * um.slope + (1.0 - w) * visc.slope + dw * (um.force - visc.force),
+            force: f_el + h.force,
+            slope: k_el + h.slope,
         }
     }
 
-    pub fn commit(&mut self, d: f64, force: f64) {
+    /// Accepts the step: `friction` is the friction part h of the force produced.
+    pub fn commit(&mut self, d: f64, friction: f64) {
         self.d_prev = d;
-        self.f_prev = force;
+        self.h_prev = friction;
         self.started = true;
     }
 }

@@ -360,7 +360,7 @@ impl LeafSpring {
             self.f = st.f_rig;
             let z = st.r[AX_Z];
             if let Some(fr) = &mut self.friction {
-                fr.commit(z, st.f_rig[AX_Z] - st.damper);
+                fr.commit(z, st.friction);
             }
             if let Some(d) = &mut self.damper {
                 d.commit(z);

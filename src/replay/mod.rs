@@ -5,4 +5,8 @@
 //! [`crate::can::Bus`], as a real bench controller does; it never steps the model itself
 //! (except `verify`, which recomputes a recorded run offline).
 
+pub mod loadcase;
+pub mod record;
 pub mod rig;
+pub mod session;
+pub mod trace;

@@ -29,6 +29,9 @@ impl Stimulus for Sine {
 }
 
 pub struct RigPlayer {
+    pub recorder: Option<super::record::RigRecorder>,
+    /// Seconds per tick, for the record's timestamps.
+    pub dt: f64,
     pub map: CanMap,
     pub bus: Box<dyn Bus>,
     /// Command ports (the model's input names), preset to the model's defaults.
@@ -42,6 +45,8 @@ pub struct RigPlayer {
 impl RigPlayer {
     pub fn new(map: CanMap, bus: Box<dyn Bus>, defaults: Vec<f64>, n_fb: usize) -> Self {
         Self {
+            recorder: None,
+            dt: 1e-3,
             map,
             bus,
             cmd: defaults,
@@ -55,17 +60,29 @@ impl RigPlayer {
     pub fn tick(&mut self, stim: &mut dyn Stimulus, now_ns: u64) -> bool {
         let more = stim.at(self.tick, &mut self.cmd);
         let bus = &mut self.bus;
+        let t = self.tick as f64 * self.dt;
+        let rec = &mut self.recorder;
         self.map.encode_due(self.tick, &self.cmd, &[], |f| {
             let _ = bus.send(f);
+            if let Some(r) = rec.as_mut() {
+                let _ = r.frame(t, f);
+            }
         });
         self.drain(now_ns);
+        if let Some(r) = self.recorder.as_mut() {
+            let _ = r.tick(t, &self.cmd, &self.fb);
+        }
         self.tick += 1;
         more
     }
 
     pub fn drain(&mut self, now_ns: u64) {
+        let t = self.tick as f64 * self.dt;
         while let Ok(Some(f)) = self.bus.try_recv() {
             self.frames_in += 1;
+            if let Some(r) = self.recorder.as_mut() {
+                let _ = r.frame(t, &f);
+            }
             self.map.on_frame(&f, now_ns, &mut self.fb);
         }
     }

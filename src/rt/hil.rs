@@ -211,6 +211,11 @@ impl Hil {
         self
     }
 
+    /// Takes the observer back (to close a recorder).
+    pub fn take_observer(&mut self) -> Option<Box<dyn CycleObserver>> {
+        self.observer.take()
+    }
+
     pub fn state(&self) -> State {
         self.state
     }
@@ -324,7 +329,7 @@ impl Hil {
         self.apply_policy(wake);
         self.fill_runtime(timeouts);
         if let Some(o) = &mut self.observer {
-            o.on_cycle(self.cycle, &self.inputs, &self.sent);
+            o.on_cycle(self.cycle, &self.inputs, &self.outputs);
         }
         let tx0 = self.clock.now_ns();
         let bus = &mut self.bus;

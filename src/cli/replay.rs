@@ -1,0 +1,260 @@
+//! `leafhil replay LOADCASE|TRACE… [--all] --iface sim|vcan0 [--record DIR]` and
+//! `leafhil verify RECORD`.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use anyhow::{Context, bail};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::config;
+use crate::replay::loadcase::LoadCase;
+use crate::replay::record;
+use crate::replay::rig::Stimulus;
+use crate::replay::session::{self, CaseStats};
+use crate::replay::trace::{CandumpTrace, CsvTrace};
+
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// Load cases (`.toml`), CSV traces (`.csv`) or candump logs (`.log`).
+    pub cases: Vec<PathBuf>,
+    /// All of K1–K8 (`config/loadcases/K*.toml`).
+    #[arg(long)]
+    pub all: bool,
+    #[arg(long, default_value = "config/hil.toml")]
+    pub config: PathBuf,
+    /// `sim`: the whole stack in this process, faster than real time. Any other name: play
+    /// the rig in real time on that interface against an emulator running elsewhere.
+    #[arg(long, default_value = "sim")]
+    pub iface: String,
+    /// Record every case into DIR/<case>/ (loop record, candump log, CSV); with `sim` each
+    /// loop record is verified at once.
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct VerifyArgs {
+    /// A record folder (with loop.csv), or a folder of them.
+    pub record: PathBuf,
+}
+
+fn stimulus(
+    path: &Path,
+    hil: &config::hil::Hil,
+    model: &dyn crate::model::Model,
+) -> anyhow::Result<(Box<dyn Stimulus>, u64)> {
+    let dt = model.step_ns() as f64 * 1e-9;
+    let names: Vec<&str> = model.inputs().iter().map(|p| p.name.as_str()).collect();
+    let units: Vec<(&str, &str)> = model
+        .inputs()
+        .iter()
+        .map(|p| (p.name.as_str(), p.unit))
+        .collect();
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("toml") => {
+            let lc = LoadCase::load(path, &names, &model.default_inputs(), dt)?;
+            let n = lc.ticks();
+            Ok((Box::new(lc), n))
+        }
+        Some("csv") => {
+            let t = CsvTrace::load(path, &units, dt)?;
+            let n = t.ticks();
+            Ok((Box::new(t), n))
+        }
+        Some("log") => {
+            let t = CandumpTrace::load(path, hil.emulator_map(model, model.step_ns())?, dt)?;
+            let n = t.ticks();
+            Ok((Box::new(t), n))
+        }
+        _ => bail!(
+            "{}: a load case is .toml, a CSV trace .csv, a candump log .log",
+            path.display()
+        ),
+    }
+}
+
+pub fn case_list(a: &ReplayArgs) -> anyhow::Result<Vec<PathBuf>> {
+    let mut cases = a.cases.clone();
+    if a.all {
+        for k in 1..=8 {
+            cases.push(PathBuf::from(format!("config/loadcases/K{k}.toml")));
+        }
+    }
+    if cases.is_empty() {
+        bail!("nothing to replay: name load cases or traces, or pass --all");
+    }
+    Ok(cases)
+}
+
+pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
+    let hil = config::hil::load(&a.config)?;
+    let model_text = std::fs::read_to_string(&hil.model_path)
+        .with_context(|| format!("reading {}", hil.model_path.display()))?;
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        ctrlc::set_handler(move || stop.store(true, std::sync::atomic::Ordering::SeqCst))
+            .context("installing the signal handler")?;
+    }
+    let mut results: Vec<CaseStats> = Vec::new();
+    for path in case_list(&a)? {
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            break;
+        }
+        let model = config::parse(&hil.model_path, &model_text)?.into_model();
+        let (mut stim, ticks) = stimulus(&path, &hil, model.as_ref())?;
+        let name = path
+            .file_stem()
+            .map_or("case".into(), |s| s.to_string_lossy().to_string());
+        let dir = a.record.as_ref().map(|d| d.join(&name));
+        let bar = if a.quiet {
+            ProgressBar::hidden()
+        } else {
+            ProgressBar::new(ticks)
+        };
+        bar.set_style(
+            ProgressStyle::with_template("{prefix:>4} [{bar:40}] {msg} {pos}/{len} ms")
+                .unwrap_or_else(|_| ProgressStyle::default_bar())
+                .progress_chars("=> "),
+        );
+        bar.set_prefix(name.clone());
+        let tick = |k: u64| {
+            if k % 100 == 0 {
+                bar.set_position(k);
+                bar.set_message(format!("t={:.1} s", k as f64 * 1e-3));
+            }
+        };
+        let s = if a.iface == "sim" {
+            session::run_sim(
+                &hil,
+                model,
+                &model_text,
+                &name,
+                stim.as_mut(),
+                ticks,
+                dir.as_deref(),
+                tick,
+            )?
+        } else {
+            let bus = crate::cli::run::open_bus(&a.iface)?;
+            session::run_rig_realtime(
+                &hil,
+                model.as_ref(),
+                &name,
+                stim.as_mut(),
+                ticks,
+                bus,
+                &a.iface,
+                dir.as_deref(),
+                &stop,
+                tick,
+            )?
+        };
+        bar.finish_and_clear();
+        results.push(s);
+    }
+    print_table(&results);
+    if let Some(d) = &a.record {
+        std::fs::write(
+            d.join("summary.json"),
+            serde_json::to_string_pretty(&results)?,
+        )?;
+        println!("records in {}", d.display());
+    }
+    if results.iter().any(|s| s.verified == Some(false)) {
+        bail!("a replay did not verify bit-identically");
+    }
+    Ok(())
+}
+
+pub fn print_table(rs: &[CaseStats]) {
+    println!(
+        "{:<5} {:>7} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8} {:>6} {:>8}",
+        "case",
+        "s",
+        "Fz min N",
+        "Fz max N",
+        "|Fx| N",
+        "windup",
+        "y mm",
+        "rate",
+        "hyst J",
+        "S-bump",
+        "bad",
+        "state"
+    );
+    for s in rs {
+        println!(
+            "{:<5} {:>7.2} {:>9.0} {:>9.0} {:>9.0} {:>9.2} {:>9.2} {:>9.1} {:>8.1} {:>8.0} {:>6} {:>8}{}",
+            s.name,
+            s.ticks as f64 * 1e-3,
+            s.fz_min_n,
+            s.fz_max_n,
+            s.seat_fx_absmax_n,
+            s.windup_max_mrad - s.windup_min_mrad,
+            s.y_max_mm - s.y_min_mm,
+            s.vertical_rate_n_per_mm,
+            s.hysteresis_j,
+            s.sbump_max_n,
+            s.bad_frames,
+            s.final_state,
+            match s.verified {
+                Some(true) => "  verified",
+                Some(false) => "  NOT VERIFIED",
+                None => "",
+            }
+        );
+    }
+    println!(
+        "(windup: range in mrad; y: lateral range; rate: least-squares dFz/dz in N/mm; hyst: ∮Fz dz)"
+    );
+}
+
+pub fn verify(a: VerifyArgs) -> anyhow::Result<()> {
+    let dirs: Vec<PathBuf> = if a.record.join("loop.csv").exists() {
+        vec![a.record.clone()]
+    } else {
+        let mut v: Vec<PathBuf> = std::fs::read_dir(&a.record)
+            .with_context(|| format!("reading {}", a.record.display()))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.join("loop.csv").exists())
+            .collect();
+        v.sort();
+        v
+    };
+    if dirs.is_empty() {
+        bail!("{}: no loop record (loop.csv) here", a.record.display());
+    }
+    let mut failed = false;
+    for d in dirs {
+        let v = record::verify(&d)?;
+        match v.first_mismatch {
+            None => println!(
+                "{}: {} cycles, every output bit-identical",
+                d.display(),
+                v.cycles
+            ),
+            Some(m) => {
+                failed = true;
+                println!(
+                    "{}: differs at cycle {}, output {}: recorded {:?}, recomputed {:?}",
+                    d.display(),
+                    m.cycle,
+                    m.output,
+                    m.recorded,
+                    m.recomputed
+                );
+            }
+        }
+    }
+    if failed {
+        bail!("verification failed");
+    }
+    Ok(())
+}

@@ -1,0 +1,313 @@
+//! Load cases (seed 001 Table 1, K1–K8, or a user's own): channels as time functions built from
+//! segments — hold, ramp, sine — on the rig's command ports, with the axis modes they need.
+//! Evaluated per tick, so a case is exact at any cycle and costs nothing to seek.
+
+use std::path::Path;
+
+use serde::Deserialize;
+
+use super::rig::Stimulus;
+use crate::config::{ConfigError, Source, locate};
+use crate::model::AxisMode;
+
+/// A load case file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LoadCaseFile {
+    /// Short name (`K1`). Required.
+    pub name: String,
+    /// What the case does, for reports.
+    #[serde(default)]
+    pub description: String,
+    /// Axis modes the case needs: axis name (`z`, `brake`, `y`, …) → mode.
+    #[serde(default)]
+    pub modes: std::collections::BTreeMap<String, AxisMode>,
+    /// The command channels.
+    #[serde(default, rename = "channel")]
+    pub channels: Vec<ChannelFile>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ChannelFile {
+    /// Command port (a model input, for example `z.z_mm`). Required.
+    pub port: String,
+    /// Segments in order; each starts where the previous ended.
+    pub segments: Vec<Segment>,
+}
+
+/// One piece of a channel's time function. Values are in the port's unit.
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields, tag = "kind", rename_all = "snake_case")]
+pub enum Segment {
+    /// Constant `value` (default: where the channel is) for `duration_s`.
+    Hold { duration_s: f64, value: Option<f64> },
+    /// Linear from where the channel is (or `from`) to `to` over `duration_s`.
+    Ramp {
+        duration_s: f64,
+        to: f64,
+        from: Option<f64>,
+    },
+    /// `offset + amplitude·sin(2π f t + phase)` (t from the segment start) for `duration_s`;
+    /// `offset` defaults to where the channel is.
+    Sine {
+        duration_s: f64,
+        amplitude: f64,
+        frequency_hz: f64,
+        offset: Option<f64>,
+        #[serde(default)]
+        phase_deg: f64,
+    },
+}
+
+#[derive(Debug, Clone)]
+struct Piece {
+    t0: f64,
+    t1: f64,
+    seg: Segment,
+    start: f64,
+}
+
+#[derive(Debug, Clone)]
+struct Channel {
+    port: usize,
+    pieces: Vec<Piece>,
+}
+
+/// A load case bound to a model's input ports.
+#[derive(Debug, Clone)]
+pub struct LoadCase {
+    pub name: String,
+    pub description: String,
+    pub duration_s: f64,
+    channels: Vec<Channel>,
+    modes: Vec<(usize, f64)>,
+    dt: f64,
+    ticks: u64,
+}
+
+fn end_value(seg: &Segment, start: f64) -> f64 {
+    match *seg {
+        Segment::Hold { value, .. } => value.unwrap_or(start),
+        Segment::Ramp { to, .. } => to,
+        Segment::Sine {
+            duration_s,
+            amplitude,
+            frequency_hz,
+            offset,
+            phase_deg,
+        } => {
+            offset.unwrap_or(start)
+                + amplitude
+                    * (2.0 * std::f64::consts::PI * frequency_hz * duration_s
+                        + phase_deg.to_radians())
+                    .sin()
+        }
+    }
+}
+
+fn value(p: &Piece, t: f64) -> f64 {
+    let tau = t - p.t0;
+    match p.seg {
+        Segment::Hold { value, .. } => value.unwrap_or(p.start),
+        Segment::Ramp {
+            duration_s,
+            to,
+            from,
+        } => {
+            let a = from.unwrap_or(p.start);
+            a + (to - a) * (tau / duration_s).clamp(0.0, 1.0)
+        }
+        Segment::Sine {
+            amplitude,
+            frequency_hz,
+            offset,
+            phase_deg,
+            ..
+        } => {
+            offset.unwrap_or(p.start)
+                + amplitude
+                    * (2.0 * std::f64::consts::PI * frequency_hz * tau + phase_deg.to_radians())
+                        .sin()
+        }
+    }
+}
+
+impl LoadCase {
+    /// Loads a case and binds it to `inputs` (the model's input port names, in order).
+    pub fn load(
+        path: &Path,
+        inputs: &[&str],
+        defaults: &[f64],
+        dt: f64,
+    ) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+            file: path.to_path_buf(),
+            line: None,
+            key: None,
+            value: None,
+            reason: format!("cannot read: {e}"),
+        })?;
+        Self::parse(path, &text, inputs, defaults, dt)
+    }
+
+    pub fn parse(
+        path: &Path,
+        text: &str,
+        inputs: &[&str],
+        defaults: &[f64],
+        dt: f64,
+    ) -> Result<Self, ConfigError> {
+        let f: LoadCaseFile = toml::from_str(text).map_err(|e| ConfigError {
+            file: path.to_path_buf(),
+            line: e
+                .span()
+                .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1),
+            key: None,
+            value: None,
+            reason: e.message().to_string(),
+        })?;
+        let src = Source { path, text };
+        let mut modes = Vec::new();
+        for (axis, m) in &f.modes {
+            let port = format!("{axis}.mode");
+            let i = inputs.iter().position(|p| *p == port).ok_or_else(|| {
+                src.err_at(
+                    &format!("modes.{axis}"),
+                    axis,
+                    format!("the model has no axis `{axis}` (no port {port})"),
+                )
+            })?;
+            modes.push((i, m.code()));
+        }
+        let mut channels = Vec::new();
+        let mut duration: f64 = 0.0;
+        for (ci, c) in f.channels.iter().enumerate() {
+            let key = format!("channel[{ci}].port");
+            let port = inputs.iter().position(|p| *p == c.port).ok_or_else(|| {
+                src.err_at(
+                    &key,
+                    &c.port,
+                    format!(
+                        "not a command port of the model (one of: {})",
+                        inputs.join(", ")
+                    ),
+                )
+            })?;
+            let mut t = 0.0;
+            let mut start = defaults.get(port).copied().unwrap_or(0.0);
+            let mut pieces = Vec::new();
+            for (si, seg) in c.segments.iter().enumerate() {
+                let d = match *seg {
+                    Segment::Hold { duration_s, .. }
+                    | Segment::Ramp { duration_s, .. }
+                    | Segment::Sine { duration_s, .. } => duration_s,
+                };
+                let skey = format!("channel[{ci}].segments[{si}].duration_s");
+                if !(d.is_finite() && d > 0.0) {
+                    return Err(src.err_at(&skey, d, "must be a finite number of seconds > 0"));
+                }
+                let nums: Vec<f64> = match *seg {
+                    Segment::Hold { value, .. } => value.into_iter().collect(),
+                    Segment::Ramp { to, from, .. } => std::iter::once(to).chain(from).collect(),
+                    Segment::Sine {
+                        amplitude,
+                        frequency_hz,
+                        offset,
+                        phase_deg,
+                        ..
+                    } => {
+                        if !(frequency_hz.is_finite() && frequency_hz > 0.0) {
+                            return Err(src.err_at(
+                                &skey,
+                                frequency_hz,
+                                "frequency_hz must be > 0",
+                            ));
+                        }
+                        [amplitude, phase_deg].into_iter().chain(offset).collect()
+                    }
+                };
+                if let Some(bad) = nums.iter().find(|v| !v.is_finite()) {
+                    return Err(src.err_at(
+                        &format!("channel[{ci}].segments[{si}]"),
+                        bad,
+                        "values must be finite",
+                    ));
+                }
+                pieces.push(Piece {
+                    t0: t,
+                    t1: t + d,
+                    seg: *seg,
+                    start,
+                });
+                start = end_value(seg, start);
+                t += d;
+            }
+            duration = duration.max(t);
+            channels.push(Channel { port, pieces });
+        }
+        if channels.is_empty() {
+            return Err(src.err_at("channel", "[]", "a load case needs at least one channel"));
+        }
+        let ticks = (duration / dt).round() as u64;
+        Ok(Self {
+            name: f.name,
+            description: f.description,
+            duration_s: duration,
+            channels,
+            modes,
+            dt,
+            ticks,
+        })
+    }
+
+    pub fn ticks(&self) -> u64 {
+        self.ticks
+    }
+
+    /// Value of channel `c` at time `t` (held at its last value past its end).
+    fn channel_at(c: &Channel, t: f64) -> f64 {
+        let i = c
+            .pieces
+            .partition_point(|p| p.t1 <= t)
+            .min(c.pieces.len() - 1);
+        let p = &c.pieces[i];
+        if t >= p.t1 {
+            end_value(&p.seg, p.start)
+        } else {
+            value(p, t)
+        }
+    }
+}
+
+impl Stimulus for LoadCase {
+    fn at(&mut self, k: u64, cmd: &mut [f64]) -> bool {
+        let t = k as f64 * self.dt;
+        for &(i, m) in &self.modes {
+            cmd[i] = m;
+        }
+        for c in &self.channels {
+            cmd[c.port] = Self::channel_at(c, t);
+        }
+        k < self.ticks
+    }
+}
+
+impl Source<'_> {
+    /// An error at a dotted key of a load case or trace file.
+    pub fn err_at(
+        &self,
+        key: &str,
+        value: impl std::fmt::Display,
+        reason: impl Into<String>,
+    ) -> ConfigError {
+        ConfigError {
+            file: self.path.to_path_buf(),
+            line: locate(self.text, key)
+                .or_else(|| locate(self.text, key.split('.').next().unwrap_or(key))),
+            key: Some(key.to_string()),
+            value: Some(value.to_string()),
+            reason: reason.into(),
+        }
+    }
+}

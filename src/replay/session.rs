@@ -1,0 +1,301 @@
+//! Replay sessions: the whole stack in one process on the in-process bus (rig player →
+//! frames → emulator loop → frames → rig player, in lock-step on a mock clock, so a case runs
+//! as fast as the machine allows and replays byte for byte), or the rig alone in real time
+//! against an emulator elsewhere on a kernel CAN interface.
+
+use std::path::Path;
+
+use serde::Serialize;
+use thiserror::Error;
+
+use super::record::{self, RecordError, RigRecorder};
+use super::rig::{RigPlayer, Stimulus};
+use crate::can::Bus;
+use crate::config::hil::{Hil as HilConfig, HilError};
+use crate::model::Model;
+use crate::rt::hil::Hil;
+use crate::rt::{Clock, MockClock, MonotonicClock};
+
+#[derive(Debug, Error)]
+pub enum ReplayError {
+    #[error(transparent)]
+    Hil(#[from] HilError),
+    #[error(transparent)]
+    Record(#[from] RecordError),
+    #[error(transparent)]
+    Config(#[from] Box<crate::config::ConfigError>),
+}
+
+/// What a case did, for the summary table and the report.
+#[derive(Debug, Clone, Serialize, Default)]
+pub struct CaseStats {
+    pub name: String,
+    pub ticks: u64,
+    pub fz_min_n: f64,
+    pub fz_max_n: f64,
+    pub seat_fx_absmax_n: f64,
+    pub windup_min_mrad: f64,
+    pub windup_max_mrad: f64,
+    pub y_min_mm: f64,
+    pub y_max_mm: f64,
+    pub fy_absmax_n: f64,
+    pub sbump_max_n: f64,
+    /// Least-squares dFz/dz over the case [N/mm].
+    pub vertical_rate_n_per_mm: f64,
+    /// ∮ Fz dz over the case [J]: the energy the friction took.
+    pub hysteresis_j: f64,
+    pub final_state: String,
+    pub bad_frames: u64,
+    pub overruns: u64,
+    pub model_faults: u64,
+    pub rig_frames_in: u64,
+    pub verified: Option<bool>,
+}
+
+/// Running statistics over named ports.
+pub struct Tracker {
+    idx: [Option<usize>; 8],
+    first: bool,
+    prev: (f64, f64),
+    sums: [f64; 5],
+    pub s: CaseStats,
+}
+
+const TRACKED: [&str; 8] = [
+    "z.fz_n",
+    "z.z_mm",
+    "seat.fx_n",
+    "windup.angle_mrad",
+    "y.y_mm",
+    "y.fy_n",
+    "front.sbump_n",
+    "rear.sbump_n",
+];
+
+impl Tracker {
+    pub fn new(name: &str, outputs: &[&str]) -> Self {
+        let mut idx = [None; 8];
+        for (i, t) in TRACKED.iter().enumerate() {
+            idx[i] = outputs.iter().position(|o| o == t);
+        }
+        let s = CaseStats {
+            name: name.into(),
+            fz_min_n: f64::INFINITY,
+            fz_max_n: f64::NEG_INFINITY,
+            windup_min_mrad: f64::INFINITY,
+            windup_max_mrad: f64::NEG_INFINITY,
+            y_min_mm: f64::INFINITY,
+            y_max_mm: f64::NEG_INFINITY,
+            ..CaseStats::default()
+        };
+        Self {
+            idx,
+            first: true,
+            prev: (0.0, 0.0),
+            sums: [0.0; 5],
+            s,
+        }
+    }
+
+    pub fn update(&mut self, o: &[f64]) {
+        let g = |i: usize| {
+            self.idx[i]
+                .and_then(|k| o.get(k).copied())
+                .filter(|v| !v.is_nan())
+        };
+        self.s.ticks += 1;
+        if let (Some(f), Some(z)) = (g(0), g(1)) {
+            self.s.fz_min_n = self.s.fz_min_n.min(f);
+            self.s.fz_max_n = self.s.fz_max_n.max(f);
+            if !self.first {
+                self.s.hysteresis_j += 0.5 * (f + self.prev.0) * (z - self.prev.1) * 1e-3;
+            }
+            self.first = false;
+            self.prev = (f, z);
+            for (s, v) in self.sums.iter_mut().zip([1.0, z, f, z * z, z * f]) {
+                *s += v;
+            }
+        }
+        if let Some(v) = g(2) {
+            self.s.seat_fx_absmax_n = self.s.seat_fx_absmax_n.max(v.abs());
+        }
+        if let Some(v) = g(3) {
+            self.s.windup_min_mrad = self.s.windup_min_mrad.min(v);
+            self.s.windup_max_mrad = self.s.windup_max_mrad.max(v);
+        }
+        if let Some(v) = g(4) {
+            self.s.y_min_mm = self.s.y_min_mm.min(v);
+            self.s.y_max_mm = self.s.y_max_mm.max(v);
+        }
+        if let Some(v) = g(5) {
+            self.s.fy_absmax_n = self.s.fy_absmax_n.max(v.abs());
+        }
+        for k in [6, 7] {
+            if let Some(v) = g(k) {
+                self.s.sbump_max_n = self.s.sbump_max_n.max(v);
+            }
+        }
+    }
+
+    pub fn finish(mut self) -> CaseStats {
+        let [n, sz, sf, szz, szf] = self.sums;
+        let den = n * szz - sz * sz;
+        self.s.vertical_rate_n_per_mm = if den.abs() > 1e-9 * n * n {
+            (n * szf - sz * sf) / den
+        } else {
+            f64::NAN
+        };
+        self.s.hysteresis_j = self.s.hysteresis_j.abs();
+        self.s
+    }
+}
+
+/// One case to play: its name, its stimulus and length, and where to record it.
+pub struct Case<'a> {
+    pub name: &'a str,
+    pub stim: &'a mut dyn Stimulus,
+    pub ticks: u64,
+    pub record: Option<&'a Path>,
+}
+
+fn port_names(p: &[crate::model::Port]) -> Vec<&str> {
+    p.iter().map(|p| p.name.as_str()).collect()
+}
+
+fn port_units(p: &[crate::model::Port]) -> Vec<(&str, &str)> {
+    p.iter().map(|p| (p.name.as_str(), p.unit)).collect()
+}
+
+/// Runs a stimulus through the whole stack on the in-process bus. `model_text` is the model
+/// config (copied into the record). With `record`, writes the loop record, the rig record, and
+/// verifies the loop record afterwards.
+pub fn run_sim(
+    cfg: &HilConfig,
+    model: Box<dyn Model>,
+    model_text: &str,
+    case: Case,
+    mut on_tick: impl FnMut(u64),
+) -> Result<CaseStats, ReplayError> {
+    let Case {
+        name,
+        stim,
+        ticks,
+        record,
+    } = case;
+    let period = model.step_ns();
+    let emu_map = cfg.emulator_map(model.as_ref(), period)?;
+    let rig_map = cfg.rig_map(model.as_ref(), period)?;
+    let defaults = model.default_inputs();
+    let n_out = model.outputs().len();
+    let outs: Vec<String> = model.outputs().iter().map(|p| p.name.clone()).collect();
+    let mut rig_rec = None;
+    let mut loop_rec = None;
+    if let Some(dir) = record {
+        rig_rec = Some(RigRecorder::create(
+            dir,
+            "sim",
+            &port_units(model.inputs()),
+            &port_units(model.outputs()),
+        )?);
+        loop_rec = Some(record::start_loop(dir, model_text, model.as_ref())?);
+    }
+    let mut nodes = crate::can::sim::bus(2, 4096);
+    let rig_node = nodes.pop().expect("two nodes");
+    let emu_node = nodes.pop().expect("two nodes");
+    let clock = MockClock::new(1_000_000_000);
+    let mut hil = Hil::new(
+        model,
+        emu_map,
+        Box::new(emu_node),
+        Box::new(clock.clone()),
+        cfg.loop_settings(period),
+    );
+    let mut writer = None;
+    if let Some((rec, w)) = loop_rec {
+        hil = hil.with_observer(Box::new(rec));
+        writer = Some(w);
+    }
+    let mut rig = RigPlayer::new(rig_map, Box::new(rig_node), defaults, n_out);
+    rig.dt = period as f64 * 1e-9;
+    rig.recorder = rig_rec;
+    let out_refs: Vec<&str> = outs.iter().map(String::as_str).collect();
+    let mut tr = Tracker::new(name, &out_refs);
+    for k in 0..ticks {
+        rig.tick(stim, clock.now_ns());
+        hil.cycle();
+        rig.drain(clock.now_ns());
+        tr.update(hil.outputs());
+        on_tick(k);
+    }
+    hil.final_frames();
+    rig.drain(clock.now_ns());
+    let mut s = tr.finish();
+    let c = hil.counters;
+    s.final_state = format!("{:?}", hil.state());
+    s.bad_frames = c.bad_frames;
+    s.overruns = c.overruns;
+    s.model_faults = c.model_faults;
+    s.rig_frames_in = rig.frames_in;
+    drop(hil.take_observer());
+    if let Some(r) = rig.recorder.take() {
+        r.finish()?;
+    }
+    if let (Some(w), Some(dir)) = (writer, record) {
+        w.finish()?;
+        let v = record::verify(dir)?;
+        s.verified = Some(v.first_mismatch.is_none() && v.cycles == ticks);
+    }
+    Ok(s)
+}
+
+/// Plays the rig in real time (1 tick per model step on the monotonic clock) against an
+/// emulator elsewhere on `bus`. Statistics come from the decoded feedback.
+pub fn run_rig_realtime(
+    cfg: &HilConfig,
+    model: &dyn Model,
+    case: Case,
+    bus: (Box<dyn Bus>, &str),
+    stop: &std::sync::atomic::AtomicBool,
+    mut on_tick: impl FnMut(u64),
+) -> Result<CaseStats, ReplayError> {
+    let Case {
+        name,
+        stim,
+        ticks,
+        record,
+    } = case;
+    let (bus, iface) = bus;
+    let period = model.step_ns();
+    let rig_map = cfg.rig_map(model, period)?;
+    let mut rig = RigPlayer::new(rig_map, bus, model.default_inputs(), model.outputs().len());
+    rig.dt = period as f64 * 1e-9;
+    if let Some(dir) = record {
+        rig.recorder = Some(RigRecorder::create(
+            dir,
+            iface,
+            &port_units(model.inputs()),
+            &port_units(model.outputs()),
+        )?);
+    }
+    let outs = port_names(model.outputs());
+    let mut tr = Tracker::new(name, &outs);
+    let clock = MonotonicClock;
+    let mut next = clock.now_ns() + period;
+    for k in 0..ticks {
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            break;
+        }
+        clock.sleep_until(next);
+        next += period;
+        rig.tick(stim, clock.now_ns());
+        tr.update(&rig.fb);
+        on_tick(k);
+    }
+    let mut s = tr.finish();
+    s.rig_frames_in = rig.frames_in;
+    s.final_state = "remote".into();
+    if let Some(r) = rig.recorder.take() {
+        r.finish()?;
+    }
+    Ok(s)
+}

@@ -1,0 +1,319 @@
+//! Recorded traces: CSV time series (`time [s]`, then `port [unit]` columns of the model's
+//! command ports) and candump logs (`(sec.usec) iface id#data`, what `canplayer` plays),
+//! decoded through the DBC. Both become a [`Stimulus`] indexed by tick. Every error names the
+//! file and the line.
+
+use std::path::{Path, PathBuf};
+
+use thiserror::Error;
+
+use super::rig::Stimulus;
+use crate::can::Frame;
+use crate::can::map::same_unit;
+use crate::can::map::{CanMap, RxOutcome};
+
+#[derive(Debug, Error)]
+pub enum TraceError {
+    #[error("{file}: cannot read: {source}")]
+    Read {
+        file: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{file}:{line}: {reason}")]
+    Bad {
+        file: PathBuf,
+        line: usize,
+        reason: String,
+    },
+}
+
+fn bad(file: &Path, line: usize, reason: impl Into<String>) -> TraceError {
+    TraceError::Bad {
+        file: file.to_path_buf(),
+        line,
+        reason: reason.into(),
+    }
+}
+
+fn read(path: &Path) -> Result<String, TraceError> {
+    std::fs::read_to_string(path).map_err(|source| TraceError::Read {
+        file: path.to_path_buf(),
+        source,
+    })
+}
+
+/// A CSV trace resampled per tick by linear interpolation.
+pub struct CsvTrace {
+    times: Vec<f64>,
+    cols: Vec<(usize, Vec<f64>)>,
+    dt: f64,
+    cursor: usize,
+}
+
+/// `name [unit]` → (name, unit).
+fn split_header(h: &str) -> Option<(&str, &str)> {
+    let h = h.trim();
+    let open = h.rfind('[')?;
+    let unit = h[open + 1..].strip_suffix(']')?;
+    Some((h[..open].trim(), unit.trim()))
+}
+
+impl CsvTrace {
+    /// Parses a CSV trace against the model's command ports `(name, unit)`.
+    pub fn parse(
+        path: &Path,
+        text: &str,
+        ports: &[(&str, &str)],
+        dt: f64,
+    ) -> Result<Self, TraceError> {
+        let mut lines = text
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| !l.trim().is_empty() && !l.starts_with('#'));
+        let (hl, header) = lines.next().ok_or_else(|| bad(path, 1, "empty trace"))?;
+        let heads: Vec<&str> = header.split(',').collect();
+        let (tname, tunit) = split_header(heads[0]).ok_or_else(|| {
+            bad(
+                path,
+                hl + 1,
+                format!("column `{}` has no unit: write `time [s]`", heads[0].trim()),
+            )
+        })?;
+        if tname != "time" || tunit != "s" {
+            return Err(bad(
+                path,
+                hl + 1,
+                format!(
+                    "the first column must be `time [s]`, not `{}`",
+                    heads[0].trim()
+                ),
+            ));
+        }
+        let mut cols = Vec::new();
+        for h in &heads[1..] {
+            let (name, unit) = split_header(h).ok_or_else(|| {
+                bad(
+                    path,
+                    hl + 1,
+                    format!("column `{}` has no unit: write `name [unit]`", h.trim()),
+                )
+            })?;
+            let (pi, pu) = ports
+                .iter()
+                .enumerate()
+                .find(|(_, (n, _))| *n == name)
+                .map(|(i, (_, u))| (i, *u))
+                .ok_or_else(|| {
+                    let known: Vec<&str> = ports.iter().map(|(n, _)| *n).collect();
+                    bad(
+                        path,
+                        hl + 1,
+                        format!(
+                            "unknown column `{name}`: not a command port ({})",
+                            known.join(", ")
+                        ),
+                    )
+                })?;
+            if !same_unit(unit, pu) {
+                return Err(bad(
+                    path,
+                    hl + 1,
+                    format!("column `{name}` in `{unit}`, but the port is in `{pu}`"),
+                ));
+            }
+            cols.push((pi, Vec::new()));
+        }
+        let mut times: Vec<f64> = Vec::new();
+        for (li, l) in lines {
+            let f: Vec<&str> = l.split(',').collect();
+            if f.len() != heads.len() {
+                return Err(bad(
+                    path,
+                    li + 1,
+                    format!("truncated line: {} of {} fields", f.len(), heads.len()),
+                ));
+            }
+            let num = |s: &str| -> Result<f64, TraceError> {
+                s.trim()
+                    .parse::<f64>()
+                    .ok()
+                    .filter(|v| v.is_finite())
+                    .ok_or_else(|| {
+                        bad(
+                            path,
+                            li + 1,
+                            format!("`{}` is not a finite number", s.trim()),
+                        )
+                    })
+            };
+            let t = num(f[0])?;
+            if let Some(&prev) = times.last() {
+                if t <= prev {
+                    return Err(bad(
+                        path,
+                        li + 1,
+                        format!("time goes backwards: {t} s after {prev} s"),
+                    ));
+                }
+            }
+            times.push(t);
+            for (c, s) in cols.iter_mut().zip(&f[1..]) {
+                c.1.push(num(s)?);
+            }
+        }
+        if times.is_empty() {
+            return Err(bad(path, hl + 1, "no samples after the header"));
+        }
+        Ok(Self {
+            times,
+            cols,
+            dt,
+            cursor: 0,
+        })
+    }
+
+    pub fn load(path: &Path, ports: &[(&str, &str)], dt: f64) -> Result<Self, TraceError> {
+        Self::parse(path, &read(path)?, ports, dt)
+    }
+
+    pub fn ticks(&self) -> u64 {
+        let span = self.times.last().copied().unwrap_or(0.0) - self.times[0];
+        (span / self.dt).round() as u64 + 1
+    }
+}
+
+impl Stimulus for CsvTrace {
+    fn at(&mut self, k: u64, cmd: &mut [f64]) -> bool {
+        let t = self.times[0] + k as f64 * self.dt;
+        while self.cursor + 1 < self.times.len() && self.times[self.cursor + 1] <= t {
+            self.cursor += 1;
+        }
+        let i = self.cursor;
+        for (p, v) in &self.cols {
+            cmd[*p] = if i + 1 < self.times.len() {
+                let w = ((t - self.times[i]) / (self.times[i + 1] - self.times[i])).clamp(0.0, 1.0);
+                v[i] + w * (v[i + 1] - v[i])
+            } else {
+                v[i]
+            };
+        }
+        k + 1 < self.ticks()
+    }
+}
+
+/// One parsed candump log line.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LogLine {
+    pub t_s: f64,
+    pub frame: Frame,
+}
+
+/// Parses a candump log (`candump -L`); every ID must be in `known`.
+pub fn parse_candump(
+    path: &Path,
+    text: &str,
+    known: impl Fn(u32, bool) -> bool,
+) -> Result<Vec<LogLine>, TraceError> {
+    let mut out = Vec::new();
+    for (li, l) in text.lines().enumerate() {
+        let l = l.trim();
+        if l.is_empty() {
+            continue;
+        }
+        let n = li + 1;
+        let mut it = l.split_whitespace();
+        let (Some(ts), Some(_iface), Some(fr)) = (it.next(), it.next(), it.next()) else {
+            return Err(bad(
+                path,
+                n,
+                format!("truncated line `{l}`: expected `(sec.usec) iface id#data`"),
+            ));
+        };
+        let t: f64 = ts
+            .strip_prefix('(')
+            .and_then(|s| s.strip_suffix(')'))
+            .and_then(|s| s.parse().ok())
+            .ok_or_else(|| bad(path, n, format!("bad timestamp `{ts}`")))?;
+        let (id, data) = fr
+            .split_once('#')
+            .ok_or_else(|| bad(path, n, format!("bad frame `{fr}`: expected id#data")))?;
+        let data = data
+            .strip_prefix('#')
+            .map(|d| d.get(1..).unwrap_or(""))
+            .unwrap_or(data);
+        let ext = id.len() > 3;
+        let raw =
+            u32::from_str_radix(id, 16).map_err(|_| bad(path, n, format!("bad CAN ID `{id}`")))?;
+        if data.len() % 2 != 0 {
+            return Err(bad(path, n, format!("truncated data `{data}`")));
+        }
+        let bytes: Result<Vec<u8>, _> = (0..data.len())
+            .step_by(2)
+            .map(|i| u8::from_str_radix(&data[i..i + 2], 16))
+            .collect();
+        let bytes = bytes.map_err(|_| bad(path, n, format!("bad data `{data}`")))?;
+        let frame = Frame::new(raw, ext, &bytes).map_err(|e| bad(path, n, e.to_string()))?;
+        if !known(raw, ext) {
+            return Err(bad(path, n, format!("CAN ID {id} is not in the DBC")));
+        }
+        if let Some(prev) = out.last().map(|x: &LogLine| x.t_s) {
+            if t < prev {
+                return Err(bad(
+                    path,
+                    n,
+                    format!("time goes backwards: {t} s after {prev} s"),
+                ));
+            }
+        }
+        out.push(LogLine { t_s: t, frame });
+    }
+    if out.is_empty() {
+        return Err(bad(path, 1, "no frames"));
+    }
+    Ok(out)
+}
+
+/// A candump trace of rig commands, decoded through the emulator-side map into command ports
+/// and held between frames; the player re-encodes them with fresh counters and CRCs.
+pub struct CandumpTrace {
+    lines: Vec<LogLine>,
+    decoder: CanMap,
+    dt: f64,
+    cursor: usize,
+    /// Frames the decoder rejected (bad CRC or counter in the log).
+    pub rejected: u64,
+}
+
+impl CandumpTrace {
+    pub fn load(path: &Path, decoder: CanMap, dt: f64) -> Result<Self, TraceError> {
+        let text = read(path)?;
+        let lines = parse_candump(path, &text, |id, ext| decoder.db.by_id(id, ext).is_some())?;
+        Ok(Self {
+            lines,
+            decoder,
+            dt,
+            cursor: 0,
+            rejected: 0,
+        })
+    }
+
+    pub fn ticks(&self) -> u64 {
+        let span = self.lines.last().map_or(0.0, |l| l.t_s) - self.lines[0].t_s;
+        (span / self.dt).round() as u64 + 1
+    }
+}
+
+impl Stimulus for CandumpTrace {
+    fn at(&mut self, k: u64, cmd: &mut [f64]) -> bool {
+        let t = self.lines[0].t_s + k as f64 * self.dt;
+        while self.cursor < self.lines.len() && self.lines[self.cursor].t_s <= t + 0.5 * self.dt {
+            let f = self.lines[self.cursor].frame;
+            if let RxOutcome::Rejected { .. } = self.decoder.on_frame(&f, (t * 1e9) as u64, cmd) {
+                self.rejected += 1;
+            }
+            self.cursor += 1;
+        }
+        self.cursor < self.lines.len()
+    }
+}
