@@ -130,31 +130,17 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
                 bar.set_message(format!("t={:.1} s", k as f64 * 1e-3));
             }
         };
+        let case = session::Case {
+            name: &name,
+            stim: stim.as_mut(),
+            ticks,
+            record: dir.as_deref(),
+        };
         let s = if a.iface == "sim" {
-            session::run_sim(
-                &hil,
-                model,
-                &model_text,
-                &name,
-                stim.as_mut(),
-                ticks,
-                dir.as_deref(),
-                tick,
-            )?
+            session::run_sim(&hil, model, &model_text, case, tick)?
         } else {
             let bus = crate::cli::run::open_bus(&a.iface)?;
-            session::run_rig_realtime(
-                &hil,
-                model.as_ref(),
-                &name,
-                stim.as_mut(),
-                ticks,
-                bus,
-                &a.iface,
-                dir.as_deref(),
-                &stop,
-                tick,
-            )?
+            session::run_rig_realtime(&hil, model.as_ref(), case, (bus, &a.iface), &stop, tick)?
         };
         bar.finish_and_clear();
         results.push(s);
