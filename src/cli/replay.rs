@@ -137,7 +137,7 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
             record: dir.as_deref(),
         };
         let s = if a.iface == "sim" {
-            session::run_sim(&hil, model, &model_text, case, tick)?
+            session::run_sim(&hil, model, &model_text, case, |k, _| tick(k))?
         } else {
             let bus = crate::cli::run::open_bus(&a.iface)?;
             session::run_rig_realtime(&hil, model.as_ref(), case, (bus, &a.iface), &stop, tick)?

@@ -36,6 +36,10 @@ pub struct RunArgs {
     /// No progress line.
     #[arg(long)]
     pub quiet: bool,
+    /// Record the loop (per-cycle inputs and outputs, the model config) into DIR for
+    /// `leafhil verify`.
+    #[arg(long)]
+    pub record: Option<PathBuf>,
     /// With `--iface sim`: also start an in-process rig that drives a vertical sine
     /// (±30 mm at 1.5 Hz), so the whole stack runs without hardware.
     #[arg(long, value_parser = ["sine"])]
@@ -121,6 +125,14 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
             "waiting for the rig"
         }
     );
+    let mut recorder = None;
+    let mut writer = None;
+    if let Some(dir) = &a.record {
+        let text = std::fs::read_to_string(&hil.model_path)?;
+        let (r, w) = crate::replay::record::start_loop(dir, &text, model.as_ref())?;
+        recorder = Some(r);
+        writer = Some(w);
+    }
     let jtx = logger.tx.clone();
     let stop_loop = stop.clone();
     let handle = std::thread::Builder::new()
@@ -138,7 +150,11 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
                 hil.loop_settings(period),
             )
             .with_jitter(jtx);
+            if let Some(r) = recorder {
+                hil = hil.with_observer(Box::new(r));
+            }
             let summary = hil.run(&stop_loop, max_cycles);
+            drop(hil.take_observer());
             let hist: Vec<(String, Vec<(u32, u32)>)> = hil
                 .histograms()
                 .iter()
@@ -154,6 +170,15 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         let _ = h.join();
     }
     logger.finish().context("writing the jitter log")?;
+    if let Some(w) = writer {
+        let rows = w.finish()?;
+        eprintln!(
+            "recorded {rows} cycles into {}",
+            a.record
+                .as_ref()
+                .map_or(String::new(), |d| d.display().to_string())
+        );
+    }
     print_summary(&summary);
     if let Some(p) = &a.jitter_json {
         let v = serde_json::json!({ "summary": summary, "histograms_us": hist.into_iter().collect::<std::collections::BTreeMap<_, _>>() });

@@ -174,7 +174,7 @@ pub fn run_sim(
     model: Box<dyn Model>,
     model_text: &str,
     case: Case,
-    mut on_tick: impl FnMut(u64),
+    mut on_tick: impl FnMut(u64, &[f64]),
 ) -> Result<CaseStats, ReplayError> {
     let Case {
         name,
@@ -225,7 +225,7 @@ pub fn run_sim(
         hil.cycle();
         rig.drain(clock.now_ns());
         tr.update(hil.outputs());
-        on_tick(k);
+        on_tick(k, hil.outputs());
     }
     hil.final_frames();
     rig.drain(clock.now_ns());
