@@ -141,3 +141,55 @@ fn interface_down_is_reported_and_reopened() {
         "reopened or never lost the socket"
     );
 }
+
+#[test]
+fn a_run_over_vcan0_verifies_bit_for_bit() {
+    use leafhil::replay::loadcase::LoadCase;
+    use leafhil::replay::record;
+    use leafhil::replay::rig::{RigPlayer, Stimulus};
+    let hil = leafhil::config::hil::load(std::path::Path::new("config/hil.toml")).unwrap();
+    let text = std::fs::read_to_string(&hil.model_path).unwrap();
+    let model = leafhil::config::parse(&hil.model_path, &text)
+        .unwrap()
+        .into_model();
+    let dir = std::env::temp_dir().join(format!("leafhil-vcan-rec-{}", std::process::id()));
+    let (rec, writer) = record::start_loop(&dir, &text, model.as_ref()).unwrap();
+    let names: Vec<String> = model.inputs().iter().map(|p| p.name.clone()).collect();
+    let refs: Vec<&str> = names.iter().map(String::as_str).collect();
+    let mut lc = LoadCase::load(
+        std::path::Path::new("config/loadcases/K2.toml"),
+        &refs,
+        &model.default_inputs(),
+        1e-3,
+    )
+    .unwrap();
+    let rig_map = hil.rig_map(model.as_ref(), model.step_ns()).unwrap();
+    let mut rig = RigPlayer::new(
+        rig_map,
+        Box::new(open()),
+        model.default_inputs(),
+        model.outputs().len(),
+    );
+    let emu_map = hil.emulator_map(model.as_ref(), model.step_ns()).unwrap();
+    let clock = leafhil::rt::MockClock::new(1_000_000_000);
+    let mut emu = leafhil::rt::hil::Hil::new(
+        model,
+        emu_map,
+        Box::new(open()),
+        Box::new(clock.clone()),
+        hil.loop_settings(1_000_000),
+    )
+    .with_observer(Box::new(rec));
+    for _ in 0..1500 {
+        rig.tick(&mut lc as &mut dyn Stimulus, 0);
+        std::thread::sleep(Duration::from_micros(300));
+        emu.cycle();
+    }
+    assert_eq!(emu.state(), State::Run);
+    drop(emu.take_observer());
+    assert_eq!(writer.finish().unwrap(), 1500);
+    let v = record::verify(&dir).unwrap();
+    assert_eq!(v.first_mismatch, None);
+    assert_eq!(v.cycles, 1500);
+    let _ = std::fs::remove_dir_all(&dir);
+}
