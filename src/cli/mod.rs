@@ -31,6 +31,8 @@ pub enum Command {
     Replay(replay::ReplayArgs),
     /// Recompute a recorded run offline and check every output bit for bit.
     Verify(replay::VerifyArgs),
+    /// Plots and tables of a recorded run.
+    Report(replay::ReportArgs),
     /// DBC tools.
     #[command(subcommand)]
     Dbc(dbc::DbcCommand),
@@ -43,5 +45,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Dbc(c) => dbc::run(c),
         Command::Replay(a) => replay::run(a),
         Command::Verify(a) => replay::verify(a),
+        Command::Report(a) => replay::report(a),
     }
 }

@@ -244,3 +244,19 @@ pub fn verify(a: VerifyArgs) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+#[derive(Debug, Args)]
+pub struct ReportArgs {
+    /// A record folder (from `replay --record` or `run --record`).
+    pub record: PathBuf,
+    /// Where to write the PNG/SVG plots, index.html and summary.md.
+    #[arg(long, default_value = "report")]
+    pub out: PathBuf,
+}
+
+pub fn report(a: ReportArgs) -> anyhow::Result<()> {
+    let stats = crate::replay::report::write(&a.record, &a.out)?;
+    print_table(&stats);
+    println!("report: {}", a.out.join("index.html").display());
+    Ok(())
+}

@@ -180,8 +180,9 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         );
     }
     print_summary(&summary);
-    if let Some(p) = &a.jitter_json {
-        let v = serde_json::json!({ "summary": summary, "histograms_us": hist.into_iter().collect::<std::collections::BTreeMap<_, _>>() });
+    let v = serde_json::json!({ "summary": summary, "histograms_us": hist.into_iter().collect::<std::collections::BTreeMap<_, _>>() });
+    let timing = a.record.as_ref().map(|d| d.join("timing.json"));
+    for p in a.jitter_json.iter().chain(timing.iter()) {
         std::fs::write(p, serde_json::to_string_pretty(&v)?)
             .with_context(|| format!("writing {}", p.display()))?;
     }

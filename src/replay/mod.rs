@@ -7,6 +7,7 @@
 
 pub mod loadcase;
 pub mod record;
+pub mod report;
 pub mod rig;
 pub mod session;
 pub mod trace;

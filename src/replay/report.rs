@@ -1,0 +1,520 @@
+//! Reports of recorded runs: per case, force against deflection, commands and responses over
+//! time, and for K1–K3 the vertical force over the brake-cylinder displacement in the manner of
+//! seed 001 Fig. 6; the jitter histogram of a real-time run; an HTML page and a Markdown table
+//! that a person reads first. Plots are drawn as SVG with plotters and rasterised to PNG with
+//! resvg (pure Rust; text uses the system's fonts where it finds them).
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use plotters::prelude::*;
+use thiserror::Error;
+
+use super::session::{CaseStats, Tracker};
+
+#[derive(Debug, Error)]
+pub enum ReportError {
+    #[error("{file}: {reason}")]
+    Bad { file: PathBuf, reason: String },
+    #[error("{file}: {source}")]
+    Io {
+        file: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+fn io(file: &Path) -> impl Fn(std::io::Error) -> ReportError + '_ {
+    move |source| ReportError::Io {
+        file: file.to_path_buf(),
+        source,
+    }
+}
+
+/// The columns of a loop record.
+pub struct LoopData {
+    pub header: Vec<String>,
+    pub rows: Vec<Vec<f64>>,
+}
+
+impl LoopData {
+    pub fn load(path: &Path) -> Result<Self, ReportError> {
+        let text = std::fs::read_to_string(path).map_err(io(path))?;
+        let mut lines = text.lines();
+        let header: Vec<String> = lines
+            .next()
+            .unwrap_or("")
+            .split(',')
+            .map(String::from)
+            .collect();
+        let mut rows = Vec::new();
+        for (i, l) in lines.enumerate() {
+            let r: Result<Vec<f64>, _> = l.split(',').map(str::parse::<f64>).collect();
+            let r = r.map_err(|_| ReportError::Bad {
+                file: path.into(),
+                reason: format!("line {}: not numbers", i + 2),
+            })?;
+            if r.len() != header.len() {
+                return Err(ReportError::Bad {
+                    file: path.into(),
+                    reason: format!("line {}: truncated", i + 2),
+                });
+            }
+            rows.push(r);
+        }
+        Ok(Self { header, rows })
+    }
+
+    pub fn col(&self, name: &str) -> Option<Vec<f64>> {
+        let i = self.header.iter().position(|h| h == name)?;
+        Some(self.rows.iter().map(|r| r[i]).collect())
+    }
+}
+
+type Series = (String, Vec<(f64, f64)>, RGBColor);
+
+fn bounds(series: &[Series]) -> (f64, f64, f64, f64) {
+    let mut b = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for (_, pts, _) in series {
+        for &(x, y) in pts {
+            b = (b.0.min(x), b.1.max(x), b.2.min(y), b.3.max(y));
+        }
+    }
+    let pad = |lo: f64, hi: f64| {
+        if hi - lo < 1e-9 {
+            (lo - 1.0, hi + 1.0)
+        } else {
+            (lo - 0.05 * (hi - lo), hi + 0.05 * (hi - lo))
+        }
+    };
+    let (x0, x1) = pad(b.0, b.1);
+    let (y0, y1) = pad(b.2, b.3);
+    (x0, x1, y0, y1)
+}
+
+fn draw<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    xl: &str,
+    yl: &str,
+    series: &[Series],
+) -> Result<(), String> {
+    let (x0, x1, y0, y1) = bounds(series);
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", 18))
+        .margin(12)
+        .x_label_area_size(36)
+        .y_label_area_size(64)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc(xl)
+        .y_desc(yl)
+        .draw()
+        .map_err(|e| e.to_string())?;
+    for (name, pts, color) in series {
+        let c = *color;
+        chart
+            .draw_series(LineSeries::new(pts.iter().copied(), c.stroke_width(2)))
+            .map_err(|e| e.to_string())?
+            .label(name.as_str())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2)));
+    }
+    if series.len() > 1 {
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| e.to_string())?;
+    }
+    Ok(())
+}
+
+/// One plot as SVG text.
+pub fn plot(title: &str, xl: &str, yl: &str, series: &[Series]) -> Result<String, String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (900, 520)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        draw(&root, title, xl, yl, series)?;
+        root.present().map_err(|e| e.to_string())?;
+    }
+    Ok(svg)
+}
+
+/// Two plots stacked, sharing the x axis (seed 001 Fig. 6 layout).
+pub fn plot2(
+    title: [&str; 2],
+    xl: &str,
+    yl: [&str; 2],
+    top: &[Series],
+    bottom: &[Series],
+) -> Result<String, String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (900, 760)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        let (a, b) = root.split_vertically(380);
+        draw(&a, title[0], xl, yl[0], top)?;
+        draw(&b, title[1], xl, yl[1], bottom)?;
+        root.present().map_err(|e| e.to_string())?;
+    }
+    Ok(svg)
+}
+
+/// A histogram of (upper edge µs, count) buckets as SVG.
+pub fn histogram(title: &str, buckets: &[(u32, u32)]) -> Result<String, String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (900, 520)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        let xmax = buckets.iter().map(|b| b.0).max().unwrap_or(1).max(1);
+        let ymax = buckets.iter().map(|b| b.1).max().unwrap_or(1).max(1);
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 18))
+            .margin(12)
+            .x_label_area_size(36)
+            .y_label_area_size(64)
+            .build_cartesian_2d(0u32..xmax + 1, (1u32..ymax + 1).log_scale())
+            .map_err(|e| e.to_string())?;
+        chart
+            .configure_mesh()
+            .x_desc("wake latency [µs]")
+            .y_desc("cycles")
+            .draw()
+            .map_err(|e| e.to_string())?;
+        chart
+            .draw_series(
+                buckets
+                    .iter()
+                    .map(|&(x, c)| Rectangle::new([(x - 1, 1), (x, c.max(1))], BLUE.filled())),
+            )
+            .map_err(|e| e.to_string())?;
+        root.present().map_err(|e| e.to_string())?;
+    }
+    Ok(svg)
+}
+
+/// Writes `stem.svg` and `stem.png`.
+pub fn save(
+    dir: &Path,
+    stem: &str,
+    svg: &str,
+    fonts: &resvg::usvg::fontdb::Database,
+) -> Result<(), ReportError> {
+    let sp = dir.join(format!("{stem}.svg"));
+    std::fs::write(&sp, svg).map_err(io(&sp))?;
+    let pp = dir.join(format!("{stem}.png"));
+    let mut opt = resvg::usvg::Options::default();
+    *opt.fontdb_mut() = fonts.clone();
+    let tree = resvg::usvg::Tree::from_str(svg, &opt).map_err(|e| ReportError::Bad {
+        file: sp.clone(),
+        reason: e.to_string(),
+    })?;
+    let size = tree.size().to_int_size();
+    let mut pix = resvg::tiny_skia::Pixmap::new(size.width(), size.height()).ok_or_else(|| {
+        ReportError::Bad {
+            file: pp.clone(),
+            reason: "empty image".into(),
+        }
+    })?;
+    resvg::render(
+        &tree,
+        resvg::tiny_skia::Transform::default(),
+        &mut pix.as_mut(),
+    );
+    pix.save_png(&pp).map_err(|e| ReportError::Bad {
+        file: pp.clone(),
+        reason: e.to_string(),
+    })
+}
+
+fn series(name: &str, x: &[f64], y: &[f64], c: RGBColor) -> Series {
+    (
+        name.to_string(),
+        x.iter().copied().zip(y.iter().copied()).collect(),
+        c,
+    )
+}
+
+/// One case's plots and stats from its record folder.
+pub fn case(
+    dir: &Path,
+    out: &Path,
+    fonts: &resvg::usvg::fontdb::Database,
+) -> Result<(CaseStats, Vec<String>), ReportError> {
+    let name = dir
+        .file_name()
+        .map_or("case".into(), |n| n.to_string_lossy().to_string());
+    let lp = dir.join("loop.csv");
+    let d = LoopData::load(&lp)?;
+    let need = |c: &str| {
+        d.col(c).ok_or_else(|| ReportError::Bad {
+            file: lp.clone(),
+            reason: format!("no column {c}"),
+        })
+    };
+    let t: Vec<f64> = (0..d.rows.len()).map(|k| k as f64 * 1e-3).collect();
+    let (z, fz) = (need("out:z.z_mm")?, need("out:z.fz_n")?);
+    let bad = |e: String| ReportError::Bad {
+        file: out.to_path_buf(),
+        reason: e,
+    };
+    let mut images = Vec::new();
+    let stem = format!("{name}_force_deflection");
+    save(
+        out,
+        &stem,
+        &plot(
+            &format!("{name}: vertical force against deflection"),
+            "z [mm]",
+            "Fz [N]",
+            &[series("Fz", &z, &fz, RED)],
+        )
+        .map_err(bad)?,
+        fonts,
+    )?;
+    images.push(stem);
+    let stem = format!("{name}_timeseries");
+    let mut top = vec![series("z [mm]", &t, &need("in:z.z_mm")?, BLUE)];
+    let mut bottom = vec![series(
+        "Fz [kN]",
+        &t,
+        &fz.iter().map(|v| v / 1e3).collect::<Vec<_>>(),
+        RED,
+    )];
+    for (col, label, c) in [
+        ("in:brake.fx_n", "brake force [kN]", GREEN),
+        ("in:y.fy_n", "lateral force [kN]", MAGENTA),
+    ] {
+        if let Some(v) = d.col(col) {
+            if v.iter().any(|x| *x != 0.0) {
+                bottom.push(series(
+                    label,
+                    &t,
+                    &v.iter().map(|x| x / 1e3).collect::<Vec<_>>(),
+                    c,
+                ));
+            }
+        }
+    }
+    if let Some(y) = d.col("out:y.y_mm") {
+        if y.iter().any(|v| v.abs() > 1e-6) {
+            top.push(series("y [mm]", &t, &y, MAGENTA));
+        }
+    }
+    save(
+        out,
+        &stem,
+        &plot2(
+            [&format!("{name}: commands"), &format!("{name}: responses")],
+            "t [s]",
+            ["mm", "kN"],
+            &top,
+            &bottom,
+        )
+        .map_err(bad)?,
+        fonts,
+    )?;
+    images.push(stem);
+    if matches!(name.as_str(), "K1" | "K2" | "K3") {
+        let stem = format!("{name}_fig6");
+        let bx = need("out:brake.x_mm")?;
+        save(
+            out,
+            &stem,
+            &plot2(
+                [
+                    &format!("{name}: vertical force (cf. seed 001 Fig. 6, above)"),
+                    &format!("{name}: displacement of the brake cylinder (below)"),
+                ],
+                "t [s]",
+                ["Fz [N]", "brake cylinder x [mm]"],
+                &[series("Fz", &t, &fz, RED)],
+                &[series("brake x", &t, &bx, BLUE)],
+            )
+            .map_err(bad)?,
+            fonts,
+        )?;
+        images.push(stem);
+    }
+    let outs: Vec<String> = d
+        .header
+        .iter()
+        .filter_map(|h| h.strip_prefix("out:").map(String::from))
+        .collect();
+    let refs: Vec<&str> = outs.iter().map(String::as_str).collect();
+    let first_out = d
+        .header
+        .iter()
+        .position(|h| h.starts_with("out:"))
+        .unwrap_or(d.header.len());
+    let mut tr = Tracker::new(&name, &refs);
+    for r in &d.rows {
+        tr.update(&r[first_out..]);
+    }
+    let mut s = tr.finish();
+    s.verified = super::record::verify(dir)
+        .ok()
+        .map(|v| v.first_mismatch.is_none());
+    Ok((s, images))
+}
+
+/// The whole report: every case folder under `record` (or `record` itself), the jitter
+/// histogram if the record has timing, `index.html` and `summary.md`.
+pub fn write(record: &Path, out: &Path) -> Result<Vec<CaseStats>, ReportError> {
+    std::fs::create_dir_all(out).map_err(io(out))?;
+    let mut fonts = resvg::usvg::fontdb::Database::new();
+    fonts.load_system_fonts();
+    // The plots ask for "sans-serif": map it to a face this machine has.
+    let families: Vec<String> = fonts
+        .faces()
+        .flat_map(|f| f.families.iter().map(|(n, _)| n.clone()))
+        .collect();
+    if let Some(f) = ["DejaVu Sans", "Liberation Sans", "Noto Sans", "FreeSans"]
+        .iter()
+        .find(|f| families.iter().any(|g| g == *f))
+    {
+        fonts.set_sans_serif_family(*f);
+    } else if let Some(f) = families.first() {
+        fonts.set_sans_serif_family(f.clone());
+    }
+    let mut dirs: Vec<PathBuf> = if record.join("loop.csv").exists() {
+        vec![record.to_path_buf()]
+    } else {
+        std::fs::read_dir(record)
+            .map_err(io(record))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.join("loop.csv").exists())
+            .collect()
+    };
+    dirs.sort();
+    if dirs.is_empty() {
+        return Err(ReportError::Bad {
+            file: record.into(),
+            reason: "no loop record (loop.csv) here".into(),
+        });
+    }
+    let mut stats = Vec::new();
+    let mut html = String::from(
+        "<!doctype html><html><head><meta charset=\"utf-8\"><title>leafhil report</title><style>body{font-family:sans-serif;margin:2em}table{border-collapse:collapse}td,th{border:1px solid #999;padding:3px 8px;text-align:right}img{max-width:900px;display:block;margin:1em 0}</style></head><body><h1>leafhil report</h1>\n",
+    );
+    let mut md = String::from(
+        "# leafhil report\n\n| case | s | Fz min N | Fz max N | max abs Fx N | wind-up range mrad | lateral range mm | rate N/mm | hysteresis J | S-bump max N | verified |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    let mut sections = String::new();
+    for d in &dirs {
+        let (s, imgs) = case(d, out, &fonts)?;
+        let _ = writeln!(
+            md,
+            "| {} | {:.2} | {:.0} | {:.0} | {:.0} | {:.2} | {:.2} | {:.1} | {:.1} | {:.0} | {} |",
+            s.name,
+            s.ticks as f64 * 1e-3,
+            s.fz_min_n,
+            s.fz_max_n,
+            s.seat_fx_absmax_n,
+            s.windup_max_mrad - s.windup_min_mrad,
+            s.y_max_mm - s.y_min_mm,
+            s.vertical_rate_n_per_mm,
+            s.hysteresis_j,
+            s.sbump_max_n,
+            match s.verified {
+                Some(true) => "yes",
+                Some(false) => "NO",
+                None => "-",
+            }
+        );
+        let _ = write!(sections, "<h2>{}</h2>\n", s.name);
+        for i in imgs {
+            let _ = writeln!(sections, "<img src=\"{i}.png\" alt=\"{i}\">");
+        }
+        stats.push(s);
+    }
+    let timing = record.join("timing.json");
+    if let Ok(t) = std::fs::read_to_string(&timing) {
+        if let Ok(v) = serde_json::from_str::<serde_json::Value>(&t) {
+            let buckets: Vec<(u32, u32)> = v["histograms_us"]["wake_latency"]
+                .as_array()
+                .map(|a| {
+                    a.iter()
+                        .filter_map(|p| Some((p[0].as_u64()? as u32, p[1].as_u64()? as u32)))
+                        .collect()
+                })
+                .unwrap_or_default();
+            if !buckets.is_empty() {
+                let svg = histogram("wake latency", &buckets).map_err(|e| ReportError::Bad {
+                    file: timing.clone(),
+                    reason: e,
+                })?;
+                save(out, "jitter", &svg, &fonts)?;
+                let l = &v["summary"]["wake_latency"];
+                let _ = write!(
+                    md,
+                    "\n## Timing\n\n| | min | p50 | p90 | p99 | p99.9 | max |\n|---|---|---|---|---|---|---|\n| wake latency µs | {} | {} | {} | {} | {} | {} |\n\noverruns: {}\n",
+                    l["min_us"],
+                    l["p50_us"],
+                    l["p90_us"],
+                    l["p99_us"],
+                    l["p999_us"],
+                    l["max_us"],
+                    v["summary"]["counters"]["overruns"]
+                );
+                sections.push_str("<h2>Timing</h2><img src=\"jitter.png\" alt=\"jitter\">\n");
+            }
+        }
+    } else {
+        md.push_str("\nTiming: this record has no timing.json (an in-process replay runs on the mock clock; record a real-time `leafhil run --record DIR` for timing).\n");
+    }
+    html.push_str(&markdown_table_to_html(&md));
+    html.push_str(&sections);
+    html.push_str("</body></html>\n");
+    let hp = out.join("index.html");
+    std::fs::write(&hp, html).map_err(io(&hp))?;
+    let mp = out.join("summary.md");
+    std::fs::write(&mp, md).map_err(io(&mp))?;
+    Ok(stats)
+}
+
+/// The Markdown summary's tables as HTML (only what `write` produces).
+fn markdown_table_to_html(md: &str) -> String {
+    let mut h = String::new();
+    let mut in_table = false;
+    for line in md.lines() {
+        if line.starts_with('|') {
+            if line.contains("---") {
+                continue;
+            }
+            if !in_table {
+                h.push_str("<table>");
+                in_table = true;
+            }
+            let cells: Vec<&str> = line.trim_matches('|').split('|').map(str::trim).collect();
+            h.push_str("<tr>");
+            for c in cells {
+                let _ = write!(h, "<td>{c}</td>");
+            }
+            h.push_str("</tr>\n");
+        } else {
+            if in_table {
+                h.push_str("</table>\n");
+                in_table = false;
+            }
+            if let Some(t) = line.strip_prefix("## ") {
+                let _ = writeln!(h, "<h2>{t}</h2>");
+            } else if !line.starts_with("# ") && !line.is_empty() {
+                let _ = writeln!(h, "<p>{line}</p>");
+            }
+        }
+    }
+    if in_table {
+        h.push_str("</table>\n");
+    }
+    h
+}
