@@ -431,7 +431,7 @@ pub fn write(record: &Path, out: &Path) -> Result<Vec<CaseStats>, ReportError> {
                 None => "-",
             }
         );
-        let _ = write!(sections, "<h2>{}</h2>\n", s.name);
+        let _ = writeln!(sections, "<h2>{}</h2>", s.name);
         for i in imgs {
             let _ = writeln!(sections, "<img src=\"{i}.png\" alt=\"{i}\">");
         }
