@@ -193,3 +193,17 @@ fn a_run_over_vcan0_verifies_bit_for_bit() {
     assert_eq!(v.cycles, 1500);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn can_fd_frames_cross_vcan0() {
+    let mut a = SocketCanBus::open_fd("vcan0").expect("vcan0 with CAN FD (mtu 72)");
+    let mut b = SocketCanBus::open_fd("vcan0").unwrap();
+    let payload: Vec<u8> = (0..12).collect();
+    a.send(&Frame::new(0x321, false, &payload).unwrap())
+        .unwrap();
+    a.send(&Frame::new(0x322, false, &[7, 7]).unwrap()).unwrap();
+    let fd = recv_within(&mut b, 1000).expect("the FD frame");
+    assert!(fd.is_fd() && fd.data() == &payload[..]);
+    let classic = recv_within(&mut b, 1000).expect("the classic frame");
+    assert!(!classic.is_fd() && classic.data() == [7, 7]);
+}

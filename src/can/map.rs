@@ -379,6 +379,12 @@ impl CanMap {
         })
     }
 
+    /// Whether any bound message is longer than 8 bytes (it needs a CAN FD socket).
+    pub fn needs_fd(&self) -> bool {
+        let dlc = |m: usize| self.db.messages[m].dlc > 8;
+        self.rx.iter().any(|r| dlc(r.msg)) || self.tx.iter().any(|t| dlc(t.msg))
+    }
+
     pub fn rx_names(&self) -> &[String] {
         &self.rx_names
     }

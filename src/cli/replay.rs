@@ -139,7 +139,8 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
         let s = if a.iface == "sim" {
             session::run_sim(&hil, model, &model_text, case, |k, _| tick(k))?
         } else {
-            let bus = crate::cli::run::open_bus(&a.iface)?;
+            let fd = hil.rig_map(model.as_ref(), model.step_ns())?.needs_fd();
+            let bus = crate::cli::run::open_bus(&a.iface, fd)?;
             session::run_rig_realtime(&hil, model.as_ref(), case, (bus, &a.iface), &stop, tick)?
         };
         bar.finish_and_clear();

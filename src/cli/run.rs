@@ -46,10 +46,13 @@ pub struct RunArgs {
     pub rig: Option<String>,
 }
 
-pub fn open_bus(iface: &str) -> anyhow::Result<Box<dyn Bus>> {
+/// The bus named on the command line; a CAN FD socket where the map needs one.
+pub fn open_bus(iface: &str, fd: bool) -> anyhow::Result<Box<dyn Bus>> {
     if iface == "sim" {
         let mut nodes = crate::can::sim::bus(1, 1024);
         Ok(Box::new(nodes.remove(0)))
+    } else if fd {
+        Ok(Box::new(crate::can::socket::SocketCanBus::open_fd(iface)?))
     } else {
         Ok(Box::new(crate::can::socket::SocketCanBus::open(iface)?))
     }
@@ -63,7 +66,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     let stop = Arc::new(AtomicBool::new(false));
     let (bus, rig_thread): (Box<dyn Bus>, Option<std::thread::JoinHandle<()>>) =
         match (&a.rig, a.iface.as_str()) {
-            (None, iface) => (open_bus(iface)?, None),
+            (None, iface) => (open_bus(iface, map.needs_fd())?, None),
             (Some(_), "sim") => {
                 let mut nodes = crate::can::sim::bus(2, 1024);
                 let rig_node = nodes.pop().ok_or_else(|| anyhow::anyhow!("sim bus"))?;
