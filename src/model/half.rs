@@ -357,15 +357,19 @@ impl HalfSpring {
         let p = p_of(&w);
         let (kp, dp) = (k * p, d * p);
         let lam = w[2];
-        let (_, _, fc) = self.contact(w[1]);
+        let (_, phi2, fc) = self.contact(w[1]);
+        // The tangent wants A at the converged point, not at the last iterate: with the contact
+        // closed the difference costs the outer Newton an iteration.
+        if let Some(inv) = self.jacobian(&dp, lam, phi2).try_inverse() {
+            a_inv = inv;
+        }
         let force = Vector4::new(
             lam,
             kp[1] + lam * dp[1],
             kp[2] + lam * dp[2],
             kp[3] + lam * dp[3],
         );
-        // Implicit tangent: dF/de = ∂F/∂e − ∂F/∂w · A⁻¹ · ∂R/∂e, with the last iteration's A
-        // (it moved by less than the tolerance since).
+        // Implicit tangent: dF/de = ∂F/∂e − ∂F/∂w · A⁻¹ · ∂R/∂e.
         let mut re = SMatrix::<f64, 3, 4>::zeros();
         let mut fw = SMatrix::<f64, 4, 3>::zeros();
         let mut fe = Matrix4::<f64>::zeros();

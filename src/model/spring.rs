@@ -164,8 +164,11 @@ type J46 = SMatrix<f64, 4, 6>;
 
 const MAX_OUTER: u32 = 25;
 const MAX_SUBSTEPS: u32 = 16;
-/// Residual tolerance for forces [N] and moments [N·m]: far below a rig load cell.
-const FORCE_TOL: f64 = 1e-2;
+/// Residual tolerance for forces [N] and moments [N·m]: 4 ppm of a 50 kN design load, a
+/// fiftieth of the 5 N resolution the DBC carries and far below any rig load cell. Newton
+/// converges quadratically, so a tighter bound would buy one more evaluation per step for
+/// digits nobody can measure.
+const FORCE_TOL: f64 = 0.2;
 
 pub struct LeafSpring {
     halves: [HalfSpring; 2],
