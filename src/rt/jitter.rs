@@ -81,6 +81,8 @@ fn run(
 ) -> std::io::Result<()> {
     let every = (1_000_000_000 / period_ns.max(1)).max(1);
     let (mut max_lat, mut max_exec, mut overruns) = (0u64, 0u64, 0u64);
+    // Wake latencies of the last second, for the progress line's percentiles.
+    let mut window: Vec<u64> = Vec::with_capacity(every as usize + 1);
     // Poll rather than block: a blocked receiver would make the loop's every send a futex
     // wake-up (a syscall and an IPI from the real-time thread); polling costs the loop nothing.
     let mut batch = Vec::with_capacity(8192);
@@ -112,6 +114,7 @@ fn run(
                 )?;
             }
             max_lat = max_lat.max(r.latency_ns);
+            window.push(r.latency_ns);
             max_exec = max_exec.max(r.exec_ns);
             overruns += r.overrun as u64;
             if progress && r.cycle % every == 0 && r.cycle > 0 {
@@ -131,11 +134,22 @@ fn run(
                 } else {
                     ""
                 };
+                window.sort_unstable();
+                let q = |p: f64| {
+                    window
+                        .get(
+                            ((window.len() as f64 * p) as usize)
+                                .min(window.len().saturating_sub(1)),
+                        )
+                        .map_or(0.0, |v| *v as f64 / 1e3)
+                };
                 eprintln!(
-                    "t={:>7.1} s  {:<8} watchdog {}  max latency {:.0} µs  max exec {:.0} µs  overruns {}{}",
+                    "t={:>7.1} s  {:<8} watchdog {}  latency p50 {:.0} p99 {:.0} max {:.0} µs  max exec {:.0} µs  overruns {}{}",
                     r.cycle as f64 * period_ns as f64 / 1e9,
                     state_name(r.state),
                     wd,
+                    q(0.5),
+                    q(0.99),
                     max_lat as f64 / 1e3,
                     max_exec as f64 / 1e3,
                     overruns,
@@ -143,6 +157,7 @@ fn run(
                 );
                 max_lat = 0;
                 max_exec = 0;
+                window.clear();
             }
         }
         if closed {
