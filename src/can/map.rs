@@ -217,6 +217,43 @@ impl PortTable<'_> {
     }
 }
 
+fn find_message<'a>(db: &'a Database, name: &str) -> Result<(usize, &'a Message), MapError> {
+    db.messages
+        .iter()
+        .enumerate()
+        .find(|(_, m)| m.name == name)
+        .ok_or_else(|| MapError::NoMessage(name.to_string()))
+}
+
+/// Resolves `sig` in `m` and `port` in `ports`, checking that their units agree.
+fn bind_port(
+    m: &Message,
+    sig: &str,
+    port: &str,
+    ports: &PortTable,
+) -> Result<(usize, usize), MapError> {
+    let (si, s) = m.signal(sig).ok_or_else(|| MapError::NoSignal {
+        message: m.name.clone(),
+        signal: sig.to_string(),
+    })?;
+    let (pi, unit) = ports.find(port).ok_or_else(|| MapError::NoPort {
+        message: m.name.clone(),
+        signal: sig.to_string(),
+        port: port.to_string(),
+        known: ports.known(),
+    })?;
+    if !same_unit(&s.unit, unit) {
+        return Err(MapError::Unit {
+            message: m.name.clone(),
+            signal: sig.to_string(),
+            port: port.to_string(),
+            dbc: s.unit.clone(),
+            port_unit: unit.to_string(),
+        });
+    }
+    Ok((si, pi))
+}
+
 impl CanMap {
     /// Compiles the map. `inputs` are the ports received signals write, `outputs` those sent
     /// signals read; `runtime` names the `@fields` a sent signal may carry.
@@ -232,36 +269,13 @@ impl CanMap {
         let mut rxs = Vec::new();
         let mut rx_names = Vec::new();
         for spec in rx {
-            let (mi, m) = db
-                .messages
-                .iter()
-                .enumerate()
-                .find(|(_, m)| m.name == spec.message)
-                .ok_or_else(|| MapError::NoMessage(spec.message.clone()))?;
+            let (mi, m) = find_message(&db, &spec.message)?;
             let e2e = e2e_spec(m, &spec.crc, &spec.alive)?;
-            let mut binds = Vec::new();
-            for (sig, port) in &spec.bind {
-                let (si, s) = m.signal(sig).ok_or_else(|| MapError::NoSignal {
-                    message: m.name.clone(),
-                    signal: sig.clone(),
-                })?;
-                let (pi, unit) = inputs.find(port).ok_or_else(|| MapError::NoPort {
-                    message: m.name.clone(),
-                    signal: sig.clone(),
-                    port: port.clone(),
-                    known: inputs.known(),
-                })?;
-                if !same_unit(&s.unit, unit) {
-                    return Err(MapError::Unit {
-                        message: m.name.clone(),
-                        signal: sig.clone(),
-                        port: port.clone(),
-                        dbc: s.unit.clone(),
-                        port_unit: unit.to_string(),
-                    });
-                }
-                binds.push((si, pi));
-            }
+            let binds = spec
+                .bind
+                .iter()
+                .map(|(sig, port)| bind_port(m, sig, port, inputs))
+                .collect::<Result<Vec<_>, _>>()?;
             let timeout_ms = spec
                 .timeout_ms
                 .unwrap_or_else(|| m.cycle_ms.map_or(20.0, |c| 20.0 * c as f64));
@@ -283,52 +297,37 @@ impl CanMap {
         }
         let mut txs = Vec::new();
         for spec in tx {
-            let (mi, m) = db
-                .messages
-                .iter()
-                .enumerate()
-                .find(|(_, m)| m.name == spec.message)
-                .ok_or_else(|| MapError::NoMessage(spec.message.clone()))?;
+            let (mi, m) = find_message(&db, &spec.message)?;
             let e2e = e2e_spec(m, &spec.crc, &spec.alive)?;
             let mut binds = Vec::new();
             let mut mux_values = Vec::new();
             for (sig, port) in &spec.bind {
-                let (si, s) = m.signal(sig).ok_or_else(|| MapError::NoSignal {
-                    message: m.name.clone(),
-                    signal: sig.clone(),
-                })?;
-                let src = if let Some(field) = port.strip_prefix('@') {
-                    let ri = runtime.iter().position(|f| *f == field).ok_or_else(|| {
-                        MapError::NoPort {
+                let (si, src) = match port.strip_prefix('@') {
+                    Some(field) => {
+                        let (si, _) = m.signal(sig).ok_or_else(|| MapError::NoSignal {
                             message: m.name.clone(),
                             signal: sig.clone(),
-                            port: port.clone(),
-                            known: runtime
-                                .iter()
-                                .map(|f| format!("@{f}"))
-                                .collect::<Vec<_>>()
-                                .join(", "),
-                        }
-                    })?;
-                    Source::Runtime(ri)
-                } else {
-                    let (pi, unit) = outputs.find(port).ok_or_else(|| MapError::NoPort {
-                        message: m.name.clone(),
-                        signal: sig.clone(),
-                        port: port.clone(),
-                        known: outputs.known(),
-                    })?;
-                    if !same_unit(&s.unit, unit) {
-                        return Err(MapError::Unit {
-                            message: m.name.clone(),
-                            signal: sig.clone(),
-                            port: port.clone(),
-                            dbc: s.unit.clone(),
-                            port_unit: unit.to_string(),
-                        });
+                        })?;
+                        let ri = runtime.iter().position(|f| *f == field).ok_or_else(|| {
+                            MapError::NoPort {
+                                message: m.name.clone(),
+                                signal: sig.clone(),
+                                port: port.clone(),
+                                known: runtime
+                                    .iter()
+                                    .map(|f| format!("@{f}"))
+                                    .collect::<Vec<_>>()
+                                    .join(", "),
+                            }
+                        })?;
+                        (si, Source::Runtime(ri))
                     }
-                    Source::Port(pi)
+                    None => {
+                        let (si, pi) = bind_port(m, sig, port, outputs)?;
+                        (si, Source::Port(pi))
+                    }
                 };
+                let s = &m.signals[si];
                 if let Mux::Multiplexed(v) = s.mux {
                     if !mux_values.contains(&v) {
                         mux_values.push(v);

@@ -80,22 +80,8 @@ pub struct Hil {
 }
 
 pub fn load(path: &Path) -> Result<Hil, ConfigError> {
-    let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
-        file: path.to_path_buf(),
-        line: None,
-        key: None,
-        value: None,
-        reason: format!("cannot read: {e}"),
-    })?;
-    let spec: HilFile = toml::from_str(&text).map_err(|e| ConfigError {
-        file: path.to_path_buf(),
-        line: e
-            .span()
-            .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1),
-        key: None,
-        value: None,
-        reason: e.message().to_string(),
-    })?;
+    let text = super::read_text(path)?;
+    let spec: HilFile = super::from_toml(path, &text)?;
     let src = super::Source { path, text: &text };
     for (k, v) in [
         ("watchdog.ramp_ms", spec.watchdog.ramp_ms),

@@ -171,32 +171,42 @@ impl Built {
     }
 }
 
-/// Reads, parses and validates a model config file.
-pub fn load(path: &Path) -> Result<Built, ConfigError> {
-    let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+/// Reads a config-like file, naming it if it cannot be read.
+pub fn read_text(path: &Path) -> Result<String, ConfigError> {
+    std::fs::read_to_string(path).map_err(|e| ConfigError {
         file: path.to_path_buf(),
         line: None,
         key: None,
         value: None,
         reason: format!("cannot read: {e}"),
-    })?;
+    })
+}
+
+/// Deserializes TOML text (unknown keys are errors), naming the file and line of a failure.
+pub fn from_toml<T: serde::de::DeserializeOwned>(
+    path: &Path,
+    text: &str,
+) -> Result<T, ConfigError> {
+    toml::from_str(text).map_err(|e| ConfigError {
+        file: path.to_path_buf(),
+        line: e
+            .span()
+            .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1),
+        key: None,
+        value: None,
+        reason: e.message().to_string(),
+    })
+}
+
+/// Reads, parses and validates a model config file.
+pub fn load(path: &Path) -> Result<Built, ConfigError> {
+    let text = read_text(path)?;
     parse(path, &text)
 }
 
 /// Parses config text; `path` is used in messages only.
 pub fn parse(path: &Path, text: &str) -> Result<Built, ConfigError> {
-    let file: ModelFile = toml::from_str(text).map_err(|e| {
-        let line = e
-            .span()
-            .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
-        ConfigError {
-            file: path.to_path_buf(),
-            line,
-            key: None,
-            value: None,
-            reason: e.message().to_string(),
-        }
-    })?;
+    let file: ModelFile = from_toml(path, text)?;
     let src = Source { path, text };
     let dt = src.positive("step_us", file.step_us as f64)? * 1e-6;
     match file.kind {

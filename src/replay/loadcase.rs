@@ -141,13 +141,7 @@ impl LoadCase {
         defaults: &[f64],
         dt: f64,
     ) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
-            file: path.to_path_buf(),
-            line: None,
-            key: None,
-            value: None,
-            reason: format!("cannot read: {e}"),
-        })?;
+        let text = crate::config::read_text(path)?;
         Self::parse(path, &text, inputs, defaults, dt)
     }
 
@@ -158,15 +152,7 @@ impl LoadCase {
         defaults: &[f64],
         dt: f64,
     ) -> Result<Self, ConfigError> {
-        let f: LoadCaseFile = toml::from_str(text).map_err(|e| ConfigError {
-            file: path.to_path_buf(),
-            line: e
-                .span()
-                .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1),
-            key: None,
-            value: None,
-            reason: e.message().to_string(),
-        })?;
+        let f: LoadCaseFile = crate::config::from_toml(path, text)?;
         let src = Source { path, text };
         let mut modes = Vec::new();
         for (axis, m) in &f.modes {
