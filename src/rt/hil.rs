@@ -152,6 +152,7 @@ pub struct Hil {
     max_exec_ns: u64,
     jitter: Option<Sender<CycleRecord>>,
     observer: Option<Box<dyn CycleObserver>>,
+    next_reopen_ns: u64,
 }
 
 impl Hil {
@@ -198,6 +199,7 @@ impl Hil {
             max_exec_ns: 0,
             jitter: None,
             observer: None,
+            next_reopen_ns: 0,
         }
     }
 
@@ -248,10 +250,19 @@ impl Hil {
                 Err(_) => {
                     // Interface down or bus-off: try to bring it back, never wait for it.
                     self.counters.bus_errors += 1;
-                    let _ = self.bus.reopen();
+                    self.try_reopen(now);
                     break;
                 }
             }
+        }
+    }
+
+    /// Reopens the bus after an error, at most every 100 ms: opening a socket is a handful of
+    /// syscalls, not something to repeat every cycle while a cable is unplugged.
+    fn try_reopen(&mut self, now: u64) {
+        if now >= self.next_reopen_ns {
+            self.next_reopen_ns = now + 100_000_000;
+            let _ = self.bus.reopen();
         }
     }
 
@@ -341,7 +352,7 @@ impl Hil {
         });
         if bus_err > 0 {
             self.counters.bus_errors += bus_err;
-            let _ = self.bus.reopen();
+            self.try_reopen(wake);
         }
         if clamped {
             self.counters.clamped_outputs += 1;
