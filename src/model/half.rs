@@ -92,6 +92,8 @@ pub struct HalfSpring {
     s_bump: Option<SBumpDef>,
     /// Warm start (x_b, c, λ) from the previous solve.
     state: Vector3<f64>,
+    /// Reduced coordinates of the last converged solve, for [`Self::tangent`].
+    last_p: Vec5,
     /// Full (unreduced) system kept for verification: stiffness, shortening, master indices.
     pub full: FullSystem,
 }
@@ -241,6 +243,7 @@ impl HalfSpring {
             contact_node,
             s_bump: def.s_bump,
             state: Vector3::zeros(),
+            last_p: Vec5::zeros(),
             full: FullSystem { k, h, masters },
         })
     }
@@ -301,14 +304,24 @@ impl HalfSpring {
         }
     }
 
-    /// Static solve for pin displacement `e = (x_pin, y, z, α)` [m, rad] in the half frame.
+    /// Static solve with its tangent, for pin displacement `e = (x_pin, y, z, α)` [m, rad].
     pub fn solve(&mut self, e: &Vector4<f64>) -> HalfSolution {
+        let mut sol = self.solve_force(e);
+        if sol.converged {
+            sol.tangent = self.tangent();
+        }
+        sol
+    }
+
+    /// Static solve for pin displacement `e = (x_pin, y, z, α)` [m, rad] in the half frame,
+    /// forces only; [`Self::tangent`] then gives the tangent at this solution. The rig solve
+    /// asks for tangents only when it takes another Newton step.
+    pub fn solve_force(&mut self, e: &Vector4<f64>) -> HalfSolution {
         let has_c = self.s_bump.is_some();
         let (k, d) = (&self.k, &self.d);
         let mut w = self.state;
         let mut converged = false;
         let mut iterations = 0;
-        let mut a_inv = Matrix3::zeros();
         let p_of = |w: &Vector3<f64>| Vec5::new(w[0], e[1], e[2], e[3], w[1]);
         for it in 1..=MAX_ITER {
             iterations = it;
@@ -329,8 +342,7 @@ impl HalfSpring {
             let Some(inv) = self.jacobian(&dp, lam, phi2).try_inverse() else {
                 break;
             };
-            a_inv = inv;
-            let dw = -(a_inv * r);
+            let dw = -(inv * r);
             w += dw;
             if !w.iter().all(|v| v.is_finite()) {
                 break;
@@ -357,18 +369,38 @@ impl HalfSpring {
         let p = p_of(&w);
         let (kp, dp) = (k * p, d * p);
         let lam = w[2];
-        let (_, phi2, fc) = self.contact(w[1]);
-        // The tangent wants A at the converged point, not at the last iterate: with the contact
-        // closed the difference costs the outer Newton an iteration.
-        if let Some(inv) = self.jacobian(&dp, lam, phi2).try_inverse() {
-            a_inv = inv;
-        }
+        let (_, _, fc) = self.contact(w[1]);
+        self.last_p = p;
         let force = Vector4::new(
             lam,
             kp[1] + lam * dp[1],
             kp[2] + lam * dp[2],
             kp[3] + lam * dp[3],
         );
+        HalfSolution {
+            force,
+            tangent: Matrix4::zeros(),
+            contact_force: fc,
+            shortening: 0.5 * p.dot(&dp),
+            iterations,
+            converged: true,
+        }
+    }
+
+    /// Tangent d force / d (x_pin, y, z, α) at the last converged solve.
+    pub fn tangent(&self) -> Matrix4<f64> {
+        let has_c = self.s_bump.is_some();
+        let (k, d) = (&self.k, &self.d);
+        let p = self.last_p;
+        let dp = d * p;
+        let lam = self.state[2];
+        let (_, phi2, _) = self.contact(self.state[1]);
+        // A at the converged point, not at the last iterate: with the contact closed the
+        // difference costs the outer Newton an iteration.
+        let a_inv = self
+            .jacobian(&dp, lam, phi2)
+            .try_inverse()
+            .unwrap_or_else(Matrix3::zeros);
         // Implicit tangent: dF/de = ∂F/∂e − ∂F/∂w · A⁻¹ · ∂R/∂e.
         let mut re = SMatrix::<f64, 3, 4>::zeros();
         let mut fw = SMatrix::<f64, 4, 3>::zeros();
@@ -388,15 +420,7 @@ impl HalfSpring {
                 fe[(j, m)] = k[(j, m)] + lam * d[(j, m)];
             }
         }
-        let tangent = fe - fw * (a_inv * re);
-        HalfSolution {
-            force,
-            tangent,
-            contact_force: fc,
-            shortening: 0.5 * p.dot(&dp),
-            iterations,
-            converged: true,
-        }
+        fe - fw * (a_inv * re)
     }
 }
 

@@ -422,48 +422,70 @@ impl LeafSpring {
             }
         }
         for it in 1..=MAX_OUTER {
+            // Forces first: the tangents are only needed if another Newton step follows.
             let mut sols = [HalfSolution::default(); 2];
             let mut f_r = Vector6::zeros();
-            let mut k_r = SMatrix::<f64, 6, 6>::zeros();
             for i in 0..2 {
                 let jt = &self.jac_t[i];
                 let mut e = jt * r;
                 e[0] += s[i];
-                let sol = self.halves[i].solve(&e);
+                let sol = self.halves[i].solve_force(&e);
                 if !sol.converged {
                     return None;
                 }
                 let mut f = sol.force;
                 f[2] += self.preload[i];
                 f_r += jt.transpose() * f;
-                k_r += jt.transpose() * (sol.tangent * jt);
                 sols[i] = sol;
             }
             let fz_el = f_r[AX_Z];
-            let kz_el = k_r[(AX_Z, AX_Z)];
             let z = r[AX_Z];
-            let (mut fz, mut kz) = (fz_el, kz_el);
+            // Friction and damper on the vertical axis; their slopes are kept for the Jacobian.
+            let (mut fz, mut kz_extra) = (fz_el, 0.0);
             if let Some(fr) = &self.friction {
-                let ev = fr.eval(z, fz_el, kz_el);
+                let ev = fr.eval(z, fz_el, 0.0);
                 fz = ev.force;
-                kz = ev.slope;
+                kz_extra = ev.slope;
             }
             let mut fd = 0.0;
             if let Some(d) = &self.damper {
                 let (f, k) = d.eval(z);
                 fd = f;
                 fz += f;
-                kz += k;
+                kz_extra += k;
             }
             f_r[AX_Z] = fz;
-            k_r[(AX_Z, AX_Z)] = kz;
 
-            // Residual and Jacobian rows over the full 8 unknowns, gathered below.
             let mut res = [0.0; 8];
-            let mut jm = [[0.0; 8]; 8];
             for (k, (m, v)) in targets.iter().enumerate() {
                 if *m == AxisMode::Force {
                     res[k] = f_r[k] - v;
+                }
+            }
+            let mut kap = [0.0; 2];
+            for i in 0..2 {
+                let EndKind::Shackle { length, hanging } = self.ends[i] else {
+                    continue;
+                };
+                let sg = if hanging { 1.0 } else { -1.0 };
+                kap[i] = sg * (sols[i].force[2] + self.preload[i]) / length;
+                res[6 + i] = sols[i].force[0] + kap[i] * s[i];
+            }
+            if active[..n].iter().all(|&k| res[k].abs() < FORCE_TOL) {
+                return Some(self.state(r, s, &sols, f_r, fz_el, fd, it));
+            }
+
+            // Jacobian over the full 8 unknowns, gathered below.
+            let tangents = [self.halves[0].tangent(), self.halves[1].tangent()];
+            let mut k_r = SMatrix::<f64, 6, 6>::zeros();
+            for i in 0..2 {
+                let jt = &self.jac_t[i];
+                k_r += jt.transpose() * (tangents[i] * jt);
+            }
+            k_r[(AX_Z, AX_Z)] += kz_extra;
+            let mut jm = [[0.0; 8]; 8];
+            for (k, (m, _)) in targets.iter().enumerate() {
+                if *m == AxisMode::Force {
                     for j in 0..6 {
                         jm[k][j] = k_r[(k, j)];
                     }
@@ -475,24 +497,18 @@ impl LeafSpring {
                 };
                 let row = 6 + i;
                 let sg = if hanging { 1.0 } else { -1.0 };
-                let fz_pin = sols[i].force[2] + self.preload[i];
-                let kap = sg * fz_pin / length;
-                res[row] = sols[i].force[0] + kap * s[i];
                 let g: SMatrix<f64, 1, 4> =
-                    sols[i].tangent.row(0) + sols[i].tangent.row(2) * (sg * s[i] / length);
+                    tangents[i].row(0) + tangents[i].row(2) * (sg * s[i] / length);
                 let gr = g * self.jac_t[i];
                 jm[row][..6].copy_from_slice(gr.as_slice());
-                jm[row][row] = g[0] + kap;
+                jm[row][row] = g[0] + kap[i];
                 // Force-driven rig rows feel the swing through the pin's x force.
-                let col = self.jac_t[i].transpose() * sols[i].tangent.column(0);
+                let col = self.jac_t[i].transpose() * tangents[i].column(0);
                 for (k, (m, _)) in targets.iter().enumerate() {
                     if *m == AxisMode::Force {
                         jm[k][row] = col[k];
                     }
                 }
-            }
-            if active[..n].iter().all(|&k| res[k].abs() < FORCE_TOL) {
-                return Some(self.state(r, s, &sols, f_r, fz_el, fd, it));
             }
             let mut a = [[0.0; 8]; 8];
             let mut b = [0.0; 8];
