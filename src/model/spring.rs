@@ -478,9 +478,8 @@ impl LeafSpring {
             // Jacobian over the full 8 unknowns, gathered below.
             let tangents = [self.halves[0].tangent(), self.halves[1].tangent()];
             let mut k_r = SMatrix::<f64, 6, 6>::zeros();
-            for i in 0..2 {
-                let jt = &self.jac_t[i];
-                k_r += jt.transpose() * (tangents[i] * jt);
+            for (jt, t) in self.jac_t.iter().zip(&tangents) {
+                k_r += jt.transpose() * (t * jt);
             }
             k_r[(AX_Z, AX_Z)] += kz_extra;
             let mut jm = [[0.0; 8]; 8];
