@@ -199,9 +199,11 @@ pub fn run_sim(
         )?);
         loop_rec = Some(record::start_loop(dir, model_text, model.as_ref())?);
     }
-    let mut nodes = crate::can::sim::bus(2, 4096);
-    let rig_node = nodes.pop().expect("two nodes");
-    let emu_node = nodes.pop().expect("two nodes");
+    let [emu_node, rig_node]: [crate::can::sim::SimNode; 2] =
+        match crate::can::sim::bus(2, 4096).try_into() {
+            Ok(n) => n,
+            Err(_) => unreachable!("sim::bus(2, _) makes two nodes"),
+        };
     let clock = MockClock::new(1_000_000_000);
     let mut hil = Hil::new(
         model,
