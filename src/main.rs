@@ -1,3 +1,6 @@
+//! The `leafhil` binary: parses the command line and hands it to [`leafhil::cli`]; errors
+//! print as one line (with their causes) and exit non-zero.
+
 use clap::Parser;
 
 fn main() -> std::process::ExitCode {
