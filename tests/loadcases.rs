@@ -316,3 +316,76 @@ fn load_case_errors_name_the_key() {
     .to_string();
     assert!(e.contains("duration_s") && e.contains("-1"), "{e}");
 }
+
+#[test]
+fn vector_asc_and_candump_traces_replay_alike() {
+    use leafhil::replay::trace::{CandumpTrace, parse_asc};
+    let dir = tmp("asc");
+    run_case(5, Some(&dir), &[]);
+    let log = std::fs::read_to_string(dir.join("bus.log")).unwrap();
+    let lines = parse_candump(&dir.join("bus.log"), &log, |_, _| true).unwrap();
+    // The same session as Vector ASC, with the header and trigger block around it.
+    let mut asc = String::from(
+        "date Mon Dec 14 02:00:00 pm 2026\nbase hex  timestamps absolute\nBegin Triggerblock\n",
+    );
+    for l in &lines {
+        let d: Vec<String> = l.frame.data().iter().map(|b| format!("{b:02X}")).collect();
+        asc.push_str(&format!(
+            "{:>11.6} 1  {:X}             Rx   d {} {}\n",
+            l.t_s,
+            l.frame.raw_id(),
+            d.len(),
+            d.join(" ")
+        ));
+    }
+    asc.push_str("End TriggerBlock\n");
+    std::fs::write(dir.join("bus.asc"), &asc).unwrap();
+    let parsed = parse_asc(&dir.join("bus.asc"), &asc, |_, _| true).unwrap();
+    assert_eq!(parsed.len(), lines.len());
+    assert!(
+        parsed
+            .iter()
+            .zip(&lines)
+            .all(|(a, b)| a.frame == b.frame && (a.t_s - b.t_s).abs() < 1e-9)
+    );
+    let hil = config::hil::load(Path::new("config/hil.toml")).unwrap();
+    let text = std::fs::read_to_string(&hil.model_path).unwrap();
+    let mut inputs = Vec::new();
+    for f in ["bus.log", "bus.asc"] {
+        let model = config::parse(&hil.model_path, &text).unwrap().into_model();
+        let map = hil.emulator_map(model.as_ref(), model.step_ns()).unwrap();
+        let mut tr = CandumpTrace::load(&dir.join(f), map, 1e-3).unwrap();
+        let ticks = tr.ticks();
+        let out = tmp(&format!("asc-{f}"));
+        let s = session::run_sim(
+            &hil,
+            model,
+            &text,
+            Case {
+                name: f,
+                stim: &mut tr,
+                ticks,
+                record: Some(&out),
+            },
+            |_, _| {},
+        )
+        .unwrap();
+        assert_eq!(s.verified, Some(true));
+        assert_eq!(tr.rejected, 0, "{f}: every recorded rig frame passes E2E");
+        inputs.push(std::fs::read_to_string(out.join("loop.csv")).unwrap());
+        let _ = std::fs::remove_dir_all(&out);
+    }
+    assert_eq!(inputs[0], inputs[1]);
+    let e = parse_asc(
+        Path::new("t.asc"),
+        "   0.001000 1  7AB Rx d 1 01\n",
+        |id, _| id != 0x7AB,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.starts_with("t.asc:1:") && e.contains("not in the DBC"),
+        "{e}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -67,13 +67,13 @@ fn stimulus(
             let n = t.ticks();
             Ok((Box::new(t), n))
         }
-        Some("log") => {
+        Some("log") | Some("asc") => {
             let t = CandumpTrace::load(path, hil.emulator_map(model, model.step_ns())?, dt)?;
             let n = t.ticks();
             Ok((Box::new(t), n))
         }
         _ => bail!(
-            "{}: a load case is .toml, a CSV trace .csv, a candump log .log",
+            "{}: a load case is .toml, a CSV trace .csv, a candump log .log, a Vector ASC log .asc",
             path.display()
         ),
     }

@@ -274,6 +274,71 @@ pub fn parse_candump(
     Ok(out)
 }
 
+/// Parses a Vector ASC log (`timestamps absolute` or relative; data frames
+/// `<time> <channel> <id>[x] Rx|Tx d <dlc> <bytes…>`); header, trigger-block, error and
+/// comment lines are skipped, every data frame's ID must be in `known`.
+pub fn parse_asc(
+    path: &Path,
+    text: &str,
+    known: impl Fn(u32, bool) -> bool,
+) -> Result<Vec<LogLine>, TraceError> {
+    let mut out: Vec<LogLine> = Vec::new();
+    for (li, l) in text.lines().enumerate() {
+        let n = li + 1;
+        let f: Vec<&str> = l.split_whitespace().collect();
+        // Only lines that start with a timestamp and carry "d <dlc>" are data frames.
+        let Some(t) = f.first().and_then(|t| t.parse::<f64>().ok()) else {
+            continue;
+        };
+        let Some(dpos) = f.iter().position(|x| *x == "d") else {
+            continue;
+        };
+        if f.len() < 4 || dpos < 3 {
+            return Err(bad(path, n, format!("truncated frame line `{}`", l.trim())));
+        }
+        let id_text = f[2];
+        let ext = id_text.ends_with(['x', 'X']);
+        let raw = u32::from_str_radix(id_text.trim_end_matches(['x', 'X']), 16)
+            .map_err(|_| bad(path, n, format!("bad CAN ID `{id_text}`")))?;
+        let dlc: usize = f
+            .get(dpos + 1)
+            .and_then(|d| d.parse().ok())
+            .ok_or_else(|| bad(path, n, "missing DLC after `d`"))?;
+        let bytes: Result<Vec<u8>, _> = f
+            .iter()
+            .skip(dpos + 2)
+            .take(dlc)
+            .map(|b| u8::from_str_radix(b, 16))
+            .collect();
+        let bytes = bytes.map_err(|_| bad(path, n, "bad data byte"))?;
+        if bytes.len() != dlc {
+            return Err(bad(
+                path,
+                n,
+                format!("truncated data: {} of {dlc} bytes", bytes.len()),
+            ));
+        }
+        let frame = Frame::new(raw, ext, &bytes).map_err(|e| bad(path, n, e.to_string()))?;
+        if !known(raw, ext) {
+            return Err(bad(path, n, format!("CAN ID {id_text} is not in the DBC")));
+        }
+        if let Some(prev) = out.last().map(|x| x.t_s) {
+            if t < prev {
+                return Err(bad(
+                    path,
+                    n,
+                    format!("time goes backwards: {t} s after {prev} s"),
+                ));
+            }
+        }
+        out.push(LogLine { t_s: t, frame });
+    }
+    if out.is_empty() {
+        return Err(bad(path, 1, "no frames"));
+    }
+    Ok(out)
+}
+
 /// A candump trace of rig commands, decoded through the emulator-side map into command ports
 /// and held between frames; the player re-encodes them with fresh counters and CRCs.
 pub struct CandumpTrace {
@@ -288,7 +353,15 @@ pub struct CandumpTrace {
 impl CandumpTrace {
     pub fn load(path: &Path, decoder: CanMap, dt: f64) -> Result<Self, TraceError> {
         let text = read(path)?;
-        let lines = parse_candump(path, &text, |id, ext| decoder.db.by_id(id, ext).is_some())?;
+        let known = |id, ext| decoder.db.by_id(id, ext).is_some();
+        let lines = if path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("asc"))
+        {
+            parse_asc(path, &text, known)?
+        } else {
+            parse_candump(path, &text, known)?
+        };
         Ok(Self {
             lines,
             decoder,
