@@ -178,17 +178,14 @@ pub fn print_table(rs: &[CaseStats]) {
     );
     for s in rs {
         println!(
-            "{:<5} {:>7.2} {:>9.0} {:>9.0} {:>9.0} {:>9.2} {:>9.2} {:>9.1} {:>8.1} {:>8.0} {:>6} {:>8}{}",
+            "{:<5} {} {:>6} {:>8}{}",
             s.name,
-            s.ticks as f64 * 1e-3,
-            s.fz_min_n,
-            s.fz_max_n,
-            s.seat_fx_absmax_n,
-            s.windup_max_mrad - s.windup_min_mrad,
-            s.y_max_mm - s.y_min_mm,
-            s.vertical_rate_n_per_mm,
-            s.hysteresis_j,
-            s.sbump_max_n,
+            s.cells()
+                .iter()
+                .zip([7, 9, 9, 9, 9, 9, 9, 8, 8])
+                .map(|(c, w)| format!("{c:>w$}"))
+                .collect::<Vec<_>>()
+                .join(" "),
             s.bad_frames,
             s.final_state,
             match s.verified {

@@ -86,36 +86,20 @@ pub struct LoadCase {
     ticks: u64,
 }
 
-fn end_value(seg: &Segment, start: f64) -> f64 {
+/// A segment's value `tau` seconds after its start, from `start` where it began; at and past
+/// its end a ramp is exactly at `to`.
+fn value_at(seg: &Segment, start: f64, tau: f64) -> f64 {
     match *seg {
         Segment::Hold { value, .. } => value.unwrap_or(start),
-        Segment::Ramp { to, .. } => to,
-        Segment::Sine {
-            duration_s,
-            amplitude,
-            frequency_hz,
-            offset,
-            phase_deg,
-        } => {
-            offset.unwrap_or(start)
-                + amplitude
-                    * (2.0 * std::f64::consts::PI * frequency_hz * duration_s
-                        + phase_deg.to_radians())
-                    .sin()
-        }
-    }
-}
-
-fn value(p: &Piece, t: f64) -> f64 {
-    let tau = t - p.t0;
-    match p.seg {
-        Segment::Hold { value, .. } => value.unwrap_or(p.start),
         Segment::Ramp {
             duration_s,
             to,
             from,
         } => {
-            let a = from.unwrap_or(p.start);
+            if tau >= duration_s {
+                return to;
+            }
+            let a = from.unwrap_or(start);
             a + (to - a) * (tau / duration_s).clamp(0.0, 1.0)
         }
         Segment::Sine {
@@ -125,12 +109,28 @@ fn value(p: &Piece, t: f64) -> f64 {
             phase_deg,
             ..
         } => {
-            offset.unwrap_or(p.start)
+            offset.unwrap_or(start)
                 + amplitude
                     * (2.0 * std::f64::consts::PI * frequency_hz * tau + phase_deg.to_radians())
                         .sin()
         }
     }
+}
+
+fn seg_duration(seg: &Segment) -> f64 {
+    match *seg {
+        Segment::Hold { duration_s, .. }
+        | Segment::Ramp { duration_s, .. }
+        | Segment::Sine { duration_s, .. } => duration_s,
+    }
+}
+
+fn end_value(seg: &Segment, start: f64) -> f64 {
+    value_at(seg, start, seg_duration(seg))
+}
+
+fn value(p: &Piece, t: f64) -> f64 {
+    value_at(&p.seg, p.start, t - p.t0)
 }
 
 impl LoadCase {
@@ -184,11 +184,7 @@ impl LoadCase {
             let mut start = defaults.get(port).copied().unwrap_or(0.0);
             let mut pieces = Vec::new();
             for (si, seg) in c.segments.iter().enumerate() {
-                let d = match *seg {
-                    Segment::Hold { duration_s, .. }
-                    | Segment::Ramp { duration_s, .. }
-                    | Segment::Sine { duration_s, .. } => duration_s,
-                };
+                let d = seg_duration(seg);
                 let skey = format!("channel[{ci}].segments[{si}].duration_s");
                 if !(d.is_finite() && d > 0.0) {
                     return Err(src.err_at(&skey, d, "must be a finite number of seconds > 0"));

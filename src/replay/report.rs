@@ -414,17 +414,9 @@ pub fn write(record: &Path, out: &Path) -> Result<Vec<CaseStats>, ReportError> {
         let (s, imgs) = case(d, out, &fonts)?;
         let _ = writeln!(
             md,
-            "| {} | {:.2} | {:.0} | {:.0} | {:.0} | {:.2} | {:.2} | {:.1} | {:.1} | {:.0} | {} |",
+            "| {} | {} | {} |",
             s.name,
-            s.ticks as f64 * 1e-3,
-            s.fz_min_n,
-            s.fz_max_n,
-            s.seat_fx_absmax_n,
-            s.windup_max_mrad - s.windup_min_mrad,
-            s.y_max_mm - s.y_min_mm,
-            s.vertical_rate_n_per_mm,
-            s.hysteresis_j,
-            s.sbump_max_n,
+            s.cells().join(" | "),
             match s.verified {
                 Some(true) => "yes",
                 Some(false) => "NO",

@@ -52,6 +52,25 @@ pub struct CaseStats {
     pub verified: Option<bool>,
 }
 
+impl CaseStats {
+    /// The figures every summary shows, formatted alike: duration [s], Fz min and max [N],
+    /// max |Fx| [N], wind-up range [mrad], lateral range [mm], rate [N/mm], ∮Fz dz [J],
+    /// S-bump max [N].
+    pub fn cells(&self) -> [String; 9] {
+        [
+            format!("{:.2}", self.ticks as f64 * 1e-3),
+            format!("{:.0}", self.fz_min_n),
+            format!("{:.0}", self.fz_max_n),
+            format!("{:.0}", self.seat_fx_absmax_n),
+            format!("{:.2}", self.windup_max_mrad - self.windup_min_mrad),
+            format!("{:.2}", self.y_max_mm - self.y_min_mm),
+            format!("{:.1}", self.vertical_rate_n_per_mm),
+            format!("{:.1}", self.hysteresis_j),
+            format!("{:.0}", self.sbump_max_n),
+        ]
+    }
+}
+
 /// Running statistics over named ports.
 pub struct Tracker {
     idx: [Option<usize>; 8],
@@ -158,6 +177,33 @@ pub struct Case<'a> {
     pub record: Option<&'a Path>,
 }
 
+/// The rig's player on `bus`, with its record in `record` if given.
+fn rig_player(
+    cfg: &HilConfig,
+    model: &dyn Model,
+    bus: Box<dyn Bus>,
+    iface: &str,
+    record: Option<&Path>,
+) -> Result<RigPlayer, ReplayError> {
+    let period = model.step_ns();
+    let mut rig = RigPlayer::new(
+        cfg.rig_map(model, period)?,
+        bus,
+        model.default_inputs(),
+        model.outputs().len(),
+    );
+    rig.dt = period as f64 * 1e-9;
+    if let Some(dir) = record {
+        rig.recorder = Some(RigRecorder::create(
+            dir,
+            iface,
+            &port_units(model.inputs()),
+            &port_units(model.outputs()),
+        )?);
+    }
+    Ok(rig)
+}
+
 fn port_names(p: &[crate::model::Port]) -> Vec<&str> {
     p.iter().map(|p| p.name.as_str()).collect()
 }
@@ -184,26 +230,17 @@ pub fn run_sim(
     } = case;
     let period = model.step_ns();
     let emu_map = cfg.emulator_map(model.as_ref(), period)?;
-    let rig_map = cfg.rig_map(model.as_ref(), period)?;
-    let defaults = model.default_inputs();
-    let n_out = model.outputs().len();
     let outs: Vec<String> = model.outputs().iter().map(|p| p.name.clone()).collect();
-    let mut rig_rec = None;
-    let mut loop_rec = None;
-    if let Some(dir) = record {
-        rig_rec = Some(RigRecorder::create(
-            dir,
-            "sim",
-            &port_units(model.inputs()),
-            &port_units(model.outputs()),
-        )?);
-        loop_rec = Some(record::start_loop(dir, model_text, model.as_ref())?);
-    }
     let [emu_node, rig_node]: [crate::can::sim::SimNode; 2] =
         match crate::can::sim::bus(2, 4096).try_into() {
             Ok(n) => n,
             Err(_) => unreachable!("sim::bus(2, _) makes two nodes"),
         };
+    let mut rig = rig_player(cfg, model.as_ref(), Box::new(rig_node), "sim", record)?;
+    let loop_rec = match record {
+        Some(dir) => Some(record::start_loop(dir, model_text, model.as_ref())?),
+        None => None,
+    };
     let clock = MockClock::new(1_000_000_000);
     let mut hil = Hil::new(
         model,
@@ -217,9 +254,6 @@ pub fn run_sim(
         hil = hil.with_observer(Box::new(rec));
         writer = Some(w);
     }
-    let mut rig = RigPlayer::new(rig_map, Box::new(rig_node), defaults, n_out);
-    rig.dt = period as f64 * 1e-9;
-    rig.recorder = rig_rec;
     let out_refs: Vec<&str> = outs.iter().map(String::as_str).collect();
     let mut tr = Tracker::new(name, &out_refs);
     for k in 0..ticks {
@@ -268,17 +302,7 @@ pub fn run_rig_realtime(
     } = case;
     let (bus, iface) = bus;
     let period = model.step_ns();
-    let rig_map = cfg.rig_map(model, period)?;
-    let mut rig = RigPlayer::new(rig_map, bus, model.default_inputs(), model.outputs().len());
-    rig.dt = period as f64 * 1e-9;
-    if let Some(dir) = record {
-        rig.recorder = Some(RigRecorder::create(
-            dir,
-            iface,
-            &port_units(model.inputs()),
-            &port_units(model.outputs()),
-        )?);
-    }
+    let mut rig = rig_player(cfg, model, bus, iface, record)?;
     let outs = port_names(model.outputs());
     let mut tr = Tracker::new(name, &outs);
     let clock = MonotonicClock;

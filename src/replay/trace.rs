@@ -209,6 +209,40 @@ pub struct LogLine {
     pub frame: Frame,
 }
 
+/// Appends one logged frame: its ID must be known, time may not go backwards.
+fn push_frame(
+    out: &mut Vec<LogLine>,
+    path: &Path,
+    n: usize,
+    t: f64,
+    (raw, ext, bytes): (u32, bool, &[u8]),
+    id_text: &str,
+    known: &impl Fn(u32, bool) -> bool,
+) -> Result<(), TraceError> {
+    let frame = Frame::new(raw, ext, bytes).map_err(|e| bad(path, n, e.to_string()))?;
+    if !known(raw, ext) {
+        return Err(bad(path, n, format!("CAN ID {id_text} is not in the DBC")));
+    }
+    if let Some(prev) = out.last().map(|x| x.t_s) {
+        if t < prev {
+            return Err(bad(
+                path,
+                n,
+                format!("time goes backwards: {t} s after {prev} s"),
+            ));
+        }
+    }
+    out.push(LogLine { t_s: t, frame });
+    Ok(())
+}
+
+fn finish_log(path: &Path, out: Vec<LogLine>) -> Result<Vec<LogLine>, TraceError> {
+    if out.is_empty() {
+        return Err(bad(path, 1, "no frames"));
+    }
+    Ok(out)
+}
+
 /// Parses a candump log (`candump -L`); every ID must be in `known`.
 pub fn parse_candump(
     path: &Path,
@@ -253,25 +287,9 @@ pub fn parse_candump(
             .map(|i| u8::from_str_radix(&data[i..i + 2], 16))
             .collect();
         let bytes = bytes.map_err(|_| bad(path, n, format!("bad data `{data}`")))?;
-        let frame = Frame::new(raw, ext, &bytes).map_err(|e| bad(path, n, e.to_string()))?;
-        if !known(raw, ext) {
-            return Err(bad(path, n, format!("CAN ID {id} is not in the DBC")));
-        }
-        if let Some(prev) = out.last().map(|x: &LogLine| x.t_s) {
-            if t < prev {
-                return Err(bad(
-                    path,
-                    n,
-                    format!("time goes backwards: {t} s after {prev} s"),
-                ));
-            }
-        }
-        out.push(LogLine { t_s: t, frame });
+        push_frame(&mut out, path, n, t, (raw, ext, &bytes), id, &known)?;
     }
-    if out.is_empty() {
-        return Err(bad(path, 1, "no frames"));
-    }
-    Ok(out)
+    finish_log(path, out)
 }
 
 /// Parses a Vector ASC log (`timestamps absolute` or relative; data frames
@@ -318,25 +336,9 @@ pub fn parse_asc(
                 format!("truncated data: {} of {dlc} bytes", bytes.len()),
             ));
         }
-        let frame = Frame::new(raw, ext, &bytes).map_err(|e| bad(path, n, e.to_string()))?;
-        if !known(raw, ext) {
-            return Err(bad(path, n, format!("CAN ID {id_text} is not in the DBC")));
-        }
-        if let Some(prev) = out.last().map(|x| x.t_s) {
-            if t < prev {
-                return Err(bad(
-                    path,
-                    n,
-                    format!("time goes backwards: {t} s after {prev} s"),
-                ));
-            }
-        }
-        out.push(LogLine { t_s: t, frame });
+        push_frame(&mut out, path, n, t, (raw, ext, &bytes), id_text, &known)?;
     }
-    if out.is_empty() {
-        return Err(bad(path, 1, "no frames"));
-    }
-    Ok(out)
+    finish_log(path, out)
 }
 
 /// A candump trace of rig commands, decoded through the emulator-side map into command ports
