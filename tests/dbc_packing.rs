@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use leafhil::can::dbc::{ByteOrder, Database, Mux, Signal};
+use leafhil::can::dbc::{ByteOrder, Database, Signal, ValueType};
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 
@@ -25,20 +25,15 @@ fn signal(
     factor: f64,
     offset: f64,
 ) -> Signal {
-    Signal {
-        name: "S".into(),
-        start_bit: start,
-        size,
-        order,
-        signed,
-        factor,
-        offset,
-        min: 0.0,
-        max: 0.0,
-        unit: String::new(),
-        mux: Mux::Plain,
-        comment: None,
-    }
+    let vt = if signed {
+        ValueType::Signed
+    } else {
+        ValueType::Unsigned
+    };
+    let mut s = Signal::new("S", start, size, order, vt);
+    s.factor = factor;
+    s.offset = offset;
+    s
 }
 
 /// A signal that fits in 8 bytes, in either byte order.
@@ -142,7 +137,7 @@ fn shipped_dbc_loads_with_units_ranges_and_comments() {
     assert_eq!(db.messages.len(), 7);
     for m in &db.messages {
         assert!(m.comment.is_some(), "{} has a comment", m.name);
-        assert!(m.cycle_ms.is_some(), "{} has a cycle time", m.name);
+        assert!(m.cycle.ms().is_some(), "{} has a cycle time", m.name);
         for s in &m.signals {
             assert!(s.comment.is_some(), "{}.{} has a comment", m.name, s.name);
             assert!(s.min < s.max, "{}.{} has a range", m.name, s.name);
@@ -155,23 +150,43 @@ fn shipped_dbc_loads_with_units_ranges_and_comments() {
 }
 
 #[test]
-fn overlapping_signals_and_oversized_dlc_are_rejected() {
+fn overlapping_signals_and_oversized_dlc_are_defects_of_their_message() {
     let base = std::fs::read_to_string("dbc/leafhil.dbc").unwrap();
-    let bad = base.replace(" SG_ BRAKE_X_MM : 16|16@1-", " SG_ BRAKE_X_MM : 8|16@1-");
-    let e = Database::parse(Path::new("bad.dbc"), &bad)
-        .unwrap_err()
-        .to_string();
+    let line = base
+        .lines()
+        .position(|l| l.contains(" SG_ BRAKE_X_MM : 16|16@1-"))
+        .unwrap()
+        + 1;
+    let defect = |text: &str| {
+        let db = Database::parse(Path::new("bad.dbc"), text).unwrap();
+        let m = db.message("EMU_FORCE").unwrap();
+        assert!(
+            db.messages
+                .iter()
+                .filter(|o| o.name != "EMU_FORCE")
+                .all(|o| o.defects.is_empty()),
+            "the other messages stay clean"
+        );
+        m.defects.clone()
+    };
+    let d = defect(&base.replace(" SG_ BRAKE_X_MM : 16|16@1-", " SG_ BRAKE_X_MM : 8|16@1-"));
+    assert_eq!(d.len(), 1, "{d:?}");
+    assert_eq!(d[0].line, line);
     assert!(
-        e.contains("bad.dbc") && e.contains("EMU_FORCE") && e.contains("overlaps"),
-        "{e}"
+        d[0].text.contains("BRAKE_X_MM") && d[0].text.contains("share bits"),
+        "{d:?}"
     );
-    let bad = base.replace(" SG_ BRAKE_X_MM : 16|16@1-", " SG_ BRAKE_X_MM : 24|16@1-");
-    let e = Database::parse(Path::new("bad.dbc"), &bad)
-        .unwrap_err()
-        .to_string();
-    assert!(e.contains("DLC"), "{e}");
-    let e = Database::parse(Path::new("bad.dbc"), "BO_ 1 X: 8 Y\n SG_ broken")
-        .unwrap_err()
-        .to_string();
-    assert!(e.contains("bad.dbc"), "{e}");
+    let d = defect(&base.replace(" SG_ BRAKE_X_MM : 16|16@1-", " SG_ BRAKE_X_MM : 24|16@1-"));
+    assert_eq!(d[0].line, line);
+    assert!(
+        d[0].text.contains("reaches byte 5") && d[0].text.contains("4 bytes long"),
+        "{d:?}"
+    );
+    let e = Database::parse(
+        Path::new("bad.dbc"),
+        "VERSION \"\"\nBO_ 1 X: 8 Y\n SG_ broken",
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.starts_with("bad.dbc:3: DBC syntax"), "{e}");
 }

@@ -4,7 +4,7 @@ mod common;
 
 use common::{bench, bench_with, model};
 use leafhil::can::Frame;
-use leafhil::can::e2e::crc8;
+use leafhil::can::e2e::{DataId, crc8};
 use leafhil::model::{Model, Port, StepStatus};
 use leafhil::rt::MockClock;
 use leafhil::rt::hil::{OutputPolicy, State};
@@ -122,7 +122,7 @@ fn cmd_a(counter: u8, z_raw: i16, corrupt: bool) -> Frame {
     let mut d = [0u8; 8];
     d[1] = counter & 0x0F; // modes 0: all displacement-driven
     d[2..4].copy_from_slice(&z_raw.to_le_bytes());
-    d[0] = crc8(0x100, &d, 0) ^ corrupt as u8;
+    d[0] = crc8(&DataId::of_frame(0x100, false), &d, 0) ^ corrupt as u8;
     Frame::new(0x100, false, &d).unwrap()
 }
 

@@ -50,7 +50,7 @@ fn cansend_reaches_the_emulator() {
     // A RIG_CMD_A with a good CRC: alive 0, all displacement-driven, z = 25.00 mm (raw 2500).
     let mut d = [0u8; 8];
     d[2..4].copy_from_slice(&2500i16.to_le_bytes());
-    d[0] = leafhil::can::e2e::crc8(0x100, &d, 0);
+    d[0] = leafhil::can::e2e::crc8(&leafhil::can::e2e::DataId::of_frame(0x100, false), &d, 0);
     let hex: String = d.iter().map(|x| format!("{x:02X}")).collect();
     let st = Command::new("cansend")
         .args(["vcan0", &format!("100#{hex}")])

@@ -6,23 +6,20 @@ use super::Frame;
 
 #[derive(Debug, Error)]
 pub enum BusError {
-    #[error("cannot open CAN interface {iface}: {source}")]
+    #[error("cannot open CAN interface {iface}: {cause}")]
     Open {
         iface: String,
-        #[source]
-        source: std::io::Error,
+        cause: std::io::Error,
     },
-    #[error("CAN interface {iface} is down: {source}")]
+    #[error("CAN interface {iface} is down: {cause}")]
     Down {
         iface: String,
-        #[source]
-        source: std::io::Error,
+        cause: std::io::Error,
     },
-    #[error("CAN I/O on {iface}: {source}")]
+    #[error("CAN I/O on {iface}: {cause}")]
     Io {
         iface: String,
-        #[source]
-        source: std::io::Error,
+        cause: std::io::Error,
     },
 }
 

@@ -1,7 +1,17 @@
-//! End-to-end protection in the manner of AUTOSAR E2E profile 1: a 4-bit alive counter that
-//! counts 0…14 and a CRC-8/SAE-J1850 over the 16-bit data ID and every payload byte but the
-//! CRC byte. A frame with a bad CRC, a repeated (stale) counter or a counter jump beyond the
-//! allowed loss is rejected before a single signal is decoded: no partial update.
+//! End-to-end protection in the manner of AUTOSAR E2E profile 1, written down exactly so a
+//! rig-side implementer can match it bit for bit:
+//!
+//! - **CRC**: CRC-8/SAE-J1850 — polynomial 0x1D, initial value 0xFF, final XOR 0xFF, no bit
+//!   reflection (check value 0x4B over ASCII `123456789`).
+//! - **Data ID first**: an 11-bit frame ID as two bytes, low byte then high byte (profile 1's
+//!   data ID mode "both"), so 0x100 feeds `00 01`; a 29-bit frame ID as four bytes,
+//!   little-endian, with bit 31 set as the DBC writes it, so 0x10580000 feeds
+//!   `00 00 58 90`. The two can never collide.
+//! - **Then the payload**: every byte of the message's DLC in order, skipping the CRC byte
+//!   itself (the alive counter's bits are included).
+//! - **Alive counter**: 4 bits, counting 0, 1, …, 14, 0 (15 is never sent and is rejected).
+//! - **Rejected before any signal is decoded** (no partial update): a bad CRC, counter 15, a
+//!   repeated counter (stale frame), a step larger than `max_counter_jump` (frames lost).
 
 use crc::{CRC_8_SAE_J1850, Crc};
 
@@ -10,10 +20,39 @@ const CRC8: Crc<u8> = Crc::<u8>::new(&CRC_8_SAE_J1850);
 /// Counter values run 0..=14; 15 is never sent (profile 1).
 pub const COUNTER_MODULO: u8 = 15;
 
-/// CRC over the data ID (low byte, high byte) and the payload without the CRC byte.
-pub fn crc8(data_id: u16, payload: &[u8], crc_byte: usize) -> u8 {
+/// The bytes a message's CRC starts with: see the module header.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DataId {
+    bytes: [u8; 4],
+    len: u8,
+}
+
+impl DataId {
+    /// The data ID of the frame with CAN ID `id` (`extended`: 29 bits).
+    pub fn of_frame(id: u32, extended: bool) -> Self {
+        if extended {
+            Self {
+                bytes: (id | 0x8000_0000).to_le_bytes(),
+                len: 4,
+            }
+        } else {
+            let b = (id as u16).to_le_bytes();
+            Self {
+                bytes: [b[0], b[1], 0, 0],
+                len: 2,
+            }
+        }
+    }
+
+    pub fn bytes(&self) -> &[u8] {
+        &self.bytes[..self.len as usize]
+    }
+}
+
+/// CRC over the data ID bytes and the payload without the CRC byte.
+pub fn crc8(data_id: &DataId, payload: &[u8], crc_byte: usize) -> u8 {
     let mut d = CRC8.digest();
-    d.update(&data_id.to_le_bytes());
+    d.update(data_id.bytes());
     for (i, b) in payload.iter().enumerate() {
         if i != crc_byte {
             d.update(std::slice::from_ref(b));
@@ -56,7 +95,7 @@ impl Checker {
 
     pub fn check(
         &mut self,
-        data_id: u16,
+        data_id: &DataId,
         payload: &[u8],
         crc_byte: usize,
         crc: u8,
@@ -114,20 +153,59 @@ mod tests {
     }
 
     #[test]
+    fn autosar_crc_library_reference_values() {
+        // AUTOSAR SWS CRC Library, CRC8 (SAE J1850) examples: data → result.
+        let cases: [(&[u8], u8); 7] = [
+            (&[0x00, 0x00, 0x00, 0x00], 0x59),
+            (&[0xF2, 0x01, 0x83], 0x37),
+            (&[0x0F, 0xAA, 0x00, 0x55], 0x79),
+            (&[0x00, 0xFF, 0x55, 0x11], 0xB8),
+            (
+                &[0x33, 0x22, 0x55, 0xAA, 0xBB, 0xCC, 0xDD, 0xEE, 0xFF],
+                0xCB,
+            ),
+            (&[0x92, 0x6B, 0x55], 0x8C),
+            (&[0xFF, 0xFF, 0xFF, 0xFF], 0x74),
+        ];
+        for (data, want) in cases {
+            assert_eq!(CRC8.checksum(data), want, "{data:02X?}");
+        }
+    }
+
+    #[test]
+    fn data_id_bytes() {
+        assert_eq!(DataId::of_frame(0x100, false).bytes(), &[0x00, 0x01]);
+        assert_eq!(
+            DataId::of_frame(0x1058_0000, true).bytes(),
+            &[0x00, 0x00, 0x58, 0x90]
+        );
+        // Data ID then payload without the CRC byte, as one checksum.
+        let p = [0xAAu8, 0x05, 0x10, 0x20];
+        let want = CRC8.checksum(&[0x00, 0x01, 0x05, 0x10, 0x20]);
+        assert_eq!(crc8(&DataId::of_frame(0x100, false), &p, 0), want);
+        assert_ne!(
+            crc8(&DataId::of_frame(0x100, true), &p, 0),
+            want,
+            "an extended 0x100 is another data ID"
+        );
+    }
+
+    #[test]
     fn counter_sequence_rules() {
         let mut c = Checker::new(2);
         let p = [0u8, 1, 2, 3];
-        let crc = crc8(0x100, &p, 0);
-        assert_eq!(c.check(0x100, &p, 0, crc, 14), Verdict::Ok);
-        assert_eq!(c.check(0x100, &p, 0, crc, 14), Verdict::Repeated);
-        assert_eq!(c.check(0x100, &p, 0, crc, 0), Verdict::Ok); // wraps 14 → 0
-        assert_eq!(c.check(0x100, &p, 0, crc, 2), Verdict::Ok); // one lost
-        assert_eq!(c.check(0x100, &p, 0, crc, 6), Verdict::WrongSequence);
-        assert_eq!(c.check(0x100, &p, 0, crc, 7), Verdict::Ok); // resynchronised
-        assert_eq!(c.check(0x100, &p, 0, crc ^ 1, 8), Verdict::BadCrc);
-        assert_eq!(c.check(0x100, &p, 0, crc, 15), Verdict::BadCounter);
+        let id = DataId::of_frame(0x100, false);
+        let crc = crc8(&id, &p, 0);
+        assert_eq!(c.check(&id, &p, 0, crc, 14), Verdict::Ok);
+        assert_eq!(c.check(&id, &p, 0, crc, 14), Verdict::Repeated);
+        assert_eq!(c.check(&id, &p, 0, crc, 0), Verdict::Ok); // wraps 14 → 0
+        assert_eq!(c.check(&id, &p, 0, crc, 2), Verdict::Ok); // one lost
+        assert_eq!(c.check(&id, &p, 0, crc, 6), Verdict::WrongSequence);
+        assert_eq!(c.check(&id, &p, 0, crc, 7), Verdict::Ok); // resynchronised
+        assert_eq!(c.check(&id, &p, 0, crc ^ 1, 8), Verdict::BadCrc);
+        assert_eq!(c.check(&id, &p, 0, crc, 15), Verdict::BadCounter);
         assert_eq!(
-            c.check(0x101, &p, 0, crc, 8),
+            c.check(&DataId::of_frame(0x101, false), &p, 0, crc, 8),
             Verdict::BadCrc,
             "the data ID is in the CRC"
         );

@@ -11,7 +11,7 @@ use serde::Deserialize;
 use thiserror::Error;
 
 use super::dbc::{Database, Message, Mux};
-use super::e2e::{self, Checker, Counter, Verdict};
+use super::e2e::{self, Checker, Counter, DataId, Verdict};
 use super::frame::Frame;
 
 /// One received message as config writes it.
@@ -20,8 +20,12 @@ use super::frame::Frame;
 pub struct RxSpec {
     /// DBC message name. Required.
     pub message: String,
+    /// The period the rig sends this message at [ms]: overrides the DBC's `GenMsgCycleTime`,
+    /// and is required where the DBC gives none (or marks an event message). The rig player
+    /// sends at it, the bus load counts it, the watchdog's default follows it.
+    pub period_ms: Option<f64>,
     /// Receive watchdog [ms]: no valid frame for this long flags a timeout. Default: 20× the
-    /// DBC cycle time, or 20 ms without one.
+    /// period.
     pub timeout_ms: Option<f64>,
     /// Name of the 8-bit, byte-aligned CRC signal. Default: none (no E2E).
     pub crc: Option<String>,
@@ -41,7 +45,8 @@ pub struct RxSpec {
 pub struct TxSpec {
     /// DBC message name. Required.
     pub message: String,
-    /// Send period [ms], a whole number of cycles. Default: the DBC's GenMsgCycleTime.
+    /// Send period [ms], a whole number of cycles: overrides the DBC's `GenMsgCycleTime`,
+    /// required where the DBC gives none (or marks an event message).
     pub period_ms: Option<f64>,
     /// CRC signal to fill (see [`RxSpec::crc`]). Default: none.
     pub crc: Option<String>,
@@ -56,10 +61,28 @@ fn two() -> u8 {
     2
 }
 
+/// Why a binding is refused; [`BindError`] says where.
 #[derive(Debug, Error, PartialEq)]
 pub enum MapError {
     #[error("message `{0}` is not in the DBC")]
     NoMessage(String),
+    #[error("message {message} (DBC line {line}): {text}{more}")]
+    Defective {
+        message: String,
+        line: usize,
+        text: String,
+        /// ` (and N more defects)`, or empty.
+        more: String,
+    },
+    #[error(
+        "message {message}, signal {signal}: the multiplexor belongs to the map (it is written \
+         from the bound multiplexed signals), so it cannot be bound"
+    )]
+    BoundMultiplexor { message: String, signal: String },
+    #[error("message {message} has no period: the DBC gives {why}; set `period_ms` in its entry")]
+    NoPeriod { message: String, why: &'static str },
+    #[error("{count} receive messages: at most {max} (one timeout flag bit each)")]
+    TooManyRx { count: usize, max: usize },
     #[error("message {message}: no signal `{signal}` in the DBC")]
     NoSignal { message: String, signal: String },
     #[error("message {message}, signal {signal}: no port `{port}` (known: {known})")]
@@ -94,15 +117,27 @@ pub fn same_unit(a: &str, b: &str) -> bool {
     norm(a) == norm(b)
 }
 
+/// A refused binding and the config key it came from (`rx[0].bind.VERT_Z_MM_SP`).
+#[derive(Debug, Error, PartialEq)]
+#[error("key `{key}`: {error}")]
+pub struct BindError {
+    pub key: String,
+    pub error: Box<MapError>,
+}
+
+/// The most receive messages a map takes: the width of the timeout bit masks.
+pub const MAX_RX: usize = 32;
+
 struct E2e {
     /// CRC signal and the byte it occupies; `None` for a message with an alive counter only.
     crc: Option<(usize, usize)>,
     alive: usize,
-    data_id: u16,
+    data_id: DataId,
 }
 
 struct Rx {
     msg: usize,
+    period_ms: f64,
     e2e: Option<E2e>,
     checker: Checker,
     binds: Vec<(usize, usize)>,
@@ -172,7 +207,7 @@ fn e2e_spec(
         (None, Some(a)) => Ok(Some(E2e {
             crc: None,
             alive: alive_sig(a)?,
-            data_id: m.id as u16,
+            data_id: DataId::of_frame(m.id, m.extended),
         })),
         (Some(c), Some(a)) => {
             let (ci, cs) = m.signal(c).ok_or_else(|| MapError::NoSignal {
@@ -192,7 +227,7 @@ fn e2e_spec(
             Ok(Some(E2e {
                 crc: Some((ci, cs.start_bit as usize / 8)),
                 alive: alive_sig(a)?,
-                data_id: m.id as u16,
+                data_id: DataId::of_frame(m.id, m.extended),
             }))
         }
         (Some(_), None) => Err(invalid("a CRC needs an alive counter (`alive`)".into())),
@@ -217,12 +252,54 @@ impl PortTable<'_> {
     }
 }
 
+/// The bound message: it must exist and be free of defects.
 fn find_message<'a>(db: &'a Database, name: &str) -> Result<(usize, &'a Message), MapError> {
-    db.messages
+    let (i, m) = db
+        .messages
         .iter()
         .enumerate()
         .find(|(_, m)| m.name == name)
-        .ok_or_else(|| MapError::NoMessage(name.to_string()))
+        .ok_or_else(|| MapError::NoMessage(name.to_string()))?;
+    if let Some(d) = m.defects.first() {
+        return Err(MapError::Defective {
+            message: m.name.clone(),
+            line: d.line,
+            text: d.text.clone(),
+            more: match m.defects.len() {
+                1 => String::new(),
+                n => format!(" (and {} more defects)", n - 1),
+            },
+        });
+    }
+    Ok((i, m))
+}
+
+/// The message's period [ms]: the config's, else the DBC's cycle time; range-checked.
+fn period_of(m: &Message, configured: Option<f64>) -> Result<f64, MapError> {
+    let ms = match (configured, m.cycle) {
+        (Some(p), _) => p,
+        (None, super::dbc::Cycle::Ms(c)) => c as f64,
+        (None, super::dbc::Cycle::Event) => {
+            return Err(MapError::NoPeriod {
+                message: m.name.clone(),
+                why: "GenMsgCycleTime 0 (an event message)",
+            });
+        }
+        (None, super::dbc::Cycle::Unset) => {
+            return Err(MapError::NoPeriod {
+                message: m.name.clone(),
+                why: "no GenMsgCycleTime",
+            });
+        }
+    };
+    let max = super::dbc::MAX_PERIOD_MS as f64;
+    if !(ms.is_finite() && ms > 0.0 && ms <= max) {
+        return Err(MapError::Invalid {
+            message: m.name.clone(),
+            reason: format!("period_ms = {ms}: must be > 0 and at most {max} (one hour)"),
+        });
+    }
+    Ok(ms)
 }
 
 /// Resolves `sig` in `m` and `port` in `ports`, checking that their units agree.
@@ -236,6 +313,12 @@ fn bind_port(
         message: m.name.clone(),
         signal: sig.to_string(),
     })?;
+    if s.mux == Mux::Multiplexor {
+        return Err(MapError::BoundMultiplexor {
+            message: m.name.clone(),
+            signal: sig.to_string(),
+        });
+    }
     let (pi, unit) = ports.find(port).ok_or_else(|| MapError::NoPort {
         message: m.name.clone(),
         signal: sig.to_string(),
@@ -256,7 +339,10 @@ fn bind_port(
 
 impl CanMap {
     /// Compiles the map. `inputs` are the ports received signals write, `outputs` those sent
-    /// signals read; `runtime` names the `@fields` a sent signal may carry.
+    /// signals read; `runtime` names the `@fields` a sent signal may carry. `keys` names the
+    /// config arrays the specs came from (`("rx", "tx")`, mirrored for the rig's side), so an
+    /// error points at `rx[2].bind.SIGNAL`.
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         db: Database,
         rx: &[RxSpec],
@@ -265,29 +351,77 @@ impl CanMap {
         outputs: &PortTable,
         runtime: &[&str],
         cycle_ns: u64,
-    ) -> Result<Self, MapError> {
+        keys: (&str, &str),
+    ) -> Result<Self, BindError> {
+        let at = |key: String| {
+            move |error: MapError| BindError {
+                key,
+                error: Box::new(error),
+            }
+        };
+        if rx.len() > MAX_RX {
+            return Err(BindError {
+                key: keys.0.to_string(),
+                error: Box::new(MapError::TooManyRx {
+                    count: rx.len(),
+                    max: MAX_RX,
+                }),
+            });
+        }
         let mut rxs = Vec::new();
         let mut rx_names = Vec::new();
-        for spec in rx {
-            let (mi, m) = find_message(&db, &spec.message)?;
-            let e2e = e2e_spec(m, &spec.crc, &spec.alive)?;
+        let mut seen: Vec<(u32, bool)> = Vec::new();
+        for (i, spec) in rx.iter().enumerate() {
+            let k = |field: &str| format!("{}[{i}].{field}", keys.0);
+            let (mi, m) = find_message(&db, &spec.message).map_err(at(k("message")))?;
+            if seen.contains(&(m.id, m.extended)) {
+                return Err(BindError {
+                    key: k("message"),
+                    error: Box::new(MapError::Invalid {
+                        message: m.name.clone(),
+                        reason: "received twice: each message may appear once".into(),
+                    }),
+                });
+            }
+            seen.push((m.id, m.extended));
+            let e2e = e2e_spec(m, &spec.crc, &spec.alive).map_err(at(k("crc")))?;
             let binds = spec
                 .bind
                 .iter()
-                .map(|(sig, port)| bind_port(m, sig, port, inputs))
+                .map(|(sig, port)| {
+                    bind_port(m, sig, port, inputs).map_err(at(k(&format!("bind.{sig}"))))
+                })
                 .collect::<Result<Vec<_>, _>>()?;
-            let timeout_ms = spec
-                .timeout_ms
-                .unwrap_or_else(|| m.cycle_ms.map_or(20.0, |c| 20.0 * c as f64));
-            if !(timeout_ms.is_finite() && timeout_ms > 0.0) {
-                return Err(MapError::Invalid {
-                    message: m.name.clone(),
-                    reason: format!("timeout_ms = {timeout_ms}: must be > 0"),
+            let period_ms = period_of(m, spec.period_ms).map_err(at(k("period_ms")))?;
+            let timeout_ms = spec.timeout_ms.unwrap_or(20.0 * period_ms);
+            if !(timeout_ms.is_finite()
+                && timeout_ms > 0.0
+                && timeout_ms <= 20.0 * super::dbc::MAX_PERIOD_MS as f64)
+            {
+                return Err(BindError {
+                    key: k("timeout_ms"),
+                    error: Box::new(MapError::Invalid {
+                        message: m.name.clone(),
+                        reason: format!("timeout_ms = {timeout_ms}: must be > 0 and finite"),
+                    }),
+                });
+            }
+            if !(1..=14).contains(&spec.max_counter_jump) {
+                return Err(BindError {
+                    key: k("max_counter_jump"),
+                    error: Box::new(MapError::Invalid {
+                        message: m.name.clone(),
+                        reason: format!(
+                            "max_counter_jump = {}: must be 1…14 (the counter counts 0…14)",
+                            spec.max_counter_jump
+                        ),
+                    }),
                 });
             }
             rx_names.push(m.name.clone());
             rxs.push(Rx {
                 msg: mi,
+                period_ms,
                 e2e,
                 checker: Checker::new(spec.max_counter_jump),
                 binds,
@@ -296,39 +430,56 @@ impl CanMap {
             });
         }
         let mut txs = Vec::new();
-        for spec in tx {
-            let (mi, m) = find_message(&db, &spec.message)?;
-            let e2e = e2e_spec(m, &spec.crc, &spec.alive)?;
+        for (i, spec) in tx.iter().enumerate() {
+            let k = |field: &str| format!("{}[{i}].{field}", keys.1);
+            let (mi, m) = find_message(&db, &spec.message).map_err(at(k("message")))?;
+            let e2e = e2e_spec(m, &spec.crc, &spec.alive).map_err(at(k("crc")))?;
             let mut binds = Vec::new();
             let mut mux_values = Vec::new();
             for (sig, port) in &spec.bind {
-                let (si, src) = match port.strip_prefix('@') {
-                    Some(field) => {
-                        let (si, _) = m.signal(sig).ok_or_else(|| MapError::NoSignal {
-                            message: m.name.clone(),
-                            signal: sig.clone(),
-                        })?;
-                        let ri = runtime.iter().position(|f| *f == field).ok_or_else(|| {
-                            MapError::NoPort {
-                                message: m.name.clone(),
-                                signal: sig.clone(),
-                                port: port.clone(),
-                                known: runtime
-                                    .iter()
-                                    .map(|f| format!("@{f}"))
-                                    .collect::<Vec<_>>()
-                                    .join(", "),
+                let key = k(&format!("bind.{sig}"));
+                let (si, src) =
+                    match port.strip_prefix('@') {
+                        Some(field) => {
+                            let (si, s) = m.signal(sig).ok_or_else(|| BindError {
+                                key: key.clone(),
+                                error: Box::new(MapError::NoSignal {
+                                    message: m.name.clone(),
+                                    signal: sig.clone(),
+                                }),
+                            })?;
+                            if s.mux == Mux::Multiplexor {
+                                return Err(BindError {
+                                    key,
+                                    error: Box::new(MapError::BoundMultiplexor {
+                                        message: m.name.clone(),
+                                        signal: sig.clone(),
+                                    }),
+                                });
                             }
-                        })?;
-                        (si, Source::Runtime(ri))
-                    }
-                    None => {
-                        let (si, pi) = bind_port(m, sig, port, outputs)?;
-                        (si, Source::Port(pi))
-                    }
-                };
-                let s = &m.signals[si];
-                if let Mux::Multiplexed(v) = s.mux {
+                            let ri = runtime.iter().position(|f| *f == field).ok_or_else(|| {
+                                BindError {
+                                    key: key.clone(),
+                                    error: Box::new(MapError::NoPort {
+                                        message: m.name.clone(),
+                                        signal: sig.clone(),
+                                        port: port.clone(),
+                                        known: runtime
+                                            .iter()
+                                            .map(|f| format!("@{f}"))
+                                            .collect::<Vec<_>>()
+                                            .join(", "),
+                                    }),
+                                }
+                            })?;
+                            (si, Source::Runtime(ri))
+                        }
+                        None => {
+                            let (si, pi) = bind_port(m, sig, port, outputs).map_err(at(key))?;
+                            (si, Source::Port(pi))
+                        }
+                    };
+                if let Some(v) = m.signals[si].tx_mux_value() {
                     if !mux_values.contains(&v) {
                         mux_values.push(v);
                     }
@@ -336,21 +487,18 @@ impl CanMap {
                 binds.push((si, src));
             }
             mux_values.sort_unstable();
-            let period_ms = spec
-                .period_ms
-                .or(m.cycle_ms.map(|c| c as f64))
-                .ok_or_else(|| MapError::Invalid {
-                    message: m.name.clone(),
-                    reason: "no period_ms in config and no GenMsgCycleTime in the DBC".into(),
-                })?;
+            let period_ms = period_of(m, spec.period_ms).map_err(at(k("period_ms")))?;
             let period = (period_ms * 1e6 / cycle_ns as f64).round();
             if !(period >= 1.0 && (period * cycle_ns as f64 - period_ms * 1e6).abs() < 1.0) {
-                return Err(MapError::Invalid {
-                    message: m.name.clone(),
-                    reason: format!(
-                        "period {period_ms} ms is not a whole number of {} µs cycles",
-                        cycle_ns / 1000
-                    ),
+                return Err(BindError {
+                    key: k("period_ms"),
+                    error: Box::new(MapError::Invalid {
+                        message: m.name.clone(),
+                        reason: format!(
+                            "period {period_ms} ms is not a whole number of {} µs cycles",
+                            cycle_ns / 1000
+                        ),
+                    }),
                 });
             }
             txs.push(Tx {
@@ -417,7 +565,7 @@ impl CanMap {
                 Some((ci, byte)) => {
                     let crc = m.signals[ci].get_raw(data) as u8;
                     rx.checker
-                        .check(e.data_id, &data[..m.dlc as usize], byte, crc, counter)
+                        .check(&e.data_id, &data[..m.dlc as usize], byte, crc, counter)
                 }
                 None => rx.checker.check_counter(counter),
             };
@@ -505,8 +653,8 @@ impl CanMap {
             };
             for &(si, src) in &tx.binds {
                 let s = &m.signals[si];
-                if let (Mux::Multiplexed(v), Some(cur)) = (s.mux, mux) {
-                    if v != cur {
+                if let (Mux::Multiplexed(_), Some(cur)) = (s.mux, mux) {
+                    if s.tx_mux_value() != Some(cur) {
                         continue;
                     }
                 }
@@ -520,7 +668,7 @@ impl CanMap {
                 let c = tx.counter.advance();
                 m.signals[e.alive].set_raw(data, c as u64);
                 if let Some((ci, byte)) = e.crc {
-                    let crc = e2e::crc8(e.data_id, data, byte);
+                    let crc = e2e::crc8(&e.data_id, data, byte);
                     m.signals[ci].set_raw(data, crc as u64);
                 }
             }
@@ -530,7 +678,7 @@ impl CanMap {
     }
 
     /// Bus load [bits per second] of the sent and received messages at their periods.
-    pub fn bus_bits_per_s(&self, cycle_ns: u64, rx_period_ms: &[f64]) -> f64 {
+    pub fn bus_bits_per_s(&self, cycle_ns: u64) -> f64 {
         let per_s = 1e9 / cycle_ns as f64;
         let tx: f64 = self
             .tx
@@ -540,10 +688,20 @@ impl CanMap {
         let rx: f64 = self
             .rx
             .iter()
-            .zip(rx_period_ms)
-            .map(|(r, p)| self.db.messages[r.msg].worst_case_bits() as f64 * 1000.0 / p)
+            .map(|r| self.db.messages[r.msg].worst_case_bits() as f64 * 1000.0 / r.period_ms)
             .sum();
         tx + rx
+    }
+
+    /// (message name, period [ms], worst-case bits) of every received message.
+    pub fn rx_table(&self) -> Vec<(String, f64, u32)> {
+        self.rx
+            .iter()
+            .map(|r| {
+                let m = &self.db.messages[r.msg];
+                (m.name.clone(), r.period_ms, m.worst_case_bits())
+            })
+            .collect()
     }
 
     /// (message name, period [ms], worst-case bits) of every sent message.

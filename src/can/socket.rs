@@ -28,7 +28,7 @@ pub struct SocketCanBus {
 fn open(iface: &str, fd: bool) -> Result<(Sock, bool), BusError> {
     let err = |source| BusError::Open {
         iface: iface.to_string(),
-        source,
+        cause: source,
     };
     // Our own frames are not echoed back to us (the default), so the loop reads only peers.
     if fd {
@@ -85,7 +85,7 @@ impl SocketCanBus {
         self.sock = None;
         BusError::Down {
             iface: self.iface.clone(),
-            source,
+            cause: source,
         }
     }
 
@@ -102,7 +102,7 @@ impl Bus for SocketCanBus {
         let Some(s) = &self.sock else {
             return Err(BusError::Down {
                 iface: self.iface.clone(),
-                source: std::io::Error::from_raw_os_error(libc::ENETDOWN),
+                cause: std::io::Error::from_raw_os_error(libc::ENETDOWN),
             });
         };
         let id = if frame.is_extended() {
@@ -153,7 +153,7 @@ impl Bus for SocketCanBus {
             Err(e) if Self::is_down(&e) => Err(self.down(e)),
             Err(e) => Err(BusError::Io {
                 iface: self.iface.clone(),
-                source: e,
+                cause: e,
             }),
         }
     }
@@ -202,7 +202,7 @@ impl Bus for SocketCanBus {
                 Err(e) => {
                     return Err(BusError::Io {
                         iface: self.iface.clone(),
-                        source: e,
+                        cause: e,
                     });
                 }
             }

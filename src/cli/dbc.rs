@@ -32,53 +32,55 @@ pub fn run(c: DbcCommand) -> anyhow::Result<()> {
     let model = config::load(&hil.model_path)?.into_model();
     let period = model.step_ns();
     let map = hil.emulator_map(model.as_ref(), period)?;
-    // Received messages come at their DBC cycle time (the rig's promise); 1 ms without one.
-    let rx_periods: Vec<f64> = hil
-        .spec
-        .rx
-        .iter()
-        .map(|r| {
-            map.db
-                .message(&r.message)
-                .and_then(|m| m.cycle_ms)
-                .map_or(1.0, |c| c as f64)
-        })
-        .collect();
-    let bits = map.bus_bits_per_s(period, &rx_periods);
+    let bits = map.bus_bits_per_s(period);
     let load = 100.0 * bits / hil.spec.bitrate as f64;
     let mut rows: Vec<(String, &str, f64, u32)> = map
         .tx_table(period)
         .into_iter()
         .map(|(n, p, b)| (n, "tx", p, b))
+        .chain(map.rx_table().into_iter().map(|(n, p, b)| (n, "rx", p, b)))
         .collect();
-    for (r, p) in hil.spec.rx.iter().zip(&rx_periods) {
-        let bits = map
-            .db
-            .message(&r.message)
-            .map_or(0, |m| m.worst_case_bits());
-        rows.push((r.message.clone(), "rx", *p, bits));
-    }
+    rows.sort_by(|a, b| a.1.cmp(b.1).reverse().then(a.0.cmp(&b.0)));
+    // Defects of messages the config does not bind: listed, counted, never a refusal (a
+    // bound message's defect already failed the binding above).
+    let warnings: Vec<String> = map
+        .db
+        .defects()
+        .map(|(m, d)| {
+            format!(
+                "{}:{}: message {}: {}",
+                map.db.file.display(),
+                d.line,
+                m.name,
+                d.text
+            )
+        })
+        .collect();
     let ok = load <= hil.spec.max_bus_load_percent;
     if a.json {
         let msgs: Vec<_> = rows
             .iter()
             .map(|(n, d, p, b)| serde_json::json!({"message": n, "direction": d, "period_ms": p, "worst_case_bits": b}))
             .collect();
+        let messages = map.db.messages.len();
         println!(
             "{}",
             serde_json::to_string_pretty(&serde_json::json!({
                 "dbc": hil.dbc_path, "bound": true, "bitrate": hil.spec.bitrate,
                 "bus_load_percent": load, "max_bus_load_percent": hil.spec.max_bus_load_percent,
-                "ok": ok, "messages": msgs
+                "ok": ok, "messages": msgs, "encoding": map.db.encoding,
+                "dbc_messages": messages, "warnings": warnings
             }))?
         );
     } else {
         println!(
-            "{}: binds to {} ({} rx, {} tx messages)",
+            "{}: binds to {} ({} rx, {} tx of its {} messages; read as {})",
             a.config.display(),
             hil.dbc_path.display(),
             hil.spec.rx.len(),
-            hil.spec.tx.len()
+            hil.spec.tx.len(),
+            map.db.messages.len(),
+            map.db.encoding
         );
         println!(
             "  {:<12} {:>3} {:>10} {:>10} {:>12}",
@@ -100,6 +102,15 @@ pub fn run(c: DbcCommand) -> anyhow::Result<()> {
             hil.spec.bitrate / 1000,
             hil.spec.max_bus_load_percent
         );
+        for w in &warnings {
+            println!("  warning: {w}");
+        }
+        if !warnings.is_empty() {
+            println!(
+                "  {} warning(s) in messages the config does not bind",
+                warnings.len()
+            );
+        }
     }
     if !ok {
         bail!(

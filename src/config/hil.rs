@@ -77,6 +77,8 @@ pub struct Hil {
     pub model_path: PathBuf,
     pub dbc_path: PathBuf,
     pub spec: HilFile,
+    /// The file's text, to place binding errors on their line.
+    pub text: String,
 }
 
 pub fn load(path: &Path) -> Result<Hil, ConfigError> {
@@ -99,6 +101,7 @@ pub fn load(path: &Path) -> Result<Hil, ConfigError> {
         model_path: dir.join(&spec.model),
         dbc_path: dir.join(&spec.dbc),
         spec,
+        text,
     })
 }
 
@@ -109,12 +112,25 @@ pub enum HilError {
     Config(#[from] Box<ConfigError>),
     #[error(transparent)]
     Dbc(#[from] crate::can::dbc::DbcError),
-    #[error("{file}: {source}")]
-    Map {
-        file: PathBuf,
-        #[source]
-        source: Box<crate::can::map::MapError>,
-    },
+    /// A binding refused, placed on the key's line in the HIL config.
+    #[error(transparent)]
+    Map(Box<ConfigError>),
+}
+
+impl Hil {
+    fn bind_error(&self, e: crate::can::map::BindError) -> HilError {
+        let src = super::Source {
+            path: &self.file,
+            text: &self.text,
+        };
+        HilError::Map(Box::new(ConfigError {
+            file: self.file.clone(),
+            line: src.line_of(&e.key),
+            key: Some(e.key),
+            value: None,
+            reason: e.error.to_string(),
+        }))
+    }
 }
 
 impl Hil {
@@ -150,11 +166,9 @@ impl Hil {
             &outputs,
             &rt,
             period_ns,
+            ("rx", "tx"),
         )
-        .map_err(|source| HilError::Map {
-            file: self.file.clone(),
-            source: Box::new(source),
-        })
+        .map_err(|e| self.bind_error(e))
     }
 
     pub fn loop_settings(&self, period_ns: u64) -> crate::rt::hil::LoopSettings {
@@ -188,7 +202,7 @@ impl Hil {
             .iter()
             .map(|r| TxSpec {
                 message: r.message.clone(),
-                period_ms: None,
+                period_ms: r.period_ms,
                 crc: r.crc.clone(),
                 alive: r.alive.clone(),
                 bind: r.bind.clone(),
@@ -200,6 +214,7 @@ impl Hil {
             .iter()
             .map(|t| RxSpec {
                 message: t.message.clone(),
+                period_ms: t.period_ms,
                 timeout_ms: None,
                 crc: t.crc.clone(),
                 alive: t.alive.clone(),
@@ -226,11 +241,7 @@ impl Hil {
                 .map(|p| (p.name.as_str(), p.unit))
                 .collect(),
         };
-        crate::can::map::CanMap::new(db, &rx, &tx, &ins, &outs, &[], period_ns).map_err(|source| {
-            HilError::Map {
-                file: self.file.clone(),
-                source: Box::new(source),
-            }
-        })
+        crate::can::map::CanMap::new(db, &rx, &tx, &ins, &outs, &[], period_ns, ("tx", "rx"))
+            .map_err(|e| self.bind_error(e))
     }
 }

@@ -384,3 +384,25 @@ pub enum Preset {
     #[serde(rename = "multi_leaf_12")]
     MultiLeaf12,
 }
+
+impl Default for RigConfig {
+    fn default() -> Self {
+        Self {
+            brake_lever_mm: default_brake_lever(),
+            modes: RigModes::default(),
+        }
+    }
+}
+
+impl Default for RigModes {
+    fn default() -> Self {
+        Self {
+            brake: AxisMode::Force,
+            y: AxisMode::Force,
+            z: AxisMode::Displacement,
+            roll: AxisMode::Displacement,
+            windup: AxisMode::Force,
+            yaw: AxisMode::Displacement,
+        }
+    }
+}

@@ -26,11 +26,10 @@ pub const MAX_PORTS: usize = 64;
 
 #[derive(Debug, Error)]
 pub enum RecordError {
-    #[error("{file}: {source}")]
+    #[error("{file}: {cause}")]
     Io {
         file: PathBuf,
-        #[source]
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     #[error("{file}:{line}: {reason}")]
     Format {
@@ -47,7 +46,7 @@ pub enum RecordError {
 fn io(file: &Path) -> impl Fn(std::io::Error) -> RecordError + '_ {
     move |source| RecordError::Io {
         file: file.to_path_buf(),
-        source,
+        cause: source,
     }
 }
 

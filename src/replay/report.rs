@@ -16,18 +16,17 @@ use super::session::{CaseStats, Tracker};
 pub enum ReportError {
     #[error("{file}: {reason}")]
     Bad { file: PathBuf, reason: String },
-    #[error("{file}: {source}")]
+    #[error("{file}: {cause}")]
     Io {
         file: PathBuf,
-        #[source]
-        source: std::io::Error,
+        cause: std::io::Error,
     },
 }
 
 fn io(file: &Path) -> impl Fn(std::io::Error) -> ReportError + '_ {
     move |source| ReportError::Io {
         file: file.to_path_buf(),
-        source,
+        cause: source,
     }
 }
 

@@ -14,11 +14,10 @@ use crate::can::map::{CanMap, RxOutcome};
 
 #[derive(Debug, Error)]
 pub enum TraceError {
-    #[error("{file}: cannot read: {source}")]
+    #[error("{file}: cannot read: {cause}")]
     Read {
         file: PathBuf,
-        #[source]
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     #[error("{file}:{line}: {reason}")]
     Bad {
@@ -39,7 +38,7 @@ fn bad(file: &Path, line: usize, reason: impl Into<String>) -> TraceError {
 fn read(path: &Path) -> Result<String, TraceError> {
     std::fs::read_to_string(path).map_err(|source| TraceError::Read {
         file: path.to_path_buf(),
-        source,
+        cause: source,
     })
 }
 

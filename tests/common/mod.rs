@@ -78,6 +78,7 @@ impl Rig {
         let rx = vec![
             RxSpec {
                 message: "EMU_FORCE".into(),
+                period_ms: None,
                 timeout_ms: None,
                 crc: None,
                 alive: None,
@@ -86,6 +87,7 @@ impl Rig {
             },
             RxSpec {
                 message: "EMU_STATE".into(),
+                period_ms: None,
                 timeout_ms: None,
                 crc: None,
                 alive: Some("STATE_ALIVE".into()),
@@ -105,6 +107,7 @@ impl Rig {
             },
             &[],
             1_000_000,
+            ("tx", "rx"),
         )
         .unwrap();
         let mut out = vec![0.0; RIG_OUT.len()];

@@ -1,0 +1,107 @@
+//! Tandem equalizer bogie configs (seed 000) into [`crate::model::equalizer`] definitions,
+//! and the four spring presets of its Table 1.
+
+use super::Built;
+use super::error::{ConfigError, Source};
+use super::schema::*;
+use super::spring::{damper, umtri};
+use crate::model::equalizer::{Bogie, BogieDef};
+use crate::model::friction::UmtriParams;
+use crate::model::table::Table;
+use crate::model::units::{MM, N_PER_MM};
+
+pub(super) fn build_bogie(src: &Source, b: &BogieConfig, dt: f64) -> Result<Built, ConfigError> {
+    let preset = b.preset.map(Preset::get);
+    let length = src.positive("bogie.equalizer_length_mm", b.equalizer_length_mm)? * MM;
+    let c_m = match (b.c_m_nm_per_rad, b.bench_rate_n_per_mm, preset) {
+        (Some(c), None, _) => src.nonneg("bogie.c_m_nm_per_rad", c)?,
+        (None, Some(k), _) => {
+            src.nonneg("bogie.bench_rate_n_per_mm", k)? * N_PER_MM * length * length / 16.0
+        }
+        (None, None, Some(p)) => p.bench_rate_n_per_m * length * length / 16.0,
+        (None, None, None) => {
+            return Err(src.err(
+                "bogie",
+                "(stiffness)",
+                "give `preset`, `bench_rate_n_per_mm` or `c_m_nm_per_rad`",
+            ));
+        }
+        (Some(_), Some(_), _) => {
+            return Err(src.err(
+                "bogie.c_m_nm_per_rad",
+                "(both)",
+                "give `c_m_nm_per_rad` or `bench_rate_n_per_mm`, not both",
+            ));
+        }
+    };
+    let design = src.nonneg("bogie.design_load_per_side_n", b.design_load_per_side_n)?;
+    let friction = match (&b.friction, preset) {
+        (Some(f), _) => Some(umtri(src, "bogie.friction", f)?),
+        (None, Some(p)) if p.coulomb_fraction > 0.0 => Some(UmtriParams {
+            // Half the end load times the preset's friction level (leafhil's reading of
+            // seed 000 Table 1's "minimum … extremely high").
+            coulomb: Table::constant(0.5 * design * p.coulomb_fraction),
+            beta_c_loading: 1.0 * MM,
+            beta_s_loading: 1e-3,
+            beta_c_unloading: 1.0 * MM,
+            beta_s_unloading: 1e-3,
+            v_limit: 1.0 * MM,
+            v_viscous: 0.0,
+        }),
+        _ => None,
+    };
+    let damper = b
+        .damper
+        .as_ref()
+        .map(|d| damper(src, "bogie.damper", d))
+        .transpose()?;
+    Bogie::new(BogieDef {
+        spring_track: src.positive("bogie.spring_track_mm", b.spring_track_mm)? * MM,
+        length,
+        c_m,
+        design_load_per_side: design,
+        friction,
+        damper,
+        dt,
+    })
+    .map(|b| Built::Bogie(Box::new(b)))
+    .map_err(|e| src.model("bogie", e))
+}
+
+/// The four springs of seed 000 Table 1.
+#[derive(Debug, Clone, Copy)]
+pub struct PresetData {
+    pub leaves: u32,
+    /// Bench rate at the trunnion seat (centre load over centre deflection, ends supported).
+    pub bench_rate_n_per_m: f64,
+    /// Coulomb force per end as a fraction of the end load: leafhil's numbers for the
+    /// table's qualitative "leaf friction presence".
+    pub coulomb_fraction: f64,
+}
+
+impl Preset {
+    pub fn get(self) -> PresetData {
+        match self {
+            Preset::FewLeaf3 => PresetData {
+                leaves: 3,
+                bench_rate_n_per_m: 360e3,
+                coulomb_fraction: 0.01,
+            },
+            Preset::FewLeaf5 => PresetData {
+                leaves: 5,
+                bench_rate_n_per_m: 320e3,
+                coulomb_fraction: 0.04,
+            },
+            Preset::MultiLeaf9 => PresetData {
+                leaves: 9,
+                bench_rate_n_per_m: 2250e3,
+                coulomb_fraction: 0.08,
+            },
+            Preset::MultiLeaf12 => PresetData {
+                leaves: 12,
+                bench_rate_n_per_m: 3120e3,
+                coulomb_fraction: 0.12,
+            },
+        }
+    }
+}

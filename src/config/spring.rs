@@ -1,0 +1,401 @@
+//! Leaf-spring configs into [`crate::model::spring`] definitions: both parameterizations
+//! (geometry- and stiffness-based), eyes, bushings, S-bump, friction and damper.
+
+use super::Built;
+use super::error::{ConfigError, Source};
+use super::schema::*;
+use crate::model::beam::Leaf;
+use crate::model::bench::BenchSettings;
+use crate::model::friction::UmtriParams;
+use crate::model::half::{Bushing, HalfDef, SBumpDef, SectionLaw};
+use crate::model::param::{self, LeafStack, Parabolic, Profile};
+use crate::model::spring::{EndKind, LeafSpring, SpringDef};
+use crate::model::table::Table;
+use crate::model::units::{MM, MPA, N_PER_MM};
+use crate::model::{ModelError, bench};
+
+pub(super) fn umtri(
+    src: &Source,
+    key: &str,
+    f: &FrictionConfig,
+) -> Result<UmtriParams, ConfigError> {
+    let coulomb = match (&f.coulomb_n, &f.coulomb) {
+        (Some(c), None) => Table::constant(src.nonneg(&format!("{key}.coulomb_n"), *c)?),
+        (None, Some(t)) => {
+            let k = format!("{key}.coulomb");
+            let tab = src.table(&k, &t.deflection_mm, MM, &t.force_n, 1.0)?;
+            if tab.ys().iter().any(|v| *v < 0.0) {
+                return Err(src.err(&k, format!("{:?}", t.force_n), "Coulomb forces must be ≥ 0"));
+            }
+            tab
+        }
+        _ => {
+            return Err(src.err(
+                key,
+                "(friction)",
+                "give exactly one of `coulomb_n` (constant) or `coulomb` (table)",
+            ));
+        }
+    };
+    Ok(UmtriParams {
+        coulomb,
+        beta_c_loading: src.positive(&format!("{key}.beta_c_loading_mm"), f.beta_c_loading_mm)?
+            * MM,
+        beta_s_loading: src.finite(&format!("{key}.beta_s_loading"), f.beta_s_loading)?,
+        beta_c_unloading: src
+            .positive(&format!("{key}.beta_c_unloading_mm"), f.beta_c_unloading_mm)?
+            * MM,
+        beta_s_unloading: src.finite(&format!("{key}.beta_s_unloading"), f.beta_s_unloading)?,
+        v_limit: src.positive(&format!("{key}.v_limit_mm_per_s"), f.v_limit_mm_per_s)? * MM,
+        v_viscous: src.finite(&format!("{key}.v_viscous_mm_per_s"), f.v_viscous_mm_per_s)? * MM,
+    })
+}
+
+pub(super) fn damper(src: &Source, key: &str, d: &DamperConfig) -> Result<Table, ConfigError> {
+    src.table(key, &d.velocity_mm_per_s, MM, &d.force_n, 1.0)
+}
+
+struct HalfCommon {
+    e: f64,
+    g: f64,
+    clamp: f64,
+    elements: usize,
+}
+
+fn half_def(
+    src: &Source,
+    key: &str,
+    h: &HalfConfig,
+    c: &HalfCommon,
+    sections: Option<Box<dyn SectionLaw>>,
+) -> Result<(HalfDef, EndKind), ConfigError> {
+    let length = src.positive(&format!("{key}.length_mm"), h.length_mm)? * MM;
+    if c.clamp >= length {
+        return Err(src.err(
+            &format!("{key}.length_mm"),
+            h.length_mm,
+            format!("must exceed half the clamp length ({:.1} mm)", c.clamp / MM),
+        ));
+    }
+    let sections: Box<dyn SectionLaw> = match (sections, &h.leaves, &h.profile) {
+        (Some(s), None, None) => s,
+        (Some(_), _, _) => {
+            return Err(src.err(
+                key,
+                "(leaves/profile)",
+                "stiffness-based parameterization: this half must not give `leaves` or `profile`",
+            ));
+        }
+        (None, Some(leaves), None) => {
+            let wkey = format!("{key}.width_mm");
+            let width = src.positive(
+                &wkey,
+                h.width_mm
+                    .ok_or_else(|| src.err(&wkey, "(missing)", "`leaves` need `width_mm`"))?,
+            )?;
+            if leaves.is_empty() {
+                return Err(src.err(&format!("{key}.leaves"), "[]", "needs at least one leaf"));
+            }
+            let mut out = Vec::new();
+            for (i, l) in leaves.iter().enumerate() {
+                let t =
+                    src.positive(&format!("{key}.leaves[{i}].thickness_mm"), l.thickness_mm)? * MM;
+                let lk = format!("{key}.leaves[{i}].length_mm");
+                let ext = src.positive(&lk, l.length_mm)? * MM;
+                if ext <= c.clamp {
+                    return Err(src.err(&lk, l.length_mm, "leaf ends inside the clamp"));
+                }
+                out.push((
+                    Leaf {
+                        width: l.width_mm.map_or(Ok(width), |w| {
+                            src.positive(&format!("{key}.leaves[{i}].width_mm"), w)
+                        })? * MM,
+                        thickness: t,
+                    },
+                    ext.min(length),
+                ));
+            }
+            if out.iter().all(|(_, ext)| *ext < length - 1e-9) {
+                return Err(src.err(
+                    &format!("{key}.leaves"),
+                    format!("{} leaves", leaves.len()),
+                    format!(
+                        "no leaf reaches the eye at {:.1} mm: the main leaf must",
+                        h.length_mm
+                    ),
+                ));
+            }
+            Box::new(LeafStack {
+                leaves: out,
+                e: c.e,
+                g: c.g,
+            })
+        }
+        (None, None, Some(p)) => {
+            let k = format!("{key}.profile");
+            let width = src.table(&format!("{k}.width_mm"), &p.x_mm, MM, &p.width_mm, MM)?;
+            let thick = src.table(
+                &format!("{k}.thickness_mm"),
+                &p.x_mm,
+                MM,
+                &p.thickness_mm,
+                MM,
+            )?;
+            for (name, t) in [("width_mm", &width), ("thickness_mm", &thick)] {
+                if let Some(v) = t.ys().iter().find(|v| **v <= 0.0) {
+                    return Err(src.err(&format!("{k}.{name}"), v / MM, "must be > 0"));
+                }
+            }
+            if p.count == 0 {
+                return Err(src.err(&format!("{k}.count"), 0, "needs at least one leaf"));
+            }
+            Box::new(Profile {
+                width,
+                thickness: thick,
+                count: p.count,
+                e: c.e,
+                g: c.g,
+            })
+        }
+        (None, _, _) => {
+            return Err(src.err(
+                key,
+                "(geometry)",
+                "give exactly one of `leaves` or `profile`, or use [spring.stiffness]",
+            ));
+        }
+    };
+    let bushing = match (
+        h.eye_radial_stiffness_n_per_mm,
+        h.eye_axial_stiffness_n_per_mm,
+    ) {
+        (None, None) => None,
+        (r, a) => {
+            let radial = src.positive(
+                &format!("{key}.eye_radial_stiffness_n_per_mm"),
+                r.unwrap_or(f64::NAN),
+            )?;
+            let axial = src.positive(
+                &format!("{key}.eye_axial_stiffness_n_per_mm"),
+                a.unwrap_or(f64::NAN),
+            )?;
+            Some(Bushing {
+                radial: radial * N_PER_MM,
+                axial: axial * N_PER_MM,
+            })
+        }
+    };
+    let s_bump = match &h.s_bump {
+        None => None,
+        Some(sb) => {
+            let k = format!("{key}.s_bump");
+            let law = match (&sb.stiffness_n_per_mm, &sb.force_table) {
+                (Some(kc), None) => {
+                    Table::linear(src.positive(&format!("{k}.stiffness_n_per_mm"), *kc)? * N_PER_MM)
+                }
+                (None, Some(t)) => {
+                    let tk = format!("{k}.force_table");
+                    let tab = src.table(&tk, &t.penetration_mm, MM, &t.force_n, 1.0)?;
+                    if !tab.is_nondecreasing() || tab.xs()[0] != 0.0 || tab.ys()[0] != 0.0 {
+                        return Err(src.err(
+                            &tk,
+                            format!("{:?}", t.force_n),
+                            "must start at (0 mm, 0 N) and never decrease",
+                        ));
+                    }
+                    tab
+                }
+                _ => {
+                    return Err(src.err(
+                        &k,
+                        "(law)",
+                        "give exactly one of `stiffness_n_per_mm` or `force_table`",
+                    ));
+                }
+            };
+            Some(SBumpDef {
+                x: src.positive(&format!("{k}.x_mm"), sb.x_mm)? * MM,
+                gap: src.nonneg(&format!("{k}.gap_mm"), sb.gap_mm)? * MM,
+                direction: match sb.direction {
+                    BumpDirection::Up => 1.0,
+                    BumpDirection::Down => -1.0,
+                },
+                law,
+            })
+        }
+    };
+    let end = match h.end {
+        EndConfig::Fixed => EndKind::Fixed,
+        EndConfig::Shackle => {
+            let k = format!("{key}.shackle_length_mm");
+            let l = src.positive(
+                &k,
+                h.shackle_length_mm
+                    .ok_or_else(|| src.err(&k, "(missing)", "a shackle end needs its length"))?,
+            )?;
+            EndKind::Shackle {
+                length: l * MM,
+                hanging: h.shackle == ShackleKind::Hanging,
+            }
+        }
+    };
+    Ok((
+        HalfDef {
+            length,
+            clamp: c.clamp,
+            elements: c.elements,
+            eye_radius: src.finite(&format!("{key}.eye_radius_mm"), h.eye_radius_mm)? * MM,
+            bushing,
+            s_bump,
+            sections,
+        },
+        end,
+    ))
+}
+
+pub(super) fn build_spring(
+    src: &Source,
+    s: &SpringConfig,
+    rig: Option<&RigConfig>,
+    friction: Option<&FrictionConfig>,
+    damper_cfg: Option<&DamperConfig>,
+    bench_cfg: &BenchConfig,
+    dt: f64,
+) -> Result<Built, ConfigError> {
+    let elements = s.elements;
+    if elements == 0 || elements > crate::model::half::MAX_ELEMENTS {
+        return Err(src.err(
+            "spring.elements",
+            elements,
+            "must be 1..=10 per half (seed 001)",
+        ));
+    }
+    let common = HalfCommon {
+        e: src.positive("spring.youngs_modulus_mpa", s.youngs_modulus_mpa)? * MPA,
+        g: src.positive("spring.shear_modulus_mpa", s.shear_modulus_mpa)? * MPA,
+        clamp: 0.5 * src.nonneg("spring.clamp_length_mm", s.clamp_length_mm)? * MM,
+        elements,
+    };
+    let design_load = src.nonneg("spring.design_load_n", s.design_load_n)?;
+    let rig = rig.cloned().unwrap_or_default();
+    let brake_lever = src.finite("rig.brake_lever_mm", rig.brake_lever_mm)? * MM;
+    let modes = [
+        rig.modes.brake,
+        rig.modes.y,
+        rig.modes.z,
+        rig.modes.roll,
+        rig.modes.windup,
+        rig.modes.yaw,
+    ];
+    let fr = friction.map(|f| umtri(src, "friction", f)).transpose()?;
+    let dp = damper_cfg.map(|d| damper(src, "damper", d)).transpose()?;
+    let lengths = [
+        src.positive("spring.front.length_mm", s.front.length_mm)? * MM,
+        src.positive("spring.rear.length_mm", s.rear.length_mm)? * MM,
+    ];
+    let build = |sections: [Option<Box<dyn SectionLaw>>; 2]| -> Result<LeafSpring, ConfigError> {
+        let [sf, sr] = sections;
+        let (front, front_end) = half_def(src, "spring.front", &s.front, &common, sf)?;
+        let (rear, rear_end) = half_def(src, "spring.rear", &s.rear, &common, sr)?;
+        LeafSpring::new(SpringDef {
+            front,
+            rear,
+            front_end,
+            rear_end,
+            design_load,
+            brake_lever,
+            friction: fr.clone(),
+            damper: dp.clone(),
+            dt,
+            modes,
+        })
+        .map_err(|e| src.model("spring", e))
+    };
+    let (model, fit) = match &s.stiffness {
+        None => (build([None, None])?, None),
+        Some(st) => {
+            let k = "spring.stiffness";
+            let target = src.positive(
+                &format!("{k}.vertical_rate_n_per_mm"),
+                st.vertical_rate_n_per_mm,
+            )? * N_PER_MM;
+            let width = src.positive(&format!("{k}.width_mm"), st.width_mm)? * MM;
+            let sigma_b = src.positive(&format!("{k}.sigma_b_mpa"), st.sigma_b_mpa)? * MPA;
+            let ratio = src.positive(&format!("{k}.thickness_ratio"), st.thickness_ratio)?;
+            if ratio < 1.0 {
+                return Err(src.err(
+                    &format!("{k}.thickness_ratio"),
+                    ratio,
+                    "h_max/h_min must be ≥ 1",
+                ));
+            }
+            let tol = src.positive(&format!("{k}.tolerance"), st.tolerance)?;
+            if st.leaf_count == 0 {
+                return Err(src.err(&format!("{k}.leaf_count"), 0, "needs at least one leaf"));
+            }
+            if design_load <= 0.0 {
+                return Err(src.err(
+                    "spring.design_load_n",
+                    design_load,
+                    "the stiffness-based parameterization needs F_N > 0",
+                ));
+            }
+            let total = lengths[0] + lengths[1];
+            let para = |sigma: f64, i: usize| Parabolic {
+                length: lengths[i],
+                clamp: common.clamp,
+                eye_load: design_load * lengths[1 - i] / total,
+                width,
+                count: st.leaf_count,
+                sigma,
+                ratio,
+                e: common.e,
+                g: common.g,
+            };
+            let mut last_err = None;
+            let fit = param::fit_stiffness(target, sigma_b, tol, |sigma| {
+                let mut m = build([
+                    Some(Box::new(para(sigma, 0))),
+                    Some(Box::new(para(sigma, 1))),
+                ])
+                .map_err(|e| {
+                    let msg = e.to_string();
+                    last_err = Some(e);
+                    ModelError::Geometry(msg)
+                })?;
+                bench::vertical_rate(&mut m).map_err(ModelError::Geometry)
+            });
+            let fit = match (fit, last_err) {
+                (Ok(f), _) => f,
+                (Err(_), Some(e)) => return Err(e),
+                (Err(e), None) => {
+                    return Err(src.err(
+                        &format!("{k}.vertical_rate_n_per_mm"),
+                        st.vertical_rate_n_per_mm,
+                        e.to_string(),
+                    ));
+                }
+            };
+            (
+                build([
+                    Some(Box::new(para(fit.sigma, 0))),
+                    Some(Box::new(para(fit.sigma, 1))),
+                ])?,
+                Some(fit),
+            )
+        }
+    };
+    let bench = BenchSettings {
+        travel: src.positive("bench.travel_mm", bench_cfg.travel_mm)? * MM,
+        sweep_points: bench_cfg.sweep_points.max(2),
+        amplitude: src.positive("bench.amplitude_mm", bench_cfg.amplitude_mm)? * MM,
+        frequency: src.positive("bench.frequency_hz", bench_cfg.frequency_hz)?,
+        dt,
+    };
+    Ok(Built::Spring {
+        model: Box::new(model),
+        design_load,
+        bench,
+        fit,
+    })
+}
