@@ -7,8 +7,19 @@ use std::path::{Path, PathBuf};
 use leafhil::config;
 use leafhil::replay::loadcase::LoadCase;
 use leafhil::replay::record;
-use leafhil::replay::session::{self, Case, CaseStats};
+use leafhil::replay::session::{self, Case, CaseStats, RecordTo};
 use leafhil::replay::trace::{CsvTrace, parse_candump};
+
+/// 2026-12-14 22:03:26 UTC: records made in tests carry this wall-clock start.
+const EPOCH_NS: u64 = 1_797_285_806_000_000_000;
+
+fn rec(dir: &Path) -> RecordTo<'_> {
+    RecordTo {
+        dir,
+        log_iface: "vcan0",
+        epoch_ns: EPOCH_NS,
+    }
+}
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("leafhil-{}-{name}", std::process::id()));
@@ -45,7 +56,7 @@ fn run_text(
             name,
             stim: &mut lc,
             ticks,
-            record,
+            record: record.map(rec),
         },
         |_, o| seen.push(idx.iter().map(|&i| o[i]).collect()),
     )
@@ -160,13 +171,18 @@ fn recorded_traces_read_back_identically() {
     let (orig, _) = run_case(2, Some(&dir), &[]);
     // The candump log parses back to the same text.
     let log = std::fs::read_to_string(dir.join("bus.log")).unwrap();
-    let lines = parse_candump(&dir.join("bus.log"), &log, |_, _| true).unwrap();
+    let (lines, _) = parse_candump(&dir.join("bus.log"), &log, |_, _| true).unwrap();
+    assert!(
+        log.starts_with("(1797285806.00"),
+        "bus.log carries the wall-clock epoch: {}",
+        &log[..40]
+    );
     let again: String = lines
         .iter()
         .map(|l| {
             let us = (l.t_s * 1e6).round() as u64;
             format!(
-                "({}.{:06}) sim {}\n",
+                "({}.{:06}) vcan0 {}\n",
                 us / 1_000_000,
                 us % 1_000_000,
                 leafhil::can::frame::candump_text(&l.frame)
@@ -202,7 +218,7 @@ fn recorded_traces_read_back_identically() {
             name: "again",
             stim: &mut tr,
             ticks,
-            record: Some(&dir2),
+            record: Some(rec(&dir2)),
         },
         |_, _| {},
     )
@@ -323,7 +339,7 @@ fn vector_asc_and_candump_traces_replay_alike() {
     let dir = tmp("asc");
     run_case(5, Some(&dir), &[]);
     let log = std::fs::read_to_string(dir.join("bus.log")).unwrap();
-    let lines = parse_candump(&dir.join("bus.log"), &log, |_, _| true).unwrap();
+    let (lines, _) = parse_candump(&dir.join("bus.log"), &log, |_, _| true).unwrap();
     // The same session as Vector ASC, with the header and trigger block around it.
     let mut asc = String::from(
         "date Mon Dec 14 02:00:00 pm 2026\nbase hex  timestamps absolute\nBegin Triggerblock\n",
@@ -340,7 +356,7 @@ fn vector_asc_and_candump_traces_replay_alike() {
     }
     asc.push_str("End TriggerBlock\n");
     std::fs::write(dir.join("bus.asc"), &asc).unwrap();
-    let parsed = parse_asc(&dir.join("bus.asc"), &asc, |_, _| true).unwrap();
+    let (parsed, _) = parse_asc(&dir.join("bus.asc"), &asc, |_, _| true).unwrap();
     assert_eq!(parsed.len(), lines.len());
     assert!(
         parsed
@@ -365,7 +381,7 @@ fn vector_asc_and_candump_traces_replay_alike() {
                 name: f,
                 stim: &mut tr,
                 ticks,
-                record: Some(&out),
+                record: Some(rec(&out)),
             },
             |_, _| {},
         )

@@ -5,6 +5,7 @@
 
 mod bench;
 pub mod dbc;
+pub mod export;
 pub mod replay;
 pub mod run;
 
@@ -33,6 +34,8 @@ pub enum Command {
     Verify(replay::VerifyArgs),
     /// Plots and tables of a recorded run.
     Report(replay::ReportArgs),
+    /// One side of a rig record as a log `canplayer -I` or a Vector tool plays.
+    Export(export::ExportArgs),
     /// DBC tools.
     #[command(subcommand)]
     Dbc(dbc::DbcCommand),
@@ -46,5 +49,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Replay(a) => replay::run(a),
         Command::Verify(a) => replay::verify(a),
         Command::Report(a) => replay::report(a),
+        Command::Export(a) => export::run(a),
     }
 }

@@ -33,6 +33,10 @@ pub struct ReplayArgs {
     /// loop record is verified at once.
     #[arg(long)]
     pub record: Option<PathBuf>,
+    /// The interface name recorded `bus.log`s carry, so `canplayer -I` plays them as they
+    /// are (default: the `--iface` name; `vcan0` for `sim`).
+    #[arg(long)]
+    pub log_iface: Option<String>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -79,6 +83,19 @@ fn stimulus(
     }
 }
 
+/// `name`, or `name_2`, `name_3` … if an earlier case took it: two traces with one file name
+/// (from different folders) get their own record folders and table rows.
+pub fn unique_name(used: &mut Vec<String>, name: &str) -> String {
+    let mut n = name.to_string();
+    let mut k = 2;
+    while used.contains(&n) {
+        n = format!("{name}_{k}");
+        k += 1;
+    }
+    used.push(n.clone());
+    n
+}
+
 pub fn case_list(a: &ReplayArgs) -> anyhow::Result<Vec<PathBuf>> {
     let mut cases = a.cases.clone();
     if a.all {
@@ -103,15 +120,26 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
             .context("installing the signal handler")?;
     }
     let mut results: Vec<CaseStats> = Vec::new();
+    let log_iface = a.log_iface.clone().unwrap_or_else(|| {
+        if a.iface == "sim" {
+            "vcan0".into()
+        } else {
+            a.iface.clone()
+        }
+    });
+    let mut used_names: Vec<String> = Vec::new();
     for path in case_list(&a)? {
         if stop.load(std::sync::atomic::Ordering::Relaxed) {
             break;
         }
         let model = config::parse(&hil.model_path, &model_text)?.into_model();
         let (mut stim, ticks) = stimulus(&path, &hil, model.as_ref())?;
-        let name = path
-            .file_stem()
-            .map_or("case".into(), |s| s.to_string_lossy().to_string());
+        let name = unique_name(
+            &mut used_names,
+            &path
+                .file_stem()
+                .map_or("case".into(), |s| s.to_string_lossy().to_string()),
+        );
         let dir = a.record.as_ref().map(|d| d.join(&name));
         let bar = if a.quiet {
             ProgressBar::hidden()
@@ -134,14 +162,18 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
             name: &name,
             stim: stim.as_mut(),
             ticks,
-            record: dir.as_deref(),
+            record: dir.as_deref().map(|d| session::RecordTo {
+                dir: d,
+                log_iface: &log_iface,
+                epoch_ns: session::wall_clock_ns(),
+            }),
         };
         let s = if a.iface == "sim" {
             session::run_sim(&hil, model, &model_text, case, |k, _| tick(k))?
         } else {
             let fd = hil.rig_map(model.as_ref(), model.step_ns())?.needs_fd();
             let bus = crate::cli::run::open_bus(&a.iface, fd)?;
-            session::run_rig_realtime(&hil, model.as_ref(), case, (bus, &a.iface), &stop, tick)?
+            session::run_rig_realtime(&hil, model.as_ref(), case, bus, &stop, tick)?
         };
         bar.finish_and_clear();
         results.push(s);

@@ -5,6 +5,7 @@
 //! [`crate::can::Bus`], as a real bench controller does; it never steps the model itself
 //! (except `verify`, which recomputes a recorded run offline).
 
+pub mod export;
 pub mod loadcase;
 pub mod record;
 pub mod report;

@@ -2,6 +2,7 @@
 //! frames due, and reads back what the emulator sent. The stimulus is indexed by loop tick,
 //! never paced by sleeps between frames.
 
+use super::record::Side;
 use crate::can::Bus;
 use crate::can::map::CanMap;
 
@@ -40,6 +41,8 @@ pub struct RigPlayer {
     pub fb: Vec<f64>,
     pub tick: u64,
     pub frames_in: u64,
+    /// Frames the bus refused (counted, not recorded).
+    pub unsent: u64,
 }
 
 impl RigPlayer {
@@ -53,6 +56,7 @@ impl RigPlayer {
             fb: vec![f64::NAN; n_fb],
             tick: 0,
             frames_in: 0,
+            unsent: 0,
         }
     }
 
@@ -62,15 +66,21 @@ impl RigPlayer {
         let bus = &mut self.bus;
         let t = self.tick as f64 * self.dt;
         let rec = &mut self.recorder;
+        let unsent = &mut self.unsent;
         self.map.encode_due(self.tick, &self.cmd, &[], |f| {
-            let _ = bus.send(f);
-            if let Some(r) = rec.as_mut() {
-                let _ = r.frame(t, f);
+            // Only a frame the bus took is on the record: the log must not list frames that
+            // never went out.
+            if bus.send(f).is_ok() {
+                if let Some(r) = rec.as_mut() {
+                    r.frame(t, f, Side::Rig);
+                }
+            } else {
+                *unsent += 1;
             }
         });
         self.drain(now_ns);
         if let Some(r) = self.recorder.as_mut() {
-            let _ = r.tick(t, &self.cmd, &self.fb);
+            r.tick(t, &self.cmd, &self.fb);
         }
         self.tick += 1;
         more
@@ -81,7 +91,7 @@ impl RigPlayer {
         while let Ok(Some(f)) = self.bus.try_recv() {
             self.frames_in += 1;
             if let Some(r) = self.recorder.as_mut() {
-                let _ = r.frame(t, &f);
+                r.frame(t, &f, Side::Emulator);
             }
             self.map.on_frame(&f, now_ns, &mut self.fb);
         }

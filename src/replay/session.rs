@@ -174,7 +174,36 @@ pub struct Case<'a> {
     pub name: &'a str,
     pub stim: &'a mut dyn Stimulus,
     pub ticks: u64,
-    pub record: Option<&'a Path>,
+    pub record: Option<RecordTo<'a>>,
+}
+
+/// Where a case is recorded, and how its `bus.log` is stamped.
+#[derive(Debug, Clone, Copy)]
+pub struct RecordTo<'a> {
+    pub dir: &'a Path,
+    /// The interface name `bus.log` carries (`canplayer -I` plays onto it).
+    pub log_iface: &'a str,
+    /// Wall-clock time of tick 0 [ns since the Unix epoch], for `bus.log` timestamps.
+    pub epoch_ns: u64,
+}
+
+impl<'a> RecordTo<'a> {
+    /// A record in `dir` whose log names `vcan0` and starts now.
+    pub fn new(dir: &'a Path) -> Self {
+        Self {
+            dir,
+            log_iface: "vcan0",
+            epoch_ns: wall_clock_ns(),
+        }
+    }
+}
+
+/// Now on the wall clock [ns since the Unix epoch]; only ever a timestamp in a log, never an
+/// input to the loop.
+pub fn wall_clock_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos().min(u64::MAX as u128) as u64)
 }
 
 /// The rig's player on `bus`, with its record in `record` if given.
@@ -182,8 +211,7 @@ fn rig_player(
     cfg: &HilConfig,
     model: &dyn Model,
     bus: Box<dyn Bus>,
-    iface: &str,
-    record: Option<&Path>,
+    record: Option<RecordTo>,
 ) -> Result<RigPlayer, ReplayError> {
     let period = model.step_ns();
     let mut rig = RigPlayer::new(
@@ -193,10 +221,11 @@ fn rig_player(
         model.outputs().len(),
     );
     rig.dt = period as f64 * 1e-9;
-    if let Some(dir) = record {
+    if let Some(r) = record {
         rig.recorder = Some(RigRecorder::create(
-            dir,
-            iface,
+            r.dir,
+            r.log_iface,
+            r.epoch_ns,
             &port_units(model.inputs()),
             &port_units(model.outputs()),
         )?);
@@ -236,9 +265,9 @@ pub fn run_sim(
             Ok(n) => n,
             Err(_) => unreachable!("sim::bus(2, _) makes two nodes"),
         };
-    let mut rig = rig_player(cfg, model.as_ref(), Box::new(rig_node), "sim", record)?;
+    let mut rig = rig_player(cfg, model.as_ref(), Box::new(rig_node), record)?;
     let loop_rec = match record {
-        Some(dir) => Some(record::start_loop(dir, model_text, model.as_ref())?),
+        Some(r) => Some(record::start_loop(r.dir, model_text, model.as_ref())?),
         None => None,
     };
     let clock = MockClock::new(1_000_000_000);
@@ -276,9 +305,9 @@ pub fn run_sim(
     if let Some(r) = rig.recorder.take() {
         r.finish()?;
     }
-    if let (Some(w), Some(dir)) = (writer, record) {
+    if let (Some(w), Some(r)) = (writer, record) {
         w.finish()?;
-        let v = record::verify(dir)?;
+        let v = record::verify(r.dir)?;
         s.verified = Some(v.first_mismatch.is_none() && v.cycles == ticks);
     }
     Ok(s)
@@ -290,7 +319,7 @@ pub fn run_rig_realtime(
     cfg: &HilConfig,
     model: &dyn Model,
     case: Case,
-    bus: (Box<dyn Bus>, &str),
+    bus: Box<dyn Bus>,
     stop: &std::sync::atomic::AtomicBool,
     mut on_tick: impl FnMut(u64),
 ) -> Result<CaseStats, ReplayError> {
@@ -300,9 +329,8 @@ pub fn run_rig_realtime(
         ticks,
         record,
     } = case;
-    let (bus, iface) = bus;
     let period = model.step_ns();
-    let mut rig = rig_player(cfg, model, bus, iface, record)?;
+    let mut rig = rig_player(cfg, model, bus, record)?;
     let outs = port_names(model.outputs());
     let mut tr = Tracker::new(name, &outs);
     let clock = MonotonicClock;

@@ -242,53 +242,91 @@ fn finish_log(path: &Path, out: Vec<LogLine>) -> Result<Vec<LogLine>, TraceError
     Ok(out)
 }
 
-/// Parses a candump log (`candump -L`); every ID must be in `known`.
+/// What a log held besides the data frames a trace replays.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LogSkips {
+    /// Remote (RTR) frames: they carry no signals.
+    pub remote: u64,
+    /// Error frames (the bus's, not the rig's).
+    pub error: u64,
+}
+
+/// The candump text of a frame field, cut short for a message.
+fn shown(s: &str) -> String {
+    match s.char_indices().nth(40) {
+        Some((i, _)) => format!("{}…", &s[..i]),
+        None => s.to_string(),
+    }
+}
+
+/// Parses a candump log (`candump -L`: data, FD `##`, remote `#R` and error frames, with an
+/// optional `candump -x` direction) with the `socketcan` crate's reader, line by line so
+/// that an error names its line; data frames' IDs must be in `known`, remote and error frames
+/// are counted and skipped.
 pub fn parse_candump(
     path: &Path,
     text: &str,
     known: impl Fn(u32, bool) -> bool,
-) -> Result<Vec<LogLine>, TraceError> {
+) -> Result<(Vec<LogLine>, LogSkips), TraceError> {
+    use socketcan::{CanAnyFrame, EmbeddedFrame, Frame as _};
     let mut out = Vec::new();
+    let mut skips = LogSkips::default();
     for (li, l) in text.lines().enumerate() {
         let l = l.trim();
         if l.is_empty() {
             continue;
         }
         let n = li + 1;
-        let mut it = l.split_whitespace();
-        let (Some(ts), Some(_iface), Some(fr)) = (it.next(), it.next(), it.next()) else {
+        let fields: Vec<&str> = l.split_whitespace().collect();
+        if fields.len() < 3 {
             return Err(bad(
                 path,
                 n,
-                format!("truncated line `{l}`: expected `(sec.usec) iface id#data`"),
+                format!(
+                    "truncated line `{}`: expected `(sec.usec) iface id#data`",
+                    shown(l)
+                ),
             ));
-        };
-        let t: f64 = ts
-            .strip_prefix('(')
-            .and_then(|s| s.strip_suffix(')'))
-            .and_then(|s| s.parse().ok())
-            .ok_or_else(|| bad(path, n, format!("bad timestamp `{ts}`")))?;
-        let (id, data) = fr
-            .split_once('#')
-            .ok_or_else(|| bad(path, n, format!("bad frame `{fr}`: expected id#data")))?;
-        let data = data
-            .strip_prefix('#')
-            .map(|d| d.get(1..).unwrap_or(""))
-            .unwrap_or(data);
-        let ext = id.len() > 3;
-        let raw =
-            u32::from_str_radix(id, 16).map_err(|_| bad(path, n, format!("bad CAN ID `{id}`")))?;
-        if data.len() % 2 != 0 {
-            return Err(bad(path, n, format!("truncated data `{data}`")));
         }
-        let bytes: Result<Vec<u8>, _> = (0..data.len())
-            .step_by(2)
-            .map(|i| u8::from_str_radix(&data[i..i + 2], 16))
-            .collect();
-        let bytes = bytes.map_err(|_| bad(path, n, format!("bad data `{data}`")))?;
-        push_frame(&mut out, path, n, t, (raw, ext, &bytes), id, &known)?;
+        // One space between fields, as candump writes them: the reader splits on single spaces.
+        let canonical = fields.join(" ");
+        let rec = socketcan::dump::Reader::from_reader(canonical.as_bytes())
+            .next_record()
+            .map_err(|e| {
+                let what = match e {
+                    socketcan::dump::ParseError::InvalidTimestamp => format!(
+                        "bad timestamp `{}`: candump writes (seconds.microseconds), six digits",
+                        shown(fields[0])
+                    ),
+                    socketcan::dump::ParseError::InvalidFrameDirection => format!(
+                        "bad direction `{}`: `R` or `T` (candump -x)",
+                        shown(fields.get(3).copied().unwrap_or(""))
+                    ),
+                    _ => format!(
+                        "bad frame `{}`: expected id#data, id##flags data, id#R or an error \
+                         frame, with a 3-digit (11-bit) or 8-digit (29-bit) ID",
+                        shown(fields[2])
+                    ),
+                };
+                bad(path, n, what)
+            })?
+            .ok_or_else(|| bad(path, n, "empty line"))?;
+        let t = rec.t_us as f64 * 1e-6;
+        let (id, ext, data): (u32, bool, &[u8]) = match &rec.frame {
+            CanAnyFrame::Remote(_) => {
+                skips.remote += 1;
+                continue;
+            }
+            CanAnyFrame::Error(_) => {
+                skips.error += 1;
+                continue;
+            }
+            CanAnyFrame::Normal(f) => (f.raw_id(), f.is_extended(), f.data()),
+            CanAnyFrame::Fd(f) => (f.raw_id(), f.is_extended(), f.data()),
+        };
+        push_frame(&mut out, path, n, t, (id, ext, data), fields[2], &known)?;
     }
-    finish_log(path, out)
+    Ok((finish_log(path, out)?, skips))
 }
 
 /// Parses a Vector ASC log (`timestamps absolute` or relative; data frames
@@ -298,8 +336,9 @@ pub fn parse_asc(
     path: &Path,
     text: &str,
     known: impl Fn(u32, bool) -> bool,
-) -> Result<Vec<LogLine>, TraceError> {
+) -> Result<(Vec<LogLine>, LogSkips), TraceError> {
     let mut out: Vec<LogLine> = Vec::new();
+    let mut skips = LogSkips::default();
     for (li, l) in text.lines().enumerate() {
         let n = li + 1;
         let f: Vec<&str> = l.split_whitespace().collect();
@@ -307,6 +346,25 @@ pub fn parse_asc(
         let Some(t) = f.first().and_then(|t| t.parse::<f64>().ok()) else {
             continue;
         };
+        if !t.is_finite() {
+            return Err(bad(path, n, format!("bad timestamp `{}`", shown(f[0]))));
+        }
+        if f.get(1) == Some(&"CANFD") {
+            return Err(bad(
+                path,
+                n,
+                "CAN FD frames in ASC logs are not supported: convert the log to candump \
+                 (`log`) format",
+            ));
+        }
+        if f.iter().any(|x| x.eq_ignore_ascii_case("ErrorFrame")) {
+            skips.error += 1;
+            continue;
+        }
+        if f.len() >= 5 && f[4] == "r" {
+            skips.remote += 1;
+            continue;
+        }
         let Some(dpos) = f.iter().position(|x| *x == "d") else {
             continue;
         };
@@ -337,7 +395,7 @@ pub fn parse_asc(
         }
         push_frame(&mut out, path, n, t, (raw, ext, &bytes), id_text, &known)?;
     }
-    finish_log(path, out)
+    Ok((finish_log(path, out)?, skips))
 }
 
 /// A candump trace of rig commands, decoded through the emulator-side map into command ports
@@ -349,13 +407,15 @@ pub struct CandumpTrace {
     cursor: usize,
     /// Frames the decoder rejected (bad CRC or counter in the log).
     pub rejected: u64,
+    /// Remote and error frames the log held (skipped).
+    pub skipped: LogSkips,
 }
 
 impl CandumpTrace {
     pub fn load(path: &Path, decoder: CanMap, dt: f64) -> Result<Self, TraceError> {
         let text = read(path)?;
         let known = |id, ext| decoder.db.by_id(id, ext).is_some();
-        let lines = if path
+        let (lines, skipped) = if path
             .extension()
             .is_some_and(|e| e.eq_ignore_ascii_case("asc"))
         {
@@ -369,6 +429,7 @@ impl CandumpTrace {
             dt,
             cursor: 0,
             rejected: 0,
+            skipped,
         })
     }
 
