@@ -6,6 +6,8 @@
 //! `--features cantools` (as `.ci/run` does) and fails — never skips — if they are missing.
 #![cfg(feature = "cantools")]
 
+mod common;
+
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -14,7 +16,6 @@ use leafhil::can::dbc::{Database, Message, Mux, Signal, ValueType};
 use leafhil::can::e2e::DataId;
 use leafhil::config;
 use leafhil::replay::export::{Format, export};
-use leafhil::replay::loadcase::LoadCase;
 use leafhil::replay::record::Side;
 use leafhil::replay::session::{self, Case, RecordTo};
 use leafhil::replay::trace::parse_candump;
@@ -289,18 +290,8 @@ fn e2e_crc_matches_an_independent_implementation() {
 
 #[test]
 fn python_can_reads_records_and_exported_logs() {
-    let hil = config::hil::load(Path::new("tests/fixtures/rig/hil_foreign.toml")).unwrap();
-    let text = std::fs::read_to_string(&hil.model_path).unwrap();
-    let model = config::parse(&hil.model_path, &text).unwrap().into_model();
-    let names: Vec<&str> = model.inputs().iter().map(|p| p.name.as_str()).collect();
-    let mut lc = LoadCase::load(
-        Path::new("config/loadcases/K8.toml"),
-        &names,
-        &model.default_inputs(),
-        1e-3,
-    )
-    .unwrap();
-    drop(names);
+    let (hil, model, text, mut lc) =
+        common::model_and_case("tests/fixtures/rig/hil_foreign.toml", "K8");
     let dir = std::env::temp_dir().join(format!("leafhil-pycan-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let ticks = 500;

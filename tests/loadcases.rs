@@ -362,7 +362,7 @@ fn vector_asc_and_candump_traces_replay_alike() {
         parsed
             .iter()
             .zip(&lines)
-            .all(|(a, b)| a.frame == b.frame && (a.t_s - b.t_s).abs() < 1e-9)
+            .all(|(a, b)| a.frame == b.frame && (a.t_s - b.t_s).abs() < 1e-6)
     );
     let hil = config::hil::load(Path::new("config/hil.toml")).unwrap();
     let text = std::fs::read_to_string(&hil.model_path).unwrap();

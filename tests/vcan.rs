@@ -207,3 +207,86 @@ fn can_fd_frames_cross_vcan0() {
     let classic = recv_within(&mut b, 1000).expect("the classic frame");
     assert!(!classic.is_fd() && classic.data() == [7, 7]);
 }
+
+#[test]
+fn canplayer_plays_an_exported_rig_log_into_leafhil_run() {
+    use leafhil::replay::export::{Format, export};
+    use leafhil::replay::record::Side;
+    use leafhil::replay::session::{self, Case, RecordTo};
+    let (hil, model, text, mut lc) = common::model_and_case("config/hil.toml", "K1");
+    let root = std::env::temp_dir().join(format!("leafhil-vcan-play-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let made = root.join("made");
+    session::run_sim(
+        &hil,
+        model,
+        &text,
+        Case {
+            name: "K1",
+            stim: &mut lc,
+            ticks: 1500,
+            record: Some(RecordTo {
+                dir: &made,
+                log_iface: "vcan0",
+                epoch_ns: session::wall_clock_ns(),
+            }),
+        },
+        |_, _| {},
+    )
+    .unwrap();
+    let (log, n) = export(&made, Side::Rig, None, Format::Log).unwrap();
+    let log_path = root.join("rig.log");
+    std::fs::write(&log_path, log).unwrap();
+    let played = root.join("played");
+    let run = Command::new(env!("CARGO_BIN_EXE_leafhil"))
+        .args([
+            "run",
+            "--iface",
+            "vcan0",
+            "--no-rt",
+            "--quiet",
+            "--duration",
+            "3.5",
+            "--record",
+        ])
+        .arg(&played)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("leafhil run");
+    // Let the emulator open its socket first (the VM is slow to start a process).
+    std::thread::sleep(Duration::from_millis(1000));
+    let st = Command::new("canplayer")
+        .arg("-I")
+        .arg(&log_path)
+        .status()
+        .expect("canplayer (can-utils)");
+    assert!(st.success(), "canplayer");
+    let out = run.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let timing: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(played.join("timing.json")).unwrap())
+            .unwrap();
+    let c = &timing["summary"]["counters"];
+    assert_eq!(c["bad_frames"], 0, "every played frame passed E2E: {c}");
+    // Every frame canplayer sent after the socket opened; a loaded VM may start it late.
+    let rx = timing["summary"]["bus"]["rx_frames"].as_u64().unwrap();
+    assert!(
+        rx as f64 >= 0.9 * n as f64 && rx <= n as u64,
+        "{rx} of {n}: {c}"
+    );
+    // The emulator's inputs followed the log: K1's vertical sine reached the loop.
+    let rec = std::fs::read_to_string(played.join("loop.csv")).unwrap();
+    let mut lines = rec.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let zi = head.iter().position(|h| *h == "in:z.z_mm").unwrap();
+    let zmax = lines
+        .map(|l| l.split(',').nth(zi).unwrap().parse::<f64>().unwrap())
+        .fold(0.0f64, f64::max);
+    assert!(zmax > 5.0, "z.z_mm reached {zmax} mm");
+    let _ = std::fs::remove_dir_all(&root);
+}

@@ -222,3 +222,29 @@ impl Bench {
         r
     }
 }
+
+/// A HIL config's model (with its config text, for records) and a shipped load case
+/// (`K1` … `K8`) on the model's command ports.
+pub fn model_and_case(
+    hil_path: &str,
+    case: &str,
+) -> (
+    config::hil::Hil,
+    Box<dyn Model>,
+    String,
+    leafhil::replay::loadcase::LoadCase,
+) {
+    let hil = config::hil::load(Path::new(hil_path)).unwrap();
+    let text = std::fs::read_to_string(&hil.model_path).unwrap();
+    let model = config::parse(&hil.model_path, &text).unwrap().into_model();
+    let names: Vec<&str> = model.inputs().iter().map(|p| p.name.as_str()).collect();
+    let lc = leafhil::replay::loadcase::LoadCase::load(
+        Path::new(&format!("config/loadcases/{case}.toml")),
+        &names,
+        &model.default_inputs(),
+        model.step_ns() as f64 * 1e-9,
+    )
+    .unwrap();
+    drop(names);
+    (hil, model, text, lc)
+}

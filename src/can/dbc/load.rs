@@ -22,6 +22,7 @@ pub enum DbcError {
     #[error("{}:{line}: DBC syntax: {reason}", file.display())]
     Parse {
         file: PathBuf,
+        /// 1-based line (1 where the parser gives none).
         line: usize,
         reason: String,
     },
@@ -118,12 +119,18 @@ fn num(v: &can_dbc::NumericValue) -> f64 {
     }
 }
 
-fn syntax_line(e: &can_dbc::DbcError) -> usize {
+fn syntax_line(e: &can_dbc::DbcError, text: &str) -> usize {
     match e {
         can_dbc::DbcError::Pest(p) => match p.line_col {
             pest::error::LineColLocation::Pos((l, _))
             | pest::error::LineColLocation::Span((l, _), _) => l,
         },
+        // can-dbc refuses an ID over 32 bits for the whole file: at least say where it is.
+        can_dbc::DbcError::MessageIdOutOfRange(id) => scan(text)
+            .messages
+            .iter()
+            .find(|m| m.1 == Some(*id))
+            .map_or(1, |m| m.0),
         _ => 1,
     }
 }
@@ -154,7 +161,7 @@ pub(super) fn parse(path: &Path, text: &str, encoding: &'static str) -> Result<D
     let file = path.to_path_buf();
     let dbc = can_dbc::Dbc::try_from(text).map_err(|e| DbcError::Parse {
         file: file.clone(),
-        line: syntax_line(&e),
+        line: syntax_line(&e, text),
         reason: match &e {
             can_dbc::DbcError::Pest(p) => p.variant.message().to_string(),
             other => other.to_string(),
