@@ -290,7 +290,8 @@ fn float_signals_are_ieee_on_the_wire_in_both_byte_orders() {
         d[7] = crc8(&DataId::of_frame(0x18FF_1001, true), &d, 7);
         let f = Frame::new(0x18FF_1001, true, &d).unwrap();
         let r = map.on_frame(&f, k as u64 * 10_000_000, &mut inputs);
-        assert!(matches!(r, RxOutcome::Accepted { .. }), "{r:?}");
+        // E2E accepts the second of two frames in sequence.
+        assert_eq!(matches!(r, RxOutcome::Accepted { .. }), k == 1, "{r:?}");
     }
     assert_eq!(inputs[fy], -1_234.5);
 }
@@ -741,14 +742,31 @@ fn exported_logs_play_as_they_are() {
         "{}",
         &rig[..40]
     );
-    // What was exported replays into the emulator map with every frame accepted.
+    // What was exported replays into the emulator map with every frame accepted but the
+    // first of each message (E2E trusts the second of two in sequence).
     let (lines, _) = parse_candump(Path::new("rig.log"), &rig, |_, _| true).unwrap();
     let model = config::parse(&hil.model_path, &text).unwrap().into_model();
     let mut map = hil.emulator_map(model.as_ref(), model.step_ns()).unwrap();
     let mut inputs = model.default_inputs();
+    let mut first = vec![0x100, 0x101];
     for (k, l) in lines.iter().enumerate() {
         let r = map.on_frame(&l.frame, k as u64 * 1_000_000, &mut inputs);
-        assert!(matches!(r, RxOutcome::Accepted { .. }), "{k}: {r:?}");
+        let id = l.frame.raw_id();
+        if let Some(i) = first.iter().position(|&f| f == id) {
+            first.remove(i);
+            assert!(
+                matches!(
+                    r,
+                    RxOutcome::Rejected {
+                        verdict: leafhil::can::e2e::Verdict::NoSequence,
+                        ..
+                    }
+                ),
+                "{k}: {r:?}"
+            );
+        } else {
+            assert!(matches!(r, RxOutcome::Accepted { .. }), "{k}: {r:?}");
+        }
     }
     // Two traces with one file name get their own record folders.
     let mut used = Vec::new();

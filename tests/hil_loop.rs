@@ -234,7 +234,9 @@ fn overruns_skip_deadlines_fault_after_grace_and_recover() {
     }
     assert_ne!(b.hil.state(), State::Fault);
     cost.store(0, std::sync::atomic::Ordering::SeqCst);
-    for _ in 0..60 {
+    // RUN once E2E has seen two frames in sequence of each message: RIG_CMD_B comes every
+    // 100 rig cycles.
+    for _ in 0..110 {
         b.step();
     }
     assert_eq!(b.hil.state(), State::Run);

@@ -257,7 +257,24 @@ fn verify_names_the_first_differing_cycle_and_signal() {
     let v: f64 = f[col].parse().unwrap();
     f[col] = format!("{:?}", f64::from_bits(v.to_bits() + 1));
     lines[1234] = f.join(",");
-    std::fs::write(&p, lines.join("\n") + "\n").unwrap();
+    let tampered = lines.join("\n") + "\n";
+    std::fs::write(&p, &tampered).unwrap();
+    let e = record::verify(&dir).unwrap_err().to_string();
+    assert!(
+        e.contains("SHA-256 differs"),
+        "the digest catches it first: {e}"
+    );
+    // Re-signed (a consistent record of a different run), the recomputation names it.
+    let meta_p = dir.join("meta.json");
+    let mut meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&meta_p).unwrap()).unwrap();
+    use sha2::Digest;
+    meta["sha256"] = sha2::Sha256::digest(tampered.as_bytes())
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect::<String>()
+        .into();
+    std::fs::write(&meta_p, meta.to_string()).unwrap();
     let r = record::verify(&dir).unwrap();
     let m = r.first_mismatch.expect("a one-ULP change is found");
     assert_eq!((m.cycle, m.output.as_str()), (1233, "z.fz_n"));

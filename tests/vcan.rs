@@ -153,7 +153,8 @@ fn a_run_over_vcan0_verifies_bit_for_bit() {
         .unwrap()
         .into_model();
     let dir = std::env::temp_dir().join(format!("leafhil-vcan-rec-{}", std::process::id()));
-    let (rec, writer) = record::start_loop(&dir, &text, model.as_ref()).unwrap();
+    let (rec, writer) =
+        record::start_loop(&dir, &text, model.as_ref(), record::Delivery::Block).unwrap();
     let names: Vec<String> = model.inputs().iter().map(|p| p.name.clone()).collect();
     let refs: Vec<&str> = names.iter().map(String::as_str).collect();
     let mut lc = LoadCase::load(
@@ -187,7 +188,7 @@ fn a_run_over_vcan0_verifies_bit_for_bit() {
     }
     assert_eq!(emu.state(), State::Run);
     drop(emu.take_observer());
-    assert_eq!(writer.finish().unwrap(), 1500);
+    assert_eq!(writer.finish().unwrap().rows, 1500);
     let v = record::verify(&dir).unwrap();
     assert_eq!(v.first_mismatch, None);
     assert_eq!(v.cycles, 1500);

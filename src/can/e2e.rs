@@ -69,14 +69,33 @@ pub enum Verdict {
     BadCounter,
     /// Same counter as the last accepted frame: a stale or repeated frame.
     Repeated,
-    /// More frames lost than allowed; the checker resynchronises on this frame.
+    /// A step larger than allowed from the last accepted frame: rejected, and the reference
+    /// stays where it was (a stray frame cannot move it).
     WrongSequence,
+    /// No valid sequence yet (start-up, or after a loss of sequence): this frame may start
+    /// one, but is not accepted itself.
+    NoSequence,
 }
 
-/// Receive-side state of one protected message.
+/// Receive-side state of one protected message, after AUTOSAR E2E profile 1's states
+/// (INITIAL / VALID / WRONG SEQUENCE) with one change: a frame out of sequence never moves
+/// the reference by itself. The rules:
+///
+/// - A frame is accepted only as the second of two frames *in a row* (no frame of this
+///   message with a bad CRC between them) whose counters step by 1…`max_delta`; so the
+///   first frame after start-up or a timeout is never accepted, and one lucky random frame
+///   cannot be.
+/// - Synchronised: a step of 1…`max_delta` from the last accepted counter is accepted; 0 is
+///   [`Verdict::Repeated`]; more is [`Verdict::WrongSequence`] and is kept as a candidate —
+///   if the next frame continues the candidate (a real gap, or a rig that restarted), the
+///   checker resynchronises on that next frame, which is accepted; if the next frame
+///   continues the old reference instead (a stray frame), the stray is forgotten.
 #[derive(Debug, Clone, Copy)]
 pub struct Checker {
+    /// Last accepted counter.
     last: Option<u8>,
+    /// The previous frame's counter, if it had a good CRC but was not accepted.
+    candidate: Option<u8>,
     /// Largest accepted counter step (1 = no frame may be lost).
     pub max_delta: u8,
 }
@@ -85,12 +104,26 @@ impl Checker {
     pub fn new(max_delta: u8) -> Self {
         Self {
             last: None,
+            candidate: None,
             max_delta: max_delta.clamp(1, COUNTER_MODULO - 1),
         }
     }
 
+    /// Back to start-up: the next two frames in sequence are needed again.
     pub fn reset(&mut self) {
         self.last = None;
+        self.candidate = None;
+    }
+
+    pub fn synchronised(&self) -> bool {
+        self.last.is_some()
+    }
+
+    /// Takes `counter` as the last accepted one (for decoding a recorded log, where the
+    /// first frame is as trustworthy as the rest).
+    pub fn adopt(&mut self, counter: u8) {
+        self.last = Some(counter);
+        self.candidate = None;
     }
 
     pub fn check(
@@ -102,30 +135,38 @@ impl Checker {
         counter: u8,
     ) -> Verdict {
         if crc8(data_id, payload, crc_byte) != crc {
+            // A bad frame breaks a sequence that was being started.
+            self.candidate = None;
             return Verdict::BadCrc;
         }
         self.check_counter(counter)
     }
 
+    fn in_step(&self, from: u8, to: u8) -> bool {
+        let d = (to + COUNTER_MODULO - from) % COUNTER_MODULO;
+        (1..=self.max_delta).contains(&d)
+    }
+
     /// The alive-counter rules alone (a message with a counter but no CRC).
     pub fn check_counter(&mut self, counter: u8) -> Verdict {
         if counter >= COUNTER_MODULO {
+            self.candidate = None;
             return Verdict::BadCounter;
         }
+        let follows_candidate = self.candidate.is_some_and(|c| self.in_step(c, counter));
         let verdict = match self.last {
-            None => Verdict::Ok,
-            Some(l) => {
-                let delta = (counter + COUNTER_MODULO - l) % COUNTER_MODULO;
-                if delta == 0 {
-                    return Verdict::Repeated;
-                } else if delta <= self.max_delta {
-                    Verdict::Ok
-                } else {
-                    Verdict::WrongSequence
-                }
-            }
+            Some(l) if l == counter => return Verdict::Repeated,
+            Some(l) if self.in_step(l, counter) => Verdict::Ok,
+            _ if follows_candidate => Verdict::Ok,
+            Some(_) => Verdict::WrongSequence,
+            None => Verdict::NoSequence,
         };
-        self.last = Some(counter);
+        if verdict == Verdict::Ok {
+            self.last = Some(counter);
+            self.candidate = None;
+        } else {
+            self.candidate = Some(counter);
+        }
         verdict
     }
 }
@@ -196,12 +237,23 @@ mod tests {
         let p = [0u8, 1, 2, 3];
         let id = DataId::of_frame(0x100, false);
         let crc = crc8(&id, &p, 0);
-        assert_eq!(c.check(&id, &p, 0, crc, 14), Verdict::Ok);
+        assert_eq!(c.check(&id, &p, 0, crc, 13), Verdict::NoSequence);
+        assert_eq!(c.check(&id, &p, 0, crc, 14), Verdict::Ok, "two in a row");
         assert_eq!(c.check(&id, &p, 0, crc, 14), Verdict::Repeated);
         assert_eq!(c.check(&id, &p, 0, crc, 0), Verdict::Ok); // wraps 14 → 0
         assert_eq!(c.check(&id, &p, 0, crc, 2), Verdict::Ok); // one lost
-        assert_eq!(c.check(&id, &p, 0, crc, 6), Verdict::WrongSequence);
-        assert_eq!(c.check(&id, &p, 0, crc, 7), Verdict::Ok); // resynchronised
+        // A stray frame out of sequence: rejected, and the genuine next one still fits.
+        assert_eq!(c.check(&id, &p, 0, crc, 9), Verdict::WrongSequence);
+        assert_eq!(c.check(&id, &p, 0, crc, 3), Verdict::Ok);
+        // A real gap (or a restarted rig): the second frame of the new run is accepted.
+        assert_eq!(c.check(&id, &p, 0, crc, 10), Verdict::WrongSequence);
+        assert_eq!(c.check(&id, &p, 0, crc, 11), Verdict::Ok, "resynchronised");
+        // A bad CRC between two frames breaks the sequence they would start.
+        c.reset();
+        assert_eq!(c.check(&id, &p, 0, crc, 4), Verdict::NoSequence);
+        assert_eq!(c.check(&id, &p, 0, crc ^ 1, 5), Verdict::BadCrc);
+        assert_eq!(c.check(&id, &p, 0, crc, 6), Verdict::NoSequence);
+        assert_eq!(c.check(&id, &p, 0, crc, 7), Verdict::Ok);
         assert_eq!(c.check(&id, &p, 0, crc ^ 1, 8), Verdict::BadCrc);
         assert_eq!(c.check(&id, &p, 0, crc, 15), Verdict::BadCounter);
         assert_eq!(

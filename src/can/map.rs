@@ -181,6 +181,8 @@ pub struct CanMap {
     /// Receive message index by (id, extended), kept sorted for a binary search.
     rx_index: Vec<(u32, bool, usize)>,
     rx_names: Vec<String>,
+    /// Accept the first frame of a sequence (decoding a recorded log, not a live bus).
+    trust_first: bool,
 }
 
 fn e2e_spec(
@@ -523,6 +525,7 @@ impl CanMap {
             tx: txs,
             rx_index,
             rx_names,
+            trust_first: false,
         })
     }
 
@@ -530,6 +533,12 @@ impl CanMap {
     pub fn needs_fd(&self) -> bool {
         let dlc = |m: usize| self.db.messages[m].dlc > 8;
         self.rx.iter().any(|r| dlc(r.msg)) || self.tx.iter().any(|t| dlc(t.msg))
+    }
+
+    /// For decoding a recorded log: the first frame of each message is accepted rather than
+    /// taken as the start of a sequence (every later rule stays).
+    pub fn trust_first_frames(&mut self) {
+        self.trust_first = true;
     }
 
     pub fn rx_names(&self) -> &[String] {
@@ -569,7 +578,9 @@ impl CanMap {
                 }
                 None => rx.checker.check_counter(counter),
             };
-            if v != Verdict::Ok {
+            if v == Verdict::NoSequence && self.trust_first && !rx.checker.synchronised() {
+                rx.checker.adopt(counter);
+            } else if v != Verdict::Ok {
                 return RxOutcome::Rejected { rx: ri, verdict: v };
             }
         }

@@ -132,7 +132,12 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     let mut writer = None;
     if let Some(dir) = &a.record {
         let text = std::fs::read_to_string(&hil.model_path)?;
-        let (r, w) = crate::replay::record::start_loop(dir, &text, model.as_ref())?;
+        let (r, w) = crate::replay::record::start_loop(
+            dir,
+            &text,
+            model.as_ref(),
+            crate::replay::record::Delivery::DropCounted,
+        )?;
         recorder = Some(r);
         writer = Some(w);
     }
@@ -172,22 +177,38 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     if let Some(h) = rig_thread {
         let _ = h.join();
     }
-    logger.finish().context("writing the jitter log")?;
-    if let Some(w) = writer {
-        let rows = w.finish()?;
-        eprintln!(
-            "recorded {rows} cycles into {}",
-            a.record
-                .as_ref()
-                .map_or(String::new(), |d| d.display().to_string())
-        );
-    }
+    // The summary reaches the screen first, whatever the disk does afterwards.
     print_summary(&summary);
+    let mut problems = Vec::new();
+    if let Err(e) = logger.finish() {
+        problems.push(format!("jitter log: {e:#}"));
+    }
+    if let Some(w) = writer {
+        let dir = a
+            .record
+            .as_ref()
+            .map_or(String::new(), |d| d.display().to_string());
+        match w.finish() {
+            Ok(o) if o.complete => eprintln!("recorded {} cycles into {dir}", o.rows),
+            Ok(o) => problems.push(format!(
+                "record {dir} is incomplete: {} rows written, {} dropped{}",
+                o.rows,
+                o.dropped,
+                o.write_error
+                    .map_or(String::new(), |e| format!(", write failed: {e}"))
+            )),
+            Err(e) => problems.push(format!("record {dir}: {e}")),
+        }
+    }
     let v = serde_json::json!({ "summary": summary, "histograms_us": hist.into_iter().collect::<std::collections::BTreeMap<_, _>>() });
     let timing = a.record.as_ref().map(|d| d.join("timing.json"));
     for p in a.jitter_json.iter().chain(timing.iter()) {
-        std::fs::write(p, serde_json::to_string_pretty(&v)?)
-            .with_context(|| format!("writing {}", p.display()))?;
+        if let Err(e) = std::fs::write(p, serde_json::to_string_pretty(&v)?) {
+            problems.push(format!("writing {}: {e}", p.display()));
+        }
+    }
+    if !problems.is_empty() {
+        anyhow::bail!("{}", problems.join("; "));
     }
     Ok(())
 }

@@ -32,7 +32,9 @@ pub struct Leaf {
 /// Saint-Venant torsion constant of a b × h rectangle (Roark's approximation, b ≥ h).
 pub fn torsion_constant(b: f64, h: f64) -> f64 {
     let (b, h) = if b >= h { (b, h) } else { (h, b) };
-    b * h.powi(3) * (1.0 / 3.0 - 0.21 * (h / b) * (1.0 - h.powi(4) / (12.0 * b.powi(4))))
+    // Plain products: no intrinsic whose lowering could differ between builds.
+    let (h3, b2) = (h * h * h, b * b);
+    b * h3 * (1.0 / 3.0 - 0.21 * (h / b) * (1.0 - h3 * h / (12.0 * b2 * b2)))
 }
 
 /// Section of a stack of leaves without shear transfer between them: leaves bend about their
@@ -48,8 +50,8 @@ pub fn stack_section<I: IntoIterator<Item = Leaf>>(leaves: I, e: f64, g: f64) ->
     for l in leaves {
         let (b, h) = (l.width, l.thickness);
         s.ea += e * b * h;
-        s.ei_y += e * b * h.powi(3) / 12.0;
-        s.ei_z += e * h * b.powi(3) / 12.0;
+        s.ei_y += e * b * (h * h * h) / 12.0;
+        s.ei_z += e * h * (b * b * b) / 12.0;
         s.gj += g * torsion_constant(b, h);
     }
     s

@@ -156,7 +156,7 @@ pub fn friction_loop(
     let mut f_start = 0.0;
     let mut f_end = 0.0;
     for k in 0..=(3 * per) {
-        let z = amp * (2.0 * std::f64::consts::PI * k as f64 / per as f64).sin();
+        let z = amp * libm::sin(2.0 * std::f64::consts::PI * k as f64 / per as f64);
         input[zi] = z / MM;
         let st = s.step(&input, &mut output);
         if !st.ok() {

@@ -144,7 +144,7 @@ pub fn fit_stiffness(
                 iterations: it,
             });
         }
-        let next = sigma * (rate / target).powf(2.0 / 3.0);
+        let next = sigma * libm::pow(rate / target, 2.0 / 3.0);
         if next > sigma_max * (1.0 + 1e-12) {
             if sigma >= sigma_max * (1.0 - 1e-12) {
                 return Err(ModelError::Unreachable(format!(

@@ -111,8 +111,10 @@ fn value_at(seg: &Segment, start: f64, tau: f64) -> f64 {
         } => {
             offset.unwrap_or(start)
                 + amplitude
-                    * (2.0 * std::f64::consts::PI * frequency_hz * tau + phase_deg.to_radians())
-                        .sin()
+                    * libm::sin(
+                        2.0 * std::f64::consts::PI * frequency_hz * tau
+                            + phase_deg * (std::f64::consts::PI / 180.0),
+                    )
         }
     }
 }

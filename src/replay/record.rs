@@ -9,13 +9,14 @@
 //! the commands as a CSV trace that `leafhil replay` reads back.
 
 use std::fmt::Write as _;
-use std::io::{BufRead, BufWriter, Write};
+use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::thread::JoinHandle;
 
 use crossbeam_channel::{Sender, TryRecvError, bounded};
+use sha2::{Digest, Sha256};
 use thiserror::Error;
 
 use crate::can::Frame;
@@ -58,9 +59,21 @@ struct Row {
     v: [f64; 2 * MAX_PORTS],
 }
 
+/// How the loop hands rows to the writer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Delivery {
+    /// Virtual time (a `sim` replay): wait for room — the loop's clock waits too, so nothing
+    /// is ever dropped.
+    Block,
+    /// Real time: never wait; a full channel drops the row, counted, and the record is then
+    /// marked incomplete for `verify`.
+    DropCounted,
+}
+
 /// The loop-side half: hand it to [`crate::rt::hil::Hil::with_observer`].
 pub struct LoopRecorder {
     tx: Sender<Row>,
+    delivery: Delivery,
     dropped: Arc<AtomicU64>,
 }
 
@@ -74,28 +87,58 @@ impl CycleObserver for LoopRecorder {
         };
         row.v[..inputs.len()].copy_from_slice(inputs);
         row.v[MAX_PORTS..MAX_PORTS + outputs.len()].copy_from_slice(outputs);
-        if self.tx.try_send(row).is_err() {
+        let sent = match self.delivery {
+            Delivery::Block => self.tx.send(row).is_ok(),
+            Delivery::DropCounted => self.tx.try_send(row).is_ok(),
+        };
+        if !sent {
             self.dropped.fetch_add(1, Ordering::Relaxed);
         }
     }
 }
 
+/// What the writer thread saw: rows written, the cycle range, the digest, the first error.
+struct Written {
+    rows: u64,
+    first_cycle: Option<u64>,
+    last_cycle: Option<u64>,
+    sha256: String,
+    error: Option<String>,
+}
+
 /// The writer-side half.
 pub struct LoopRecordWriter {
     dir: PathBuf,
-    handle: JoinHandle<Result<u64, RecordError>>,
+    handle: JoinHandle<Written>,
     dropped: Arc<AtomicU64>,
+    failed: Arc<AtomicBool>,
+}
+
+/// How a finished loop record came out.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct RecordOutcome {
+    pub rows: u64,
+    pub dropped: u64,
+    /// The first write error, if the disk refused (the rows after it are not on disk).
+    pub write_error: Option<String>,
+    pub complete: bool,
 }
 
 fn names(ports: &[Port]) -> Vec<String> {
     ports.iter().map(|p| p.name.clone()).collect()
 }
 
-/// Starts a loop record in `dir`: `model.toml` (the config text), `loop.csv`, `meta.json`.
+/// `loop.csv`'s format tag in `meta.json`.
+pub const LOOP_FORMAT: &str = "leafhil loop record 2";
+
+/// Starts a loop record in `dir`: `model.toml` (the config text), `loop.csv`, `meta.json`
+/// (written now with `"complete": false`, finalised by [`LoopRecordWriter::finish`] with the
+/// row count, the cycle range and the SHA-256 of `loop.csv` — a killed run's record says so).
 pub fn start_loop(
     dir: &Path,
     model_config: &str,
     model: &dyn Model,
+    delivery: Delivery,
 ) -> Result<(LoopRecorder, LoopRecordWriter), RecordError> {
     if model.inputs().len() > MAX_PORTS || model.outputs().len() > MAX_PORTS {
         return Err(RecordError::TooManyPorts(
@@ -114,30 +157,55 @@ pub fn start_loop(
     for n in names(model.outputs()) {
         let _ = write!(header, ",out:{n}");
     }
-    writeln!(w, "{header}").map_err(io(&lp))?;
+    header.push('\n');
+    w.write_all(header.as_bytes()).map_err(io(&lp))?;
     let meta = serde_json::json!({
-        "format": "leafhil loop record 1",
+        "format": LOOP_FORMAT,
         "step_ns": model.step_ns(),
         "inputs": names(model.inputs()),
         "outputs": names(model.outputs()),
+        "complete": false,
     });
     let metap = dir.join("meta.json");
-    std::fs::write(
-        &metap,
-        serde_json::to_string_pretty(&meta).unwrap_or_default(),
-    )
-    .map_err(io(&metap))?;
+    write_json(&metap, &meta)?;
     let (tx, rx) = bounded::<Row>(4096);
     let dropped = Arc::new(AtomicU64::new(0));
+    let failed = Arc::new(AtomicBool::new(false));
+    let failed2 = failed.clone();
     let lp2 = lp.clone();
     let handle = std::thread::Builder::new()
         .name("leafhil-record".into())
-        .spawn(move || -> Result<u64, RecordError> {
-            let mut rows = 0u64;
+        .spawn(move || -> Written {
+            let mut out = Written {
+                rows: 0,
+                first_cycle: None,
+                last_cycle: None,
+                sha256: String::new(),
+                error: None,
+            };
+            let mut digest = Sha256::new();
+            digest.update(header.as_bytes());
             let mut line = String::with_capacity(4096);
+            let fail = |e: std::io::Error, out: &mut Written| {
+                if out.error.is_none() {
+                    let msg = format!("{}: {e}", lp2.display());
+                    // Said at once, not at the end: the run goes on, the record is lost.
+                    eprintln!(
+                        "leafhil: record write failed: {msg}; the loop keeps serving the rig, \
+                         the record is marked incomplete"
+                    );
+                    out.error = Some(msg);
+                    failed2.store(true, Ordering::Relaxed);
+                }
+            };
             loop {
+                // Polled, so the loop never has to wake this thread (a futex wake would cost
+                // the real-time thread a syscall per row).
                 match rx.try_recv() {
                     Ok(r) => {
+                        if out.error.is_some() {
+                            continue; // keep draining so the loop never waits on a dead disk
+                        }
                         line.clear();
                         let _ = write!(line, "{}", r.cycle);
                         for v in r.v[..r.n_in as usize]
@@ -146,51 +214,88 @@ pub fn start_loop(
                         {
                             let _ = write!(line, ",{v:?}");
                         }
-                        writeln!(w, "{line}").map_err(io(&lp2))?;
-                        rows += 1;
+                        line.push('\n');
+                        match w.write_all(line.as_bytes()) {
+                            Ok(()) => {
+                                digest.update(line.as_bytes());
+                                out.rows += 1;
+                                out.first_cycle.get_or_insert(r.cycle);
+                                out.last_cycle = Some(r.cycle);
+                            }
+                            Err(e) => fail(e, &mut out),
+                        }
                     }
                     Err(TryRecvError::Empty) => {
-                        std::thread::sleep(std::time::Duration::from_millis(5))
+                        std::thread::sleep(std::time::Duration::from_millis(2))
                     }
                     Err(TryRecvError::Disconnected) => break,
                 }
             }
-            w.flush().map_err(io(&lp2))?;
-            Ok(rows)
+            if let Err(e) = w.flush().and_then(|()| w.get_ref().sync_all()) {
+                fail(e, &mut out);
+            }
+            out.sha256 = hex(&digest.finalize());
+            out
         })
         .map_err(io(dir))?;
     Ok((
         LoopRecorder {
             tx,
+            delivery,
             dropped: dropped.clone(),
         },
         LoopRecordWriter {
             dir: dir.to_path_buf(),
             handle,
             dropped,
+            failed,
         },
     ))
 }
 
+fn hex(b: &[u8]) -> String {
+    b.iter().map(|x| format!("{x:02x}")).collect()
+}
+
+fn write_json(p: &Path, v: &serde_json::Value) -> Result<(), RecordError> {
+    let text = serde_json::to_string_pretty(v).unwrap_or_default() + "\n";
+    std::fs::write(p, text).map_err(io(p))
+}
+
 impl LoopRecordWriter {
-    /// Waits for every row to be written (the recorder must have been dropped) and completes
-    /// `meta.json` with the row and drop counts.
-    pub fn finish(self) -> Result<u64, RecordError> {
-        let rows = self
+    /// Whether a write has failed (the record is already incomplete).
+    pub fn failed(&self) -> bool {
+        self.failed.load(Ordering::Relaxed)
+    }
+
+    /// Waits for every row to be written (the recorder must have been dropped) and finalises
+    /// `meta.json`: rows, cycle range, digest, drops, the write error, `complete`. An
+    /// incomplete record is an outcome, not an error: the caller reports it; an error here
+    /// means `meta.json` itself could not be written.
+    pub fn finish(self) -> Result<RecordOutcome, RecordError> {
+        let w = self
             .handle
             .join()
-            .map_err(|_| RecordError::Model("record writer panicked".into()))??;
+            .map_err(|_| RecordError::Model("record writer panicked".into()))?;
+        let dropped = self.dropped.load(Ordering::Relaxed);
+        let complete = dropped == 0 && w.error.is_none();
         let metap = self.dir.join("meta.json");
         let text = std::fs::read_to_string(&metap).map_err(io(&metap))?;
         let mut meta: serde_json::Value = serde_json::from_str(&text).unwrap_or_default();
-        meta["rows"] = rows.into();
-        meta["dropped"] = self.dropped.load(Ordering::Relaxed).into();
-        std::fs::write(
-            &metap,
-            serde_json::to_string_pretty(&meta).unwrap_or_default(),
-        )
-        .map_err(io(&metap))?;
-        Ok(rows)
+        meta["rows"] = w.rows.into();
+        meta["first_cycle"] = w.first_cycle.into();
+        meta["last_cycle"] = w.last_cycle.into();
+        meta["sha256"] = w.sha256.into();
+        meta["dropped"] = dropped.into();
+        meta["write_error"] = w.error.clone().into();
+        meta["complete"] = complete.into();
+        write_json(&metap, &meta)?;
+        Ok(RecordOutcome {
+            rows: w.rows,
+            dropped,
+            write_error: w.error,
+            complete,
+        })
     }
 }
 
@@ -210,39 +315,112 @@ pub struct Verified {
 }
 
 /// Recomputes a loop record offline from its own `model.toml` and compares every output bit.
+/// Before a single step it checks that the record is whole: `meta.json` finalised and
+/// complete (no drops, no write error), `loop.csv`'s SHA-256, row count and cycle range as
+/// `meta.json` says, every row's cycle one after the last and its width the header's.
 pub fn verify(dir: &Path) -> Result<Verified, RecordError> {
     let metap = dir.join("meta.json");
-    let meta: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(&metap).map_err(io(&metap))?,
-    )
-    .map_err(|e| RecordError::Format {
+    let meta_text = std::fs::read_to_string(&metap).map_err(io(&metap))?;
+    let meta: serde_json::Value =
+        serde_json::from_str(&meta_text).map_err(|e| RecordError::Format {
+            file: metap.clone(),
+            line: e.line(),
+            reason: e.to_string(),
+        })?;
+    let meta_err = |reason: String| RecordError::Format {
         file: metap.clone(),
-        line: e.line(),
-        reason: e.to_string(),
-    })?;
-    if meta["dropped"].as_u64().unwrap_or(0) > 0 {
+        line: 1,
+        reason,
+    };
+    if meta["format"] != LOOP_FORMAT {
+        return Err(meta_err(format!(
+            "format {}: this leafhil reads \"{LOOP_FORMAT}\"",
+            meta["format"]
+        )));
+    }
+    let lp = dir.join("loop.csv");
+    let uint = |k: &str| -> Result<u64, RecordError> {
+        meta[k]
+            .as_u64()
+            .ok_or_else(|| meta_err(format!("`{k}` = {}: must be a whole number ≥ 0", meta[k])))
+    };
+    let finalised = meta.get("rows").is_some();
+    if finalised {
+        let dropped = uint("dropped")?;
+        if dropped > 0 {
+            return Err(meta_err(format!(
+                "incomplete: {dropped} rows were dropped while recording (the real-time \
+                 recorder could not keep up); this record cannot be verified"
+            )));
+        }
+        if let Some(e) = meta["write_error"].as_str() {
+            return Err(meta_err(format!(
+                "incomplete: a write failed while recording: {e}"
+            )));
+        }
+        if meta["complete"] != true {
+            return Err(meta_err(format!(
+                "`complete` = {}: the record is incomplete",
+                meta["complete"]
+            )));
+        }
+    }
+    // Only a regular file is read whole (a loop.csv that is a device would never end).
+    if !std::fs::metadata(&lp).map_err(io(&lp))?.is_file() {
         return Err(RecordError::Format {
-            file: metap,
+            file: lp,
+            line: 1,
+            reason: "not a regular file".into(),
+        });
+    }
+    let bytes = std::fs::read(&lp).map_err(io(&lp))?;
+    let text = String::from_utf8_lossy(&bytes);
+    let counted = text.lines().count().saturating_sub(1);
+    let last_in_file = text
+        .lines()
+        .skip(1)
+        .filter_map(|l| l.split(',').next()?.parse::<u64>().ok())
+        .last();
+    if !finalised {
+        return Err(meta_err(format!(
+            "the record was never finalised (a killed run): truncated at cycle {} after {counted} rows",
+            last_in_file.map_or("-".to_string(), |c| c.to_string())
+        )));
+    }
+    let rows = uint("rows")?;
+    if meta["sha256"].as_str() != Some(hex(&Sha256::digest(&bytes)).as_str()) {
+        return Err(RecordError::Format {
+            file: lp.clone(),
             line: 1,
             reason: format!(
-                "{} rows were dropped while recording: this record cannot be verified",
-                meta["dropped"]
+                "SHA-256 differs from meta.json: loop.csv was changed or cut after recording \
+                 ({counted} rows on disk, {rows} recorded{})",
+                last_in_file.map_or(String::new(), |c| format!(", the last at cycle {c}"))
             ),
         });
     }
+    if counted as u64 != rows {
+        return Err(meta_err(format!(
+            "{rows} rows recorded, {counted} in loop.csv"
+        )));
+    }
+    if rows == 0 {
+        return Err(meta_err(
+            "the record holds no cycles: there is nothing to verify".into(),
+        ));
+    }
+    let first = uint("first_cycle")?;
     let mp = dir.join("model.toml");
     let mut model = crate::config::load(&mp)
         .map_err(|e| RecordError::Model(e.to_string()))?
         .into_model();
-    let lp = dir.join("loop.csv");
-    let f = std::fs::File::open(&lp).map_err(io(&lp))?;
     let (ni, no) = (model.inputs().len(), model.outputs().len());
     let mut out = vec![0.0; no];
     let mut inp = vec![0.0; ni];
     let mut rec = vec![0.0; no];
     let mut cycles = 0u64;
-    for (li, line) in std::io::BufReader::new(f).lines().enumerate() {
-        let line = line.map_err(io(&lp))?;
+    let mut expect_cycle = first;
+    for (li, line) in text.lines().enumerate() {
         if li == 0 {
             let cols: Vec<&str> = line.split(',').collect();
             let expect = 1 + ni + no;
@@ -264,20 +442,29 @@ pub fn verify(dir: &Path) -> Result<Verified, RecordError> {
             }
             continue;
         }
-        let mut it = line.split(',');
         let bad = |reason: String| RecordError::Format {
             file: lp.clone(),
             line: li + 1,
             reason,
         };
-        let cycle: u64 = it
-            .next()
-            .and_then(|c| c.parse().ok())
-            .ok_or_else(|| bad("bad cycle number".into()))?;
-        for (k, slot) in inp.iter_mut().chain(rec.iter_mut()).enumerate() {
-            let t = it
-                .next()
-                .ok_or_else(|| bad(format!("truncated line: {} of {} values", k, ni + no)))?;
+        let fields: Vec<&str> = line.split(',').collect();
+        if fields.len() != 1 + ni + no {
+            return Err(bad(format!(
+                "{} values, the header has {}",
+                fields.len(),
+                1 + ni + no
+            )));
+        }
+        let cycle: u64 = fields[0]
+            .parse()
+            .map_err(|_| bad(format!("bad cycle number `{}`", fields[0])))?;
+        if cycle != expect_cycle {
+            return Err(bad(format!(
+                "cycle {cycle} where cycle {expect_cycle} follows"
+            )));
+        }
+        expect_cycle += 1;
+        for (slot, t) in inp.iter_mut().chain(rec.iter_mut()).zip(&fields[1..]) {
             *slot = t
                 .parse()
                 .map_err(|_| bad(format!("`{t}` is not a number")))?;
@@ -297,6 +484,13 @@ pub fn verify(dir: &Path) -> Result<Verified, RecordError> {
             }
         }
         cycles += 1;
+    }
+    if rows > 0 && meta["last_cycle"].as_u64() != Some(expect_cycle - 1) {
+        return Err(meta_err(format!(
+            "`last_cycle` = {}, loop.csv ends at cycle {}",
+            meta["last_cycle"],
+            expect_cycle - 1
+        )));
     }
     Ok(Verified {
         cycles,

@@ -24,7 +24,7 @@ impl Stimulus for Sine {
     fn at(&mut self, k: u64, cmd: &mut [f64]) -> bool {
         let t = k as f64 * self.dt;
         cmd[self.port] =
-            self.amplitude * (2.0 * std::f64::consts::PI * self.frequency_hz * t).sin();
+            self.amplitude * libm::sin(2.0 * std::f64::consts::PI * self.frequency_hz * t);
         true
     }
 }

@@ -267,7 +267,13 @@ pub fn run_sim(
         };
     let mut rig = rig_player(cfg, model.as_ref(), Box::new(rig_node), record)?;
     let loop_rec = match record {
-        Some(r) => Some(record::start_loop(r.dir, model_text, model.as_ref())?),
+        // Virtual time: the loop waits for the writer, so no row is ever dropped.
+        Some(r) => Some(record::start_loop(
+            r.dir,
+            model_text,
+            model.as_ref(),
+            record::Delivery::Block,
+        )?),
         None => None,
     };
     let clock = MockClock::new(1_000_000_000);

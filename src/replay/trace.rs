@@ -412,7 +412,8 @@ pub struct CandumpTrace {
 }
 
 impl CandumpTrace {
-    pub fn load(path: &Path, decoder: CanMap, dt: f64) -> Result<Self, TraceError> {
+    pub fn load(path: &Path, mut decoder: CanMap, dt: f64) -> Result<Self, TraceError> {
+        decoder.trust_first_frames();
         let text = read(path)?;
         let known = |id, ext| decoder.db.by_id(id, ext).is_some();
         let (lines, skipped) = if path

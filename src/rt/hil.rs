@@ -12,6 +12,7 @@ use serde::Serialize;
 use super::clock::Clock;
 use super::histogram::{Histogram, Summary};
 use super::jitter::CycleRecord;
+use crate::can::e2e::Verdict;
 use crate::can::map::{CanMap, RxOutcome};
 use crate::can::{Bus, BusStats};
 use crate::model::Model;
@@ -95,6 +96,9 @@ pub struct Counters {
     pub overruns: u64,
     pub max_consecutive_overruns: u32,
     pub bad_frames: u64,
+    /// Good frames that could not be accepted yet: the first of a sequence (start-up, after a
+    /// gap) — E2E accepts the second of two in a row.
+    pub unsequenced_frames: u64,
     pub unknown_ids: u64,
     pub clamped_inputs: u64,
     pub clamped_outputs: u64,
@@ -243,6 +247,11 @@ impl Hil {
                             self.counters.clamped_inputs += 1;
                         }
                     }
+                    // The first frame of a sequence is not bad, only not yet trusted.
+                    RxOutcome::Rejected {
+                        verdict: Verdict::NoSequence,
+                        ..
+                    } => self.counters.unsequenced_frames += 1,
                     RxOutcome::Rejected { .. } => self.counters.bad_frames += 1,
                     RxOutcome::Unknown => self.counters.unknown_ids += 1,
                 },

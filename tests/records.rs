@@ -1,0 +1,255 @@
+//! Records never lie: a whole record verifies; an empty, cut, tampered, killed or lossy one
+//! is refused by name; virtual time never drops a row; a full disk is reported at once and
+//! the run's summary still reaches the screen.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use leafhil::replay::record::{self, Delivery};
+use leafhil::replay::session::{self, Case, RecordTo};
+use leafhil::rt::hil::CycleObserver;
+use sha2::{Digest, Sha256};
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("leafhil-rec-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// A verified sim record of `ticks` cycles of K1.
+fn good_record(name: &str, ticks: u64) -> PathBuf {
+    let dir = tmp(name);
+    let (hil, model, text, mut lc) = common::model_and_case("config/hil.toml", "K1");
+    let s = session::run_sim(
+        &hil,
+        model,
+        &text,
+        Case {
+            name,
+            stim: &mut lc,
+            ticks,
+            record: Some(RecordTo {
+                dir: &dir,
+                log_iface: "vcan0",
+                epoch_ns: 0,
+            }),
+        },
+        |_, _| {},
+    )
+    .unwrap();
+    assert_eq!(s.verified, Some(true));
+    dir
+}
+
+fn verify_err(dir: &Path) -> String {
+    match record::verify(dir) {
+        Ok(v) => panic!("verified: {v:?}"),
+        Err(e) => e.to_string(),
+    }
+}
+
+fn meta(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("meta.json")).unwrap()).unwrap()
+}
+
+fn set_meta(dir: &Path, key: &str, v: serde_json::Value) {
+    let mut m = meta(dir);
+    m[key] = v;
+    std::fs::write(dir.join("meta.json"), m.to_string()).unwrap();
+}
+
+/// Rewrites loop.csv and re-signs it, as a consistent but malformed record would be.
+fn rewrite_loop(dir: &Path, edit: impl Fn(Vec<String>) -> Vec<String>) {
+    let text = std::fs::read_to_string(dir.join("loop.csv")).unwrap();
+    let lines = edit(text.lines().map(str::to_string).collect());
+    let out: String = lines.iter().map(|l| format!("{l}\n")).collect();
+    std::fs::write(dir.join("loop.csv"), &out).unwrap();
+    let sha: String = Sha256::digest(out.as_bytes())
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
+    set_meta(dir, "sha256", sha.into());
+    set_meta(dir, "rows", (lines.len() as u64 - 1).into());
+}
+
+#[test]
+fn a_whole_record_carries_count_range_and_digest() {
+    let dir = good_record("whole", 300);
+    let m = meta(&dir);
+    assert_eq!(m["rows"], 300);
+    assert_eq!(m["first_cycle"], 0);
+    assert_eq!(m["last_cycle"], 299);
+    assert_eq!(m["complete"], true);
+    assert_eq!(m["dropped"], 0);
+    let bytes = std::fs::read(dir.join("loop.csv")).unwrap();
+    let sha: String = Sha256::digest(&bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
+    assert_eq!(m["sha256"], sha.as_str());
+    let v = record::verify(&dir).unwrap();
+    assert_eq!((v.cycles, v.first_mismatch), (300, None));
+}
+
+#[test]
+fn cut_emptied_or_tampered_records_are_refused() {
+    let dir = good_record("cut", 200);
+    let text = std::fs::read_to_string(dir.join("loop.csv")).unwrap();
+    // Emptied to its header.
+    std::fs::write(
+        dir.join("loop.csv"),
+        text.lines().next().unwrap().to_string() + "\n",
+    )
+    .unwrap();
+    let e = verify_err(&dir);
+    assert!(
+        e.contains("SHA-256 differs") && e.contains("0 rows on disk, 200 recorded"),
+        "{e}"
+    );
+    // Cut in the middle of a row.
+    std::fs::write(dir.join("loop.csv"), &text[..text.len() / 2]).unwrap();
+    let e = verify_err(&dir);
+    assert!(e.contains("SHA-256 differs"), "{e}");
+    std::fs::write(dir.join("loop.csv"), &text).unwrap();
+    assert!(record::verify(&dir).is_ok());
+    // Consistent but malformed: an extra value, a changed cycle number, a missing row.
+    rewrite_loop(&dir, |mut l| {
+        l[5].push_str(",1.0");
+        l
+    });
+    let e = verify_err(&dir);
+    assert!(
+        e.contains("loop.csv:6:") && e.contains("values, the header has"),
+        "{e}"
+    );
+    std::fs::write(dir.join("loop.csv"), &text).unwrap();
+    rewrite_loop(&dir, |mut l| {
+        l[7] = l[7].replacen("6,", "60,", 1);
+        l
+    });
+    let e = verify_err(&dir);
+    assert!(
+        e.contains("loop.csv:8:") && e.contains("cycle 60 where cycle 6 follows"),
+        "{e}"
+    );
+    std::fs::write(dir.join("loop.csv"), &text).unwrap();
+    rewrite_loop(&dir, |mut l| {
+        l.remove(3);
+        l
+    });
+    let e = verify_err(&dir);
+    assert!(e.contains("cycle 3 where cycle 2 follows"), "{e}");
+    // No rows at all, honestly recorded, is still not a verified run.
+    rewrite_loop(&dir, |l| l[..1].to_vec());
+    let e = verify_err(&dir);
+    assert!(e.contains("no cycles"), "{e}");
+}
+
+#[test]
+fn a_killed_or_lossy_record_says_so() {
+    let dir = good_record("killed", 120);
+    let mut m = meta(&dir);
+    for k in [
+        "rows",
+        "first_cycle",
+        "last_cycle",
+        "sha256",
+        "dropped",
+        "write_error",
+    ] {
+        m.as_object_mut().unwrap().remove(k);
+    }
+    m["complete"] = false.into();
+    std::fs::write(dir.join("meta.json"), m.to_string()).unwrap();
+    let e = verify_err(&dir);
+    assert!(
+        e.contains("never finalised") && e.contains("truncated at cycle 119 after 120 rows"),
+        "{e}"
+    );
+    let dir = good_record("lossy", 50);
+    for (v, want) in [
+        (serde_json::json!(3), "incomplete: 3 rows were dropped"),
+        (
+            serde_json::json!(-1),
+            "`dropped` = -1: must be a whole number",
+        ),
+        (
+            serde_json::json!("x"),
+            "`dropped` = \"x\": must be a whole number",
+        ),
+        (
+            serde_json::json!(0.5),
+            "`dropped` = 0.5: must be a whole number",
+        ),
+    ] {
+        set_meta(&dir, "dropped", v);
+        let e = verify_err(&dir);
+        assert!(e.contains(want), "{e}");
+    }
+    set_meta(&dir, "dropped", 0.into());
+    set_meta(
+        &dir,
+        "write_error",
+        "loop.csv: No space left on device".into(),
+    );
+    let e = verify_err(&dir);
+    assert!(e.contains("a write failed while recording"), "{e}");
+}
+
+#[test]
+fn virtual_time_never_drops_a_row() {
+    let dir = tmp("block");
+    let model = common::model();
+    let (mut rec, w) = record::start_loop(&dir, "x", model.as_ref(), Delivery::Block).unwrap();
+    let inputs = model.default_inputs();
+    let outputs = vec![0.0; model.outputs().len()];
+    // Far faster than the writer drains (it polls every 2 ms, the channel holds 4096 rows):
+    // a real-time recorder would drop here; virtual time waits instead.
+    for c in 0..50_000 {
+        rec.on_cycle(c, &inputs, &outputs);
+    }
+    drop(rec);
+    let o = w.finish().unwrap();
+    assert_eq!((o.rows, o.dropped, o.complete), (50_000, 0, true));
+}
+
+#[test]
+fn a_full_disk_is_reported_at_once_and_the_summary_still_arrives() {
+    let dir = tmp("full");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::os::unix::fs::symlink("/dev/full", dir.join("loop.csv")).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_leafhil"))
+        .args([
+            "run", "--iface", "sim", "--rig", "sine", "--no-rt", "--quiet",
+        ])
+        .args(["--duration", "0.6", "--record"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(!out.status.success(), "an incomplete record fails the run");
+    assert!(
+        err.contains("record write failed") && err.contains("No space left on device"),
+        "{err}"
+    );
+    assert!(err.contains("is incomplete"), "{err}");
+    assert!(stdout.contains("leafhil run summary"), "{stdout}");
+    assert!(
+        dir.join("timing.json").exists(),
+        "timing reaches the disk where it can"
+    );
+    let m = meta(&dir);
+    assert_eq!(m["complete"], false);
+    assert!(m["write_error"].as_str().unwrap().contains("No space left"));
+    let e = verify_err(&dir);
+    assert!(e.contains("a write failed while recording"), "{e}");
+}
+
+#[test]
+fn a_checked_in_record_verifies_on_this_machine() {
+    // Made once (see tests/fixtures/records/README.md); any CPU and build must agree.
+    let v = record::verify(Path::new("tests/fixtures/records/mixed_x86_64")).unwrap();
+    assert_eq!((v.cycles, v.first_mismatch), (600, None));
+}
