@@ -4,6 +4,12 @@
 use clap::Parser;
 
 fn main() -> std::process::ExitCode {
+    // Exit quietly when stdout closes early (`leafhil … | head`), as Unix tools do, rather
+    // than panic in println!.
+    // SAFETY: resetting a signal's disposition to the default, before any thread exists.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = leafhil::cli::Cli::parse();
     match leafhil::cli::run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -25,7 +25,7 @@ fn waits_for_the_rig_then_runs_and_answers() {
     assert_eq!(b.hil.state(), State::WaitRig);
     b.rig.recv();
     assert_eq!(b.rig.get("state"), 1.0, "EMU_STATE says WAIT_RIG");
-    let t0 = std::time::Instant::now();
+    // (How much faster than real time this runs is measured in `cargo bench`, not here.)
     for k in 0..2000 {
         b.rig.set(
             "z.z_mm",
@@ -34,10 +34,6 @@ fn waits_for_the_rig_then_runs_and_answers() {
         b.rig.set("brake.fx_n", 8000.0);
         b.step();
     }
-    assert!(
-        t0.elapsed().as_secs_f64() < 2.0,
-        "2 s of loop time ran faster than real time"
-    );
     assert_eq!(b.hil.state(), State::Run);
     assert_eq!(b.rig.get("state"), 2.0);
     // The rig decodes the model's force to the DBC resolution (5 N).

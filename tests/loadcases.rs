@@ -77,12 +77,10 @@ fn run_case(k: u32, record: Option<&Path>, watch: &[&str]) -> (CaseStats, Vec<Ve
 #[test]
 fn every_load_case_runs_end_to_end_and_its_record_verifies() {
     let root = tmp("all");
-    let t0 = std::time::Instant::now();
-    let mut sim_seconds = 0.0;
+    // The speed of a replay is measured in `cargo bench` (replay_sim), never asserted here.
     for k in 1..=8 {
         let dir = root.join(format!("K{k}"));
         let (s, _) = run_case(k, Some(&dir), &[]);
-        sim_seconds += s.ticks as f64 * 1e-3;
         assert_eq!(s.final_state, "Run", "K{k}");
         assert_eq!((s.bad_frames, s.model_faults), (0, 0), "K{k}");
         assert!(
@@ -91,10 +89,6 @@ fn every_load_case_runs_end_to_end_and_its_record_verifies() {
         );
         assert_eq!(s.verified, Some(true), "K{k} verifies bit for bit");
     }
-    assert!(
-        t0.elapsed().as_secs_f64() < sim_seconds,
-        "faster than real time"
-    );
     let _ = std::fs::remove_dir_all(&root);
 }
 

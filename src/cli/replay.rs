@@ -169,7 +169,7 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
             }),
         };
         let s = if a.iface == "sim" {
-            session::run_sim(&hil, model, &model_text, case, |k, _| tick(k))?
+            session::run_sim_until(&hil, model, &model_text, case, &stop, |k, _| tick(k))?
         } else {
             let fd = hil.rig_map(model.as_ref(), model.step_ns())?.needs_fd();
             let bus = crate::cli::run::open_bus(&a.iface, fd)?;
@@ -186,15 +186,16 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
         )?;
         println!("records in {}", d.display());
     }
-    if results.iter().any(|s| s.verified == Some(false)) {
-        bail!("a replay did not verify bit-identically");
+    let failures: Vec<String> = results.iter().filter_map(CaseStats::failure).collect();
+    if !failures.is_empty() {
+        bail!("{}", failures.join("; "));
     }
     Ok(())
 }
 
 pub fn print_table(rs: &[CaseStats]) {
     println!(
-        "{:<5} {:>7} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8} {:>6} {:>8}",
+        "{:<5} {:>7} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8} {:>6} {:>6} {:>9} {:>8}",
         "case",
         "s",
         "Fz min N",
@@ -206,11 +207,13 @@ pub fn print_table(rs: &[CaseStats]) {
         "hyst J",
         "S-bump",
         "bad",
+        "faults",
+        "clamp i/o",
         "state"
     );
     for s in rs {
         println!(
-            "{:<5} {} {:>6} {:>8}{}",
+            "{:<5} {} {:>6} {:>6} {:>9} {:>8}{}",
             s.name,
             s.cells()
                 .iter()
@@ -219,16 +222,19 @@ pub fn print_table(rs: &[CaseStats]) {
                 .collect::<Vec<_>>()
                 .join(" "),
             s.bad_frames,
+            s.model_faults,
+            format!("{}/{}", s.clamped_inputs, s.clamped_outputs),
             s.final_state,
-            match s.verified {
-                Some(true) => "  verified",
-                Some(false) => "  NOT VERIFIED",
-                None => "",
+            match (s.verified, s.stopped) {
+                (_, true) => "  STOPPED",
+                (Some(true), _) => "  verified",
+                (Some(false), _) => "  NOT VERIFIED",
+                (None, _) => "",
             }
         );
     }
     println!(
-        "(windup: range in mrad; y: lateral range; rate: least-squares dFz/dz in N/mm; hyst: ∮Fz dz)"
+        "(windup: range in mrad; y: lateral range; rate: least-squares dFz/dz in N/mm; hyst: ∮Fz dz;\n faults: model steps that failed; clamp i/o: inputs clamped to the DBC range / cycles with a sent value clamped)"
     );
 }
 

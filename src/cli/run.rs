@@ -96,7 +96,8 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
                         while !stop.load(std::sync::atomic::Ordering::Relaxed) {
                             clock.sleep_until(next);
                             player.tick(&mut stim, clock.now_ns());
-                            next += period;
+                            next =
+                                crate::replay::session::next_deadline(next, clock.now_ns(), period);
                         }
                     })?;
                 (Box::new(nodes.remove(0)), Some(h))
@@ -113,7 +114,12 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         ctrlc::set_handler(move || stop.store(true, std::sync::atomic::Ordering::SeqCst))
             .context("installing the SIGINT/SIGTERM handler")?;
     }
-    let max_cycles = a.duration.map(|d| (d * 1e9 / period as f64).round() as u64);
+    // Wall-clock seconds: a run whose cycles overran still ends on time.
+    let duration_ns = match a.duration {
+        None => None,
+        Some(d) if d.is_finite() && d > 0.0 && d <= 1e8 => Some((d * 1e9).round() as u64),
+        Some(d) => anyhow::bail!("--duration {d}: must be a number of seconds > 0 and ≤ 1e8"),
+    };
     let mut rt = hil.spec.realtime;
     rt.disabled |= a.no_rt;
     eprintln!(
@@ -161,7 +167,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
             if let Some(r) = recorder {
                 hil = hil.with_observer(Box::new(r));
             }
-            let summary = hil.run(&stop_loop, max_cycles);
+            let summary = hil.run(&stop_loop, duration_ns);
             drop(hil.take_observer());
             let hist: Vec<(String, Vec<(u32, u32)>)> = hil
                 .histograms()

@@ -318,13 +318,14 @@ pub struct DamperConfig {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct BenchConfig {
-    /// Vertical travel of the shortening sweep, ± [mm]. Default 80.
+    /// Vertical travel of the shortening sweep, ± [mm], 0 < travel ≤ 500. Default 80.
     pub travel_mm: f64,
-    /// Points of the sweep. Default 17.
+    /// Points of the sweep, 2…10 000. Default 17.
     pub sweep_points: usize,
-    /// Amplitude of the friction loop [mm]. Default 20.
+    /// Amplitude of the friction loop [mm], 0 < amplitude ≤ 500. Default 20.
     pub amplitude_mm: f64,
-    /// Frequency of the friction loop [Hz]. Default 1.
+    /// Frequency of the friction loop [Hz], 0.01…100 (and below half the step rate).
+    /// Default 1.
     pub frequency_hz: f64,
 }
 

@@ -385,13 +385,35 @@ pub(super) fn build_spring(
             )
         }
     };
+    // These size the bench's memory and its run time: bounded, never wrapped or looped on.
+    let within = |key: &str, v: f64, lo: f64, hi: f64| -> Result<f64, ConfigError> {
+        if v.is_finite() && v > lo && v <= hi {
+            Ok(v)
+        } else {
+            Err(src.err(key, v, format!("must be > {lo} and ≤ {hi}")))
+        }
+    };
+    if !(2..=10_000).contains(&bench_cfg.sweep_points) {
+        return Err(src.err(
+            "bench.sweep_points",
+            bench_cfg.sweep_points,
+            "must be 2…10000",
+        ));
+    }
     let bench = BenchSettings {
-        travel: src.positive("bench.travel_mm", bench_cfg.travel_mm)? * MM,
-        sweep_points: bench_cfg.sweep_points.max(2),
-        amplitude: src.positive("bench.amplitude_mm", bench_cfg.amplitude_mm)? * MM,
-        frequency: src.positive("bench.frequency_hz", bench_cfg.frequency_hz)?,
+        travel: within("bench.travel_mm", bench_cfg.travel_mm, 0.0, 500.0)? * MM,
+        sweep_points: bench_cfg.sweep_points,
+        amplitude: within("bench.amplitude_mm", bench_cfg.amplitude_mm, 0.0, 500.0)? * MM,
+        frequency: within(
+            "bench.frequency_hz",
+            bench_cfg.frequency_hz,
+            0.0099,
+            (100.0f64).min(0.5 / dt),
+        )?,
         dt,
     };
+    let mut model = model;
+    bench::sanity(&mut model).map_err(|e| src.err("spring", "(as configured)", e))?;
     Ok(Built::Spring {
         model: Box::new(model),
         design_load,

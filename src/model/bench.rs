@@ -92,6 +92,30 @@ pub fn vertical_rate(s: &mut LeafSpring) -> Result<f64, String> {
     rate(s, AX_Z, 1.0 * MM)
 }
 
+/// The five bench rates (vertical, torsional, wind-up, lateral, longitudinal; SI), each of
+/// which a physical spring has positive and finite. A config that gives anything else
+/// (an overflowing modulus, an absurd design load) is refused at load with the figures.
+pub fn sanity(s: &mut LeafSpring) -> Result<(), String> {
+    let rates = [
+        ("vertical", vertical_rate(s)?, "N/mm", 1e-3),
+        ("torsional (roll)", rate(s, AX_ROLL, 1e-3)?, "N·m/rad", 1.0),
+        ("wind-up", rate(s, AX_WINDUP, 1e-3)?, "N·m/rad", 1.0),
+        ("lateral", rate(s, AX_Y, 1.0 * MM)?, "N/mm", 1e-3),
+        ("longitudinal", rate(s, AX_BRAKE, 0.1 * MM)?, "N/mm", 1e-3),
+    ];
+    s.reset();
+    for (name, r, unit, scale) in rates {
+        if !(r.is_finite() && r > 0.0) {
+            return Err(format!(
+                "the {name} bench rate comes out {} {unit}: a spring's rates are positive and \
+                 finite (check the moduli, the geometry and the design load)",
+                r * scale
+            ));
+        }
+    }
+    Ok(())
+}
+
 pub fn run(
     s: &mut LeafSpring,
     design_load: f64,

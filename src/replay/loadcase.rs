@@ -10,6 +10,11 @@ use super::rig::Stimulus;
 use crate::config::{ConfigError, Source, locate};
 use crate::model::AxisMode;
 
+/// The longest load case or trace leafhil plays [s]: a day.
+pub const MAX_DURATION_S: f64 = 86_400.0;
+/// The largest magnitude a load-case value may have (in its port's unit).
+pub const MAX_VALUE: f64 = 1e9;
+
 /// A load case file.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -185,6 +190,13 @@ impl LoadCase {
             let mut t = 0.0;
             let mut start = defaults.get(port).copied().unwrap_or(0.0);
             let mut pieces = Vec::new();
+            if c.segments.is_empty() {
+                return Err(src.err_at(
+                    &format!("channel[{ci}].segments"),
+                    "[]",
+                    "a channel needs at least one segment",
+                ));
+            }
             for (si, seg) in c.segments.iter().enumerate() {
                 let d = seg_duration(seg);
                 let skey = format!("channel[{ci}].segments[{si}].duration_s");
@@ -201,21 +213,32 @@ impl LoadCase {
                         phase_deg,
                         ..
                     } => {
-                        if !(frequency_hz.is_finite() && frequency_hz > 0.0) {
+                        if !(frequency_hz.is_finite()
+                            && frequency_hz > 0.0
+                            && frequency_hz < 0.5 / dt)
+                        {
                             return Err(src.err_at(
-                                &skey,
+                                &format!("channel[{ci}].segments[{si}].frequency_hz"),
                                 frequency_hz,
-                                "frequency_hz must be > 0",
+                                format!(
+                                    "must be > 0 and below half the step rate ({} Hz)",
+                                    0.5 / dt
+                                ),
                             ));
                         }
                         [amplitude, phase_deg].into_iter().chain(offset).collect()
                     }
                 };
-                if let Some(bad) = nums.iter().find(|v| !v.is_finite()) {
+                // Finite and of a size a rig can mean: sums of these stay finite, so no
+                // command is ever inf or NaN.
+                if let Some(bad) = nums
+                    .iter()
+                    .find(|v| !(v.is_finite() && v.abs() <= MAX_VALUE))
+                {
                     return Err(src.err_at(
                         &format!("channel[{ci}].segments[{si}]"),
                         bad,
-                        "values must be finite",
+                        format!("values must be finite and within ±{MAX_VALUE:e}"),
                     ));
                 }
                 pieces.push(Piece {
@@ -226,6 +249,13 @@ impl LoadCase {
                 });
                 start = end_value(seg, start);
                 t += d;
+            }
+            if t > MAX_DURATION_S {
+                return Err(src.err_at(
+                    &format!("channel[{ci}].segments"),
+                    t,
+                    format!("the channel lasts {t} s: at most {MAX_DURATION_S} s (24 h)"),
+                ));
             }
             duration = duration.max(t);
             channels.push(Channel { port, pieces });

@@ -61,6 +61,12 @@ impl LoopData {
             }
             rows.push(r);
         }
+        if rows.is_empty() {
+            return Err(ReportError::Bad {
+                file: path.into(),
+                reason: "the record holds no cycles: nothing to report".into(),
+            });
+        }
         Ok(Self { header, rows })
     }
 
@@ -80,12 +86,16 @@ fn bounds(series: &[Series]) -> (f64, f64, f64, f64) {
         f64::NEG_INFINITY,
     );
     for (_, pts, _) in series {
-        for &(x, y) in pts {
+        // Non-finite points (a NaN rate, an inf from a faulted step) do not set the axes.
+        for &(x, y) in pts.iter().filter(|(x, y)| x.is_finite() && y.is_finite()) {
             b = (b.0.min(x), b.1.max(x), b.2.min(y), b.3.max(y));
         }
     }
     let pad = |lo: f64, hi: f64| {
-        if hi - lo < 1e-9 {
+        if !(lo.is_finite() && hi.is_finite()) {
+            // Nothing to draw: a unit box, never ±inf (plotters would not finish).
+            (-1.0, 1.0)
+        } else if hi - lo < 1e-9 {
             (lo - 1.0, hi + 1.0)
         } else {
             (lo - 0.05 * (hi - lo), hi + 0.05 * (hi - lo))

@@ -48,8 +48,35 @@ pub struct CaseStats {
     pub bad_frames: u64,
     pub overruns: u64,
     pub model_faults: u64,
+    /// Received values outside their DBC range (clamped before the model saw them).
+    pub clamped_inputs: u64,
+    /// Cycles in which a sent value had to be clamped to its signal's range.
+    pub clamped_outputs: u64,
     pub rig_frames_in: u64,
     pub verified: Option<bool>,
+    /// Stopped by SIGINT/SIGTERM before its last tick.
+    pub stopped: bool,
+}
+
+impl CaseStats {
+    /// Why this case must fail the replay, if it must: a sim case that did not end in RUN, a
+    /// model that faulted, a record that did not verify, a stopped case.
+    pub fn failure(&self) -> Option<String> {
+        let mut why = Vec::new();
+        if self.final_state != "Run" && self.final_state != "remote" {
+            why.push(format!("final state {}", self.final_state));
+        }
+        if self.model_faults > 0 {
+            why.push(format!("{} model faults", self.model_faults));
+        }
+        if self.verified == Some(false) {
+            why.push("record not bit-identical".into());
+        }
+        if self.stopped {
+            why.push("stopped before its end".into());
+        }
+        (!why.is_empty()).then(|| format!("{}: {}", self.name, why.join(", ")))
+    }
 }
 
 impl CaseStats {
@@ -249,6 +276,21 @@ pub fn run_sim(
     model: Box<dyn Model>,
     model_text: &str,
     case: Case,
+    on_tick: impl FnMut(u64, &[f64]),
+) -> Result<CaseStats, ReplayError> {
+    let never = std::sync::atomic::AtomicBool::new(false);
+    run_sim_until(cfg, model, model_text, case, &never, on_tick)
+}
+
+/// [`run_sim`] that stops at the next tick once `stop` is set (SIGINT, SIGTERM): a long case
+/// in virtual time is interruptible too. A stopped case's record is finalised and verified
+/// over the cycles it ran; its stats say `stopped`.
+pub fn run_sim_until(
+    cfg: &HilConfig,
+    model: Box<dyn Model>,
+    model_text: &str,
+    case: Case,
+    stop: &std::sync::atomic::AtomicBool,
     mut on_tick: impl FnMut(u64, &[f64]),
 ) -> Result<CaseStats, ReplayError> {
     let Case {
@@ -291,7 +333,12 @@ pub fn run_sim(
     }
     let out_refs: Vec<&str> = outs.iter().map(String::as_str).collect();
     let mut tr = Tracker::new(name, &out_refs);
+    let mut ran = 0;
     for k in 0..ticks {
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            break;
+        }
+        ran += 1;
         rig.tick(stim, clock.now_ns());
         hil.cycle();
         rig.drain(clock.now_ns());
@@ -306,6 +353,9 @@ pub fn run_sim(
     s.bad_frames = c.bad_frames;
     s.overruns = c.overruns;
     s.model_faults = c.model_faults;
+    s.clamped_inputs = c.clamped_inputs;
+    s.clamped_outputs = c.clamped_outputs;
+    s.stopped = ran < ticks;
     s.rig_frames_in = rig.frames_in;
     drop(hil.take_observer());
     if let Some(r) = rig.recorder.take() {
@@ -313,10 +363,24 @@ pub fn run_sim(
     }
     if let (Some(w), Some(r)) = (writer, record) {
         w.finish()?;
-        let v = record::verify(r.dir)?;
-        s.verified = Some(v.first_mismatch.is_none() && v.cycles == ticks);
+        if ran > 0 {
+            let v = record::verify(r.dir)?;
+            s.verified = Some(v.first_mismatch.is_none() && v.cycles == ran);
+        }
     }
     Ok(s)
+}
+
+/// The deadline after `prev` for a loop woken at `now`: the next one still ahead. A rig
+/// that stalled (a hypervisor pause, a slow disk) skips the ticks it missed instead of
+/// sending them in a burst, as the emulator's loop does.
+pub fn next_deadline(prev: u64, now: u64, period: u64) -> u64 {
+    let next = prev + period;
+    if now >= next {
+        next + ((now - next) / period + 1) * period
+    } else {
+        next
+    }
 }
 
 /// Plays the rig in real time (1 tick per model step on the monotonic clock) against an
@@ -340,13 +404,15 @@ pub fn run_rig_realtime(
     let outs = port_names(model.outputs());
     let mut tr = Tracker::new(name, &outs);
     let clock = MonotonicClock;
+    let mut s_stopped = false;
     let mut next = clock.now_ns() + period;
     for k in 0..ticks {
         if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            s_stopped = true;
             break;
         }
         clock.sleep_until(next);
-        next += period;
+        next = next_deadline(next, clock.now_ns(), period);
         rig.tick(stim, clock.now_ns());
         tr.update(&rig.fb);
         on_tick(k);
@@ -354,6 +420,7 @@ pub fn run_rig_realtime(
     let mut s = tr.finish();
     s.rig_frames_in = rig.frames_in;
     s.final_state = "remote".into();
+    s.stopped = s_stopped;
     if let Some(r) = rig.recorder.take() {
         r.finish()?;
     }

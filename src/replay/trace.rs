@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 
 use thiserror::Error;
 
+use super::loadcase::MAX_DURATION_S;
 use super::rig::Stimulus;
 use crate::can::Frame;
 use crate::can::map::same_unit;
@@ -124,7 +125,9 @@ impl CsvTrace {
             cols.push((pi, Vec::new()));
         }
         let mut times: Vec<f64> = Vec::new();
+        let mut last_line = hl + 1;
         for (li, l) in lines {
+            last_line = li + 1;
             let f: Vec<&str> = l.split(',').collect();
             if f.len() != heads.len() {
                 return Err(bad(
@@ -163,6 +166,14 @@ impl CsvTrace {
         }
         if times.is_empty() {
             return Err(bad(path, hl + 1, "no samples after the header"));
+        }
+        let span = times[times.len() - 1] - times[0];
+        if span > MAX_DURATION_S {
+            return Err(bad(
+                path,
+                last_line,
+                format!("the trace spans {span} s: at most {MAX_DURATION_S} s (24 h)"),
+            ));
         }
         Ok(Self {
             times,
@@ -236,8 +247,16 @@ fn push_frame(
 }
 
 fn finish_log(path: &Path, out: Vec<LogLine>) -> Result<Vec<LogLine>, TraceError> {
-    if out.is_empty() {
+    let (Some(first), Some(last)) = (out.first(), out.last()) else {
         return Err(bad(path, 1, "no frames"));
+    };
+    let span = last.t_s - first.t_s;
+    if span > MAX_DURATION_S {
+        return Err(bad(
+            path,
+            1,
+            format!("the log spans {span:.0} s: at most {MAX_DURATION_S} s (24 h)"),
+        ));
     }
     Ok(out)
 }

@@ -67,7 +67,7 @@ impl Default for LoopSettings {
 
 /// Runtime values a sent signal can carry as `@name`; `timeout.<message>` follow per receive
 /// message.
-pub const RUNTIME: [&str; 12] = [
+pub const RUNTIME: [&str; 13] = [
     "state",
     "input_clamped",
     "model_fault",
@@ -80,6 +80,7 @@ pub const RUNTIME: [&str; 12] = [
     "unknown_ids",
     "last_exec_us",
     "max_exec_us",
+    "output_invalid",
 ];
 
 pub fn runtime_names(rx_names: &[String]) -> Vec<String> {
@@ -103,6 +104,8 @@ pub struct Counters {
     pub clamped_inputs: u64,
     pub clamped_outputs: u64,
     pub model_faults: u64,
+    /// Cycles in which an output to be sent was not a finite number.
+    pub invalid_outputs: u64,
     pub jitter_drops: u64,
     pub bus_errors: u64,
     pub fault_entries: u64,
@@ -145,6 +148,7 @@ pub struct Hil {
     cycle: u64,
     input_clamped: bool,
     model_fault: bool,
+    output_invalid: bool,
     last_overrun: bool,
     pub counters: Counters,
     hist_latency: Histogram,
@@ -192,6 +196,7 @@ impl Hil {
             cycle: 0,
             input_clamped: false,
             model_fault: false,
+            output_invalid: false,
             last_overrun: false,
             counters: Counters::default(),
             hist_latency: Histogram::new(),
@@ -325,6 +330,7 @@ impl Hil {
             self.counters.unknown_ids as f64,
             us(self.last_exec_ns),
             us(self.max_exec_ns),
+            self.output_invalid as u8 as f64,
         ];
         self.rt[..v.len()].copy_from_slice(&v);
         for i in 0..self.rt.len() - v.len() {
@@ -347,6 +353,10 @@ impl Hil {
             self.counters.model_faults += 1;
         }
         self.apply_policy(wake);
+        self.output_invalid = self.sent.iter().any(|v| !v.is_finite());
+        if self.output_invalid {
+            self.counters.invalid_outputs += 1;
+        }
         self.fill_runtime(timeouts);
         if let Some(o) = &mut self.observer {
             o.on_cycle(self.cycle, &self.inputs, &self.outputs);
@@ -439,10 +449,12 @@ impl Hil {
         }
     }
 
-    /// Runs until `stop` is set or `max_cycles` have run, then sends a last round of frames
-    /// (the state among them) and returns the summary.
-    pub fn run(&mut self, stop: &AtomicBool, max_cycles: Option<u64>) -> RunSummary {
-        while !stop.load(Ordering::Relaxed) && max_cycles.is_none_or(|m| self.counters.cycles < m) {
+    /// Runs until `stop` is set or `duration_ns` of the loop's clock have passed since it was
+    /// built (cycles skipped by overruns count as time, not as cycles), then sends a last
+    /// round of frames (the state among them) and returns the summary.
+    pub fn run(&mut self, stop: &AtomicBool, duration_ns: Option<u64>) -> RunSummary {
+        let end = duration_ns.map(|d| self.start_ns.saturating_add(d));
+        while !stop.load(Ordering::Relaxed) && end.is_none_or(|e| self.deadline <= e) {
             self.cycle();
         }
         self.final_frames();

@@ -274,7 +274,9 @@ impl Signal {
     }
 
     /// Writes the physical value `v`; returns `true` if it had to be clamped (range or raw
-    /// width). NaN writes the raw value 0 and counts as clamped.
+    /// width). A non-finite value never goes out as a number: NaN writes an integer signal's
+    /// largest raw value (the "not available" pattern, all ones when unsigned) and a float
+    /// signal's NaN; ±inf the range's limit. Both count as clamped.
     pub fn encode(&self, data: &mut [u8], v: f64) -> bool {
         let (v, mut clamped) = self.clamp(v);
         let x = (v - self.offset) / self.factor;
@@ -282,7 +284,7 @@ impl Signal {
             ValueType::Float32 => {
                 let mut f = x as f32;
                 if x.is_nan() {
-                    f = 0.0;
+                    f = f32::NAN;
                     clamped = true;
                 } else if f.is_infinite() {
                     f = f32::MAX.copysign(f);
@@ -293,7 +295,7 @@ impl Signal {
             ValueType::Float64 => {
                 let mut f = x;
                 if x.is_nan() {
-                    f = 0.0;
+                    f = f64::NAN;
                     clamped = true;
                 } else if f.is_infinite() {
                     f = f64::MAX.copysign(f);
@@ -302,12 +304,12 @@ impl Signal {
                 self.set_raw(data, f.to_bits());
             }
             ValueType::Unsigned | ValueType::Signed => {
+                let (lo, hi) = self.raw_range();
                 let mut raw = x.round();
                 if raw.is_nan() {
-                    raw = 0.0;
+                    raw = hi as f64;
                     clamped = true;
                 }
-                let (lo, hi) = self.raw_range();
                 let r = if raw < lo as f64 {
                     clamped = true;
                     lo
