@@ -31,7 +31,7 @@ fn garbage_alone_never_reaches_the_inputs_or_run() {
         b.hil.cycle();
         assert_ne!(b.hil.state(), State::Run, "RUN on garbage");
     }
-    let c = b.hil.counters;
+    let c = b.hil.counters();
     let accepted = frames - c.bad_frames - c.unsequenced_frames;
     eprintln!(
         "garbage alone: {frames} frames, {} bad, {} unsequenced (CRC-valid but alone), {accepted} accepted",

@@ -10,7 +10,7 @@ use leafhil::rt::MockClock;
 use leafhil::rt::hil::{OutputPolicy, State};
 
 fn out(b: &common::Bench, port: &str) -> f64 {
-    let i = b.hil.model.output_index(port).unwrap();
+    let i = b.hil.model().output_index(port).unwrap();
     b.hil.sent()[i]
 }
 
@@ -44,10 +44,10 @@ fn waits_for_the_rig_then_runs_and_answers() {
         b.rig.get("fz_n")
     );
     assert!(fz > 40_000.0);
-    let c = b.hil.counters;
+    let c = b.hil.counters();
     assert_eq!((c.bad_frames, c.overruns, c.model_faults), (0, 0, 0));
     // The loop used the rig's vertical setpoint to the DBC resolution (0.01 mm).
-    let zi = b.hil.model.input_index("z.z_mm").unwrap();
+    let zi = b.hil.model().input_index("z.z_mm").unwrap();
     let expect = 40.0 * (1999.0 * 2e-3 * std::f64::consts::PI).sin();
     assert!((b.hil.inputs()[zi] - expect).abs() <= 0.005 + 1e-9);
 }
@@ -84,7 +84,7 @@ fn receive_timeout_faults_holds_outputs_and_recovers() {
     }
     assert_eq!(b.hil.state(), State::Run);
     assert!(out(&b, "z.fz_n") < held);
-    assert_eq!(b.hil.counters.fault_entries, 1);
+    assert_eq!(b.hil.counters().fault_entries, 1);
 }
 
 #[test]
@@ -129,15 +129,15 @@ fn bad_crc_and_stale_counter_change_no_signal() {
         b.rig.set("z.z_mm", 12.0);
         b.step();
     }
-    let zi = b.hil.model.input_index("z.z_mm").unwrap();
-    let mi = b.hil.model.input_index("brake.mode").unwrap();
+    let zi = b.hil.model().input_index("z.z_mm").unwrap();
+    let mi = b.hil.model().input_index("brake.mode").unwrap();
     let before = b.hil.inputs().to_vec();
     assert_eq!(before[zi], 12.0);
     // A frame with a bad CRC that would set z = 99 mm and every mode to displacement.
     b.rig.send_raw(&cmd_a(3, 9900, true));
     b.hil.cycle();
     assert_eq!(b.hil.inputs(), &before[..], "no partial update");
-    assert_eq!(b.hil.counters.bad_frames, 1);
+    assert_eq!(b.hil.counters().bad_frames, 1);
     // The rig's own next frame is fine; then a repeat of its counter is stale.
     b.step();
     let good = b.hil.inputs().to_vec();
@@ -145,7 +145,7 @@ fn bad_crc_and_stale_counter_change_no_signal() {
     b.rig.send_raw(&cmd_a(last_counter, 9900, false));
     b.hil.cycle();
     assert_eq!(b.hil.inputs(), &good[..]);
-    assert_eq!(b.hil.counters.bad_frames, 2);
+    assert_eq!(b.hil.counters().bad_frames, 2);
     assert_eq!(b.hil.inputs()[mi], 1.0);
 }
 
@@ -161,10 +161,10 @@ fn out_of_range_input_is_clamped_and_flagged_unknown_ids_counted() {
     b.rig
         .send_raw(&Frame::new(0x7AB, false, &[1, 2, 3]).unwrap());
     b.hil.cycle();
-    let zi = b.hil.model.input_index("z.z_mm").unwrap();
+    let zi = b.hil.model().input_index("z.z_mm").unwrap();
     assert_eq!(b.hil.inputs()[zi], 300.0);
-    assert_eq!(b.hil.counters.clamped_inputs, 1);
-    assert_eq!(b.hil.counters.unknown_ids, 1);
+    assert_eq!(b.hil.counters().clamped_inputs, 1);
+    assert_eq!(b.hil.counters().unknown_ids, 1);
 }
 
 /// A model that takes `cost_ns` of mock time per step when `slow` says so.
@@ -242,11 +242,39 @@ fn overruns_skip_deadlines_fault_after_grace_and_recover() {
         b.step();
     }
     assert_eq!(b.hil.state(), State::Fault);
-    assert_eq!(b.hil.counters.max_consecutive_overruns, 10);
+    assert_eq!(b.hil.counters().max_consecutive_overruns, 10);
     cost.store(0, std::sync::atomic::Ordering::SeqCst);
     for _ in 0..25 {
         b.step();
     }
     assert_eq!(b.hil.state(), State::Run, "recovered after 20 ms on time");
-    assert_eq!(b.hil.counters.overruns, 16);
+    assert_eq!(b.hil.counters().overruns, 16);
+}
+
+#[test]
+fn a_cycle_that_ends_on_the_next_deadline_is_an_overrun() {
+    let cost = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(1_000_000));
+    let c2 = cost.clone();
+    let mut b = common::bench_clocked(
+        |clock| {
+            Box::new(Slow {
+                inner: model(),
+                clock: clock.clone(),
+                cost: c2,
+            })
+        },
+        |_| {},
+    );
+    // Exactly one period of work: the next deadline is already here, so it is missed.
+    let r = b.step();
+    assert!(r.overrun);
+    let r2 = b.step();
+    assert_eq!(
+        r2.deadline_ns - r.deadline_ns,
+        2_000_000,
+        "skipped, not burst"
+    );
+    assert_eq!(b.hil.counters().overruns, 2);
+    cost.store(999_999, std::sync::atomic::Ordering::SeqCst);
+    assert!(!b.step().overrun, "a nanosecond early is on time");
 }

@@ -12,6 +12,13 @@ use leafhil::can::socket::SocketCanBus;
 use leafhil::can::{Bus, Frame};
 use leafhil::rt::hil::State;
 
+/// One vcan0 for the whole suite: tests that share it run one at a time whatever the test
+/// runner's thread count (a script flag is not enough to rely on).
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(|p| p.into_inner())
+}
+
 fn open() -> SocketCanBus {
     SocketCanBus::open("vcan0").expect("vcan0 must exist for the vcan suite")
 }
@@ -29,6 +36,7 @@ fn recv_within(bus: &mut SocketCanBus, ms: u64) -> Option<Frame> {
 
 #[test]
 fn two_sockets_see_each_other_with_kernel_timestamps() {
+    let _vcan = serial();
     let mut a = open();
     let mut b = open();
     let f = Frame::new(0x123, false, &[0xDE, 0xAD, 0xBE, 0xEF]).unwrap();
@@ -46,6 +54,7 @@ fn two_sockets_see_each_other_with_kernel_timestamps() {
 
 #[test]
 fn cansend_reaches_the_emulator() {
+    let _vcan = serial();
     let mut b = common::bench_on(Box::new(open()), Box::new(open()));
     // A RIG_CMD_A with a good CRC: alive 0, all displacement-driven, z = 25.00 mm (raw 2500).
     let mut d = [0u8; 8];
@@ -57,18 +66,19 @@ fn cansend_reaches_the_emulator() {
         .status()
         .expect("cansend (can-utils)");
     assert!(st.success());
-    let zi = b.hil.model.input_index("z.z_mm").unwrap();
+    let zi = b.hil.model().input_index("z.z_mm").unwrap();
     let t = Instant::now();
     while b.hil.inputs()[zi] != 25.0 && t.elapsed() < Duration::from_secs(2) {
         b.hil.cycle();
         std::thread::sleep(Duration::from_micros(500));
     }
     assert_eq!(b.hil.inputs()[zi], 25.0);
-    assert_eq!(b.hil.counters.bad_frames, 0);
+    assert_eq!(b.hil.counters().bad_frames, 0);
 }
 
 #[test]
 fn candump_sees_what_the_emulator_publishes() {
+    let _vcan = serial();
     let dump = Command::new("candump")
         .args(["-L", "-n", "20", "vcan0,200:7FF"])
         .stdout(Stdio::piped())
@@ -94,6 +104,7 @@ fn candump_sees_what_the_emulator_publishes() {
 
 #[test]
 fn rig_and_emulator_run_over_vcan0() {
+    let _vcan = serial();
     let mut b = common::bench_on(Box::new(open()), Box::new(open()));
     for k in 0..400 {
         b.rig.set("z.z_mm", 20.0 * (k as f64 * 0.01).sin());
@@ -102,17 +113,18 @@ fn rig_and_emulator_run_over_vcan0() {
         std::thread::sleep(Duration::from_micros(300));
     }
     assert_eq!(b.hil.state(), State::Run);
-    let fz = b.hil.sent()[b.hil.model.output_index("z.fz_n").unwrap()];
+    let fz = b.hil.sent()[b.hil.model().output_index("z.fz_n").unwrap()];
     assert!(
         (b.rig.get("fz_n") - fz).abs() < 2_000.0,
         "{} vs {fz}",
         b.rig.get("fz_n")
     );
-    assert_eq!(b.hil.counters.bad_frames, 0);
+    assert_eq!(b.hil.counters().bad_frames, 0);
 }
 
 #[test]
 fn interface_down_is_reported_and_reopened() {
+    let _vcan = serial();
     let mut b = common::bench_on(Box::new(open()), Box::new(open()));
     for _ in 0..10 {
         b.hil.cycle();
@@ -129,7 +141,7 @@ fn interface_down_is_reported_and_reopened() {
         b.hil.cycle();
     }
     assert!(ip("up"));
-    let errors = b.hil.counters.bus_errors;
+    let errors = b.hil.counters().bus_errors;
     assert!(errors > 0, "sending on a down interface is reported");
     for _ in 0..10 {
         b.hil.cycle();
@@ -137,13 +149,14 @@ fn interface_down_is_reported_and_reopened() {
     let s = b.hil.summary();
     assert!(s.bus.tx_frames > 0);
     assert!(
-        s.bus.reopens > 0 || b.hil.counters.bus_errors == errors,
+        s.bus.reopens > 0 || b.hil.counters().bus_errors == errors,
         "reopened or never lost the socket"
     );
 }
 
 #[test]
 fn a_run_over_vcan0_verifies_bit_for_bit() {
+    let _vcan = serial();
     use leafhil::replay::loadcase::LoadCase;
     use leafhil::replay::record;
     use leafhil::replay::rig::{RigPlayer, Stimulus};
@@ -197,6 +210,7 @@ fn a_run_over_vcan0_verifies_bit_for_bit() {
 
 #[test]
 fn can_fd_frames_cross_vcan0() {
+    let _vcan = serial();
     let mut a = SocketCanBus::open_fd("vcan0").expect("vcan0 with CAN FD (mtu 72)");
     let mut b = SocketCanBus::open_fd("vcan0").unwrap();
     let payload: Vec<u8> = (0..12).collect();
@@ -211,6 +225,7 @@ fn can_fd_frames_cross_vcan0() {
 
 #[test]
 fn canplayer_plays_an_exported_rig_log_into_leafhil_run() {
+    let _vcan = serial();
     use leafhil::replay::export::{Format, export};
     use leafhil::replay::record::Side;
     use leafhil::replay::session::{self, Case, RecordTo};

@@ -233,9 +233,21 @@ pub fn print_summary(s: &RunSummary) {
         ("execution", &s.execution),
         ("wake→tx done", &s.wake_to_tx_done),
     ] {
+        use crate::rt::histogram::show_us;
         println!(
-            "  {:<18} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.1}",
-            n, h.min_us, h.p50_us, h.p90_us, h.p99_us, h.p999_us, h.max_us
+            "  {:<18} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8.1}{}",
+            n,
+            show_us(h.min_us),
+            show_us(h.p50_us),
+            show_us(h.p90_us),
+            show_us(h.p99_us),
+            show_us(h.p999_us),
+            h.max_us,
+            if h.over_range > 0 {
+                format!("  ({} samples > 20 ms)", h.over_range)
+            } else {
+                String::new()
+            }
         );
     }
     let c = &s.counters;

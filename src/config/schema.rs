@@ -154,7 +154,7 @@ pub struct ProfileConfig {
     pub width_mm: Vec<f64>,
     /// Thickness at each position [mm]. Required.
     pub thickness_mm: Vec<f64>,
-    /// Number of identical leaves with this profile. Default 1.
+    /// Number of identical leaves with this profile, 1…50. Default 1.
     #[serde(default = "one")]
     pub count: usize,
 }
@@ -207,7 +207,7 @@ pub struct StiffnessConfig {
     pub width_mm: f64,
     /// Maximum bending stress at the design load, σ_B [MPa]. Required.
     pub sigma_b_mpa: f64,
-    /// Number of identical parabolic leaves. Default 1.
+    /// Number of identical parabolic leaves, 1…50. Default 1.
     #[serde(default = "one")]
     pub leaf_count: usize,
     /// h_max / h_min (clamp edge to eye). Default 3.

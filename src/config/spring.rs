@@ -14,6 +14,10 @@ use crate::model::table::Table;
 use crate::model::units::{MM, MPA, N_PER_MM};
 use crate::model::{ModelError, bench};
 
+/// The most leaves a stack may have: the heaviest multi-leaf springs have about 20; the
+/// count sizes loops over the leaves, so it is bounded.
+const MAX_LEAVES: usize = 50;
+
 pub(super) fn umtri(
     src: &Source,
     key: &str,
@@ -93,8 +97,12 @@ fn half_def(
                 h.width_mm
                     .ok_or_else(|| src.err(&wkey, "(missing)", "`leaves` need `width_mm`"))?,
             )?;
-            if leaves.is_empty() {
-                return Err(src.err(&format!("{key}.leaves"), "[]", "needs at least one leaf"));
+            if leaves.is_empty() || leaves.len() > MAX_LEAVES {
+                return Err(src.err(
+                    &format!("{key}.leaves"),
+                    format!("{} leaves", leaves.len()),
+                    format!("must be 1…{MAX_LEAVES} leaves"),
+                ));
             }
             let mut out = Vec::new();
             for (i, l) in leaves.iter().enumerate() {
@@ -146,8 +154,12 @@ fn half_def(
                     return Err(src.err(&format!("{k}.{name}"), v / MM, "must be > 0"));
                 }
             }
-            if p.count == 0 {
-                return Err(src.err(&format!("{k}.count"), 0, "needs at least one leaf"));
+            if !(1..=MAX_LEAVES).contains(&p.count) {
+                return Err(src.err(
+                    &format!("{k}.count"),
+                    p.count,
+                    format!("must be 1…{MAX_LEAVES} leaves"),
+                ));
             }
             Box::new(Profile {
                 width,
@@ -330,8 +342,12 @@ pub(super) fn build_spring(
                 ));
             }
             let tol = src.positive(&format!("{k}.tolerance"), st.tolerance)?;
-            if st.leaf_count == 0 {
-                return Err(src.err(&format!("{k}.leaf_count"), 0, "needs at least one leaf"));
+            if !(1..=MAX_LEAVES).contains(&st.leaf_count) {
+                return Err(src.err(
+                    &format!("{k}.leaf_count"),
+                    st.leaf_count,
+                    format!("must be 1…{MAX_LEAVES} leaves"),
+                ));
             }
             if design_load <= 0.0 {
                 return Err(src.err(

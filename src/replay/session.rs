@@ -348,7 +348,7 @@ pub fn run_sim_until(
     hil.final_frames();
     rig.drain(clock.now_ns());
     let mut s = tr.finish();
-    let c = hil.counters;
+    let c = hil.counters();
     s.final_state = format!("{:?}", hil.state());
     s.bad_frames = c.bad_frames;
     s.overruns = c.overruns;

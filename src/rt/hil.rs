@@ -127,10 +127,12 @@ pub trait CycleObserver: Send {
     fn on_cycle(&mut self, cycle: u64, inputs: &[f64], outputs: &[f64]);
 }
 
+/// The loop. Its state is its own: what a caller may read goes through methods, nothing is
+/// written from outside between cycles.
 pub struct Hil {
-    pub model: Box<dyn Model>,
-    pub map: CanMap,
-    pub bus: Box<dyn Bus>,
+    model: Box<dyn Model>,
+    map: CanMap,
+    bus: Box<dyn Bus>,
     clock: Box<dyn Clock>,
     set: LoopSettings,
     inputs: Vec<f64>,
@@ -150,7 +152,7 @@ pub struct Hil {
     model_fault: bool,
     output_invalid: bool,
     last_overrun: bool,
-    pub counters: Counters,
+    counters: Counters,
     hist_latency: Histogram,
     hist_exec: Histogram,
     hist_w2tx: Histogram,
@@ -229,6 +231,18 @@ impl Hil {
 
     pub fn state(&self) -> State {
         self.state
+    }
+    pub fn model(&self) -> &dyn Model {
+        self.model.as_ref()
+    }
+    pub fn map(&self) -> &CanMap {
+        &self.map
+    }
+    pub fn counters(&self) -> Counters {
+        self.counters
+    }
+    pub fn bus_stats(&self) -> BusStats {
+        self.bus.stats()
     }
     pub fn inputs(&self) -> &[f64] {
         &self.inputs
@@ -379,7 +393,8 @@ impl Hil {
         let end = self.clock.now_ns();
         let exec = end.saturating_sub(wake);
         let next = deadline + self.set.period_ns;
-        let overrun = end > next;
+        // Ending exactly on the next deadline is too late for it: that is an overrun.
+        let overrun = end >= next;
         self.account(
             wake,
             latency,

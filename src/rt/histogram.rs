@@ -4,6 +4,17 @@
 use serde::Serialize;
 
 const BUCKETS: usize = 20_000;
+/// The top of the histogram's range [µs].
+pub const RANGE_US: f64 = BUCKETS as f64;
+
+/// A quantile for a person: "> 20 ms" past the range.
+pub fn show_us(v: f64) -> String {
+    if v >= RANGE_US {
+        "> 20 ms".into()
+    } else {
+        format!("{v:.1}")
+    }
+}
 
 #[derive(Clone)]
 pub struct Histogram {
@@ -30,6 +41,9 @@ pub struct Summary {
     pub p99_us: f64,
     pub p999_us: f64,
     pub max_us: f64,
+    /// Samples beyond the 20 ms range; a quantile among them reads as 20 000 µs and prints
+    /// as "> 20 ms".
+    pub over_range: u64,
 }
 
 impl Histogram {
@@ -68,7 +82,8 @@ impl Histogram {
                 return ((i + 1) as f64).min(self.max_ns as f64 / 1000.0);
             }
         }
-        self.max_ns as f64 / 1000.0
+        // In the overflow bucket: all that is known is "beyond the range".
+        RANGE_US
     }
 
     pub fn summary(&self) -> Summary {
@@ -83,6 +98,7 @@ impl Histogram {
             p99_us: self.quantile_us(0.99),
             p999_us: self.quantile_us(0.999),
             max_us: self.max_ns as f64 / 1000.0,
+            over_range: self.overflow,
         }
     }
 
@@ -114,5 +130,15 @@ mod tests {
         assert_eq!(s.max_us, 999.5);
         h.record(1_000_000_000);
         assert_eq!(h.summary().max_us, 1e6);
+        // Past the range, quantiles say so instead of reading as the maximum.
+        let mut o = Histogram::new();
+        for _ in 0..10 {
+            o.record(30_000_000);
+        }
+        o.record(1_000);
+        let s = o.summary();
+        assert_eq!((s.p50_us, s.over_range), (RANGE_US, 10));
+        assert_eq!(show_us(s.p50_us), "> 20 ms");
+        assert_eq!(s.max_us, 30_000.0);
     }
 }

@@ -1,0 +1,380 @@
+//! A stable-Rust mutation fuzzer over the shipped files, through the same entry points the
+//! commands use: model configs, the HIL config (bound to its DBC), load cases, DBCs, candump
+//! and ASC logs, CSV traces and records. Each input is mutated (bytes flipped, inserted,
+//! deleted; numbers swapped for extremes; lines dropped or doubled; multibyte text; cuts)
+//! and fed to its parser on a worker thread: a panic or a case that takes over 20 s fails
+//! the test, and the input is kept under `tests/fixtures/fuzz/` as a regression fixture
+//! (every file there is replayed first, through the entry point its name starts with).
+//!
+//! The budget is fixed and the generator seeded, so CI runs the same cases every time;
+//! `LEAFHIL_FUZZ_CASES=N` (per entry point) and `LEAFHIL_FUZZ_SEED=S` run a longer or
+//! different campaign by hand.
+
+use std::path::{Path, PathBuf};
+use std::sync::mpsc;
+use std::time::Duration;
+
+use leafhil::can::dbc::Database;
+use leafhil::config;
+use leafhil::replay::loadcase::LoadCase;
+use leafhil::replay::rig::Stimulus;
+use leafhil::replay::trace::{CsvTrace, parse_asc, parse_candump};
+use proptest::test_runner::{RngAlgorithm, TestRng};
+use rand_core::RngCore;
+
+const EXTREMES: [&str; 16] = [
+    "nan",
+    "inf",
+    "-inf",
+    "-1",
+    "0",
+    "1e300",
+    "-1e300",
+    "1e-300",
+    "9223372036854775807",
+    "18446744073709551615",
+    "4294967301",
+    "65552",
+    "256",
+    "65",
+    "2147483648",
+    "\"x\"",
+];
+
+struct Rng(TestRng);
+
+impl Rng {
+    fn below(&mut self, n: usize) -> usize {
+        (self.0.next_u64() % n.max(1) as u64) as usize
+    }
+}
+
+/// One mutation of `text`, kept valid UTF-8 (the entry points take `&str`; byte-level
+/// damage to encodings is the DBC reader's own test).
+fn mutate(text: &str, r: &mut Rng) -> String {
+    let mut s = text.to_string();
+    for _ in 0..1 + r.below(3) {
+        let b = s.as_bytes();
+        if b.is_empty() {
+            s.push_str(EXTREMES[r.below(EXTREMES.len())]);
+            continue;
+        }
+        let at = {
+            let mut i = r.below(b.len());
+            while !s.is_char_boundary(i) {
+                i -= 1;
+            }
+            i
+        };
+        match r.below(9) {
+            0 => {
+                // Replace the number at (or after) `at` with an extreme.
+                let start = s[at..].find(|c: char| c.is_ascii_digit()).map(|o| at + o);
+                if let Some(st) = start {
+                    let end = s[st..]
+                        .find(|c: char| !(c.is_ascii_alphanumeric() || c == '.' || c == '-'))
+                        .map_or(s.len(), |o| st + o);
+                    s.replace_range(st..end, EXTREMES[r.below(EXTREMES.len())]);
+                }
+            }
+            1 => {
+                let c = [
+                    "€", "µ", "°", "\u{0}", "\"", "[", "]", "=", "#", "\n", ",", ":", "|",
+                ][r.below(13)];
+                s.insert_str(at, c);
+            }
+            2 => {
+                let end = (at + 1 + r.below(16)).min(s.len());
+                let mut e = end;
+                while !s.is_char_boundary(e) {
+                    e += 1;
+                }
+                s.replace_range(at..e, "");
+            }
+            3 => s.truncate(at),
+            4 => {
+                // Drop a line.
+                let lines: Vec<&str> = s.lines().collect();
+                let k = r.below(lines.len());
+                s = lines
+                    .iter()
+                    .enumerate()
+                    .filter(|(i, _)| *i != k)
+                    .map(|(_, l)| format!("{l}\n"))
+                    .collect();
+            }
+            5 => {
+                // Double a line.
+                let lines: Vec<&str> = s.lines().collect();
+                let k = r.below(lines.len());
+                s = lines
+                    .iter()
+                    .enumerate()
+                    .flat_map(|(i, l)| {
+                        if i == k {
+                            vec![format!("{l}\n"), format!("{l}\n")]
+                        } else {
+                            vec![format!("{l}\n")]
+                        }
+                    })
+                    .collect();
+            }
+            6 => {
+                // Flip an ASCII byte to another printable one.
+                if s.as_bytes()[at].is_ascii() {
+                    let c = (b' ' + r.below(95) as u8) as char;
+                    s.replace_range(at..at + 1, &c.to_string());
+                }
+            }
+            7 => s.insert_str(at, EXTREMES[r.below(EXTREMES.len())]),
+            _ => {
+                // Swap two lines (time going backwards, sections out of order).
+                let mut lines: Vec<String> = s.lines().map(String::from).collect();
+                if lines.len() > 1 {
+                    let (a, b) = (r.below(lines.len()), r.below(lines.len()));
+                    lines.swap(a, b);
+                }
+                s = lines.iter().map(|l| format!("{l}\n")).collect();
+            }
+        }
+    }
+    s
+}
+
+type Entry = fn(&str);
+
+fn model_config(t: &str) {
+    if let Ok(b) = config::parse(Path::new("fuzz.toml"), t) {
+        let mut m = b.into_model();
+        let input = m.default_inputs();
+        let mut out = vec![0.0; m.outputs().len()];
+        for _ in 0..20 {
+            m.step(&input, &mut out);
+        }
+    }
+}
+
+fn hil_config(t: &str) {
+    let dir = std::env::temp_dir().join(format!("leafhil-fuzz-hil-{}", std::process::id()));
+    let _ = std::fs::create_dir_all(&dir);
+    let root = std::env::current_dir().unwrap();
+    let t = t
+        .replace(
+            "\"rig_spring.toml\"",
+            &format!("\"{}\"", root.join("config/rig_spring.toml").display()),
+        )
+        .replace(
+            "\"../dbc/leafhil.dbc\"",
+            &format!("\"{}\"", root.join("dbc/leafhil.dbc").display()),
+        );
+    let p = dir.join("hil.toml");
+    std::fs::write(&p, t).unwrap();
+    if let Ok(h) = config::hil::load(&p) {
+        if let Ok(b) = config::load(&h.model_path) {
+            let m = b.into_model();
+            let _ = h.emulator_map(m.as_ref(), m.step_ns());
+            let _ = h.rig_map(m.as_ref(), m.step_ns());
+        }
+    }
+}
+
+fn load_case(t: &str) {
+    let names = [
+        "z.mode",
+        "brake.mode",
+        "y.mode",
+        "z.z_mm",
+        "brake.fx_n",
+        "y.fy_n",
+    ];
+    if let Ok(mut lc) = LoadCase::parse(Path::new("k.toml"), t, &names, &[0.0; 6], 1e-3) {
+        let mut cmd = [0.0; 6];
+        let n = lc.ticks();
+        for k in (0..100).chain([n / 2, n.saturating_sub(1), n]) {
+            lc.at(k, &mut cmd);
+            assert!(cmd.iter().all(|v| v.is_finite()), "a command is not finite");
+        }
+    }
+}
+
+fn dbc(t: &str) {
+    if let Ok(db) = Database::parse(Path::new("f.dbc"), t) {
+        let mut d = [0u8; 64];
+        for m in &db.messages {
+            for s in &m.signals {
+                s.encode(&mut d, 1.0);
+                let _ = s.decode(&d);
+            }
+        }
+    }
+}
+
+fn candump(t: &str) {
+    let _ = parse_candump(Path::new("f.log"), t, |_, _| true);
+}
+
+fn asc(t: &str) {
+    let _ = parse_asc(Path::new("f.asc"), t, |_, _| true);
+}
+
+fn csv(t: &str) {
+    let ports = [("z.z_mm", "mm"), ("brake.fx_n", "N")];
+    if let Ok(mut tr) = CsvTrace::parse(Path::new("f.csv"), t, &ports, 1e-3) {
+        let mut cmd = [0.0; 2];
+        let n = tr.ticks();
+        for k in (0..50).chain([n.saturating_sub(1)]) {
+            tr.at(k, &mut cmd);
+        }
+    }
+}
+
+fn record_meta(t: &str) {
+    let dir = std::env::temp_dir().join(format!("leafhil-fuzz-rec-{}", std::process::id()));
+    let _ = std::fs::create_dir_all(&dir);
+    let src = Path::new("tests/fixtures/records/mixed_x86_64");
+    for f in ["loop.csv", "model.toml"] {
+        if !dir.join(f).exists() {
+            std::fs::copy(src.join(f), dir.join(f)).unwrap();
+        }
+    }
+    std::fs::write(dir.join("meta.json"), t).unwrap();
+    let _ = leafhil::replay::record::verify(&dir);
+}
+
+fn entries() -> Vec<(&'static str, Entry, Vec<String>, usize)> {
+    let read = |p: &str| std::fs::read_to_string(p).unwrap();
+    let mut loadcases = Vec::new();
+    for k in 1..=8 {
+        loadcases.push(read(&format!("config/loadcases/K{k}.toml")));
+    }
+    let mut models = Vec::new();
+    for f in [
+        "config/rig_spring.toml",
+        "config/parabolic_spring.toml",
+        "config/bogie_multi_leaf_12.toml",
+    ] {
+        models.push(read(f));
+    }
+    let log = "(1797285806.000000) vcan0 100#5C60000000000000\n\
+               (1797285806.001000) vcan0 101##1000102030405060708090A0B\n\
+               (1797285806.002000) vcan0 18FF1000#R8\n\
+               (1797285806.003000) vcan0 20000080#0000000000000000\n\
+               (1797285806.004000) vcan0 200#11223344 T\n"
+        .to_string();
+    let asc_text = "date Mon Dec 14 10:03:26.000 pm 2026\nbase hex  timestamps absolute\n\
+               Begin Triggerblock\n   0.000000 Start of measurement\n\
+               0.001000 1  100             Rx   d 8 5C 60 00 00 00 00 00 00\n\
+               0.002000 1  18FF1000x       Tx   d 2 01 02\n\
+               0.003000 1  123             Rx   r\nEnd TriggerBlock\n"
+        .to_string();
+    let csv_text =
+        "time [s],z.z_mm [mm],brake.fx_n [N]\n0,0,0\n0.001,0.5,-10\n0.002,1.0,-20\n0.5,3,-100\n"
+            .to_string();
+    let dbcs = vec![
+        read("dbc/leafhil.dbc"),
+        String::from_utf8_lossy(&std::fs::read("tests/fixtures/rig/rig_foreign.dbc").unwrap())
+            .to_string(),
+    ];
+    vec![
+        ("model", model_config as Entry, models, 150),
+        (
+            "hil",
+            hil_config as Entry,
+            vec![read("config/hil.toml")],
+            150,
+        ),
+        ("loadcase", load_case as Entry, loadcases, 600),
+        ("dbc", dbc as Entry, dbcs, 400),
+        ("candump", candump as Entry, vec![log], 1500),
+        ("asc", asc as Entry, vec![asc_text], 1500),
+        ("csv", csv as Entry, vec![csv_text], 1500),
+        (
+            "meta",
+            record_meta as Entry,
+            vec![read("tests/fixtures/records/mixed_x86_64/meta.json")],
+            40,
+        ),
+    ]
+}
+
+/// Runs `f(input)` on a worker; `Err` with what happened if it panicked or hung.
+fn run_guarded(f: Entry, input: String) -> Result<(), String> {
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        let r = std::panic::catch_unwind(|| f(&input));
+        let _ = tx.send(r.map_err(|p| {
+            p.downcast_ref::<String>()
+                .cloned()
+                .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+                .unwrap_or_default()
+        }));
+    });
+    match rx.recv_timeout(Duration::from_secs(20)) {
+        Ok(Ok(())) => Ok(()),
+        Ok(Err(msg)) => Err(format!("panicked: {msg}")),
+        Err(_) => Err("did not finish within 20 s (a hang)".into()),
+    }
+}
+
+fn fixtures() -> PathBuf {
+    PathBuf::from("tests/fixtures/fuzz")
+}
+
+#[test]
+fn kept_crashes_stay_fixed() {
+    let Ok(dir) = std::fs::read_dir(fixtures()) else {
+        return; // no crash has ever been kept
+    };
+    let table = entries();
+    let mut n = 0;
+    for e in dir {
+        let p = e.unwrap().path();
+        let name = p.file_name().unwrap().to_string_lossy().to_string();
+        let Some((_, f, _, _)) = table
+            .iter()
+            .find(|(k, ..)| name.starts_with(&format!("{k}-")))
+        else {
+            continue;
+        };
+        let text = String::from_utf8_lossy(&std::fs::read(&p).unwrap()).to_string();
+        run_guarded(*f, text).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        n += 1;
+    }
+    eprintln!("{n} kept fuzz inputs replayed");
+}
+
+#[test]
+fn mutated_inputs_never_panic_or_hang() {
+    let scale: usize = std::env::var("LEAFHIL_FUZZ_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0);
+    let seed: u64 = std::env::var("LEAFHIL_FUZZ_SEED")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(7);
+    let mut seed_bytes = [0u8; 32];
+    seed_bytes[..8].copy_from_slice(&seed.to_le_bytes());
+    let mut r = Rng(TestRng::from_seed(RngAlgorithm::ChaCha, &seed_bytes));
+    let mut failures = Vec::new();
+    let mut total = 0;
+    for (name, f, seeds, budget) in entries() {
+        let cases = if scale > 0 { scale } else { budget };
+        for i in 0..cases {
+            let base = &seeds[i % seeds.len()];
+            let input = mutate(base, &mut r);
+            total += 1;
+            if let Err(e) = run_guarded(f, input.clone()) {
+                let _ = std::fs::create_dir_all(fixtures());
+                let keep = fixtures().join(format!("{name}-{seed}-{i}.txt"));
+                let _ = std::fs::write(&keep, &input);
+                failures.push(format!("{name} case {i}: {e} (kept as {})", keep.display()));
+            }
+        }
+    }
+    eprintln!(
+        "fuzz: {total} mutated inputs through 8 entry points, {} failures",
+        failures.len()
+    );
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
