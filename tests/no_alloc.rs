@@ -63,22 +63,36 @@ fn steps(
 
 #[test]
 fn spring_steps_allocate_nothing() {
-    let built = config::load(Path::new("config/rig_spring.toml")).unwrap();
-    let mut m = built.into_model();
+    let config::Built::Spring { model: mut m, .. } =
+        config::load(Path::new("config/rig_spring.toml")).unwrap()
+    else {
+        panic!("a spring config")
+    };
     let zi = m.input_index("z.z_mm").unwrap();
     let bi = m.input_index("brake.fx_n").unwrap();
     let yi = m.input_index("y.fy_n").unwrap();
     // Vertical sine with braking and lateral load: friction, contact and shackle all active,
-    // and a jump at k = 5000 that forces the continuation path.
+    // a vertical jump at k = 5000 and a brake step at k = 6000.
     let (bytes, count, ok) = steps(m.as_mut(), 10_000, |k, inp| {
         let t = k as f64 * 1e-3;
         inp[zi] = 60.0 * (2.0 * std::f64::consts::PI * 1.5 * t).sin()
             + if k >= 5000 { -40.0 } else { 0.0 };
-        inp[bi] = 20_000.0 * (2.0 * std::f64::consts::PI * 0.5 * t).sin();
+        // A brake step to 150 kN at k = 6000: Newton from the last state fails there, so
+        // the continuation path runs (counted below).
+        inp[bi] = if (6000..6010).contains(&k) {
+            -150_000.0
+        } else {
+            20_000.0 * (2.0 * std::f64::consts::PI * 0.5 * t).sin()
+        };
         inp[yi] = 5_000.0 * (2.0 * std::f64::consts::PI * 0.3 * t).cos();
     });
     assert_eq!(ok, 10_000, "every step converged");
     assert_eq!((bytes, count), (0, 0), "allocations in the step");
+    assert!(
+        m.continuations() >= 1,
+        "the jump took the continuation path ({} times), allocation-free",
+        m.continuations()
+    );
 }
 
 #[test]
@@ -125,4 +139,160 @@ fn hil_loop_cycles_allocate_nothing() {
         (0, 0),
         "allocations in the loop"
     );
+}
+
+/// A bus whose every call fails, as an unplugged adapter does.
+struct DeadBus {
+    name: std::sync::Arc<str>,
+    stats: leafhil::can::BusStats,
+}
+
+impl leafhil::can::Bus for DeadBus {
+    fn send(&mut self, _: &leafhil::can::Frame) -> Result<(), leafhil::can::BusError> {
+        Err(leafhil::can::BusError::Down {
+            iface: self.name.clone(),
+            cause: std::io::Error::from_raw_os_error(100),
+        })
+    }
+    fn recv(&mut self) -> Result<Option<leafhil::can::Received>, leafhil::can::BusError> {
+        Err(leafhil::can::BusError::Io {
+            iface: self.name.clone(),
+            cause: std::io::Error::from_raw_os_error(100),
+        })
+    }
+    fn stats(&self) -> leafhil::can::BusStats {
+        self.stats
+    }
+    fn reopen(&mut self) -> Result<bool, leafhil::can::BusError> {
+        self.stats.reopens += 1;
+        Ok(false)
+    }
+    fn name(&self) -> &str {
+        &self.name
+    }
+}
+
+/// A bus that reads nothing but remote and error frames (an RTR flood).
+struct FloodBus(leafhil::can::BusStats);
+
+impl leafhil::can::Bus for FloodBus {
+    fn send(&mut self, _: &leafhil::can::Frame) -> Result<(), leafhil::can::BusError> {
+        Ok(())
+    }
+    fn recv(&mut self) -> Result<Option<leafhil::can::Received>, leafhil::can::BusError> {
+        self.0.rx_remote += 1;
+        Ok(Some(leafhil::can::Received::Other))
+    }
+    fn stats(&self) -> leafhil::can::BusStats {
+        self.0
+    }
+    fn reopen(&mut self) -> Result<bool, leafhil::can::BusError> {
+        Ok(true)
+    }
+    fn name(&self) -> &str {
+        "flood"
+    }
+}
+
+fn hil_on(bus: Box<dyn leafhil::can::Bus>) -> (leafhil::rt::hil::Hil, leafhil::rt::MockClock) {
+    let h = config::hil::load(Path::new("config/hil.toml")).unwrap();
+    let model = common::model();
+    let map = h.emulator_map(model.as_ref(), model.step_ns()).unwrap();
+    let clock = leafhil::rt::MockClock::new(1_000_000_000);
+    let mut set = h.loop_settings(model.step_ns());
+    set.policy = leafhil::rt::hil::OutputPolicy::Ramp;
+    let hil = leafhil::rt::hil::Hil::new(model, map, bus, Box::new(clock.clone()), set);
+    (hil, clock)
+}
+
+#[test]
+fn a_failing_bus_and_a_flood_allocate_nothing() {
+    let (mut hil, _) = hil_on(Box::new(DeadBus {
+        name: "can9".into(),
+        stats: Default::default(),
+    }));
+    for _ in 0..10 {
+        hil.cycle();
+    }
+    let before = allocated();
+    for _ in 0..3000 {
+        hil.cycle();
+    }
+    let after = allocated();
+    assert!(
+        hil.counters().bus_errors > 3000,
+        "every send and read failed"
+    );
+    assert!(hil.bus_stats().reopens >= 29, "reopened every 100 ms");
+    assert_eq!(
+        (after.0 - before.0, after.1 - before.1),
+        (0, 0),
+        "allocations on bus errors"
+    );
+    let (mut hil, _) = hil_on(Box::new(FloodBus(Default::default())));
+    hil.cycle();
+    let before = allocated();
+    for _ in 0..1000 {
+        hil.cycle();
+    }
+    let after = allocated();
+    // The budget bounds each cycle's reads: 256 a cycle, then the step runs.
+    assert_eq!(hil.bus_stats().rx_remote, 1001 * 256);
+    assert_eq!(
+        (after.0 - before.0, after.1 - before.1),
+        (0, 0),
+        "allocations in a flood"
+    );
+}
+
+#[test]
+fn fault_with_ramp_overruns_recorder_and_jitter_allocate_nothing() {
+    use leafhil::rt::hil::State;
+    let mut b = common::bench_with(common::model(), |s| {
+        s.policy = leafhil::rt::hil::OutputPolicy::Ramp;
+        s.grace_ns = 0;
+        s.overrun_fault_after = 3;
+    });
+    let dir = std::env::temp_dir().join(format!("leafhil-noalloc-{}", std::process::id()));
+    let (rec, writer) = leafhil::replay::record::start_loop(
+        &dir,
+        "x",
+        b.hil.model(),
+        leafhil::replay::record::Delivery::DropCounted,
+    )
+    .unwrap();
+    let (jtx, jrx) = crossbeam_channel::bounded(4096);
+    let mut hil = std::mem::replace(&mut b.hil, hil_on(Box::new(FloodBus(Default::default()))).0)
+        .with_observer(Box::new(rec))
+        .with_jitter(jtx);
+    for _ in 0..300 {
+        b.rig.send();
+        hil.cycle();
+        b.rig.recv();
+    }
+    assert_eq!(hil.state(), State::Run);
+    let before = allocated();
+    // The rig goes silent: receive timeouts, FAULT, outputs ramping to zero.
+    for _ in 0..400 {
+        hil.cycle();
+        let _ = jrx.try_recv();
+    }
+    assert_eq!(hil.state(), State::Fault);
+    // Overruns: the mock clock jumps past the deadline inside every cycle.
+    for _ in 0..50 {
+        b.clock.advance(2_500_000);
+        hil.cycle();
+        let _ = jrx.try_recv();
+    }
+    let after = allocated();
+    assert!(hil.counters().overruns >= 40, "{}", hil.counters().overruns);
+    assert!(hil.counters().fault_entries >= 1);
+    assert_eq!(
+        (after.0 - before.0, after.1 - before.1),
+        (0, 0),
+        "allocations in FAULT/overruns"
+    );
+    drop(hil.take_observer());
+    let o = writer.finish().unwrap();
+    assert!(o.rows + o.dropped >= 750);
 }

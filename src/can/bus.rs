@@ -1,4 +1,8 @@
-//! The bus seam: a non-blocking send and receive over [`Frame`]s, with counters.
+//! The bus seam: a non-blocking send and receive over [`Frame`]s, with counters. Errors
+//! carry the interface name as a shared `Arc<str>`, so the loop's error path allocates
+//! nothing.
+
+use std::sync::Arc;
 
 use thiserror::Error;
 
@@ -8,17 +12,17 @@ use super::Frame;
 pub enum BusError {
     #[error("cannot open CAN interface {iface}: {cause}")]
     Open {
-        iface: String,
+        iface: Arc<str>,
         cause: std::io::Error,
     },
     #[error("CAN interface {iface} is down: {cause}")]
     Down {
-        iface: String,
+        iface: Arc<str>,
         cause: std::io::Error,
     },
     #[error("CAN I/O on {iface}: {cause}")]
     Io {
-        iface: String,
+        iface: Arc<str>,
         cause: std::io::Error,
     },
 }
@@ -39,6 +43,10 @@ pub struct BusStats {
     pub err_bus_off: u64,
     pub err_bus_error: u64,
     pub err_restarted: u64,
+    /// Remote (RTR) frames received: they carry no signals and are read and counted.
+    pub rx_remote: u64,
+    /// Error frames received (by class above).
+    pub rx_error_frames: u64,
     /// Times the interface was reopened after going down.
     pub reopens: u64,
 }
@@ -65,13 +73,32 @@ impl BusStats {
     }
 }
 
-/// A CAN bus endpoint. Both calls return at once: the loop must never block on the bus.
+/// One read from the bus.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Received {
+    Data(Frame),
+    /// A remote, error or otherwise signal-less frame, counted in [`BusStats`]: returned so
+    /// the reader counts it against its per-cycle budget (a flood of them cannot hold the
+    /// loop inside one call).
+    Other,
+}
+
+/// A CAN bus endpoint. Every call returns at once: the loop must never block on the bus.
 pub trait Bus: Send {
     /// Queues a frame; a full queue counts as dropped rather than waiting.
     fn send(&mut self, frame: &Frame) -> Result<(), BusError>;
-    /// The next received data frame, or `None` if nothing is waiting. Error frames are counted
-    /// in [`BusStats`] and not returned.
-    fn try_recv(&mut self) -> Result<Option<Frame>, BusError>;
+    /// The next frame read, or `None` if nothing is waiting.
+    fn recv(&mut self) -> Result<Option<Received>, BusError>;
+    /// The next data frame, skipping others (for readers without a per-cycle budget).
+    fn try_recv(&mut self) -> Result<Option<Frame>, BusError> {
+        loop {
+            match self.recv()? {
+                Some(Received::Data(f)) => return Ok(Some(f)),
+                Some(Received::Other) => continue,
+                None => return Ok(None),
+            }
+        }
+    }
     fn stats(&self) -> BusStats;
     /// Tries to bring the endpoint back after an error; `Ok(true)` if it is up again.
     fn reopen(&mut self) -> Result<bool, BusError>;

@@ -12,5 +12,5 @@ pub mod map;
 pub mod sim;
 pub mod socket;
 
-pub use bus::{Bus, BusError, BusStats};
+pub use bus::{Bus, BusError, BusStats, Received};
 pub use frame::{Frame, FrameError};

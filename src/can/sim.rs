@@ -4,7 +4,7 @@
 
 use crossbeam_channel::{Receiver, Sender, TrySendError, bounded};
 
-use super::{Bus, BusError, BusStats, Frame};
+use super::{Bus, BusError, BusStats, Frame, Received};
 
 /// One endpoint on the in-process bus.
 pub struct SimNode {
@@ -45,11 +45,11 @@ impl Bus for SimNode {
         }
         Ok(())
     }
-    fn try_recv(&mut self) -> Result<Option<Frame>, BusError> {
+    fn recv(&mut self) -> Result<Option<Received>, BusError> {
         match self.rx.try_recv() {
             Ok(f) => {
                 self.stats.rx_frames += 1;
-                Ok(Some(f))
+                Ok(Some(Received::Data(f)))
             }
             Err(_) => Ok(None),
         }

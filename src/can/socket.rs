@@ -10,7 +10,9 @@ use socketcan::{
     CanAnyFrame, CanFdFrame, CanFdSocket, CanFrame, CanSocket, EmbeddedFrame, Socket, SocketOptions,
 };
 
-use super::{Bus, BusError, BusStats, Frame};
+use std::sync::Arc;
+
+use super::{Bus, BusError, BusStats, Frame, Received};
 
 enum Sock {
     Classic(CanSocket),
@@ -18,7 +20,7 @@ enum Sock {
 }
 
 pub struct SocketCanBus {
-    iface: String,
+    iface: Arc<str>,
     sock: Option<Sock>,
     fd: bool,
     stats: BusStats,
@@ -27,7 +29,7 @@ pub struct SocketCanBus {
 
 fn open(iface: &str, fd: bool) -> Result<(Sock, bool), BusError> {
     let err = |source| BusError::Open {
-        iface: iface.to_string(),
+        iface: iface.into(),
         cause: source,
     };
     // Our own frames are not echoed back to us (the default), so the loop reads only peers.
@@ -73,7 +75,7 @@ impl SocketCanBus {
     fn open_with(iface: &str, fd: bool) -> Result<Self, BusError> {
         let (s, timestamps) = open(iface, fd)?;
         Ok(Self {
-            iface: iface.to_string(),
+            iface: iface.into(),
             sock: Some(s),
             fd,
             stats: BusStats::default(),
@@ -158,7 +160,7 @@ impl Bus for SocketCanBus {
         }
     }
 
-    fn try_recv(&mut self) -> Result<Option<Frame>, BusError> {
+    fn recv(&mut self) -> Result<Option<Received>, BusError> {
         loop {
             let Some(sock) = &self.sock else {
                 return Ok(None);
@@ -180,19 +182,26 @@ impl Bus for SocketCanBus {
                 Ok((CanAnyFrame::Normal(d), ts)) => {
                     self.stats.rx_frames += 1;
                     let (raw, ext) = ids(d.id());
-                    if let Some(f) = data_frame(raw, ext, d.data(), ts) {
-                        return Ok(Some(f));
-                    }
+                    return Ok(Some(
+                        data_frame(raw, ext, d.data(), ts).map_or(Received::Other, Received::Data),
+                    ));
                 }
                 Ok((CanAnyFrame::Fd(d), ts)) => {
                     self.stats.rx_frames += 1;
                     let (raw, ext) = ids(d.id());
-                    if let Some(f) = data_frame(raw, ext, d.data(), ts) {
-                        return Ok(Some(f));
-                    }
+                    return Ok(Some(
+                        data_frame(raw, ext, d.data(), ts).map_or(Received::Other, Received::Data),
+                    ));
                 }
-                Ok((CanAnyFrame::Error(e), _)) => self.stats.count_error_class(e.error_bits()),
-                Ok((CanAnyFrame::Remote(_), _)) => {}
+                Ok((CanAnyFrame::Error(e), _)) => {
+                    self.stats.rx_error_frames += 1;
+                    self.stats.count_error_class(e.error_bits());
+                    return Ok(Some(Received::Other));
+                }
+                Ok((CanAnyFrame::Remote(_), _)) => {
+                    self.stats.rx_remote += 1;
+                    return Ok(Some(Received::Other));
+                }
                 Err(e) if e.kind() == ErrorKind::WouldBlock => return Ok(None),
                 // No SO_TIMESTAMPNS control message: read on without timestamps.
                 Err(e) if e.kind() == ErrorKind::InvalidData && self.timestamps => {

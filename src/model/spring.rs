@@ -194,6 +194,8 @@ pub struct LeafSpring {
     outputs: Vec<Port>,
     pub lengths: [f64; 2],
     dt: f64,
+    /// Solves that needed the continuation path (a diagnostic, not state).
+    continuations: u64,
 }
 
 fn skew(r: &nalgebra::Vector3<f64>) -> Matrix3<f64> {
@@ -332,7 +334,13 @@ impl LeafSpring {
             outputs,
             lengths: [lf, lr],
             dt: def.dt,
+            continuations: 0,
         })
+    }
+
+    /// How many solves took the continuation path since the spring was built.
+    pub fn continuations(&self) -> u64 {
+        self.continuations
     }
 
     pub fn half(&self, i: usize) -> &HalfSpring {
@@ -352,6 +360,9 @@ impl LeafSpring {
     pub fn solve(&mut self, targets: &[(AxisMode, f64); 6], commit: bool) -> Option<SpringState> {
         let mut found = self.newton(targets, self.r, self.s);
         let mut n = 2;
+        if found.is_none() {
+            self.continuations += 1;
+        }
         while found.is_none() && n <= MAX_SUBSTEPS {
             found = self.continuation(targets, n);
             n *= 2;

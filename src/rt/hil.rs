@@ -14,7 +14,7 @@ use super::histogram::{Histogram, Summary};
 use super::jitter::CycleRecord;
 use crate::can::e2e::Verdict;
 use crate::can::map::{CanMap, RxOutcome};
-use crate::can::{Bus, BusStats};
+use crate::can::{Bus, BusStats, Received};
 use crate::model::Model;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -257,9 +257,12 @@ impl Hil {
 
     fn drain(&mut self, now: u64) {
         self.input_clamped = false;
+        // Every read counts against the budget, data or not: a flood of remote or error
+        // frames costs at most `max_rx_per_cycle` reads, then the step runs.
         for _ in 0..self.set.max_rx_per_cycle {
-            match self.bus.try_recv() {
-                Ok(Some(f)) => match self.map.on_frame(&f, now, &mut self.inputs) {
+            match self.bus.recv() {
+                Ok(Some(Received::Other)) => {}
+                Ok(Some(Received::Data(f))) => match self.map.on_frame(&f, now, &mut self.inputs) {
                     RxOutcome::Accepted { clamped, .. } => {
                         if clamped {
                             self.input_clamped = true;
