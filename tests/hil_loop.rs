@@ -73,6 +73,18 @@ fn receive_timeout_faults_holds_outputs_and_recovers() {
     }
     assert_eq!(b.hil.state(), State::Fault);
     assert_eq!(
+        b.hil.fault_reason(),
+        leafhil::rt::hil::FaultReason::RxTimeout
+    );
+    b.rig.recv();
+    assert!(b.rig.frames_seen > 0);
+    let s = b.hil.summary();
+    assert!(
+        s.fault_reason.starts_with("rx timeout (RIG_CMD_A"),
+        "{}",
+        s.fault_reason
+    );
+    assert_eq!(
         out(&b, "z.fz_n"),
         held,
         "hold policy: the last value sent in RUN"
@@ -242,6 +254,8 @@ fn overruns_skip_deadlines_fault_after_grace_and_recover() {
         b.step();
     }
     assert_eq!(b.hil.state(), State::Fault);
+    assert_eq!(b.hil.fault_reason(), leafhil::rt::hil::FaultReason::Overrun);
+    assert_eq!(b.hil.summary().fault_reason, "overruns");
     assert_eq!(b.hil.counters().max_consecutive_overruns, 10);
     cost.store(0, std::sync::atomic::Ordering::SeqCst);
     for _ in 0..25 {

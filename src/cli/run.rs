@@ -221,8 +221,16 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
 
 pub fn print_summary(s: &RunSummary) {
     println!(
-        "leafhil run summary: state {:?}, {} cycles at {:.0} µs",
-        s.state, s.counters.cycles, s.period_us
+        "leafhil run summary: state {:?}{}, {} cycles at {:.0} µs (last fault: {})",
+        s.state,
+        if s.fault_reason == "-" {
+            String::new()
+        } else {
+            format!(" ({})", s.fault_reason)
+        },
+        s.counters.cycles,
+        s.period_us,
+        s.last_fault_reason
     );
     println!(
         "  {:<18} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",

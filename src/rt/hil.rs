@@ -26,6 +26,40 @@ pub enum State {
     Fault = 3,
 }
 
+/// Why the loop is in FAULT (0 when it is not), as `EMU_DIAG.FAULT_REASON` carries it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum FaultReason {
+    #[default]
+    None = 0,
+    /// A receive watchdog expired (which ones: the `TIMEOUT_*` flags).
+    RxTimeout = 1,
+    /// `overrun_fault_after` consecutive overruns.
+    Overrun = 2,
+    /// The bus failed this cycle (interface down, bus-off, I/O error).
+    Bus = 3,
+}
+
+impl FaultReason {
+    /// For a person: `rx timeout (RIG_CMD_B)`, `overruns`, `bus`.
+    pub fn describe(self, timeouts: u32, rx_names: &[String]) -> String {
+        match self {
+            FaultReason::None => "-".into(),
+            FaultReason::RxTimeout => {
+                let names: Vec<&str> = rx_names
+                    .iter()
+                    .enumerate()
+                    .filter(|(i, _)| timeouts & (1 << i) != 0)
+                    .map(|(_, n)| n.as_str())
+                    .collect();
+                format!("rx timeout ({})", names.join(", "))
+            }
+            FaultReason::Overrun => "overruns".into(),
+            FaultReason::Bus => "bus".into(),
+        }
+    }
+}
+
 /// What the outputs do while in FAULT.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -67,7 +101,7 @@ impl Default for LoopSettings {
 
 /// Runtime values a sent signal can carry as `@name`; `timeout.<message>` follow per receive
 /// message.
-pub const RUNTIME: [&str; 13] = [
+pub const RUNTIME: [&str; 14] = [
     "state",
     "input_clamped",
     "model_fault",
@@ -81,6 +115,7 @@ pub const RUNTIME: [&str; 13] = [
     "last_exec_us",
     "max_exec_us",
     "output_invalid",
+    "fault_reason",
 ];
 
 pub fn runtime_names(rx_names: &[String]) -> Vec<String> {
@@ -114,6 +149,9 @@ pub struct Counters {
 #[derive(Debug, Clone, Serialize)]
 pub struct RunSummary {
     pub state: State,
+    /// Why the loop is in FAULT at the end (`-` when it is not), and why it last entered it.
+    pub fault_reason: String,
+    pub last_fault_reason: String,
     pub counters: Counters,
     pub bus: BusStats,
     pub wake_latency: Summary,
@@ -151,6 +189,10 @@ pub struct Hil {
     input_clamped: bool,
     model_fault: bool,
     output_invalid: bool,
+    /// The bus failed in this cycle (a read or a send).
+    bus_failed: bool,
+    fault_reason: FaultReason,
+    last_fault_reason: FaultReason,
     last_overrun: bool,
     counters: Counters,
     hist_latency: Histogram,
@@ -199,6 +241,9 @@ impl Hil {
             input_clamped: false,
             model_fault: false,
             output_invalid: false,
+            bus_failed: false,
+            fault_reason: FaultReason::None,
+            last_fault_reason: FaultReason::None,
             last_overrun: false,
             counters: Counters::default(),
             hist_latency: Histogram::new(),
@@ -281,6 +326,7 @@ impl Hil {
                 Err(_) => {
                     // Interface down or bus-off: try to bring it back, never wait for it.
                     self.counters.bus_errors += 1;
+                    self.bus_failed = true;
                     self.try_reopen(now);
                     break;
                 }
@@ -298,20 +344,41 @@ impl Hil {
     }
 
     fn update_state(&mut self, now: u64, timeouts: u32) {
+        // The most direct cause first: a failed bus explains the timeouts that follow it.
+        let reason = if self.bus_failed {
+            FaultReason::Bus
+        } else if timeouts != 0 {
+            FaultReason::RxTimeout
+        } else if self.overrun_latched {
+            FaultReason::Overrun
+        } else {
+            FaultReason::None
+        };
         let next = match self.state {
             State::Init => State::WaitRig,
             State::WaitRig if self.map.never_seen() == 0 && timeouts == 0 => State::Run,
             State::WaitRig => State::WaitRig,
-            State::Run if timeouts != 0 || self.overrun_latched => State::Fault,
+            State::Run if reason != FaultReason::None => State::Fault,
             State::Run => State::Run,
-            State::Fault if timeouts == 0 && !self.overrun_latched => State::Run,
+            State::Fault if reason == FaultReason::None => State::Run,
             State::Fault => State::Fault,
         };
         if next == State::Fault && self.state != State::Fault {
             self.fault_since_ns = now;
             self.counters.fault_entries += 1;
+            self.last_fault_reason = reason;
         }
+        self.fault_reason = if next == State::Fault {
+            reason
+        } else {
+            FaultReason::None
+        };
         self.state = next;
+    }
+
+    /// Why the loop is in FAULT now ([`FaultReason::None`] outside FAULT).
+    pub fn fault_reason(&self) -> FaultReason {
+        self.fault_reason
     }
 
     fn apply_policy(&mut self, now: u64) {
@@ -348,6 +415,7 @@ impl Hil {
             us(self.last_exec_ns),
             us(self.max_exec_ns),
             self.output_invalid as u8 as f64,
+            self.fault_reason as u8 as f64,
         ];
         self.rt[..v.len()].copy_from_slice(&v);
         for i in 0..self.rt.len() - v.len() {
@@ -361,6 +429,7 @@ impl Hil {
         self.clock.sleep_until(deadline);
         let wake = self.clock.now_ns();
         let latency = wake.saturating_sub(deadline);
+        self.bus_failed = false;
         self.drain(wake);
         let timeouts = self.map.timeouts(wake);
         self.update_state(wake, timeouts);
@@ -387,7 +456,9 @@ impl Hil {
             }
         });
         if bus_err > 0 {
+            // Seen by the state machine next cycle (the frames are already out, or not).
             self.counters.bus_errors += bus_err;
+            self.bus_failed = true;
             self.try_reopen(wake);
         }
         if clamped {
@@ -422,6 +493,7 @@ impl Hil {
             overrun,
             state: self.state as u8,
             timeouts,
+            fault_reason: self.fault_reason as u8,
         };
         if let Some(j) = &self.jitter {
             if j.try_send(rec).is_err() {
@@ -489,8 +561,12 @@ impl Hil {
     }
 
     pub fn summary(&self) -> RunSummary {
+        let names = self.map.rx_names();
+        let timeouts = self.map.timeouts(self.clock.now_ns());
         RunSummary {
             state: self.state,
+            fault_reason: self.fault_reason.describe(timeouts, names),
+            last_fault_reason: self.last_fault_reason.describe(timeouts, names),
             counters: self.counters,
             bus: self.bus.stats(),
             wake_latency: self.hist_latency.summary(),

@@ -24,6 +24,8 @@ pub struct CycleRecord {
     pub state: u8,
     /// Receive timeout bits.
     pub timeouts: u32,
+    /// [`crate::rt::hil::FaultReason`] code: 0 none, 1 rx timeout, 2 overruns, 3 bus.
+    pub fault_reason: u8,
 }
 
 pub struct Logger {
@@ -129,10 +131,12 @@ fn run(
                 } else {
                     format!("timeout {}", waiting.join(","))
                 };
-                let hint = if r.state == 1 {
-                    "  (waiting for the rig)"
-                } else {
-                    ""
+                let hint = match (r.state, r.fault_reason) {
+                    (1, _) => "  (waiting for the rig)",
+                    (3, 1) => "  (FAULT: receive timeout)",
+                    (3, 2) => "  (FAULT: overruns)",
+                    (3, 3) => "  (FAULT: bus)",
+                    _ => "",
                 };
                 window.sort_unstable();
                 let q = |p: f64| {
