@@ -56,16 +56,20 @@ fn two_sockets_see_each_other_with_kernel_timestamps() {
 fn cansend_reaches_the_emulator() {
     let _vcan = serial();
     let mut b = common::bench_on(Box::new(open()), Box::new(open()));
-    // A RIG_CMD_A with a good CRC: alive 0, all displacement-driven, z = 25.00 mm (raw 2500).
-    let mut d = [0u8; 8];
-    d[2..4].copy_from_slice(&2500i16.to_le_bytes());
-    d[0] = leafhil::can::e2e::crc8(&leafhil::can::e2e::DataId::of_frame(0x100, false), &d, 0);
-    let hex: String = d.iter().map(|x| format!("{x:02X}")).collect();
-    let st = Command::new("cansend")
-        .args(["vcan0", &format!("100#{hex}")])
-        .status()
-        .expect("cansend (can-utils)");
-    assert!(st.success());
+    // Two RIG_CMD_As with good CRCs, alive 0 then 1 (E2E accepts the second of two in
+    // sequence), all displacement-driven, z = 25.00 mm (raw 2500).
+    for alive in 0u8..2 {
+        let mut d = [0u8; 8];
+        d[1] = alive;
+        d[2..4].copy_from_slice(&2500i16.to_le_bytes());
+        d[0] = leafhil::can::e2e::crc8(&leafhil::can::e2e::DataId::of_frame(0x100, false), &d, 0);
+        let hex: String = d.iter().map(|x| format!("{x:02X}")).collect();
+        let st = Command::new("cansend")
+            .args(["vcan0", &format!("100#{hex}")])
+            .status()
+            .expect("cansend (can-utils)");
+        assert!(st.success());
+    }
     let zi = b.hil.model().input_index("z.z_mm").unwrap();
     let t = Instant::now();
     while b.hil.inputs()[zi] != 25.0 && t.elapsed() < Duration::from_secs(2) {
