@@ -292,3 +292,82 @@ fn a_cycle_that_ends_on_the_next_deadline_is_an_overrun() {
     cost.store(999_999, std::sync::atomic::Ordering::SeqCst);
     assert!(!b.step().overrun, "a nanosecond early is on time");
 }
+
+/// The emulator's end of the in-process bus, failing on demand like an unplugged adapter.
+struct Flaky {
+    inner: Box<dyn leafhil::can::Bus>,
+    fail: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    reopens: u64,
+}
+
+impl leafhil::can::Bus for Flaky {
+    fn send(&mut self, f: &leafhil::can::Frame) -> Result<(), leafhil::can::BusError> {
+        if self.fail.load(std::sync::atomic::Ordering::SeqCst) {
+            return Err(leafhil::can::BusError::Down {
+                iface: "flaky".into(),
+                cause: std::io::Error::from_raw_os_error(100),
+            });
+        }
+        self.inner.send(f)
+    }
+    fn recv(&mut self) -> Result<Option<leafhil::can::Received>, leafhil::can::BusError> {
+        if self.fail.load(std::sync::atomic::Ordering::SeqCst) {
+            return Err(leafhil::can::BusError::Down {
+                iface: "flaky".into(),
+                cause: std::io::Error::from_raw_os_error(100),
+            });
+        }
+        self.inner.recv()
+    }
+    fn stats(&self) -> leafhil::can::BusStats {
+        let mut s = self.inner.stats();
+        s.reopens = self.reopens;
+        s
+    }
+    fn reopen(&mut self) -> Result<bool, leafhil::can::BusError> {
+        self.reopens += 1;
+        Ok(!self.fail.load(std::sync::atomic::Ordering::SeqCst))
+    }
+    fn name(&self) -> &str {
+        "flaky"
+    }
+}
+
+#[test]
+fn a_failed_bus_faults_with_its_reason_reopens_and_recovers() {
+    let fail = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let mut nodes = leafhil::can::sim::bus(2, 4096);
+    let rig = nodes.pop().unwrap();
+    let emu = Flaky {
+        inner: Box::new(nodes.pop().unwrap()),
+        fail: fail.clone(),
+        reopens: 0,
+    };
+    let mut b = common::bench_on(Box::new(emu), Box::new(rig));
+    for _ in 0..300 {
+        b.step();
+    }
+    assert_eq!(b.hil.state(), State::Run);
+    fail.store(true, std::sync::atomic::Ordering::SeqCst);
+    for _ in 0..250 {
+        b.step();
+    }
+    assert_eq!(b.hil.state(), State::Fault);
+    assert_eq!(b.hil.fault_reason(), leafhil::rt::hil::FaultReason::Bus);
+    assert_eq!(b.hil.summary().fault_reason, "bus");
+    let r = b.hil.bus_stats().reopens;
+    assert!(
+        (2..=4).contains(&r),
+        "reopen tried every 100 ms, not every cycle: {r}"
+    );
+    fail.store(false, std::sync::atomic::Ordering::SeqCst);
+    for _ in 0..300 {
+        b.step();
+    }
+    assert_eq!(
+        b.hil.state(),
+        State::Run,
+        "back by itself once the bus works"
+    );
+    assert_eq!(b.hil.summary().last_fault_reason, "bus");
+}

@@ -147,6 +147,14 @@ fn interface_down_is_reported_and_reopened() {
     assert!(ip("up"));
     let errors = b.hil.counters().bus_errors;
     assert!(errors > 0, "sending on a down interface is reported");
+    // The helper thread reopens (the loop never opens a socket itself); the loop takes the
+    // new socket within a few of its 100 ms reopen checks.
+    let t = Instant::now();
+    while b.hil.bus_stats().reopens == 0 && t.elapsed() < Duration::from_secs(5) {
+        b.hil.cycle();
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    assert!(b.hil.bus_stats().reopens > 0, "reopened");
     for _ in 0..10 {
         b.hil.cycle();
     }
@@ -258,7 +266,7 @@ fn canplayer_plays_an_exported_rig_log_into_leafhil_run() {
     let log_path = root.join("rig.log");
     std::fs::write(&log_path, log).unwrap();
     let played = root.join("played");
-    let run = Command::new(env!("CARGO_BIN_EXE_leafhil"))
+    let mut run = Command::new(env!("CARGO_BIN_EXE_leafhil"))
         .args([
             "run",
             "--iface",
@@ -266,7 +274,7 @@ fn canplayer_plays_an_exported_rig_log_into_leafhil_run() {
             "--no-rt",
             "--quiet",
             "--duration",
-            "3.5",
+            "120",
             "--record",
         ])
         .arg(&played)
@@ -274,31 +282,40 @@ fn canplayer_plays_an_exported_rig_log_into_leafhil_run() {
         .stderr(Stdio::piped())
         .spawn()
         .expect("leafhil run");
-    // Let the emulator open its socket first (the VM is slow to start a process).
-    std::thread::sleep(Duration::from_millis(1000));
+    // Its first stderr line comes after its socket is open: only then play, however slowly a
+    // loaded machine starts the process (no sleep-and-hope).
+    let mut err = std::io::BufReader::new(run.stderr.take().unwrap());
+    let mut first = String::new();
+    std::io::BufRead::read_line(&mut err, &mut first).unwrap();
+    assert!(first.starts_with("leafhil run:"), "{first}");
+    let rest = std::thread::spawn(move || {
+        let mut s = String::new();
+        let _ = std::io::Read::read_to_string(&mut err, &mut s);
+        s
+    });
     let st = Command::new("canplayer")
         .arg("-I")
         .arg(&log_path)
         .status()
         .expect("canplayer (can-utils)");
     assert!(st.success(), "canplayer");
-    let out = run.wait_with_output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    // Let the loop read the last frames, then stop it as an operator would (SIGINT).
+    std::thread::sleep(Duration::from_millis(500));
+    // SAFETY: signalling our own child process by its PID.
+    unsafe {
+        libc::kill(run.id() as i32, libc::SIGINT);
+    }
+    let status = run.wait().unwrap();
+    let stderr = rest.join().unwrap();
+    assert!(status.success(), "{first}{stderr}");
     let timing: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(played.join("timing.json")).unwrap())
             .unwrap();
     let c = &timing["summary"]["counters"];
     assert_eq!(c["bad_frames"], 0, "every played frame passed E2E: {c}");
-    // Every frame canplayer sent after the socket opened; a loaded VM may start it late.
+    // Every frame canplayer sent reached the emulator.
     let rx = timing["summary"]["bus"]["rx_frames"].as_u64().unwrap();
-    assert!(
-        rx as f64 >= 0.9 * n as f64 && rx <= n as u64,
-        "{rx} of {n}: {c}"
-    );
+    assert_eq!(rx, n as u64, "{c}");
     // The emulator's inputs followed the log: K1's vertical sine reached the loop.
     let rec = std::fs::read_to_string(played.join("loop.csv")).unwrap();
     let mut lines = rec.lines();

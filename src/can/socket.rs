@@ -1,10 +1,17 @@
 //! The SocketCAN backend through the `socketcan` crate: classic CAN, or CAN FD where the DBC
 //! has messages longer than 8 bytes; non-blocking, error frames counted by class, kernel
 //! receive timestamps (SO_TIMESTAMPNS) kept on the frame, and a reopen when the interface goes
-//! down or bus-off.
+//! down or the controller reports bus-off.
+//!
+//! Opening a socket is several syscalls: it never happens on the caller's (the real-time)
+//! thread after construction. A helper thread, started with the bus, opens a new socket on
+//! request with backoff (100 ms doubling to 2 s) and hands it over a channel; `reopen` only
+//! looks whether one has arrived.
 
 use std::io::ErrorKind;
-use std::time::UNIX_EPOCH;
+use std::time::{Duration, UNIX_EPOCH};
+
+use crossbeam_channel::{Receiver, Sender, bounded};
 
 use socketcan::{
     CanAnyFrame, CanFdFrame, CanFdSocket, CanFrame, CanSocket, EmbeddedFrame, Socket, SocketOptions,
@@ -22,9 +29,47 @@ enum Sock {
 pub struct SocketCanBus {
     iface: Arc<str>,
     sock: Option<Sock>,
-    fd: bool,
     stats: BusStats,
     timestamps: bool,
+    /// Ask the helper for a new socket (a pending request is enough: capacity 1).
+    want: Sender<()>,
+    /// New sockets from the helper.
+    got: Receiver<Opened>,
+}
+
+/// A socket the helper opened, and whether it gives kernel timestamps.
+type Opened = (Sock, bool);
+
+/// Backoff of the reopen helper between failed opens.
+const BACKOFF_MIN: Duration = Duration::from_millis(100);
+const BACKOFF_MAX: Duration = Duration::from_secs(2);
+
+/// The helper thread: waits for a request, then opens until it succeeds (or the bus is gone).
+fn reopener(iface: Arc<str>, fd: bool) -> std::io::Result<(Sender<()>, Receiver<Opened>)> {
+    let (want_tx, want_rx) = bounded::<()>(1);
+    let (got_tx, got_rx) = bounded::<Opened>(1);
+    std::thread::Builder::new()
+        .name(format!("leafhil-reopen-{iface}"))
+        .spawn(move || {
+            while want_rx.recv().is_ok() {
+                let mut wait = BACKOFF_MIN;
+                loop {
+                    match open(&iface, fd) {
+                        Ok(s) => {
+                            if got_tx.send(s).is_err() {
+                                return; // the bus was dropped
+                            }
+                            break;
+                        }
+                        Err(_) => {
+                            std::thread::sleep(wait);
+                            wait = (wait * 2).min(BACKOFF_MAX);
+                        }
+                    }
+                }
+            }
+        })?;
+    Ok((want_tx, got_rx))
 }
 
 fn open(iface: &str, fd: bool) -> Result<(Sock, bool), BusError> {
@@ -74,17 +119,25 @@ impl SocketCanBus {
 
     fn open_with(iface: &str, fd: bool) -> Result<Self, BusError> {
         let (s, timestamps) = open(iface, fd)?;
+        let name: Arc<str> = iface.into();
+        let (want, got) = reopener(name.clone(), fd).map_err(|cause| BusError::Open {
+            iface: name.clone(),
+            cause,
+        })?;
         Ok(Self {
-            iface: iface.into(),
+            iface: name,
             sock: Some(s),
-            fd,
             stats: BusStats::default(),
             timestamps,
+            want,
+            got,
         })
     }
 
     fn down(&mut self, source: std::io::Error) -> BusError {
         self.sock = None;
+        // Ask for a new socket now; `reopen` installs it when it has come.
+        let _ = self.want.try_send(());
         BusError::Down {
             iface: self.iface.clone(),
             cause: source,
@@ -196,6 +249,12 @@ impl Bus for SocketCanBus {
                 Ok((CanAnyFrame::Error(e), _)) => {
                     self.stats.rx_error_frames += 1;
                     self.stats.count_error_class(e.error_bits());
+                    // Bus-off: the controller has left the bus. Say so (the loop faults with
+                    // reason "bus") and start a reopen; error-passive and other classes are
+                    // counted only — the controller is still on the bus.
+                    if e.error_bits() & 0x040 != 0 {
+                        return Err(self.down(std::io::Error::from_raw_os_error(libc::ENETDOWN)));
+                    }
                     return Ok(Some(Received::Other));
                 }
                 Ok((CanAnyFrame::Remote(_), _)) => {
@@ -222,15 +281,22 @@ impl Bus for SocketCanBus {
         self.stats
     }
 
+    /// Never opens here (see the module header): installs a socket the helper has opened, or
+    /// asks for one.
     fn reopen(&mut self) -> Result<bool, BusError> {
-        match open(&self.iface, self.fd) {
+        match self.got.try_recv() {
             Ok((s, ts)) => {
                 self.sock = Some(s);
                 self.timestamps = ts;
                 self.stats.reopens += 1;
                 Ok(true)
             }
-            Err(_) => Ok(false),
+            Err(_) => {
+                if self.sock.is_none() {
+                    let _ = self.want.try_send(());
+                }
+                Ok(self.sock.is_some())
+            }
         }
     }
 

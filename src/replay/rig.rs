@@ -43,6 +43,9 @@ pub struct RigPlayer {
     pub frames_in: u64,
     /// Frames the bus refused (counted, not recorded).
     pub unsent: u64,
+    /// Bus errors seen (a read or send failed); each drives a reopen, at most every 100 ms.
+    pub bus_errors: u64,
+    next_reopen_ns: u64,
 }
 
 impl RigPlayer {
@@ -57,6 +60,8 @@ impl RigPlayer {
             tick: 0,
             frames_in: 0,
             unsent: 0,
+            bus_errors: 0,
+            next_reopen_ns: 0,
         }
     }
 
@@ -67,6 +72,7 @@ impl RigPlayer {
         let t = self.tick as f64 * self.dt;
         let rec = &mut self.recorder;
         let unsent = &mut self.unsent;
+        let mut failed = false;
         self.map.encode_due(self.tick, &self.cmd, &[], |f| {
             // Only a frame the bus took is on the record: the log must not list frames that
             // never went out.
@@ -76,8 +82,12 @@ impl RigPlayer {
                 }
             } else {
                 *unsent += 1;
+                failed = true;
             }
         });
+        if failed {
+            self.bus_failed(now_ns);
+        }
         self.drain(now_ns);
         if let Some(r) = self.recorder.as_mut() {
             r.tick(t, &self.cmd, &self.fb);
@@ -88,12 +98,31 @@ impl RigPlayer {
 
     pub fn drain(&mut self, now_ns: u64) {
         let t = self.tick as f64 * self.dt;
-        while let Ok(Some(f)) = self.bus.try_recv() {
-            self.frames_in += 1;
-            if let Some(r) = self.recorder.as_mut() {
-                r.frame(t, &f, Side::Emulator);
+        loop {
+            match self.bus.try_recv() {
+                Ok(Some(f)) => {
+                    self.frames_in += 1;
+                    if let Some(r) = self.recorder.as_mut() {
+                        r.frame(t, &f, Side::Emulator);
+                    }
+                    self.map.on_frame(&f, now_ns, &mut self.fb);
+                }
+                Ok(None) => break,
+                Err(_) => {
+                    self.bus_failed(now_ns);
+                    break;
+                }
             }
-            self.map.on_frame(&f, now_ns, &mut self.fb);
+        }
+    }
+
+    /// The rig's bus failed: count it and bring it back, as the emulator does — at most every
+    /// 100 ms, never waiting.
+    fn bus_failed(&mut self, now_ns: u64) {
+        self.bus_errors += 1;
+        if now_ns >= self.next_reopen_ns {
+            self.next_reopen_ns = now_ns + 100_000_000;
+            let _ = self.bus.reopen();
         }
     }
 }
