@@ -226,7 +226,7 @@ fn recorded_traces_read_back_identically() {
             .skip(1)
             .map(|l| {
                 l.split(',')
-                    .skip(1)
+                    .skip(2)
                     .take(n_in)
                     .collect::<Vec<_>>()
                     .join(",")

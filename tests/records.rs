@@ -207,7 +207,7 @@ fn virtual_time_never_drops_a_row() {
     // Far faster than the writer drains (it polls every 2 ms, the channel holds 4096 rows):
     // a real-time recorder would drop here; virtual time waits instead.
     for c in 0..50_000 {
-        rec.on_cycle(c, &inputs, &outputs);
+        rec.on_cycle(c, c * 1_000_000, &inputs, &outputs);
     }
     drop(rec);
     let o = w.finish().unwrap();

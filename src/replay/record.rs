@@ -1,5 +1,5 @@
-//! Records of runs. The loop's record holds, per cycle, the inputs the loop used and the
-//! outputs the model produced (bit-exact: Rust's shortest round-trip float text), with the
+//! Records of runs. The loop's record holds, per cycle, its deadline time (`t_ns`), the inputs
+//! the loop used and the outputs the model produced (bit-exact: Rust's shortest round-trip float text), with the
 //! model config copied beside it, so `verify` can recompute the run offline. Rows leave the
 //! loop over a bounded channel of fixed-size rows (no allocation; a full channel counts a
 //! drop and marks the record incomplete) to a writer thread that polls and flushes on exit.
@@ -54,6 +54,7 @@ fn io(file: &Path) -> impl Fn(std::io::Error) -> RecordError + '_ {
 #[derive(Clone, Copy)]
 struct Row {
     cycle: u64,
+    t_ns: u64,
     n_in: u8,
     n_out: u8,
     v: [f64; 2 * MAX_PORTS],
@@ -78,9 +79,10 @@ pub struct LoopRecorder {
 }
 
 impl CycleObserver for LoopRecorder {
-    fn on_cycle(&mut self, cycle: u64, inputs: &[f64], outputs: &[f64]) {
+    fn on_cycle(&mut self, cycle: u64, t_ns: u64, inputs: &[f64], outputs: &[f64]) {
         let mut row = Row {
             cycle,
+            t_ns,
             n_in: inputs.len() as u8,
             n_out: outputs.len() as u8,
             v: [0.0; 2 * MAX_PORTS],
@@ -129,7 +131,7 @@ fn names(ports: &[Port]) -> Vec<String> {
 }
 
 /// `loop.csv`'s format tag in `meta.json`.
-pub const LOOP_FORMAT: &str = "leafhil loop record 2";
+pub const LOOP_FORMAT: &str = "leafhil loop record 3";
 
 /// Starts a loop record in `dir`: `model.toml` (the config text), `loop.csv`, `meta.json`
 /// (written now with `"complete": false`, finalised by [`LoopRecordWriter::finish`] with the
@@ -150,7 +152,7 @@ pub fn start_loop(
     std::fs::write(&mp, model_config).map_err(io(&mp))?;
     let lp = dir.join("loop.csv");
     let mut w = BufWriter::new(std::fs::File::create(&lp).map_err(io(&lp))?);
-    let mut header = String::from("cycle");
+    let mut header = String::from("cycle,t_ns");
     for n in names(model.inputs()) {
         let _ = write!(header, ",in:{n}");
     }
@@ -207,7 +209,7 @@ pub fn start_loop(
                             continue; // keep draining so the loop never waits on a dead disk
                         }
                         line.clear();
-                        let _ = write!(line, "{}", r.cycle);
+                        let _ = write!(line, "{},{}", r.cycle, r.t_ns);
                         for v in r.v[..r.n_in as usize]
                             .iter()
                             .chain(&r.v[MAX_PORTS..MAX_PORTS + r.n_out as usize])
@@ -420,16 +422,18 @@ pub fn verify(dir: &Path) -> Result<Verified, RecordError> {
     let mut rec = vec![0.0; no];
     let mut cycles = 0u64;
     let mut expect_cycle = first;
+    let mut last_t: Option<u64> = None;
     for (li, line) in text.lines().enumerate() {
         if li == 0 {
             let cols: Vec<&str> = line.split(',').collect();
-            let expect = 1 + ni + no;
+            let expect = 2 + ni + no;
             let same = cols.len() == expect
-                && cols[1..=ni]
+                && cols[..2] == ["cycle", "t_ns"]
+                && cols[2..2 + ni]
                     .iter()
                     .zip(model.inputs())
                     .all(|(c, p)| c.strip_prefix("in:") == Some(&p.name))
-                && cols[1 + ni..]
+                && cols[2 + ni..]
                     .iter()
                     .zip(model.outputs())
                     .all(|(c, p)| c.strip_prefix("out:") == Some(&p.name));
@@ -448,11 +452,11 @@ pub fn verify(dir: &Path) -> Result<Verified, RecordError> {
             reason,
         };
         let fields: Vec<&str> = line.split(',').collect();
-        if fields.len() != 1 + ni + no {
+        if fields.len() != 2 + ni + no {
             return Err(bad(format!(
                 "{} values, the header has {}",
                 fields.len(),
-                1 + ni + no
+                2 + ni + no
             )));
         }
         let cycle: u64 = fields[0]
@@ -464,7 +468,17 @@ pub fn verify(dir: &Path) -> Result<Verified, RecordError> {
             )));
         }
         expect_cycle += 1;
-        for (slot, t) in inp.iter_mut().chain(rec.iter_mut()).zip(&fields[1..]) {
+        let t_ns: u64 = fields[1]
+            .parse()
+            .map_err(|_| bad(format!("bad deadline time `{}`", fields[1])))?;
+        if last_t.is_some_and(|p| t_ns <= p) {
+            return Err(bad(format!(
+                "deadline {t_ns} ns does not follow {} ns",
+                last_t.unwrap_or(0)
+            )));
+        }
+        last_t = Some(t_ns);
+        for (slot, t) in inp.iter_mut().chain(rec.iter_mut()).zip(&fields[2..]) {
             *slot = t
                 .parse()
                 .map_err(|_| bad(format!("`{t}` is not a number")))?;

@@ -270,7 +270,11 @@ pub fn case(
             reason: format!("no column {c}"),
         })
     };
-    let t: Vec<f64> = (0..d.rows.len()).map(|k| k as f64 * 1e-3).collect();
+    // The deadline of each row: cycles an overrun skipped show as the gaps they were.
+    let t: Vec<f64> = d
+        .col("t_ns")
+        .map(|v| v.iter().map(|ns| ns * 1e-9).collect())
+        .unwrap_or_else(|| (0..d.rows.len()).map(|k| k as f64 * 1e-3).collect());
     let (z, fz) = (need("out:z.z_mm")?, need("out:z.fz_n")?);
     let bad = |e: String| ReportError::Bad {
         file: out.to_path_buf(),

@@ -162,7 +162,8 @@ pub struct RunSummary {
 
 /// Sees what the loop used and produced every cycle (the recorder of a run).
 pub trait CycleObserver: Send {
-    fn on_cycle(&mut self, cycle: u64, inputs: &[f64], outputs: &[f64]);
+    /// `t_ns`: the cycle's deadline since the loop started — skipped cycles show as gaps.
+    fn on_cycle(&mut self, cycle: u64, t_ns: u64, inputs: &[f64], outputs: &[f64]);
 }
 
 /// The loop. Its state is its own: what a caller may read goes through methods, nothing is
@@ -445,7 +446,12 @@ impl Hil {
         }
         self.fill_runtime(timeouts);
         if let Some(o) = &mut self.observer {
-            o.on_cycle(self.cycle, &self.inputs, &self.outputs);
+            o.on_cycle(
+                self.cycle,
+                deadline - self.start_ns,
+                &self.inputs,
+                &self.outputs,
+            );
         }
         let tx0 = self.clock.now_ns();
         let bus = &mut self.bus;
