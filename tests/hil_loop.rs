@@ -206,11 +206,14 @@ impl Model for Slow {
     }
 }
 
-#[test]
-fn overruns_skip_deadlines_fault_after_grace_and_recover() {
-    let cost = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+/// A bench whose model takes `cost` ns of mock time per step.
+fn slow_bench(
+    cost: u64,
+    tweak: impl FnOnce(&mut leafhil::rt::hil::LoopSettings),
+) -> (common::Bench, std::sync::Arc<std::sync::atomic::AtomicU64>) {
+    let cost = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(cost));
     let c2 = cost.clone();
-    let mut b = common::bench_clocked(
+    let b = common::bench_clocked(
         |clock| {
             Box::new(Slow {
                 inner: model(),
@@ -218,12 +221,18 @@ fn overruns_skip_deadlines_fault_after_grace_and_recover() {
                 cost: c2,
             })
         },
-        |s| {
-            s.grace_ns = 50_000_000;
-            s.overrun_fault_after = 5;
-            s.recover_ns = 20_000_000;
-        },
+        tweak,
     );
+    (b, cost)
+}
+
+#[test]
+fn overruns_skip_deadlines_fault_after_grace_and_recover() {
+    let (mut b, cost) = slow_bench(0, |s| {
+        s.grace_ns = 50_000_000;
+        s.overrun_fault_after = 5;
+        s.recover_ns = 20_000_000;
+    });
     // Inside the grace period overruns are counted but do not fault.
     cost.store(2_500_000, std::sync::atomic::Ordering::SeqCst);
     let mut deadlines = Vec::new();
@@ -267,18 +276,7 @@ fn overruns_skip_deadlines_fault_after_grace_and_recover() {
 
 #[test]
 fn a_cycle_that_ends_on_the_next_deadline_is_an_overrun() {
-    let cost = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(1_000_000));
-    let c2 = cost.clone();
-    let mut b = common::bench_clocked(
-        |clock| {
-            Box::new(Slow {
-                inner: model(),
-                clock: clock.clone(),
-                cost: c2,
-            })
-        },
-        |_| {},
-    );
+    let (mut b, cost) = slow_bench(1_000_000, |_| {});
     // Exactly one period of work: the next deadline is already here, so it is missed.
     let r = b.step();
     assert!(r.overrun);

@@ -23,6 +23,8 @@ fn open() -> SocketCanBus {
     SocketCanBus::open("vcan0").expect("vcan0 must exist for the vcan suite")
 }
 
+/// Polls for a frame for up to `ms` — a bound on waiting, not a speed assertion: generous,
+/// so a loaded VM does not fail it.
 fn recv_within(bus: &mut SocketCanBus, ms: u64) -> Option<Frame> {
     let t = Instant::now();
     while t.elapsed() < Duration::from_millis(ms) {
@@ -41,7 +43,7 @@ fn two_sockets_see_each_other_with_kernel_timestamps() {
     let mut b = open();
     let f = Frame::new(0x123, false, &[0xDE, 0xAD, 0xBE, 0xEF]).unwrap();
     a.send(&f).unwrap();
-    let got = recv_within(&mut b, 1000).expect("frame on vcan0");
+    let got = recv_within(&mut b, 5000).expect("frame on vcan0");
     assert_eq!(got.data(), f.data());
     assert_eq!(got.raw_id(), 0x123);
     assert!(
@@ -72,7 +74,7 @@ fn cansend_reaches_the_emulator() {
     }
     let zi = b.hil.model().input_index("z.z_mm").unwrap();
     let t = Instant::now();
-    while b.hil.inputs()[zi] != 25.0 && t.elapsed() < Duration::from_secs(2) {
+    while b.hil.inputs()[zi] != 25.0 && t.elapsed() < Duration::from_secs(10) {
         b.hil.cycle();
         std::thread::sleep(Duration::from_micros(500));
     }
@@ -229,9 +231,9 @@ fn can_fd_frames_cross_vcan0() {
     a.send(&Frame::new(0x321, false, &payload).unwrap())
         .unwrap();
     a.send(&Frame::new(0x322, false, &[7, 7]).unwrap()).unwrap();
-    let fd = recv_within(&mut b, 1000).expect("the FD frame");
+    let fd = recv_within(&mut b, 5000).expect("the FD frame");
     assert!(fd.is_fd() && fd.data() == &payload[..]);
-    let classic = recv_within(&mut b, 1000).expect("the classic frame");
+    let classic = recv_within(&mut b, 5000).expect("the classic frame");
     assert!(!classic.is_fd() && classic.data() == [7, 7]);
 }
 
