@@ -670,8 +670,10 @@ impl CanMap {
                     }
                 }
                 let v = match src {
-                    Source::Port(i) => outputs.get(i).copied().unwrap_or(0.0),
-                    Source::Runtime(i) => runtime.get(i).copied().unwrap_or(0.0),
+                    // Bound against the model's own port table; a slice that does not
+                    // match (a drift) goes out as "not available", never as a plausible 0.
+                    Source::Port(i) => outputs.get(i).copied().unwrap_or(f64::NAN),
+                    Source::Runtime(i) => runtime.get(i).copied().unwrap_or(f64::NAN),
                 };
                 clamped |= s.encode(data, v);
             }
