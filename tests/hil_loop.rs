@@ -295,6 +295,8 @@ fn a_cycle_that_ends_on_the_next_deadline_is_an_overrun() {
 struct Flaky {
     inner: Box<dyn leafhil::can::Bus>,
     fail: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    /// Only sends fail (reads keep working), as with a full or dead transmit path.
+    send_only: bool,
     reopens: u64,
 }
 
@@ -309,7 +311,7 @@ impl leafhil::can::Bus for Flaky {
         self.inner.send(f)
     }
     fn recv(&mut self) -> Result<Option<leafhil::can::Received>, leafhil::can::BusError> {
-        if self.fail.load(std::sync::atomic::Ordering::SeqCst) {
+        if !self.send_only && self.fail.load(std::sync::atomic::Ordering::SeqCst) {
             return Err(leafhil::can::BusError::Down {
                 iface: "flaky".into(),
                 cause: std::io::Error::from_raw_os_error(100),
@@ -331,17 +333,41 @@ impl leafhil::can::Bus for Flaky {
     }
 }
 
-#[test]
-fn a_failed_bus_faults_with_its_reason_reopens_and_recovers() {
+fn flaky_bench(send_only: bool) -> (common::Bench, std::sync::Arc<std::sync::atomic::AtomicBool>) {
     let fail = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let mut nodes = leafhil::can::sim::bus(2, 4096);
     let rig = nodes.pop().unwrap();
     let emu = Flaky {
         inner: Box::new(nodes.pop().unwrap()),
         fail: fail.clone(),
+        send_only,
         reopens: 0,
     };
-    let mut b = common::bench_on(Box::new(emu), Box::new(rig));
+    (common::bench_on(Box::new(emu), Box::new(rig)), fail)
+}
+
+#[test]
+fn a_bus_that_only_fails_to_send_faults_too() {
+    let (mut b, fail) = flaky_bench(true);
+    for _ in 0..300 {
+        b.step();
+    }
+    assert_eq!(b.hil.state(), State::Run);
+    fail.store(true, std::sync::atomic::Ordering::SeqCst);
+    for _ in 0..3 {
+        b.step();
+    }
+    assert_eq!(
+        b.hil.state(),
+        State::Fault,
+        "frames that cannot go out are a fault"
+    );
+    assert_eq!(b.hil.fault_reason(), leafhil::rt::hil::FaultReason::Bus);
+}
+
+#[test]
+fn a_failed_bus_faults_with_its_reason_reopens_and_recovers() {
+    let (mut b, fail) = flaky_bench(false);
     for _ in 0..300 {
         b.step();
     }

@@ -430,10 +430,11 @@ impl Hil {
         self.clock.sleep_until(deadline);
         let wake = self.clock.now_ns();
         let latency = wake.saturating_sub(deadline);
-        self.bus_failed = false;
         self.drain(wake);
         let timeouts = self.map.timeouts(wake);
+        // Sees this cycle's reads and the previous cycle's sends, then starts afresh.
         self.update_state(wake, timeouts);
+        self.bus_failed = false;
         let st = self.model.step(&self.inputs, &mut self.outputs);
         self.model_fault = !st.ok();
         if self.model_fault {
@@ -462,7 +463,7 @@ impl Hil {
             }
         });
         if bus_err > 0 {
-            // Seen by the state machine next cycle (the frames are already out, or not).
+            // Seen by the state machine at the next cycle (these frames are out, or not).
             self.counters.bus_errors += bus_err;
             self.bus_failed = true;
             self.try_reopen(wake);
