@@ -6,7 +6,7 @@
 mod common;
 
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use leafhil::can::socket::SocketCanBus;
 use leafhil::can::{Bus, Frame};
@@ -23,11 +23,10 @@ fn open() -> SocketCanBus {
     SocketCanBus::open("vcan0").expect("vcan0 must exist for the vcan suite")
 }
 
-/// Polls for a frame for up to `ms` — a bound on waiting, not a speed assertion: generous,
-/// so a loaded VM does not fail it.
+/// Polls for a frame, giving up after about `ms` of 200 µs naps — a bound on waiting (no
+/// clock is read, nothing is timed), generous so a loaded VM does not fail it.
 fn recv_within(bus: &mut SocketCanBus, ms: u64) -> Option<Frame> {
-    let t = Instant::now();
-    while t.elapsed() < Duration::from_millis(ms) {
+    for _ in 0..ms * 5 {
         if let Some(f) = bus.try_recv().unwrap() {
             return Some(f);
         }
@@ -73,8 +72,10 @@ fn cansend_reaches_the_emulator() {
         assert!(st.success());
     }
     let zi = b.hil.model().input_index("z.z_mm").unwrap();
-    let t = Instant::now();
-    while b.hil.inputs()[zi] != 25.0 && t.elapsed() < Duration::from_secs(10) {
+    for _ in 0..20_000 {
+        if b.hil.inputs()[zi] == 25.0 {
+            break;
+        }
         b.hil.cycle();
         std::thread::sleep(Duration::from_micros(500));
     }
@@ -151,8 +152,10 @@ fn interface_down_is_reported_and_reopened() {
     assert!(errors > 0, "sending on a down interface is reported");
     // The helper thread reopens (the loop never opens a socket itself); the loop takes the
     // new socket within a few of its 100 ms reopen checks.
-    let t = Instant::now();
-    while b.hil.bus_stats().reopens == 0 && t.elapsed() < Duration::from_secs(5) {
+    for _ in 0..5_000 {
+        if b.hil.bus_stats().reopens > 0 {
+            break;
+        }
         b.hil.cycle();
         std::thread::sleep(Duration::from_millis(1));
     }
