@@ -340,3 +340,47 @@ fn canplayer_plays_an_exported_rig_log_into_leafhil_run() {
     assert!(zmax > 5.0, "z.z_mm reached {zmax} mm");
     let _ = std::fs::remove_dir_all(&root);
 }
+
+#[test]
+fn a_full_receive_queue_is_counted_as_kernel_drops() {
+    let _vcan = serial();
+    let mut a = open();
+    let mut b = open();
+    // b reads nothing while a floods: b's receive queue (a few hundred frames) overflows.
+    let f = Frame::new(0x123, false, &[1, 2, 3, 4, 5, 6, 7, 8]).unwrap();
+    for _ in 0..20_000 {
+        a.send(&f).unwrap();
+    }
+    let mut got = 0u64;
+    while recv_within(&mut b, 200).is_some() {
+        got += 1;
+    }
+    // The kernel stamps its drop count on frames queued after the drops: one more frame
+    // (as a live rig always sends) brings the figure.
+    a.send(&f).unwrap();
+    assert!(recv_within(&mut b, 5000).is_some());
+    got += 1;
+    let sent = a.stats().tx_frames;
+    let drops = b.stats().kernel_drops;
+    assert!(drops > 0, "SO_RXQ_OVFL reported no drops ({got} of {sent} read)");
+    assert_eq!(got + drops, sent, "every frame sent was either read or counted as dropped");
+}
+
+#[test]
+fn remote_and_error_frames_are_read_and_counted() {
+    let _vcan = serial();
+    let mut b = open();
+    for args in [["vcan0", "123#R"], ["vcan0", "12345678#R4"]] {
+        assert!(Command::new("cansend").args(args).status().unwrap().success());
+    }
+    assert!(
+        Command::new("cansend")
+            .args(["vcan0", "100#0102"])
+            .status()
+            .unwrap()
+            .success()
+    );
+    let d = recv_within(&mut b, 5000).expect("the data frame after two remote frames");
+    assert_eq!((d.raw_id(), d.data()), (0x100, &[1u8, 2][..]));
+    assert_eq!(b.stats().rx_remote, 2);
+}

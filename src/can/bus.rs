@@ -49,6 +49,9 @@ pub struct BusStats {
     pub rx_error_frames: u64,
     /// Times the interface was reopened after going down.
     pub reopens: u64,
+    /// Frames the kernel dropped because this endpoint's receive queue was full
+    /// (SO_RXQ_OVFL): data the rig sent that never reached the loop.
+    pub kernel_drops: u64,
 }
 
 impl BusStats {

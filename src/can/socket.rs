@@ -1,7 +1,10 @@
-//! The SocketCAN backend through the `socketcan` crate: classic CAN, or CAN FD where the DBC
-//! has messages longer than 8 bytes; non-blocking, error frames counted by class, kernel
-//! receive timestamps (SO_TIMESTAMPNS) kept on the frame, and a reopen when the interface goes
-//! down or the controller reports bus-off.
+//! The SocketCAN backend: sockets opened and written through the `socketcan` crate (classic
+//! CAN, or CAN FD where the DBC has messages longer than 8 bytes), read with our own
+//! non-blocking `recvmsg` so that each read brings both its kernel receive timestamp
+//! (SO_TIMESTAMPNS, kept on the frame) and the kernel's count of frames a full receive queue
+//! dropped (SO_RXQ_OVFL, in [`BusStats::kernel_drops`]); error frames counted by class,
+//! remote frames counted; a reopen when the interface goes down or the controller reports
+//! bus-off.
 //!
 //! Opening a socket is several syscalls: it never happens on the caller's (the real-time)
 //! thread after construction. A helper thread, started with the bus, opens a new socket on
@@ -9,13 +12,13 @@
 //! looks whether one has arrived.
 
 use std::io::ErrorKind;
-use std::time::{Duration, UNIX_EPOCH};
+use std::time::Duration;
 
 use crossbeam_channel::{Receiver, Sender, bounded};
 
-use socketcan::{
-    CanAnyFrame, CanFdFrame, CanFdSocket, CanFrame, CanSocket, EmbeddedFrame, Socket, SocketOptions,
-};
+use std::os::fd::AsRawFd;
+
+use socketcan::{CanFdFrame, CanFdSocket, CanFrame, CanSocket, EmbeddedFrame, Socket, SocketOptions};
 
 use std::sync::Arc;
 
@@ -35,6 +38,9 @@ pub struct SocketCanBus {
     want: Sender<()>,
     /// New sockets from the helper.
     got: Receiver<Opened>,
+    /// Kernel drops counted by sockets before the current one, and by the current one.
+    drops_before: u64,
+    drops_now: u64,
 }
 
 /// A socket the helper opened, and whether it gives kernel timestamps.
@@ -83,27 +89,93 @@ fn open(iface: &str, fd: bool) -> Result<(Sock, bool), BusError> {
         s.set_nonblocking(true).map_err(err)?;
         s.set_error_filter_accept_all().map_err(err)?;
         let ts = s.set_recv_timestamp(true).is_ok();
+        // The kernel's count of frames this socket's full receive queue dropped, delivered
+        // with every read (best effort: an old kernel without it just reports none).
+        let _ = s.set_socket_option_int(libc::SOL_SOCKET, SO_RXQ_OVFL, 1);
         Ok((Sock::Fd(s), ts))
     } else {
         let s = CanSocket::open(iface).map_err(err)?;
         s.set_nonblocking(true).map_err(err)?;
         s.set_error_filter_accept_all().map_err(err)?;
         let ts = s.set_recv_timestamp(true).is_ok();
+        let _ = s.set_socket_option_int(libc::SOL_SOCKET, SO_RXQ_OVFL, 1);
         Ok((Sock::Classic(s), ts))
     }
+}
+
+/// `SO_RXQ_OVFL` (asm-generic/socket.h): the receive-queue drop counter as a control message.
+const SO_RXQ_OVFL: libc::c_int = 40;
+const CAN_EFF_FLAG: u32 = 0x8000_0000;
+const CAN_RTR_FLAG: u32 = 0x4000_0000;
+const CAN_ERR_FLAG: u32 = 0x2000_0000;
+const CAN_EFF_MASK: u32 = 0x1FFF_FFFF;
+const CAN_SFF_MASK: u32 = 0x7FF;
+
+/// What one `recvmsg` gave: the frame's bytes as the kernel lays them out (`can_frame`, 16
+/// bytes, or `canfd_frame`, 72), its SO_TIMESTAMPNS time and the SO_RXQ_OVFL drop count.
+struct RawRead {
+    len: usize,
+    buf: [u8; 72],
+    ts_ns: u64,
+    drops: Option<u32>,
+}
+
+/// One non-blocking `recvmsg` with its control messages. The `socketcan` crate reads the
+/// timestamp but not the drop counter; this reads both, allocation-free.
+fn recv_raw(fd: std::os::fd::RawFd) -> std::io::Result<RawRead> {
+    let mut out = RawRead {
+        len: 0,
+        buf: [0; 72],
+        ts_ns: 0,
+        drops: None,
+    };
+    let mut iov = libc::iovec {
+        iov_base: out.buf.as_mut_ptr().cast(),
+        iov_len: out.buf.len(),
+    };
+    // u64-aligned room for a timespec and a u32 with their cmsg headers.
+    let mut ctrl = [0u64; 16];
+    // SAFETY: msghdr is plain data; zeroed is its documented initial state.
+    let mut msg: libc::msghdr = unsafe { std::mem::zeroed() };
+    msg.msg_iov = &mut iov;
+    msg.msg_iovlen = 1;
+    msg.msg_control = ctrl.as_mut_ptr().cast();
+    msg.msg_controllen = std::mem::size_of_val(&ctrl) as _;
+    // SAFETY: iov and ctrl outlive the call and their lengths are theirs.
+    let n = unsafe { libc::recvmsg(fd, &mut msg, libc::MSG_DONTWAIT) };
+    if n < 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    out.len = n as usize;
+    // SAFETY: walking the control messages the kernel wrote into `ctrl`, each bounds-checked
+    // by its own length before its payload is read.
+    unsafe {
+        let mut c = libc::CMSG_FIRSTHDR(&msg);
+        while !c.is_null() {
+            let (level, typ, len) = ((*c).cmsg_level, (*c).cmsg_type, (*c).cmsg_len as usize);
+            let data = libc::CMSG_DATA(c);
+            if level == libc::SOL_SOCKET {
+                if typ == libc::SO_TIMESTAMPNS
+                    && len >= libc::CMSG_LEN(std::mem::size_of::<libc::timespec>() as u32) as usize
+                {
+                    let t = std::ptr::read_unaligned(data.cast::<libc::timespec>());
+                    out.ts_ns = (t.tv_sec.max(0) as u64)
+                        .saturating_mul(1_000_000_000)
+                        .saturating_add(t.tv_nsec.max(0) as u64);
+                } else if typ == SO_RXQ_OVFL && len >= libc::CMSG_LEN(4) as usize {
+                    out.drops = Some(std::ptr::read_unaligned(data.cast::<u32>()));
+                }
+            }
+            c = libc::CMSG_NXTHDR(&msg, c);
+        }
+    }
+    Ok(out)
 }
 
 fn data_frame(raw: u32, ext: bool, data: &[u8], ts: u64) -> Option<Frame> {
     let mut f = Frame::new(raw, ext, data).ok()?;
     f.timestamp_ns = ts;
     Some(f)
-}
-
-fn ids(id: socketcan::Id) -> (u32, bool) {
-    match id {
-        socketcan::Id::Standard(s) => (s.as_raw() as u32, false),
-        socketcan::Id::Extended(e) => (e.as_raw(), true),
-    }
 }
 
 impl SocketCanBus {
@@ -131,6 +203,8 @@ impl SocketCanBus {
             timestamps,
             want,
             got,
+            drops_before: 0,
+            drops_now: 0,
         })
     }
 
@@ -214,67 +288,59 @@ impl Bus for SocketCanBus {
     }
 
     fn recv(&mut self) -> Result<Option<Received>, BusError> {
-        loop {
-            let Some(sock) = &self.sock else {
-                return Ok(None);
-            };
-            let stamp = |t: std::time::SystemTime| {
-                t.duration_since(UNIX_EPOCH)
-                    .map_or(0, |d| d.as_nanos() as u64)
-            };
-            // Normalise both socket kinds to an any-frame and a timestamp.
-            let got: std::io::Result<(CanAnyFrame, u64)> = match (sock, self.timestamps) {
-                (Sock::Classic(s), true) => s
-                    .read_frame_with_timestamp()
-                    .map(|(f, t)| (f.into(), stamp(t))),
-                (Sock::Classic(s), false) => s.read_frame().map(|f| (f.into(), 0)),
-                (Sock::Fd(s), true) => s.read_frame_with_timestamp().map(|(f, t)| (f, stamp(t))),
-                (Sock::Fd(s), false) => s.read_frame().map(|f| (f, 0)),
-            };
-            match got {
-                Ok((CanAnyFrame::Normal(d), ts)) => {
-                    self.stats.rx_frames += 1;
-                    let (raw, ext) = ids(d.id());
-                    return Ok(Some(
-                        data_frame(raw, ext, d.data(), ts).map_or(Received::Other, Received::Data),
-                    ));
-                }
-                Ok((CanAnyFrame::Fd(d), ts)) => {
-                    self.stats.rx_frames += 1;
-                    let (raw, ext) = ids(d.id());
-                    return Ok(Some(
-                        data_frame(raw, ext, d.data(), ts).map_or(Received::Other, Received::Data),
-                    ));
-                }
-                Ok((CanAnyFrame::Error(e), _)) => {
-                    self.stats.rx_error_frames += 1;
-                    self.stats.count_error_class(e.error_bits());
-                    // Bus-off: the controller has left the bus. Say so (the loop faults with
-                    // reason "bus") and start a reopen; error-passive and other classes are
-                    // counted only — the controller is still on the bus.
-                    if e.error_bits() & 0x040 != 0 {
-                        return Err(self.down(std::io::Error::from_raw_os_error(libc::ENETDOWN)));
-                    }
-                    return Ok(Some(Received::Other));
-                }
-                Ok((CanAnyFrame::Remote(_), _)) => {
-                    self.stats.rx_remote += 1;
-                    return Ok(Some(Received::Other));
-                }
-                Err(e) if e.kind() == ErrorKind::WouldBlock => return Ok(None),
-                // No SO_TIMESTAMPNS control message: read on without timestamps.
-                Err(e) if e.kind() == ErrorKind::InvalidData && self.timestamps => {
-                    self.timestamps = false
-                }
-                Err(e) if Self::is_down(&e) => return Err(self.down(e)),
-                Err(e) => {
-                    return Err(BusError::Io {
-                        iface: self.iface.clone(),
-                        cause: e,
-                    });
-                }
+        let Some(sock) = &self.sock else {
+            return Ok(None);
+        };
+        let fd = match sock {
+            Sock::Classic(s) => s.as_raw_fd(),
+            Sock::Fd(s) => s.as_raw_fd(),
+        };
+        let r = match recv_raw(fd) {
+            Ok(r) => r,
+            Err(e) if e.kind() == ErrorKind::WouldBlock => return Ok(None),
+            Err(e) if Self::is_down(&e) => return Err(self.down(e)),
+            Err(e) => {
+                return Err(BusError::Io {
+                    iface: self.iface.clone(),
+                    cause: e,
+                });
             }
+        };
+        if let Some(d) = r.drops {
+            // Cumulative per socket: what this socket dropped, on top of earlier sockets'.
+            self.stats.kernel_drops = self.drops_before + u64::from(d);
+            self.drops_now = u64::from(d);
         }
+        let word = u32::from_ne_bytes([r.buf[0], r.buf[1], r.buf[2], r.buf[3]]);
+        if word & CAN_ERR_FLAG != 0 {
+            self.stats.rx_error_frames += 1;
+            self.stats.count_error_class(word & CAN_EFF_MASK);
+            // Bus-off: the controller has left the bus. Say so (the loop faults with reason
+            // "bus") and start a reopen; error-passive and other classes are counted only —
+            // the controller is still on the bus.
+            if word & 0x040 != 0 {
+                return Err(self.down(std::io::Error::from_raw_os_error(libc::ENETDOWN)));
+            }
+            return Ok(Some(Received::Other));
+        }
+        if word & CAN_RTR_FLAG != 0 {
+            self.stats.rx_remote += 1;
+            return Ok(Some(Received::Other));
+        }
+        self.stats.rx_frames += 1;
+        let ext = word & CAN_EFF_FLAG != 0;
+        let id = if ext {
+            word & CAN_EFF_MASK
+        } else {
+            word & CAN_SFF_MASK
+        };
+        // can_frame: len at 4, data from 8 (≤ 8); canfd_frame: len at 4, data from 8 (≤ 64).
+        let max = if r.len == 72 { 64 } else { 8 };
+        let n = (r.buf[4] as usize).min(max);
+        let ts = if self.timestamps { r.ts_ns } else { 0 };
+        Ok(Some(
+            data_frame(id, ext, &r.buf[8..8 + n], ts).map_or(Received::Other, Received::Data),
+        ))
     }
 
     fn stats(&self) -> BusStats {
@@ -289,6 +355,9 @@ impl Bus for SocketCanBus {
                 self.sock = Some(s);
                 self.timestamps = ts;
                 self.stats.reopens += 1;
+                // A new socket counts its drops from zero.
+                self.drops_before += self.drops_now;
+                self.drops_now = 0;
                 Ok(true)
             }
             Err(_) => {

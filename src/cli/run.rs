@@ -272,10 +272,13 @@ pub fn print_summary(s: &RunSummary) {
     );
     let b = &s.bus;
     println!(
-        "  bus: tx {} rx {} dropped {} errors: bus-off {} no-ack {} protocol {} controller {} reopens {}",
+        "  bus: tx {} rx {} (remote {}, error frames {}) tx dropped {} kernel rx drops {} errors: bus-off {} no-ack {} protocol {} controller {} reopens {}",
         b.tx_frames,
         b.rx_frames,
+        b.rx_remote,
+        b.rx_error_frames,
         b.tx_dropped,
+        b.kernel_drops,
         b.err_bus_off,
         b.err_no_ack,
         b.err_protocol,
