@@ -362,8 +362,15 @@ fn a_full_receive_queue_is_counted_as_kernel_drops() {
     got += 1;
     let sent = a.stats().tx_frames;
     let drops = b.stats().kernel_drops;
-    assert!(drops > 0, "SO_RXQ_OVFL reported no drops ({got} of {sent} read)");
-    assert_eq!(got + drops, sent, "every frame sent was either read or counted as dropped");
+    assert!(
+        drops > 0,
+        "SO_RXQ_OVFL reported no drops ({got} of {sent} read)"
+    );
+    assert_eq!(
+        got + drops,
+        sent,
+        "every frame sent was either read or counted as dropped"
+    );
 }
 
 #[test]
@@ -371,7 +378,13 @@ fn remote_and_error_frames_are_read_and_counted() {
     let _vcan = serial();
     let mut b = open();
     for args in [["vcan0", "123#R"], ["vcan0", "12345678#R4"]] {
-        assert!(Command::new("cansend").args(args).status().unwrap().success());
+        assert!(
+            Command::new("cansend")
+                .args(args)
+                .status()
+                .unwrap()
+                .success()
+        );
     }
     assert!(
         Command::new("cansend")

@@ -18,7 +18,9 @@ use crossbeam_channel::{Receiver, Sender, bounded};
 
 use std::os::fd::AsRawFd;
 
-use socketcan::{CanFdFrame, CanFdSocket, CanFrame, CanSocket, EmbeddedFrame, Socket, SocketOptions};
+use socketcan::{
+    CanFdFrame, CanFdSocket, CanFrame, CanSocket, EmbeddedFrame, Socket, SocketOptions,
+};
 
 use std::sync::Arc;
 
