@@ -3,28 +3,16 @@
 //! `cargo bench --bench replay_sim`; the median over 1 s of rig time is the real-time ratio.
 //! This replaces the wall-clock assertions the tests used to make.
 
-use std::path::Path;
-
 use criterion::{Criterion, criterion_group, criterion_main};
-use leafhil::config;
-use leafhil::replay::loadcase::LoadCase;
 use leafhil::replay::session::{self, Case};
 
+#[path = "../tests/common/mod.rs"]
+mod common;
+
 fn bench(c: &mut Criterion) {
-    let hil = config::hil::load(Path::new("config/hil.toml")).unwrap();
-    let text = std::fs::read_to_string(&hil.model_path).unwrap();
     c.bench_function("replay_sim_k1_1s", |b| {
         b.iter(|| {
-            let model = config::parse(&hil.model_path, &text).unwrap().into_model();
-            let names: Vec<&str> = model.inputs().iter().map(|p| p.name.as_str()).collect();
-            let mut lc = LoadCase::load(
-                Path::new("config/loadcases/K1.toml"),
-                &names,
-                &model.default_inputs(),
-                1e-3,
-            )
-            .unwrap();
-            drop(names);
+            let (hil, model, text, mut lc) = common::model_and_case("config/hil.toml", "K1");
             let s = session::run_sim(
                 &hil,
                 model,

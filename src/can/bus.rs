@@ -27,6 +27,9 @@ pub enum BusError {
     },
 }
 
+/// The bus-off class bit of an error frame (linux/can/error.h `CAN_ERR_BUSOFF`).
+pub const CAN_ERR_BUSOFF: u32 = 0x040;
+
 /// Error frames by cause (linux/can/error.h classes), and what the backend dropped.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 pub struct BusStats {
@@ -64,7 +67,7 @@ impl BusStats {
             (0x008, &mut self.err_protocol),
             (0x010, &mut self.err_transceiver),
             (0x020, &mut self.err_no_ack),
-            (0x040, &mut self.err_bus_off),
+            (CAN_ERR_BUSOFF, &mut self.err_bus_off),
             (0x080, &mut self.err_bus_error),
             (0x100, &mut self.err_restarted),
         ];

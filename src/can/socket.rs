@@ -320,7 +320,7 @@ impl Bus for SocketCanBus {
             // Bus-off: the controller has left the bus. Say so (the loop faults with reason
             // "bus") and start a reopen; error-passive and other classes are counted only —
             // the controller is still on the bus.
-            if word & 0x040 != 0 {
+            if word & super::bus::CAN_ERR_BUSOFF != 0 {
                 return Err(self.down(std::io::Error::from_raw_os_error(libc::ENETDOWN)));
             }
             return Ok(Some(Received::Other));

@@ -624,19 +624,12 @@ impl RigRecorder {
     }
 
     pub fn finish(mut self) -> Result<(), RecordError> {
-        for (w, n) in [
-            (&mut self.bus, "bus.log"),
-            (&mut self.signals, "signals.csv"),
-            (&mut self.commands, "commands.csv"),
-        ] {
-            let r = w.flush();
-            if let (Err(e), None) = (r, &self.error) {
-                self.error = Some(RecordError::Io {
-                    file: self.dir.join(n),
-                    cause: e,
-                });
-            }
-        }
+        let r = self.bus.flush();
+        self.keep(r, "bus.log");
+        let r = self.signals.flush();
+        self.keep(r, "signals.csv");
+        let r = self.commands.flush();
+        self.keep(r, "commands.csv");
         if let Some(e) = self.error {
             return Err(e);
         }

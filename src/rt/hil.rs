@@ -40,19 +40,33 @@ pub enum FaultReason {
     Bus = 3,
 }
 
+/// The receive messages whose timeout bit is set in `timeouts`.
+pub fn timed_out(timeouts: u32, rx_names: &[String]) -> Vec<&str> {
+    rx_names
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| timeouts & (1 << i) != 0)
+        .map(|(_, n)| n.as_str())
+        .collect()
+}
+
 impl FaultReason {
+    /// The reason a [`CycleRecord`]'s `fault_reason` code stands for.
+    pub fn from_code(code: u8) -> Self {
+        match code {
+            1 => FaultReason::RxTimeout,
+            2 => FaultReason::Overrun,
+            3 => FaultReason::Bus,
+            _ => FaultReason::None,
+        }
+    }
+
     /// For a person: `rx timeout (RIG_CMD_B)`, `overruns`, `bus`.
     pub fn describe(self, timeouts: u32, rx_names: &[String]) -> String {
         match self {
             FaultReason::None => "-".into(),
             FaultReason::RxTimeout => {
-                let names: Vec<&str> = rx_names
-                    .iter()
-                    .enumerate()
-                    .filter(|(i, _)| timeouts & (1 << i) != 0)
-                    .map(|(_, n)| n.as_str())
-                    .collect();
-                format!("rx timeout ({})", names.join(", "))
+                format!("rx timeout ({})", timed_out(timeouts, rx_names).join(", "))
             }
             FaultReason::Overrun => "overruns".into(),
             FaultReason::Bus => "bus".into(),

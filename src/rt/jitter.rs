@@ -120,22 +120,18 @@ fn run(
             max_exec = max_exec.max(r.exec_ns);
             overruns += r.overrun as u64;
             if progress && r.cycle % every == 0 && r.cycle > 0 {
-                let waiting: Vec<&str> = rx_names
-                    .iter()
-                    .enumerate()
-                    .filter(|(i, _)| r.timeouts & (1 << i) != 0)
-                    .map(|(_, n)| n.as_str())
-                    .collect();
+                let waiting = crate::rt::hil::timed_out(r.timeouts, rx_names);
                 let wd = if waiting.is_empty() {
                     "ok".to_string()
                 } else {
                     format!("timeout {}", waiting.join(","))
                 };
-                let hint = match (r.state, r.fault_reason) {
+                use crate::rt::hil::FaultReason;
+                let hint = match (r.state, FaultReason::from_code(r.fault_reason)) {
                     (1, _) => "  (waiting for the rig)",
-                    (3, 1) => "  (FAULT: receive timeout)",
-                    (3, 2) => "  (FAULT: overruns)",
-                    (3, 3) => "  (FAULT: bus)",
+                    (3, FaultReason::RxTimeout) => "  (FAULT: receive timeout)",
+                    (3, FaultReason::Overrun) => "  (FAULT: overruns)",
+                    (3, FaultReason::Bus) => "  (FAULT: bus)",
                     _ => "",
                 };
                 window.sort_unstable();
