@@ -187,7 +187,7 @@ fn load_case(t: &str) {
         "brake.fx_n",
         "y.fy_n",
     ];
-    if let Ok(mut lc) = LoadCase::parse(Path::new("k.toml"), t, &names, &[0.0; 6], 1e-3) {
+    if let Ok(mut lc) = LoadCase::parse(Path::new("k.toml"), t, &names.map(|n| (n, 0.0)), 1e-3) {
         let mut cmd = [0.0; 6];
         let n = lc.ticks();
         for k in (0..100).chain([n / 2, n.saturating_sub(1), n]) {

@@ -85,8 +85,8 @@ fn configs_a_spring_cannot_have_are_refused() {
 
 #[test]
 fn load_cases_with_nothing_or_absurd_values_are_refused() {
-    let names = ["z.mode", "z.z_mm"];
-    let parse = |t: &str| match LoadCase::parse(Path::new("k.toml"), t, &names, &[0.0, 0.0], 1e-3) {
+    let ports = [("z.mode", 0.0), ("z.z_mm", 0.0)];
+    let parse = |t: &str| match LoadCase::parse(Path::new("k.toml"), t, &ports, 1e-3) {
         Ok(_) => panic!("accepted"),
         Err(e) => e.to_string(),
     };

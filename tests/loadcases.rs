@@ -39,9 +39,7 @@ fn run_text(
     let model = config::parse(&hil.model_path, &model_text)
         .unwrap()
         .into_model();
-    let names: Vec<&str> = model.inputs().iter().map(|p| p.name.as_str()).collect();
-    let mut lc =
-        LoadCase::parse(Path::new(name), text, &names, &model.default_inputs(), 1e-3).unwrap();
+    let mut lc = LoadCase::parse(Path::new(name), text, &model.input_defaults(), 1e-3).unwrap();
     let idx: Vec<usize> = watch
         .iter()
         .map(|w| model.output_index(w).unwrap())
@@ -318,12 +316,11 @@ fn bad_traces_name_file_and_line() {
 
 #[test]
 fn load_case_errors_name_the_key() {
-    let names = ["z.mode", "z.z_mm"];
+    let names = [("z.mode", 0.0), ("z.z_mm", 0.0)];
     let e = LoadCase::parse(
         Path::new("k.toml"),
         "name = \"X\"\n[[channel]]\nport = \"q.q_mm\"\nsegments = [{ kind = \"hold\", duration_s = 1.0 }]\n",
         &names,
-        &[0.0, 0.0],
         1e-3,
     )
     .unwrap_err()
@@ -336,7 +333,6 @@ fn load_case_errors_name_the_key() {
         Path::new("k.toml"),
         "name = \"X\"\n[[channel]]\nport = \"z.z_mm\"\nsegments = [{ kind = \"hold\", duration_s = -1.0 }]\n",
         &names,
-        &[0.0, 0.0],
         1e-3,
     )
     .unwrap_err()

@@ -261,7 +261,7 @@ fn sbump_contact_stiffens_and_reports_force() {
 #[test]
 fn equalizer_with_zero_cm_shares_load_equally() {
     use leafhil::model::Model;
-    use leafhil::model::equalizer::{Bogie, BogieDef, out};
+    use leafhil::model::equalizer::{Bogie, BogieDef, END_OUT, out};
     let mk = |c_m| {
         Bogie::new(BogieDef {
             spring_track: 1.0,
@@ -279,19 +279,19 @@ fn equalizer_with_zero_cm_shares_load_equally() {
     for z in [[30.0, -20.0, 5.0, 12.0], [-40.0, 40.0, 0.0, 90.0]] {
         assert!(b.step(&z, &mut o).ok());
         for side in 0..2 {
-            assert_eq!(o[out::end(0, side)], 30e3);
-            assert_eq!(o[out::end(1, side)], 30e3);
+            assert_eq!(o[END_OUT[0][side]], 30e3);
+            assert_eq!(o[END_OUT[1][side]], 30e3);
         }
     }
     // With C_M the common-mode rate per end is 2·C_M/a², differential motion still free.
     let (c_m, a) = (80e3, 0.7);
     let mut b = mk(c_m);
     assert!(b.step(&[10.0, 10.0, 10.0, 10.0], &mut o).ok());
-    let f = o[out::end(0, 0)] - 30e3;
+    let f = o[END_OUT[0][0]] - 30e3;
     assert!(rel(f, 2.0 * c_m / (a * a) * 0.010) < 1e-12);
     assert!(b.step(&[10.0, 0.0, -10.0, 0.0], &mut o).ok());
-    assert_eq!(o[out::end(0, 0)], 30e3);
-    assert_eq!(o[out::axle_mx(0)], 0.0);
+    assert_eq!(o[END_OUT[0][0]], 30e3);
+    assert_eq!(o[out::AXLE2_MX], 0.0);
 }
 
 #[test]

@@ -185,12 +185,9 @@ fn a_run_over_vcan0_verifies_bit_for_bit() {
     let dir = std::env::temp_dir().join(format!("leafhil-vcan-rec-{}", std::process::id()));
     let (rec, writer) =
         record::start_loop(&dir, &text, model.as_ref(), record::Delivery::Block).unwrap();
-    let names: Vec<String> = model.inputs().iter().map(|p| p.name.clone()).collect();
-    let refs: Vec<&str> = names.iter().map(String::as_str).collect();
     let mut lc = LoadCase::load(
         std::path::Path::new("config/loadcases/K2.toml"),
-        &refs,
-        &model.default_inputs(),
+        &model.input_defaults(),
         1e-3,
     )
     .unwrap();

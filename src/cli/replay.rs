@@ -54,7 +54,6 @@ fn stimulus(
     model: &dyn crate::model::Model,
 ) -> anyhow::Result<(Box<dyn Stimulus>, u64)> {
     let dt = model.step_ns() as f64 * 1e-9;
-    let names: Vec<&str> = model.inputs().iter().map(|p| p.name.as_str()).collect();
     let units: Vec<(&str, &str)> = model
         .inputs()
         .iter()
@@ -62,7 +61,7 @@ fn stimulus(
         .collect();
     match path.extension().and_then(|e| e.to_str()) {
         Some("toml") => {
-            let lc = LoadCase::load(path, &names, &model.default_inputs(), dt)?;
+            let lc = LoadCase::load(path, &model.input_defaults(), dt)?;
             let n = lc.ticks();
             Ok((Box::new(lc), n))
         }

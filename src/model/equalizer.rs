@@ -14,9 +14,10 @@
 //! not allocate and cannot fail but for invalid input.
 
 use super::friction::{Damper, Umtri, UmtriParams};
+use super::ports::port_table;
 use super::table::Table;
 use super::units::{MM, MRAD};
-use super::{Model, ModelError, Port, StepStatus};
+use super::{Direction, Model, ModelError, Port, StepStatus};
 
 pub struct BogieDef {
     /// Spring track B1 [m].
@@ -33,9 +34,6 @@ pub struct BogieDef {
     pub dt: f64,
 }
 
-pub const SIDES: [&str; 2] = ["left", "right"];
-pub const AXLES: [&str; 2] = ["axle2", "axle3"];
-
 pub struct Bogie {
     def_track: f64,
     arm: f64,
@@ -48,24 +46,83 @@ pub struct Bogie {
     dt: f64,
 }
 
-/// Output layout: per axle side fz (4), per axle fz and mx (4), per side Δφ, M_b, friction,
-/// trunnion load (8), then solver.converged.
-pub mod out {
-    pub fn end(axle: usize, side: usize) -> usize {
-        2 * axle + side
+const Z_DOC: &str = "axle end vertical deflection from the design position, up positive";
+const END_DOC: &str = "vertical force on the axle end";
+const AXLE_FZ_DOC: &str = "axle vertical force";
+const AXLE_MX_DOC: &str = "axle roll moment (eq. 7)";
+const ANGLE_DOC: &str = "equalizer bending angle Δφ";
+const MOMENT_DOC: &str = "equalizer bending moment C_M·Δφ";
+const FRICTION_DOC: &str = "leaf friction force per end";
+const TRUNNION_DOC: &str = "load on the trunnion";
+
+port_table! {
+    /// Input ports: the deflection of each axle end (`[axle][side]` in `END_IN`).
+    pub mod inp {
+        AXLE2_LEFT_Z = "axle2.left.z_mm", "mm", super::Z_DOC;
+        AXLE2_RIGHT_Z = "axle2.right.z_mm", "mm", super::Z_DOC;
+        AXLE3_LEFT_Z = "axle3.left.z_mm", "mm", super::Z_DOC;
+        AXLE3_RIGHT_Z = "axle3.right.z_mm", "mm", super::Z_DOC;
     }
-    pub fn axle_fz(axle: usize) -> usize {
-        4 + 2 * axle
-    }
-    pub fn axle_mx(axle: usize) -> usize {
-        5 + 2 * axle
-    }
-    pub fn side(side: usize) -> usize {
-        8 + 4 * side
-    }
-    pub const CONVERGED: usize = 16;
-    pub const COUNT: usize = 17;
 }
+
+port_table! {
+    /// Output ports: per axle end its force, per axle force and roll moment, per side the
+    /// equalizer angle, moment, friction and trunnion load, then the step's validity.
+    pub mod out {
+        AXLE2_LEFT_FZ = "axle2.left.fz_n", "N", super::END_DOC;
+        AXLE2_RIGHT_FZ = "axle2.right.fz_n", "N", super::END_DOC;
+        AXLE3_LEFT_FZ = "axle3.left.fz_n", "N", super::END_DOC;
+        AXLE3_RIGHT_FZ = "axle3.right.fz_n", "N", super::END_DOC;
+        AXLE2_FZ = "axle2.fz_n", "N", super::AXLE_FZ_DOC;
+        AXLE2_MX = "axle2.mx_nm", "N·m", super::AXLE_MX_DOC;
+        AXLE3_FZ = "axle3.fz_n", "N", super::AXLE_FZ_DOC;
+        AXLE3_MX = "axle3.mx_nm", "N·m", super::AXLE_MX_DOC;
+        LEFT_ANGLE = "left.equalizer_angle_mrad", "mrad", super::ANGLE_DOC;
+        LEFT_MOMENT = "left.equalizer_moment_nm", "N·m", super::MOMENT_DOC;
+        LEFT_FRICTION = "left.friction_n", "N", super::FRICTION_DOC;
+        LEFT_TRUNNION = "left.trunnion_fz_n", "N", super::TRUNNION_DOC;
+        RIGHT_ANGLE = "right.equalizer_angle_mrad", "mrad", super::ANGLE_DOC;
+        RIGHT_MOMENT = "right.equalizer_moment_nm", "N·m", super::MOMENT_DOC;
+        RIGHT_FRICTION = "right.friction_n", "N", super::FRICTION_DOC;
+        RIGHT_TRUNNION = "right.trunnion_fz_n", "N", super::TRUNNION_DOC;
+        CONVERGED = "solver.converged", "", "1 if the last step was valid";
+    }
+}
+
+/// Per-side output ports, `[side]`: left, right.
+struct SidePorts {
+    angle: usize,
+    moment: usize,
+    friction: usize,
+    trunnion: usize,
+}
+const SIDE_OUT: [SidePorts; 2] = [
+    SidePorts {
+        angle: out::LEFT_ANGLE,
+        moment: out::LEFT_MOMENT,
+        friction: out::LEFT_FRICTION,
+        trunnion: out::LEFT_TRUNNION,
+    },
+    SidePorts {
+        angle: out::RIGHT_ANGLE,
+        moment: out::RIGHT_MOMENT,
+        friction: out::RIGHT_FRICTION,
+        trunnion: out::RIGHT_TRUNNION,
+    },
+];
+/// Axle-end input and output ports, `[axle][side]`; axle force and roll moment `[axle]`.
+pub const END_IN: [[usize; 2]; 2] = [
+    [inp::AXLE2_LEFT_Z, inp::AXLE2_RIGHT_Z],
+    [inp::AXLE3_LEFT_Z, inp::AXLE3_RIGHT_Z],
+];
+pub const END_OUT: [[usize; 2]; 2] = [
+    [out::AXLE2_LEFT_FZ, out::AXLE2_RIGHT_FZ],
+    [out::AXLE3_LEFT_FZ, out::AXLE3_RIGHT_FZ],
+];
+pub const AXLE_OUT: [(usize, usize); 2] = [
+    (out::AXLE2_FZ, out::AXLE2_MX),
+    (out::AXLE3_FZ, out::AXLE3_MX),
+];
 
 impl Bogie {
     pub fn new(def: BogieDef) -> Result<Self, ModelError> {
@@ -89,62 +146,8 @@ impl Bogie {
                 reason: "must be ≥ 0".into(),
             });
         }
-        let mut inputs = Vec::new();
-        let mut outputs = Vec::new();
-        for a in AXLES {
-            for s in SIDES {
-                inputs.push(Port::input(
-                    format!("{a}.{s}.z_mm"),
-                    "mm",
-                    0.0,
-                    "axle end vertical deflection from the design position, up positive",
-                ));
-                outputs.push(Port::output(
-                    format!("{a}.{s}.fz_n"),
-                    "N",
-                    "vertical force on the axle end",
-                ));
-            }
-        }
-        for a in AXLES {
-            outputs.push(Port::output(
-                format!("{a}.fz_n"),
-                "N",
-                "axle vertical force",
-            ));
-            outputs.push(Port::output(
-                format!("{a}.mx_nm"),
-                "N·m",
-                "axle roll moment (eq. 7)",
-            ));
-        }
-        for s in SIDES {
-            outputs.push(Port::output(
-                format!("{s}.equalizer_angle_mrad"),
-                "mrad",
-                "equalizer bending angle Δφ",
-            ));
-            outputs.push(Port::output(
-                format!("{s}.equalizer_moment_nm"),
-                "N·m",
-                "equalizer bending moment C_M·Δφ",
-            ));
-            outputs.push(Port::output(
-                format!("{s}.friction_n"),
-                "N",
-                "leaf friction force per end",
-            ));
-            outputs.push(Port::output(
-                format!("{s}.trunnion_fz_n"),
-                "N",
-                "load on the trunnion",
-            ));
-        }
-        outputs.push(Port::output(
-            "solver.converged",
-            "",
-            "1 if the last step was valid",
-        ));
+        let inputs = Port::from_table(&inp::TABLE, Direction::Input);
+        let outputs = Port::from_table(&out::TABLE, Direction::Output);
         let umtri = || def.friction.clone().map(|p| Umtri::new(p, def.dt));
         let damper = || def.damper.clone().map(|t| Damper::new(t, def.dt));
         Ok(Self {
@@ -173,14 +176,14 @@ impl Model for Bogie {
             invalid_input: true,
             ..StepStatus::default()
         };
-        if input.len() != 4 || o.len() != out::COUNT || !input.iter().all(|v| v.is_finite()) {
+        if input.len() != inp::COUNT
+            || o.len() != out::COUNT
+            || !input.iter().all(|v| v.is_finite())
+        {
             return bad;
         }
         // h[axle][side]
-        let h = [
-            [input[0] * MM, input[1] * MM],
-            [input[2] * MM, input[3] * MM],
-        ];
+        let h = END_IN.map(|axle| axle.map(|i| input[i] * MM));
         let mut end_force = [0.0; 2];
         for j in 0..2 {
             let dphi = (h[0][j] + h[1][j]) / self.arm;
@@ -194,26 +197,27 @@ impl Model for Bogie {
                 None => f_el,
             };
             end_force[j] = f;
-            let base = out::side(j);
-            o[base] = dphi / MRAD;
-            o[base + 1] = moment;
-            o[base + 2] = f - f_el;
-            o[base + 3] = 2.0 * f;
+            let p = &SIDE_OUT[j];
+            o[p.angle] = dphi / MRAD;
+            o[p.moment] = moment;
+            o[p.friction] = f - f_el;
+            o[p.trunnion] = 2.0 * f;
         }
         for (i, hi) in h.iter().enumerate() {
             let mut fs = [0.0; 2];
             for j in 0..2 {
                 let fd = self.damper[i][j].as_ref().map_or(0.0, |d| d.eval(hi[j]).0);
                 fs[j] = end_force[j] + fd;
-                o[out::end(i, j)] = fs[j];
+                o[END_OUT[i][j]] = fs[j];
             }
-            o[out::axle_fz(i)] = fs[0] + fs[1];
-            o[out::axle_mx(i)] = 0.5 * self.def_track * (fs[0] - fs[1]);
+            let (fz, mx) = AXLE_OUT[i];
+            o[fz] = fs[0] + fs[1];
+            o[mx] = 0.5 * self.def_track * (fs[0] - fs[1]);
         }
         // Commit only after every output is written: nothing above can fail.
         for j in 0..2 {
             if let Some(fr) = &mut self.friction[j] {
-                fr.commit(0.5 * (h[0][j] + h[1][j]), o[out::side(j) + 2]);
+                fr.commit(0.5 * (h[0][j] + h[1][j]), o[SIDE_OUT[j].friction]);
             }
             for (i, hi) in h.iter().enumerate() {
                 if let Some(d) = &mut self.damper[i][j] {
@@ -237,6 +241,33 @@ impl Model for Bogie {
         }
         for d in self.damper.iter_mut().flatten().flatten() {
             d.reset();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::ports::names_unique;
+    use super::*;
+
+    #[test]
+    fn port_tables_are_consistent() {
+        assert!(names_unique(&inp::TABLE));
+        assert!(names_unique(&out::TABLE));
+        for (axle, ends) in END_IN.iter().enumerate() {
+            for (side, &i) in ends.iter().enumerate() {
+                let end = inp::TABLE[i].name.trim_end_matches(".z_mm");
+                assert_eq!(out::TABLE[END_OUT[axle][side]].name, format!("{end}.fz_n"));
+                let axle_name = end.split('.').next().unwrap();
+                let (fz, mx) = AXLE_OUT[axle];
+                assert_eq!(out::TABLE[fz].name, format!("{axle_name}.fz_n"));
+                assert_eq!(out::TABLE[mx].name, format!("{axle_name}.mx_nm"));
+                let side_name = end.split('.').nth(1).unwrap();
+                let p = &SIDE_OUT[side];
+                for k in [p.angle, p.moment, p.friction, p.trunnion] {
+                    assert!(out::TABLE[k].name.starts_with(&format!("{side_name}.")));
+                }
+            }
         }
     }
 }

@@ -17,6 +17,7 @@ pub mod friction;
 pub mod half;
 pub mod linalg;
 pub mod param;
+pub mod ports;
 pub mod spring;
 pub mod table;
 
@@ -58,28 +59,18 @@ pub struct Port {
 }
 
 impl Port {
-    pub fn input(
-        name: impl Into<String>,
-        unit: &'static str,
-        default: f64,
-        doc: &'static str,
-    ) -> Self {
-        Self {
-            name: name.into(),
-            unit,
-            direction: Direction::Input,
-            default,
-            doc,
-        }
-    }
-    pub fn output(name: impl Into<String>, unit: &'static str, doc: &'static str) -> Self {
-        Self {
-            name: name.into(),
-            unit,
-            direction: Direction::Output,
-            default: 0.0,
-            doc,
-        }
+    /// The ports of a declared table, all inputs with default 0 or all outputs.
+    pub fn from_table(table: &[ports::PortDecl], direction: Direction) -> Vec<Self> {
+        table
+            .iter()
+            .map(|d| Self {
+                name: d.name.to_string(),
+                unit: d.unit,
+                direction,
+                default: 0.0,
+                doc: d.doc,
+            })
+            .collect()
     }
 }
 
@@ -148,6 +139,13 @@ pub trait Model: Send {
     }
     fn default_inputs(&self) -> Vec<f64> {
         self.inputs().iter().map(|p| p.default).collect()
+    }
+    /// Input port names with their defaults, in port order (what a load case binds to).
+    fn input_defaults(&self) -> Vec<(&str, f64)> {
+        self.inputs()
+            .iter()
+            .map(|p| (p.name.as_str(), p.default))
+            .collect()
     }
 }
 

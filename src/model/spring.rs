@@ -18,9 +18,10 @@ use nalgebra::{Matrix3, SMatrix, Vector6};
 use super::friction::{Damper, Umtri, UmtriParams};
 use super::half::{HalfDef, HalfSolution, HalfSpring};
 use super::linalg::solve_in_place;
+use super::ports::port_table;
 use super::table::Table;
 use super::units::{MM, MRAD};
-use super::{AxisMode, Model, ModelError, Port, StepStatus};
+use super::{AxisMode, Direction, Model, ModelError, Port, StepStatus};
 
 /// How an eye is held by the rig frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -50,66 +51,17 @@ pub struct SpringDef {
     pub modes: [AxisMode; 6],
 }
 
-/// Port names and units of the six rig axes.
-pub struct AxisSpec {
-    pub name: &'static str,
-    pub pos: &'static str,
-    pub force: &'static str,
-    pub pos_unit: &'static str,
-    pub force_unit: &'static str,
+/// The ports of one rig axis, as indices into [`inp`] and [`out`], and the scale from its
+/// displacement port's unit to SI.
+pub struct Axis {
+    pub mode: usize,
+    pub pos_in: usize,
+    pub force_in: usize,
+    pub pos_out: usize,
+    pub force_out: usize,
     pub pos_scale: f64,
 }
 
-pub const AXES: [AxisSpec; 6] = [
-    AxisSpec {
-        name: "brake",
-        pos: "x_mm",
-        force: "fx_n",
-        pos_unit: "mm",
-        force_unit: "N",
-        pos_scale: MM,
-    },
-    AxisSpec {
-        name: "y",
-        pos: "y_mm",
-        force: "fy_n",
-        pos_unit: "mm",
-        force_unit: "N",
-        pos_scale: MM,
-    },
-    AxisSpec {
-        name: "z",
-        pos: "z_mm",
-        force: "fz_n",
-        pos_unit: "mm",
-        force_unit: "N",
-        pos_scale: MM,
-    },
-    AxisSpec {
-        name: "roll",
-        pos: "angle_mrad",
-        force: "mx_nm",
-        pos_unit: "mrad",
-        force_unit: "N·m",
-        pos_scale: MRAD,
-    },
-    AxisSpec {
-        name: "windup",
-        pos: "angle_mrad",
-        force: "my_nm",
-        pos_unit: "mrad",
-        force_unit: "N·m",
-        pos_scale: MRAD,
-    },
-    AxisSpec {
-        name: "yaw",
-        pos: "angle_mrad",
-        force: "mz_nm",
-        pos_unit: "mrad",
-        force_unit: "N·m",
-        pos_scale: MRAD,
-    },
-];
 pub const AX_BRAKE: usize = 0;
 pub const AX_Y: usize = 1;
 pub const AX_Z: usize = 2;
@@ -117,24 +69,114 @@ pub const AX_ROLL: usize = 3;
 pub const AX_WINDUP: usize = 4;
 pub const AX_YAW: usize = 5;
 
-/// Output port indices past the 12 axis outputs.
-pub mod out {
-    pub const SEAT: usize = 12; // fx fy fz mx my mz
-    pub const SEAT_X: usize = 18;
-    pub const FRONT_EYE: usize = 19; // fx fy fz
-    pub const REAR_EYE: usize = 22; // fx fy fz
-    pub const FRONT_EYE_X: usize = 25;
-    pub const REAR_EYE_X: usize = 26;
-    pub const FRONT_CONTACT: usize = 27;
-    pub const REAR_CONTACT: usize = 28;
-    pub const FRONT_SHORT: usize = 29;
-    pub const REAR_SHORT: usize = 30;
-    pub const FRICTION: usize = 31;
-    pub const DAMPER: usize = 32;
-    pub const ITER: usize = 33;
-    pub const CONVERGED: usize = 34;
-    pub const COUNT: usize = 35;
+macro_rules! axis {
+    ($m:ident, $p:ident, $f:ident, $scale:expr) => {
+        Axis {
+            mode: inp::$m,
+            pos_in: inp::$p,
+            force_in: inp::$f,
+            pos_out: out::$p,
+            force_out: out::$f,
+            pos_scale: $scale,
+        }
+    };
 }
+
+/// The six rig axes in [`AX_BRAKE`]… order.
+pub const AXES: [Axis; 6] = [
+    axis!(BRAKE_MODE, BRAKE_X, BRAKE_FX, MM),
+    axis!(Y_MODE, Y_Y, Y_FY, MM),
+    axis!(Z_MODE, Z_Z, Z_FZ, MM),
+    axis!(ROLL_MODE, ROLL_ANGLE, ROLL_MX, MRAD),
+    axis!(WINDUP_MODE, WINDUP_ANGLE, WINDUP_MY, MRAD),
+    axis!(YAW_MODE, YAW_ANGLE, YAW_MZ, MRAD),
+];
+
+const MODE_DOC: &str = "axis control mode: 0 displacement-driven, 1 force-driven";
+const POS_IN_DOC: &str = "displacement setpoint (used when displacement-driven)";
+const FORCE_IN_DOC: &str = "force setpoint (used when force-driven)";
+const POS_OUT_DOC: &str = "axis displacement";
+const FORCE_OUT_DOC: &str = "axis force (rig on spring)";
+
+port_table! {
+    /// Input ports: per axis its mode, displacement and force setpoint.
+    pub mod inp {
+        BRAKE_MODE = "brake.mode", "", super::MODE_DOC;
+        BRAKE_X = "brake.x_mm", "mm", super::POS_IN_DOC;
+        BRAKE_FX = "brake.fx_n", "N", super::FORCE_IN_DOC;
+        Y_MODE = "y.mode", "", super::MODE_DOC;
+        Y_Y = "y.y_mm", "mm", super::POS_IN_DOC;
+        Y_FY = "y.fy_n", "N", super::FORCE_IN_DOC;
+        Z_MODE = "z.mode", "", super::MODE_DOC;
+        Z_Z = "z.z_mm", "mm", super::POS_IN_DOC;
+        Z_FZ = "z.fz_n", "N", super::FORCE_IN_DOC;
+        ROLL_MODE = "roll.mode", "", super::MODE_DOC;
+        ROLL_ANGLE = "roll.angle_mrad", "mrad", super::POS_IN_DOC;
+        ROLL_MX = "roll.mx_nm", "N·m", super::FORCE_IN_DOC;
+        WINDUP_MODE = "windup.mode", "", super::MODE_DOC;
+        WINDUP_ANGLE = "windup.angle_mrad", "mrad", super::POS_IN_DOC;
+        WINDUP_MY = "windup.my_nm", "N·m", super::FORCE_IN_DOC;
+        YAW_MODE = "yaw.mode", "", super::MODE_DOC;
+        YAW_ANGLE = "yaw.angle_mrad", "mrad", super::POS_IN_DOC;
+        YAW_MZ = "yaw.mz_nm", "N·m", super::FORCE_IN_DOC;
+    }
+}
+
+port_table! {
+    /// Output ports: per axis its displacement and force, then seat, eyes, contacts,
+    /// friction, damper and the solver's own figures.
+    pub mod out {
+        BRAKE_X = "brake.x_mm", "mm", super::POS_OUT_DOC;
+        BRAKE_FX = "brake.fx_n", "N", super::FORCE_OUT_DOC;
+        Y_Y = "y.y_mm", "mm", super::POS_OUT_DOC;
+        Y_FY = "y.fy_n", "N", super::FORCE_OUT_DOC;
+        Z_Z = "z.z_mm", "mm", super::POS_OUT_DOC;
+        Z_FZ = "z.fz_n", "N", super::FORCE_OUT_DOC;
+        ROLL_ANGLE = "roll.angle_mrad", "mrad", super::POS_OUT_DOC;
+        ROLL_MX = "roll.mx_nm", "N·m", super::FORCE_OUT_DOC;
+        WINDUP_ANGLE = "windup.angle_mrad", "mrad", super::POS_OUT_DOC;
+        WINDUP_MY = "windup.my_nm", "N·m", super::FORCE_OUT_DOC;
+        YAW_ANGLE = "yaw.angle_mrad", "mrad", super::POS_OUT_DOC;
+        YAW_MZ = "yaw.mz_nm", "N·m", super::FORCE_OUT_DOC;
+        SEAT_FX = "seat.fx_n", "N", "longitudinal seat force";
+        SEAT_FY = "seat.fy_n", "N", "lateral seat force";
+        SEAT_FZ = "seat.fz_n", "N", "vertical seat force incl. friction and damper";
+        SEAT_MX = "seat.mx_nm", "N·m", "roll moment at the seat";
+        SEAT_MY = "seat.my_nm", "N·m", "wind-up moment at the seat";
+        SEAT_MZ = "seat.mz_nm", "N·m", "yaw moment at the seat";
+        SEAT_X = "seat.x_mm", "mm", "longitudinal seat displacement";
+        FRONT_EYE_FX = "front_eye.fx_n", "N", "front eye pin force x";
+        FRONT_EYE_FY = "front_eye.fy_n", "N", "front eye pin force y";
+        FRONT_EYE_FZ = "front_eye.fz_n", "N", "front eye pin force z";
+        REAR_EYE_FX = "rear_eye.fx_n", "N", "rear eye pin force x";
+        REAR_EYE_FY = "rear_eye.fy_n", "N", "rear eye pin force y";
+        REAR_EYE_FZ = "rear_eye.fz_n", "N", "rear eye pin force z";
+        FRONT_EYE_SWING = "front_eye.swing_mm", "mm", "front shackle swing along the half";
+        REAR_EYE_SWING = "rear_eye.swing_mm", "mm", "rear shackle swing along the half";
+        FRONT_CONTACT = "front.sbump_n", "N", "front S-bump contact force";
+        REAR_CONTACT = "rear.sbump_n", "N", "rear S-bump contact force";
+        FRONT_SHORT = "front.shortening_mm", "mm", "front half shortening";
+        REAR_SHORT = "rear.shortening_mm", "mm", "rear half shortening";
+        FRICTION = "friction_n", "N", "leaf friction force (vertical)";
+        DAMPER = "damper_n", "N", "damper force (vertical)";
+        ITER = "solver.iterations", "", "Newton iterations of the last step";
+        CONVERGED = "solver.converged", "", "1 if the last step converged";
+    }
+}
+
+/// Seat forces and moments in `f_seat` order, and each eye's three force ports.
+const SEAT_OUT: [usize; 6] = [
+    out::SEAT_FX,
+    out::SEAT_FY,
+    out::SEAT_FZ,
+    out::SEAT_MX,
+    out::SEAT_MY,
+    out::SEAT_MZ,
+];
+const EYE_OUT: [[usize; 3]; 2] = [
+    [out::FRONT_EYE_FX, out::FRONT_EYE_FY, out::FRONT_EYE_FZ],
+    [out::REAR_EYE_FX, out::REAR_EYE_FY, out::REAR_EYE_FZ],
+];
 
 /// A converged static state of the spring on the rig.
 #[derive(Debug, Clone, Copy, Default)]
@@ -238,84 +280,11 @@ impl LeafSpring {
         let preload = [-def.design_load * lr / total, -def.design_load * lf / total];
         let front = HalfSpring::new(def.front)?;
         let rear = HalfSpring::new(def.rear)?;
-        let mut inputs = Vec::with_capacity(18);
-        for (k, a) in AXES.iter().enumerate() {
-            inputs.push(Port::input(
-                format!("{}.mode", a.name),
-                "",
-                def.modes[k].code(),
-                "axis control mode: 0 displacement-driven, 1 force-driven",
-            ));
-            inputs.push(Port::input(
-                format!("{}.{}", a.name, a.pos),
-                a.pos_unit,
-                0.0,
-                "displacement setpoint (used when displacement-driven)",
-            ));
-            inputs.push(Port::input(
-                format!("{}.{}", a.name, a.force),
-                a.force_unit,
-                0.0,
-                "force setpoint (used when force-driven)",
-            ));
+        let mut inputs = Port::from_table(&inp::TABLE, Direction::Input);
+        for (a, mode) in AXES.iter().zip(def.modes) {
+            inputs[a.mode].default = mode.code();
         }
-        let mut outputs = Vec::with_capacity(out::COUNT);
-        for a in &AXES {
-            outputs.push(Port::output(
-                format!("{}.{}", a.name, a.pos),
-                a.pos_unit,
-                "axis displacement",
-            ));
-            outputs.push(Port::output(
-                format!("{}.{}", a.name, a.force),
-                a.force_unit,
-                "axis force (rig on spring)",
-            ));
-        }
-        for (n, u, d) in [
-            ("seat.fx_n", "N", "longitudinal seat force"),
-            ("seat.fy_n", "N", "lateral seat force"),
-            (
-                "seat.fz_n",
-                "N",
-                "vertical seat force incl. friction and damper",
-            ),
-            ("seat.mx_nm", "N·m", "roll moment at the seat"),
-            ("seat.my_nm", "N·m", "wind-up moment at the seat"),
-            ("seat.mz_nm", "N·m", "yaw moment at the seat"),
-            ("seat.x_mm", "mm", "longitudinal seat displacement"),
-            ("front_eye.fx_n", "N", "front eye pin force x"),
-            ("front_eye.fy_n", "N", "front eye pin force y"),
-            ("front_eye.fz_n", "N", "front eye pin force z"),
-            ("rear_eye.fx_n", "N", "rear eye pin force x"),
-            ("rear_eye.fy_n", "N", "rear eye pin force y"),
-            ("rear_eye.fz_n", "N", "rear eye pin force z"),
-            (
-                "front_eye.swing_mm",
-                "mm",
-                "front shackle swing along the half",
-            ),
-            (
-                "rear_eye.swing_mm",
-                "mm",
-                "rear shackle swing along the half",
-            ),
-            ("front.sbump_n", "N", "front S-bump contact force"),
-            ("rear.sbump_n", "N", "rear S-bump contact force"),
-            ("front.shortening_mm", "mm", "front half shortening"),
-            ("rear.shortening_mm", "mm", "rear half shortening"),
-            ("friction_n", "N", "leaf friction force (vertical)"),
-            ("damper_n", "N", "damper force (vertical)"),
-            (
-                "solver.iterations",
-                "",
-                "Newton iterations of the last step",
-            ),
-            ("solver.converged", "", "1 if the last step converged"),
-        ] {
-            outputs.push(Port::output(n, u, d));
-        }
-        debug_assert_eq!(outputs.len(), out::COUNT);
+        let outputs = Port::from_table(&out::TABLE, Direction::Output);
         Ok(Self {
             halves: [front, rear],
             ends: [def.front_end, def.rear_end],
@@ -581,10 +550,10 @@ impl LeafSpring {
     fn read_targets(input: &[f64]) -> Option<[(AxisMode, f64); 6]> {
         let mut t = [(AxisMode::Displacement, 0.0); 6];
         for (k, a) in AXES.iter().enumerate() {
-            let mode = AxisMode::from_code(input[3 * k])?;
+            let mode = AxisMode::from_code(input[a.mode])?;
             let v = match mode {
-                AxisMode::Displacement => input[3 * k + 1] * a.pos_scale,
-                AxisMode::Force => input[3 * k + 2],
+                AxisMode::Displacement => input[a.pos_in] * a.pos_scale,
+                AxisMode::Force => input[a.force_in],
             };
             if !v.is_finite() {
                 return None;
@@ -596,17 +565,20 @@ impl LeafSpring {
 
     fn write_outputs(st: &SpringState, o: &mut [f64]) {
         for (k, a) in AXES.iter().enumerate() {
-            o[2 * k] = st.r[k] / a.pos_scale;
-            o[2 * k + 1] = st.f_rig[k];
+            o[a.pos_out] = st.r[k] / a.pos_scale;
+            o[a.force_out] = st.f_rig[k];
         }
-        for k in 0..6 {
-            o[out::SEAT + k] = st.f_seat[k];
+        for (k, &i) in SEAT_OUT.iter().enumerate() {
+            o[i] = st.f_seat[k];
         }
         o[out::SEAT_X] = st.u[0] / MM;
-        o[out::FRONT_EYE..out::FRONT_EYE + 3].copy_from_slice(&st.eye_force[0]);
-        o[out::REAR_EYE..out::REAR_EYE + 3].copy_from_slice(&st.eye_force[1]);
-        o[out::FRONT_EYE_X] = st.eye_swing[0] / MM;
-        o[out::REAR_EYE_X] = st.eye_swing[1] / MM;
+        for (eye, ports) in EYE_OUT.iter().enumerate() {
+            for (axis, &i) in ports.iter().enumerate() {
+                o[i] = st.eye_force[eye][axis];
+            }
+        }
+        o[out::FRONT_EYE_SWING] = st.eye_swing[0] / MM;
+        o[out::REAR_EYE_SWING] = st.eye_swing[1] / MM;
         o[out::FRONT_CONTACT] = st.contact[0];
         o[out::REAR_CONTACT] = st.contact[1];
         o[out::FRONT_SHORT] = st.shortening[0] / MM;
@@ -626,7 +598,7 @@ impl Model for LeafSpring {
         &self.outputs
     }
     fn step(&mut self, input: &[f64], output: &mut [f64]) -> StepStatus {
-        if input.len() != self.inputs.len() || output.len() != self.outputs.len() {
+        if input.len() != inp::COUNT || output.len() != out::COUNT {
             return StepStatus {
                 invalid_input: true,
                 ..StepStatus::default()
@@ -672,6 +644,34 @@ impl Model for LeafSpring {
         }
         if let Some(d) = &mut self.damper {
             d.reset();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::ports::names_unique;
+    use super::*;
+
+    #[test]
+    fn port_tables_are_consistent() {
+        assert!(names_unique(&inp::TABLE));
+        assert!(names_unique(&out::TABLE));
+        // Each axis reads and writes ports of its own name, in the unit its scale converts.
+        for a in &AXES {
+            let axis = inp::TABLE[a.mode].name.trim_end_matches(".mode");
+            for (table, i) in [
+                (&inp::TABLE[..], a.pos_in),
+                (&inp::TABLE[..], a.force_in),
+                (&out::TABLE[..], a.pos_out),
+                (&out::TABLE[..], a.force_out),
+            ] {
+                assert!(table[i].name.starts_with(&format!("{axis}.")), "{axis}");
+            }
+            assert_eq!(inp::TABLE[a.pos_in].name, out::TABLE[a.pos_out].name);
+            assert_eq!(inp::TABLE[a.force_in].name, out::TABLE[a.force_out].name);
+            let unit = inp::TABLE[a.pos_in].unit;
+            assert_eq!(a.pos_scale, if unit == "mm" { MM } else { MRAD }, "{axis}");
         }
     }
 }

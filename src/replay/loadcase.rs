@@ -141,24 +141,20 @@ fn value(p: &Piece, t: f64) -> f64 {
 }
 
 impl LoadCase {
-    /// Loads a case and binds it to `inputs` (the model's input port names, in order).
-    pub fn load(
-        path: &Path,
-        inputs: &[&str],
-        defaults: &[f64],
-        dt: f64,
-    ) -> Result<Self, ConfigError> {
+    /// Loads a case and binds it to `ports`: the model's input ports in order, each with the
+    /// value it holds before the case moves it.
+    pub fn load(path: &Path, ports: &[(&str, f64)], dt: f64) -> Result<Self, ConfigError> {
         let text = crate::config::read_text(path)?;
-        Self::parse(path, &text, inputs, defaults, dt)
+        Self::parse(path, &text, ports, dt)
     }
 
     pub fn parse(
         path: &Path,
         text: &str,
-        inputs: &[&str],
-        defaults: &[f64],
+        ports: &[(&str, f64)],
         dt: f64,
     ) -> Result<Self, ConfigError> {
+        let inputs: Vec<&str> = ports.iter().map(|p| p.0).collect();
         let f: LoadCaseFile = crate::config::from_toml(path, text)?;
         let src = Source { path, text };
         let mut modes = Vec::new();
@@ -188,7 +184,7 @@ impl LoadCase {
                 )
             })?;
             let mut t = 0.0;
-            let mut start = defaults.get(port).copied().unwrap_or(0.0);
+            let mut start = ports[port].1;
             let mut pieces = Vec::new();
             if c.segments.is_empty() {
                 return Err(src.err_at(

@@ -237,14 +237,11 @@ pub fn model_and_case(
     let hil = config::hil::load(Path::new(hil_path)).unwrap();
     let text = std::fs::read_to_string(&hil.model_path).unwrap();
     let model = config::parse(&hil.model_path, &text).unwrap().into_model();
-    let names: Vec<&str> = model.inputs().iter().map(|p| p.name.as_str()).collect();
     let lc = leafhil::replay::loadcase::LoadCase::load(
         Path::new(&format!("config/loadcases/{case}.toml")),
-        &names,
-        &model.default_inputs(),
+        &model.input_defaults(),
         model.step_ns() as f64 * 1e-9,
     )
     .unwrap();
-    drop(names);
     (hil, model, text, lc)
 }
