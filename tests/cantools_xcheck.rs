@@ -283,7 +283,8 @@ fn e2e_against_reference(hil_path: &str) {
 
 #[test]
 fn e2e_crc_matches_an_independent_implementation() {
-    // 11-bit IDs (data ID two bytes) and 29-bit IDs (four bytes, bit 31 set).
+    // 11-bit IDs (data ID two bytes) and 29-bit IDs (four bytes, bit 31 set); CRC-8, and
+    // CRC-16 on the foreign rig's RigCmdSlow.
     e2e_against_reference("config/hil.toml");
     e2e_against_reference("tests/fixtures/rig/hil_foreign.toml");
 }

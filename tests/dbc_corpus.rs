@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use leafhil::can::Frame;
 use leafhil::can::dbc::{Cycle, Database, Mux, ValueType};
-use leafhil::can::e2e::{DataId, crc8};
+use leafhil::can::e2e::{Crc, DataId};
 use leafhil::can::map::RxOutcome;
 use leafhil::config;
 use leafhil::replay::export::{Format, export};
@@ -280,14 +280,16 @@ fn float_signals_are_ieee_on_the_wire_in_both_byte_orders() {
     assert_eq!(&force.data()[4..], &(-1.25f32).to_le_bytes());
     let aux = frames.iter().find(|f| f.raw_id() == 0x500).unwrap();
     assert_eq!(aux.data(), &(-2_500.125f64).to_le_bytes());
-    // A Motorola float32 into the emulator: big-endian bytes 0–3, alive and CRC after it.
+    // A Motorola float32 into the emulator: big-endian bytes 0–3, alive after it, and a
+    // Motorola CRC-16 big-endian in bytes 6–7.
     let mut d = [0u8; 8];
     d[..4].copy_from_slice(&(-1_234.5f32).to_be_bytes());
     let mut inputs = model.default_inputs();
     let fy = model.input_index("y.fy_n").unwrap();
     for (k, counter) in [0u8, 1].iter().enumerate() {
         d[4] = counter << 4;
-        d[7] = crc8(&DataId::of_frame(0x18FF_1001, true), &d, 7);
+        let crc = Crc::Crc16.compute(&DataId::of_frame(0x18FF_1001, true), &d, 6);
+        d[6..8].copy_from_slice(&crc.to_be_bytes());
         let f = Frame::new(0x18FF_1001, true, &d).unwrap();
         let r = map.on_frame(&f, k as u64 * 10_000_000, &mut inputs);
         // E2E accepts the second of two frames in sequence.

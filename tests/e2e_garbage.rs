@@ -52,26 +52,63 @@ fn garbage_alone_never_reaches_the_inputs_or_run() {
     }
 }
 
-#[test]
-fn garbage_next_to_a_valid_rig_is_bounded_and_never_derails_it() {
-    let h = leafhil::config::hil::load(std::path::Path::new("config/hil.toml")).unwrap();
-    let model = common::model();
+struct Flood {
+    garbage_sent: u64,
+    garbage_accepted: u64,
+    genuine: u64,
+    genuine_accepted: u64,
+}
+
+impl Flood {
+    /// Prints the figures under `label` and returns the garbage acceptance rate.
+    fn rate(&self, label: &str) -> f64 {
+        let rate = self.garbage_accepted as f64 / self.garbage_sent as f64;
+        eprintln!(
+            "{label}, next to a valid rig: {} of {} garbage frames accepted ({rate:.2e}); {} \
+             of {} genuine frames accepted",
+            self.garbage_accepted, self.garbage_sent, self.genuine_accepted, self.genuine
+        );
+        rate
+    }
+
+    /// A stray frame costs the genuine stream at most the frames it displaces: one accepted
+    /// garbage frame takes its counter, and resynchronising needs one more.
+    fn assert_genuine_stream_kept(&self) {
+        assert!(
+            self.genuine - self.genuine_accepted <= 2 + 3 * self.garbage_accepted,
+            "{} of {}",
+            self.genuine_accepted,
+            self.genuine
+        );
+    }
+}
+
+/// A valid rig under `hil_path` for `cycles`, with `per_cycle` random frames on the CAN IDs
+/// `ids` shuffled in among the genuine frames each cycle.
+fn flood_next_to_rig(hil_path: &str, ids: &[(u32, bool)], per_cycle: usize, cycles: u64) -> Flood {
+    let h = leafhil::config::hil::load(std::path::Path::new(hil_path)).unwrap();
+    let model = leafhil::config::load(&h.model_path).unwrap().into_model();
     let mut rig = h.rig_map(model.as_ref(), model.step_ns()).unwrap();
     let mut emu = h.emulator_map(model.as_ref(), model.step_ns()).unwrap();
     let mut rng = TestRng::deterministic_rng(RngAlgorithm::ChaCha);
     let mut cmd = model.default_inputs();
     let mut inputs = model.default_inputs();
-    let (mut garbage_sent, mut garbage_accepted) = (0u64, 0u64);
-    let (mut genuine, mut genuine_accepted) = (0u64, 0u64);
-    let cycles = 100_000u64;
+    let mut n = Flood {
+        garbage_sent: 0,
+        garbage_accepted: 0,
+        genuine: 0,
+        genuine_accepted: 0,
+    };
     let zi = model.input_index("z.z_mm").unwrap();
     for k in 0..cycles {
         cmd[zi] = (k % 200) as f64 * 0.1;
         let mut frames: Vec<(Frame, bool)> = Vec::new();
         rig.encode_due(k, &cmd, &[], |f| frames.push((*f, true)));
-        // Ten garbage frames a cycle around the genuine ones, in random order.
-        for _ in 0..10 {
-            frames.push((garbage(&mut rng), false));
+        for _ in 0..per_cycle {
+            let (id, ext) = ids[(rng.next_u32() as usize) % ids.len()];
+            let mut d = [0u8; 8];
+            rng.fill_bytes(&mut d);
+            frames.push((Frame::new(id, ext, &d).unwrap(), false));
         }
         for i in (1..frames.len()).rev() {
             frames.swap(i, (rng.next_u32() as usize) % (i + 1));
@@ -82,26 +119,48 @@ fn garbage_next_to_a_valid_rig_is_bounded_and_never_derails_it() {
                 RxOutcome::Accepted { .. }
             );
             if real {
-                genuine += 1;
-                genuine_accepted += u64::from(ok);
+                n.genuine += 1;
+                n.genuine_accepted += u64::from(ok);
             } else {
-                garbage_sent += 1;
-                garbage_accepted += u64::from(ok);
+                n.garbage_sent += 1;
+                n.garbage_accepted += u64::from(ok);
             }
         }
     }
-    let rate = garbage_accepted as f64 / garbage_sent as f64;
-    eprintln!(
-        "next to a valid rig: {garbage_accepted} of {garbage_sent} garbage frames accepted \
-         ({rate:.2e}); {genuine_accepted} of {genuine} genuine frames accepted"
+    n
+}
+
+#[test]
+fn garbage_next_to_a_valid_rig_is_bounded_and_never_derails_it() {
+    // Ten garbage frames a cycle on RIG_CMD_A / RIG_CMD_B (CRC-8) around the genuine ones.
+    let n = flood_next_to_rig(
+        "config/hil.toml",
+        &[(0x100, false), (0x101, false)],
+        10,
+        100_000,
     );
+    let rate = n.rate("CRC-8");
     // CRC-8 passes 1/256 of random frames and the counter 2 of 15 steps: 5.2·10⁻⁴ is the
     // protocol's own bound (see the README); leafhil must not do worse.
-    assert!(rate <= 1.0 / 256.0 * 2.0 / 15.0 * 1.3, "{rate:.2e}");
-    // A stray frame costs the genuine stream at most the frames it displaces: one accepted
-    // garbage frame takes its counter, and resynchronising needs one more.
-    assert!(
-        genuine - genuine_accepted <= 2 + 3 * garbage_accepted,
-        "{genuine_accepted} of {genuine}"
+    let bound = leafhil::can::e2e::Crc::Crc8.escape_rate(2);
+    assert!(rate <= bound * 1.3, "{rate:.2e}");
+    n.assert_genuine_stream_kept();
+}
+
+#[test]
+fn a_16_bit_crc_keeps_garbage_below_one_in_100_000_next_to_a_valid_rig() {
+    // The foreign rig's RigCmdSlow carries CRC-16/CCITT-FALSE: flood its 29-bit ID.
+    let n = flood_next_to_rig(
+        "tests/fixtures/rig/hil_foreign.toml",
+        &[(0x18FF_1001, true)],
+        10,
+        100_000,
     );
+    let rate = n.rate("CRC-16");
+    assert!(n.garbage_sent >= 1_000_000);
+    // 2⁻¹⁶ · 2/15 = 2.0·10⁻⁶ a frame: the target of 10⁻⁵ holds with room.
+    assert!(leafhil::can::e2e::Crc::Crc16.escape_rate(2) < 1e-5);
+    assert!(rate <= 1e-5, "{rate:.2e}");
+    n.assert_genuine_stream_kept();
+    assert!(n.genuine_accepted > 100_000, "{}", n.genuine_accepted);
 }

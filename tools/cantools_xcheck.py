@@ -3,9 +3,10 @@
 
 stdin: JSON lines {"message", "data" (hex), "values" {signal: physical}} encoded by leafhil,
 optionally with "crc": {"signal", "data_id" (hex bytes), "byte"} for an E2E-protected frame.
-Each is decoded with cantools and compared; a CRC is recomputed here bit by bit
-(CRC-8/SAE-J1850: poly 0x1D, init 0xFF, xorout 0xFF, no reflection) over the data ID bytes
-then the payload without the CRC byte. Then cantools encodes its own random values for every
+Each is decoded with cantools and compared; a CRC is recomputed here bit by bit over the data
+ID bytes then the payload without the CRC's bytes: CRC-8/SAE-J1850 (poly 0x1D, init 0xFF,
+xorout 0xFF, no reflection) for an 8-bit CRC signal, CRC-16/CCITT-FALSE (poly 0x1021, init
+0xFFFF, no xorout, no reflection) for a 16-bit one, the width as cantools reads it. Then cantools encodes its own random values for every
 message and prints them as JSON lines for leafhil to decode. Exit 1 on the first disagreement.
 usage: cantools_xcheck.py DBC [COUNT_PER_MESSAGE]
 """
@@ -23,6 +24,15 @@ def crc8_sae_j1850(data):
         for _ in range(8):
             crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
     return crc ^ 0xFF
+
+
+def crc16_ccitt_false(data):
+    crc = 0xFFFF
+    for b in data:
+        crc ^= b << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
+    return crc
 
 
 def close(sig, got, want):
@@ -92,8 +102,11 @@ def main():
             checked += 1
         if "crc" in rec:
             c = rec["crc"]
-            payload = bytes(b for i, b in enumerate(data) if i != c["byte"])
-            want = crc8_sae_j1850(bytes.fromhex(c["data_id"]) + payload)
+            width = msg.get_signal_by_name(c["signal"]).length
+            skip = range(c["byte"], c["byte"] + width // 8)
+            payload = bytes(b for i, b in enumerate(data) if i not in skip)
+            crc = {8: crc8_sae_j1850, 16: crc16_ccitt_false}[width]
+            want = crc(bytes.fromhex(c["data_id"]) + payload)
             if got[c["signal"]] != want:
                 print(f"CRC MISMATCH {rec['message']}: leafhil {got[c['signal']]:#04x}, reference {want:#04x} over {c['data_id']}+{payload.hex()}", file=sys.stderr)
                 return 1

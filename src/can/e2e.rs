@@ -2,20 +2,92 @@
 //! rig-side implementer can match it bit for bit:
 //!
 //! - **CRC**: CRC-8/SAE-J1850 — polynomial 0x1D, initial value 0xFF, final XOR 0xFF, no bit
-//!   reflection (check value 0x4B over ASCII `123456789`).
+//!   reflection (check value 0x4B over ASCII `123456789`) — for an 8-bit CRC signal. A 16-bit
+//!   CRC signal gets CRC-16/CCITT-FALSE (AUTOSAR profile 5's CRC: polynomial 0x1021, initial
+//!   value 0xFFFF, no final XOR, no reflection, check value 0x29B1), stored as the signal's
+//!   raw value in its own byte order. The width follows the DBC: a rig that has the room for
+//!   16 bits gets 256 times fewer random frames through (see [`Crc::escape_rate`]).
 //! - **Data ID first**: an 11-bit frame ID as two bytes, low byte then high byte (profile 1's
 //!   data ID mode "both"), so 0x100 feeds `00 01`; a 29-bit frame ID as four bytes,
 //!   little-endian, with bit 31 set as the DBC writes it, so 0x10580000 feeds
 //!   `00 00 58 90`. The two can never collide.
-//! - **Then the payload**: every byte of the message's DLC in order, skipping the CRC byte
-//!   itself (the alive counter's bits are included).
+//! - **Then the payload**: every byte of the message's DLC in order, skipping the CRC's own
+//!   byte or bytes (the alive counter's bits are included).
 //! - **Alive counter**: 4 bits, counting 0, 1, …, 14, 0 (15 is never sent and is rejected).
 //! - **Rejected before any signal is decoded** (no partial update): a bad CRC, counter 15, a
 //!   repeated counter (stale frame), a step larger than `max_counter_jump` (frames lost).
 
-use crc::{CRC_8_SAE_J1850, Crc};
+use crc::{CRC_8_SAE_J1850, CRC_16_IBM_3740};
 
-const CRC8: Crc<u8> = Crc::<u8>::new(&CRC_8_SAE_J1850);
+const CRC8: crc::Crc<u8> = crc::Crc::<u8>::new(&CRC_8_SAE_J1850);
+/// CRC-16/IBM-3740 is the catalogue's name for CRC-16/CCITT-FALSE.
+const CRC16: crc::Crc<u16> = crc::Crc::<u16>::new(&CRC_16_IBM_3740);
+
+/// Which CRC protects a message: chosen by the width of its CRC signal.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Crc {
+    /// CRC-8/SAE-J1850 over an 8-bit, byte-aligned signal.
+    Crc8,
+    /// CRC-16/CCITT-FALSE over a 16-bit signal on two whole bytes.
+    Crc16,
+}
+
+impl Crc {
+    /// The CRC for a signal of `bits`, if there is one.
+    pub fn for_width(bits: u8) -> Option<Self> {
+        match bits {
+            8 => Some(Crc::Crc8),
+            16 => Some(Crc::Crc16),
+            _ => None,
+        }
+    }
+
+    pub fn bytes(self) -> usize {
+        match self {
+            Crc::Crc8 => 1,
+            Crc::Crc16 => 2,
+        }
+    }
+
+    /// The chance that one random frame, arriving between two genuine ones, is accepted:
+    /// it must pass the CRC (2⁻ⁿ) and carry a counter 1…`max_delta` ahead of the last
+    /// accepted one (`max_delta`/15).
+    pub fn escape_rate(self, max_delta: u8) -> f64 {
+        let pass = match self {
+            Crc::Crc8 => 1.0 / 256.0,
+            Crc::Crc16 => 1.0 / 65536.0,
+        };
+        pass * f64::from(max_delta) / f64::from(COUNTER_MODULO)
+    }
+
+    /// The CRC over the data ID and `payload` without the bytes `at..at + self.bytes()`.
+    pub fn compute(self, data_id: &DataId, payload: &[u8], at: usize) -> u16 {
+        let skip = at..at + self.bytes();
+        let rest = payload
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| !skip.contains(i))
+            .map(|(_, b)| b);
+        match self {
+            Crc::Crc8 => {
+                let mut d = CRC8.digest();
+                d.update(data_id.bytes());
+                for b in rest {
+                    d.update(std::slice::from_ref(b));
+                }
+                u16::from(d.finalize())
+            }
+            Crc::Crc16 => {
+                let mut d = CRC16.digest();
+                d.update(data_id.bytes());
+                for b in rest {
+                    d.update(std::slice::from_ref(b));
+                }
+                d.finalize()
+            }
+        }
+    }
+}
 
 /// Counter values run 0..=14; 15 is never sent (profile 1).
 pub const COUNTER_MODULO: u8 = 15;
@@ -49,16 +121,10 @@ impl DataId {
     }
 }
 
-/// CRC over the data ID bytes and the payload without the CRC byte.
+/// CRC-8 over the data ID bytes and the payload without the CRC byte.
 pub fn crc8(data_id: &DataId, payload: &[u8], crc_byte: usize) -> u8 {
-    let mut d = CRC8.digest();
-    d.update(data_id.bytes());
-    for (i, b) in payload.iter().enumerate() {
-        if i != crc_byte {
-            d.update(std::slice::from_ref(b));
-        }
-    }
-    d.finalize()
+    // An 8-bit CRC fits its type; the cast only drops the u16 carrier's zero high byte.
+    Crc::Crc8.compute(data_id, payload, crc_byte) as u8
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -81,10 +147,14 @@ pub enum Verdict {
 /// (INITIAL / VALID / WRONG SEQUENCE) with one change: a frame out of sequence never moves
 /// the reference by itself. The rules:
 ///
-/// - A frame is accepted only as the second of two frames *in a row* (no frame of this
-///   message with a bad CRC between them) whose counters step by 1…`max_delta`; so the
-///   first frame after start-up or a timeout is never accepted, and one lucky random frame
-///   cannot be.
+/// - A frame is accepted only as the second of two frames whose counters step by
+///   1…`max_delta`; so the first frame after start-up or a timeout is never accepted, and
+///   one lucky random frame cannot be. Under CRC-8 the two must also be *in a row* (no frame
+///   of this message with a bad CRC between them): otherwise, on pure garbage, the next
+///   CRC-valid frame after a lucky one would be in step 2 times in 15 and RUN would be
+///   reached on noise. Under CRC-16 that costs 2⁻¹⁶·2/15 ≈ 2·10⁻⁶ a frame, so bad frames in
+///   between are tolerated, and a slow message still synchronises on a bus where every one
+///   of its frames is surrounded by corrupted ones.
 /// - Synchronised: a step of 1…`max_delta` from the last accepted counter is accepted; 0 is
 ///   [`Verdict::Repeated`]; more is [`Verdict::WrongSequence`] and is kept as a candidate —
 ///   if the next frame continues the candidate (a real gap, or a rig that restarted), the
@@ -98,14 +168,18 @@ pub struct Checker {
     candidate: Option<u8>,
     /// Largest accepted counter step (1 = no frame may be lost).
     pub max_delta: u8,
+    /// A bad CRC clears the candidate (CRC-8; see the rules above).
+    bad_breaks_start: bool,
 }
 
 impl Checker {
-    pub fn new(max_delta: u8) -> Self {
+    /// A checker for a message protected by `crc` (`None`: an alive counter alone).
+    pub fn new(max_delta: u8, crc: Option<Crc>) -> Self {
         Self {
             last: None,
             candidate: None,
             max_delta: max_delta.clamp(1, COUNTER_MODULO - 1),
+            bad_breaks_start: crc != Some(Crc::Crc16),
         }
     }
 
@@ -126,17 +200,12 @@ impl Checker {
         self.candidate = None;
     }
 
-    pub fn check(
-        &mut self,
-        data_id: &DataId,
-        payload: &[u8],
-        crc_byte: usize,
-        crc: u8,
-        counter: u8,
-    ) -> Verdict {
-        if crc8(data_id, payload, crc_byte) != crc {
-            // A bad frame breaks a sequence that was being started.
-            self.candidate = None;
+    /// `crc_ok`: the received CRC matched the one computed over the frame.
+    pub fn check(&mut self, crc_ok: bool, counter: u8) -> Verdict {
+        if !crc_ok {
+            if self.bad_breaks_start {
+                self.candidate = None;
+            }
             return Verdict::BadCrc;
         }
         self.check_counter(counter)
@@ -233,33 +302,78 @@ mod tests {
 
     #[test]
     fn counter_sequence_rules() {
-        let mut c = Checker::new(2);
-        let p = [0u8, 1, 2, 3];
-        let id = DataId::of_frame(0x100, false);
-        let crc = crc8(&id, &p, 0);
-        assert_eq!(c.check(&id, &p, 0, crc, 13), Verdict::NoSequence);
-        assert_eq!(c.check(&id, &p, 0, crc, 14), Verdict::Ok, "two in a row");
-        assert_eq!(c.check(&id, &p, 0, crc, 14), Verdict::Repeated);
-        assert_eq!(c.check(&id, &p, 0, crc, 0), Verdict::Ok); // wraps 14 → 0
-        assert_eq!(c.check(&id, &p, 0, crc, 2), Verdict::Ok); // one lost
+        let mut c = Checker::new(2, Some(Crc::Crc8));
+        assert_eq!(c.check(true, 13), Verdict::NoSequence);
+        assert_eq!(c.check(true, 14), Verdict::Ok, "two in a row");
+        assert_eq!(c.check(true, 14), Verdict::Repeated);
+        assert_eq!(c.check(true, 0), Verdict::Ok); // wraps 14 → 0
+        assert_eq!(c.check(true, 2), Verdict::Ok); // one lost
         // A stray frame out of sequence: rejected, and the genuine next one still fits.
-        assert_eq!(c.check(&id, &p, 0, crc, 9), Verdict::WrongSequence);
-        assert_eq!(c.check(&id, &p, 0, crc, 3), Verdict::Ok);
+        assert_eq!(c.check(true, 9), Verdict::WrongSequence);
+        assert_eq!(c.check(true, 3), Verdict::Ok);
         // A real gap (or a restarted rig): the second frame of the new run is accepted.
-        assert_eq!(c.check(&id, &p, 0, crc, 10), Verdict::WrongSequence);
-        assert_eq!(c.check(&id, &p, 0, crc, 11), Verdict::Ok, "resynchronised");
+        assert_eq!(c.check(true, 10), Verdict::WrongSequence);
+        assert_eq!(c.check(true, 11), Verdict::Ok, "resynchronised");
         // A bad CRC between two frames breaks the sequence they would start.
         c.reset();
-        assert_eq!(c.check(&id, &p, 0, crc, 4), Verdict::NoSequence);
-        assert_eq!(c.check(&id, &p, 0, crc ^ 1, 5), Verdict::BadCrc);
-        assert_eq!(c.check(&id, &p, 0, crc, 6), Verdict::NoSequence);
-        assert_eq!(c.check(&id, &p, 0, crc, 7), Verdict::Ok);
-        assert_eq!(c.check(&id, &p, 0, crc ^ 1, 8), Verdict::BadCrc);
-        assert_eq!(c.check(&id, &p, 0, crc, 15), Verdict::BadCounter);
+        assert_eq!(c.check(true, 4), Verdict::NoSequence);
+        assert_eq!(c.check(false, 5), Verdict::BadCrc);
+        assert_eq!(c.check(true, 6), Verdict::NoSequence);
+        assert_eq!(c.check(true, 7), Verdict::Ok);
+        assert_eq!(c.check(false, 8), Verdict::BadCrc);
+        assert_eq!(c.check(true, 15), Verdict::BadCounter);
+    }
+
+    #[test]
+    fn under_crc16_a_sequence_starts_across_bad_frames() {
+        let mut c = Checker::new(2, Some(Crc::Crc16));
+        assert_eq!(c.check(true, 4), Verdict::NoSequence);
+        for _ in 0..100 {
+            assert_eq!(c.check(false, 9), Verdict::BadCrc);
+        }
+        assert_eq!(c.check(true, 5), Verdict::Ok);
+        // Everything else is as under CRC-8.
+        assert_eq!(c.check(true, 5), Verdict::Repeated);
+        assert_eq!(c.check(true, 12), Verdict::WrongSequence);
+        assert_eq!(c.check(true, 6), Verdict::Ok);
+    }
+
+    #[test]
+    fn the_data_id_is_in_the_crc() {
+        let p = [0u8, 1, 2, 3];
+        for kind in [Crc::Crc8, Crc::Crc16] {
+            let a = kind.compute(&DataId::of_frame(0x100, false), &p, 0);
+            assert_ne!(a, kind.compute(&DataId::of_frame(0x101, false), &p, 0));
+            assert_ne!(a, kind.compute(&DataId::of_frame(0x100, true), &p, 0));
+        }
+    }
+
+    #[test]
+    fn crc16_ccitt_false_reference_values() {
+        // Catalogue check value of CRC-16/CCITT-FALSE, and the AUTOSAR SWS CRC Library's
+        // CRC16 examples (CCITT-FALSE, 0x1021, init 0xFFFF).
+        assert_eq!(CRC16.checksum(b"123456789"), 0x29B1);
+        let cases: [(&[u8], u16); 7] = [
+            (&[0x00, 0x00, 0x00, 0x00], 0x84C0),
+            (&[0xF2, 0x01, 0x83], 0xD374),
+            (&[0x0F, 0xAA, 0x00, 0x55], 0x2023),
+            (&[0x00, 0xFF, 0x55, 0x11], 0xB8F9),
+            (
+                &[0x33, 0x22, 0x55, 0xAA, 0xBB, 0xCC, 0xDD, 0xEE, 0xFF],
+                0xF53F,
+            ),
+            (&[0x92, 0x6B, 0x55], 0x0745),
+            (&[0xFF, 0xFF, 0xFF, 0xFF], 0x1D0F),
+        ];
+        for (data, want) in cases {
+            assert_eq!(CRC16.checksum(data), want, "{data:02X?}");
+        }
+        // Both CRC bytes are skipped, wherever they sit.
+        let p = [0x11u8, 0xAA, 0xBB, 0x22];
+        let want = CRC16.checksum(&[0x00, 0x01, 0x11, 0x22]);
         assert_eq!(
-            c.check(&DataId::of_frame(0x101, false), &p, 0, crc, 8),
-            Verdict::BadCrc,
-            "the data ID is in the CRC"
+            Crc::Crc16.compute(&DataId::of_frame(0x100, false), &p, 1),
+            want
         );
     }
 }

@@ -27,7 +27,8 @@ pub struct RxSpec {
     /// Receive watchdog [ms]: no valid frame for this long flags a timeout. Default: 20× the
     /// period.
     pub timeout_ms: Option<f64>,
-    /// Name of the 8-bit, byte-aligned CRC signal. Default: none (no E2E).
+    /// Name of the CRC signal: 8 bits (CRC-8/SAE-J1850) or 16 bits (CRC-16/CCITT-FALSE), on
+    /// whole bytes. Default: none (no E2E).
     pub crc: Option<String>,
     /// Name of the 4-bit alive counter signal; required with `crc`.
     pub alive: Option<String>,
@@ -129,8 +130,9 @@ pub struct BindError {
 pub const MAX_RX: usize = 32;
 
 struct E2e {
-    /// CRC signal and the byte it occupies; `None` for a message with an alive counter only.
-    crc: Option<(usize, usize)>,
+    /// CRC signal, the first byte it occupies and its kind (by width); `None` for a message
+    /// with an alive counter only.
+    crc: Option<(usize, usize, e2e::Crc)>,
     alive: usize,
     data_id: DataId,
 }
@@ -216,18 +218,22 @@ fn e2e_spec(
                 message: m.name.clone(),
                 signal: c.clone(),
             })?;
-            let aligned = cs.size == 8
-                && match cs.order {
-                    super::dbc::ByteOrder::Intel => cs.start_bit % 8 == 0,
-                    super::dbc::ByteOrder::Motorola => cs.start_bit % 8 == 7,
-                };
-            if !aligned {
-                return Err(invalid(format!(
-                    "CRC signal {c} must be 8 bits on a byte boundary"
-                )));
-            }
+            // Both widths occupy whole bytes: Intel starts at a byte's bit 0 and runs up,
+            // Motorola starts at a byte's bit 7 (its MSB) and runs into the next byte.
+            let aligned = match cs.order {
+                super::dbc::ByteOrder::Intel => cs.start_bit % 8 == 0,
+                super::dbc::ByteOrder::Motorola => cs.start_bit % 8 == 7,
+            };
+            let kind = e2e::Crc::for_width(cs.size)
+                .filter(|_| aligned)
+                .ok_or_else(|| {
+                    invalid(format!(
+                        "CRC signal {c} must be 8 bits (CRC-8/SAE-J1850) or 16 bits \
+                     (CRC-16/CCITT-FALSE) on whole bytes"
+                    ))
+                })?;
             Ok(Some(E2e {
-                crc: Some((ci, cs.start_bit as usize / 8)),
+                crc: Some((ci, cs.start_bit as usize / 8, kind)),
                 alive: alive_sig(a)?,
                 data_id: DataId::of_frame(m.id, m.extended),
             }))
@@ -421,11 +427,12 @@ impl CanMap {
                 });
             }
             rx_names.push(m.name.clone());
+            let crc = e2e.as_ref().and_then(|e| e.crc).map(|(_, _, kind)| kind);
             rxs.push(Rx {
                 msg: mi,
                 period_ms,
                 e2e,
-                checker: Checker::new(spec.max_counter_jump),
+                checker: Checker::new(spec.max_counter_jump, crc),
                 binds,
                 timeout_ns: (timeout_ms * 1e6) as u64,
                 last_ok_ns: None,
@@ -571,10 +578,10 @@ impl CanMap {
         if let Some(e) = &rx.e2e {
             let counter = m.signals[e.alive].get_raw(data) as u8;
             let v = match e.crc {
-                Some((ci, byte)) => {
-                    let crc = m.signals[ci].get_raw(data) as u8;
-                    rx.checker
-                        .check(&e.data_id, &data[..m.dlc as usize], byte, crc, counter)
+                Some((ci, byte, kind)) => {
+                    let sent = m.signals[ci].get_raw(data);
+                    let computed = kind.compute(&e.data_id, &data[..m.dlc as usize], byte);
+                    rx.checker.check(sent == u64::from(computed), counter)
                 }
                 None => rx.checker.check_counter(counter),
             };
@@ -680,9 +687,9 @@ impl CanMap {
             if let Some(e) = &tx.e2e {
                 let c = tx.counter.advance();
                 m.signals[e.alive].set_raw(data, c as u64);
-                if let Some((ci, byte)) = e.crc {
-                    let crc = e2e::crc8(&e.data_id, data, byte);
-                    m.signals[ci].set_raw(data, crc as u64);
+                if let Some((ci, byte, kind)) = e.crc {
+                    let crc = kind.compute(&e.data_id, data, byte);
+                    m.signals[ci].set_raw(data, u64::from(crc));
                 }
             }
             send(&f);
