@@ -713,6 +713,17 @@ impl CanMap {
         tx + rx
     }
 
+    /// Frames sent per second, every message at its period.
+    pub fn tx_frames_per_s(&self, cycle_ns: u64) -> f64 {
+        let per_s = 1e9 / cycle_ns as f64;
+        self.tx.iter().map(|t| per_s / t.period as f64).sum()
+    }
+
+    /// Number of sent messages: the most frames one cycle can send.
+    pub fn tx_count(&self) -> usize {
+        self.tx.len()
+    }
+
     /// (message name, period [ms], worst-case bits) of every received message.
     pub fn rx_table(&self) -> Vec<(String, f64, u32)> {
         self.rx

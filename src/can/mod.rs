@@ -8,6 +8,7 @@ pub mod bus;
 pub mod dbc;
 pub mod e2e;
 pub mod frame;
+pub mod link;
 pub mod map;
 pub mod sim;
 pub mod socket;

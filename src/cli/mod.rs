@@ -6,6 +6,7 @@
 mod bench;
 pub mod dbc;
 pub mod export;
+pub mod link;
 pub mod replay;
 pub mod run;
 
@@ -39,6 +40,9 @@ pub enum Command {
     /// DBC tools.
     #[command(subcommand)]
     Dbc(dbc::DbcCommand),
+    /// The CAN link: bitrate, state, queue, checked against a HIL config.
+    #[command(subcommand)]
+    Link(link::LinkCommand),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -50,5 +54,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Verify(a) => replay::verify(a),
         Command::Report(a) => replay::report(a),
         Command::Export(a) => export::run(a),
+        Command::Link(c) => link::run(c),
     }
 }

@@ -40,6 +40,8 @@ pub struct ReplayArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    #[command(flatten)]
+    pub link: crate::cli::link::LinkArgs,
 }
 
 #[derive(Debug, Args)]
@@ -112,6 +114,13 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
     let hil = config::hil::load(&a.config)?;
     let model_text = std::fs::read_to_string(&hil.model_path)
         .with_context(|| format!("reading {}", hil.model_path.display()))?;
+    if a.iface != "sim" {
+        // The rig side's link: what the rig player sends must fit it.
+        let model = config::parse(&hil.model_path, &model_text)?.into_model();
+        let rig_map = hil.rig_map(model.as_ref(), model.step_ns())?;
+        let need = crate::cli::link::need(&hil, &rig_map, model.step_ns());
+        crate::cli::link::preflight(&a.iface, &need, a.link)?;
+    }
     let stop = Arc::new(AtomicBool::new(false));
     {
         let stop = stop.clone();

@@ -44,6 +44,8 @@ pub struct RunArgs {
     /// (±30 mm at 1.5 Hz), so the whole stack runs without hardware.
     #[arg(long, value_parser = ["sine"])]
     pub rig: Option<String>,
+    #[command(flatten)]
+    pub link: crate::cli::link::LinkArgs,
 }
 
 /// The bus named on the command line; a CAN FD socket where the map needs one.
@@ -66,7 +68,12 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     let stop = Arc::new(AtomicBool::new(false));
     let (bus, rig_thread): (Box<dyn Bus>, Option<std::thread::JoinHandle<()>>) =
         match (&a.rig, a.iface.as_str()) {
-            (None, iface) => (open_bus(iface, map.needs_fd())?, None),
+            (None, "sim") => (open_bus("sim", map.needs_fd())?, None),
+            (None, iface) => {
+                let need = crate::cli::link::need(&hil, &map, period);
+                crate::cli::link::preflight(iface, &need, a.link)?;
+                (open_bus(iface, map.needs_fd())?, None)
+            }
             (Some(_), "sim") => {
                 let mut nodes = crate::can::sim::bus(2, 1024);
                 let rig_node = nodes.pop().ok_or_else(|| anyhow::anyhow!("sim bus"))?;

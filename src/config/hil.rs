@@ -18,9 +18,15 @@ pub struct HilFile {
     pub model: PathBuf,
     /// DBC file. Required.
     pub dbc: PathBuf,
-    /// Bus bitrate [bit/s], for the bus-load check. Default 500000.
+    /// Bus (arbitration) bitrate [bit/s]: the bus-load check, and what `leafhil run` and
+    /// `leafhil link check` require of the interface. Default 500000.
     #[serde(default = "default_bitrate")]
     pub bitrate: u32,
+    /// CAN FD data-phase bitrate [bit/s], checked against the interface when the DBC has
+    /// messages longer than 8 bytes. Default: none (any the link has; a fix proposes
+    /// 2000000).
+    #[serde(default)]
+    pub data_bitrate: Option<u32>,
     /// Largest bus load `leafhil dbc check` accepts [%]. Default 50.
     #[serde(default = "default_load")]
     pub max_bus_load_percent: f64,
