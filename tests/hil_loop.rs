@@ -301,7 +301,10 @@ struct Flaky {
 }
 
 impl leafhil::can::Bus for Flaky {
-    fn send(&mut self, f: &leafhil::can::Frame) -> Result<(), leafhil::can::BusError> {
+    fn send(
+        &mut self,
+        f: &leafhil::can::Frame,
+    ) -> Result<leafhil::can::Sent, leafhil::can::BusError> {
         if self.fail.load(std::sync::atomic::Ordering::SeqCst) {
             return Err(leafhil::can::BusError::Down {
                 iface: "flaky".into(),

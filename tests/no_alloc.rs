@@ -148,7 +148,10 @@ struct DeadBus {
 }
 
 impl leafhil::can::Bus for DeadBus {
-    fn send(&mut self, _: &leafhil::can::Frame) -> Result<(), leafhil::can::BusError> {
+    fn send(
+        &mut self,
+        _: &leafhil::can::Frame,
+    ) -> Result<leafhil::can::Sent, leafhil::can::BusError> {
         Err(leafhil::can::BusError::Down {
             iface: self.name.clone(),
             cause: std::io::Error::from_raw_os_error(100),
@@ -172,12 +175,18 @@ impl leafhil::can::Bus for DeadBus {
     }
 }
 
-/// A bus that reads nothing but remote and error frames (an RTR flood).
+/// A bus that reads nothing but remote and error frames (an RTR flood) and whose transmit
+/// queue is always full.
 struct FloodBus(leafhil::can::BusStats);
 
 impl leafhil::can::Bus for FloodBus {
-    fn send(&mut self, _: &leafhil::can::Frame) -> Result<(), leafhil::can::BusError> {
-        Ok(())
+    fn send(
+        &mut self,
+        _: &leafhil::can::Frame,
+    ) -> Result<leafhil::can::Sent, leafhil::can::BusError> {
+        // A full transmit queue as well: every frame is refused without an error.
+        self.0.tx_dropped += 1;
+        Ok(leafhil::can::Sent::Dropped)
     }
     fn recv(&mut self) -> Result<Option<leafhil::can::Received>, leafhil::can::BusError> {
         self.0.rx_remote += 1;
@@ -238,6 +247,10 @@ fn a_failing_bus_and_a_flood_allocate_nothing() {
     let after = allocated();
     // The budget bounds each cycle's reads: 256 a cycle, then the step runs.
     assert_eq!(hil.bus_stats().rx_remote, 1001 * 256);
+    // The full queue took the first frame of each cycle, and the rest were not tried.
+    let drops: u64 = hil.map().tx_drops().iter().map(|d| d.1).sum();
+    assert_eq!(hil.bus_stats().tx_dropped, 1001, "one refused send a cycle");
+    assert!(drops > 1001, "every due message counted: {drops}");
     assert_eq!(
         (after.0 - before.0, after.1 - before.1),
         (0, 0),

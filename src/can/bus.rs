@@ -7,6 +7,7 @@ use std::sync::Arc;
 use thiserror::Error;
 
 use super::Frame;
+use super::link::CanState;
 
 #[derive(Debug, Error)]
 pub enum BusError {
@@ -55,9 +56,24 @@ pub struct BusStats {
     /// Frames the kernel dropped because this endpoint's receive queue was full
     /// (SO_RXQ_OVFL): data the rig sent that never reached the loop.
     pub kernel_drops: u64,
+    /// The controller's state as last reported (error frames, netlink); `None` on a link
+    /// that has no controller (vcan, the in-process bus) or before any report.
+    pub controller: Option<CanState>,
+    /// Times the controller state changed.
+    pub controller_changes: u64,
 }
 
 impl BusStats {
+    /// Takes a state report; counts a change.
+    pub fn set_controller(&mut self, s: CanState) {
+        if self.controller != Some(s) {
+            if self.controller.is_some() {
+                self.controller_changes += 1;
+            }
+            self.controller = Some(s);
+        }
+    }
+
     /// Counts an error frame by its class bits.
     pub fn count_error_class(&mut self, class: u32) {
         let pairs: [(u32, &mut u64); 9] = [
@@ -79,6 +95,16 @@ impl BusStats {
     }
 }
 
+/// What became of a frame handed to [`Bus::send`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Sent {
+    /// The kernel (or the in-process wire) took it.
+    Queued,
+    /// The transmit queue was full (`ENOBUFS`, would-block): dropped and counted, never
+    /// waited for.
+    Dropped,
+}
+
 /// One read from the bus.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Received {
@@ -91,8 +117,8 @@ pub enum Received {
 
 /// A CAN bus endpoint. Every call returns at once: the loop must never block on the bus.
 pub trait Bus: Send {
-    /// Queues a frame; a full queue counts as dropped rather than waiting.
-    fn send(&mut self, frame: &Frame) -> Result<(), BusError>;
+    /// Queues a frame; a full queue is [`Sent::Dropped`] rather than a wait.
+    fn send(&mut self, frame: &Frame) -> Result<Sent, BusError>;
     /// The next frame read, or `None` if nothing is waiting.
     fn recv(&mut self) -> Result<Option<Received>, BusError>;
     /// The next data frame, skipping others (for readers without a per-cycle budget).

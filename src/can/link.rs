@@ -88,6 +88,36 @@ impl CanState {
     }
 }
 
+/// The state an error frame reports (linux/can/error.h), if it reports one: the `class`
+/// bits of its ID and its payload (`data[1]` carries the controller status).
+pub fn state_from_error_frame(class: u32, data: &[u8]) -> Option<CanState> {
+    const CAN_ERR_CRTL: u32 = 0x004;
+    const CAN_ERR_BUSOFF: u32 = 0x040;
+    const CAN_ERR_RESTARTED: u32 = 0x100;
+    const CRTL_WARNING: u8 = 0x04 | 0x08; // RX_WARNING | TX_WARNING
+    const CRTL_PASSIVE: u8 = 0x10 | 0x20; // RX_PASSIVE | TX_PASSIVE
+    const CRTL_ACTIVE: u8 = 0x40;
+    if class & CAN_ERR_BUSOFF != 0 {
+        return Some(CanState::BusOff);
+    }
+    if class & CAN_ERR_CRTL != 0 {
+        let st = data.get(1).copied().unwrap_or(0);
+        if st & CRTL_PASSIVE != 0 {
+            return Some(CanState::ErrorPassive);
+        }
+        if st & CRTL_WARNING != 0 {
+            return Some(CanState::ErrorWarning);
+        }
+        if st & CRTL_ACTIVE != 0 {
+            return Some(CanState::ErrorActive);
+        }
+    }
+    if class & CAN_ERR_RESTARTED != 0 {
+        return Some(CanState::ErrorActive);
+    }
+    None
+}
+
 /// `struct can_device_stats`: counts since the driver was loaded.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct DeviceStats {
@@ -921,6 +951,25 @@ mod tests {
             parse_answer("can0", &bad),
             Err(LinkError::Malformed { .. })
         ));
+    }
+
+    #[test]
+    fn error_frames_report_the_controller_state() {
+        let s = |class, d1| state_from_error_frame(class, &[0, d1, 0, 0, 0, 0, 0, 0]);
+        assert_eq!(s(0x004, 0x08), Some(CanState::ErrorWarning));
+        assert_eq!(s(0x004, 0x04), Some(CanState::ErrorWarning));
+        assert_eq!(s(0x004, 0x20), Some(CanState::ErrorPassive));
+        assert_eq!(s(0x004, 0x30 | 0x08), Some(CanState::ErrorPassive));
+        assert_eq!(s(0x004, 0x40), Some(CanState::ErrorActive));
+        assert_eq!(s(0x040, 0x00), Some(CanState::BusOff));
+        assert_eq!(s(0x100, 0x00), Some(CanState::ErrorActive));
+        assert_eq!(
+            s(0x004, 0x01),
+            None,
+            "an rx overflow says nothing of the state"
+        );
+        assert_eq!(s(0x008, 0x00), None, "a protocol error alone neither");
+        assert_eq!(state_from_error_frame(0x004, &[]), None);
     }
 
     #[test]

@@ -10,6 +10,7 @@ use std::collections::BTreeMap;
 use serde::Deserialize;
 use thiserror::Error;
 
+use super::Sent;
 use super::dbc::{Database, Message, Mux};
 use super::e2e::{self, Checker, Counter, DataId, Verdict};
 use super::frame::Frame;
@@ -157,6 +158,8 @@ pub enum Source {
 
 struct Tx {
     msg: usize,
+    /// Frames of this message the bus did not take (full queue, bus error).
+    dropped: u64,
     period: u64,
     e2e: Option<E2e>,
     counter: Counter,
@@ -239,6 +242,17 @@ fn e2e_spec(
             }))
         }
         (Some(_), None) => Err(invalid("a CRC needs an alive counter (`alive`)".into())),
+    }
+}
+
+/// The order CAN arbitration gives frames, lowest first: the 11-bit base ID decides, a
+/// standard frame beats an extended one with the same base (its RTR bit is dominant where
+/// the extended frame's SRR is recessive), then the extended ID's other 18 bits.
+pub fn arbitration_key(id: u32, extended: bool) -> (u32, bool, u32) {
+    if extended {
+        (id >> 18, true, id & 0x3_FFFF)
+    } else {
+        (id, false, 0)
     }
 }
 
@@ -512,6 +526,7 @@ impl CanMap {
             }
             txs.push(Tx {
                 msg: mi,
+                dropped: 0,
                 period: period as u64,
                 e2e,
                 counter: Counter::default(),
@@ -520,6 +535,7 @@ impl CanMap {
                 mux_pos: 0,
             });
         }
+        txs.sort_by_key(|t| arbitration_key(db.messages[t.msg].id, db.messages[t.msg].extended));
         let mut rx_index: Vec<(u32, bool, usize)> = rxs
             .iter()
             .enumerate()
@@ -640,8 +656,9 @@ impl CanMap {
         }
     }
 
-    /// Encodes every message due in `cycle` and hands each frame to `send`. Returns whether a
-    /// value had to be clamped to its signal range.
+    /// Encodes every message due in `cycle` and hands each frame to `send`, which takes them
+    /// all (a recorder, a test). Returns whether a value had to be clamped to its signal
+    /// range.
     pub fn encode_due(
         &mut self,
         cycle: u64,
@@ -649,9 +666,32 @@ impl CanMap {
         runtime: &[f64],
         mut send: impl FnMut(&Frame),
     ) -> bool {
+        self.transmit_due(cycle, outputs, runtime, |f| {
+            send(f);
+            Sent::Queued
+        })
+    }
+
+    /// As [`Self::encode_due`] onto a bus that may refuse: messages go in CAN arbitration
+    /// order (the highest-priority ID first, so the fast force frame is queued before any
+    /// slower message of the cycle), and once `send` returns [`Sent::Dropped`] the rest of
+    /// the cycle's messages are not tried — the queue is full, they are counted as dropped
+    /// per message ([`Self::tx_drops`]) and go at their next period.
+    pub fn transmit_due(
+        &mut self,
+        cycle: u64,
+        outputs: &[f64],
+        runtime: &[f64],
+        mut send: impl FnMut(&Frame) -> Sent,
+    ) -> bool {
         let mut clamped = false;
+        let mut full = false;
         for tx in &mut self.tx {
             if cycle % tx.period != 0 {
+                continue;
+            }
+            if full {
+                tx.dropped += 1;
                 continue;
             }
             let m = &self.db.messages[tx.msg];
@@ -692,9 +732,20 @@ impl CanMap {
                     m.signals[ci].set_raw(data, u64::from(crc));
                 }
             }
-            send(&f);
+            if send(&f) == Sent::Dropped {
+                tx.dropped += 1;
+                full = true;
+            }
         }
         clamped
+    }
+
+    /// (message name, frames the bus did not take) of every sent message, in send order.
+    pub fn tx_drops(&self) -> Vec<(String, u64)> {
+        self.tx
+            .iter()
+            .map(|t| (self.db.messages[t.msg].name.clone(), t.dropped))
+            .collect()
     }
 
     /// Bus load [bits per second] of the sent and received messages at their periods.

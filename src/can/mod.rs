@@ -13,5 +13,5 @@ pub mod map;
 pub mod sim;
 pub mod socket;
 
-pub use bus::{Bus, BusError, BusStats, Received};
+pub use bus::{Bus, BusError, BusStats, Received, Sent};
 pub use frame::{Frame, FrameError};

@@ -4,7 +4,7 @@
 
 use crossbeam_channel::{Receiver, Sender, TrySendError, bounded};
 
-use super::{Bus, BusError, BusStats, Frame, Received};
+use super::{Bus, BusError, BusStats, Frame, Received, Sent};
 
 /// One endpoint on the in-process bus.
 pub struct SimNode {
@@ -33,17 +33,20 @@ pub fn bus(n: usize, depth: usize) -> Vec<SimNode> {
 }
 
 impl Bus for SimNode {
-    fn send(&mut self, frame: &Frame) -> Result<(), BusError> {
+    fn send(&mut self, frame: &Frame) -> Result<Sent, BusError> {
         self.stats.tx_frames += 1;
+        let mut taken = self.peers.is_empty();
         for p in &self.peers {
             match p.try_send(*frame) {
-                Ok(()) => {}
+                Ok(()) => taken = true,
                 Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
                     self.stats.tx_dropped += 1;
                 }
             }
         }
-        Ok(())
+        // On the wire if any peer heard it; a full peer is that reader's loss, as a full
+        // kernel receive queue is.
+        Ok(if taken { Sent::Queued } else { Sent::Dropped })
     }
     fn recv(&mut self) -> Result<Option<Received>, BusError> {
         match self.rx.try_recv() {

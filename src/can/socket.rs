@@ -12,6 +12,7 @@
 //! looks whether one has arrived.
 
 use std::io::ErrorKind;
+use std::sync::atomic::{AtomicU8, Ordering};
 use std::time::Duration;
 
 use crossbeam_channel::{Receiver, Sender, bounded};
@@ -24,7 +25,8 @@ use socketcan::{
 
 use std::sync::Arc;
 
-use super::{Bus, BusError, BusStats, Frame, Received};
+use super::link::CanState;
+use super::{Bus, BusError, BusStats, Frame, Received, Sent};
 
 enum Sock {
     Classic(CanSocket),
@@ -43,6 +45,41 @@ pub struct SocketCanBus {
     /// Kernel drops counted by sockets before the current one, and by the current one.
     drops_before: u64,
     drops_now: u64,
+    /// The link watcher's last controller state (see [`watch_link`]), and the value of it
+    /// this bus has taken.
+    watched: Arc<AtomicU8>,
+    watched_seen: u8,
+}
+
+/// How often the link watcher reads the controller state over netlink.
+const WATCH_PERIOD: Duration = Duration::from_millis(500);
+
+/// The link watcher: a thread that reads the controller state over netlink every
+/// [`WATCH_PERIOD`] and publishes it in one atomic (0 unknown, else 1 + the kernel's
+/// `can_state`), which the loop's `recv` reads without a lock. Error frames report state
+/// changes at once; this catches what a driver reports only over netlink (and a missed
+/// error frame). It ends with the bus, or at once on a link with no controller (vcan).
+fn watch_link(iface: Arc<str>, slot: Arc<AtomicU8>) {
+    let _ = std::thread::Builder::new()
+        .name(format!("leafhil-link-{iface}"))
+        .spawn(move || {
+            while Arc::strong_count(&slot) > 1 {
+                match super::link::query(&iface) {
+                    Ok(info) if info.can.is_none() => return,
+                    Ok(info) => {
+                        let v = info.state().map_or(0, |s| 1 + s as u8);
+                        slot.store(v, Ordering::Relaxed);
+                    }
+                    Err(_) => {}
+                }
+                std::thread::sleep(WATCH_PERIOD);
+            }
+        });
+}
+
+fn state_of_code(v: u8) -> Option<CanState> {
+    v.checked_sub(1)
+        .and_then(|c| CanState::from_code(u32::from(c)))
 }
 
 /// A socket the helper opened, and whether it gives kernel timestamps.
@@ -198,6 +235,8 @@ impl SocketCanBus {
             iface: name.clone(),
             cause,
         })?;
+        let watched = Arc::new(AtomicU8::new(0));
+        watch_link(name.clone(), watched.clone());
         Ok(Self {
             iface: name,
             sock: Some(s),
@@ -207,6 +246,8 @@ impl SocketCanBus {
             got,
             drops_before: 0,
             drops_now: 0,
+            watched,
+            watched_seen: 0,
         })
     }
 
@@ -229,7 +270,7 @@ impl SocketCanBus {
 }
 
 impl Bus for SocketCanBus {
-    fn send(&mut self, frame: &Frame) -> Result<(), BusError> {
+    fn send(&mut self, frame: &Frame) -> Result<Sent, BusError> {
         let Some(s) = &self.sock else {
             return Err(BusError::Down {
                 iface: self.iface.clone(),
@@ -251,35 +292,35 @@ impl Bus for SocketCanBus {
                 Some(f) => s.write_frame(&f),
                 None => {
                     self.stats.tx_dropped += 1;
-                    return Ok(());
+                    return Ok(Sent::Dropped);
                 }
             },
             Sock::Fd(s) if frame.data().len() > 8 => match CanFdFrame::new(id, frame.data()) {
                 Some(f) => s.write_frame(&f),
                 None => {
                     self.stats.tx_dropped += 1;
-                    return Ok(());
+                    return Ok(Sent::Dropped);
                 }
             },
             Sock::Fd(s) => match CanFrame::new(id, frame.data()) {
                 Some(CanFrame::Data(f)) => s.write_frame(&f),
                 _ => {
                     self.stats.tx_dropped += 1;
-                    return Ok(());
+                    return Ok(Sent::Dropped);
                 }
             },
         };
         match sent {
             Ok(()) => {
                 self.stats.tx_frames += 1;
-                Ok(())
+                Ok(Sent::Queued)
             }
             // A full transmit queue (ENOBUFS) or a would-block: drop and count, never wait.
             Err(e)
                 if e.kind() == ErrorKind::WouldBlock || e.raw_os_error() == Some(libc::ENOBUFS) =>
             {
                 self.stats.tx_dropped += 1;
-                Ok(())
+                Ok(Sent::Dropped)
             }
             Err(e) if Self::is_down(&e) => Err(self.down(e)),
             Err(e) => Err(BusError::Io {
@@ -290,6 +331,13 @@ impl Bus for SocketCanBus {
     }
 
     fn recv(&mut self) -> Result<Option<Received>, BusError> {
+        let w = self.watched.load(Ordering::Relaxed);
+        if w != self.watched_seen {
+            self.watched_seen = w;
+            if let Some(st) = state_of_code(w) {
+                self.stats.set_controller(st);
+            }
+        }
         let Some(sock) = &self.sock else {
             return Ok(None);
         };
@@ -317,6 +365,12 @@ impl Bus for SocketCanBus {
         if word & CAN_ERR_FLAG != 0 {
             self.stats.rx_error_frames += 1;
             self.stats.count_error_class(word & CAN_EFF_MASK);
+            // can_frame: data from byte 8 (error frames are classic, 8 bytes).
+            if let Some(st) =
+                super::link::state_from_error_frame(word & CAN_EFF_MASK, &r.buf[8..16])
+            {
+                self.stats.set_controller(st);
+            }
             // Bus-off: the controller has left the bus. Say so (the loop faults with reason
             // "bus") and start a reopen; error-passive and other classes are counted only —
             // the controller is still on the bus.

@@ -292,4 +292,23 @@ pub fn print_summary(s: &RunSummary) {
         b.err_controller,
         b.reopens
     );
+    if let Some(c) = b.controller {
+        println!(
+            "  controller {} at the end, {} state changes",
+            c.name(),
+            b.controller_changes
+        );
+    }
+    let drops: Vec<String> = s
+        .tx_drops
+        .iter()
+        .filter(|d| d.1 > 0)
+        .map(|(m, n)| format!("{m} {n}"))
+        .collect();
+    if !drops.is_empty() {
+        println!(
+            "  frames the transmit queue refused: {} (see `leafhil link check`)",
+            drops.join(", ")
+        );
+    }
 }

@@ -3,8 +3,8 @@
 //! never paced by sleeps between frames.
 
 use super::record::Side;
-use crate::can::Bus;
 use crate::can::map::CanMap;
+use crate::can::{Bus, Sent};
 
 /// A stimulus: the command port values at tick `k` (ports named like the model's inputs).
 pub trait Stimulus: Send {
@@ -73,16 +73,25 @@ impl RigPlayer {
         let rec = &mut self.recorder;
         let unsent = &mut self.unsent;
         let mut failed = false;
-        self.map.encode_due(self.tick, &self.cmd, &[], |f| {
+        self.map.transmit_due(self.tick, &self.cmd, &[], |f| {
             // Only a frame the bus took is on the record: the log must not list frames that
-            // never went out.
-            if bus.send(f).is_ok() {
-                if let Some(r) = rec.as_mut() {
-                    r.frame(t, f, Side::Rig);
+            // never went out (a full queue, a failed bus).
+            match bus.send(f) {
+                Ok(Sent::Queued) => {
+                    if let Some(r) = rec.as_mut() {
+                        r.frame(t, f, Side::Rig);
+                    }
+                    Sent::Queued
                 }
-            } else {
-                *unsent += 1;
-                failed = true;
+                Ok(Sent::Dropped) => {
+                    *unsent += 1;
+                    Sent::Dropped
+                }
+                Err(_) => {
+                    *unsent += 1;
+                    failed = true;
+                    Sent::Dropped
+                }
             }
         });
         if failed {

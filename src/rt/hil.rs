@@ -13,8 +13,9 @@ use super::clock::Clock;
 use super::histogram::{Histogram, Summary};
 use super::jitter::CycleRecord;
 use crate::can::e2e::Verdict;
+use crate::can::link::CanState;
 use crate::can::map::{CanMap, RxOutcome};
-use crate::can::{Bus, BusStats, Received};
+use crate::can::{Bus, BusStats, Received, Sent};
 use crate::model::Model;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -115,7 +116,7 @@ impl Default for LoopSettings {
 
 /// Runtime values a sent signal can carry as `@name`; `timeout.<message>` follow per receive
 /// message.
-pub const RUNTIME: [&str; 14] = [
+pub const RUNTIME: [&str; 15] = [
     "state",
     "input_clamped",
     "model_fault",
@@ -130,6 +131,7 @@ pub const RUNTIME: [&str; 14] = [
     "max_exec_us",
     "output_invalid",
     "fault_reason",
+    "can_state",
 ];
 
 pub fn runtime_names(rx_names: &[String]) -> Vec<String> {
@@ -172,6 +174,8 @@ pub struct RunSummary {
     pub execution: Summary,
     pub wake_to_tx_done: Summary,
     pub period_us: f64,
+    /// (message, frames the bus did not take), in send (arbitration) order.
+    pub tx_drops: Vec<(String, u64)>,
 }
 
 /// Sees what the loop used and produced every cycle (the recorder of a run).
@@ -220,6 +224,8 @@ pub struct Hil {
     jitter: Option<Sender<CycleRecord>>,
     observer: Option<Box<dyn CycleObserver>>,
     next_reopen_ns: u64,
+    /// The CAN controller's state as the bus last reported it.
+    controller: Option<CanState>,
 }
 
 impl Hil {
@@ -271,6 +277,7 @@ impl Hil {
             jitter: None,
             observer: None,
             next_reopen_ns: 0,
+            controller: None,
         }
     }
 
@@ -347,6 +354,8 @@ impl Hil {
                 }
             }
         }
+        // As the reads above (error frames) and the link watcher left it.
+        self.controller = self.bus.stats().controller;
     }
 
     /// Reopens the bus after an error, at most every 100 ms: opening a socket is a handful of
@@ -431,6 +440,7 @@ impl Hil {
             us(self.max_exec_ns),
             self.output_invalid as u8 as f64,
             self.fault_reason as u8 as f64,
+            self.controller.map_or(0, CanState::diag_code) as f64,
         ];
         self.rt[..v.len()].copy_from_slice(&v);
         for i in 0..self.rt.len() - v.len() {
@@ -471,11 +481,15 @@ impl Hil {
         let tx0 = self.clock.now_ns();
         let bus = &mut self.bus;
         let mut bus_err = 0;
-        let clamped = self.map.encode_due(self.cycle, &self.sent, &self.rt, |f| {
-            if bus.send(f).is_err() {
-                bus_err += 1;
-            }
-        });
+        let clamped = self
+            .map
+            .transmit_due(self.cycle, &self.sent, &self.rt, |f| match bus.send(f) {
+                Ok(s) => s,
+                Err(_) => {
+                    bus_err += 1;
+                    Sent::Dropped
+                }
+            });
         if bus_err > 0 {
             // Seen by the state machine at the next cycle (these frames are out, or not).
             self.counters.bus_errors += bus_err;
@@ -515,6 +529,7 @@ impl Hil {
             state: self.state as u8,
             timeouts,
             fault_reason: self.fault_reason as u8,
+            controller: self.controller,
         };
         if let Some(j) = &self.jitter {
             if j.try_send(rec).is_err() {
@@ -576,8 +591,8 @@ impl Hil {
     pub fn final_frames(&mut self) {
         self.fill_runtime(self.map.timeouts(self.clock.now_ns()));
         let bus = &mut self.bus;
-        self.map.encode_due(0, &self.sent, &self.rt, |f| {
-            let _ = bus.send(f);
+        self.map.transmit_due(0, &self.sent, &self.rt, |f| {
+            bus.send(f).unwrap_or(Sent::Dropped)
         });
     }
 
@@ -594,6 +609,7 @@ impl Hil {
             execution: self.hist_exec.summary(),
             wake_to_tx_done: self.hist_w2tx.summary(),
             period_us: self.set.period_ns as f64 / 1e3,
+            tx_drops: self.map.tx_drops(),
         }
     }
 

@@ -26,6 +26,8 @@ pub struct CycleRecord {
     pub timeouts: u32,
     /// [`crate::rt::hil::FaultReason`] code: 0 none, 1 rx timeout, 2 overruns, 3 bus.
     pub fault_reason: u8,
+    /// The CAN controller's state as the bus last reported it (`None`: no controller).
+    pub controller: Option<crate::can::link::CanState>,
 }
 
 pub struct Logger {
@@ -143,8 +145,11 @@ fn run(
                         )
                         .map_or(0.0, |v| *v as f64 / 1e3)
                 };
+                let can = r
+                    .controller
+                    .map_or(String::new(), |c| format!("  can {}", c.name()));
                 eprintln!(
-                    "t={:>7.1} s  {:<8} watchdog {}  latency p50 {:.0} p99 {:.0} max {:.0} µs  max exec {:.0} µs  overruns {}{}",
+                    "t={:>7.1} s  {:<8} watchdog {}  latency p50 {:.0} p99 {:.0} max {:.0} µs  max exec {:.0} µs  overruns {}{can}{}",
                     r.cycle as f64 * period_ns as f64 / 1e9,
                     state_name(r.state),
                     wd,

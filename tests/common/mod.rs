@@ -135,8 +135,9 @@ impl Rig {
     /// Sends what is due this cycle.
     pub fn send(&mut self) {
         let node = &mut self.node;
-        self.map
-            .encode_due(self.cycle, &self.out, &[], |f| node.send(f).unwrap());
+        self.map.encode_due(self.cycle, &self.out, &[], |f| {
+            node.send(f).unwrap();
+        });
         self.cycle += 1;
     }
 
@@ -190,9 +191,14 @@ pub fn bench_clocked(
 
 /// The bench on given buses (two sockets on vcan0, say).
 pub fn bench_on(emu: Box<dyn Bus>, rig: Box<dyn Bus>) -> Bench {
+    bench_on_config(Path::new("config/hil.toml"), emu, rig)
+}
+
+/// As [`bench_on`] under another HIL config of the rig spring on leafhil's DBC.
+pub fn bench_on_config(hil_path: &Path, emu: Box<dyn Bus>, rig: Box<dyn Bus>) -> Bench {
     let clock = MockClock::new(1_000_000_000);
     let model = model();
-    let h = config::hil::load(Path::new("config/hil.toml")).unwrap();
+    let h = config::hil::load(hil_path).unwrap();
     let period = model.step_ns();
     let map = h.emulator_map(model.as_ref(), period).unwrap();
     let hil = Hil::new(
