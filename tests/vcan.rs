@@ -394,3 +394,180 @@ fn remote_and_error_frames_are_read_and_counted() {
     assert_eq!((d.raw_id(), d.data()), (0x100, &[1u8, 2][..]));
     assert_eq!(b.stats().rx_remote, 2);
 }
+
+fn ip(args: &[&str]) -> bool {
+    Command::new("ip").args(args).status().unwrap().success()
+}
+
+#[test]
+fn the_link_is_read_over_netlink_and_checked() {
+    let _vcan = serial();
+    use leafhil::can::link::{self, Need};
+    let i = link::query("vcan0").unwrap();
+    assert_eq!(
+        (i.name.as_str(), i.kind.as_deref()),
+        ("vcan0", Some("vcan"))
+    );
+    assert!(i.up && i.is_virtual() && i.can.is_none(), "{i:?}");
+    assert_eq!(i.mtu, Some(72), "vcan carries CAN FD");
+    let need = Need {
+        bitrate: 500_000,
+        data_bitrate: None,
+        fd: false,
+        tx_frames_per_s: 1120.0,
+        tx_burst: 5,
+    };
+    assert_eq!(link::check(&i, &need).errors(), 0);
+    // txqueuelen as the kernel holds it, set by `ip` and read back.
+    let before = i.txqueuelen.unwrap();
+    assert!(ip(&["link", "set", "vcan0", "txqueuelen", "7"]));
+    assert_eq!(link::query("vcan0").unwrap().txqueuelen, Some(7));
+    assert!(ip(&[
+        "link",
+        "set",
+        "vcan0",
+        "txqueuelen",
+        &before.to_string()
+    ]));
+    // Down: an error with its fix; CAN FD on a classic-MTU link: another.
+    assert!(ip(&["link", "set", "vcan0", "down"]));
+    let v = link::check(&link::query("vcan0").unwrap(), &need);
+    assert!(ip(&["link", "set", "vcan0", "up"]));
+    assert_eq!(v.errors(), 1, "{v:?}");
+    assert_eq!(v.fix_line().as_deref(), Some("ip link set vcan0 up"));
+    // (The MTU changes only while the link is down.)
+    assert!(ip(&["link", "set", "vcan0", "down"]) && ip(&["link", "set", "vcan0", "mtu", "16"]));
+    assert!(ip(&["link", "set", "vcan0", "up"]));
+    let v = link::check(&link::query("vcan0").unwrap(), &Need { fd: true, ..need });
+    assert!(ip(&["link", "set", "vcan0", "down"]) && ip(&["link", "set", "vcan0", "mtu", "72"]));
+    assert!(ip(&["link", "set", "vcan0", "up"]));
+    assert_eq!(
+        v.fix_line().as_deref(),
+        Some("ip link set vcan0 mtu 72"),
+        "{v:?}"
+    );
+}
+
+#[test]
+fn run_refuses_a_down_link_with_the_fix_and_setup_link_brings_it_up() {
+    let _vcan = serial();
+    let run = |extra: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_leafhil"))
+            .args([
+                "run",
+                "--iface",
+                "vcan0",
+                "--no-rt",
+                "--quiet",
+                "--duration",
+                "0.2",
+            ])
+            .args(extra)
+            .output()
+            .unwrap();
+        (
+            out.status.success(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    assert!(ip(&["link", "set", "vcan0", "down"]));
+    let (ok, err) = run(&[]);
+    assert!(!ok, "{err}");
+    assert!(
+        err.contains("vcan0 is down") && err.contains("fix: ip link set vcan0 up"),
+        "{err}"
+    );
+    assert!(
+        !err.contains("leafhil run:"),
+        "refused before the loop started: {err}"
+    );
+    let (_, err) = run(&["--force-link"]);
+    assert!(err.contains("starting anyway (--force-link)"), "{err}");
+    let (_, err) = run(&["--setup-link"]);
+    assert!(err.contains("--setup-link: ip link set vcan0 up"), "{err}");
+    assert!(err.contains("leafhil run:"), "started after the fix: {err}");
+    let up = leafhil::can::link::query("vcan0").unwrap().up;
+    if !up {
+        ip(&["link", "set", "vcan0", "up"]);
+    }
+    assert!(up, "--setup-link brought vcan0 up");
+}
+
+#[test]
+fn a_full_transmit_queue_is_counted_per_message_and_never_blocks() {
+    let _vcan = serial();
+    // A slow "bus": a token bucket of 10 kbit/s (some 80 frames a second) holding about six
+    // frames, so the loop's 1 kHz force frame alone overfills it.
+    let tc = |args: &[&str]| Command::new("tc").args(args).status().unwrap().success();
+    assert!(
+        tc(&[
+            "qdisc", "add", "dev", "vcan0", "root", "tbf", "rate", "10kbit", "burst", "200",
+            "limit", "100"
+        ]),
+        "tc tbf (sch_tbf) on vcan0"
+    );
+    let mut b = common::bench_on(Box::new(open()), Box::new(open()));
+    for _ in 0..2000 {
+        b.step();
+    }
+    assert!(tc(&["qdisc", "del", "dev", "vcan0", "root"]));
+    let bus = b.hil.bus_stats();
+    let drops = b.hil.map().tx_drops();
+    eprintln!("full queue: {bus:?}\n  per message: {drops:?}");
+    assert!(bus.tx_dropped > 0, "ENOBUFS counted");
+    assert!(bus.tx_frames > 0, "some frames still went");
+    assert_eq!(
+        b.hil.counters().cycles,
+        2000,
+        "every cycle ran: no send blocked"
+    );
+    assert_eq!(
+        b.hil.counters().bus_errors,
+        0,
+        "a full queue is not a bus error"
+    );
+    // Every frame due went out or is counted against its message: nothing vanishes. (Which
+    // message wins a short queue is timing here; tests/link.rs shows it deterministically.)
+    let h = leafhil::config::hil::load(std::path::Path::new("config/hil.toml")).unwrap();
+    let model = common::model();
+    let mut map = h.emulator_map(model.as_ref(), model.step_ns()).unwrap();
+    let mut due = 0u64;
+    for c in 0..2000 {
+        map.encode_due(c, &vec![0.0; model.outputs().len()], &[0.0; 64], |_| {
+            due += 1
+        });
+    }
+    let counted: u64 = drops.iter().map(|d| d.1).sum();
+    assert_eq!(counted + bus.tx_frames, due, "{drops:?}");
+}
+
+#[test]
+fn error_frames_set_the_controller_state() {
+    let _vcan = serial();
+    use leafhil::can::link::CanState;
+    let mut b = open();
+    let send = |f: &str| {
+        assert!(
+            Command::new("cansend")
+                .args(["vcan0", f])
+                .status()
+                .unwrap()
+                .success(),
+            "{f}"
+        );
+    };
+    // CAN_ERR_CRTL with CAN_ERR_CRTL_TX_PASSIVE in data[1], then CAN_ERR_CRTL_ACTIVE.
+    send("20000004#0020000000000000");
+    send("100#01");
+    recv_within(&mut b, 5000).expect("the data frame after the error frame");
+    assert_eq!(b.stats().controller, Some(CanState::ErrorPassive));
+    send("20000004#0040000000000000");
+    send("100#02");
+    recv_within(&mut b, 5000).expect("the second data frame");
+    let s = b.stats();
+    assert_eq!(
+        (s.controller, s.controller_changes),
+        (Some(CanState::ErrorActive), 1)
+    );
+    assert_eq!(s.rx_error_frames, 2);
+}
