@@ -44,6 +44,10 @@ pub struct RunArgs {
     /// (±30 mm at 1.5 Hz), so the whole stack runs without hardware.
     #[arg(long, value_parser = ["sine"])]
     pub rig: Option<String>,
+    /// Hybrid wait: sleep to this many µs before each deadline, then spin (overrides
+    /// `realtime.spin_us`).
+    #[arg(long)]
+    pub spin_us: Option<u32>,
     #[command(flatten)]
     pub link: crate::cli::link::LinkArgs,
 }
@@ -129,6 +133,18 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     };
     let mut rt = hil.spec.realtime;
     rt.disabled |= a.no_rt;
+    if let Some(us) = a.spin_us {
+        rt.spin_us = us;
+    }
+    if u64::from(rt.spin_us) * 2000 > period {
+        anyhow::bail!(
+            "{}: key `realtime.spin_us` = {}: more than half the {} µs cycle would be spent \
+             spinning",
+            a.config.display(),
+            rt.spin_us,
+            period / 1000
+        );
+    }
     eprintln!(
         "leafhil run: {} on {} at {:.0} Hz, rx {} ({})",
         hil.model_path.display(),
@@ -163,11 +179,13 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
             for w in sched::apply(&rt) {
                 eprintln!("warning: {w}");
             }
+            let cpu0 = sched::thread_cpu_ns();
+            let wall0 = MonotonicClock.now_ns();
             let mut hil = Hil::new(
                 model,
                 map,
                 bus,
-                Box::new(MonotonicClock),
+                crate::rt::clock::realtime(rt.spin_us),
                 hil.loop_settings(period),
             )
             .with_jitter(jtx);
@@ -175,15 +193,20 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
                 hil = hil.with_observer(Box::new(r));
             }
             let summary = hil.run(&stop_loop, duration_ns);
+            let cpu = LoopCpu {
+                cpu_s: (sched::thread_cpu_ns() - cpu0) as f64 * 1e-9,
+                wall_s: (MonotonicClock.now_ns() - wall0) as f64 * 1e-9,
+                spin_us: rt.spin_us,
+            };
             drop(hil.take_observer());
             let hist: Vec<(String, Vec<(u32, u32)>)> = hil
                 .histograms()
                 .iter()
                 .map(|(n, h)| (n.to_string(), h.buckets()))
                 .collect();
-            (summary, hist)
+            (summary, hist, cpu)
         })?;
-    let (summary, hist) = handle
+    let (summary, hist, cpu) = handle
         .join()
         .map_err(|_| anyhow::anyhow!("the loop thread panicked"))?;
     stop.store(true, std::sync::atomic::Ordering::SeqCst);
@@ -192,6 +215,17 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     }
     // The summary reaches the screen first, whatever the disk does afterwards.
     print_summary(&summary);
+    println!(
+        "  loop thread CPU {:.2} s of {:.2} s ({:.1} %{})",
+        cpu.cpu_s,
+        cpu.wall_s,
+        100.0 * cpu.cpu_s / cpu.wall_s.max(1e-9),
+        if cpu.spin_us > 0 {
+            format!(", hybrid wait spinning {} µs a cycle", cpu.spin_us)
+        } else {
+            String::new()
+        }
+    );
     let mut problems = Vec::new();
     if let Err(e) = logger.finish() {
         problems.push(format!("jitter log: {e:#}"));
@@ -213,7 +247,11 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
             Err(e) => problems.push(format!("record {dir}: {e}")),
         }
     }
-    let v = serde_json::json!({ "summary": summary, "histograms_us": hist.into_iter().collect::<std::collections::BTreeMap<_, _>>() });
+    let v = serde_json::json!({
+        "summary": summary,
+        "loop_cpu": cpu,
+        "histograms_us": hist.into_iter().collect::<std::collections::BTreeMap<_, _>>(),
+    });
     let timing = a.record.as_ref().map(|d| d.join("timing.json"));
     for p in a.jitter_json.iter().chain(timing.iter()) {
         if let Err(e) = std::fs::write(p, serde_json::to_string_pretty(&v)?) {
@@ -224,6 +262,14 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         anyhow::bail!("{}", problems.join("; "));
     }
     Ok(())
+}
+
+/// What the loop thread cost its core.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+struct LoopCpu {
+    cpu_s: f64,
+    wall_s: f64,
+    spin_us: u32,
 }
 
 pub fn print_summary(s: &RunSummary) {

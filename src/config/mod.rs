@@ -52,11 +52,51 @@ pub fn load(path: &Path) -> Result<Built, ConfigError> {
     parse(path, &text)
 }
 
+/// The loop rate bounds: 1 Hz to 10 kHz.
+pub const STEP_US_MIN: u32 = 100;
+pub const STEP_US_MAX: u32 = 1_000_000;
+
+/// The model step [s] from `step_us` or `rate_hz` (one of them; default 1 ms).
+fn step_s(src: &Source, file: &ModelFile) -> Result<f64, ConfigError> {
+    let us = match (file.step_us, file.rate_hz) {
+        (Some(_), Some(r)) => {
+            return Err(src.err(
+                "rate_hz",
+                r.to_string(),
+                "give `step_us` or `rate_hz`, not both",
+            ));
+        }
+        (Some(us), None) => {
+            if !(STEP_US_MIN..=STEP_US_MAX).contains(&us) {
+                return Err(src.err(
+                    "step_us",
+                    us.to_string(),
+                    format!("must be {STEP_US_MIN}…{STEP_US_MAX} µs (10 kHz … 1 Hz)"),
+                ));
+            }
+            us
+        }
+        (None, Some(r)) => {
+            if !(1..=10_000).contains(&r) || 1_000_000 % r != 0 {
+                return Err(src.err(
+                    "rate_hz",
+                    r.to_string(),
+                    "must be 1…10000 Hz with a period of whole microseconds (1 000 000 / rate \
+                     a whole number)",
+                ));
+            }
+            1_000_000 / r
+        }
+        (None, None) => 1000,
+    };
+    Ok(f64::from(us) * 1e-6)
+}
+
 /// Parses config text; `path` is used in messages only.
 pub fn parse(path: &Path, text: &str) -> Result<Built, ConfigError> {
     let file: ModelFile = from_toml(path, text)?;
     let src = Source { path, text };
-    let dt = src.positive("step_us", file.step_us as f64)? * 1e-6;
+    let dt = step_s(&src, &file)?;
     match file.kind {
         ModelKind::Spring => {
             let s = file.spring.as_ref().ok_or_else(|| {

@@ -11,9 +11,13 @@ pub struct ModelFile {
     /// Which model the file describes: `"spring"` (one leaf spring on the leaf-spring test rig)
     /// or `"bogie"` (tandem equalizer). Required.
     pub kind: ModelKind,
-    /// Fixed model step [µs], the HIL cycle. Default 1000 (1 kHz).
-    #[serde(default = "default_step_us")]
-    pub step_us: u32,
+    /// Fixed model step [µs]: the loop's cycle, 100 (10 kHz) … 1 000 000 (1 Hz). Default
+    /// 1000 (1 kHz). The DBC's messages keep their own periods whatever the rate (sent every
+    /// so many cycles; received values held between frames).
+    pub step_us: Option<u32>,
+    /// The loop rate [Hz], 1 … 10 000, instead of `step_us`: its period must be a whole number
+    /// of microseconds. Default: from `step_us`.
+    pub rate_hz: Option<u32>,
     /// The leaf spring (kind = "spring").
     pub spring: Option<SpringConfig>,
     /// The test rig around the spring (kind = "spring"). Default: see [`RigConfig`].
@@ -27,10 +31,6 @@ pub struct ModelFile {
     pub bench: BenchConfig,
     /// The tandem equalizer bogie (kind = "bogie").
     pub bogie: Option<BogieConfig>,
-}
-
-fn default_step_us() -> u32 {
-    1000
 }
 
 #[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]

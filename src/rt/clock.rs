@@ -16,6 +16,40 @@ pub trait Clock: Send {
 #[derive(Debug, Clone, Copy, Default)]
 pub struct MonotonicClock;
 
+/// CLOCK_MONOTONIC with a hybrid wait: `clock_nanosleep` to `spin_ns` before the deadline,
+/// then spinning on the clock to the deadline itself. The timer's wake-up latency (the
+/// kernel's hrtimer expiry, the scheduler, leaving an idle state) is paid before the
+/// deadline instead of after it, at the price of a core kept busy for `spin_ns` a cycle.
+#[derive(Debug, Clone, Copy)]
+pub struct SpinClock {
+    pub spin_ns: u64,
+}
+
+impl Clock for SpinClock {
+    fn now_ns(&self) -> u64 {
+        MonotonicClock.now_ns()
+    }
+
+    fn sleep_until(&self, deadline_ns: u64) {
+        MonotonicClock.sleep_until(deadline_ns.saturating_sub(self.spin_ns));
+        while MonotonicClock.now_ns() < deadline_ns {
+            std::hint::spin_loop();
+        }
+    }
+}
+
+/// The loop's clock for a real-time run: plain sleeps, or the hybrid wait when `spin_us` is
+/// above zero.
+pub fn realtime(spin_us: u32) -> Box<dyn Clock> {
+    if spin_us == 0 {
+        Box::new(MonotonicClock)
+    } else {
+        Box::new(SpinClock {
+            spin_ns: u64::from(spin_us) * 1000,
+        })
+    }
+}
+
 impl Clock for MonotonicClock {
     fn now_ns(&self) -> u64 {
         let mut ts = libc::timespec {
@@ -110,5 +144,18 @@ mod tests {
         let t0 = c.now_ns();
         c.sleep_until(t0 + 2_000_000);
         assert!(c.now_ns() >= t0 + 2_000_000);
+    }
+
+    #[test]
+    fn the_hybrid_wait_never_returns_before_the_deadline() {
+        // Only an ordering, not a duration: nothing here asserts how long anything took.
+        let c = SpinClock { spin_ns: 200_000 };
+        for _ in 0..20 {
+            let d = c.now_ns() + 300_000;
+            c.sleep_until(d);
+            assert!(c.now_ns() >= d);
+        }
+        let past = c.now_ns();
+        c.sleep_until(past.saturating_sub(1_000_000)); // returns at once
     }
 }

@@ -12,4 +12,4 @@ pub mod histogram;
 pub mod jitter;
 pub mod sched;
 
-pub use clock::{Clock, MockClock, MonotonicClock};
+pub use clock::{Clock, MockClock, MonotonicClock, SpinClock};

@@ -18,6 +18,10 @@ pub struct RtSetup {
     pub lock_memory: bool,
     /// Switch the real-time set-up off entirely (tests, CI). Default false.
     pub disabled: bool,
+    /// Hybrid wait [µs]: sleep to this long before each deadline, then spin on the clock.
+    /// 0 (default) sleeps to the deadline. Costs the loop's core up to this long a cycle;
+    /// at most half the cycle.
+    pub spin_us: u32,
 }
 
 impl Default for RtSetup {
@@ -27,6 +31,7 @@ impl Default for RtSetup {
             cpu: None,
             lock_memory: true,
             disabled: false,
+            spin_us: 0,
         }
     }
 }
@@ -98,4 +103,16 @@ pub fn apply(s: &RtSetup) -> Vec<String> {
         }
     }
     warn
+}
+
+/// CPU time the calling thread has used [ns] (CLOCK_THREAD_CPUTIME_ID): what the loop costs
+/// its core, spinning included.
+pub fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: a valid pointer to a timespec; the clock exists on every Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    (ts.tv_sec.max(0) as u64) * 1_000_000_000 + ts.tv_nsec.max(0) as u64
 }
