@@ -1,0 +1,101 @@
+//! The whole emulator cycle and how the step scales. `cargo bench --bench cycle`.
+//!
+//! - `cycle_shipped`: one `Hil::cycle` of the shipped set-up on the in-process bus in RUN —
+//!   drain the rig's frames, E2E, decode, the spring step, encode and send — timed alone (the
+//!   rig's own encode and read are outside the timed part; each sample adds one clock read,
+//!   some 20 ns).
+//! - `spring_step_elements_N`: the model step with N beam elements per half (the
+//!   stiffness-based parabolic spring, no S-bump or leaf ends to force nodes).
+//! - `spring_step_shipped` (friction, the rear shackle's swing and three force-driven axes
+//!   in the rig solve) and the same spring without friction. (Both eyes on shackles is not a
+//!   spring the model accepts: with no fixed eye the rig holds it only through the brake
+//!   axis.)
+
+use std::hint::black_box;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use leafhil::config;
+use leafhil::model::Model;
+
+#[path = "../tests/common/mod.rs"]
+mod common;
+
+fn cycle(c: &mut Criterion) {
+    let mut b = common::bench();
+    for _ in 0..400 {
+        b.step();
+    }
+    assert_eq!(b.hil.state(), leafhil::rt::hil::State::Run);
+    let mut k = 0u64;
+    c.bench_function("cycle_shipped", |bench| {
+        bench.iter_custom(|iters| {
+            let mut total = Duration::ZERO;
+            for _ in 0..iters {
+                k += 1;
+                b.rig.set("z.z_mm", 20.0 + ((k % 64) as f64 - 32.0) * 0.05);
+                b.rig.send();
+                let t0 = Instant::now();
+                black_box(b.hil.cycle());
+                total += t0.elapsed();
+                b.rig.recv();
+            }
+            total
+        })
+    });
+}
+
+fn step_bench(c: &mut Criterion, name: &str, mut m: Box<dyn Model>, z0_mm: f64) {
+    let mut input = m.default_inputs();
+    let mut output = vec![0.0; m.outputs().len()];
+    let zi = m.input_index("z.z_mm").unwrap();
+    let bi = m.input_index("brake.fx_n").unwrap();
+    input[zi] = z0_mm;
+    input[bi] = 5_000.0;
+    for _ in 0..50 {
+        assert!(m.step(&input, &mut output).ok(), "{name} settles");
+    }
+    let mut k = 0u64;
+    c.bench_function(name, |b| {
+        b.iter(|| {
+            k += 1;
+            input[zi] = z0_mm + 0.5 * ((k % 16) as f64 / 8.0 - 1.0);
+            black_box(m.step(black_box(&input), &mut output))
+        })
+    });
+}
+
+fn model_from(path: &str, edit: impl Fn(String) -> String) -> Box<dyn Model> {
+    let text = edit(std::fs::read_to_string(path).unwrap());
+    config::parse(Path::new(path), &text).unwrap().into_model()
+}
+
+fn scale(c: &mut Criterion) {
+    for n in [2, 4, 6, 8, 10] {
+        let m = model_from("config/parabolic_spring.toml", |t| {
+            t.replace("elements = 8", &format!("elements = {n}"))
+        });
+        step_bench(c, &format!("spring_step_elements_{n}"), m, 20.0);
+    }
+    step_bench(
+        c,
+        "spring_step_shipped",
+        model_from("config/rig_spring.toml", |t| t),
+        20.0,
+    );
+    let no_friction = model_from("config/rig_spring.toml", |t| {
+        let cut = t.find("[friction]").unwrap();
+        let rest = &t[cut..];
+        let end = rest[1..].find("\n[").map_or(t.len(), |i| cut + 1 + i + 1);
+        format!("{}{}", &t[..cut], &t[end..])
+    });
+    step_bench(c, "spring_step_shipped_no_friction", no_friction, 20.0);
+}
+
+criterion_group! {
+    name = g;
+    config = Criterion::default().sample_size(50).measurement_time(Duration::from_secs(3));
+    targets = cycle, scale
+}
+criterion_main!(g);
