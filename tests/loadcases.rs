@@ -141,10 +141,13 @@ fn k1_with_friction_closes_a_loop_whose_area_grows_with_amplitude() {
     for amp in ["20.0", "40.0"] {
         let t = text.replace("amplitude = 40.0", &format!("amplitude = {amp}"));
         let (_, seen) = run_text("K1", &t, None, &["z.fz_n", "z.z_mm"]);
-        // Cycles 3 and 4 (t = 2.5…3.5 s and 3.5…4.5 s) coincide: the loop is closed.
+        // Cycles 3 and 4 (t = 2.5…3.5 s and 3.5…4.5 s) coincide: the loop is closed. Within
+        // the rig solve's force tolerance (0.2 N), not to the bit: its start point carries a
+        // Jacobian remembered from wherever Newton last refreshed it, which need not repeat
+        // with the load cycle.
         for i in 0..1000 {
             let (a, b) = (&seen[2500 + i], &seen[3500 + i]);
-            assert!((a[0] - b[0]).abs() < 1e-6, "tick {i}: {} vs {}", a[0], b[0]);
+            assert!((a[0] - b[0]).abs() < 0.2, "tick {i}: {} vs {}", a[0], b[0]);
         }
         let area: f64 = seen[2500..=3500]
             .windows(2)

@@ -77,12 +77,14 @@ fn a_load_case_at_10_khz_matches_1_khz_at_every_millisecond() {
             "{case}: largest 1 kHz vs 10 kHz difference (port, absolute, relative to the port's range): {worst:?}"
         );
         for (port, abs, _) in worst {
-            // What separates the two is the Newton solve's path (the repeated cycles on a held
-            // input start from a converged point) and the friction's rate terms (a held input
-            // is zero velocity for nine cycles, ten times the velocity in the tenth): measured
-            // 1e-4 N and below, far under the 5 N and 0.01 mm the DBC resolves. 1e-3 in the
-            // port's unit is the bound.
-            assert!(abs < 1e-3, "{case} {port}: {abs:.2e}");
+            // What separates the two is the rig solve's path — it stops within its force
+            // tolerance (0.2 N), from a start point predicted with a Jacobian remembered from
+            // wherever Newton last refreshed it, and the ten cycles of a held input leave it
+            // elsewhere in that band than one cycle does — and the friction's rate terms (a held
+            // input is zero velocity for nine cycles, ten times the velocity in the tenth).
+            // Measured: 0.06 N and 0.1 N·m at most, 1.5e-4 mm; the DBC resolves 5 N and 0.01 mm.
+            let bound = if port.ends_with("_mm") { 1e-3 } else { 0.2 };
+            assert!(abs < bound, "{case} {port}: {abs:.2e}");
         }
     }
 }

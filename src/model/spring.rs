@@ -200,11 +200,16 @@ pub struct SpringState {
     pub contact: [f64; 2],
     pub shortening: [f64; 2],
     pub iterations: u32,
+    /// What is left of each shackle's balance (pin x force against the link) [N], within the
+    /// force tolerance.
+    pub shackle_residual: [f64; 2],
 }
 
 type J46 = SMatrix<f64, 4, 6>;
 
 const MAX_OUTER: u32 = 25;
+/// Outer iterations that may use the remembered Jacobian before Newton proper.
+const CHORD_STEPS: u32 = 2;
 const MAX_SUBSTEPS: u32 = 16;
 /// Residual tolerance for forces [N] and moments [N·m]: 4 ppm of a 50 kN design load, a
 /// fiftieth of the 5 N resolution the DBC carries and far below any rig load cell. Newton
@@ -238,6 +243,21 @@ pub struct LeafSpring {
     dt: f64,
     /// Solves that needed the continuation path (a diagnostic, not state).
     continuations: u64,
+    /// The rig Jacobian of the last Newton step and its unknowns, for the next step's
+    /// predictor (state: a replay rebuilds it identically).
+    memo: Option<JacobianMemo>,
+    /// The committed state's shackle balance residuals (see [`SpringState`]).
+    shackle_residual: [f64; 2],
+}
+
+/// A rig Jacobian over the eight possible unknowns (six axes, two shackle swings), the
+/// unknowns it was solved for, and the targets' modes then.
+#[derive(Debug, Clone, Copy)]
+struct JacobianMemo {
+    jm: [[f64; 8]; 8],
+    active: [usize; 8],
+    n: usize,
+    modes: [AxisMode; 6],
 }
 
 fn skew(r: &nalgebra::Vector3<f64>) -> Matrix3<f64> {
@@ -304,6 +324,8 @@ impl LeafSpring {
             lengths: [lf, lr],
             dt: def.dt,
             continuations: 0,
+            memo: None,
+            shackle_residual: [0.0; 2],
         })
     }
 
@@ -327,7 +349,14 @@ impl LeafSpring {
     /// step), the same targets are approached from the last committed state in 2, 4, … 16
     /// increments (continuation), so the worst case stays bounded.
     pub fn solve(&mut self, targets: &[(AxisMode, f64); 6], commit: bool) -> Option<SpringState> {
-        let mut found = self.newton(targets, self.r, self.s);
+        let (r0, s0) = self.predict(targets);
+        let mut found = self.newton(targets, r0, s0);
+        if found.is_none() && self.memo.is_some() {
+            // A prediction that led astray (a contact closing, a mode change): from the last
+            // state, as without one.
+            self.memo = None;
+            found = self.newton(targets, self.r, self.s);
+        }
         let mut n = 2;
         if found.is_none() {
             self.continuations += 1;
@@ -341,6 +370,7 @@ impl LeafSpring {
             self.r = st.r;
             self.s = st.eye_swing;
             self.f = st.f_rig;
+            self.shackle_residual = st.shackle_residual;
             let z = st.r[AX_Z];
             if let Some(fr) = &mut self.friction {
                 fr.commit(z, st.friction);
@@ -350,6 +380,53 @@ impl LeafSpring {
             }
         }
         Some(st)
+    }
+
+    /// The start of the next Newton solve: the last state moved along the last Jacobian so
+    /// that, to first order, the force-driven axes meet their new targets and the shackles
+    /// stay balanced after the displacement-driven axes moved. A rig ripple of a fraction of
+    /// a millimetre a cycle is then met within the force tolerance by the first evaluation,
+    /// which needs neither the halves' tangents nor a second evaluation. Without a memo (the
+    /// first step, after a reset, a mode change) the last state itself.
+    fn predict(&self, targets: &[(AxisMode, f64); 6]) -> (Vector6<f64>, [f64; 2]) {
+        let (mut r, mut s) = (self.r, self.s);
+        let Some(m) = &self.memo else {
+            return (r, s);
+        };
+        if targets.iter().zip(&m.modes).any(|((a, _), b)| a != b) {
+            return (r, s);
+        }
+        let mut a = [[0.0; 8]; 8];
+        let mut b = [0.0; 8];
+        for (p, &ip) in m.active[..m.n].iter().enumerate() {
+            // Residual change to cancel: the new target less the last force (force rows; a
+            // shackle's balance target is zero), less what the moved displacement axes add.
+            let mut rhs = if ip < 6 {
+                targets[ip].1 - self.f[ip]
+            } else {
+                -self.shackle_residual[ip - 6]
+            };
+            for (k, (mode, v)) in targets.iter().enumerate() {
+                if *mode == AxisMode::Displacement {
+                    rhs -= m.jm[ip][k] * (v - self.r[k]);
+                }
+            }
+            b[p] = rhs;
+            for (q, &iq) in m.active[..m.n].iter().enumerate() {
+                a[p][q] = m.jm[ip][iq];
+            }
+        }
+        if !solve_in_place(&mut a, &mut b, m.n) {
+            return (r, s);
+        }
+        for (p, &ip) in m.active[..m.n].iter().enumerate() {
+            if ip < 6 {
+                r[ip] += b[p];
+            } else {
+                s[ip - 6] += b[p];
+            }
+        }
+        (r, s)
     }
 
     fn continuation(&mut self, targets: &[(AxisMode, f64); 6], n: u32) -> Option<SpringState> {
@@ -452,9 +529,36 @@ impl LeafSpring {
                 res[6 + i] = sols[i].force[0] + kap[i] * s[i];
             }
             if active[..n].iter().all(|&k| res[k].abs() < FORCE_TOL) {
-                return Some(self.state(r, s, &sols, f_r, fz_el, fd, it));
+                let mut st = self.state(r, s, &sols, f_r, fz_el, fd, it);
+                st.shackle_residual = [res[6], res[7]];
+                return Some(st);
             }
 
+            // The first corrections use the remembered Jacobian (a chord step: no tangents of
+            // the halves, which cost as much as an evaluation); if they do not converge, Newton
+            // proper takes over and refreshes the memo.
+            if it <= CHORD_STEPS {
+                if let Some(m) = self.memo.filter(|m| m.modes == targets.map(|t| t.0)) {
+                    let mut a = [[0.0; 8]; 8];
+                    let mut b = [0.0; 8];
+                    for (p, &ip) in m.active[..m.n].iter().enumerate() {
+                        b[p] = -res[ip];
+                        for (q, &iq) in m.active[..m.n].iter().enumerate() {
+                            a[p][q] = m.jm[ip][iq];
+                        }
+                    }
+                    if solve_in_place(&mut a, &mut b, m.n) {
+                        for (p, &ip) in m.active[..m.n].iter().enumerate() {
+                            if ip < 6 {
+                                r[ip] += b[p];
+                            } else {
+                                s[ip - 6] += b[p];
+                            }
+                        }
+                        continue;
+                    }
+                }
+            }
             // Jacobian over the full 8 unknowns, gathered below.
             let tangents = [self.halves[0].tangent(), self.halves[1].tangent()];
             let mut k_r = SMatrix::<f64, 6, 6>::zeros();
@@ -497,6 +601,12 @@ impl LeafSpring {
                     a[p][q] = jm[ip][iq];
                 }
             }
+            self.memo = Some(JacobianMemo {
+                jm,
+                active,
+                n,
+                modes: targets.map(|t| t.0),
+            });
             if !solve_in_place(&mut a, &mut b, n) {
                 return None;
             }
@@ -636,6 +746,8 @@ impl Model for LeafSpring {
         self.r = Vector6::zeros();
         self.s = [0.0; 2];
         self.f = self.f_rest;
+        self.memo = None;
+        self.shackle_residual = [0.0; 2];
         for h in &mut self.halves {
             h.reset();
         }
