@@ -323,10 +323,19 @@ impl HalfSpring {
         let mut converged = false;
         let mut iterations = 0;
         let p_of = |w: &Vector3<f64>| Vec5::new(w[0], e[1], e[2], e[3], w[1]);
+        // K p and D p split into the part the pin sets (y, z, α: fixed through the solve) and
+        // the part the unknowns x_b and c move, so an iteration costs two columns, not 5 × 5.
+        let (mut kp_e, mut dp_e) = (Vec5::zeros(), Vec5::zeros());
+        for j in 1..4 {
+            kp_e += k.column(j) * e[j];
+            dp_e += d.column(j) * e[j];
+        }
+        let kp_of = |w: &Vector3<f64>| kp_e + k.column(0) * w[0] + k.column(4) * w[1];
+        let dp_of = |w: &Vector3<f64>| dp_e + d.column(0) * w[0] + d.column(4) * w[1];
         for it in 1..=MAX_ITER {
             iterations = it;
             let p = p_of(&w);
-            let (kp, dp) = (k * p, d * p);
+            let (kp, dp) = (kp_of(&w), dp_of(&w));
             let short = 0.5 * p.dot(&dp);
             let lam = w[2];
             let (phi1, phi2, _) = self.contact(w[1]);
@@ -367,7 +376,7 @@ impl HalfSpring {
         }
         self.state = w;
         let p = p_of(&w);
-        let (kp, dp) = (k * p, d * p);
+        let (kp, dp) = (kp_of(&w), dp_of(&w));
         let lam = w[2];
         let (_, _, fc) = self.contact(w[1]);
         self.last_p = p;

@@ -17,7 +17,7 @@ use nalgebra::{Matrix3, SMatrix, Vector6};
 
 use super::friction::{Damper, Umtri, UmtriParams};
 use super::half::{HalfDef, HalfSolution, HalfSpring};
-use super::linalg::solve_in_place;
+use super::linalg::Lu;
 use super::ports::port_table;
 use super::table::Table;
 use super::units::{MM, MRAD};
@@ -250,14 +250,29 @@ pub struct LeafSpring {
     shackle_residual: [f64; 2],
 }
 
-/// A rig Jacobian over the eight possible unknowns (six axes, two shackle swings), the
-/// unknowns it was solved for, and the targets' modes then.
+/// A rig Jacobian over the eight possible unknowns (six axes, two shackle swings), the LU
+/// factors of its block over the unknowns it was solved for, those unknowns, and the targets'
+/// modes then.
 #[derive(Debug, Clone, Copy)]
 struct JacobianMemo {
     jm: [[f64; 8]; 8],
+    lu: Lu<8>,
     active: [usize; 8],
     n: usize,
     modes: [AxisMode; 6],
+}
+
+impl JacobianMemo {
+    /// Adds a solved correction `x` (in `active` order) to the axes and swings.
+    fn apply(&self, x: &[f64; 8], r: &mut Vector6<f64>, s: &mut [f64; 2]) {
+        for (p, &ip) in self.active[..self.n].iter().enumerate() {
+            if ip < 6 {
+                r[ip] += x[p];
+            } else {
+                s[ip - 6] += x[p];
+            }
+        }
+    }
 }
 
 fn skew(r: &nalgebra::Vector3<f64>) -> Matrix3<f64> {
@@ -396,7 +411,6 @@ impl LeafSpring {
         if targets.iter().zip(&m.modes).any(|((a, _), b)| a != b) {
             return (r, s);
         }
-        let mut a = [[0.0; 8]; 8];
         let mut b = [0.0; 8];
         for (p, &ip) in m.active[..m.n].iter().enumerate() {
             // Residual change to cancel: the new target less the last force (force rows; a
@@ -412,19 +426,9 @@ impl LeafSpring {
                 }
             }
             b[p] = rhs;
-            for (q, &iq) in m.active[..m.n].iter().enumerate() {
-                a[p][q] = m.jm[ip][iq];
-            }
         }
-        if !solve_in_place(&mut a, &mut b, m.n) {
-            return (r, s);
-        }
-        for (p, &ip) in m.active[..m.n].iter().enumerate() {
-            if ip < 6 {
-                r[ip] += b[p];
-            } else {
-                s[ip - 6] += b[p];
-            }
+        if m.lu.solve(&mut b) {
+            m.apply(&b, &mut r, &mut s);
         }
         (r, s)
     }
@@ -538,23 +542,17 @@ impl LeafSpring {
             // the halves, which cost as much as an evaluation); if they do not converge, Newton
             // proper takes over and refreshes the memo.
             if it <= CHORD_STEPS {
-                if let Some(m) = self.memo.filter(|m| m.modes == targets.map(|t| t.0)) {
-                    let mut a = [[0.0; 8]; 8];
+                if let Some(m) = self
+                    .memo
+                    .as_ref()
+                    .filter(|m| m.modes == targets.map(|t| t.0))
+                {
                     let mut b = [0.0; 8];
                     for (p, &ip) in m.active[..m.n].iter().enumerate() {
                         b[p] = -res[ip];
-                        for (q, &iq) in m.active[..m.n].iter().enumerate() {
-                            a[p][q] = m.jm[ip][iq];
-                        }
                     }
-                    if solve_in_place(&mut a, &mut b, m.n) {
-                        for (p, &ip) in m.active[..m.n].iter().enumerate() {
-                            if ip < 6 {
-                                r[ip] += b[p];
-                            } else {
-                                s[ip - 6] += b[p];
-                            }
-                        }
+                    if m.lu.solve(&mut b) {
+                        m.apply(&b, &mut r, &mut s);
                         continue;
                     }
                 }
@@ -601,22 +599,22 @@ impl LeafSpring {
                     a[p][q] = jm[ip][iq];
                 }
             }
-            self.memo = Some(JacobianMemo {
+            let Some(lu) = Lu::new(a, n) else {
+                self.memo = None;
+                return None;
+            };
+            let m = JacobianMemo {
                 jm,
+                lu,
                 active,
                 n,
                 modes: targets.map(|t| t.0),
-            });
-            if !solve_in_place(&mut a, &mut b, n) {
+            };
+            if !lu.solve(&mut b) {
                 return None;
             }
-            for (p, &ip) in active[..n].iter().enumerate() {
-                if ip < 6 {
-                    r[ip] += b[p];
-                } else {
-                    s[ip - 6] += b[p];
-                }
-            }
+            m.apply(&b, &mut r, &mut s);
+            self.memo = Some(m);
         }
         None
     }
