@@ -1,9 +1,10 @@
 //! leafhil: a real-time hardware-in-the-loop emulator of truck leaf-spring suspensions.
 //!
-//! Rooms: [`model`] (pure physics), [`config`] (files into models), [`cli`] (the commands).
+//! Rooms: [`model`] (pure physics), [`can`] (frames, DBC, buses, the link), [`rt`] (the loop),
+//! [`replay`] (the rig's side, records), [`config`] (files into models and maps). The command
+//! line lives in the binary (`src/main.rs`, `src/cli/`), with `anyhow`: the library has none.
 
 pub mod can;
-pub mod cli;
 pub mod config;
 pub mod model;
 pub mod replay;

@@ -1,7 +1,10 @@
-//! The `leafhil` binary: parses the command line and hands it to [`leafhil::cli`]; errors
-//! print as one line (with their causes) and exit non-zero.
+//! The `leafhil` binary: parses the command line and hands it to [`cli`]; errors print as one
+//! line (with their causes) and exit non-zero. The command line, its output and `anyhow` live
+//! here, not in the library.
 
 use clap::Parser;
+
+mod cli;
 
 fn main() -> std::process::ExitCode {
     // Exit quietly when stdout closes early (`leafhil … | head`), as Unix tools do, rather
@@ -10,8 +13,8 @@ fn main() -> std::process::ExitCode {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
-    let cli = leafhil::cli::Cli::parse();
-    match leafhil::cli::run(cli) {
+    let cli = cli::Cli::parse();
+    match cli::run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("leafhil: {e:#}");

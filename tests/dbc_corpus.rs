@@ -775,7 +775,7 @@ fn exported_logs_play_as_they_are() {
     let names: Vec<String> = ["a/K1", "b/K1", "K1", "K2"]
         .iter()
         .map(|p| {
-            leafhil::cli::replay::unique_name(
+            leafhil::replay::session::unique_name(
                 &mut used,
                 Path::new(p).file_name().unwrap().to_str().unwrap(),
             )

@@ -5,8 +5,8 @@ use std::path::PathBuf;
 use anyhow::{Context, bail};
 use clap::Args;
 
-use crate::config::{self, Built};
-use crate::model::bench;
+use leafhil::config::{self, Built};
+use leafhil::model::bench;
 
 #[derive(Debug, Args)]
 pub struct BenchArgs {

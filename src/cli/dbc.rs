@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::bail;
 use clap::{Args, Subcommand};
 
-use crate::config;
+use leafhil::config;
 
 #[derive(Debug, Subcommand)]
 pub enum DbcCommand {

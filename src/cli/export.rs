@@ -6,8 +6,8 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::{Args, ValueEnum};
 
-use crate::replay::export::{Format, export};
-use crate::replay::record::Side;
+use leafhil::replay::export::{Format, export};
+use leafhil::replay::record::Side;
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 pub enum SideArg {

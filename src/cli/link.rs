@@ -5,9 +5,9 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::{Args, Subcommand};
 
-use crate::can::link::{self, LinkInfo, Need, Verdict};
-use crate::can::map::CanMap;
-use crate::config;
+use leafhil::can::link::{self, LinkInfo, Need, Verdict};
+use leafhil::can::map::CanMap;
+use leafhil::config;
 
 #[derive(Debug, Subcommand)]
 pub enum LinkCommand {

@@ -9,12 +9,12 @@ use anyhow::{Context, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::config;
-use crate::replay::loadcase::LoadCase;
-use crate::replay::record;
-use crate::replay::rig::Stimulus;
-use crate::replay::session::{self, CaseStats};
-use crate::replay::trace::{CandumpTrace, CsvTrace};
+use leafhil::config;
+use leafhil::replay::loadcase::LoadCase;
+use leafhil::replay::record;
+use leafhil::replay::rig::Stimulus;
+use leafhil::replay::session::{self, CaseStats};
+use leafhil::replay::trace::{CandumpTrace, CsvTrace};
 
 #[derive(Debug, Args)]
 pub struct ReplayArgs {
@@ -53,7 +53,7 @@ pub struct VerifyArgs {
 fn stimulus(
     path: &Path,
     hil: &config::hil::Hil,
-    model: &dyn crate::model::Model,
+    model: &dyn leafhil::model::Model,
 ) -> anyhow::Result<(Box<dyn Stimulus>, u64)> {
     let dt = model.step_ns() as f64 * 1e-9;
     let units: Vec<(&str, &str)> = model
@@ -82,19 +82,6 @@ fn stimulus(
             path.display()
         ),
     }
-}
-
-/// `name`, or `name_2`, `name_3` … if an earlier case took it: two traces with one file name
-/// (from different folders) get their own record folders and table rows.
-pub fn unique_name(used: &mut Vec<String>, name: &str) -> String {
-    let mut n = name.to_string();
-    let mut k = 2;
-    while used.contains(&n) {
-        n = format!("{name}_{k}");
-        k += 1;
-    }
-    used.push(n.clone());
-    n
 }
 
 pub fn case_list(a: &ReplayArgs) -> anyhow::Result<Vec<PathBuf>> {
@@ -142,7 +129,7 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
         }
         let model = config::parse(&hil.model_path, &model_text)?.into_model();
         let (mut stim, ticks) = stimulus(&path, &hil, model.as_ref())?;
-        let name = unique_name(
+        let name = session::unique_name(
             &mut used_names,
             &path
                 .file_stem()
@@ -299,7 +286,7 @@ pub struct ReportArgs {
 }
 
 pub fn report(a: ReportArgs) -> anyhow::Result<()> {
-    let stats = crate::replay::report::write(&a.record, &a.out)?;
+    let stats = leafhil::replay::report::write(&a.record, &a.out)?;
     print_table(&stats);
     println!("report: {}", a.out.join("index.html").display());
     Ok(())

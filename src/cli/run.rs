@@ -7,11 +7,11 @@ use std::sync::atomic::AtomicBool;
 use anyhow::Context;
 use clap::Args;
 
-use crate::can::Bus;
-use crate::config;
-use crate::replay::rig::{RigPlayer, Sine};
-use crate::rt::hil::{Hil, RunSummary};
-use crate::rt::{Clock, MonotonicClock, jitter, sched};
+use leafhil::can::Bus;
+use leafhil::config;
+use leafhil::replay::rig::{RigPlayer, Sine};
+use leafhil::rt::hil::{Hil, RunSummary};
+use leafhil::rt::{Clock, MonotonicClock, jitter, sched};
 
 #[derive(Debug, Args)]
 pub struct RunArgs {
@@ -55,12 +55,14 @@ pub struct RunArgs {
 /// The bus named on the command line; a CAN FD socket where the map needs one.
 pub fn open_bus(iface: &str, fd: bool) -> anyhow::Result<Box<dyn Bus>> {
     if iface == "sim" {
-        let mut nodes = crate::can::sim::bus(1, 1024);
+        let mut nodes = leafhil::can::sim::bus(1, 1024);
         Ok(Box::new(nodes.remove(0)))
     } else if fd {
-        Ok(Box::new(crate::can::socket::SocketCanBus::open_fd(iface)?))
+        Ok(Box::new(leafhil::can::socket::SocketCanBus::open_fd(
+            iface,
+        )?))
     } else {
-        Ok(Box::new(crate::can::socket::SocketCanBus::open(iface)?))
+        Ok(Box::new(leafhil::can::socket::SocketCanBus::open(iface)?))
     }
 }
 
@@ -79,7 +81,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
                 (open_bus(iface, map.needs_fd())?, None)
             }
             (Some(_), "sim") => {
-                let mut nodes = crate::can::sim::bus(2, 1024);
+                let mut nodes = leafhil::can::sim::bus(2, 1024);
                 let rig_node = nodes.pop().ok_or_else(|| anyhow::anyhow!("sim bus"))?;
                 let rig_map = hil.rig_map(model.as_ref(), period)?;
                 let zi = model
@@ -107,8 +109,11 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
                         while !stop.load(std::sync::atomic::Ordering::Relaxed) {
                             clock.sleep_until(next);
                             player.tick(&mut stim, clock.now_ns());
-                            next =
-                                crate::replay::session::next_deadline(next, clock.now_ns(), period);
+                            next = leafhil::replay::session::next_deadline(
+                                next,
+                                clock.now_ns(),
+                                period,
+                            );
                         }
                     })?;
                 (Box::new(nodes.remove(0)), Some(h))
@@ -161,11 +166,11 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     let mut writer = None;
     if let Some(dir) = &a.record {
         let text = std::fs::read_to_string(&hil.model_path)?;
-        let (r, w) = crate::replay::record::start_loop(
+        let (r, w) = leafhil::replay::record::start_loop(
             dir,
             &text,
             model.as_ref(),
-            crate::replay::record::Delivery::DropCounted,
+            leafhil::replay::record::Delivery::DropCounted,
         )?;
         recorder = Some(r);
         writer = Some(w);
@@ -185,7 +190,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
                 model,
                 map,
                 bus,
-                crate::rt::clock::realtime(rt.spin_us),
+                leafhil::rt::clock::realtime(rt.spin_us),
                 hil.loop_settings(period),
             )
             .with_jitter(jtx);
@@ -294,7 +299,7 @@ pub fn print_summary(s: &RunSummary) {
         ("execution", &s.execution),
         ("wake→tx done", &s.wake_to_tx_done),
     ] {
-        use crate::rt::histogram::show_us;
+        use leafhil::rt::histogram::show_us;
         println!(
             "  {:<18} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8.1}{}",
             n,

@@ -426,3 +426,16 @@ pub fn run_rig_realtime(
     }
     Ok(s)
 }
+
+/// `name`, or `name_2`, `name_3` … if an earlier case took it: two traces with one file name
+/// (from different folders) get their own record folders and table rows.
+pub fn unique_name(used: &mut Vec<String>, name: &str) -> String {
+    let mut n = name.to_string();
+    let mut k = 2;
+    while used.contains(&n) {
+        n = format!("{name}_{k}");
+        k += 1;
+    }
+    used.push(n.clone());
+    n
+}
