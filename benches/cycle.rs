@@ -6,6 +6,8 @@
 //!   some 20 ns).
 //! - `spring_step_elements_N`: the model step with N beam elements per half (the
 //!   stiffness-based parabolic spring, no S-bump or leaf ends to force nodes).
+//! - `assembly_step_N_springs`: an assembly of N shipped rig springs (1 … 64), the cost
+//!   against the number of springs.
 //! - `spring_step_shipped` (friction, the rear shackle's swing and three force-driven axes
 //!   in the rig solve) and the same spring without friction. (Both eyes on shackles is not a
 //!   spring the model accepts: with no fixed eye the rig holds it only through the brake
@@ -93,9 +95,57 @@ fn scale(c: &mut Criterion) {
     step_bench(c, "spring_step_shipped_no_friction", no_friction, 20.0);
 }
 
+/// An assembly of `n` shipped rig springs, each driven by its own vertical ripple.
+fn springs(c: &mut Criterion) {
+    let dir = std::env::temp_dir().join(format!("leafhil-bench-asm-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let spring = std::env::current_dir()
+        .unwrap()
+        .join("config/rig_spring.toml")
+        .display()
+        .to_string();
+    for n in [1usize, 2, 4, 8, 16, 64] {
+        let mut text = String::from("kind = \"assembly\"\n");
+        for i in 0..n {
+            text += &format!("[[part]]\nname = \"s{i}\"\nconfig = {spring:?}\n");
+        }
+        let path = dir.join(format!("springs_{n}.toml"));
+        std::fs::write(&path, text).unwrap();
+        let mut m = config::load(&path).unwrap().into_model();
+        let mut input = m.default_inputs();
+        let mut output = vec![0.0; m.outputs().len()];
+        let zs: Vec<usize> = (0..n)
+            .map(|i| m.input_index(&format!("s{i}.z.z_mm")).unwrap())
+            .collect();
+        let bs: Vec<usize> = (0..n)
+            .map(|i| m.input_index(&format!("s{i}.brake.fx_n")).unwrap())
+            .collect();
+        for &b in &bs {
+            input[b] = 5_000.0;
+        }
+        for (j, &z) in zs.iter().enumerate() {
+            input[z] = 20.0 + j as f64 * 0.1;
+        }
+        for _ in 0..50 {
+            assert!(m.step(&input, &mut output).ok());
+        }
+        let mut k = 0u64;
+        c.bench_function(&format!("assembly_step_{n}_springs"), |b| {
+            b.iter(|| {
+                k += 1;
+                for (j, &z) in zs.iter().enumerate() {
+                    input[z] = 20.0 + j as f64 * 0.1 + 0.5 * ((k % 16) as f64 / 8.0 - 1.0);
+                }
+                black_box(m.step(black_box(&input), &mut output))
+            })
+        });
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 criterion_group! {
     name = g;
     config = Criterion::default().sample_size(50).measurement_time(Duration::from_secs(3));
-    targets = cycle, scale
+    targets = cycle, scale, springs
 }
 criterion_main!(g);

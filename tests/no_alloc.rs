@@ -309,3 +309,68 @@ fn fault_with_ramp_overruns_recorder_and_jitter_allocate_nothing() {
     let o = writer.finish().unwrap();
     assert!(o.rows + o.dropped >= 750);
 }
+
+#[test]
+fn an_assembly_and_its_wide_record_allocate_nothing() {
+    // Four rig springs and a bogie: 76 inputs and 157 outputs, two record pieces a cycle.
+    let dir = std::env::temp_dir().join(format!("leafhil-noalloc-asm-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let here = std::env::current_dir().unwrap();
+    let spring = here.join("config/rig_spring.toml").display().to_string();
+    let bogie = here
+        .join("config/bogie_multi_leaf_12.toml")
+        .display()
+        .to_string();
+    let mut text = String::from("kind = \"assembly\"\n");
+    for (name, file) in [
+        ("a", &spring),
+        ("b", &spring),
+        ("c", &spring),
+        ("d", &spring),
+        ("rear", &bogie),
+    ] {
+        text += &format!("[[part]]\nname = \"{name}\"\nconfig = {file:?}\n");
+    }
+    let path = dir.join("asm.toml");
+    std::fs::write(&path, &text).unwrap();
+    let mut m = config::load(&path).unwrap().into_model();
+    assert!(
+        m.inputs().len() + m.outputs().len() > 128,
+        "more than one record piece"
+    );
+    let (mut rec, writer) = leafhil::replay::record::start_loop(
+        &dir.join("rec"),
+        &config::record_text(&path).unwrap(),
+        m.as_ref(),
+        leafhil::replay::record::Delivery::DropCounted,
+    )
+    .unwrap();
+    let zs: Vec<usize> = (0..m.inputs().len())
+        .filter(|&i| m.inputs()[i].name.ends_with("z_mm"))
+        .collect();
+    let mut input = m.default_inputs();
+    let mut out = vec![0.0; m.outputs().len()];
+    use leafhil::rt::hil::CycleObserver;
+    for k in 0..50 {
+        m.step(&input, &mut out);
+        rec.on_cycle(k, k, &input, &out);
+    }
+    let before = allocated();
+    for k in 50..2050u64 {
+        for &i in &zs {
+            input[i] = 20.0 * ((k as f64) * 0.01).sin();
+        }
+        assert!(m.step(&input, &mut out).ok());
+        rec.on_cycle(k, k, &input, &out);
+    }
+    let after = allocated();
+    assert_eq!(
+        (after.0 - before.0, after.1 - before.1),
+        (0, 0),
+        "allocations in assembly steps and record pieces"
+    );
+    drop(rec);
+    let o = writer.finish().unwrap();
+    assert_eq!(o.rows + o.dropped, 2050, "every cycle written or counted");
+    let _ = std::fs::remove_dir_all(&dir);
+}

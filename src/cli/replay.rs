@@ -99,8 +99,8 @@ pub fn case_list(a: &ReplayArgs) -> anyhow::Result<Vec<PathBuf>> {
 
 pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
     let hil = config::hil::load(&a.config)?;
-    let model_text = std::fs::read_to_string(&hil.model_path)
-        .with_context(|| format!("reading {}", hil.model_path.display()))?;
+    // What records store: an assembly with its parts inlined, so a record verifies alone.
+    let model_text = config::record_text(&hil.model_path)?;
     if a.iface != "sim" {
         // The rig side's link: what the rig player sends must fit it.
         let model = config::parse(&hil.model_path, &model_text)?.into_model();

@@ -165,7 +165,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     let mut recorder = None;
     let mut writer = None;
     if let Some(dir) = &a.record {
-        let text = std::fs::read_to_string(&hil.model_path)?;
+        let text = config::record_text(&hil.model_path)?;
         let (r, w) = leafhil::replay::record::start_loop(
             dir,
             &text,

@@ -8,6 +8,7 @@
 //! Rooms: `error` (errors and where they are), `schema` (every key, unit and default),
 //! `spring` and `bogie` (validation into model definitions), `hil` (the HIL set-up).
 
+mod assembly;
 mod bogie;
 mod error;
 pub mod hil;
@@ -21,6 +22,7 @@ pub use error::{ConfigError, Source, Spans, from_toml, locate, read_text};
 pub use schema::*;
 
 use crate::model::Model;
+use crate::model::assembly::Assembly;
 use crate::model::bench::BenchSettings;
 use crate::model::equalizer::Bogie;
 use crate::model::param;
@@ -35,6 +37,7 @@ pub enum Built {
         fit: Option<param::Fit>,
     },
     Bogie(Box<Bogie>),
+    Assembly(Box<Assembly>),
 }
 
 impl Built {
@@ -42,9 +45,12 @@ impl Built {
         match self {
             Built::Spring { model, .. } => model,
             Built::Bogie(b) => b,
+            Built::Assembly(a) => a,
         }
     }
 }
+
+pub use assembly::record_text;
 
 /// Reads, parses and validates a model config file.
 pub fn load(path: &Path) -> Result<Built, ConfigError> {
@@ -92,8 +98,13 @@ fn step_s(src: &Source, file: &ModelFile) -> Result<f64, ConfigError> {
     Ok(f64::from(us) * 1e-6)
 }
 
-/// Parses config text; `path` is used in messages only.
+/// Parses config text; `path` is used in messages (and an assembly's part files are found
+/// relative to it).
 pub fn parse(path: &Path, text: &str) -> Result<Built, ConfigError> {
+    parse_nested(path, text, false)
+}
+
+fn parse_nested(path: &Path, text: &str, in_assembly: bool) -> Result<Built, ConfigError> {
     let file: ModelFile = from_toml(path, text)?;
     let src = Source { path, text };
     let dt = step_s(&src, &file)?;
@@ -125,6 +136,16 @@ pub fn parse(path: &Path, text: &str) -> Result<Built, ConfigError> {
                 )
             })?;
             bogie::build_bogie(&src, b, dt)
+        }
+        ModelKind::Assembly => {
+            if in_assembly {
+                return Err(src.err(
+                    "kind",
+                    "assembly",
+                    "an assembly cannot be a part of another (one level: springs and bogies)",
+                ));
+            }
+            assembly::build_assembly(&src, file.part.as_deref().unwrap_or(&[]), dt)
         }
     }
 }

@@ -8,8 +8,8 @@ use crate::model::AxisMode;
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ModelFile {
-    /// Which model the file describes: `"spring"` (one leaf spring on the leaf-spring test rig)
-    /// or `"bogie"` (tandem equalizer). Required.
+    /// Which model the file describes: `"spring"` (one leaf spring on the leaf-spring test rig),
+    /// `"bogie"` (tandem equalizer) or `"assembly"` (named parts stepped together). Required.
     pub kind: ModelKind,
     /// Fixed model step [µs]: the loop's cycle, 100 (10 kHz) … 1 000 000 (1 Hz). Default
     /// 1000 (1 kHz). The DBC's messages keep their own periods whatever the rate (sent every
@@ -31,6 +31,22 @@ pub struct ModelFile {
     pub bench: BenchConfig,
     /// The tandem equalizer bogie (kind = "bogie").
     pub bogie: Option<BogieConfig>,
+    /// The parts of an assembly (kind = "assembly"), stepped in this order. Required there.
+    pub part: Option<Vec<PartConfig>>,
+}
+
+/// One part of an assembly: a spring or bogie model config, its ports under `name`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PartConfig {
+    /// Prefix of the part's ports (`front.left` → `front.left.z.fz_n`): letters, digits,
+    /// `_`, and `.` between words. Required.
+    pub name: String,
+    /// The part's model config file, relative to this file. One of `config` and `text`.
+    pub config: Option<std::path::PathBuf>,
+    /// The part's model config itself, as TOML text (what a record stores, so that it
+    /// verifies without the files it was made from). One of `config` and `text`.
+    pub text: Option<String>,
 }
 
 #[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
@@ -38,6 +54,7 @@ pub struct ModelFile {
 pub enum ModelKind {
     Spring,
     Bogie,
+    Assembly,
 }
 
 /// One leaf spring: material, clamp, discretisation and its two halves.

@@ -10,6 +10,7 @@
 //! and output slices whose meaning is given by named, unit-carrying [`Port`]s, so a DBC map
 //! can bind signals to ports from config without code changes.
 
+pub mod assembly;
 pub mod beam;
 pub mod bench;
 pub mod equalizer;

@@ -23,7 +23,12 @@ use crate::can::Frame;
 use crate::model::{Model, Port};
 use crate::rt::hil::CycleObserver;
 
-pub const MAX_PORTS: usize = 64;
+pub const MAX_PORTS: usize = 8192;
+/// Values one channel message carries: a cycle of a wide model (an assembly) goes as several
+/// messages of fixed size, so rows never allocate and the channel's memory stays bounded.
+const CHUNK: usize = 128;
+/// Channel messages held for the writer at most (some 17 MB of rows).
+const MAX_QUEUED: usize = 16_384;
 
 #[derive(Debug, Error)]
 pub enum RecordError {
@@ -51,13 +56,14 @@ fn io(file: &Path) -> impl Fn(std::io::Error) -> RecordError + '_ {
     }
 }
 
+/// A piece of one cycle's row: values `first..first + n` of its inputs followed by outputs.
 #[derive(Clone, Copy)]
 struct Row {
     cycle: u64,
     t_ns: u64,
-    n_in: u8,
-    n_out: u8,
-    v: [f64; 2 * MAX_PORTS],
+    first: u32,
+    n: u32,
+    v: [f64; CHUNK],
 }
 
 /// How the loop hands rows to the writer.
@@ -80,21 +86,35 @@ pub struct LoopRecorder {
 
 impl CycleObserver for LoopRecorder {
     fn on_cycle(&mut self, cycle: u64, t_ns: u64, inputs: &[f64], outputs: &[f64]) {
-        let mut row = Row {
-            cycle,
-            t_ns,
-            n_in: inputs.len() as u8,
-            n_out: outputs.len() as u8,
-            v: [0.0; 2 * MAX_PORTS],
-        };
-        row.v[..inputs.len()].copy_from_slice(inputs);
-        row.v[MAX_PORTS..MAX_PORTS + outputs.len()].copy_from_slice(outputs);
-        let sent = match self.delivery {
-            Delivery::Block => self.tx.send(row).is_ok(),
-            Delivery::DropCounted => self.tx.try_send(row).is_ok(),
-        };
-        if !sent {
-            self.dropped.fetch_add(1, Ordering::Relaxed);
+        let width = inputs.len() + outputs.len();
+        let mut first = 0;
+        while first < width {
+            let n = CHUNK.min(width - first);
+            let mut row = Row {
+                cycle,
+                t_ns,
+                first: first as u32,
+                n: n as u32,
+                v: [0.0; CHUNK],
+            };
+            for (j, slot) in row.v[..n].iter_mut().enumerate() {
+                let k = first + j;
+                *slot = if k < inputs.len() {
+                    inputs[k]
+                } else {
+                    outputs[k - inputs.len()]
+                };
+            }
+            let sent = match self.delivery {
+                Delivery::Block => self.tx.send(row).is_ok(),
+                Delivery::DropCounted => self.tx.try_send(row).is_ok(),
+            };
+            if !sent {
+                // The cycle is lost (the writer discards what came of it): one drop.
+                self.dropped.fetch_add(1, Ordering::Relaxed);
+                return;
+            }
+            first += n;
         }
     }
 }
@@ -170,7 +190,8 @@ pub fn start_loop(
     });
     let metap = dir.join("meta.json");
     write_json(&metap, &meta)?;
-    let (tx, rx) = bounded::<Row>(4096);
+    let width = model.inputs().len() + model.outputs().len();
+    let (tx, rx) = bounded::<Row>((4096 * width.div_ceil(CHUNK)).clamp(1, MAX_QUEUED));
     let dropped = Arc::new(AtomicU64::new(0));
     let failed = Arc::new(AtomicBool::new(false));
     let failed2 = failed.clone();
@@ -188,6 +209,9 @@ pub fn start_loop(
             let mut digest = Sha256::new();
             digest.update(header.as_bytes());
             let mut line = String::with_capacity(4096);
+            // The cycle being assembled from its pieces, and how much of it has come.
+            let mut cur = vec![0.0f64; width];
+            let (mut cur_cycle, mut filled) = (None, 0usize);
             let fail = |e: std::io::Error, out: &mut Written| {
                 if out.error.is_none() {
                     let msg = format!("{}: {e}", lp2.display());
@@ -208,12 +232,24 @@ pub fn start_loop(
                         if out.error.is_some() {
                             continue; // keep draining so the loop never waits on a dead disk
                         }
+                        let (first, n) = (r.first as usize, r.n as usize);
+                        if first == 0 {
+                            (cur_cycle, filled) = (Some(r.cycle), 0);
+                        } else if cur_cycle != Some(r.cycle) || filled != first {
+                            // The rest of a cycle whose start was dropped: counted there.
+                            continue;
+                        }
+                        if first + n > width {
+                            continue;
+                        }
+                        cur[first..first + n].copy_from_slice(&r.v[..n]);
+                        filled = first + n;
+                        if filled < width {
+                            continue;
+                        }
                         line.clear();
                         let _ = write!(line, "{},{}", r.cycle, r.t_ns);
-                        for v in r.v[..r.n_in as usize]
-                            .iter()
-                            .chain(&r.v[MAX_PORTS..MAX_PORTS + r.n_out as usize])
-                        {
+                        for v in &cur {
                             let _ = write!(line, ",{v:?}");
                         }
                         line.push('\n');
