@@ -681,7 +681,9 @@ pub fn check(info: &LinkInfo, need: &Need) -> Verdict {
         }
         Some(ms) => say(Severity::Ok, format!("restart-ms {ms}")),
     }
-    match can.state {
+    // A link that is down reports its controller stopped: that is the "down" above.
+    let state = if info.up { can.state } else { None };
+    match state {
         Some(CanState::ErrorActive) => say(Severity::Ok, "controller error-active".into()),
         Some(s @ (CanState::ErrorWarning | CanState::ErrorPassive)) => say(
             Severity::Warning,
@@ -1007,9 +1009,11 @@ mod tests {
              500000 sample-point 0.875 restart-ms 100"
         );
 
-        // Down: brought up; bus-off: down and up.
-        let down = newlink_can(0, 500_000, 0, 100, 64);
+        // Down (a down controller says "stopped": one finding, not two): brought up;
+        // bus-off: down and up.
+        let down = newlink_can(0, 500_000, 4, 100, 64);
         let v = check(&parse_answer("can0", &down).unwrap(), &need());
+        assert_eq!(v.errors(), 1, "{v:?}");
         assert_eq!(v.fix_line().unwrap(), "ip link set can0 up");
         let off = newlink_can(IFF_UP, 500_000, 3, 100, 64);
         let v = check(&parse_answer("can0", &off).unwrap(), &need());

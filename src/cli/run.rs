@@ -358,7 +358,7 @@ pub fn print_summary(s: &RunSummary) {
         .collect();
     if !drops.is_empty() {
         println!(
-            "  frames the transmit queue refused: {} (see `leafhil link check`)",
+            "  frames not sent (a full transmit queue or a failed bus): {}",
             drops.join(", ")
         );
     }
