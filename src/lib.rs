@@ -6,6 +6,7 @@
 
 pub mod can;
 pub mod config;
+pub mod files;
 pub mod model;
 pub mod replay;
 pub mod rt;

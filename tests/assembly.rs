@@ -183,6 +183,11 @@ fn bad_assemblies_are_refused_by_key() {
             "missing.toml",
         ),
         ("[[part]]\nname = \"a\"\n", "needs `config`"),
+        // A device is no config: refused at once, not read forever.
+        (
+            "[[part]]\nname = \"a\"\nconfig = \"/dev/zero\"\n",
+            "not a regular file",
+        ),
         (
             &format!("[[part]]\nname = \"a b\"\nconfig = {spring:?}\n"),
             "part name `a b`",

@@ -209,7 +209,7 @@ pub fn locate(text: &str, key: &str) -> Option<usize> {
 
 /// Reads a config-like file, naming it if it cannot be read.
 pub fn read_text(path: &Path) -> Result<String, ConfigError> {
-    std::fs::read_to_string(path).map_err(|e| ConfigError {
+    crate::files::read_text_bounded(path, crate::files::MAX_CONFIG_BYTES).map_err(|e| ConfigError {
         file: path.to_path_buf(),
         line: None,
         key: None,

@@ -37,9 +37,11 @@ fn bad(file: &Path, line: usize, reason: impl Into<String>) -> TraceError {
 }
 
 fn read(path: &Path) -> Result<String, TraceError> {
-    std::fs::read_to_string(path).map_err(|source| TraceError::Read {
-        file: path.to_path_buf(),
-        cause: source,
+    crate::files::read_text_bounded(path, crate::files::MAX_TRACE_BYTES).map_err(|source| {
+        TraceError::Read {
+            file: path.to_path_buf(),
+            cause: source,
+        }
     })
 }
 

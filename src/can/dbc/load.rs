@@ -35,10 +35,13 @@ const INDEPENDENT_SIGNALS: &str = "VECTOR__INDEPENDENT_SIG_MSG";
 pub const MAX_PERIOD_MS: u32 = 3_600_000;
 
 pub(super) fn load(path: &Path) -> Result<Database, DbcError> {
-    let bytes = std::fs::read(path).map_err(|source| DbcError::Read {
-        file: path.to_path_buf(),
-        cause: source,
-    })?;
+    let bytes =
+        crate::files::read_bounded(path, crate::files::MAX_CONFIG_BYTES).map_err(|source| {
+            DbcError::Read {
+                file: path.to_path_buf(),
+                cause: source,
+            }
+        })?;
     let bytes = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(&bytes);
     match std::str::from_utf8(bytes) {
         Ok(text) => parse(path, text, "UTF-8"),
