@@ -341,3 +341,71 @@ fn vertical_force_depends_on_axis_modes_consistently() {
     assert!((st0.f_seat[2] - 40e3).abs() < 1e-6);
     let _ = stack_section(std::iter::empty(), E, G);
 }
+
+#[test]
+fn the_bogie_bench_gives_eq_8_worked_by_hand_for_table_1() {
+    // Seed 000 Table 1: bench rate at the trunnion seat (centre load, ends supported), kN/m.
+    for (file, table_rate_kn_per_m) in [
+        ("config/bogie_few_leaf_3.toml", 360.0),
+        ("config/bogie_few_leaf_5.toml", 320.0),
+        ("config/bogie_multi_leaf_9.toml", 2250.0),
+        ("config/bogie_multi_leaf_12.toml", 3120.0),
+    ] {
+        let text = std::fs::read_to_string(file).unwrap();
+        let t: toml::Table = toml::from_str(&text).unwrap();
+        let b = &t["bogie"];
+        let mm = |k: &str| b[k].as_integer().unwrap() as f64 * 1e-3;
+        let (l_b, b1) = (mm("equalizer_length_mm"), mm("spring_track_mm"));
+        let leafhil::config::Built::Bogie(bogie) =
+            leafhil::config::load(std::path::Path::new(file)).unwrap()
+        else {
+            panic!("{file} is a bogie")
+        };
+        let r = bench::bogie(&bogie);
+        // Eq. 8 by hand: the trunnion δ against the ends turns each arm (a = l_b/2) by δ/a, so
+        // Δφ = 2δ/a, M = C_M·Δφ, ΔF = M/a per end and 2ΔF on the trunnion: rate 4·C_M/a².
+        // The ends moved by h with the trunnion held give the same 2·C_M/a² per end.
+        let a = 0.5 * l_b;
+        let c_tab = table_rate_kn_per_m * 1e3;
+        let c_m = c_tab * a * a / 4.0;
+        let k_end = 2.0 * c_m / (a * a);
+        assert!(
+            rel(r.c_m_nm_per_rad, c_m) < 1e-9,
+            "{file}: C_M {}",
+            r.c_m_nm_per_rad
+        );
+        assert!(rel(r.vertical_rate_n_per_m, k_end) < 1e-9, "{file}");
+        assert!(
+            rel(2.0 * r.vertical_rate_n_per_m, c_tab) < 1e-9,
+            "{file}: the table's rate"
+        );
+        // Eq. 7: rolling both axles by ψ moves the ends ±B1/2·ψ; each axle's moment is
+        // B1/2·(F_left − F_right) = B1/2·k·B1·ψ, two axles: k·B1².
+        assert!(
+            rel(r.roll_rate_nm_per_rad, k_end * b1 * b1) < 1e-9,
+            "{file}"
+        );
+        assert_eq!(r.differential_rate_n_per_m, 0.0, "{file}: equalizing");
+        assert!(r.equalizing);
+    }
+}
+
+#[test]
+fn leafhil_bench_takes_a_bogie_and_prints_json() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_leafhil"))
+        .args(["bench", "config/bogie_multi_leaf_12.toml", "--json"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    // Table 1: 3120 kN/m at the trunnion seat, half of it per end.
+    assert!(
+        (j["vertical_rate_n_per_m"].as_f64().unwrap() - 1.56e6).abs() < 1.0,
+        "{j}"
+    );
+    assert_eq!(j["equalizing"], true);
+}

@@ -19,17 +19,19 @@ pub struct BenchArgs {
 
 pub fn run(a: BenchArgs) -> anyhow::Result<()> {
     let built = config::load(&a.config)?;
-    let Built::Spring {
-        mut model,
-        design_load,
-        bench: set,
-        fit,
-    } = built
-    else {
-        bail!(
-            "{}: `leafhil bench` characterises one spring (kind = \"spring\")",
+    let (mut model, design_load, set, fit) = match built {
+        Built::Spring {
+            model,
+            design_load,
+            bench: set,
+            fit,
+        } => (model, design_load, set, fit),
+        Built::Bogie(b) => return bogie(&a, &b),
+        Built::Assembly(_) => bail!(
+            "{}: `leafhil bench` characterises one spring or one bogie; bench an assembly's \
+             parts from their own files",
             a.config.display()
-        );
+        ),
     };
     let rep = bench::run(&mut model, design_load, &set)
         .map_err(anyhow::Error::msg)
@@ -85,5 +87,40 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         ),
         None => println!("  friction: none configured"),
     }
+    Ok(())
+}
+
+fn bogie(a: &BenchArgs, b: &leafhil::model::equalizer::Bogie) -> anyhow::Result<()> {
+    let rep = bench::bogie(b);
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&rep)?);
+        return Ok(());
+    }
+    println!(
+        "leafhil bench {} (tandem bogie, elastic)",
+        a.config.display()
+    );
+    println!(
+        "  vertical rate per end  {:>12.1} N/mm   (all four ends together)",
+        rep.vertical_rate_n_per_m / 1e3
+    );
+    println!(
+        "  C_M                    {:>12.1} kN·m/rad (from the rate: {:.1})",
+        rep.c_m_nm_per_rad / 1e3,
+        rep.c_m_from_rate_nm_per_rad / 1e3
+    );
+    println!(
+        "  roll rate              {:>12.1} kN·m/rad (both axles, eq. 7)",
+        rep.roll_rate_nm_per_rad / 1e3
+    );
+    println!(
+        "  differential rate      {:>12.3} N/mm   ({})",
+        rep.differential_rate_n_per_m / 1e3,
+        if rep.equalizing {
+            "equalizing: axles moving against each other cost nothing"
+        } else {
+            "NOT equalizing"
+        }
+    );
     Ok(())
 }

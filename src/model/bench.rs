@@ -3,7 +3,8 @@
 //! Owns the bench procedures (small symmetric displacements about the design position for the
 //! rates, a quasi-static sweep for the shortening curve, sine cycles for the friction loop).
 //! Rates are elastic (friction and damper have no history in a non-committing solve). Pure
-//! computation over [`LeafSpring`]; no I/O.
+//! computation over [`LeafSpring`], and over a tandem [`super::equalizer::Bogie`]'s elastic
+//! copy ([`bogie`]); no I/O.
 
 use serde::Serialize;
 
@@ -207,4 +208,64 @@ pub fn friction_loop(
         loop_area_j: area.abs(),
         closure_n: (f_end - f_start).abs(),
     })
+}
+
+/// What `leafhil bench` reports for a tandem bogie (seed 000 eq. 7–8), on its elastic part
+/// (friction and dampers left out, so a rate has no history).
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct BogieReport {
+    /// Rate of one axle end when all four ends move together, at the design position [N/m].
+    pub vertical_rate_n_per_m: f64,
+    /// The configured angular bending stiffness C_M [N·m/rad].
+    pub c_m_nm_per_rad: f64,
+    /// C_M as the vertical rate implies it: k·a²/2 with a = l_b/2 [N·m/rad].
+    pub c_m_from_rate_nm_per_rad: f64,
+    /// Roll moment of both axles together per radian of roll of both (eq. 7) [N·m/rad].
+    pub roll_rate_nm_per_rad: f64,
+    /// Rate of an axle end when the two axles of a side move against each other [N/m]: the
+    /// equalizing — a free trunnion makes it zero.
+    pub differential_rate_n_per_m: f64,
+    /// The differential motion costs nothing beside the common-mode rate (< 10⁻⁹ of it).
+    pub equalizing: bool,
+}
+
+/// Bench of a bogie: ±1 mm and ±1 mrad about the design position, on its own step.
+pub fn bogie(b: &super::equalizer::Bogie) -> BogieReport {
+    use super::equalizer::{AXLE_OUT, END_IN, END_OUT};
+    let mut e = b.elastic_copy();
+    let mut out = vec![0.0; e.outputs().len()];
+    // Outputs for deflections h[axle][side] [m] from a fresh state.
+    let mut at = |h: [[f64; 2]; 2]| {
+        let mut input = e.default_inputs();
+        for (axle, ends) in END_IN.iter().enumerate() {
+            for (side, &i) in ends.iter().enumerate() {
+                input[i] = h[axle][side] / MM;
+            }
+        }
+        e.reset();
+        e.step(&input, &mut out);
+        out.clone()
+    };
+    let d = 1.0 * MM;
+    let end = |o: &[f64]| o[END_OUT[0][0]];
+    let up = at([[d, d], [d, d]]);
+    let down = at([[-d, -d], [-d, -d]]);
+    let k = (end(&up) - end(&down)) / (2.0 * d);
+    let diff_up = at([[d, d], [-d, -d]]);
+    let diff_down = at([[-d, -d], [d, d]]);
+    let k_diff = (end(&diff_up) - end(&diff_down)) / (2.0 * d);
+    let psi = 1e-3;
+    let half = 0.5 * b.spring_track() * psi;
+    let roll = |o: &[f64]| AXLE_OUT.iter().map(|&(_, mx)| o[mx]).sum::<f64>();
+    let r_up = at([[half, -half], [half, -half]]);
+    let r_down = at([[-half, half], [-half, half]]);
+    let a = b.arm();
+    BogieReport {
+        vertical_rate_n_per_m: k,
+        c_m_nm_per_rad: b.c_m(),
+        c_m_from_rate_nm_per_rad: k * a * a / 2.0,
+        roll_rate_nm_per_rad: (roll(&r_up) - roll(&r_down)) / (2.0 * psi),
+        differential_rate_n_per_m: k_diff,
+        equalizing: k_diff.abs() <= 1e-9 * k.abs().max(1.0),
+    }
 }

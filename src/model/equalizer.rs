@@ -164,6 +164,36 @@ impl Bogie {
     }
 }
 
+impl Bogie {
+    /// The same bogie without leaf friction and dampers: what a bench measures rates on
+    /// (its steps then have no history).
+    pub fn elastic_copy(&self) -> Bogie {
+        Bogie {
+            def_track: self.def_track,
+            arm: self.arm,
+            c_m: self.c_m,
+            preload_end: self.preload_end,
+            friction: [None, None],
+            damper: [[None, None], [None, None]],
+            inputs: self.inputs.clone(),
+            outputs: self.outputs.clone(),
+            dt: self.dt,
+        }
+    }
+    /// Angular bending stiffness C_M [N·m/rad].
+    pub fn c_m(&self) -> f64 {
+        self.c_m
+    }
+    /// Spring track B1 [m].
+    pub fn spring_track(&self) -> f64 {
+        self.def_track
+    }
+    /// Half the equalizer spring's length, the arm from trunnion to axle [m].
+    pub fn arm(&self) -> f64 {
+        self.arm
+    }
+}
+
 impl Model for Bogie {
     fn inputs(&self) -> &[Port] {
         &self.inputs
