@@ -93,10 +93,10 @@ fn stiffness_parameterization_meets_cz0() {
     assert!(fit.sigma <= 1100e6);
 }
 
-#[test]
-fn bench_json_has_the_documented_keys() {
+/// `leafhil bench FILE --json`, which must succeed, as JSON.
+fn bench_json(file: &str) -> serde_json::Value {
     let out = Command::new(env!("CARGO_BIN_EXE_leafhil"))
-        .args(["bench", "config/rig_spring.toml", "--json"])
+        .args(["bench", file, "--json"])
         .output()
         .unwrap();
     assert!(
@@ -104,7 +104,23 @@ fn bench_json_has_the_documented_keys() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn bench_takes_a_bogie_and_prints_json() {
+    let j = bench_json("config/bogie_multi_leaf_12.toml");
+    // Table 1: 3120 kN/m at the trunnion seat, half of it per end.
+    assert!(
+        (j["vertical_rate_n_per_m"].as_f64().unwrap() - 1.56e6).abs() < 1.0,
+        "{j}"
+    );
+    assert_eq!(j["equalizing"], true);
+}
+
+#[test]
+fn bench_json_has_the_documented_keys() {
+    let v = bench_json("config/rig_spring.toml");
     for key in [
         "vertical_rate_n_per_m",
         "torsional_rate_nm_per_rad",

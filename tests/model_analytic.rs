@@ -389,23 +389,3 @@ fn the_bogie_bench_gives_eq_8_worked_by_hand_for_table_1() {
         assert!(r.equalizing);
     }
 }
-
-#[test]
-fn leafhil_bench_takes_a_bogie_and_prints_json() {
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_leafhil"))
-        .args(["bench", "config/bogie_multi_leaf_12.toml", "--json"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    // Table 1: 3120 kN/m at the trunnion seat, half of it per end.
-    assert!(
-        (j["vertical_rate_n_per_m"].as_f64().unwrap() - 1.56e6).abs() < 1.0,
-        "{j}"
-    );
-    assert_eq!(j["equalizing"], true);
-}
