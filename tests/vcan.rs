@@ -438,14 +438,21 @@ fn the_link_is_read_over_netlink_and_checked() {
     // (The MTU changes only while the link is down.)
     assert!(ip(&["link", "set", "vcan0", "down"]) && ip(&["link", "set", "vcan0", "mtu", "16"]));
     assert!(ip(&["link", "set", "vcan0", "up"]));
-    let v = link::check(&link::query("vcan0").unwrap(), &Need { fd: true, ..need });
-    assert!(ip(&["link", "set", "vcan0", "down"]) && ip(&["link", "set", "vcan0", "mtu", "72"]));
-    assert!(ip(&["link", "set", "vcan0", "up"]));
+    let fd = Need { fd: true, ..need };
+    let v = link::check(&link::query("vcan0").unwrap(), &fd);
     assert_eq!(
         v.fix_line().as_deref(),
-        Some("ip link set vcan0 mtu 72"),
+        Some("ip link set vcan0 down && ip link set vcan0 mtu 72 up"),
         "{v:?}"
     );
+    // The fix works as printed: applied, the link passes.
+    for args in &v.fix {
+        let a: Vec<&str> = args.iter().map(String::as_str).collect();
+        assert!(ip(&a), "ip {a:?}");
+    }
+    let after = link::query("vcan0").unwrap();
+    assert_eq!((after.up, after.mtu), (true, Some(72)));
+    assert_eq!(link::check(&after, &fd).errors(), 0);
 }
 
 #[test]

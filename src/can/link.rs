@@ -563,15 +563,24 @@ pub fn check(info: &LinkInfo, need: &Need) -> Verdict {
                     info.mtu.map_or("?".into(), |m| m.to_string())
                 ),
             );
+            // The MTU changes only while the link is down.
+            if info.up {
+                fix.push(vec![
+                    "link".into(),
+                    "set".into(),
+                    iface.clone(),
+                    "down".into(),
+                ]);
+            }
             fix.push(vec![
                 "link".into(),
                 "set".into(),
                 iface.clone(),
                 "mtu".into(),
                 CANFD_MTU.to_string(),
+                "up".into(),
             ]);
-        }
-        if bring_up {
+        } else if bring_up {
             fix.push(vec![
                 "link".into(),
                 "set".into(),
