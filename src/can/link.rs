@@ -527,6 +527,15 @@ pub fn queue_needed(need: &Need) -> u32 {
     frames.next_power_of_two()
 }
 
+/// The arguments of `ip link set IFACE ARGS…`.
+fn ip_link_set(iface: &str, args: &[&str]) -> Vec<String> {
+    ["link", "set", iface]
+        .iter()
+        .chain(args)
+        .map(|a| a.to_string())
+        .collect()
+}
+
 /// Compares the link with what the set-up needs.
 pub fn check(info: &LinkInfo, need: &Need) -> Verdict {
     let mut f = Vec::new();
@@ -565,28 +574,12 @@ pub fn check(info: &LinkInfo, need: &Need) -> Verdict {
             );
             // The MTU changes only while the link is down.
             if info.up {
-                fix.push(vec![
-                    "link".into(),
-                    "set".into(),
-                    iface.clone(),
-                    "down".into(),
-                ]);
+                fix.push(ip_link_set(&iface, &["down"]));
             }
-            fix.push(vec![
-                "link".into(),
-                "set".into(),
-                iface.clone(),
-                "mtu".into(),
-                CANFD_MTU.to_string(),
-                "up".into(),
-            ]);
+            let mtu = CANFD_MTU.to_string();
+            fix.push(ip_link_set(&iface, &["mtu", &mtu, "up"]));
         } else if bring_up {
-            fix.push(vec![
-                "link".into(),
-                "set".into(),
-                iface.clone(),
-                "up".into(),
-            ]);
+            fix.push(ip_link_set(&iface, &["up"]));
         }
         return Verdict { findings: f, fix };
     }
@@ -752,14 +745,9 @@ pub fn check(info: &LinkInfo, need: &Need) -> Verdict {
     }
     if !type_can.is_empty() {
         if info.up {
-            fix.push(vec![
-                "link".into(),
-                "set".into(),
-                iface.clone(),
-                "down".into(),
-            ]);
+            fix.push(ip_link_set(&iface, &["down"]));
         }
-        let mut c = vec!["link".into(), "set".into(), iface.clone(), "up".into()];
+        let mut c = ip_link_set(&iface, &["up"]);
         if set_queue {
             c.extend(["txqueuelen".into(), qneed.to_string()]);
         }
@@ -767,19 +755,14 @@ pub fn check(info: &LinkInfo, need: &Need) -> Verdict {
         c.extend(type_can);
         fix.push(c);
     } else if bring_up || set_queue {
-        let mut c = vec!["link".into(), "set".into(), iface.clone()];
+        let mut c = ip_link_set(&iface, &[]);
         if set_queue {
             c.extend(["txqueuelen".into(), qneed.to_string()]);
         }
         if bring_up {
             if info.up {
                 // Stopped or bus-off with restart-ms 0: down and up restarts the controller.
-                fix.push(vec![
-                    "link".into(),
-                    "set".into(),
-                    iface.clone(),
-                    "down".into(),
-                ]);
+                fix.push(ip_link_set(&iface, &["down"]));
             }
             c.push("up".into());
         }

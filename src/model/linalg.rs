@@ -1,48 +1,7 @@
-//! Small dense solves on the stack for the step: Gaussian elimination with partial pivoting
-//! over the leading `n × n` block of a fixed array, so a rig with four free axes pays for a
-//! 4 × 4 system, not the 8 × 8 it could have. No allocation, no panic.
-
-/// Solves `a x = b` in place (`b` becomes `x`) over the leading `n × n` block.
-/// Returns `false` for a singular or non-finite system, leaving `b` unspecified.
-#[allow(clippy::needless_range_loop)] // index arithmetic is the algorithm here
-pub fn solve_in_place<const N: usize>(a: &mut [[f64; N]; N], b: &mut [f64; N], n: usize) -> bool {
-    let n = n.min(N);
-    for c in 0..n {
-        let mut p = c;
-        let mut best = a[c][c].abs();
-        for r in c + 1..n {
-            if a[r][c].abs() > best {
-                best = a[r][c].abs();
-                p = r;
-            }
-        }
-        if !(best > 0.0 && best.is_finite()) {
-            return false;
-        }
-        if p != c {
-            a.swap(p, c);
-            b.swap(p, c);
-        }
-        let inv = 1.0 / a[c][c];
-        for r in c + 1..n {
-            let f = a[r][c] * inv;
-            if f != 0.0 {
-                for k in c..n {
-                    a[r][k] -= f * a[c][k];
-                }
-                b[r] -= f * b[c];
-            }
-        }
-    }
-    for c in (0..n).rev() {
-        let mut s = b[c];
-        for k in c + 1..n {
-            s -= a[c][k] * b[k];
-        }
-        b[c] = s / a[c][c];
-    }
-    b[..n].iter().all(|v| v.is_finite())
-}
+//! Small dense solves on the stack for the step: LU factors with partial pivoting of the
+//! leading `n × n` block of a fixed array, so a rig with four free axes pays for a 4 × 4
+//! system, not the 8 × 8 it could have, and one factorisation serves several right-hand
+//! sides. No allocation, no panic.
 
 /// An LU factorisation with partial pivoting of the leading `n × n` block, kept so that one
 /// Jacobian serves several right-hand sides (the rig solve's predictor and chord steps).
@@ -123,15 +82,15 @@ mod tests {
     use super::*;
 
     #[test]
-    fn solves_leading_block_and_ignores_the_rest() {
-        let mut a = [[0.0, 2.0, 9.0], [1.0, 1.0, 9.0], [9.0, 9.0, 9.0]];
+    fn solves_the_leading_block_and_ignores_the_rest() {
+        let lu = Lu::new([[0.0, 2.0, 9.0], [1.0, 1.0, 9.0], [9.0, 9.0, 9.0]], 2).unwrap();
         let mut b = [4.0, 3.0, 7.0];
-        assert!(solve_in_place(&mut a, &mut b, 2));
+        assert!(lu.solve(&mut b));
         assert_eq!(&b[..2], &[1.0, 2.0]);
     }
 
     #[test]
-    fn lu_solves_as_elimination_does_for_several_right_hand_sides() {
+    fn one_factorisation_serves_several_right_hand_sides() {
         let a = [
             [4.0, -2.0, 1.0, 9.0],
             [-2.0, 4.0, -2.0, 9.0],
@@ -144,14 +103,11 @@ mod tests {
             [1.0, 0.0, 0.0, 0.0],
             [0.0, 2.0, -1.0, 0.0],
         ] {
-            let (mut x, mut y) = (b0, b0);
-            let mut m = a;
-            assert!(solve_in_place(&mut m, &mut x, 3));
+            let mut y = b0;
             assert!(lu.solve(&mut y));
             for i in 0..3 {
-                assert!((x[i] - y[i]).abs() < 1e-12, "{x:?} vs {y:?}");
                 let r: f64 = (0..3).map(|j| a[i][j] * y[j]).sum();
-                assert!((r - b0[i]).abs() < 1e-12);
+                assert!((r - b0[i]).abs() < 1e-12, "{y:?}");
             }
         }
         // Pivoting: a zero on the diagonal.
@@ -159,13 +115,11 @@ mod tests {
         let mut b = [2.0, 3.0];
         assert!(lu.solve(&mut b));
         assert_eq!(b, [3.0, 2.0]);
-        assert!(Lu::new([[1.0, 2.0], [2.0, 4.0]], 2).is_none());
     }
 
     #[test]
     fn reports_singular() {
-        let mut a = [[1.0, 2.0], [2.0, 4.0]];
-        let mut b = [1.0, 2.0];
-        assert!(!solve_in_place(&mut a, &mut b, 2));
+        assert!(Lu::new([[1.0, 2.0], [2.0, 4.0]], 2).is_none());
+        assert!(Lu::new([[f64::NAN, 0.0], [0.0, 1.0]], 2).is_none());
     }
 }
