@@ -23,6 +23,8 @@ use leafhil::model::Model;
 
 #[path = "../tests/common/mod.rs"]
 mod common;
+#[path = "support/ripple.rs"]
+mod ripple;
 
 fn cycle(c: &mut Criterion) {
     let mut b = common::bench();
@@ -49,22 +51,8 @@ fn cycle(c: &mut Criterion) {
 }
 
 fn step_bench(c: &mut Criterion, name: &str, mut m: Box<dyn Model>, z0_mm: f64) {
-    let mut input = m.default_inputs();
-    let mut output = vec![0.0; m.outputs().len()];
-    let zi = m.input_index("z.z_mm").unwrap();
-    let bi = m.input_index("brake.fx_n").unwrap();
-    input[zi] = z0_mm;
-    input[bi] = 5_000.0;
-    for _ in 0..50 {
-        assert!(m.step(&input, &mut output).ok(), "{name} settles");
-    }
-    let mut k = 0u64;
-    c.bench_function(name, |b| {
-        b.iter(|| {
-            k += 1;
-            input[zi] = z0_mm + 0.5 * ((k % 16) as f64 / 8.0 - 1.0);
-            black_box(m.step(black_box(&input), &mut output))
-        })
+    ripple::spring_ripple(c, name, m.as_mut(), z0_mm, 5_000.0, |_, _, st| {
+        assert!(st.ok(), "{name} settles")
     });
 }
 

@@ -7,35 +7,22 @@ use std::path::Path;
 use criterion::{Criterion, criterion_group, criterion_main};
 use leafhil::config;
 
+#[path = "support/ripple.rs"]
+mod ripple;
+
 fn spring_bench(c: &mut Criterion, name: &str, z0_mm: f64, brake_n: f64) {
     let mut m = config::load(Path::new("config/rig_spring.toml"))
         .unwrap()
         .into_model();
-    let mut input = m.default_inputs();
-    let mut output = vec![0.0; m.outputs().len()];
-    let zi = m.input_index("z.z_mm").unwrap();
-    let bi = m.input_index("brake.fx_n").unwrap();
-    let ci = m.output_index("front.sbump_n").unwrap();
-    input[zi] = z0_mm;
-    input[bi] = brake_n;
-    // Settle at the operating point, then ripple ±0.5 mm per step like a 1 kHz rig sine.
-    for _ in 0..50 {
-        m.step(&input, &mut output);
-    }
-    let contact = output[ci] > 0.0;
-    assert_eq!(
-        contact,
-        name.contains("closed"),
-        "{name}: contact {}",
-        output[ci]
-    );
-    let mut k = 0u64;
-    c.bench_function(name, |b| {
-        b.iter(|| {
-            k += 1;
-            input[zi] = z0_mm + 0.5 * ((k % 16) as f64 / 8.0 - 1.0);
-            black_box(m.step(black_box(&input), &mut output))
-        })
+    ripple::spring_ripple(c, name, m.as_mut(), z0_mm, brake_n, |m, output, _| {
+        let ci = m.output_index("front.sbump_n").unwrap();
+        let contact = output[ci] > 0.0;
+        assert_eq!(
+            contact,
+            name.contains("closed"),
+            "{name}: contact {}",
+            output[ci]
+        );
     });
 }
 

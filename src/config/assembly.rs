@@ -84,19 +84,12 @@ pub fn record_text(path: &Path) -> Result<String, ConfigError> {
     }
     let mut doc: toml::Table = from_toml(path, &text)?;
     let src = Source { path, text: &text };
+    // The parts as the schema already read them, beside their tables in the document.
+    let parts = file.part.unwrap_or_default();
     if let Some(toml::Value::Array(list)) = doc.get_mut("part") {
-        for (i, v) in list.iter_mut().enumerate() {
+        for (i, (v, part)) in list.iter_mut().zip(&parts).enumerate() {
             let Some(t) = v.as_table_mut() else { continue };
-            let part: PartConfig = PartConfig {
-                name: t
-                    .get("name")
-                    .and_then(|n| n.as_str())
-                    .unwrap_or_default()
-                    .to_string(),
-                config: t.get("config").and_then(|c| c.as_str()).map(PathBuf::from),
-                text: t.get("text").and_then(|c| c.as_str()).map(str::to_string),
-            };
-            let (_, body) = part_text(&src, i, &part)?;
+            let (_, body) = part_text(&src, i, part)?;
             t.remove("config");
             t.insert("text".into(), toml::Value::String(body));
         }
