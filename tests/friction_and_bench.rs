@@ -202,3 +202,126 @@ fn invalid_input_is_reported_and_holds_the_outputs() {
     assert!(m.step(&input, &mut output).invalid_input);
     assert!(m.step(&input[..3], &mut output).invalid_input);
 }
+
+/// Bench rates are the model's tangent at the design point (issue 10, point 7): a central
+/// difference of ±0.2 mm / ±0.2 mrad — small enough that the curvature of the shortening is
+/// gone, large enough that the solve's 0.2 N tolerance stays under 0.3 % — meets them, for
+/// the shipped spring and the same spring with both eyes fixed (where tension stiffening makes
+/// the ±1 mm secant differ most).
+#[test]
+fn tangent_rates_are_the_limit_of_the_secant() {
+    let text = std::fs::read_to_string("config/rig_spring.toml").unwrap();
+    let fixed = text.replace(
+        "end = \"shackle\"\nshackle_length_mm = 110\nshackle = \"hanging\"",
+        "end = \"fixed\"",
+    );
+    assert_ne!(fixed, text);
+    for t in [&text, &fixed] {
+        let Built::Spring { mut model, .. } =
+            config::parse(Path::new("config/rig_spring.toml"), t).unwrap()
+        else {
+            panic!("spring expected")
+        };
+        let tan = bench::tangent_rates(&mut model).unwrap();
+        use leafhil::model::spring::{AX_ROLL, AX_WINDUP, AX_Y, AX_Z};
+        for (axis, h, k) in [
+            (AX_Z, 2e-4, tan.vertical_rate_n_per_m),
+            (AX_ROLL, 2e-4, tan.torsional_rate_nm_per_rad),
+            (AX_WINDUP, 2e-4, tan.windup_rate_nm_per_rad),
+            (AX_Y, 2e-4, tan.lateral_rate_n_per_m),
+        ] {
+            let sec = bench::rate(&mut model, axis, h).unwrap();
+            assert!(
+                ((sec - k) / k).abs() < 3e-3,
+                "axis {axis}: tangent {k}, secant ±{h} {sec}"
+            );
+        }
+    }
+}
+
+/// The main leaf's stress at the design load, by hand for the shipped spring: six 90 × 15 mm
+/// leaves at the rear clamp edge (90 mm from the seat centre) carry the rear eye's share
+/// F_N·760/1560 on an arm of 800 − 90 mm; each leaf bends with the stack's curvature, so
+/// σ = M·(h/2)/(6·b·h³/12). For the stiffness-based spring the fit's σ is the design stress
+/// of every parabolic section.
+#[test]
+fn main_leaf_stress_is_the_beam_statics_at_the_design_load() {
+    let v = bench_json("config/rig_spring.toml");
+    let m = 50e3 * 760.0 / 1560.0 * (0.8 - 0.09);
+    let (b, h) = (0.09, 0.015);
+    let sigma = m * (h / 2.0) / (6.0 * b * h * h * h / 12.0) / 1e6;
+    let got = v["main_leaf_stress_mpa"].as_f64().unwrap();
+    assert!((got - sigma).abs() < 0.5, "{got} vs {sigma} MPa");
+    assert!(
+        (v["main_leaf_stress_at_mm"].as_f64().unwrap() + 90.0).abs() < 2.0,
+        "{v}"
+    );
+    let Built::Spring { model, fit, .. } =
+        config::load(Path::new("config/parabolic_spring.toml")).unwrap()
+    else {
+        panic!("spring expected")
+    };
+    let (s, _) = model.main_leaf_stress();
+    let fit = fit.unwrap();
+    assert!(
+        ((s - fit.sigma) / fit.sigma).abs() < 1e-3,
+        "{s} vs {}",
+        fit.sigma
+    );
+}
+
+/// A bogie whose equalizer names a spring file (issue 10, point 3): C_M = k·l_b²/16 with k
+/// the spring's own tangent rate, so the bogie's common-mode end rate is k/2 (two ends share
+/// the trunnion) and it still equalizes.
+#[test]
+fn a_bogie_takes_its_c_m_from_the_equalizer_spring() {
+    let Built::Spring { mut model, .. } =
+        config::load(Path::new("config/equalizer/few_leaf_3.toml")).unwrap()
+    else {
+        panic!("spring expected")
+    };
+    let k = bench::tangent_rate(&mut model, leafhil::model::spring::AX_Z).unwrap();
+    assert!(
+        ((k - 360e3) / 360e3).abs() < 0.006,
+        "Table 1: 360 kN/m, got {k}"
+    );
+    let j = bench_json("config/bogie_few_leaf_3_geometry.toml");
+    let l = 1.4;
+    let c_m = j["c_m_nm_per_rad"].as_f64().unwrap();
+    assert!(((c_m - k * l * l / 16.0) / c_m).abs() < 1e-9, "{j}");
+    let end = j["vertical_rate_n_per_m"].as_f64().unwrap();
+    assert!(((end - k / 2.0) / end).abs() < 1e-6, "{end} vs {}", k / 2.0);
+    assert_eq!(j["equalizing"], true);
+    // Both ways of giving the stiffness at once is refused by key.
+    let text = std::fs::read_to_string("config/bogie_few_leaf_3_geometry.toml").unwrap();
+    let bad = text.replace("[bogie]\n", "[bogie]\nc_m_nm_per_rad = 1000\n");
+    let e = match config::parse(Path::new("config/bogie_few_leaf_3_geometry.toml"), &bad) {
+        Ok(_) => panic!("accepted"),
+        Err(e) => e.to_string(),
+    };
+    assert!(
+        e.contains("bogie.equalizer") && e.contains("drop `c_m_nm_per_rad`"),
+        "{e}"
+    );
+}
+
+/// Seed 000 Table 1's four springs, synthesised to their stiffness: each meets its rate, and
+/// its main-leaf stress at the design load is what it is — the few-leaf springs land inside
+/// the table's von Mises ranges, the multi-leaf ones far below (parabolic leaves at 6–9×
+/// the rate need far less stress; the table's stepped multi-leaf stacks concentrate it).
+/// A change of the model that moves them is a finding, so the figures are pinned here.
+#[test]
+fn table_1_springs_meet_their_rates_and_report_their_stress() {
+    for (file, rate, stress) in [
+        ("few_leaf_3", 360e3, 1861.7),
+        ("few_leaf_5", 320e3, 1698.5),
+        ("multi_leaf_9", 2250e3, 380.4),
+        ("multi_leaf_12", 3120e3, 278.0),
+    ] {
+        let v = bench_json(&format!("config/equalizer/{file}.toml"));
+        let k = v["vertical_rate_n_per_m"].as_f64().unwrap();
+        assert!(((k - rate) / rate).abs() < 0.006, "{file}: {k} vs {rate}");
+        let s = v["main_leaf_stress_mpa"].as_f64().unwrap();
+        assert!((s - stress).abs() < 0.5, "{file}: {s} MPa");
+    }
+}

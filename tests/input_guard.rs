@@ -76,9 +76,10 @@ fn numbers_that_size_memory_or_time_are_bounded() {
 fn configs_a_spring_cannot_have_are_refused() {
     let e = spring_err(&SPRING.replace("youngs_modulus_mpa = 206000", "youngs_modulus_mpa = 1e30"));
     assert!(
-        e.contains("bench rate comes out") && e.contains("positive and finite"),
+        e.contains("spring.youngs_modulus_mpa") && e.contains("must be within 1000…1000000"),
         "{e}"
     );
+    // Inside every range, a spring whose rates are not a spring's is refused by the bench.
     let e = spring_err(&SPRING.replace("design_load_n = 50000", "design_load_n = 1e30"));
     assert!(e.contains("vertical bench rate comes out 0"), "{e}");
 }

@@ -2,28 +2,31 @@
 
 use leafhil::model::AxisMode::{Displacement as D, Force as F};
 use leafhil::model::beam::{Leaf, stack_section};
+use leafhil::model::half::{Bushing, Pin};
 use leafhil::model::half::{HalfDef, HalfSpring, SBumpDef};
-use leafhil::model::param::{LeafStack, Parabolic};
+use leafhil::model::param::{LeafStack, Parabolic, StackLeaf};
 use leafhil::model::spring::{AX_Z, EndKind, LeafSpring, SpringDef};
 use leafhil::model::table::Table;
 use leafhil::model::{AxisMode, bench};
-use nalgebra::{DMatrix, Vector4};
+use nalgebra::DMatrix;
 
 const E: f64 = 206e9;
 const G: f64 = 79e9;
 
+/// A stack of (width, thickness, reach) leaves; those of the longest reach carry the axial
+/// force (they reach the eye).
 fn stack(leaves: &[(f64, f64, f64)]) -> Box<LeafStack> {
+    let reach = leaves.iter().map(|l| l.2).fold(0.0, f64::max);
     Box::new(LeafStack {
         leaves: leaves
             .iter()
-            .map(|&(b, h, ext)| {
-                (
-                    Leaf {
-                        width: b,
-                        thickness: h,
-                    },
-                    ext,
-                )
+            .map(|&(b, h, ext)| StackLeaf {
+                leaf: Leaf {
+                    width: b,
+                    thickness: h,
+                },
+                extent: ext,
+                axial: ext >= reach,
             })
             .collect(),
         e: E,
@@ -120,6 +123,7 @@ fn parabolic_constant_stress_beam_matches_closed_form() {
         eye_load: 20e3,
         width: 0.09,
         count: 1,
+        eye_leaves: 1,
         sigma: 900e6,
         ratio: 3.0,
         e: E,
@@ -165,14 +169,16 @@ fn guyan_reduction_equals_full_solve() {
         &[(0.09, 0.02, 0.72), (0.09, 0.018, 0.5), (0.09, 0.016, 0.3)],
     );
     d.eye_radius = 0.025;
-    d.bushing = Some(leafhil::model::half::Bushing {
+    d.bushing = Some(Bushing {
         radial: 2e7,
         axial: 1e7,
+        twist: Some(2e4),
+        yaw: Some(3e4),
     });
     let hs = HalfSpring::new(d).unwrap();
     let full = &hs.full;
     let n = full.k.nrows();
-    let m = [3e-4, -2e-3, 0.03, 0.01];
+    let m = [3e-4, -2e-3, 0.03, 0.01, 4e-3];
     // Full solve: masters prescribed, slaves free (zero force).
     let slaves: Vec<usize> = (0..n).filter(|i| !full.masters.contains(i)).collect();
     let kss = DMatrix::from_fn(slaves.len(), slaves.len(), |i, j| {
@@ -193,8 +199,8 @@ fn guyan_reduction_equals_full_solve() {
         u[(s, 0)] = us[(i, 0)];
     }
     let f = &full.k * &u;
-    for j in 0..4 {
-        let red: f64 = (0..4).map(|c| hs.k[(j, c)] * m[c]).sum();
+    for j in 0..5 {
+        let red: f64 = (0..5).map(|c| hs.k[(j, c)] * m[c]).sum();
         let fullf = f[(full.masters[j], 0)];
         assert!(
             (red - fullf).abs() <= 1e-9 * fullf.abs().max(1.0),
@@ -203,7 +209,7 @@ fn guyan_reduction_equals_full_solve() {
     }
     // Shortening: the full form on the full displacement equals the reduced form.
     let short_full = 0.5 * (u.transpose() * &full.h * &u)[(0, 0)];
-    let mv = nalgebra::SVector::<f64, 5>::new(m[0], m[1], m[2], m[3], 0.0);
+    let mv = nalgebra::SVector::<f64, 6>::new(m[0], m[1], m[2], m[3], m[4], 0.0);
     let short_red = 0.5 * (mv.transpose() * hs.d * mv)[(0, 0)];
     assert!(rel(short_red, short_full) < 1e-9);
 }
@@ -215,7 +221,7 @@ fn shortening_of_uniform_cantilever_is_three_fifths_delta_squared_over_l() {
     let delta = 0.05;
     let expect = 0.6 * delta * delta / l;
     // A free (shackle-like) pin sits at x = −Δ with no axial force.
-    let sol = hs.solve(&Vector4::new(-expect, 0.0, delta, 0.0));
+    let sol = hs.solve(&Pin::new(-expect, 0.0, delta, 0.0, 0.0));
     assert!(sol.converged);
     assert!(
         rel(sol.shortening, expect) < 1e-9,
@@ -228,7 +234,7 @@ fn shortening_of_uniform_cantilever_is_three_fifths_delta_squared_over_l() {
         sol.force[0]
     );
     // A fixed pin takes the shortening as tension: EA·Δ/L to first order.
-    let sol = hs.solve(&Vector4::new(0.0, 0.0, delta, 0.0));
+    let sol = hs.solve(&Pin::new(0.0, 0.0, delta, 0.0, 0.0));
     let ea = E * 0.09 * 0.02;
     assert!(
         rel(sol.force[0], ea * expect / l) < 1e-2,
@@ -250,9 +256,9 @@ fn sbump_contact_stiffens_and_reports_force() {
     });
     let mut hs = HalfSpring::new(d).unwrap();
     assert!(hs.contact_node.is_some());
-    let open = hs.solve(&Vector4::new(0.0, 0.0, 0.002, 0.0));
+    let open = hs.solve(&Pin::new(0.0, 0.0, 0.002, 0.0, 0.0));
     assert!(open.converged && open.contact_force == 0.0);
-    let closed = hs.solve(&Vector4::new(0.0, 0.0, 0.03, 0.0));
+    let closed = hs.solve(&Pin::new(0.0, 0.0, 0.03, 0.0, 0.0));
     assert!(closed.converged && closed.contact_force > 0.0);
     // Stiffer once in contact than the open secant.
     assert!(closed.tangent[(2, 2)] > 1.5 * open.force[2] / 0.002);
@@ -387,5 +393,110 @@ fn the_bogie_bench_gives_eq_8_worked_by_hand_for_table_1() {
         );
         assert_eq!(r.differential_rate_n_per_m, 0.0, "{file}: equalizing");
         assert!(r.equalizing);
+    }
+}
+
+/// Only the leaves the eye's force enters stretch with it (issue 10, point 5): a straight
+/// half pulled at a fixed eye is the main leaf and the wrapper in series with the bushing, by
+/// hand: 1/k = L_f/(E·(A₁+A₂)) + 1/k_b. The other leaves add nothing axially.
+#[test]
+fn axial_stiffness_comes_from_the_leaves_at_the_eye_only() {
+    let (l, c, b) = (0.76, 0.09, 0.09);
+    let h = [0.015, 0.015, 0.015, 0.015, 0.015];
+    let reach = [0.76, 0.74, 0.62, 0.5, 0.38];
+    let k_b = 2e7;
+    let build = |wrapped: bool| {
+        let leaves = (0..5)
+            .map(|i| StackLeaf {
+                leaf: Leaf {
+                    width: b,
+                    thickness: h[i],
+                },
+                extent: reach[i],
+                axial: i == 0 || (i == 1 && wrapped),
+            })
+            .collect();
+        HalfSpring::new(HalfDef {
+            length: l,
+            clamp: c,
+            elements: 6,
+            eye_radius: 0.0,
+            bushing: Some(Bushing {
+                radial: k_b,
+                axial: 1e7,
+                twist: None,
+                yaw: None,
+            }),
+            s_bump: None,
+            sections: Box::new(LeafStack { leaves, e: E, g: G }),
+        })
+        .unwrap()
+    };
+    let lf = l - c;
+    let a = b * 0.015;
+    // The wrapper ends at 740 mm: from there to the eye only the main leaf carries it.
+    let wrap_flex = (reach[1] - c) / (E * 2.0 * a) + (l - reach[1]) / (E * a);
+    for (wrapped, flex) in [(false, lf / (E * a)), (true, wrap_flex)] {
+        let hs = build(wrapped);
+        let expect = 1.0 / (flex + 1.0 / k_b);
+        assert!(
+            rel(hs.k[(0, 0)], expect) < 1e-9,
+            "wrapped {wrapped}: {} vs {expect} N/m",
+            hs.k[(0, 0)]
+        );
+    }
+}
+
+/// The eye bushing's conical rates in series with the leaf (issue 10, point 6), by hand for a
+/// uniform single leaf with the eye on its axis: twist 1/k = L_f/GJ + 1/k_t; the lateral
+/// (y) rate of a cantilever whose tip rotation is held by a spring k_c:
+/// 12EI/L³ − (6EI/L²)² / (4EI/L + k_c) — 3EI/L³ free (seed 001), 12EI/L³ clamped.
+#[test]
+fn eye_bushing_twist_and_yaw_rates_act_in_series() {
+    let (l, c, b, t) = (0.7, 0.05, 0.09, 0.02);
+    let lf = l - c;
+    let sec = stack_section(
+        [Leaf {
+            width: b,
+            thickness: t,
+        }],
+        E,
+        G,
+    );
+    let build = |twist: Option<f64>, yaw: Option<f64>| {
+        let mut d = half(l, c, 4, &[(b, t, l)]);
+        d.bushing = Some(Bushing {
+            radial: 1e12,
+            axial: 1e12,
+            twist,
+            yaw,
+        });
+        HalfSpring::new(d).unwrap()
+    };
+    let series = |a: f64, b: f64| 1.0 / (1.0 / a + 1.0 / b);
+    let ei = sec.ei_z;
+    let lateral = |kc: f64| {
+        let k = 12.0 * ei / lf.powi(3) - (6.0 * ei / lf.powi(2)).powi(2) / (4.0 * ei / lf + kc);
+        series(k, 1e12)
+    };
+    let free = build(None, None);
+    assert!(rel(free.k[(3, 3)], sec.gj / lf) < 1e-9, "rigid twist");
+    assert!(rel(free.k[(1, 1)], lateral(0.0)) < 1e-6, "free yaw");
+    for kk in [5e3, 1.5e4, 1e5] {
+        let hs = build(Some(kk), Some(kk));
+        let twist = series(sec.gj / lf, kk);
+        assert!(
+            rel(hs.k[(3, 3)], twist) < 1e-9,
+            "{} vs {twist}",
+            hs.k[(3, 3)]
+        );
+        assert!(
+            rel(hs.k[(1, 1)], lateral(kk)) < 1e-6,
+            "{} vs {}",
+            hs.k[(1, 1)],
+            lateral(kk)
+        );
+        // The yaw spring takes the tip's moment: the pin's yaw row sees it.
+        assert!(hs.k[(4, 4)] > 0.0 && hs.k[(4, 4)] < kk);
     }
 }

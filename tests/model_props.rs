@@ -3,7 +3,7 @@
 
 use leafhil::model::beam::Leaf;
 use leafhil::model::half::{Bushing, HalfDef, HalfSpring};
-use leafhil::model::param::LeafStack;
+use leafhil::model::param::{LeafStack, StackLeaf};
 use proptest::prelude::*;
 use proptest::test_runner::{Config, TestRunner};
 
@@ -65,21 +65,25 @@ fn build(g: &Geo, scale: f64) -> Result<HalfSpring, leafhil::model::ModelError> 
         clamp: g.clamp,
         elements: g.elements.max(g.thick.len()),
         eye_radius: g.eye_radius,
-        bushing: g.bushing.map(|(radial, axial)| Bushing { radial, axial }),
+        bushing: g.bushing.map(|(radial, axial)| Bushing {
+            radial,
+            axial,
+            twist: Some(1.5e4),
+            yaw: Some(1.5e4),
+        }),
         s_bump: None,
         sections: Box::new(LeafStack {
             leaves: g
                 .thick
                 .iter()
                 .zip(&g.reach)
-                .map(|(t, r)| {
-                    (
-                        Leaf {
-                            width: g.width,
-                            thickness: t * scale,
-                        },
-                        *r,
-                    )
+                .map(|(t, r)| StackLeaf {
+                    leaf: Leaf {
+                        width: g.width,
+                        thickness: t * scale,
+                    },
+                    extent: *r,
+                    axial: *r >= g.length,
                 })
                 .collect(),
             e: 206e9,

@@ -748,18 +748,20 @@ impl CanMap {
             .collect()
     }
 
-    /// Bus load [bits per second] of the sent and received messages at their periods.
-    pub fn bus_bits_per_s(&self, cycle_ns: u64) -> f64 {
+    /// Bus load (a fraction of the time) of the sent and received messages at their periods,
+    /// at `nominal` bit/s and a CAN FD data phase at `data` bit/s where given.
+    pub fn bus_load(&self, cycle_ns: u64, nominal: f64, data: Option<f64>) -> f64 {
         let per_s = 1e9 / cycle_ns as f64;
+        let time = |msg: usize| self.db.messages[msg].wire_time_s(nominal, data);
         let tx: f64 = self
             .tx
             .iter()
-            .map(|t| self.db.messages[t.msg].worst_case_bits() as f64 * per_s / t.period as f64)
+            .map(|t| time(t.msg) * per_s / t.period as f64)
             .sum();
         let rx: f64 = self
             .rx
             .iter()
-            .map(|r| self.db.messages[r.msg].worst_case_bits() as f64 * 1000.0 / r.period_ms)
+            .map(|r| time(r.msg) * 1000.0 / r.period_ms)
             .sum();
         tx + rx
     }
@@ -775,19 +777,19 @@ impl CanMap {
         self.tx.len()
     }
 
-    /// (message name, period [ms], worst-case bits) of every received message.
-    pub fn rx_table(&self) -> Vec<(String, f64, u32)> {
+    /// (message name, period [ms], payload bytes) of every received message.
+    pub fn rx_table(&self) -> Vec<(String, f64, usize)> {
         self.rx
             .iter()
             .map(|r| {
                 let m = &self.db.messages[r.msg];
-                (m.name.clone(), r.period_ms, m.worst_case_bits())
+                (m.name.clone(), r.period_ms, usize::from(m.dlc))
             })
             .collect()
     }
 
-    /// (message name, period [ms], worst-case bits) of every sent message.
-    pub fn tx_table(&self, cycle_ns: u64) -> Vec<(String, f64, u32)> {
+    /// (message name, period [ms], payload bytes) of every sent message.
+    pub fn tx_table(&self, cycle_ns: u64) -> Vec<(String, f64, usize)> {
         self.tx
             .iter()
             .map(|t| {
@@ -795,9 +797,18 @@ impl CanMap {
                 (
                     m.name.clone(),
                     t.period as f64 * cycle_ns as f64 / 1e6,
-                    m.worst_case_bits(),
+                    usize::from(m.dlc),
                 )
             })
             .collect()
+    }
+
+    /// The worst-case wire time [s] of message `name` (see [`crate::can::dbc::Message::wire_time_s`]).
+    pub fn wire_time_s(&self, name: &str, nominal: f64, data: Option<f64>) -> Option<f64> {
+        self.db
+            .messages
+            .iter()
+            .find(|m| m.name == name)
+            .map(|m| m.wire_time_s(nominal, data))
     }
 }

@@ -1,46 +1,86 @@
-//! `leafhil bench SPRING.toml [--json]`: the virtual spring test bench.
+//! `leafhil bench CONFIG [--json]`: the virtual test bench of a spring, a bogie, or every
+//! part of an assembly by its prefix.
 
 use std::path::PathBuf;
 
-use anyhow::{Context, bail};
+use anyhow::Context;
 use clap::Args;
+use serde::Serialize;
 
 use leafhil::config::{self, Built};
-use leafhil::model::bench;
+use leafhil::model::bench::{self, BenchReport, BogieReport, Rates};
 
 #[derive(Debug, Args)]
 pub struct BenchArgs {
-    /// Spring config file (kind = "spring").
+    /// Model config file (a spring, a bogie, or an assembly of them).
     pub config: PathBuf,
     /// Print one JSON object instead of the table.
     #[arg(long)]
     pub json: bool,
 }
 
-pub fn run(a: BenchArgs) -> anyhow::Result<()> {
-    let built = config::load(&a.config)?;
-    let (mut model, design_load, set, fit) = match built {
+/// One model's bench, as JSON: a spring's or a bogie's report.
+#[derive(Serialize)]
+#[serde(untagged)]
+enum Report {
+    Spring(Box<BenchReport>),
+    Bogie(BogieReport),
+}
+
+fn bench_one(a: &BenchArgs, name: &str, built: Built) -> anyhow::Result<Report> {
+    let what = if name.is_empty() {
+        a.config.display().to_string()
+    } else {
+        format!("{} part `{name}`", a.config.display())
+    };
+    match built {
         Built::Spring {
-            model,
+            mut model,
             design_load,
             bench: set,
             fit,
-        } => (model, design_load, set, fit),
-        Built::Bogie(b) => return bogie(&a, &b),
-        Built::Assembly(_) => bail!(
-            "{}: `leafhil bench` characterises one spring or one bogie; bench an assembly's \
-             parts from their own files",
-            a.config.display()
-        ),
-    };
-    let rep = bench::run(&mut model, design_load, &set)
-        .map_err(anyhow::Error::msg)
-        .with_context(|| format!("bench of {}", a.config.display()))?;
-    if a.json {
-        println!("{}", serde_json::to_string_pretty(&rep)?);
-        return Ok(());
+        } => {
+            let rep = bench::run(&mut model, design_load, &set)
+                .map_err(anyhow::Error::msg)
+                .with_context(|| format!("bench of {what}"))?;
+            if !a.json {
+                print_spring(&what, &rep, fit);
+            }
+            Ok(Report::Spring(Box::new(rep)))
+        }
+        Built::Bogie(b) => {
+            let rep = bench::bogie(&b);
+            if !a.json {
+                print_bogie(&what, &rep);
+            }
+            Ok(Report::Bogie(rep))
+        }
+        Built::Assembly(_) => anyhow::bail!("{what}: an assembly inside an assembly"),
     }
-    println!("leafhil bench {}", a.config.display());
+}
+
+pub fn run(a: BenchArgs) -> anyhow::Result<()> {
+    let parts = config::load_parts(&a.config)?;
+    let whole = parts.len() == 1 && parts[0].0.is_empty();
+    let mut reports = serde_json::Map::new();
+    for (name, built) in parts {
+        let rep = bench_one(&a, &name, built)?;
+        if whole && a.json {
+            println!("{}", serde_json::to_string_pretty(&rep)?);
+            return Ok(());
+        }
+        reports.insert(name, serde_json::to_value(rep)?);
+    }
+    if a.json {
+        let mut out = serde_json::Map::new();
+        out.insert("parts".into(), serde_json::Value::Object(reports));
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    }
+    Ok(())
+}
+
+fn print_spring(what: &str, rep: &BenchReport, fit: Option<leafhil::model::param::Fit>) {
+    println!("leafhil bench {what}");
     if let Some(f) = fit {
         println!(
             "  stiffness-based: σ_B = {:.1} MPa at F_N after {} iterations",
@@ -50,25 +90,36 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
     }
     println!("  design load            {:>12.1} N", rep.design_load_n);
     println!(
-        "  vertical rate          {:>12.1} N/mm",
-        rep.vertical_rate_n_per_m / 1e3
+        "  main leaf stress       {:>12.1} MPa at {:.0} mm (design load, outer fibre)",
+        rep.main_leaf_stress_mpa, rep.main_leaf_stress_at_mm
     );
-    println!(
-        "  torsional (roll) rate  {:>12.1} N·m/deg",
-        rep.torsional_rate_nm_per_rad * std::f64::consts::PI / 180.0
-    );
-    println!(
-        "  wind-up rate           {:>12.1} N·m/deg",
-        rep.windup_rate_nm_per_rad * std::f64::consts::PI / 180.0
-    );
-    println!(
-        "  lateral rate           {:>12.1} N/mm",
-        rep.lateral_rate_n_per_m / 1e3
-    );
-    println!(
-        "  longitudinal rate      {:>12.1} N/mm",
-        rep.longitudinal_rate_n_per_m / 1e3
-    );
+    println!("  {:<22} {:>12} {:>12}", "rate", "tangent", "±1 mm secant");
+    let deg = std::f64::consts::PI / 180.0;
+    type Row = (&'static str, fn(&Rates) -> f64, f64, &'static str);
+    let rows: [Row; 5] = [
+        ("vertical", |r| r.vertical_rate_n_per_m, 1e-3, "N/mm"),
+        (
+            "torsional (roll)",
+            |r| r.torsional_rate_nm_per_rad,
+            deg,
+            "N·m/deg",
+        ),
+        ("wind-up", |r| r.windup_rate_nm_per_rad, deg, "N·m/deg"),
+        ("lateral", |r| r.lateral_rate_n_per_m, 1e-3, "N/mm"),
+        (
+            "longitudinal",
+            |r| r.longitudinal_rate_n_per_m,
+            1e-3,
+            "N/mm",
+        ),
+    ];
+    for (name, get, scale, unit) in rows {
+        println!(
+            "  {name:<22} {:>12.1} {:>12.1} {unit}",
+            get(&rep.tangent) * scale,
+            get(&rep.secant) * scale
+        );
+    }
     println!("  shortening over the travel:");
     println!(
         "    {:>8} {:>10} {:>10} {:>10} {:>10}",
@@ -87,19 +138,10 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         ),
         None => println!("  friction: none configured"),
     }
-    Ok(())
 }
 
-fn bogie(a: &BenchArgs, b: &leafhil::model::equalizer::Bogie) -> anyhow::Result<()> {
-    let rep = bench::bogie(b);
-    if a.json {
-        println!("{}", serde_json::to_string_pretty(&rep)?);
-        return Ok(());
-    }
-    println!(
-        "leafhil bench {} (tandem bogie, elastic)",
-        a.config.display()
-    );
+fn print_bogie(what: &str, rep: &BogieReport) {
+    println!("leafhil bench {what} (tandem bogie, elastic)");
     println!(
         "  vertical rate per end  {:>12.1} N/mm   (all four ends together)",
         rep.vertical_rate_n_per_m / 1e3
@@ -122,5 +164,4 @@ fn bogie(a: &BenchArgs, b: &leafhil::model::equalizer::Bogie) -> anyhow::Result<
             "NOT equalizing"
         }
     );
-    Ok(())
 }

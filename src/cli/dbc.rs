@@ -32,9 +32,10 @@ pub fn run(c: DbcCommand) -> anyhow::Result<()> {
     let model = config::load(&hil.model_path)?.into_model();
     let period = model.step_ns();
     let map = hil.emulator_map(model.as_ref(), period)?;
-    let bits = map.bus_bits_per_s(period);
-    let load = 100.0 * bits / hil.spec.bitrate as f64;
-    let mut rows: Vec<(String, &str, f64, u32)> = map
+    let nominal = hil.spec.bitrate as f64;
+    let data = hil.spec.data_bitrate.map(f64::from);
+    let load = 100.0 * map.bus_load(period, nominal, data);
+    let mut rows: Vec<(String, &str, f64, usize)> = map
         .tx_table(period)
         .into_iter()
         .map(|(n, p, b)| (n, "tx", p, b))
@@ -60,13 +61,18 @@ pub fn run(c: DbcCommand) -> anyhow::Result<()> {
     if a.json {
         let msgs: Vec<_> = rows
             .iter()
-            .map(|(n, d, p, b)| serde_json::json!({"message": n, "direction": d, "period_ms": p, "worst_case_bits": b}))
+            .map(|(n, d, p, b)| {
+                let wire = map.wire_time_s(n, nominal, data).unwrap_or(0.0);
+                serde_json::json!({"message": n, "direction": d, "period_ms": p, "bytes": b,
+                    "wire_us": wire * 1e6, "worst_case_bits": (wire * nominal).round()})
+            })
             .collect();
         let messages = map.db.messages.len();
         println!(
             "{}",
             serde_json::to_string_pretty(&serde_json::json!({
                 "dbc": hil.dbc_path, "bound": true, "bitrate": hil.spec.bitrate,
+                "data_bitrate": hil.spec.data_bitrate,
                 "bus_load_percent": load, "max_bus_load_percent": hil.spec.max_bus_load_percent,
                 "ok": ok, "messages": msgs, "encoding": map.db.encoding,
                 "dbc_messages": messages, "warnings": warnings
@@ -83,23 +89,31 @@ pub fn run(c: DbcCommand) -> anyhow::Result<()> {
             map.db.encoding
         );
         println!(
-            "  {:<12} {:>3} {:>10} {:>10} {:>12}",
-            "message", "dir", "period ms", "bits", "kbit/s"
+            "  {:<12} {:>3} {:>10} {:>6} {:>10} {:>8}",
+            "message", "dir", "period ms", "bytes", "wire µs", "load %"
         );
         for (n, d, p, b) in &rows {
+            let wire = map.wire_time_s(n, nominal, data).unwrap_or(0.0);
             println!(
-                "  {:<12} {:>3} {:>10.1} {:>10} {:>12.2}",
+                "  {:<12} {:>3} {:>10.1} {:>6} {:>10.1} {:>8.2}",
                 n,
                 d,
                 p,
                 b,
-                *b as f64 / p
+                wire * 1e6,
+                100.0 * wire * 1e3 / p
             );
         }
+        let rate = match data {
+            Some(d) => format!(
+                "{} kbit/s, CAN FD data phase at {} kbit/s",
+                hil.spec.bitrate / 1000,
+                d / 1e3
+            ),
+            None => format!("{} kbit/s", hil.spec.bitrate / 1000),
+        };
         println!(
-            "  bus load {:.1} % of {} kbit/s (worst-case bit stuffing; limit {} %)",
-            load,
-            hil.spec.bitrate / 1000,
+            "  bus load {load:.1} % of {rate} (worst-case bit stuffing; limit {} %)",
             hil.spec.max_bus_load_percent
         );
         for w in &warnings {

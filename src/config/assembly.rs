@@ -6,30 +6,13 @@ use std::path::{Path, PathBuf};
 use super::{Built, ConfigError, ModelFile, ModelKind, PartConfig, Source, from_toml, read_text};
 use crate::model::assembly::Assembly;
 
-/// Where a part's config text comes from, for messages: its file, or the assembly's own
-/// file and the part's key.
 fn part_text(src: &Source, i: usize, p: &PartConfig) -> Result<(PathBuf, String), ConfigError> {
-    let key = format!("part[{i}]");
-    match (&p.config, &p.text) {
-        (Some(c), None) => {
-            let path = src.path.parent().unwrap_or(Path::new(".")).join(c);
-            Ok((path.clone(), read_text(&path)?))
-        }
-        (None, Some(t)) => Ok((
-            PathBuf::from(format!("{}#{key}", src.path.display())),
-            t.clone(),
-        )),
-        (Some(_), Some(_)) => Err(src.err(
-            &format!("{key}.text"),
-            "(text)",
-            "give the part's `config` file or its `text`, not both",
-        )),
-        (None, None) => Err(src.err(
-            &key,
-            &p.name,
-            "a part needs `config` (its model config file) or `text`",
-        )),
-    }
+    super::nested_text(
+        src,
+        &format!("part[{i}]"),
+        p.config.as_ref(),
+        p.text.as_ref(),
+    )
 }
 
 pub(super) fn build_assembly(
@@ -51,11 +34,30 @@ pub(super) fn build_assembly(
             format!("at most {} parts", crate::model::assembly::MAX_PARTS),
         ));
     }
-    let step_ns = (dt * 1e9).round() as u64;
     let mut models = Vec::with_capacity(parts.len());
+    for (name, built) in build_parts(src, parts, dt)? {
+        models.push((name, built.into_model()));
+    }
+    let a = Assembly::new(models).map_err(|e| src.err("part", "(parts)", e.to_string()))?;
+    Ok(Built::Assembly(Box::new(a)))
+}
+
+/// Each part built on its own, after the same checks as in an assembly.
+pub(super) fn build_parts(
+    src: &Source,
+    parts: &[PartConfig],
+    dt: f64,
+) -> Result<Vec<(String, Built)>, ConfigError> {
+    let step_ns = (dt * 1e9).round() as u64;
+    let mut built = Vec::with_capacity(parts.len());
     for (i, p) in parts.iter().enumerate() {
         let (path, text) = part_text(src, i, p)?;
-        let model = super::parse_nested(&path, &text, true)?.into_model();
+        let b = super::parse_nested(&path, &text, true)?;
+        let model: &dyn crate::model::Model = match &b {
+            Built::Spring { model, .. } => model.as_ref(),
+            Built::Bogie(m) => m.as_ref(),
+            Built::Assembly(m) => m.as_ref(),
+        };
         if model.step_ns() != step_ns {
             return Err(src.err(
                 &format!("part[{i}].config"),
@@ -68,10 +70,9 @@ pub(super) fn build_assembly(
                 ),
             ));
         }
-        models.push((p.name.clone(), model));
+        built.push((p.name.clone(), b));
     }
-    let a = Assembly::new(models).map_err(|e| src.err("part", "(parts)", e.to_string()))?;
-    Ok(Built::Assembly(Box::new(a)))
+    Ok(built)
 }
 
 /// The model config text a record stores: the file itself, or for an assembly the same

@@ -1,19 +1,89 @@
 //! Tandem equalizer bogie configs (seed 000) into [`crate::model::equalizer`] definitions,
 //! and the four spring presets of its Table 1.
+//!
+//! C_M comes from a preset, a bench rate, a figure, or the equalizer leaf's own spring
+//! config. From a spring it is k·l_b²/16 with k the spring's tangent vertical rate at its
+//! design load: eq. 8's chord angles make a symmetric bend of both arms by h cost
+//! 2·ΔF = 16·C_M·h/l_b² at the trunnion, so this C_M gives the bogie exactly the bench rate
+//! the leaf has — the definition that matches how the model uses C_M. An end moment per end
+//! rotation of a clamped arm would count the arm's slope at the tip, not its chord, and be
+//! 3/2 of it for a uniform arm.
 
 use super::Built;
 use super::error::{ConfigError, Source};
 use super::schema::*;
 use super::spring::{damper, umtri};
+use crate::model::bench;
 use crate::model::equalizer::{Bogie, BogieDef};
 use crate::model::friction::UmtriParams;
+use crate::model::spring::AX_Z;
 use crate::model::table::Table;
 use crate::model::units::{MM, N_PER_MM};
 
+/// The equalizer leaf from its own spring config: its eye-to-eye length [m], its tangent
+/// vertical rate at its design load [N/m] and that load [N].
+struct EqualizerLeaf {
+    length: f64,
+    rate: f64,
+    design_load: f64,
+}
+
+fn equalizer_leaf(src: &Source, eq: &EqualizerSpringConfig) -> Result<EqualizerLeaf, ConfigError> {
+    let key = "bogie.equalizer";
+    let (path, text) = super::nested_text(src, key, eq.config.as_ref(), eq.text.as_ref())?;
+    let Built::Spring {
+        mut model,
+        design_load,
+        ..
+    } = super::parse_nested(&path, &text, true)?
+    else {
+        return Err(src.err(
+            &format!("{key}.config"),
+            path.display(),
+            "the equalizer leaf must be a kind = \"spring\" config",
+        ));
+    };
+    // The tangent at the design load: what the trunnion feels for small bending about the
+    // loaded position, the definition eq. 8's linear C_M stands for.
+    let rate =
+        bench::tangent_rate(&mut model, AX_Z).map_err(|e| src.err(key, path.display(), e))?;
+    Ok(EqualizerLeaf {
+        length: model.lengths[0] + model.lengths[1],
+        rate,
+        design_load,
+    })
+}
+
 pub(super) fn build_bogie(src: &Source, b: &BogieConfig, dt: f64) -> Result<Built, ConfigError> {
     let preset = b.preset.map(Preset::get);
-    let length = src.positive("bogie.equalizer_length_mm", b.equalizer_length_mm)? * MM;
+    let leaf = b
+        .equalizer
+        .as_ref()
+        .map(|e| equalizer_leaf(src, e))
+        .transpose()?;
+    let length = match (b.equalizer_length_mm, &leaf) {
+        (Some(l), Some(leaf)) if (l * MM - leaf.length).abs() > 1.0 * MM => {
+            return Err(src.err(
+                "bogie.equalizer_length_mm",
+                l,
+                format!(
+                    "the equalizer spring is {:.1} mm eye to eye: drop the key or make them agree",
+                    leaf.length / MM
+                ),
+            ));
+        }
+        (_, Some(leaf)) => leaf.length,
+        (l, None) => src.positive("bogie.equalizer_length_mm", l.unwrap_or(1400.0))? * MM,
+    };
+    if leaf.is_some() && (b.c_m_nm_per_rad.is_some() || b.bench_rate_n_per_mm.is_some()) {
+        return Err(src.err(
+            "bogie.equalizer",
+            "(spring)",
+            "C_M comes from the equalizer spring: drop `c_m_nm_per_rad` and `bench_rate_n_per_mm`",
+        ));
+    }
     let c_m = match (b.c_m_nm_per_rad, b.bench_rate_n_per_mm, preset) {
+        _ if leaf.is_some() => leaf.as_ref().map_or(0.0, |l| l.rate) * length * length / 16.0,
         (Some(c), None, _) => src.nonneg("bogie.c_m_nm_per_rad", c)?,
         (None, Some(k), _) => {
             src.nonneg("bogie.bench_rate_n_per_mm", k)? * N_PER_MM * length * length / 16.0
@@ -34,7 +104,12 @@ pub(super) fn build_bogie(src: &Source, b: &BogieConfig, dt: f64) -> Result<Buil
             ));
         }
     };
-    let design = src.nonneg("bogie.design_load_per_side_n", b.design_load_per_side_n)?;
+    let design = src.nonneg(
+        "bogie.design_load_per_side_n",
+        b.design_load_per_side_n
+            .or(leaf.as_ref().map(|l| l.design_load))
+            .unwrap_or(0.0),
+    )?;
     let friction = match (&b.friction, preset) {
         (Some(f), _) => Some(umtri(src, "bogie.friction", f)?),
         (None, Some(p)) if p.coulomb_fraction > 0.0 => Some(UmtriParams {

@@ -83,6 +83,16 @@ impl Source<'_> {
         }
     }
 
+    /// A value inside `[lo, hi]`: for material data, where a number far outside what any
+    /// steel has is a typo (a missing unit prefix), not a spring.
+    pub(crate) fn within(&self, key: &str, v: f64, lo: f64, hi: f64) -> Result<f64, ConfigError> {
+        if v.is_finite() && (lo..=hi).contains(&v) {
+            Ok(v)
+        } else {
+            Err(self.err(key, v, format!("must be within {lo}…{hi}")))
+        }
+    }
+
     pub(crate) fn finite(&self, key: &str, v: f64) -> Result<f64, ConfigError> {
         if v.is_finite() {
             Ok(v)

@@ -58,6 +58,19 @@ pub fn load(path: &Path) -> Result<Built, ConfigError> {
     parse(path, &text)
 }
 
+/// An assembly's parts, each built on its own (for `leafhil bench`), named by prefix; for a
+/// spring or bogie file, that one model under the name "".
+pub fn load_parts(path: &Path) -> Result<Vec<(String, Built)>, ConfigError> {
+    let text = read_text(path)?;
+    let file: ModelFile = from_toml(path, &text)?;
+    let src = Source { path, text: &text };
+    if file.kind != ModelKind::Assembly {
+        return Ok(vec![(String::new(), parse(path, &text)?)]);
+    }
+    let dt = step_s(&src, &file)?;
+    assembly::build_parts(&src, file.part.as_deref().unwrap_or(&[]), dt)
+}
+
 /// The loop rate bounds: 1 Hz to 10 kHz.
 pub const STEP_US_MIN: u32 = 100;
 pub const STEP_US_MAX: u32 = 1_000_000;
@@ -96,6 +109,37 @@ fn step_s(src: &Source, file: &ModelFile) -> Result<f64, ConfigError> {
         (None, None) => 1000,
     };
     Ok(f64::from(us) * 1e-6)
+}
+
+/// The text of a config nested in another (an assembly's part, a bogie's equalizer leaf):
+/// its file relative to the outer one, or the text given inline (as a record stores it).
+/// Returns the path messages name — the file, or the outer file and the key.
+fn nested_text(
+    src: &Source,
+    key: &str,
+    config: Option<&std::path::PathBuf>,
+    text: Option<&String>,
+) -> Result<(std::path::PathBuf, String), ConfigError> {
+    match (config, text) {
+        (Some(c), None) => {
+            let path = src.path.parent().unwrap_or(Path::new(".")).join(c);
+            Ok((path.clone(), read_text(&path)?))
+        }
+        (None, Some(t)) => Ok((
+            std::path::PathBuf::from(format!("{}#{key}", src.path.display())),
+            t.clone(),
+        )),
+        (Some(_), Some(_)) => Err(src.err(
+            &format!("{key}.text"),
+            "(text)",
+            "give the `config` file or its `text`, not both",
+        )),
+        (None, None) => Err(src.err(
+            key,
+            "(missing)",
+            "needs `config` (a model config file) or `text`",
+        )),
+    }
 }
 
 /// Parses config text; `path` is used in messages (and an assembly's part files are found

@@ -122,6 +122,15 @@ pub struct HalfConfig {
     pub eye_radial_stiffness_n_per_mm: Option<f64>,
     /// Axial (y) stiffness of the eye bushing [N/mm]. Required with the radial one.
     pub eye_axial_stiffness_n_per_mm: Option<f64>,
+    /// The bushing's conical rate about the leaf's x axis: what resists the leaf twisting at
+    /// the eye under roll [N·m/rad]. Only with a bushing. Default 15000 (≈ 260 N·m/deg, a
+    /// rubber truck eye bushing; give the datasheet's figure). Without a bushing the twist is
+    /// rigid (seed 001).
+    pub eye_twist_stiffness_nm_per_rad: Option<f64>,
+    /// The bushing's conical rate about the vertical axis: what resists the eye yawing on its
+    /// pin under lateral load [N·m/rad]. Only with a bushing. Default 15000. Without a bushing
+    /// the yaw is free (seed 001).
+    pub eye_yaw_stiffness_nm_per_rad: Option<f64>,
     /// Leaf width for `leaves` [mm].
     pub width_mm: Option<f64>,
     /// Geometry: a leaf stack, main leaf first. Exclusive with `profile`.
@@ -159,6 +168,11 @@ pub struct LeafConfig {
     pub length_mm: f64,
     /// Width of this leaf [mm]. Default: the half's `width_mm`.
     pub width_mm: Option<f64>,
+    /// The leaf wraps the main leaf's eye (a wrapper, "Berlin" or military wrap) and so
+    /// carries the eye's axial force with it. Leaves that reach the eye always do; the
+    /// others only bend. Default false.
+    #[serde(default)]
+    pub wraps_eye: bool,
 }
 
 /// Width and thickness along the half, interpolated linearly.
@@ -174,6 +188,10 @@ pub struct ProfileConfig {
     /// Number of identical leaves with this profile, 1…50. Default 1.
     #[serde(default = "one")]
     pub count: usize,
+    /// How many of them carry the eye's axial force: 1 (the main leaf forms the eye) or 2
+    /// (a second leaf wraps it), 1…count. Default 1.
+    #[serde(default = "one")]
+    pub eye_leaves: usize,
 }
 
 fn one() -> usize {
@@ -227,6 +245,10 @@ pub struct StiffnessConfig {
     /// Number of identical parabolic leaves, 1…50. Default 1.
     #[serde(default = "one")]
     pub leaf_count: usize,
+    /// How many of them carry the eye's axial force (as `profile.eye_leaves`), 1…leaf_count.
+    /// Default 1.
+    #[serde(default = "one")]
+    pub eye_leaves: usize,
     /// h_max / h_min (clamp edge to eye). Default 3.
     #[serde(default = "default_ratio")]
     pub thickness_ratio: f64,
@@ -367,27 +389,39 @@ pub struct BogieConfig {
     /// Spring track B1 [mm]. Default 1000.
     #[serde(default = "default_track")]
     pub spring_track_mm: f64,
-    /// Equalizer spring length l_b, end to end [mm]. Default 1400.
-    #[serde(default = "default_lb")]
-    pub equalizer_length_mm: f64,
+    /// Equalizer spring length l_b, end to end [mm]. Default 1400, or the eye-to-eye length
+    /// of the `equalizer` spring (giving both, they must agree within 1 mm).
+    pub equalizer_length_mm: Option<f64>,
     /// Bench rate at the trunnion seat [N/mm]; C_M = rate·l_b²/16. Overrides the preset.
     pub bench_rate_n_per_mm: Option<f64>,
     /// Angular bending stiffness C_M [N·m/rad]. Overrides the preset.
     pub c_m_nm_per_rad: Option<f64>,
-    /// Trunnion load per side at the design position [N]. Default 0.
-    #[serde(default)]
-    pub design_load_per_side_n: f64,
+    /// The equalizer leaf as a spring model (geometry- or stiffness-based): C_M then comes
+    /// from its tangent vertical rate at its design load, C_M = k·l_b²/16. Exclusive with
+    /// `bench_rate_n_per_mm` and `c_m_nm_per_rad`; overrides the preset's rate.
+    pub equalizer: Option<EqualizerSpringConfig>,
+    /// Trunnion load per side at the design position [N]. Default 0, or the `equalizer`
+    /// spring's `design_load_n`.
+    pub design_load_per_side_n: Option<f64>,
     /// Leaf friction per side; overrides the preset's level.
     pub friction: Option<FrictionConfig>,
     /// Damper per axle end. Default: none.
     pub damper: Option<DamperConfig>,
 }
 
+/// Where a bogie's equalizer spring config is: a file or the text itself (as a record
+/// stores it).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EqualizerSpringConfig {
+    /// A `kind = "spring"` config file, relative to this file. One of `config` and `text`.
+    pub config: Option<std::path::PathBuf>,
+    /// The spring config itself, as TOML text. One of `config` and `text`.
+    pub text: Option<String>,
+}
+
 fn default_track() -> f64 {
     1000.0
-}
-fn default_lb() -> f64 {
-    1400.0
 }
 
 #[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]

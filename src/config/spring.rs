@@ -8,11 +8,15 @@ use crate::model::beam::Leaf;
 use crate::model::bench::BenchSettings;
 use crate::model::friction::UmtriParams;
 use crate::model::half::{Bushing, HalfDef, SBumpDef, SectionLaw};
-use crate::model::param::{self, LeafStack, Parabolic, Profile};
+use crate::model::param::{self, LeafStack, Parabolic, Profile, StackLeaf};
 use crate::model::spring::{EndKind, LeafSpring, SpringDef};
 use crate::model::table::Table;
 use crate::model::units::{MM, MPA, N_PER_MM};
 use crate::model::{ModelError, bench};
+
+/// The conical rates of an eye bushing when the config gives none [N·m/rad]: about
+/// 260 N·m/deg, a rubber truck eye bushing.
+pub const DEFAULT_CONICAL_NM_PER_RAD: f64 = 15_000.0;
 
 /// The most leaves a stack may have: the heaviest multi-leaf springs have about 20; the
 /// count sizes loops over the leaves, so it is bounded.
@@ -113,17 +117,19 @@ fn half_def(
                 if ext <= c.clamp {
                     return Err(src.err(&lk, l.length_mm, "leaf ends inside the clamp"));
                 }
-                out.push((
-                    Leaf {
+                let reaches = ext >= length - 1e-9;
+                out.push(StackLeaf {
+                    leaf: Leaf {
                         width: l.width_mm.map_or(Ok(width), |w| {
                             src.positive(&format!("{key}.leaves[{i}].width_mm"), w)
                         })? * MM,
                         thickness: t,
                     },
-                    ext.min(length),
-                ));
+                    extent: ext.min(length),
+                    axial: reaches || l.wraps_eye,
+                });
             }
-            if out.iter().all(|(_, ext)| *ext < length - 1e-9) {
+            if out.iter().all(|l| l.extent < length - 1e-9) {
                 return Err(src.err(
                     &format!("{key}.leaves"),
                     format!("{} leaves", leaves.len()),
@@ -161,10 +167,18 @@ fn half_def(
                     format!("must be 1…{MAX_LEAVES} leaves"),
                 ));
             }
+            if !(1..=p.count).contains(&p.eye_leaves) {
+                return Err(src.err(
+                    &format!("{k}.eye_leaves"),
+                    p.eye_leaves,
+                    format!("must be 1…count ({})", p.count),
+                ));
+            }
             Box::new(Profile {
                 width,
                 thickness: thick,
                 count: p.count,
+                eye_leaves: p.eye_leaves,
                 e: c.e,
                 g: c.g,
             })
@@ -191,12 +205,46 @@ fn half_def(
                 &format!("{key}.eye_axial_stiffness_n_per_mm"),
                 a.unwrap_or(f64::NAN),
             )?;
+            let conical = |name: &str, v: Option<f64>| {
+                src.nonneg(
+                    &format!("{key}.{name}"),
+                    v.unwrap_or(DEFAULT_CONICAL_NM_PER_RAD),
+                )
+            };
             Some(Bushing {
                 radial: radial * N_PER_MM,
                 axial: axial * N_PER_MM,
+                twist: Some(conical(
+                    "eye_twist_stiffness_nm_per_rad",
+                    h.eye_twist_stiffness_nm_per_rad,
+                )?),
+                yaw: Some(conical(
+                    "eye_yaw_stiffness_nm_per_rad",
+                    h.eye_yaw_stiffness_nm_per_rad,
+                )?),
             })
         }
     };
+    if bushing.is_none() {
+        for (name, v) in [
+            (
+                "eye_twist_stiffness_nm_per_rad",
+                h.eye_twist_stiffness_nm_per_rad,
+            ),
+            (
+                "eye_yaw_stiffness_nm_per_rad",
+                h.eye_yaw_stiffness_nm_per_rad,
+            ),
+        ] {
+            if let Some(v) = v {
+                return Err(src.err(
+                    &format!("{key}.{name}"),
+                    v,
+                    "an eye bushing's conical rate needs the bushing: give                      `eye_radial_stiffness_n_per_mm` and `eye_axial_stiffness_n_per_mm` too",
+                ));
+            }
+        }
+    }
     let s_bump = match &h.s_bump {
         None => None,
         Some(sb) => {
@@ -283,8 +331,9 @@ pub(super) fn build_spring(
         ));
     }
     let common = HalfCommon {
-        e: src.positive("spring.youngs_modulus_mpa", s.youngs_modulus_mpa)? * MPA,
-        g: src.positive("spring.shear_modulus_mpa", s.shear_modulus_mpa)? * MPA,
+        // Spring steels are 190–215 GPa, composites down to ~30 GPa: a generous bracket.
+        e: src.within("spring.youngs_modulus_mpa", s.youngs_modulus_mpa, 1e3, 1e6)? * MPA,
+        g: src.within("spring.shear_modulus_mpa", s.shear_modulus_mpa, 1e2, 5e5)? * MPA,
         clamp: 0.5 * src.nonneg("spring.clamp_length_mm", s.clamp_length_mm)? * MM,
         elements,
     };
@@ -349,6 +398,13 @@ pub(super) fn build_spring(
                     format!("must be 1…{MAX_LEAVES} leaves"),
                 ));
             }
+            if !(1..=st.leaf_count).contains(&st.eye_leaves) {
+                return Err(src.err(
+                    &format!("{k}.eye_leaves"),
+                    st.eye_leaves,
+                    format!("must be 1…leaf_count ({})", st.leaf_count),
+                ));
+            }
             if design_load <= 0.0 {
                 return Err(src.err(
                     "spring.design_load_n",
@@ -363,6 +419,7 @@ pub(super) fn build_spring(
                 eye_load: design_load * lengths[1 - i] / total,
                 width,
                 count: st.leaf_count,
+                eye_leaves: st.eye_leaves,
                 sigma,
                 ratio,
                 e: common.e,

@@ -33,14 +33,66 @@ pub struct Hysteresis {
     pub closure_n: f64,
 }
 
-#[derive(Debug, Clone, Serialize, PartialEq)]
-pub struct BenchReport {
-    pub design_load_n: f64,
+/// The five rates of a spring (SI).
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct Rates {
     pub vertical_rate_n_per_m: f64,
     pub torsional_rate_nm_per_rad: f64,
     pub windup_rate_nm_per_rad: f64,
     pub lateral_rate_n_per_m: f64,
     pub longitudinal_rate_n_per_m: f64,
+}
+
+/// The bench's axes and the secant steps of each: ±1 mm, ±1 mrad, ±0.1 mm longitudinally
+/// (the stiffest axis).
+const RATE_AXES: [(usize, f64); 5] = [
+    (AX_Z, 1.0 * MM),
+    (AX_ROLL, 1e-3),
+    (AX_WINDUP, 1e-3),
+    (AX_Y, 1.0 * MM),
+    (AX_BRAKE, 0.1 * MM),
+];
+
+fn rates(
+    s: &mut LeafSpring,
+    one: impl Fn(&mut LeafSpring, usize, f64) -> Result<f64, String>,
+) -> Result<Rates, String> {
+    let mut r = [0.0; 5];
+    for (k, (axis, h)) in RATE_AXES.iter().enumerate() {
+        r[k] = one(s, *axis, *h)?;
+    }
+    Ok(Rates {
+        vertical_rate_n_per_m: r[0],
+        torsional_rate_nm_per_rad: r[1],
+        windup_rate_nm_per_rad: r[2],
+        lateral_rate_n_per_m: r[3],
+        longitudinal_rate_n_per_m: r[4],
+    })
+}
+
+/// The rates as tangents at the design point ([`tangent_rate`]).
+pub fn tangent_rates(s: &mut LeafSpring) -> Result<Rates, String> {
+    rates(s, |s, axis, _| tangent_rate(s, axis))
+}
+
+/// The rates as ±step secants about the design point ([`rate`]).
+pub fn secant_rates(s: &mut LeafSpring) -> Result<Rates, String> {
+    rates(s, rate)
+}
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct BenchReport {
+    pub design_load_n: f64,
+    /// The rates as tangents at the design point: the model's own stiffness there.
+    #[serde(flatten)]
+    pub tangent: Rates,
+    /// The same rates as ±1 mm (±1 mrad; ±0.1 mm longitudinally) secants, as a bench with a
+    /// finite stroke measures them.
+    pub secant: Rates,
+    /// The main leaf's bending stress at the design load [MPa] (the von Mises stress of its
+    /// outer fibre, where the shear vanishes) and where it peaks.
+    pub main_leaf_stress_mpa: f64,
+    pub main_leaf_stress_at_mm: f64,
     pub shortening_curve: Vec<ShorteningPoint>,
     pub hysteresis: Option<Hysteresis>,
 }
@@ -89,6 +141,30 @@ pub fn rate(s: &mut LeafSpring, axis: usize, h: f64) -> Result<f64, String> {
     Ok((pick(&p) - pick(&m)) / (2.0 * h))
 }
 
+/// Tangent rate of `axis` at the design position (SI): the model's own Jacobian there, with
+/// the unknowns the bench leaves free (the force-driven axes, the shackle swings) condensed
+/// out — K_aa − K_aU·K_UU⁻¹·K_Ua. What a bench measures with a vanishing stroke, where
+/// [`rate`]'s ±1 mm secant also carries the curvature of the shortening.
+pub fn tangent_rate(s: &mut LeafSpring, axis: usize) -> Result<f64, String> {
+    s.reset();
+    let t = setup(axis, 0.0);
+    let (jm, _) = s
+        .tangent_at(&t)
+        .ok_or_else(|| format!("bench solve did not converge at {t:?}"))?;
+    let mut free: Vec<usize> = (0..6).filter(|&k| t[k].0 == F).collect();
+    free.extend((0..2).filter(|&i| s.is_shackle(i)).map(|i| 6 + i));
+    let n = free.len();
+    let kuu = nalgebra::DMatrix::from_fn(n, n, |i, j| jm[free[i]][free[j]]);
+    let kua = nalgebra::DMatrix::from_fn(n, 1, |i, _| jm[free[i]][axis]);
+    let kau = nalgebra::DMatrix::from_fn(1, n, |_, j| jm[axis][free[j]]);
+    let x = kuu
+        .lu()
+        .solve(&kua)
+        .ok_or("the bench's free axes have a singular stiffness")?;
+    s.reset();
+    Ok(jm[axis][axis] - (kau * x)[(0, 0)])
+}
+
 pub fn vertical_rate(s: &mut LeafSpring) -> Result<f64, String> {
     rate(s, AX_Z, 1.0 * MM)
 }
@@ -122,11 +198,9 @@ pub fn run(
     design_load: f64,
     set: &BenchSettings,
 ) -> Result<BenchReport, String> {
-    let vertical = vertical_rate(s)?;
-    let torsional = rate(s, AX_ROLL, 1e-3)?;
-    let windup = rate(s, AX_WINDUP, 1e-3)?;
-    let lateral = rate(s, AX_Y, 1.0 * MM)?;
-    let longitudinal = rate(s, AX_BRAKE, 0.1 * MM)?;
+    let tangent = tangent_rates(s)?;
+    let secant = secant_rates(s)?;
+    let (stress, at) = s.main_leaf_stress();
     let mut curve = Vec::with_capacity(set.sweep_points);
     s.reset();
     let n = set.sweep_points.max(2);
@@ -150,11 +224,10 @@ pub fn run(
     s.reset();
     Ok(BenchReport {
         design_load_n: design_load,
-        vertical_rate_n_per_m: vertical,
-        torsional_rate_nm_per_rad: torsional,
-        windup_rate_nm_per_rad: windup,
-        lateral_rate_n_per_m: lateral,
-        longitudinal_rate_n_per_m: longitudinal,
+        tangent,
+        secant,
+        main_leaf_stress_mpa: stress / 1e6,
+        main_leaf_stress_at_mm: at / MM,
         shortening_curve: curve,
         hysteresis,
     })

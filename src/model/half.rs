@@ -8,9 +8,12 @@
 //! its iteration count is bounded.
 //!
 //! Frame: x from the seat centre to the eye, z up, y lateral. Masters are the eye pin's
-//! x, y, z and the beam end's torsion α (seed 001); the end slopes β, γ are moment-free slaves.
-//! The S-bump node's vertical DOF is kept as an extra master so that contact is a scalar law
-//! on the reduced system (its force is zero while the contact is open).
+//! x, y, z, its twist α about x and its yaw ψ about z (seed 001 keeps the first four; the
+//! yaw is leafhil's, for the bushing's conical rate). The beam end's slope β about the pin
+//! axis is a moment-free slave (the eye turns on its pin). The bushing's twist and yaw rates
+//! sit in series between the beam end and the pin; without them the twist is rigid and the
+//! yaw free, as in seed 001. The S-bump node's vertical DOF is kept as an extra master so
+//! that contact is a scalar law on the reduced system (its force is zero while it is open).
 //!
 //! Shortening: bending shortens the chord by Δ = ½∫(w′² + v′²) ds, a quadratic form
 //! Δ = ½ pᵀ D p of the reduced coordinates p (the second reduction). The eye pin then sits at
@@ -18,16 +21,23 @@
 //! stationary point of ½ pᵀ K p under that constraint; its multiplier is the axial pin force,
 //! so a shackle (free pin) moves while a fixed eye takes the shortening as force.
 
-use nalgebra::{DMatrix, Matrix3, Matrix4, SMatrix, Vector3, Vector4};
+use nalgebra::{DMatrix, Matrix3, SMatrix, Vector3};
 
 use super::ModelError;
 use super::beam::{self, Section};
 use super::table::Table;
 
-/// Reduced coordinates: x_b, y, z, α, c (S-bump node vertical displacement).
-pub const NR: usize = 5;
-pub type Mat5 = SMatrix<f64, NR, NR>;
-pub type Vec5 = SMatrix<f64, NR, 1>;
+/// Reduced coordinates: x_b, y, z, α, ψ, c (S-bump node vertical displacement).
+pub const NR: usize = 6;
+/// Index of c in the reduced coordinates.
+const C: usize = 5;
+/// Pin coordinates handed to a solve: x_pin, y, z, α, ψ.
+pub const NE: usize = 5;
+pub type MatR = SMatrix<f64, NR, NR>;
+pub type VecR = SMatrix<f64, NR, 1>;
+/// Pin displacement (x, y, z [m], α, ψ [rad]) and the holding force on it (N, N·m).
+pub type Pin = SMatrix<f64, NE, 1>;
+pub type PinMat = SMatrix<f64, NE, NE>;
 
 /// Maximum number of elements in one half (seed 001: "up to 10").
 pub const MAX_ELEMENTS: usize = 10;
@@ -38,7 +48,14 @@ pub trait SectionLaw {
     fn section(&self, x: f64) -> Section;
     /// Positions [m] where the section changes abruptly (leaf ends): nodes go there.
     fn breakpoints(&self) -> Vec<f64>;
+    /// E · (half the main leaf's thickness) at `x` [Pa·m]: with leaves that share the
+    /// curvature (no shear between them), the main leaf's outer-fibre stress is
+    /// M · this / E·I_y.
+    fn main_leaf_fibre(&self, x: f64) -> f64;
 }
+
+/// Points per half at which the main leaf's stress is sampled (between and at the nodes).
+const STRESS_SAMPLES: usize = 400;
 
 /// An S-bump (wind-up stop) fixed to the seat, acting on one node.
 #[derive(Debug, Clone)]
@@ -60,6 +77,10 @@ pub struct Bushing {
     pub radial: f64,
     /// Axial stiffness (y) [N/m].
     pub axial: f64,
+    /// Conical rate about the leaf's x axis (the eye's twist) [N·m/rad]; `None`: rigid.
+    pub twist: Option<f64>,
+    /// Conical rate about the vertical z axis (the eye's yaw) [N·m/rad]; `None`: free.
+    pub yaw: Option<f64>,
 }
 
 /// Everything needed to build one half, SI units.
@@ -82,9 +103,9 @@ pub struct HalfDef {
 #[derive(Debug, Clone)]
 pub struct HalfSpring {
     /// Reduced stiffness over p = (x_b, y, z, α, c) [SI].
-    pub k: Mat5,
+    pub k: MatR,
     /// Shortening form: Δ = ½ pᵀ D p [1/m].
-    pub d: Mat5,
+    pub d: MatR,
     /// Node positions from the seat centre [m], clamp root first.
     pub nodes: Vec<f64>,
     /// Index of the S-bump node, if any.
@@ -93,9 +114,11 @@ pub struct HalfSpring {
     /// Warm start (x_b, c, λ) from the previous solve.
     state: Vector3<f64>,
     /// Reduced coordinates of the last converged solve, for [`Self::tangent`].
-    last_p: Vec5,
+    last_p: VecR,
     /// Full (unreduced) system kept for verification: stiffness, shortening, master indices.
     pub full: FullSystem,
+    /// (x [m], main-leaf stress per unit bending moment [1/m³]) along the flexible part.
+    stress_per_moment: Vec<(f64, f64)>,
 }
 
 /// The unreduced system after the eye transformation, for tests and the bench.
@@ -103,17 +126,17 @@ pub struct HalfSpring {
 pub struct FullSystem {
     pub k: DMatrix<f64>,
     pub h: DMatrix<f64>,
-    /// DOF index of each reduced coordinate (x_b, y, z, α, c); c absent without S-bump.
+    /// DOF index of each reduced coordinate (x_b, y, z, α, ψ, c); c absent without S-bump.
     pub masters: Vec<usize>,
 }
 
 /// Result of one half solve.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct HalfSolution {
-    /// Holding force on the pin (Fx, Fy, Fz [N], Mα [N·m]) in the half frame.
-    pub force: Vector4<f64>,
-    /// d force / d (x_pin, y, z, α).
-    pub tangent: Matrix4<f64>,
+    /// Holding force on the pin (Fx, Fy, Fz [N], Mα, Mψ [N·m]) in the half frame.
+    pub force: Pin,
+    /// d force / d (x_pin, y, z, α, ψ).
+    pub tangent: PinMat,
     /// Force of the S-bump on the leaf [N], ≥ 0.
     pub contact_force: f64,
     /// Shortening Δ [m].
@@ -180,6 +203,16 @@ impl HalfSpring {
             )));
         }
         let (nodes, contact_node) = place_nodes(&def)?;
+        // Sampled just inside each end and on a fine grid: a leaf end's step in E·I is then
+        // seen from both sides within a 400th of the half.
+        let stress_per_moment = (0..=STRESS_SAMPLES)
+            .map(|i| {
+                let f = i as f64 / STRESS_SAMPLES as f64;
+                let x = def.clamp + (def.length - def.clamp) * f.clamp(1e-6, 1.0 - 1e-6);
+                let ei = def.sections.section(x).ei_y;
+                (x, def.sections.main_leaf_fibre(x) / ei)
+            })
+            .collect();
         let n = nodes.len() - 1; // free nodes 1..=n
         let nd = 6 * n;
         let mut kb = DMatrix::<f64>::zeros(nd, nd);
@@ -209,27 +242,43 @@ impl HalfSpring {
         t[(end + 1, end + 3)] = r; // v_end = P_y + r θx
         let mut k = t.transpose() * &kb * &t;
         let mut h = t.transpose() * &hb * &t;
+        // Pin DOFs appended after the beam's: the bushing's translations, then its twist and
+        // yaw where it has rates for them. A rate of zero leaves the pin's DOF disconnected
+        // (a zero row the reduction keeps as a master): the end is free in that direction.
         let mut pin = [end, end + 1, end + 2];
+        let mut twist = end + 3;
+        let mut m = nd;
+        let mut springs: Vec<(usize, usize, f64)> = Vec::new();
         if let Some(b) = def.bushing {
-            let m = nd + 3;
-            k = k.resize(m, m, 0.0);
-            h = h.resize(m, m, 0.0);
             for (i, kk) in [b.radial, b.axial, b.radial].into_iter().enumerate() {
-                let (p, q) = (end + i, nd + i);
-                k[(p, p)] += kk;
-                k[(q, q)] += kk;
-                k[(p, q)] -= kk;
-                k[(q, p)] -= kk;
+                springs.push((end + i, m + i, kk));
             }
-            pin = [nd, nd + 1, nd + 2];
+            pin = [m, m + 1, m + 2];
+            m += 3;
+            if let Some(kt) = b.twist {
+                springs.push((end + 3, m, kt));
+                twist = m;
+                m += 1;
+            }
         }
-        let mut masters = vec![pin[0], pin[1], pin[2], end + 3];
+        springs.push((end + 5, m, def.bushing.and_then(|b| b.yaw).unwrap_or(0.0)));
+        let yaw = m;
+        m += 1;
+        k = k.resize(m, m, 0.0);
+        h = h.resize(m, m, 0.0);
+        for (p, q, kk) in springs {
+            k[(p, p)] += kk;
+            k[(q, q)] += kk;
+            k[(p, q)] -= kk;
+            k[(q, p)] -= kk;
+        }
+        let mut masters = vec![pin[0], pin[1], pin[2], twist, yaw];
         if let Some(cn) = contact_node {
             masters.push(6 * (cn - 1) + 2);
         }
         let (kr, dr) = reduce(&k, &h, &masters)?;
-        let mut kk = Mat5::zeros();
-        let mut dd = Mat5::zeros();
+        let mut kk = MatR::zeros();
+        let mut dd = MatR::zeros();
         for i in 0..masters.len() {
             for j in 0..masters.len() {
                 kk[(i, j)] = kr[(i, j)];
@@ -243,9 +292,20 @@ impl HalfSpring {
             contact_node,
             s_bump: def.s_bump,
             state: Vector3::zeros(),
-            last_p: Vec5::zeros(),
+            last_p: VecR::zeros(),
             full: FullSystem { k, h, masters },
+            stress_per_moment,
         })
+    }
+
+    /// The main leaf's peak outer-fibre bending stress [Pa] and where it is [m from the seat
+    /// centre] for a vertical load `eye_load` [N] on the flat half — the design position,
+    /// where the beam is straight and the moment is the cantilever's F·(L − x).
+    pub fn main_leaf_stress(&self, eye_load: f64, length: f64) -> (f64, f64) {
+        self.stress_per_moment
+            .iter()
+            .map(|&(x, s)| ((eye_load * (length - x) * s).abs(), x))
+            .fold((0.0, 0.0), |a, b| if b.0 > a.0 { b } else { a })
     }
 
     pub fn reset(&mut self) {
@@ -273,20 +333,20 @@ impl HalfSpring {
     /// Jacobian of the stationarity conditions in w = (x_b, c, λ) at `p` (a symmetric saddle
     /// system; without S-bump the c row is the identity).
     #[inline]
-    fn jacobian(&self, dp: &Vec5, lam: f64, phi2: f64) -> Matrix3<f64> {
+    fn jacobian(&self, dp: &VecR, lam: f64, phi2: f64) -> Matrix3<f64> {
         let (k, d) = (&self.k, &self.d);
         let g = -(1.0 - dp[0]);
         if self.s_bump.is_some() {
-            let c0 = k[(0, 4)] + lam * d[(0, 4)];
+            let c0 = k[(0, C)] + lam * d[(0, C)];
             Matrix3::new(
                 k[(0, 0)] + lam * d[(0, 0)],
                 c0,
                 g,
                 c0,
-                k[(4, 4)] + phi2 + lam * d[(4, 4)],
-                dp[4],
+                k[(C, C)] + phi2 + lam * d[(C, C)],
+                dp[C],
                 g,
-                dp[4],
+                dp[C],
                 0.0,
             )
         } else {
@@ -304,8 +364,8 @@ impl HalfSpring {
         }
     }
 
-    /// Static solve with its tangent, for pin displacement `e = (x_pin, y, z, α)` [m, rad].
-    pub fn solve(&mut self, e: &Vector4<f64>) -> HalfSolution {
+    /// Static solve with its tangent, for pin displacement `e = (x_pin, y, z, α, ψ)` [m, rad].
+    pub fn solve(&mut self, e: &Pin) -> HalfSolution {
         let mut sol = self.solve_force(e);
         if sol.converged {
             sol.tangent = self.tangent();
@@ -313,25 +373,25 @@ impl HalfSpring {
         sol
     }
 
-    /// Static solve for pin displacement `e = (x_pin, y, z, α)` [m, rad] in the half frame,
+    /// Static solve for pin displacement `e = (x_pin, y, z, α, ψ)` [m, rad] in the half frame,
     /// forces only; [`Self::tangent`] then gives the tangent at this solution. The rig solve
     /// asks for tangents only when it takes another Newton step.
-    pub fn solve_force(&mut self, e: &Vector4<f64>) -> HalfSolution {
+    pub fn solve_force(&mut self, e: &Pin) -> HalfSolution {
         let has_c = self.s_bump.is_some();
         let (k, d) = (&self.k, &self.d);
         let mut w = self.state;
         let mut converged = false;
         let mut iterations = 0;
-        let p_of = |w: &Vector3<f64>| Vec5::new(w[0], e[1], e[2], e[3], w[1]);
-        // K p and D p split into the part the pin sets (y, z, α: fixed through the solve) and
-        // the part the unknowns x_b and c move, so an iteration costs two columns, not 5 × 5.
-        let (mut kp_e, mut dp_e) = (Vec5::zeros(), Vec5::zeros());
-        for j in 1..4 {
+        let p_of = |w: &Vector3<f64>| VecR::new(w[0], e[1], e[2], e[3], e[4], w[1]);
+        // K p and D p split into the part the pin sets (y, z, α, ψ: fixed through the solve) and
+        // the part the unknowns x_b and c move, so an iteration costs two columns, not 6 × 6.
+        let (mut kp_e, mut dp_e) = (VecR::zeros(), VecR::zeros());
+        for j in 1..NE {
             kp_e += k.column(j) * e[j];
             dp_e += d.column(j) * e[j];
         }
-        let kp_of = |w: &Vector3<f64>| kp_e + k.column(0) * w[0] + k.column(4) * w[1];
-        let dp_of = |w: &Vector3<f64>| dp_e + d.column(0) * w[0] + d.column(4) * w[1];
+        let kp_of = |w: &Vector3<f64>| kp_e + k.column(0) * w[0] + k.column(C) * w[1];
+        let dp_of = |w: &Vector3<f64>| dp_e + d.column(0) * w[0] + d.column(C) * w[1];
         for it in 1..=MAX_ITER {
             iterations = it;
             let p = p_of(&w);
@@ -342,7 +402,7 @@ impl HalfSpring {
             let r = Vector3::new(
                 kp[0] - lam * (1.0 - dp[0]),
                 if has_c {
-                    kp[4] + phi1 + lam * dp[4]
+                    kp[C] + phi1 + lam * dp[C]
                 } else {
                     w[1]
                 },
@@ -380,15 +440,16 @@ impl HalfSpring {
         let lam = w[2];
         let (_, _, fc) = self.contact(w[1]);
         self.last_p = p;
-        let force = Vector4::new(
+        let force = Pin::new(
             lam,
             kp[1] + lam * dp[1],
             kp[2] + lam * dp[2],
             kp[3] + lam * dp[3],
+            kp[4] + lam * dp[4],
         );
         HalfSolution {
             force,
-            tangent: Matrix4::zeros(),
+            tangent: PinMat::zeros(),
             contact_force: fc,
             shortening: 0.5 * p.dot(&dp),
             iterations,
@@ -396,8 +457,8 @@ impl HalfSpring {
         }
     }
 
-    /// Tangent d force / d (x_pin, y, z, α) at the last converged solve.
-    pub fn tangent(&self) -> Matrix4<f64> {
+    /// Tangent d force / d (x_pin, y, z, α, ψ) at the last converged solve.
+    pub fn tangent(&self) -> PinMat {
         let has_c = self.s_bump.is_some();
         let (k, d) = (&self.k, &self.d);
         let p = self.last_p;
@@ -411,21 +472,21 @@ impl HalfSpring {
             .try_inverse()
             .unwrap_or_else(Matrix3::zeros);
         // Implicit tangent: dF/de = ∂F/∂e − ∂F/∂w · A⁻¹ · ∂R/∂e.
-        let mut re = SMatrix::<f64, 3, 4>::zeros();
-        let mut fw = SMatrix::<f64, 4, 3>::zeros();
-        let mut fe = Matrix4::<f64>::zeros();
+        let mut re = SMatrix::<f64, 3, NE>::zeros();
+        let mut fw = SMatrix::<f64, NE, 3>::zeros();
+        let mut fe = PinMat::zeros();
         re[(2, 0)] = 1.0;
         fw[(0, 2)] = 1.0;
-        for j in 1..4 {
+        for j in 1..NE {
             re[(0, j)] = k[(0, j)] + lam * d[(0, j)];
             if has_c {
-                re[(1, j)] = k[(4, j)] + lam * d[(4, j)];
-                fw[(j, 1)] = k[(j, 4)] + lam * d[(j, 4)];
+                re[(1, j)] = k[(C, j)] + lam * d[(C, j)];
+                fw[(j, 1)] = k[(j, C)] + lam * d[(j, C)];
             }
             re[(2, j)] = dp[j];
             fw[(j, 0)] = k[(j, 0)] + lam * d[(j, 0)];
             fw[(j, 2)] = dp[j];
-            for m in 1..4 {
+            for m in 1..NE {
                 fe[(j, m)] = k[(j, m)] + lam * d[(j, m)];
             }
         }

@@ -12,24 +12,43 @@ use super::table::Table;
 
 /// A stack of leaves; each leaf reaches `extent` [m] from the seat centre.
 pub struct LeafStack {
-    pub leaves: Vec<(Leaf, f64)>,
+    pub leaves: Vec<StackLeaf>,
     pub e: f64,
     pub g: f64,
 }
 
+/// One leaf of a [`LeafStack`].
+#[derive(Debug, Clone, Copy)]
+pub struct StackLeaf {
+    pub leaf: Leaf,
+    /// Reach from the seat centre [m].
+    pub extent: f64,
+    /// It carries the eye's axial force: it reaches the eye or wraps it.
+    pub axial: bool,
+}
+
 impl SectionLaw for LeafStack {
+    /// Bending and torsion from every leaf present at `x`; the axial stiffness only from the
+    /// leaves the eye's force enters — the others are held to the main leaf by the clamp and
+    /// by friction, not pinned to the eye, so they do not stretch with it.
     fn section(&self, x: f64) -> Section {
-        stack_section(
-            self.leaves
-                .iter()
-                .filter(|(_, ext)| *ext > x)
-                .map(|(l, _)| *l),
-            self.e,
-            self.g,
-        )
+        let here = || self.leaves.iter().filter(move |l| l.extent > x);
+        let mut s = stack_section(here().map(|l| l.leaf), self.e, self.g);
+        s.ea = self.e
+            * here()
+                .filter(|l| l.axial)
+                .map(|l| l.leaf.width * l.leaf.thickness)
+                .sum::<f64>();
+        s
     }
     fn breakpoints(&self) -> Vec<f64> {
-        self.leaves.iter().map(|(_, ext)| *ext).collect()
+        self.leaves.iter().map(|l| l.extent).collect()
+    }
+    fn main_leaf_fibre(&self, _x: f64) -> f64 {
+        // The main leaf is listed first (the config says so).
+        self.leaves
+            .first()
+            .map_or(0.0, |l| 0.5 * self.e * l.leaf.thickness)
     }
 }
 
@@ -38,8 +57,17 @@ pub struct Profile {
     pub width: Table,
     pub thickness: Table,
     pub count: usize,
+    /// Leaves that carry the eye's axial force, 1…count.
+    pub eye_leaves: usize,
     pub e: f64,
     pub g: f64,
+}
+
+/// A stack of `count` equal leaves of which `eye_leaves` carry the axial force.
+fn equal_leaves(leaf: Leaf, count: usize, eye_leaves: usize, e: f64, g: f64) -> Section {
+    let mut s = stack_section(std::iter::repeat_n(leaf, count), e, g);
+    s.ea = e * leaf.width * leaf.thickness * eye_leaves.min(count) as f64;
+    s
 }
 
 impl SectionLaw for Profile {
@@ -48,10 +76,13 @@ impl SectionLaw for Profile {
             width: self.width.eval(x).0,
             thickness: self.thickness.eval(x).0,
         };
-        stack_section(std::iter::repeat_n(leaf, self.count), self.e, self.g)
+        equal_leaves(leaf, self.count, self.eye_leaves, self.e, self.g)
     }
     fn breakpoints(&self) -> Vec<f64> {
         Vec::new()
+    }
+    fn main_leaf_fibre(&self, x: f64) -> f64 {
+        0.5 * self.e * self.thickness.eval(x).0
     }
 }
 
@@ -67,6 +98,8 @@ pub struct Parabolic {
     pub eye_load: f64,
     pub width: f64,
     pub count: usize,
+    /// Leaves that carry the eye's axial force, 1…count.
+    pub eye_leaves: usize,
     /// Bending stress at the design load [Pa].
     pub sigma: f64,
     /// h_max / h_min.
@@ -102,10 +135,13 @@ impl SectionLaw for Parabolic {
             width: self.width,
             thickness: self.thickness(x),
         };
-        stack_section(std::iter::repeat_n(leaf, self.count), self.e, self.g)
+        equal_leaves(leaf, self.count, self.eye_leaves, self.e, self.g)
     }
     fn breakpoints(&self) -> Vec<f64> {
         vec![self.transition()]
+    }
+    fn main_leaf_fibre(&self, x: f64) -> f64 {
+        0.5 * self.e * self.thickness(x)
     }
 }
 

@@ -16,7 +16,7 @@
 use nalgebra::{Matrix3, SMatrix, Vector6};
 
 use super::friction::{Damper, Umtri, UmtriParams};
-use super::half::{HalfDef, HalfSolution, HalfSpring};
+use super::half::{HalfDef, HalfSolution, HalfSpring, NE};
 use super::linalg::Lu;
 use super::ports::port_table;
 use super::table::Table;
@@ -205,7 +205,8 @@ pub struct SpringState {
     pub shackle_residual: [f64; 2],
 }
 
-type J46 = SMatrix<f64, 4, 6>;
+/// Pin motion (x, y, z, α, ψ) of one half from the six seat or rig coordinates.
+type J56 = SMatrix<f64, NE, 6>;
 
 const MAX_OUTER: u32 = 25;
 /// Outer iterations that may use the remembered Jacobian before Newton proper.
@@ -221,9 +222,9 @@ pub struct LeafSpring {
     halves: [HalfSpring; 2],
     ends: [EndKind; 2],
     /// e_i = J_i u + s_i e_x.
-    jac: [J46; 2],
+    jac: [J56; 2],
     /// J_i T: pin motion straight from the rig coordinates.
-    jac_t: [J46; 2],
+    jac_t: [J56; 2],
     rot: [Matrix3<f64>; 2],
     /// Design-load holding force on each pin, z, [N].
     preload: [f64; 2],
@@ -292,7 +293,7 @@ impl LeafSpring {
             Matrix3::identity(),
             Matrix3::from_diagonal(&nalgebra::Vector3::new(-1.0, -1.0, 1.0)),
         ];
-        let mut jac = [J46::zeros(); 2];
+        let mut jac = [J56::zeros(); 2];
         for i in 0..2 {
             let len = [lf, lr][i];
             let r = rot[i] * nalgebra::Vector3::new(len, 0.0, radii[i]);
@@ -305,8 +306,11 @@ impl LeafSpring {
                     jac[i][(a, 3 + b)] = rotp[(a, b)];
                 }
             }
+            // The pin keeps its orientation in the frame: in the half's frame it twists and
+            // yaws against the seat's rotation.
             for b in 0..3 {
                 jac[i][(3, 3 + b)] = -rt[(0, b)];
+                jac[i][(4, 3 + b)] = -rt[(2, b)];
             }
         }
         let mut t = SMatrix::<f64, 6, 6>::identity();
@@ -557,40 +561,7 @@ impl LeafSpring {
                     }
                 }
             }
-            // Jacobian over the full 8 unknowns, gathered below.
-            let tangents = [self.halves[0].tangent(), self.halves[1].tangent()];
-            let mut k_r = SMatrix::<f64, 6, 6>::zeros();
-            for (jt, t) in self.jac_t.iter().zip(&tangents) {
-                k_r += jt.transpose() * (t * jt);
-            }
-            k_r[(AX_Z, AX_Z)] += kz_extra;
-            let mut jm = [[0.0; 8]; 8];
-            for (k, (m, _)) in targets.iter().enumerate() {
-                if *m == AxisMode::Force {
-                    for j in 0..6 {
-                        jm[k][j] = k_r[(k, j)];
-                    }
-                }
-            }
-            for i in 0..2 {
-                let EndKind::Shackle { length, hanging } = self.ends[i] else {
-                    continue;
-                };
-                let row = 6 + i;
-                let sg = if hanging { 1.0 } else { -1.0 };
-                let g: SMatrix<f64, 1, 4> =
-                    tangents[i].row(0) + tangents[i].row(2) * (sg * s[i] / length);
-                let gr = g * self.jac_t[i];
-                jm[row][..6].copy_from_slice(gr.as_slice());
-                jm[row][row] = g[0] + kap[i];
-                // Force-driven rig rows feel the swing through the pin's x force.
-                let col = self.jac_t[i].transpose() * tangents[i].column(0);
-                for (k, (m, _)) in targets.iter().enumerate() {
-                    if *m == AxisMode::Force {
-                        jm[k][row] = col[k];
-                    }
-                }
-            }
+            let jm = self.rig_jacobian(&s, &kap, kz_extra);
             let mut a = [[0.0; 8]; 8];
             let mut b = [0.0; 8];
             for (p, &ip) in active[..n].iter().enumerate() {
@@ -617,6 +588,79 @@ impl LeafSpring {
             self.memo = Some(m);
         }
         None
+    }
+
+    /// The rig Jacobian over all eight unknowns at the halves' last solves: row k < 6 the
+    /// derivative of rig force k, rows 6, 7 the shackle balances, columns the six axes and
+    /// the two swings. `kap` is each shackle's pendulum stiffness, `kz_extra` what friction
+    /// and damper add on the vertical axis.
+    fn rig_jacobian(&self, s: &[f64; 2], kap: &[f64; 2], kz_extra: f64) -> [[f64; 8]; 8] {
+        let tangents = [self.halves[0].tangent(), self.halves[1].tangent()];
+        let mut k_r = SMatrix::<f64, 6, 6>::zeros();
+        for (jt, t) in self.jac_t.iter().zip(&tangents) {
+            k_r += jt.transpose() * (t * jt);
+        }
+        k_r[(AX_Z, AX_Z)] += kz_extra;
+        let mut jm = [[0.0; 8]; 8];
+        for (k, row) in jm.iter_mut().enumerate().take(6) {
+            for j in 0..6 {
+                row[j] = k_r[(k, j)];
+            }
+        }
+        for i in 0..2 {
+            let EndKind::Shackle { length, hanging } = self.ends[i] else {
+                continue;
+            };
+            let row = 6 + i;
+            let sg = if hanging { 1.0 } else { -1.0 };
+            let g: SMatrix<f64, 1, NE> =
+                tangents[i].row(0) + tangents[i].row(2) * (sg * s[i] / length);
+            let gr = g * self.jac_t[i];
+            jm[row][..6].copy_from_slice(gr.as_slice());
+            jm[row][row] = g[0] + kap[i];
+            // The rig rows feel the swing through the pin's x force.
+            let col = self.jac_t[i].transpose() * tangents[i].column(0);
+            for (k, r) in jm.iter_mut().enumerate().take(6) {
+                r[row] = col[k];
+            }
+        }
+        jm
+    }
+
+    /// The elastic tangent stiffness of the rig at `targets` (SI): solves without
+    /// committing, then returns the Jacobian of [`Self::rig_jacobian`] (friction and damper
+    /// left out) and the state. `None` if the solve does not converge.
+    pub fn tangent_at(
+        &mut self,
+        targets: &[(AxisMode, f64); 6],
+    ) -> Option<([[f64; 8]; 8], SpringState)> {
+        let st = self.solve(targets, false)?;
+        let mut kap = [0.0; 2];
+        for (i, k) in kap.iter_mut().enumerate() {
+            if let EndKind::Shackle { length, hanging } = self.ends[i] {
+                let sg = if hanging { 1.0 } else { -1.0 };
+                *k = sg * st.eye_force[i][2] / length;
+            }
+        }
+        Some((self.rig_jacobian(&st.eye_swing, &kap, 0.0), st))
+    }
+
+    /// The main leaf's peak bending stress at the design load [Pa] and its place [m from the
+    /// seat centre, negative on the rear half].
+    pub fn main_leaf_stress(&self) -> (f64, f64) {
+        let mut best = (0.0, 0.0);
+        for i in 0..2 {
+            let (sigma, x) = self.halves[i].main_leaf_stress(self.preload[i], self.lengths[i]);
+            if sigma > best.0 {
+                best = (sigma, if i == 0 { x } else { -x });
+            }
+        }
+        best
+    }
+
+    /// Whether eye `i` (0 front, 1 rear) hangs on a shackle.
+    pub fn is_shackle(&self, i: usize) -> bool {
+        matches!(self.ends[i], EndKind::Shackle { .. })
     }
 
     #[allow(clippy::too_many_arguments)]

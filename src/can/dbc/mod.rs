@@ -442,6 +442,29 @@ impl Message {
         None
     }
 
+    /// Worst-case time of one frame on the wire [s] at `nominal` bit/s. A CAN FD frame (more
+    /// than 8 bytes) sends its data phase at `data` bit/s (bit-rate switch) when given, else
+    /// at the nominal rate.
+    ///
+    /// Classic: [`Self::worst_case_bits`]. FD (ISO 11898-1:2015): at the nominal rate the
+    /// arbitration field up to BRS (17 bits, 36 with a 29-bit ID) with its worst-case stuff
+    /// bits, then CRC delimiter, ACK, ACK delimiter, EOF and interframe space (13 bits); at
+    /// the data rate ESI, DLC and the payload (5 + 8n bits) with a stuff bit every 4, the
+    /// stuff count (4), the CRC (17 bits up to 16 bytes, else 21) and its fixed stuff bits
+    /// (one per 4 CRC bits and one before the stuff count: 5 or 6).
+    pub fn wire_time_s(&self, nominal: f64, data: Option<f64>) -> f64 {
+        let n = self.dlc as u32;
+        if n <= 8 {
+            return self.worst_case_bits() as f64 / nominal;
+        }
+        let arb = if self.extended { 36 } else { 17 };
+        let nominal_bits = arb + (arb - 1) / 4 + 13;
+        let payload = 5 + 8 * n;
+        let crc = if n <= 16 { 17 } else { 21 };
+        let data_bits = payload + payload / 4 + 4 + crc + crc / 4 + 1;
+        nominal_bits as f64 / nominal + data_bits as f64 / data.unwrap_or(nominal)
+    }
+
     /// Worst-case frame length on the wire [bits] with bit stuffing and the interframe space:
     /// 47 + 8n (+ 18 for a 29-bit ID) plus ⌊(34 + 8n − 1)/4⌋ stuff bits (54 with a 29-bit ID).
     /// For a CAN FD frame this is the same formula at the nominal rate, an upper bound.
@@ -466,6 +489,35 @@ mod tests {
             ValueType::Unsigned
         };
         Signal::new("s", start, size, order, vt)
+    }
+
+    #[test]
+    fn fd_frames_spend_their_payload_at_the_data_rate() {
+        let mut m = Message {
+            name: "M".into(),
+            line: 1,
+            id: 0x10,
+            extended: false,
+            dlc: 8,
+            signals: Vec::new(),
+            cycle: Cycle::Unset,
+            comment: None,
+            transmitter: None,
+            defects: Vec::new(),
+        };
+        // Classic 8 bytes, 11-bit: 47 + 64 + 24 stuff bits = 135 bits = 270 µs at 500 kbit/s.
+        assert_eq!(m.worst_case_bits(), 135);
+        assert!((m.wire_time_s(500e3, Some(2e6)) - 270e-6).abs() < 1e-12);
+        // 64 bytes at 500 k / 2 M: 34 nominal bits (68 µs) and 517 + 129 + 4 + 21 + 6 = 677
+        // data bits (338.5 µs).
+        m.dlc = 64;
+        assert!((m.wire_time_s(500e3, Some(2e6)) - (68e-6 + 338.5e-6)).abs() < 1e-12);
+        // Without a bit-rate switch every bit goes at the nominal rate.
+        assert!((m.wire_time_s(500e3, None) - 711.0 / 500e3).abs() < 1e-12);
+        // 20 bytes, 29-bit ID: 36 + 8 + 13 = 57 nominal; 165 + 41 + 4 + 21 + 6 = 237 data.
+        m.dlc = 20;
+        m.extended = true;
+        assert!((m.wire_time_s(500e3, Some(2e6)) - (57.0 / 500e3 + 237.0 / 2e6)).abs() < 1e-12);
     }
 
     #[test]
