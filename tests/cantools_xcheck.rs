@@ -194,6 +194,9 @@ fn both_ways(path: &Path, per_message: usize) -> (usize, usize) {
 fn cantools_agrees_both_ways_on_the_shipped_dbc() {
     let (w, d) = both_ways(Path::new("dbc/leafhil.dbc"), 200);
     assert!(w > 1000 && d > 1000, "{w} / {d}");
+    // The truck's CAN FD frames (20 and 16 bytes) too.
+    let (w, d) = both_ways(Path::new("dbc/leafhil_truck.dbc"), 200);
+    assert!(w > 1000 && d > 1000, "{w} / {d}");
 }
 
 #[test]
@@ -223,14 +226,17 @@ fn cantools_agrees_both_ways_on_a_rigs_own_dbc_and_the_corpus() {
     assert!(total.0 > 10_000 && total.1 > 10_000, "{total:?}");
 }
 
-/// Frames the rig player sends under a HIL config, with each E2E message's CRC recomputed by
-/// the Python reference (data ID bytes, then the payload without the CRC byte).
+/// Frames the rig player sends under a HIL config — and the emulator's own E2E-protected
+/// frames — with each E2E message's CRC recomputed by the Python reference (data ID bytes,
+/// then the payload without the CRC's bytes).
 fn e2e_against_reference(hil_path: &str) {
     let hil = config::hil::load(Path::new(hil_path)).unwrap();
     let model = config::load(&hil.model_path).unwrap().into_model();
-    let mut map = hil.rig_map(model.as_ref(), model.step_ns()).unwrap();
+    let mut rig = hil.rig_map(model.as_ref(), model.step_ns()).unwrap();
+    let mut emu = hil.emulator_map(model.as_ref(), model.step_ns()).unwrap();
     let mut rng = TestRng::deterministic_rng(RngAlgorithm::ChaCha);
     let mut cmd = model.default_inputs();
+    let mut out = vec![0.0; model.outputs().len()];
     let mut lines = String::new();
     let mut frames = 0;
     for cycle in 0..300u64 {
@@ -241,11 +247,28 @@ fn e2e_against_reference(hil_path: &str) {
                 cmd[i] = 100.0 * (unit(&mut rng) - 0.5);
             }
         }
+        for v in out.iter_mut() {
+            *v = 100.0 * (unit(&mut rng) - 0.5);
+        }
         let mut sent = Vec::new();
-        map.encode_due(cycle, &cmd, &[], |f| sent.push(*f));
+        rig.encode_due(cycle, &cmd, &[], |f| sent.push(*f));
+        emu.encode_due(cycle, &out, &[0.0; 64], |f| sent.push(*f));
         for f in sent {
-            let (_, m): (usize, &Message) = map.db.by_id(f.raw_id(), f.is_extended()).unwrap();
-            let spec = hil.spec.rx.iter().find(|r| r.message == m.name).unwrap();
+            let (_, m): (usize, &Message) = rig.db.by_id(f.raw_id(), f.is_extended()).unwrap();
+            let crc = hil
+                .spec
+                .rx
+                .iter()
+                .find(|r| r.message == m.name)
+                .map(|r| &r.crc)
+                .or_else(|| {
+                    hil.spec
+                        .tx
+                        .iter()
+                        .find(|t| t.message == m.name)
+                        .map(|t| &t.crc)
+                })
+                .unwrap();
             let data = f.data();
             let mut values = serde_json::Map::new();
             for s in &m.signals {
@@ -258,7 +281,7 @@ fn e2e_against_reference(hil_path: &str) {
                 "data": data.iter().map(|b| format!("{b:02x}")).collect::<String>(),
                 "values": values,
             });
-            if let Some(c) = &spec.crc {
+            if let Some(c) = crc {
                 let (_, cs) = m.signal(c).unwrap();
                 rec["crc"] = serde_json::json!({
                     "signal": c,
@@ -287,6 +310,8 @@ fn e2e_crc_matches_an_independent_implementation() {
     // CRC-16 on the foreign rig's RigCmdSlow.
     e2e_against_reference("config/hil.toml");
     e2e_against_reference("tests/fixtures/rig/hil_foreign.toml");
+    // The truck: CRC-16 in 20-byte CAN FD frames, the rig's and the emulator's.
+    e2e_against_reference("config/hil_truck.toml");
 }
 
 #[test]

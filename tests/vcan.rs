@@ -171,55 +171,119 @@ fn interface_down_is_reported_and_reopened() {
     );
 }
 
-#[test]
-fn a_run_over_vcan0_verifies_bit_for_bit() {
-    let _vcan = serial();
+/// A replay of `case` through `hil_path` over vcan0 in lock step (rig tick, a moment for the
+/// kernel, emulator cycle), recorded and verified bit for bit; returns the rig's last
+/// feedback and the emulator's last sent outputs by port name.
+fn run_over_vcan0_verifies(hil_path: &str, case: &str, cycles: u64) -> Vec<(String, f64, f64)> {
     use leafhil::replay::loadcase::LoadCase;
     use leafhil::replay::record;
     use leafhil::replay::rig::{RigPlayer, Stimulus};
-    let hil = leafhil::config::hil::load(std::path::Path::new("config/hil.toml")).unwrap();
-    let text = std::fs::read_to_string(&hil.model_path).unwrap();
+    use leafhil::replay::trace::CsvTrace;
+    let hil = leafhil::config::hil::load(std::path::Path::new(hil_path)).unwrap();
+    let text = leafhil::config::record_text(&hil.model_path).unwrap();
     let model = leafhil::config::parse(&hil.model_path, &text)
         .unwrap()
         .into_model();
-    let dir = std::env::temp_dir().join(format!("leafhil-vcan-rec-{}", std::process::id()));
+    let dir = std::env::temp_dir().join(format!(
+        "leafhil-vcan-rec-{}-{}",
+        std::process::id(),
+        cycles
+    ));
     let (rec, writer) =
         record::start_loop(&dir, &text, model.as_ref(), record::Delivery::Block).unwrap();
-    let mut lc = LoadCase::load(
-        std::path::Path::new("config/loadcases/K2.toml"),
-        &model.input_defaults(),
-        1e-3,
-    )
-    .unwrap();
+    let mut stim: Box<dyn Stimulus> = if case.ends_with(".csv") {
+        let units: Vec<(&str, &str)> = model
+            .inputs()
+            .iter()
+            .map(|p| (p.name.as_str(), p.unit))
+            .collect();
+        Box::new(CsvTrace::load(std::path::Path::new(case), &units, 1e-3).unwrap())
+    } else {
+        Box::new(LoadCase::load(std::path::Path::new(case), &model.input_defaults(), 1e-3).unwrap())
+    };
     let rig_map = hil.rig_map(model.as_ref(), model.step_ns()).unwrap();
+    let fd = rig_map.needs_fd();
+    let sock = || {
+        if fd {
+            SocketCanBus::open_fd("vcan0").expect("vcan0 with CAN FD (mtu 72)")
+        } else {
+            open()
+        }
+    };
     let mut rig = RigPlayer::new(
         rig_map,
-        Box::new(open()),
+        Box::new(sock()),
         model.default_inputs(),
         model.outputs().len(),
     );
     let emu_map = hil.emulator_map(model.as_ref(), model.step_ns()).unwrap();
     let clock = leafhil::rt::MockClock::new(1_000_000_000);
+    let names: Vec<String> = model.outputs().iter().map(|p| p.name.clone()).collect();
     let mut emu = leafhil::rt::hil::Hil::new(
         model,
         emu_map,
-        Box::new(open()),
+        Box::new(sock()),
         Box::new(clock.clone()),
         hil.loop_settings(1_000_000),
     )
     .with_observer(Box::new(rec));
-    for _ in 0..1500 {
-        rig.tick(&mut lc as &mut dyn Stimulus, 0);
+    for _ in 0..cycles {
+        rig.tick(stim.as_mut(), 0);
         std::thread::sleep(Duration::from_micros(300));
         emu.cycle();
     }
+    // One more rig tick reads what the emulator sent last (long after vcan delivered it).
+    std::thread::sleep(Duration::from_millis(20));
+    rig.tick(stim.as_mut(), 0);
     assert_eq!(emu.state(), State::Run);
+    assert_eq!(emu.counters().bad_frames, 0);
+    let sent = emu.sent().to_vec();
     drop(emu.take_observer());
-    assert_eq!(writer.finish().unwrap().rows, 1500);
+    assert_eq!(writer.finish().unwrap().rows, cycles);
     let v = record::verify(&dir).unwrap();
     assert_eq!(v.first_mismatch, None);
-    assert_eq!(v.cycles, 1500);
+    assert_eq!(v.cycles, cycles);
     let _ = std::fs::remove_dir_all(&dir);
+    names
+        .into_iter()
+        .zip(sent)
+        .zip(rig.fb.clone())
+        .map(|((n, s), f)| (n, s, f))
+        .collect()
+}
+
+#[test]
+fn a_run_over_vcan0_verifies_bit_for_bit() {
+    let _vcan = serial();
+    run_over_vcan0_verifies("config/hil.toml", "config/loadcases/K2.toml", 1500);
+}
+
+/// The triple-axle truck on CAN FD over vcan0 (issue 10): the road trace's first 3 s in
+/// 20-byte frames with CRC-16 both ways, the record verified, and the axle-end forces the
+/// rig decodes are the emulator's within the DBC's 5 N resolution.
+#[test]
+fn the_truck_runs_over_vcan0_on_can_fd_and_verifies() {
+    let _vcan = serial();
+    let ports = run_over_vcan0_verifies(
+        "config/hil_truck.toml",
+        "config/loadcases/road_iso8608_D_15kmh.csv",
+        3000,
+    );
+    let mut checked = 0;
+    for (name, sent, fb) in &ports {
+        if name.ends_with("fz_n") && (name.contains("axle") || name.ends_with("z.fz_n")) {
+            if name.ends_with("axle2.fz_n") || name.ends_with("axle3.fz_n") {
+                continue; // axle totals: not on the bus
+            }
+            assert!(*sent > 20_000.0, "{name} = {sent} N: a loaded axle end");
+            assert!(
+                (sent - fb).abs() <= 2.5 + 1e-9,
+                "{name}: sent {sent}, rig read {fb}"
+            );
+            checked += 1;
+        }
+    }
+    assert_eq!(checked, 6, "{ports:?}");
 }
 
 #[test]
@@ -335,6 +399,109 @@ fn canplayer_plays_an_exported_rig_log_into_leafhil_run() {
         .map(|l| l.split(',').nth(zi).unwrap().parse::<f64>().unwrap())
         .fold(0.0f64, f64::max);
     assert!(zmax > 5.0, "z.z_mm reached {zmax} mm");
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+/// The truck from the command line on both sides of vcan0 (issue 10): `leafhil run` with the
+/// truck's HIL config (its CAN FD link check passes on vcan0's MTU 72), `leafhil replay
+/// --iface vcan0` playing a 3 s road from `leafhil road` in real time as the rig; the
+/// emulator's record shows the road at every axle end and verifies.
+#[test]
+fn the_truck_runs_from_the_command_line_with_a_rig_on_vcan0() {
+    let _vcan = serial();
+    let root = std::env::temp_dir().join(format!("leafhil-vcan-truck-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    std::fs::create_dir_all(&root).unwrap();
+    let road = root.join("road.csv");
+    let bin = env!("CARGO_BIN_EXE_leafhil");
+    let st = Command::new(bin)
+        .args(["road", "--duration-s", "3", "--out"])
+        .arg(&road)
+        .output()
+        .unwrap();
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let rec = root.join("emu");
+    let mut run = Command::new(bin)
+        .args([
+            "run",
+            "--config",
+            "config/hil_truck.toml",
+            "--iface",
+            "vcan0",
+            "--no-rt",
+            "--quiet",
+            "--duration",
+            "120",
+            "--record",
+        ])
+        .arg(&rec)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("leafhil run");
+    let mut err = std::io::BufReader::new(run.stderr.take().unwrap());
+    let mut first = String::new();
+    std::io::BufRead::read_line(&mut err, &mut first).unwrap();
+    assert!(first.starts_with("leafhil run:"), "{first}");
+    let rest = std::thread::spawn(move || {
+        let mut s = String::new();
+        let _ = std::io::Read::read_to_string(&mut err, &mut s);
+        s
+    });
+    let out = Command::new(bin)
+        .args([
+            "replay",
+            "--config",
+            "config/hil_truck.toml",
+            "--iface",
+            "vcan0",
+            "--quiet",
+        ])
+        .arg(&road)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    // SAFETY: signalling our own child process by its PID.
+    unsafe {
+        libc::kill(run.id() as i32, libc::SIGINT);
+    }
+    let status = run.wait().unwrap();
+    let stderr = rest.join().unwrap();
+    assert!(status.success(), "{first}{stderr}");
+    let text = std::fs::read_to_string(rec.join("loop.csv")).unwrap();
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let cols: Vec<usize> = [
+        "in:front.left.z.z_mm",
+        "in:rear.axle2.left.z_mm",
+        "in:rear.axle3.right.z_mm",
+    ]
+    .iter()
+    .map(|c| head.iter().position(|h| h == c).unwrap())
+    .collect();
+    let mut max = [0.0f64; 3];
+    for l in lines {
+        let v: Vec<&str> = l.split(',').collect();
+        for (m, &c) in max.iter_mut().zip(&cols) {
+            *m = m.max(v[c].parse::<f64>().unwrap().abs());
+        }
+    }
+    assert!(
+        max.iter().all(|m| *m > 3.0),
+        "the road reached every axle: {max:?}"
+    );
+    let v = leafhil::replay::record::verify(&rec).unwrap();
+    assert_eq!(v.first_mismatch, None);
     let _ = std::fs::remove_dir_all(&root);
 }
 

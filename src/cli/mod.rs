@@ -8,6 +8,7 @@ pub mod dbc;
 pub mod export;
 pub mod link;
 pub mod replay;
+mod road;
 pub mod run;
 
 use clap::{Parser, Subcommand};
@@ -40,6 +41,8 @@ pub enum Command {
     /// DBC tools.
     #[command(subcommand)]
     Dbc(dbc::DbcCommand),
+    /// An ISO 8608 road under the truck's axles, as a CSV trace to replay.
+    Road(road::RoadArgs),
     /// The CAN link: bitrate, state, queue, checked against a HIL config.
     #[command(subcommand)]
     Link(link::LinkCommand),
@@ -55,5 +58,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Report(a) => replay::report(a),
         Command::Export(a) => export::run(a),
         Command::Link(c) => link::run(c),
+        Command::Road(a) => road::run(a),
     }
 }

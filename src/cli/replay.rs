@@ -190,7 +190,7 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
 
 pub fn print_table(rs: &[CaseStats]) {
     println!(
-        "{:<5} {:>7} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8} {:>6} {:>6} {:>9} {:>8}",
+        "{:<5} {:>7} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8} {:>13} {:>6} {:>6} {:>9} {:>8}",
         "case",
         "s",
         "Fz min N",
@@ -201,6 +201,7 @@ pub fn print_table(rs: &[CaseStats]) {
         "rate",
         "hyst J",
         "S-bump",
+        "equalizer",
         "bad",
         "faults",
         "clamp i/o",
@@ -212,7 +213,7 @@ pub fn print_table(rs: &[CaseStats]) {
             s.name,
             s.cells()
                 .iter()
-                .zip([7, 9, 9, 9, 9, 9, 9, 8, 8])
+                .zip([7, 9, 9, 9, 9, 9, 9, 8, 8, 13])
                 .map(|(c, w)| format!("{c:>w$}"))
                 .collect::<Vec<_>>()
                 .join(" "),

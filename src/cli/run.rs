@@ -40,8 +40,9 @@ pub struct RunArgs {
     /// `leafhil verify`.
     #[arg(long)]
     pub record: Option<PathBuf>,
-    /// With `--iface sim`: also start an in-process rig that drives a vertical sine
-    /// (±30 mm at 1.5 Hz), so the whole stack runs without hardware.
+    /// With `--iface sim`: also start an in-process rig that drives a vertical sine (±30 mm
+    /// at 1.5 Hz) on every vertical displacement port, so the whole stack runs without
+    /// hardware.
     #[arg(long, value_parser = ["sine"])]
     pub rig: Option<String>,
     /// Hybrid wait: sleep to this many µs before each deadline, then spin (overrides
@@ -84,9 +85,10 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
                 let mut nodes = leafhil::can::sim::bus(2, 1024);
                 let rig_node = nodes.pop().ok_or_else(|| anyhow::anyhow!("sim bus"))?;
                 let rig_map = hil.rig_map(model.as_ref(), period)?;
-                let zi = model
-                    .input_index("z.z_mm")
-                    .ok_or_else(|| anyhow::anyhow!("the model has no z.z_mm port to drive"))?;
+                let zs = Sine::vertical_ports(model.inputs());
+                if zs.is_empty() {
+                    anyhow::bail!("the model has no vertical displacement port (…z_mm) to drive");
+                }
                 let mut player = RigPlayer::new(
                     rig_map,
                     Box::new(rig_node),
@@ -99,7 +101,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
                     .spawn(move || {
                         let clock = MonotonicClock;
                         let mut stim = Sine {
-                            port: zi,
+                            ports: zs,
                             amplitude: 30.0,
                             frequency_hz: 1.5,
                             dt: period as f64 * 1e-9,

@@ -75,24 +75,50 @@ pub(super) fn build_parts(
     Ok(built)
 }
 
-/// The model config text a record stores: the file itself, or for an assembly the same
-/// assembly with every part's file inlined as `text`, so that the record verifies on its own.
+/// The model config text a record stores: the file itself, or — for an assembly, or a bogie
+/// whose equalizer leaf is a spring file — the same config with every file it names inlined
+/// as `text`, so that the record verifies on its own.
 pub fn record_text(path: &Path) -> Result<String, ConfigError> {
     let text = read_text(path)?;
-    let file: ModelFile = from_toml(path, &text)?;
-    if file.kind != ModelKind::Assembly {
-        return Ok(text);
-    }
-    let mut doc: toml::Table = from_toml(path, &text)?;
-    let src = Source { path, text: &text };
-    // The parts as the schema already read them, beside their tables in the document.
-    let parts = file.part.unwrap_or_default();
-    if let Some(toml::Value::Array(list)) = doc.get_mut("part") {
-        for (i, (v, part)) in list.iter_mut().zip(&parts).enumerate() {
-            let Some(t) = v.as_table_mut() else { continue };
-            let (_, body) = part_text(&src, i, part)?;
-            t.remove("config");
-            t.insert("text".into(), toml::Value::String(body));
+    inline(path, &text)
+}
+
+fn inline(path: &Path, text: &str) -> Result<String, ConfigError> {
+    let file: ModelFile = from_toml(path, text)?;
+    let src = Source { path, text };
+    let mut doc: toml::Table = from_toml(path, text)?;
+    match file.kind {
+        ModelKind::Spring => return Ok(text.to_string()),
+        ModelKind::Bogie => {
+            let Some(eq) = file.bogie.as_ref().and_then(|b| b.equalizer.as_ref()) else {
+                return Ok(text.to_string());
+            };
+            if eq.config.is_none() {
+                return Ok(text.to_string());
+            }
+            let key = "bogie.equalizer";
+            let (_, body) = super::nested_text(&src, key, eq.config.as_ref(), eq.text.as_ref())?;
+            if let Some(t) = doc
+                .get_mut("bogie")
+                .and_then(|b| b.get_mut("equalizer"))
+                .and_then(|e| e.as_table_mut())
+            {
+                t.remove("config");
+                t.insert("text".into(), toml::Value::String(body));
+            }
+        }
+        ModelKind::Assembly => {
+            // The parts as the schema already read them, beside their tables in the document.
+            let parts = file.part.unwrap_or_default();
+            if let Some(toml::Value::Array(list)) = doc.get_mut("part") {
+                for (i, (v, part)) in list.iter_mut().zip(&parts).enumerate() {
+                    let Some(t) = v.as_table_mut() else { continue };
+                    let (part_path, body) = part_text(&src, i, part)?;
+                    let body = inline(&part_path, &body)?;
+                    t.remove("config");
+                    t.insert("text".into(), toml::Value::String(body));
+                }
+            }
         }
     }
     let out = toml::to_string(&doc).map_err(|e| ConfigError {
@@ -100,10 +126,10 @@ pub fn record_text(path: &Path) -> Result<String, ConfigError> {
         line: None,
         key: None,
         value: None,
-        reason: format!("cannot write the assembly out for the record: {e}"),
+        reason: format!("cannot write the config out for the record: {e}"),
     })?;
     Ok(format!(
-        "# {} with its parts inlined (what the record was made from)\n{out}",
+        "# {} with the files it names inlined (what the record was made from)\n{out}",
         path.display()
     ))
 }

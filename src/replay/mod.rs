@@ -10,5 +10,6 @@ pub mod loadcase;
 pub mod record;
 pub mod report;
 pub mod rig;
+pub mod road;
 pub mod session;
 pub mod trace;

@@ -12,19 +12,35 @@ pub trait Stimulus: Send {
     fn at(&mut self, k: u64, cmd: &mut [f64]) -> bool;
 }
 
-/// A vertical sine, for a quick live rig: z = A·sin(2π f t), everything else at defaults.
+/// A vertical sine, for a quick live rig: z = A·sin(2π f t) on every vertical displacement
+/// port (one spring's `z.z_mm`, every axle end of a truck), everything else at defaults.
 pub struct Sine {
-    pub port: usize,
+    pub ports: Vec<usize>,
     pub amplitude: f64,
     pub frequency_hz: f64,
     pub dt: f64,
 }
 
+impl Sine {
+    /// The vertical displacement ports of a model: inputs named `…z_mm` (`z.z_mm`,
+    /// `front.left.z.z_mm`, `rear.axle2.left.z_mm`).
+    pub fn vertical_ports(inputs: &[crate::model::Port]) -> Vec<usize> {
+        inputs
+            .iter()
+            .enumerate()
+            .filter(|(_, p)| p.name.ends_with("z_mm"))
+            .map(|(i, _)| i)
+            .collect()
+    }
+}
+
 impl Stimulus for Sine {
     fn at(&mut self, k: u64, cmd: &mut [f64]) -> bool {
         let t = k as f64 * self.dt;
-        cmd[self.port] =
-            self.amplitude * libm::sin(2.0 * std::f64::consts::PI * self.frequency_hz * t);
+        let z = self.amplitude * libm::sin(2.0 * std::f64::consts::PI * self.frequency_hz * t);
+        for &p in &self.ports {
+            cmd[p] = z;
+        }
         true
     }
 }

@@ -44,6 +44,12 @@ pub struct CaseStats {
     pub vertical_rate_n_per_mm: f64,
     /// ∮ Fz dz over the case [J]: the energy the friction took.
     pub hysteresis_j: f64,
+    /// Where the spring columns come from: "" for a spring, a part's prefix (`front.left`)
+    /// for an assembly's first spring.
+    pub spring: String,
+    /// Range of every equalizer bending angle of a bogie [mrad] (±∞ without one).
+    pub equalizer_min_mrad: f64,
+    pub equalizer_max_mrad: f64,
     pub final_state: String,
     pub bad_frames: u64,
     pub overruns: u64,
@@ -83,17 +89,33 @@ impl CaseStats {
     /// The figures every summary shows, formatted alike: duration [s], Fz min and max [N],
     /// max |Fx| [N], wind-up range [mrad], lateral range [mm], rate [N/mm], ∮Fz dz [J],
     /// S-bump max [N].
-    pub fn cells(&self) -> [String; 9] {
+    pub fn cells(&self) -> [String; 10] {
+        // A figure the model has no port for reads "-", never inf or NaN.
+        let f = |v: f64, digits: usize| {
+            if v.is_finite() {
+                format!("{v:.digits$}")
+            } else {
+                "-".to_string()
+            }
+        };
         [
             format!("{:.2}", self.ticks as f64 * 1e-3),
-            format!("{:.0}", self.fz_min_n),
-            format!("{:.0}", self.fz_max_n),
-            format!("{:.0}", self.seat_fx_absmax_n),
-            format!("{:.2}", self.windup_max_mrad - self.windup_min_mrad),
-            format!("{:.2}", self.y_max_mm - self.y_min_mm),
-            format!("{:.1}", self.vertical_rate_n_per_mm),
-            format!("{:.1}", self.hysteresis_j),
-            format!("{:.0}", self.sbump_max_n),
+            f(self.fz_min_n, 0),
+            f(self.fz_max_n, 0),
+            f(self.seat_fx_absmax_n, 0),
+            f(self.windup_max_mrad - self.windup_min_mrad, 2),
+            f(self.y_max_mm - self.y_min_mm, 2),
+            f(self.vertical_rate_n_per_mm, 1),
+            f(self.hysteresis_j, 1),
+            f(self.sbump_max_n, 0),
+            if self.equalizer_min_mrad.is_finite() {
+                format!(
+                    "{:.1}…{:.1}",
+                    self.equalizer_min_mrad, self.equalizer_max_mrad
+                )
+            } else {
+                "-".to_string()
+            },
         ]
     }
 }
@@ -101,6 +123,7 @@ impl CaseStats {
 /// Running statistics over named ports.
 pub struct Tracker {
     idx: [Option<usize>; 8],
+    equalizers: Vec<usize>,
     first: bool,
     prev: (f64, f64),
     sums: [f64; 5],
@@ -120,12 +143,25 @@ const TRACKED: [&str; 8] = [
 
 impl Tracker {
     pub fn new(name: &str, outputs: &[&str]) -> Self {
+        // A spring's own ports, or the first part of an assembly that has them (its ports
+        // are `prefix.z.fz_n`).
+        let prefix = outputs
+            .iter()
+            .find_map(|o| o.strip_suffix(TRACKED[0]))
+            .filter(|p| p.is_empty() || p.ends_with('.'))
+            .unwrap_or("");
         let mut idx = [None; 8];
         for (i, t) in TRACKED.iter().enumerate() {
-            idx[i] = outputs.iter().position(|o| o == t);
+            idx[i] = outputs.iter().position(|o| *o == format!("{prefix}{t}"));
         }
+        let equalizers = (0..outputs.len())
+            .filter(|&i| outputs[i].ends_with("equalizer_angle_mrad"))
+            .collect();
         let s = CaseStats {
             name: name.into(),
+            spring: prefix.trim_end_matches('.').to_string(),
+            equalizer_min_mrad: f64::INFINITY,
+            equalizer_max_mrad: f64::NEG_INFINITY,
             fz_min_n: f64::INFINITY,
             fz_max_n: f64::NEG_INFINITY,
             windup_min_mrad: f64::INFINITY,
@@ -136,6 +172,7 @@ impl Tracker {
         };
         Self {
             idx,
+            equalizers,
             first: true,
             prev: (0.0, 0.0),
             sums: [0.0; 5],
@@ -179,6 +216,12 @@ impl Tracker {
         for k in [6, 7] {
             if let Some(v) = g(k) {
                 self.s.sbump_max_n = self.s.sbump_max_n.max(v);
+            }
+        }
+        for &i in &self.equalizers {
+            if let Some(v) = o.get(i).copied().filter(|v| !v.is_nan()) {
+                self.s.equalizer_min_mrad = self.s.equalizer_min_mrad.min(v);
+                self.s.equalizer_max_mrad = self.s.equalizer_max_mrad.max(v);
             }
         }
     }

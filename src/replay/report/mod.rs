@@ -16,7 +16,9 @@ pub use read::LoopData;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use plotters::style::colors::{BLUE, GREEN, MAGENTA, RED};
+use std::f64::consts::PI;
+
+use plotters::style::colors::{BLACK, BLUE, CYAN, GREEN, MAGENTA, RED};
 use thiserror::Error;
 
 use super::session::{CaseStats, Tracker};
@@ -61,89 +63,105 @@ pub fn case(
         .col("t_ns")
         .map(|v| v.iter().map(|ns| ns * 1e-9).collect())
         .unwrap_or_else(|| (0..d.rows.len()).map(|k| k as f64 * 1e-3).collect());
-    let (z, fz) = (need("out:z.z_mm")?, need("out:z.fz_n")?);
-    let bad = |e: String| ReportError::Bad {
-        file: out.to_path_buf(),
-        reason: e,
-    };
     let mut images = Vec::new();
-    let stem = format!("{name}_force_deflection");
-    save(
-        out,
-        &stem,
-        &plot(
-            &format!("{name}: vertical force against deflection"),
-            "z [mm]",
-            "Fz [N]",
-            &[series("Fz", &z, &fz, RED)],
-        )
-        .map_err(bad)?,
-        fonts,
-    )?;
-    images.push(stem);
-    let stem = format!("{name}_timeseries");
-    let mut top = vec![series("z [mm]", &t, &need("in:z.z_mm")?, BLUE)];
-    let mut bottom = vec![series(
-        "Fz [kN]",
-        &t,
-        &fz.iter().map(|v| v / 1e3).collect::<Vec<_>>(),
-        RED,
-    )];
-    for (col, label, c) in [
-        ("in:brake.fx_n", "brake force [kN]", GREEN),
-        ("in:y.fy_n", "lateral force [kN]", MAGENTA),
-    ] {
-        if let Some(v) = d.col(col) {
-            if v.iter().any(|x| *x != 0.0) {
-                bottom.push(series(
-                    label,
-                    &t,
-                    &v.iter().map(|x| x / 1e3).collect::<Vec<_>>(),
-                    c,
-                ));
-            }
-        }
-    }
-    if let Some(y) = d.col("out:y.y_mm") {
-        if y.iter().any(|v| v.abs() > 1e-6) {
-            top.push(series("y [mm]", &t, &y, MAGENTA));
-        }
-    }
-    save(
-        out,
-        &stem,
-        &plot2(
-            [&format!("{name}: commands"), &format!("{name}: responses")],
-            "t [s]",
-            ["mm", "kN"],
-            &top,
-            &bottom,
-        )
-        .map_err(bad)?,
-        fonts,
-    )?;
-    images.push(stem);
-    if matches!(name.as_str(), "K1" | "K2" | "K3") {
-        let stem = format!("{name}_fig6");
-        let bx = need("out:brake.x_mm")?;
+    // A spring's plots for a spring, or for an assembly's first spring (its ports under a
+    // prefix); a bogie's or a truck's equalizer and axle loads wherever it has them.
+    if let Some(p) = spring_prefix(&d.header) {
+        let what = if p.is_empty() {
+            String::new()
+        } else {
+            format!("{} ", p.trim_end_matches('.'))
+        };
+        let (z, fz) = (
+            need(&format!("out:{p}z.z_mm"))?,
+            need(&format!("out:{p}z.fz_n"))?,
+        );
+        let bad = |e: String| ReportError::Bad {
+            file: out.to_path_buf(),
+            reason: e,
+        };
+        let stem = format!("{name}_force_deflection");
         save(
             out,
             &stem,
-            &plot2(
-                [
-                    &format!("{name}: vertical force (cf. seed 001 Fig. 6, above)"),
-                    &format!("{name}: displacement of the brake cylinder (below)"),
-                ],
-                "t [s]",
-                ["Fz [N]", "brake cylinder x [mm]"],
-                &[series("Fz", &t, &fz, RED)],
-                &[series("brake x", &t, &bx, BLUE)],
+            &plot(
+                &format!("{name}: {what}vertical force against deflection"),
+                "z [mm]",
+                "Fz [N]",
+                &[series("Fz", &z, &fz, RED)],
             )
             .map_err(bad)?,
             fonts,
         )?;
         images.push(stem);
+        let stem = format!("{name}_timeseries");
+        let mut top = vec![series("z [mm]", &t, &need(&format!("in:{p}z.z_mm"))?, BLUE)];
+        let mut bottom = vec![series(
+            "Fz [kN]",
+            &t,
+            &fz.iter().map(|v| v / 1e3).collect::<Vec<_>>(),
+            RED,
+        )];
+        for (col, label, c) in [
+            (format!("in:{p}brake.fx_n"), "brake force [kN]", GREEN),
+            (format!("in:{p}y.fy_n"), "lateral force [kN]", MAGENTA),
+        ] {
+            if let Some(v) = d.col(&col) {
+                if v.iter().any(|x| *x != 0.0) {
+                    bottom.push(series(
+                        label,
+                        &t,
+                        &v.iter().map(|x| x / 1e3).collect::<Vec<_>>(),
+                        c,
+                    ));
+                }
+            }
+        }
+        if let Some(y) = d.col(&format!("out:{p}y.y_mm")) {
+            if y.iter().any(|v| v.abs() > 1e-6) {
+                top.push(series("y [mm]", &t, &y, MAGENTA));
+            }
+        }
+        save(
+            out,
+            &stem,
+            &plot2(
+                [
+                    &format!("{name}: {what}commands"),
+                    &format!("{name}: {what}responses"),
+                ],
+                "t [s]",
+                ["mm", "kN"],
+                &top,
+                &bottom,
+            )
+            .map_err(bad)?,
+            fonts,
+        )?;
+        images.push(stem);
+        if matches!(name.as_str(), "K1" | "K2" | "K3") {
+            let stem = format!("{name}_fig6");
+            let bx = need(&format!("out:{p}brake.x_mm"))?;
+            save(
+                out,
+                &stem,
+                &plot2(
+                    [
+                        &format!("{name}: vertical force (cf. seed 001 Fig. 6, above)"),
+                        &format!("{name}: displacement of the brake cylinder (below)"),
+                    ],
+                    "t [s]",
+                    ["Fz [N]", "brake cylinder x [mm]"],
+                    &[series("Fz", &t, &fz, RED)],
+                    &[series("brake x", &t, &bx, BLUE)],
+                )
+                .map_err(bad)?,
+                fonts,
+            )?;
+            images.push(stem);
+        }
     }
+    equalizer_plots(&d, &t, &name, out, fonts, &mut images)?;
     let outs: Vec<String> = d
         .header
         .iter()
@@ -164,6 +182,125 @@ pub fn case(
         .ok()
         .map(|v| v.first_mismatch.is_none());
     Ok((s, images))
+}
+
+/// The prefix of the first spring's ports in a record's header: `Some("")` for a spring,
+/// `Some("front.left.")` for an assembly's, `None` without one.
+fn spring_prefix(header: &[String]) -> Option<String> {
+    header.iter().find_map(|h| {
+        let p = h.strip_prefix("out:")?.strip_suffix("z.fz_n")?;
+        (p.is_empty() || p.ends_with('.')).then(|| p.to_string())
+    })
+}
+
+/// For a model with equalizers (a bogie, a truck): the equalizer bending angles in degrees
+/// (seed 000 §3.1 reports ±5° on a broken dirt road) with their moments, and every axle
+/// end's vertical force over its commanded deflection.
+fn equalizer_plots(
+    d: &LoopData,
+    t: &[f64],
+    name: &str,
+    out: &Path,
+    fonts: &resvg::usvg::fontdb::Database,
+    images: &mut Vec<String>,
+) -> Result<(), ReportError> {
+    let outs = |f: &dyn Fn(&str) -> bool| -> Vec<String> {
+        d.header
+            .iter()
+            .filter_map(|h| h.strip_prefix("out:"))
+            .filter(|h| f(h))
+            .map(String::from)
+            .collect()
+    };
+    let angles = outs(&|h| h.ends_with("equalizer_angle_mrad"));
+    if angles.is_empty() {
+        return Ok(());
+    }
+    let bad = |e: String| ReportError::Bad {
+        file: out.to_path_buf(),
+        reason: e,
+    };
+    let colors = [RED, BLUE, GREEN, MAGENTA, CYAN, BLACK];
+    let col = |c: &str| d.col(&format!("out:{c}")).unwrap_or_default();
+    let label = |c: &str, tail: &str| {
+        c.strip_suffix(tail)
+            .unwrap_or(c)
+            .trim_end_matches('.')
+            .to_string()
+    };
+    let deg: Vec<_> = angles
+        .iter()
+        .zip(colors)
+        .map(|(c, k)| {
+            let v: Vec<f64> = col(c).iter().map(|m| m * 1e-3 * 180.0 / PI).collect();
+            series(&label(c, "equalizer_angle_mrad"), t, &v, k)
+        })
+        .collect();
+    let moments: Vec<_> = outs(&|h| h.ends_with("equalizer_moment_nm"))
+        .iter()
+        .zip(colors)
+        .map(|(c, k)| {
+            let v: Vec<f64> = col(c).iter().map(|m| m * 1e-3).collect();
+            series(&label(c, "equalizer_moment_nm"), t, &v, k)
+        })
+        .collect();
+    let stem = format!("{name}_equalizer");
+    save(
+        out,
+        &stem,
+        &plot2(
+            [
+                &format!("{name}: equalizer bending angle Δφ (seed 000 eq. 8)"),
+                &format!("{name}: equalizer bending moment C_M·Δφ"),
+            ],
+            "t [s]",
+            ["Δφ [deg]", "M [kN·m]"],
+            &deg,
+            &moments,
+        )
+        .map_err(bad)?,
+        fonts,
+    )?;
+    images.push(stem);
+    // Axle ends: a spring seat's `z.fz_n`, a bogie's `axleN.left|right.fz_n`.
+    let ends = outs(&|h| {
+        h.ends_with("z.fz_n")
+            || (h.contains("axle") && (h.ends_with("left.fz_n") || h.ends_with("right.fz_n")))
+    });
+    let mut cmd = Vec::new();
+    let mut force = Vec::new();
+    for (c, k) in ends.iter().zip(colors) {
+        let z = c.replace("z.fz_n", "z.z_mm").replace(".fz_n", ".z_mm");
+        let l = c
+            .strip_suffix(".z.fz_n")
+            .or_else(|| c.strip_suffix(".fz_n"))
+            .unwrap_or(c)
+            .to_string();
+        if let Some(v) = d.col(&format!("in:{z}")) {
+            cmd.push(series(&l, t, &v, k));
+        }
+        let f: Vec<f64> = col(c).iter().map(|v| v / 1e3).collect();
+        force.push(series(&l, t, &f, k));
+    }
+    let stem = format!("{name}_axle_loads");
+    save(
+        out,
+        &stem,
+        &plot2(
+            [
+                &format!("{name}: axle-end deflections (commands)"),
+                &format!("{name}: axle-end vertical forces"),
+            ],
+            "t [s]",
+            ["z [mm]", "Fz [kN]"],
+            &cmd,
+            &force,
+        )
+        .map_err(bad)?,
+        fonts,
+    )?;
+    images.push(stem);
+    Ok(())
 }
 
 /// The whole report: every case folder under `record` (or `record` itself), the jitter
@@ -206,7 +343,7 @@ pub fn write(record: &Path, out: &Path) -> Result<Vec<CaseStats>, ReportError> {
         "<!doctype html><html><head><meta charset=\"utf-8\"><title>leafhil report</title><style>body{font-family:sans-serif;margin:2em}table{border-collapse:collapse}td,th{border:1px solid #999;padding:3px 8px;text-align:right}img{max-width:900px;display:block;margin:1em 0}</style></head><body><h1>leafhil report</h1>\n",
     );
     let mut md = String::from(
-        "# leafhil report\n\n| case | s | Fz min N | Fz max N | max abs Fx N | wind-up range mrad | lateral range mm | rate N/mm | hysteresis J | S-bump max N | verified |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "# leafhil report\n\n| case | s | Fz min N | Fz max N | max abs Fx N | wind-up range mrad | lateral range mm | rate N/mm | hysteresis J | S-bump max N | equalizer range mrad | verified |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     let mut sections = String::new();
     for d in &dirs {
