@@ -5,7 +5,6 @@
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use leafhil::config;
 use leafhil::replay::loadcase::LoadCase;
@@ -26,18 +25,6 @@ fn spring_err(text: &str) -> String {
         Ok(_) => panic!("accepted"),
         Err(e) => e.to_string(),
     }
-}
-
-fn leafhil(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_leafhil"))
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).to_string(),
-        String::from_utf8_lossy(&out.stderr).to_string(),
-    )
 }
 
 #[test]
@@ -153,7 +140,7 @@ fn traces_that_would_replay_nothing_or_forever_are_refused() {
 fn run_refuses_durations_that_are_not_times() {
     for d in ["nan", "-5", "0", "inf"] {
         let arg = format!("--duration={d}");
-        let (ok, _, err) = leafhil(&["run", "--iface", "sim", "--no-rt", "--quiet", &arg]);
+        let (ok, _, err) = common::leafhil(&["run", "--iface", "sim", "--no-rt", "--quiet", &arg]);
         assert!(
             !ok && err.to_lowercase().contains(&format!("--duration {d}")),
             "{d}: {err}"
@@ -213,7 +200,7 @@ fn a_replay_whose_emulator_ends_out_of_run_exits_non_zero_and_says_why() {
         )
         .replace("timeout_ms = 250", "timeout_ms = 50");
     std::fs::write(dir.join("hil.toml"), hil).unwrap();
-    let (ok, out, err) = leafhil(&[
+    let (ok, out, err) = common::leafhil(&[
         "replay",
         "config/loadcases/K8.toml",
         "--quiet",

@@ -1,23 +1,12 @@
 //! The triple-axle truck of seed 000 Fig. 3 (issue 10): the shipped assembly, its CAN FD map,
 //! the ISO 8608 road that drives it, and what the report and the bench make of it.
 
+mod common;
+
 use std::path::PathBuf;
-use std::process::Command;
 
 use leafhil::replay::report::LoopData;
 use leafhil::replay::road::{self, Profile};
-
-fn leafhil(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_leafhil"))
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).to_string(),
-        String::from_utf8_lossy(&out.stderr).to_string(),
-    )
-}
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("leafhil-truck-{name}-{}", std::process::id()));
@@ -31,7 +20,7 @@ fn tmp(name: &str) -> PathBuf {
 #[test]
 fn the_road_through_the_truck_verifies_and_bends_the_equalizers_by_eq_8() {
     let dir = tmp("road");
-    let (ok, out, err) = leafhil(&[
+    let (ok, out, err) = common::leafhil(&[
         "replay",
         "config/loadcases/road_iso8608_D_15kmh.csv",
         "--config",
@@ -70,7 +59,7 @@ fn the_road_through_the_truck_verifies_and_bends_the_equalizers_by_eq_8() {
         "ends share the trunnion"
     );
     let rep = tmp("report");
-    let (ok, _, err) = leafhil(&[
+    let (ok, _, err) = common::leafhil(&[
         "report",
         dir.to_str().unwrap(),
         "--out",
@@ -94,7 +83,7 @@ fn the_road_through_the_truck_verifies_and_bends_the_equalizers_by_eq_8() {
 /// within half of it if the data phase ran at the nominal rate.
 #[test]
 fn the_truck_dbc_binds_within_half_the_fd_bus() {
-    let (ok, out, err) = leafhil(&[
+    let (ok, out, err) = common::leafhil(&[
         "dbc",
         "check",
         "--config",
@@ -135,7 +124,7 @@ fn the_truck_dbc_binds_within_half_the_fd_bus() {
             .replace("dbc = \"../", &format!("dbc = \"{}/", here.display())),
     )
     .unwrap();
-    let (ok, out, err) = leafhil(&["dbc", "check", "--config", slow.to_str().unwrap()]);
+    let (ok, out, err) = common::leafhil(&["dbc", "check", "--config", slow.to_str().unwrap()]);
     assert!(!ok, "{out}");
     assert!(err.contains("exceeds 50 %"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
@@ -144,7 +133,7 @@ fn the_truck_dbc_binds_within_half_the_fd_bus() {
 /// `leafhil bench` on an assembly: every part's figures under its prefix.
 #[test]
 fn bench_of_the_truck_gives_every_part_by_prefix() {
-    let (ok, out, err) = leafhil(&["bench", "config/truck_3axle.toml", "--json"]);
+    let (ok, out, err) = common::leafhil(&["bench", "config/truck_3axle.toml", "--json"]);
     assert!(ok, "{err}");
     let j: serde_json::Value = serde_json::from_str(&out).unwrap();
     let parts = j["parts"].as_object().unwrap();

@@ -332,48 +332,16 @@ fn canplayer_plays_an_exported_rig_log_into_leafhil_run() {
     let log_path = root.join("rig.log");
     std::fs::write(&log_path, log).unwrap();
     let played = root.join("played");
-    let mut run = Command::new(env!("CARGO_BIN_EXE_leafhil"))
-        .args([
-            "run",
-            "--iface",
-            "vcan0",
-            "--no-rt",
-            "--quiet",
-            "--duration",
-            "120",
-            "--record",
-        ])
-        .arg(&played)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("leafhil run");
-    // Its first stderr line comes after its socket is open: only then play, however slowly a
-    // loaded machine starts the process (no sleep-and-hope).
-    let mut err = std::io::BufReader::new(run.stderr.take().unwrap());
-    let mut first = String::new();
-    std::io::BufRead::read_line(&mut err, &mut first).unwrap();
-    assert!(first.starts_with("leafhil run:"), "{first}");
-    let rest = std::thread::spawn(move || {
-        let mut s = String::new();
-        let _ = std::io::Read::read_to_string(&mut err, &mut s);
-        s
-    });
+    let run = common::spawn_run_on_vcan0("config/hil.toml", &played);
     let st = Command::new("canplayer")
         .arg("-I")
         .arg(&log_path)
         .status()
         .expect("canplayer (can-utils)");
     assert!(st.success(), "canplayer");
-    // Let the loop read the last frames, then stop it as an operator would (SIGINT).
+    // Let the loop read the last frames, then stop it.
     std::thread::sleep(Duration::from_millis(500));
-    // SAFETY: signalling our own child process by its PID.
-    unsafe {
-        libc::kill(run.id() as i32, libc::SIGINT);
-    }
-    let status = run.wait().unwrap();
-    let stderr = rest.join().unwrap();
-    assert!(status.success(), "{first}{stderr}");
+    run.stop();
     let timing: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(played.join("timing.json")).unwrap())
             .unwrap();
@@ -425,33 +393,7 @@ fn the_truck_runs_from_the_command_line_with_a_rig_on_vcan0() {
         String::from_utf8_lossy(&st.stderr)
     );
     let rec = root.join("emu");
-    let mut run = Command::new(bin)
-        .args([
-            "run",
-            "--config",
-            "config/hil_truck.toml",
-            "--iface",
-            "vcan0",
-            "--no-rt",
-            "--quiet",
-            "--duration",
-            "120",
-            "--record",
-        ])
-        .arg(&rec)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("leafhil run");
-    let mut err = std::io::BufReader::new(run.stderr.take().unwrap());
-    let mut first = String::new();
-    std::io::BufRead::read_line(&mut err, &mut first).unwrap();
-    assert!(first.starts_with("leafhil run:"), "{first}");
-    let rest = std::thread::spawn(move || {
-        let mut s = String::new();
-        let _ = std::io::Read::read_to_string(&mut err, &mut s);
-        s
-    });
+    let run = common::spawn_run_on_vcan0("config/hil_truck.toml", &rec);
     let out = Command::new(bin)
         .args([
             "replay",
@@ -471,13 +413,7 @@ fn the_truck_runs_from_the_command_line_with_a_rig_on_vcan0() {
         String::from_utf8_lossy(&out.stderr)
     );
     std::thread::sleep(Duration::from_millis(300));
-    // SAFETY: signalling our own child process by its PID.
-    unsafe {
-        libc::kill(run.id() as i32, libc::SIGINT);
-    }
-    let status = run.wait().unwrap();
-    let stderr = rest.join().unwrap();
-    assert!(status.success(), "{first}{stderr}");
+    run.stop();
     let text = std::fs::read_to_string(rec.join("loop.csv")).unwrap();
     let mut lines = text.lines();
     let head: Vec<&str> = lines.next().unwrap().split(',').collect();

@@ -251,3 +251,80 @@ pub fn model_and_case(
     .unwrap();
     (hil, model, text, lc)
 }
+
+/// `leafhil ARGS…` to its end: (success, stdout, stderr).
+pub fn leafhil(args: &[&str]) -> (bool, String, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_leafhil"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).to_string(),
+        String::from_utf8_lossy(&out.stderr).to_string(),
+    )
+}
+
+/// A `leafhil run` in the background.
+pub struct Running {
+    child: std::process::Child,
+    /// Its first stderr line.
+    pub first: String,
+    rest: std::thread::JoinHandle<String>,
+}
+
+/// Starts `leafhil run ARGS…` and returns once it printed its first stderr line, which comes
+/// after its socket is open: only then may a peer start, however slowly a loaded machine
+/// starts the process (no sleep-and-hope).
+pub fn spawn_run(args: &[&str]) -> Running {
+    use std::process::{Command, Stdio};
+    let mut child = Command::new(env!("CARGO_BIN_EXE_leafhil"))
+        .arg("run")
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("leafhil run");
+    let mut err = std::io::BufReader::new(child.stderr.take().unwrap());
+    let mut first = String::new();
+    std::io::BufRead::read_line(&mut err, &mut first).unwrap();
+    assert!(first.starts_with("leafhil run:"), "{first}");
+    let rest = std::thread::spawn(move || {
+        let mut s = String::new();
+        let _ = std::io::Read::read_to_string(&mut err, &mut s);
+        s
+    });
+    Running { child, first, rest }
+}
+
+/// `leafhil run --config CONFIG --iface vcan0` (no real-time set-up, at most 120 s),
+/// recording into `record`: the emulator side of a vcan test.
+pub fn spawn_run_on_vcan0(config: &str, record: &Path) -> Running {
+    spawn_run(&[
+        "--config",
+        config,
+        "--iface",
+        "vcan0",
+        "--no-rt",
+        "--quiet",
+        "--duration",
+        "120",
+        "--record",
+        record.to_str().unwrap(),
+    ])
+}
+
+impl Running {
+    /// Stops it as an operator would (SIGINT) and asserts it exited cleanly; returns all its
+    /// stderr.
+    pub fn stop(mut self) -> String {
+        // SAFETY: signalling our own child process by its PID.
+        unsafe {
+            libc::kill(self.child.id() as i32, libc::SIGINT);
+        }
+        let status = self.child.wait().unwrap();
+        let stderr = format!("{}{}", self.first, self.rest.join().unwrap());
+        assert!(status.success(), "{stderr}");
+        stderr
+    }
+}
