@@ -4,6 +4,8 @@
 //!   drain the rig's frames, E2E, decode, the spring step, encode and send — timed alone (the
 //!   rig's own encode and read are outside the timed part; each sample adds one clock read,
 //!   some 20 ns).
+//! - `cycle_truck`: the same for the triple-axle truck (two springs and a bogie,
+//!   `config/hil_truck.toml`): two 20-byte CAN FD frames with CRC-16 a cycle.
 //! - `spring_step_elements_N`: the model step with N beam elements per half (the
 //!   stiffness-based parabolic spring, no S-bump or leaf ends to force nodes).
 //! - `assembly_step_N_springs`: an assembly of N shipped rig springs (1 … 64), the cost
@@ -44,6 +46,54 @@ fn cycle(c: &mut Criterion) {
                 black_box(b.hil.cycle());
                 total += t0.elapsed();
                 b.rig.recv();
+            }
+            total
+        })
+    });
+}
+
+fn truck(c: &mut Criterion) {
+    use leafhil::replay::rig::{RigPlayer, Sine};
+    let hil = config::hil::load(Path::new("config/hil_truck.toml")).unwrap();
+    let model = config::load(&hil.model_path).unwrap().into_model();
+    let period = model.step_ns();
+    let mut nodes = leafhil::can::sim::bus(2, 4096);
+    let rig_node = nodes.pop().unwrap();
+    let emu_node = nodes.pop().unwrap();
+    let mut rig = RigPlayer::new(
+        hil.rig_map(model.as_ref(), period).unwrap(),
+        Box::new(rig_node),
+        model.default_inputs(),
+        model.outputs().len(),
+    );
+    let mut stim = Sine {
+        ports: Sine::vertical_ports(model.inputs()),
+        amplitude: 5.0,
+        frequency_hz: 1.5,
+        dt: period as f64 * 1e-9,
+    };
+    let map = hil.emulator_map(model.as_ref(), period).unwrap();
+    let clock = leafhil::rt::MockClock::new(1_000_000_000);
+    let mut h = leafhil::rt::hil::Hil::new(
+        model,
+        map,
+        Box::new(emu_node),
+        Box::new(clock),
+        hil.loop_settings(period),
+    );
+    for _ in 0..400 {
+        rig.tick(&mut stim, 0);
+        h.cycle();
+    }
+    assert_eq!(h.state(), leafhil::rt::hil::State::Run);
+    c.bench_function("cycle_truck", |bench| {
+        bench.iter_custom(|iters| {
+            let mut total = Duration::ZERO;
+            for _ in 0..iters {
+                rig.tick(&mut stim, 0);
+                let t0 = Instant::now();
+                black_box(h.cycle());
+                total += t0.elapsed();
             }
             total
         })
@@ -134,6 +184,6 @@ fn springs(c: &mut Criterion) {
 criterion_group! {
     name = g;
     config = Criterion::default().sample_size(50).measurement_time(Duration::from_secs(3));
-    targets = cycle, scale, springs
+    targets = cycle, truck, scale, springs
 }
 criterion_main!(g);
