@@ -141,6 +141,49 @@ fn hil_loop_cycles_allocate_nothing() {
     );
 }
 
+/// The operator console's tap publishes from the loop without allocating: 5000 cycles with a
+/// snapshot every 20th, the reader taking the newest between cycles.
+#[test]
+fn a_tapped_loop_allocates_nothing() {
+    let mut b = common::bench();
+    let m = b.hil.model();
+    let (w, mut r) = leafhil::rt::tap::tap(
+        m.inputs().len(),
+        m.outputs().len(),
+        leafhil::rt::hil::RUNTIME.len() + b.hil.map().rx_count(),
+        20,
+    );
+    b.hil.set_tap(w);
+    for _ in 0..300 {
+        b.step();
+    }
+    let before = allocated();
+    let mut seen = 0;
+    for k in 0..5000 {
+        b.rig.set("z.z_mm", 50.0 * (k as f64 * 3e-3).sin());
+        b.step();
+        if k % 7 == 0 {
+            seen = r.latest().seq;
+        }
+    }
+    let after = allocated();
+    assert_eq!(
+        (after.0 - before.0, after.1 - before.1),
+        (0, 0),
+        "allocations in the tapped loop"
+    );
+    let s = r.latest();
+    assert_eq!(s.seq, 5300 / 20, "one snapshot every 20 cycles");
+    assert!(
+        seen > 0 && s.cycle >= 5280 && s.state == 2,
+        "{} {}",
+        s.cycle,
+        s.state
+    );
+    let fz = b.hil.model().output_index("z.fz_n").unwrap();
+    assert!(s.outputs[fz] > 1000.0, "{}", s.outputs[fz]);
+}
+
 /// A bus whose every call fails, as an unplugged adapter does.
 struct DeadBus {
     name: std::sync::Arc<str>,

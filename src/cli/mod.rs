@@ -10,6 +10,7 @@ pub mod link;
 pub mod replay;
 mod road;
 pub mod run;
+mod ui;
 
 use clap::{Parser, Subcommand};
 

@@ -49,9 +49,20 @@ pub struct RunArgs {
     /// `realtime.spin_us`).
     #[arg(long)]
     pub spin_us: Option<u32>,
+    /// Serve the operator's console (live view and its JSON API) on ADDR, default
+    /// 127.0.0.1:8080 (this machine only; a wider address gets a warning). Port 0 takes any
+    /// free port; the address and the control token are printed at start-up.
+    #[arg(long, num_args = 0..=1, default_missing_value = "127.0.0.1:8080", value_name = "ADDR")]
+    pub ui: Option<String>,
+    /// With `--ui`: no control endpoints at all.
+    #[arg(long, requires = "ui")]
+    pub ui_readonly: bool,
     #[command(flatten)]
     pub link: crate::cli::link::LinkArgs,
 }
+
+/// Snapshots the console gets per second: enough for a strip chart, a fraction of the loop.
+const UI_SNAPSHOT_HZ: u64 = 50;
 
 /// The bus named on the command line; a CAN FD socket where the map needs one.
 pub fn open_bus(iface: &str, fd: bool) -> anyhow::Result<Box<dyn Bus>> {
@@ -164,6 +175,69 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
             "waiting for the rig"
         }
     );
+    let mut tap = None;
+    let mut console = None;
+    if let Some(addr) = &a.ui {
+        let every = (1_000_000_000 / UI_SNAPSHOT_HZ / period).max(1);
+        let runtime = leafhil::rt::hil::runtime_names(&rx_names);
+        let (w, r) = leafhil::rt::tap::tap(
+            model.inputs().len(),
+            model.outputs().len(),
+            runtime.len(),
+            every,
+        );
+        let ports = |ps: &[leafhil::model::Port]| -> Vec<(String, String)> {
+            ps.iter()
+                .map(|p| (p.name.clone(), p.unit.to_string()))
+                .collect()
+        };
+        let meta = crate::cli::ui::UiMeta {
+            model: hil.model_path.display().to_string(),
+            iface: a.iface.clone(),
+            period_ns: period,
+            every,
+            inputs: ports(model.inputs()),
+            outputs: ports(model.outputs()),
+            runtime,
+            rx_names: rx_names.clone(),
+            bus_load_percent: 100.0
+                * map.bus_load(
+                    period,
+                    f64::from(hil.spec.bitrate),
+                    hil.spec.data_bitrate.map(f64::from),
+                ),
+        };
+        let c = crate::cli::ui::start(
+            addr,
+            r,
+            meta,
+            a.ui_readonly,
+            sched::loop_cpu(&rt),
+            stop.clone(),
+        )?;
+        eprintln!(
+            "leafhil ui: http://{}/ {}",
+            c.addr,
+            if a.ui_readonly {
+                "(read-only)".to_string()
+            } else {
+                format!("(control token: {})", c.token)
+            }
+        );
+        if !crate::cli::ui::is_loopback(&c.addr) {
+            eprintln!(
+                "warning: the console listens on {}, beyond this machine: anyone who can reach                  it sees the run{}",
+                c.addr,
+                if a.ui_readonly {
+                    ""
+                } else {
+                    ", and with the token can control it"
+                }
+            );
+        }
+        tap = Some(w);
+        console = Some(c);
+    }
     let mut recorder = None;
     let mut writer = None;
     if let Some(dir) = &a.record {
@@ -196,6 +270,9 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
                 hil.loop_settings(period),
             )
             .with_jitter(jtx);
+            if let Some(t) = tap {
+                hil = hil.with_tap(t);
+            }
             if let Some(r) = recorder {
                 hil = hil.with_observer(Box::new(r));
             }
@@ -219,6 +296,9 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     stop.store(true, std::sync::atomic::Ordering::SeqCst);
     if let Some(h) = rig_thread {
         let _ = h.join();
+    }
+    if let Some(c) = console {
+        c.join();
     }
     // The summary reaches the screen first, whatever the disk does afterwards.
     print_summary(&summary);

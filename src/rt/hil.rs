@@ -223,6 +223,7 @@ pub struct Hil {
     max_exec_ns: u64,
     jitter: Option<Sender<CycleRecord>>,
     observer: Option<Box<dyn CycleObserver>>,
+    tap: Option<super::tap::TapWriter>,
     next_reopen_ns: u64,
     /// The CAN controller's state as the bus last reported it.
     controller: Option<CanState>,
@@ -276,6 +277,7 @@ impl Hil {
             max_exec_ns: 0,
             jitter: None,
             observer: None,
+            tap: None,
             next_reopen_ns: 0,
             controller: None,
         }
@@ -289,6 +291,17 @@ impl Hil {
     pub fn with_observer(mut self, o: Box<dyn CycleObserver>) -> Self {
         self.observer = Some(o);
         self
+    }
+
+    /// Publishes a snapshot into `t` every few cycles (the operator's console).
+    pub fn with_tap(mut self, t: super::tap::TapWriter) -> Self {
+        self.tap = Some(t);
+        self
+    }
+
+    /// As [`Self::with_tap`] on a built loop.
+    pub fn set_tap(&mut self, t: super::tap::TapWriter) {
+        self.tap = Some(t);
     }
 
     /// Takes the observer back (to close a recorder).
@@ -512,6 +525,23 @@ impl Hil {
             end.saturating_sub(deadline),
             overrun,
         );
+        if let Some(t) = self.tap.as_mut().filter(|t| t.due(self.cycle)) {
+            let (hist, bus) = (&self.hist_latency, self.bus.stats());
+            t.publish(|s| {
+                s.cycle = self.cycle;
+                s.t_ns = deadline - self.start_ns;
+                s.state = self.state as u8;
+                s.fault_reason = self.fault_reason as u8;
+                s.latency_ns = latency;
+                s.exec_ns = exec;
+                s.counters = self.counters;
+                s.bus = bus;
+                super::tap::copy_into(&mut s.inputs, &self.inputs);
+                super::tap::copy_into(&mut s.outputs, &self.outputs);
+                super::tap::copy_into(&mut s.runtime, &self.rt);
+                s.latency_over = hist.copy_head(&mut s.latency_hist);
+            });
+        }
         // Next deadline: the first one still ahead — skipped cycles are not made up.
         self.deadline = if end >= next {
             let behind = (end - next) / self.set.period_ns + 1;

@@ -69,6 +69,15 @@ impl Histogram {
         self.max_ns = self.max_ns.max(ns);
     }
 
+    /// Copies the first `out.len()` 1 µs buckets into `out` (no allocation: the live tap
+    /// calls it in the loop) and returns how many samples lie beyond them.
+    pub fn copy_head(&self, out: &mut [u32]) -> u64 {
+        let n = out.len().min(self.counts.len());
+        out[..n].copy_from_slice(&self.counts[..n]);
+        let within: u64 = out[..n].iter().map(|&c| u64::from(c)).sum();
+        self.n - within
+    }
+
     /// The value at quantile `q` [µs]: the upper edge of the bucket it falls in.
     pub fn quantile_us(&self, q: f64) -> f64 {
         if self.n == 0 {

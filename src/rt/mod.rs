@@ -11,5 +11,6 @@ pub mod hil;
 pub mod histogram;
 pub mod jitter;
 pub mod sched;
+pub mod tap;
 
 pub use clock::{Clock, MockClock, MonotonicClock, SpinClock};

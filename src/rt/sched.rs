@@ -105,6 +105,33 @@ pub fn apply(s: &RtSetup) -> Vec<String> {
     warn
 }
 
+/// The CPU the loop is pinned to under `s` (the last one unless configured), if it exists.
+pub fn loop_cpu(s: &RtSetup) -> Option<usize> {
+    // SAFETY: sysconf with a constant name.
+    let ncpu = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) }.max(1) as usize;
+    let cpu = s.cpu.unwrap_or(ncpu - 1);
+    (cpu < ncpu && !s.disabled).then_some(cpu)
+}
+
+/// Keeps the calling thread off `cpu` (a helper thread beside the loop: the console's
+/// server). With one CPU there is nowhere else to go and nothing changes; returns whether
+/// the affinity was set.
+pub fn keep_off(cpu: usize) -> bool {
+    // SAFETY: sysconf with a constant name.
+    let ncpu = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) }.max(1) as usize;
+    if ncpu < 2 {
+        return false;
+    }
+    // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET indexes inside it.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        for c in (0..ncpu.min(libc::CPU_SETSIZE as usize)).filter(|&c| c != cpu) {
+            libc::CPU_SET(c, &mut set);
+        }
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0
+    }
+}
+
 /// CPU time the calling thread has used [ns] (CLOCK_THREAD_CPUTIME_ID): what the loop costs
 /// its core, spinning included.
 pub fn thread_cpu_ns() -> u64 {

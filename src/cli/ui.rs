@@ -1,0 +1,336 @@
+//! `leafhil run --ui [ADDR]`: the operator's console — a page and a small JSON API served
+//! beside the loop.
+//!
+//! Owns HTTP and JSON only. The loop hands snapshots out through the wait-free tap
+//! ([`leafhil::rt::tap`]); this server takes the newest under its own lock (the loop never
+//! sees it), on threads kept off the loop's CPU. Nothing here can slow the loop: a slow page
+//! only misses snapshots, and each stream counts what it missed.
+//!
+//! API: `GET /` (the page, self-contained), `GET /api/snapshot` (state, reason, counters, every
+//! port by name with unit and last value, the watchdogs, the wake-latency histogram),
+//! `GET /api/stream` (server-sent events, one per snapshot), `POST /api/params` and
+//! `POST /api/faults` (the control endpoints: token required, refused in read-only mode).
+
+use std::io::Write;
+use std::net::SocketAddr;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use anyhow::Context;
+use leafhil::rt::tap::{LATENCY_BINS, Snapshot, TapReader};
+use serde_json::{Value, json};
+
+/// The page: HTML, CSS and plain-canvas charts in one file, no CDN (a bench PC may have no
+/// network).
+const PAGE: &str = include_str!("ui.html");
+
+/// Streams served at once; more get 503.
+const MAX_STREAMS: usize = 8;
+/// How often a stream looks for a new snapshot.
+const STREAM_POLL: Duration = Duration::from_millis(10);
+
+/// What the page needs to know once: names, units, the set-up.
+pub struct UiMeta {
+    pub model: String,
+    pub iface: String,
+    pub period_ns: u64,
+    pub every: u64,
+    pub inputs: Vec<(String, String)>,
+    pub outputs: Vec<(String, String)>,
+    pub runtime: Vec<String>,
+    pub rx_names: Vec<String>,
+    pub bus_load_percent: f64,
+}
+
+pub struct Console {
+    pub addr: SocketAddr,
+    pub token: String,
+    handle: std::thread::JoinHandle<()>,
+}
+
+struct Shared {
+    reader: Mutex<TapReader>,
+    meta: UiMeta,
+    token: String,
+    readonly: bool,
+    streams: AtomicUsize,
+    stop: Arc<AtomicBool>,
+}
+
+/// A token for the control endpoints: 128 bits from the kernel.
+fn new_token() -> anyhow::Result<String> {
+    let mut b = [0u8; 16];
+    std::io::Read::read_exact(&mut std::fs::File::open("/dev/urandom")?, &mut b)?;
+    Ok(b.iter().map(|x| format!("{x:02x}")).collect())
+}
+
+/// Whether `addr` only listens on this machine.
+pub fn is_loopback(addr: &SocketAddr) -> bool {
+    addr.ip().is_loopback()
+}
+
+/// Starts the server on `addr` (`127.0.0.1:8080`, `0.0.0.0:9000`, port 0 for any).
+pub fn start(
+    addr: &str,
+    reader: TapReader,
+    meta: UiMeta,
+    readonly: bool,
+    loop_cpu: Option<usize>,
+    stop: Arc<AtomicBool>,
+) -> anyhow::Result<Console> {
+    let server = tiny_http::Server::http(addr)
+        .map_err(|e| anyhow::anyhow!("--ui {addr}: cannot listen: {e}"))?;
+    let addr = server
+        .server_addr()
+        .to_ip()
+        .context("the console listens on an IP address")?;
+    let token = new_token().context("making the console's token")?;
+    let shared = Arc::new(Shared {
+        reader: Mutex::new(reader),
+        meta,
+        token: token.clone(),
+        readonly,
+        streams: AtomicUsize::new(0),
+        stop,
+    });
+    let handle = std::thread::Builder::new()
+        .name("leafhil-ui".into())
+        .spawn(move || {
+            if let Some(cpu) = loop_cpu {
+                leafhil::rt::sched::keep_off(cpu);
+            }
+            while !shared.stop.load(Ordering::Relaxed) {
+                match server.recv_timeout(Duration::from_millis(100)) {
+                    Ok(Some(req)) => route(&shared, req, loop_cpu),
+                    Ok(None) => {}
+                    Err(_) => break,
+                }
+            }
+        })?;
+    Ok(Console {
+        addr,
+        token,
+        handle,
+    })
+}
+
+impl Console {
+    /// Waits for the server thread (it ends with the run's stop flag).
+    pub fn join(self) {
+        let _ = self.handle.join();
+    }
+}
+
+fn respond(req: tiny_http::Request, code: u16, body: Value) {
+    let h = tiny_http::Header::from_bytes("Content-Type", "application/json").ok();
+    let mut r = tiny_http::Response::from_string(body.to_string()).with_status_code(code);
+    if let Some(h) = h {
+        r = r.with_header(h);
+    }
+    let _ = req.respond(r);
+}
+
+fn error(req: tiny_http::Request, code: u16, msg: &str) {
+    respond(req, code, json!({ "error": msg }));
+}
+
+fn route(sh: &Arc<Shared>, req: tiny_http::Request, loop_cpu: Option<usize>) {
+    let path = req.url().split('?').next().unwrap_or("").to_string();
+    let method = req.method().clone();
+    use tiny_http::Method::{Get, Post};
+    match (method, path.as_str()) {
+        (Get, "/") | (Get, "/index.html") => {
+            let mut r = tiny_http::Response::from_string(PAGE);
+            if let Ok(h) = tiny_http::Header::from_bytes("Content-Type", "text/html; charset=utf-8")
+            {
+                r = r.with_header(h);
+            }
+            let _ = req.respond(r);
+        }
+        (Get, "/api/snapshot") => {
+            let body = {
+                let mut r = sh.reader.lock().unwrap_or_else(|p| p.into_inner());
+                snapshot_json(&sh.meta, r.latest())
+            };
+            respond(req, 200, body);
+        }
+        (Get, "/api/stream") => {
+            if sh.streams.fetch_add(1, Ordering::SeqCst) >= MAX_STREAMS {
+                sh.streams.fetch_sub(1, Ordering::SeqCst);
+                return error(req, 503, "too many streams open");
+            }
+            let sh = sh.clone();
+            let spawned = std::thread::Builder::new()
+                .name("leafhil-ui-stream".into())
+                .spawn(move || {
+                    if let Some(cpu) = loop_cpu {
+                        leafhil::rt::sched::keep_off(cpu);
+                    }
+                    stream(&sh, req);
+                    sh.streams.fetch_sub(1, Ordering::SeqCst);
+                });
+            if spawned.is_err() {
+                eprintln!("leafhil ui: could not start a stream thread");
+            }
+        }
+        (Post, "/api/params") | (Post, "/api/faults") => control(sh, req, &path),
+        (Get, _) | (Post, _) => error(req, 404, &format!("no such endpoint: {path}")),
+        (m, _) => error(req, 405, &format!("method {m} not allowed")),
+    }
+}
+
+/// The control endpoints: refused read-only, refused without the token, and — in this build
+/// — refused with what is missing, changing nothing.
+fn control(sh: &Shared, req: tiny_http::Request, path: &str) {
+    if sh.readonly {
+        return error(
+            req,
+            403,
+            "read-only console (--ui-readonly): control is off",
+        );
+    }
+    let bearer = format!("Bearer {}", sh.token);
+    let ok = req.headers().iter().any(|h| {
+        h.field.equiv("Authorization") && h.value.as_str() == bearer
+            || h.field.equiv("X-Leafhil-Token") && h.value.as_str() == sh.token
+    });
+    if !ok {
+        return error(
+            req,
+            401,
+            "this endpoint needs the token leafhil run printed at start-up \
+             (header `Authorization: Bearer TOKEN`)",
+        );
+    }
+    error(
+        req,
+        501,
+        &format!(
+            "{path}: live tuning and fault injection are not in this build yet; nothing was \
+             changed"
+        ),
+    )
+}
+
+const STATES: [&str; 4] = ["INIT", "WAIT_RIG", "RUN", "FAULT"];
+const REASONS: [&str; 4] = ["-", "rx timeout", "overruns", "bus"];
+
+fn name_of(table: &[&'static str], code: u8) -> &'static str {
+    table.get(usize::from(code)).copied().unwrap_or("?")
+}
+
+fn finite(v: f64) -> Value {
+    // JSON has no NaN: a non-finite value reads as null.
+    serde_json::Number::from_f64(v).map_or(Value::Null, Value::Number)
+}
+
+fn snapshot_json(m: &UiMeta, s: &Snapshot) -> Value {
+    let ports = |names: &[(String, String)], v: &[f64]| -> Vec<Value> {
+        names
+            .iter()
+            .zip(v)
+            .map(|((n, u), x)| json!({ "name": n, "unit": u, "value": finite(*x) }))
+            .collect()
+    };
+    let runtime: serde_json::Map<String, Value> = m
+        .runtime
+        .iter()
+        .zip(&s.runtime)
+        .map(|(n, v)| (n.clone(), finite(*v)))
+        .collect();
+    let watchdogs: serde_json::Map<String, Value> = m
+        .rx_names
+        .iter()
+        .map(|n| {
+            let expired = runtime
+                .get(&format!("timeout.{n}"))
+                .and_then(Value::as_f64)
+                .is_some_and(|v| v != 0.0);
+            (n.clone(), json!({ "expired": expired }))
+        })
+        .collect();
+    // The histogram up to its last filled bin (the page draws what is there).
+    let last = s
+        .latency_hist
+        .iter()
+        .rposition(|&c| c > 0)
+        .map_or(0, |i| i + 1);
+    json!({
+        "seq": s.seq,
+        "cycle": s.cycle,
+        "t_s": s.t_ns as f64 * 1e-9,
+        "state": name_of(&STATES, s.state),
+        "fault_reason": name_of(&REASONS, s.fault_reason),
+        "model": m.model,
+        "iface": m.iface,
+        "rate_hz": 1e9 / m.period_ns as f64,
+        "snapshot_hz": 1e9 / (m.period_ns * m.every) as f64,
+        "bus_load_percent": m.bus_load_percent,
+        "last_latency_us": s.latency_ns as f64 * 1e-3,
+        "last_exec_us": s.exec_ns as f64 * 1e-3,
+        "counters": s.counters,
+        "bus": s.bus,
+        "inputs": ports(&m.inputs, &s.inputs),
+        "outputs": ports(&m.outputs, &s.outputs),
+        "runtime": runtime,
+        "watchdogs": watchdogs,
+        "latency_histogram": {
+            "bin_us": 1,
+            "counts": &s.latency_hist[..last.min(LATENCY_BINS)],
+            "at_or_over_1ms": s.latency_over,
+        },
+        "control": "token",
+    })
+}
+
+/// One server-sent event per new snapshot until the client goes or the run ends.
+fn stream(sh: &Shared, req: tiny_http::Request) {
+    let mut w = req.into_writer();
+    let head = "HTTP/1.1 200 OK\r\nContent-Type: text/event-stream\r\nCache-Control: no-cache\r\n\
+                Connection: close\r\nX-Accel-Buffering: no\r\n\r\n";
+    if w.write_all(head.as_bytes())
+        .and_then(|_| w.flush())
+        .is_err()
+    {
+        return;
+    }
+    let (mut last, mut missed) = (0u64, 0u64);
+    while !sh.stop.load(Ordering::Relaxed) {
+        let event = {
+            let mut r = sh.reader.lock().unwrap_or_else(|p| p.into_inner());
+            let s = r.latest();
+            if s.seq == last {
+                None
+            } else {
+                if last != 0 && s.seq > last + 1 {
+                    missed += s.seq - last - 1;
+                }
+                last = s.seq;
+                Some(json!({
+                    "seq": s.seq,
+                    "missed": missed,
+                    "cycle": s.cycle,
+                    "t_s": s.t_ns as f64 * 1e-9,
+                    "state": name_of(&STATES, s.state),
+                    "fault_reason": name_of(&REASONS, s.fault_reason),
+                    "latency_us": s.latency_ns as f64 * 1e-3,
+                    "exec_us": s.exec_ns as f64 * 1e-3,
+                    "bad_frames": s.counters.bad_frames,
+                    "overruns": s.counters.overruns,
+                    "o": s.outputs.iter().map(|v| finite(*v)).collect::<Vec<_>>(),
+                    "i": s.inputs.iter().map(|v| finite(*v)).collect::<Vec<_>>(),
+                    "rt": s.runtime.iter().map(|v| finite(*v)).collect::<Vec<_>>(),
+                }))
+            }
+        };
+        match event {
+            Some(e) => {
+                if write!(w, "data: {e}\n\n").and_then(|_| w.flush()).is_err() {
+                    return; // the client went
+                }
+            }
+            None => std::thread::sleep(STREAM_POLL),
+        }
+    }
+}
