@@ -3,6 +3,8 @@
 //! the control endpoints' refusals. Waiting is bounded by counts of attempts and reads, never
 //! by timed assertions.
 
+mod common;
+
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::TcpStream;
 use std::process::{Child, Command, Stdio};
@@ -65,7 +67,8 @@ fn start(extra: &[&str]) -> Ui {
     let token = line
         .split("control token: ")
         .nth(1)
-        .map(|t| t.trim().trim_end_matches(')').to_string());
+        .and_then(|t| t.split(';').next())
+        .map(|t| t.trim().to_string());
     Ui { child, addr, token }
 }
 
@@ -205,36 +208,106 @@ fn the_stream_sends_snapshots_as_server_sent_events() {
     }
 }
 
-/// Control endpoints: without the token 401, with it 501 (tuning and faults are not built
-/// yet, and say so), read-only 403; unknown paths 404 — all JSON, none changing the run.
+/// The vertical force at zero deflection: a least-squares line Fz = a + k·z through 40
+/// snapshots (whatever phase of the rig's sine they fall on), its intercept a.
+fn force_at_zero(ui: &Ui) -> f64 {
+    let (mut n, mut sz, mut sf, mut szz, mut szf) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    let pick = |list: &serde_json::Value, name: &str| {
+        list.as_array()
+            .unwrap()
+            .iter()
+            .find(|p| p["name"] == name)
+            .unwrap()["value"]
+            .as_f64()
+            .unwrap()
+    };
+    for _ in 0..40 {
+        let s = snapshot(ui);
+        let (z, f) = (pick(&s["outputs"], "z.z_mm"), pick(&s["outputs"], "z.fz_n"));
+        n += 1.0;
+        sz += z;
+        sf += f;
+        szz += z * z;
+        szf += z * f;
+        std::thread::sleep(Duration::from_millis(17));
+    }
+    let k = (n * szf - sz * sf) / (n * szz - sz * sz);
+    (sf - k * sz) / n
+}
+
+/// Control: without the token 401; with it a change within range is accepted (202), applied
+/// at a cycle boundary (the applied counter), and moves the published force — the design load
+/// up 10 kN raises the force at zero deflection by about that; out of range 400, unknown 404,
+/// faults 501 (not built); read-only 403. Refusals change nothing.
 #[test]
-fn control_needs_the_token_and_read_only_has_none() {
+fn control_needs_the_token_and_a_change_reaches_the_force() {
     let ui = start(&[]);
     let token = ui.token.clone().expect("a token is printed");
     assert_eq!(token.len(), 32);
-    let (st, body) = http(
-        &ui.addr,
-        "POST",
-        "/api/params",
-        &[],
-        "{\"name\":\"x\",\"value\":1}",
-    );
+    for _ in 0..200 {
+        if snapshot(&ui)["state"] == "RUN" {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let set = |body: &str, auth: Option<&str>| {
+        let h = auth.map(|a| ("Authorization", a));
+        http(&ui.addr, "POST", "/api/params", h.as_slice(), body)
+    };
+    let change = "{\"name\":\"design_load_n\",\"value\":60000}";
+    let (st, body) = set(change, None);
     assert_eq!(st, 401, "{body}");
     assert!(body.contains("token"), "{body}");
-    let wrong = "Bearer 00000000000000000000000000000000";
-    let (st, _) = http(
+    let (st, _) = set(change, Some("Bearer 00000000000000000000000000000000"));
+    assert_eq!(st, 401);
+    let bearer = format!("Bearer {token}");
+    let (st, body) = set("{}", Some(&bearer));
+    assert_eq!(st, 400, "{body}");
+    let (st, body) = set("{\"name\":\"design_load_n\",\"value\":1e9}", Some(&bearer));
+    assert_eq!(st, 400, "{body}");
+    assert!(body.contains("must be within 0…500000 N"), "{body}");
+    let (st, body) = set("{\"name\":\"nothing\",\"value\":1}", Some(&bearer));
+    assert_eq!(st, 404, "{body}");
+    assert!(body.contains("friction.coulomb_scale"), "{body}");
+    let s = snapshot(&ui);
+    assert_eq!(
+        s["counters"]["tunes_applied"], 0,
+        "refusals changed nothing"
+    );
+    let p = s["params"].as_array().unwrap();
+    assert!(
+        p.iter()
+            .any(|p| p["name"] == "design_load_n" && p["value"] == 50000.0),
+        "{s}"
+    );
+    let before = force_at_zero(&ui);
+    let (st, body) = set(change, Some(&bearer));
+    assert_eq!(st, 202, "{body}");
+    for _ in 0..100 {
+        if snapshot(&ui)["counters"]["tunes_applied"] == 1 {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let s = snapshot(&ui);
+    assert_eq!(s["counters"]["tunes_applied"], 1, "{s}");
+    assert!(
+        s["params"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|p| p["name"] == "design_load_n" && p["value"] == 60000.0)
+    );
+    let after = force_at_zero(&ui);
+    eprintln!("force at z = 0: {before:.0} → {after:.0} N");
+    assert!(
+        (after - before - 10_000.0).abs() < 2_500.0,
+        "force at z = 0: {before} → {after} N"
+    );
+    let (st, body) = http(
         &ui.addr,
         "POST",
         "/api/faults",
-        &[("Authorization", wrong)],
-        "{}",
-    );
-    assert_eq!(st, 401);
-    let bearer = format!("Bearer {token}");
-    let (st, body) = http(
-        &ui.addr,
-        "POST",
-        "/api/params",
         &[("Authorization", &bearer)],
         "{}",
     );
@@ -244,11 +317,19 @@ fn control_needs_the_token_and_read_only_has_none() {
     assert_eq!(st, 404);
     let (st, _) = http(&ui.addr, "DELETE", "/api/params", &[], "");
     assert_eq!(st, 405);
-    assert_eq!(snapshot(&ui)["counters"]["model_faults"], 0);
+    // The command line's way in: `leafhil tune`.
+    let tune =
+        |change: &str| common::leafhil(&["tune", &ui.addr, change, "--token", token.as_str()]);
+    let (ok, said, err) = tune("friction.coulomb_scale=2");
+    assert!(ok, "{err}");
+    assert!(said.contains("friction.coulomb_scale: 1.0 → 2.0"), "{said}");
+    let (ok, _, err) = tune("friction.coulomb_scale=20");
+    assert!(!ok);
+    assert!(err.contains("must be within 0…10"), "{err}");
     drop(ui);
     let ro = start(&["--ui-readonly"]);
     assert!(ro.token.is_none(), "no token in read-only mode");
-    let (st, body) = http(&ro.addr, "POST", "/api/faults", &[], "{}");
+    let (st, body) = http(&ro.addr, "POST", "/api/params", &[], change);
     assert_eq!(st, 403, "{body}");
     assert!(body.contains("read-only"), "{body}");
 }

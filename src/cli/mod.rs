@@ -10,6 +10,7 @@ pub mod link;
 pub mod replay;
 mod road;
 pub mod run;
+mod tune;
 mod ui;
 
 use clap::{Parser, Subcommand};
@@ -42,6 +43,8 @@ pub enum Command {
     /// DBC tools.
     #[command(subcommand)]
     Dbc(dbc::DbcCommand),
+    /// Change a tunable of a running loop through its console (`run --ui`).
+    Tune(tune::TuneArgs),
     /// An ISO 8608 road under the truck's axles, as a CSV trace to replay.
     Road(road::RoadArgs),
     /// The CAN link: bitrate, state, queue, checked against a HIL config.
@@ -60,5 +63,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Export(a) => export::run(a),
         Command::Link(c) => link::run(c),
         Command::Road(a) => road::run(a),
+        Command::Tune(a) => tune::run(a),
     }
 }

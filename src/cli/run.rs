@@ -200,6 +200,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
             outputs: ports(model.outputs()),
             runtime,
             rx_names: rx_names.clone(),
+            tunables: model.tunables(),
             bus_load_percent: 100.0
                 * map.bus_load(
                     period,
@@ -207,9 +208,11 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
                     hil.spec.data_bitrate.map(f64::from),
                 ),
         };
+        let (ttx, trx) = leafhil::rt::tap::tune_channel();
         let c = crate::cli::ui::start(
             addr,
             r,
+            ttx,
             meta,
             a.ui_readonly,
             sched::loop_cpu(&rt),
@@ -221,7 +224,10 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
             if a.ui_readonly {
                 "(read-only)".to_string()
             } else {
-                format!("(control token: {})", c.token)
+                format!(
+                    "(control token: {}; with it: http://{}/?token={})",
+                    c.token, c.addr, c.token
+                )
             }
         );
         if !crate::cli::ui::is_loopback(&c.addr) {
@@ -235,7 +241,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
                 }
             );
         }
-        tap = Some(w);
+        tap = Some((w, trx));
         console = Some(c);
     }
     let mut recorder = None;
@@ -270,8 +276,8 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
                 hil.loop_settings(period),
             )
             .with_jitter(jtx);
-            if let Some(t) = tap {
-                hil = hil.with_tap(t);
+            if let Some((t, tunes)) = tap {
+                hil = hil.with_tap(t).with_tunes(tunes);
             }
             if let Some(r) = recorder {
                 hil = hil.with_observer(Box::new(r));

@@ -18,7 +18,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use anyhow::Context;
-use leafhil::rt::tap::{LATENCY_BINS, Snapshot, TapReader};
+use leafhil::rt::tap::{LATENCY_BINS, Snapshot, TapReader, TuneRequest, WHO};
 use serde_json::{Value, json};
 
 /// The page: HTML, CSS and plain-canvas charts in one file, no CDN (a bench PC may have no
@@ -41,6 +41,8 @@ pub struct UiMeta {
     pub runtime: Vec<String>,
     pub rx_names: Vec<String>,
     pub bus_load_percent: f64,
+    /// The model's tunables as built (their values then).
+    pub tunables: Vec<leafhil::model::Tunable>,
 }
 
 pub struct Console {
@@ -52,6 +54,11 @@ pub struct Console {
 struct Shared {
     reader: Mutex<TapReader>,
     meta: UiMeta,
+    /// Changes into the loop, and the values as last accepted (the loop applies them at
+    /// its next cycle boundary; `counters.tunes_applied` counts them in).
+    tunes: crossbeam_channel::Sender<TuneRequest>,
+    values: Mutex<Vec<f64>>,
+    accepted: AtomicUsize,
     token: String,
     readonly: bool,
     streams: AtomicUsize,
@@ -71,9 +78,11 @@ pub fn is_loopback(addr: &SocketAddr) -> bool {
 }
 
 /// Starts the server on `addr` (`127.0.0.1:8080`, `0.0.0.0:9000`, port 0 for any).
+#[allow(clippy::too_many_arguments)]
 pub fn start(
     addr: &str,
     reader: TapReader,
+    tunes: crossbeam_channel::Sender<TuneRequest>,
     meta: UiMeta,
     readonly: bool,
     loop_cpu: Option<usize>,
@@ -86,8 +95,12 @@ pub fn start(
         .to_ip()
         .context("the console listens on an IP address")?;
     let token = new_token().context("making the console's token")?;
+    let values = meta.tunables.iter().map(|t| t.value).collect();
     let shared = Arc::new(Shared {
         reader: Mutex::new(reader),
+        tunes,
+        values: Mutex::new(values),
+        accepted: AtomicUsize::new(0),
         meta,
         token: token.clone(),
         readonly,
@@ -149,10 +162,22 @@ fn route(sh: &Arc<Shared>, req: tiny_http::Request, loop_cpu: Option<usize>) {
             let _ = req.respond(r);
         }
         (Get, "/api/snapshot") => {
-            let body = {
+            let mut body = {
                 let mut r = sh.reader.lock().unwrap_or_else(|p| p.into_inner());
                 snapshot_json(&sh.meta, r.latest())
             };
+            let values = sh.values.lock().unwrap_or_else(|p| p.into_inner()).clone();
+            body["params"] = sh
+                .meta
+                .tunables
+                .iter()
+                .zip(values)
+                .map(|(t, v)| {
+                    json!({ "name": t.name, "unit": t.unit, "min": t.min, "max": t.max,
+                            "value": finite(v), "doc": t.doc })
+                })
+                .collect();
+            body["params_accepted"] = sh.accepted.load(Ordering::Relaxed).into();
             respond(req, 200, body);
         }
         (Get, "/api/stream") => {
@@ -180,9 +205,10 @@ fn route(sh: &Arc<Shared>, req: tiny_http::Request, loop_cpu: Option<usize>) {
     }
 }
 
-/// The control endpoints: refused read-only, refused without the token, and — in this build
-/// — refused with what is missing, changing nothing.
-fn control(sh: &Shared, req: tiny_http::Request, path: &str) {
+/// The control endpoints: refused read-only, refused without the token; `/api/params` takes
+/// `{"name": …, "value": …}`, checks it against the tunable's range and hands it to the loop;
+/// `/api/faults` is not built yet and says so. A refused request changes nothing.
+fn control(sh: &Shared, mut req: tiny_http::Request, path: &str) {
     if sh.readonly {
         return error(
             req,
@@ -203,14 +229,74 @@ fn control(sh: &Shared, req: tiny_http::Request, path: &str) {
              (header `Authorization: Bearer TOKEN`)",
         );
     }
-    error(
+    if path != "/api/params" {
+        return error(
+            req,
+            501,
+            &format!("{path}: fault injection is not in this build yet; nothing was changed"),
+        );
+    }
+    let who = req
+        .headers()
+        .iter()
+        .find(|h| h.field.equiv("X-Leafhil-Who"))
+        .and_then(|h| WHO.iter().position(|w| *w == h.value.as_str()))
+        .unwrap_or(0) as u8;
+    let mut body = String::new();
+    if std::io::Read::read_to_string(&mut std::io::Read::take(req.as_reader(), 4096), &mut body)
+        .is_err()
+    {
+        return error(req, 400, "the body is not UTF-8 text");
+    }
+    let parsed: Result<Value, _> = serde_json::from_str(&body);
+    let (name, value) = match &parsed {
+        Ok(v) => (v["name"].as_str(), v["value"].as_f64()),
+        Err(_) => (None, None),
+    };
+    let (Some(name), Some(value)) = (name, value) else {
+        return error(
+            req,
+            400,
+            &format!("the body must be {{\"name\": \"…\", \"value\": number}}, not `{body}`"),
+        );
+    };
+    let Some(index) = sh.meta.tunables.iter().position(|t| t.name == name) else {
+        let names: Vec<&str> = sh.meta.tunables.iter().map(|t| t.name.as_str()).collect();
+        return error(
+            req,
+            404,
+            &format!("no tunable `{name}`; this model has: {}", names.join(", ")),
+        );
+    };
+    let t = &sh.meta.tunables[index];
+    if !(value.is_finite() && value >= t.min && value <= t.max) {
+        return error(
+            req,
+            400,
+            &format!(
+                "`{name}` = {value}: must be within {}…{} {}",
+                t.min, t.max, t.unit
+            ),
+        );
+    }
+    if sh
+        .tunes
+        .try_send(TuneRequest { index, value, who })
+        .is_err()
+    {
+        return error(req, 503, "the loop has changes waiting: try again");
+    }
+    let old = {
+        let mut v = sh.values.lock().unwrap_or_else(|p| p.into_inner());
+        std::mem::replace(&mut v[index], value)
+    };
+    let n = sh.accepted.fetch_add(1, Ordering::SeqCst) + 1;
+    respond(
         req,
-        501,
-        &format!(
-            "{path}: live tuning and fault injection are not in this build yet; nothing was \
-             changed"
-        ),
-    )
+        202,
+        json!({ "name": name, "old": finite(old), "value": value, "unit": t.unit,
+                "accepted": n, "applied": "at the loop's next cycle boundary (counters.tunes_applied)" }),
+    );
 }
 
 const STATES: [&str; 4] = ["INIT", "WAIT_RIG", "RUN", "FAULT"];

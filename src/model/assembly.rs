@@ -12,6 +12,9 @@ struct Part {
     model: Box<dyn Model>,
     ins: std::ops::Range<usize>,
     outs: std::ops::Range<usize>,
+    /// Where this part's tunables start in the assembly's list.
+    tune0: usize,
+    tunes: usize,
 }
 
 pub struct Assembly {
@@ -75,7 +78,15 @@ impl Assembly {
             inputs.extend(model.inputs().iter().map(prefixed));
             outputs.extend(model.outputs().iter().map(prefixed));
             names.push(name);
-            built.push(Part { model, ins, outs });
+            let tune0 = built.last().map_or(0, |p: &Part| p.tune0 + p.tunes);
+            let tunes = model.tunables().len();
+            built.push(Part {
+                model,
+                ins,
+                outs,
+                tune0,
+                tunes,
+            });
         }
         // Prefixes can still collide (`a` + `b.x` and `a.b` + `x`): names must be unique.
         for list in [&inputs, &outputs] {
@@ -104,6 +115,31 @@ impl Assembly {
 }
 
 impl Model for Assembly {
+    /// Every part's, under its name (`front.left.friction.coulomb_scale`).
+    fn tunables(&self) -> Vec<super::Tunable> {
+        self.parts
+            .iter()
+            .zip(&self.names)
+            .flat_map(|(p, n)| {
+                p.model.tunables().into_iter().map(move |t| super::Tunable {
+                    name: format!("{n}.{}", t.name),
+                    ..t
+                })
+            })
+            .collect()
+    }
+
+    fn set_tunable(&mut self, index: usize, value: f64) -> Result<f64, super::TuneError> {
+        match self
+            .parts
+            .iter_mut()
+            .find(|p| (p.tune0..p.tune0 + p.tunes).contains(&index))
+        {
+            Some(p) => p.model.set_tunable(index - p.tune0, value),
+            None => Err(super::TuneError::Unknown),
+        }
+    }
+
     fn inputs(&self) -> &[Port] {
         &self.inputs
     }

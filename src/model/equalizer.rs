@@ -44,7 +44,12 @@ pub struct Bogie {
     inputs: Vec<Port>,
     outputs: Vec<Port>,
     dt: f64,
+    /// The configured C_M and end preload: the live-tuning ranges are factors of them.
+    configured: (f64, f64),
 }
+
+/// Live tuning takes C_M and the design load to at most this factor of the configured ones.
+const TUNE_SCALE_MAX: f64 = 10.0;
 
 const Z_DOC: &str = "axle end vertical deflection from the design position, up positive";
 const END_DOC: &str = "vertical force on the axle end";
@@ -160,6 +165,7 @@ impl Bogie {
             inputs,
             outputs,
             dt: def.dt,
+            configured: (def.c_m, 0.5 * def.design_load_per_side),
         })
     }
 }
@@ -178,6 +184,7 @@ impl Bogie {
             inputs: self.inputs.clone(),
             outputs: self.outputs.clone(),
             dt: self.dt,
+            configured: self.configured,
         }
     }
     /// Angular bending stiffness C_M [N·m/rad].
@@ -194,7 +201,83 @@ impl Bogie {
     }
 }
 
+/// The bogie's tunables, in [`Model::tunables`] order.
+const TUNABLES: [(&str, &str, &str); 4] = [
+    (
+        "c_m_nm_per_rad",
+        "N·m/rad",
+        "angular bending stiffness C_M of both equalizers",
+    ),
+    (
+        "design_load_per_side_n",
+        "N",
+        "trunnion load per side at the design position",
+    ),
+    (
+        "friction.coulomb_scale",
+        "",
+        "factor on the configured leaf friction",
+    ),
+    ("damper.scale", "", "factor on the configured dampers"),
+];
+
 impl Model for Bogie {
+    fn tunables(&self) -> Vec<super::Tunable> {
+        let (c_m0, pre0) = self.configured;
+        let fr = self.friction[0].as_ref().map_or(1.0, |f| f.coulomb_scale);
+        let dp = self.damper[0][0].as_ref().map_or(1.0, |d| d.scale);
+        let values = [
+            (self.c_m, TUNE_SCALE_MAX * c_m0.max(1.0)),
+            (2.0 * self.preload_end, TUNE_SCALE_MAX * 2.0 * pre0.max(1.0)),
+            (fr, TUNE_SCALE_MAX),
+            (dp, TUNE_SCALE_MAX),
+        ];
+        TUNABLES
+            .iter()
+            .zip(values)
+            .map(|(&(name, unit, doc), (value, max))| super::Tunable {
+                name: name.to_string(),
+                unit,
+                min: 0.0,
+                max,
+                value,
+                doc,
+            })
+            .collect()
+    }
+
+    fn set_tunable(&mut self, index: usize, value: f64) -> Result<f64, super::TuneError> {
+        use super::tune_range;
+        let (c_m0, pre0) = self.configured;
+        match index {
+            0 => {
+                let v = tune_range(value, 0.0, TUNE_SCALE_MAX * c_m0.max(1.0))?;
+                Ok(std::mem::replace(&mut self.c_m, v))
+            }
+            1 => {
+                let v = tune_range(value, 0.0, TUNE_SCALE_MAX * 2.0 * pre0.max(1.0))?;
+                Ok(2.0 * std::mem::replace(&mut self.preload_end, 0.5 * v))
+            }
+            2 => {
+                let v = tune_range(value, 0.0, TUNE_SCALE_MAX)?;
+                let mut old = 1.0;
+                for f in self.friction.iter_mut().flatten() {
+                    old = std::mem::replace(&mut f.coulomb_scale, v);
+                }
+                Ok(old)
+            }
+            3 => {
+                let v = tune_range(value, 0.0, TUNE_SCALE_MAX)?;
+                let mut old = 1.0;
+                for d in self.damper.iter_mut().flatten().flatten() {
+                    old = std::mem::replace(&mut d.scale, v);
+                }
+                Ok(old)
+            }
+            _ => Err(super::TuneError::Unknown),
+        }
+    }
+
     fn inputs(&self) -> &[Port] {
         &self.inputs
     }

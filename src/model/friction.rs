@@ -58,6 +58,9 @@ pub fn smooth_sign(v: f64, v_limit: f64) -> (f64, f64) {
 #[derive(Debug, Clone)]
 pub struct Umtri {
     pub p: UmtriParams,
+    /// Multiplies the Coulomb force (a live-tuning parameter; 1 as configured). A parameter,
+    /// not state: `reset` keeps it.
+    pub coulomb_scale: f64,
     dt: f64,
     h_prev: f64,
     d_prev: f64,
@@ -77,6 +80,7 @@ impl Umtri {
     pub fn new(p: UmtriParams, dt: f64) -> Self {
         Self {
             p,
+            coulomb_scale: 1.0,
             dt,
             h_prev: 0.0,
             d_prev: 0.0,
@@ -110,6 +114,7 @@ impl Umtri {
         let v = s / self.dt;
         let (a, da_dv) = smooth_sign(v, p.v_limit);
         let (c, dc) = p.coulomb.eval(d);
+        let (c, dc) = (c * self.coulomb_scale, dc * self.coulomb_scale);
         let env = a * c;
         let denv = da_dv / self.dt * c + a * dc;
         // Viscous model: the envelope itself, no memory.
@@ -159,6 +164,8 @@ impl Umtri {
 #[derive(Debug, Clone)]
 pub struct Damper {
     table: Table,
+    /// Multiplies the table's force (a live-tuning parameter; 1 as configured).
+    pub scale: f64,
     dt: f64,
     z_prev: f64,
     started: bool,
@@ -168,6 +175,7 @@ impl Damper {
     pub fn new(table: Table, dt: f64) -> Self {
         Self {
             table,
+            scale: 1.0,
             dt,
             z_prev: 0.0,
             started: false,
@@ -183,7 +191,7 @@ impl Damper {
             return (0.0, 0.0);
         }
         let (f, k) = self.table.eval((z - self.z_prev) / self.dt);
-        (f, k / self.dt)
+        (f * self.scale, k * self.scale / self.dt)
     }
     pub fn commit(&mut self, z: f64) {
         self.z_prev = z;

@@ -312,6 +312,18 @@ impl HalfSpring {
         self.state = Vector3::zeros();
     }
 
+    /// The S-bump's free gap [m], if there is one.
+    pub fn sbump_gap(&self) -> Option<f64> {
+        self.s_bump.as_ref().map(|s| s.gap)
+    }
+
+    /// Sets the S-bump's free gap [m] (live tuning; the contact law is unchanged).
+    pub fn set_sbump_gap(&mut self, gap: f64) -> Option<f64> {
+        self.s_bump
+            .as_mut()
+            .map(|s| std::mem::replace(&mut s.gap, gap))
+    }
+
     /// Contact potential derivative and curvature at node displacement `c`.
     #[inline]
     fn contact(&self, c: f64) -> (f64, f64, f64) {

@@ -121,6 +121,38 @@ impl AxisMode {
 }
 
 /// A steppable model over named ports. The loop drives it without knowing which spring it is.
+/// A parameter a model lets an operator change while it runs (the console's live tuning):
+/// applied at a cycle boundary, never needing the model rebuilt.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Tunable {
+    pub name: String,
+    pub unit: &'static str,
+    pub min: f64,
+    pub max: f64,
+    /// The value now (the configured one until changed).
+    pub value: f64,
+    pub doc: &'static str,
+}
+
+/// Why a change was refused (`Copy`: it is made in the loop, which never allocates).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum TuneError {
+    /// No tunable of that index.
+    Unknown,
+    /// Outside the tunable's range (or not a finite number).
+    OutOfRange { min: f64, max: f64 },
+}
+
+/// Checks `v` against `[min, max]`.
+#[inline]
+pub fn tune_range(v: f64, min: f64, max: f64) -> Result<f64, TuneError> {
+    if v.is_finite() && v >= min && v <= max {
+        Ok(v)
+    } else {
+        Err(TuneError::OutOfRange { min, max })
+    }
+}
+
 pub trait Model: Send {
     fn inputs(&self) -> &[Port];
     fn outputs(&self) -> &[Port];
@@ -131,6 +163,17 @@ pub trait Model: Send {
     fn reset(&mut self);
     /// The fixed step the model was built for [ns]: the loop's cycle.
     fn step_ns(&self) -> u64;
+
+    /// What can be changed while running (built off the loop: it may allocate).
+    fn tunables(&self) -> Vec<Tunable> {
+        Vec::new()
+    }
+    /// Sets tunable `index` to `value` and returns the old value. Runs in the loop between
+    /// steps: must not allocate, block or panic.
+    fn set_tunable(&mut self, index: usize, value: f64) -> Result<f64, TuneError> {
+        let _ = (index, value);
+        Err(TuneError::Unknown)
+    }
 
     fn input_index(&self, name: &str) -> Option<usize> {
         self.inputs().iter().position(|p| p.name == name)

@@ -249,7 +249,24 @@ pub struct LeafSpring {
     memo: Option<JacobianMemo>,
     /// The committed state's shackle balance residuals (see [`SpringState`]).
     shackle_residual: [f64; 2],
+    /// What [`Model::tunables`] lists, in its order.
+    tune: Vec<Tune>,
 }
+
+/// A spring's live-tuning parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Tune {
+    DesignLoad { configured: f64 },
+    FrictionScale,
+    DamperScale,
+    SbumpGap(usize),
+}
+
+/// How far live tuning may take a value: a factor of the configured one either way, or a
+/// fixed bracket.
+const TUNE_SCALE_MAX: f64 = 10.0;
+/// The largest S-bump gap a change may set [m].
+const TUNE_GAP_MAX: f64 = 0.2;
 
 /// A rig Jacobian over the eight possible unknowns (six axes, two shackle swings), the LU
 /// factors of its block over the unknowns it was solved for, those unknowns, and the targets'
@@ -345,7 +362,33 @@ impl LeafSpring {
             continuations: 0,
             memo: None,
             shackle_residual: [0.0; 2],
-        })
+            tune: Vec::new(),
+        }
+        .with_tunables())
+    }
+
+    fn with_tunables(mut self) -> Self {
+        let mut t = vec![Tune::DesignLoad {
+            configured: self.design_load(),
+        }];
+        if self.friction.is_some() {
+            t.push(Tune::FrictionScale);
+        }
+        if self.damper.is_some() {
+            t.push(Tune::DamperScale);
+        }
+        for i in 0..2 {
+            if self.halves[i].sbump_gap().is_some() {
+                t.push(Tune::SbumpGap(i));
+            }
+        }
+        self.tune = t;
+        self
+    }
+
+    /// The vertical seat load at the design position [N].
+    pub fn design_load(&self) -> f64 {
+        -(self.preload[0] + self.preload[1])
     }
 
     /// How many solves took the continuation path since the spring was built.
@@ -784,6 +827,89 @@ impl Model for LeafSpring {
     fn step_ns(&self) -> u64 {
         (self.dt * 1e9).round() as u64
     }
+    fn tunables(&self) -> Vec<super::Tunable> {
+        self.tune
+            .iter()
+            .map(|t| {
+                let (name, unit, min, max, value, doc) = match *t {
+                    Tune::DesignLoad { configured } => (
+                        "design_load_n".to_string(),
+                        "N",
+                        0.0,
+                        TUNE_SCALE_MAX * configured.max(1.0),
+                        self.design_load(),
+                        "vertical seat load at the design position (the preload)",
+                    ),
+                    Tune::FrictionScale => (
+                        "friction.coulomb_scale".to_string(),
+                        "",
+                        0.0,
+                        TUNE_SCALE_MAX,
+                        self.friction.as_ref().map_or(1.0, |f| f.coulomb_scale),
+                        "factor on the configured Coulomb friction",
+                    ),
+                    Tune::DamperScale => (
+                        "damper.scale".to_string(),
+                        "",
+                        0.0,
+                        TUNE_SCALE_MAX,
+                        self.damper.as_ref().map_or(1.0, |d| d.scale),
+                        "factor on the configured damper force",
+                    ),
+                    Tune::SbumpGap(i) => (
+                        format!("{}.sbump.gap_mm", ["front", "rear"][i]),
+                        "mm",
+                        0.0,
+                        TUNE_GAP_MAX / MM,
+                        self.halves[i].sbump_gap().unwrap_or(0.0) / MM,
+                        "free gap between leaf and S-bump at the design position",
+                    ),
+                };
+                super::Tunable {
+                    name,
+                    unit,
+                    min,
+                    max,
+                    value,
+                    doc,
+                }
+            })
+            .collect()
+    }
+
+    fn set_tunable(&mut self, index: usize, value: f64) -> Result<f64, super::TuneError> {
+        use super::{TuneError, tune_range};
+        match self.tune.get(index).copied() {
+            None => Err(TuneError::Unknown),
+            Some(Tune::DesignLoad { configured }) => {
+                let v = tune_range(value, 0.0, TUNE_SCALE_MAX * configured.max(1.0))?;
+                let old = self.design_load();
+                let (lf, lr) = (self.lengths[0], self.lengths[1]);
+                let total = lf + lr;
+                self.preload = [-v * lr / total, -v * lf / total];
+                self.f_rest[AX_Z] = v;
+                Ok(old)
+            }
+            Some(Tune::FrictionScale) => {
+                let v = tune_range(value, 0.0, TUNE_SCALE_MAX)?;
+                let f = self.friction.as_mut().ok_or(TuneError::Unknown)?;
+                Ok(std::mem::replace(&mut f.coulomb_scale, v))
+            }
+            Some(Tune::DamperScale) => {
+                let v = tune_range(value, 0.0, TUNE_SCALE_MAX)?;
+                let d = self.damper.as_mut().ok_or(TuneError::Unknown)?;
+                Ok(std::mem::replace(&mut d.scale, v))
+            }
+            Some(Tune::SbumpGap(i)) => {
+                let v = tune_range(value, 0.0, TUNE_GAP_MAX / MM)?;
+                let old = self.halves[i]
+                    .set_sbump_gap(v * MM)
+                    .ok_or(TuneError::Unknown)?;
+                Ok(old / MM)
+            }
+        }
+    }
+
     fn reset(&mut self) {
         self.r = Vector6::zeros();
         self.s = [0.0; 2];

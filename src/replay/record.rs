@@ -27,6 +27,9 @@ pub const MAX_PORTS: usize = 8192;
 /// Values one channel message carries: a cycle of a wide model (an assembly) goes as several
 /// messages of fixed size, so rows never allocate and the channel's memory stays bounded.
 const CHUNK: usize = 128;
+/// `Row::first` of a live-tuning event (`v` = index, old, new, who) rather than a piece of a
+/// cycle.
+const EVENT: u32 = u32::MAX;
 /// Channel messages held for the writer at most (some 17 MB of rows).
 const MAX_QUEUED: usize = 16_384;
 
@@ -85,6 +88,25 @@ pub struct LoopRecorder {
 }
 
 impl CycleObserver for LoopRecorder {
+    fn on_tune(&mut self, cycle: u64, index: usize, old: f64, new: f64, who: u8) {
+        let mut row = Row {
+            cycle,
+            t_ns: 0,
+            first: EVENT,
+            n: 4,
+            v: [0.0; CHUNK],
+        };
+        row.v[..4].copy_from_slice(&[index as f64, old, new, f64::from(who)]);
+        let sent = match self.delivery {
+            Delivery::Block => self.tx.send(row).is_ok(),
+            Delivery::DropCounted => self.tx.try_send(row).is_ok(),
+        };
+        if !sent {
+            // A lost event makes the record unverifiable: counted like a lost row.
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
     fn on_cycle(&mut self, cycle: u64, t_ns: u64, inputs: &[f64], outputs: &[f64]) {
         let width = inputs.len() + outputs.len();
         let mut first = 0;
@@ -122,6 +144,7 @@ impl CycleObserver for LoopRecorder {
 /// What the writer thread saw: rows written, the cycle range, the digest, the first error.
 struct Written {
     rows: u64,
+    events: u64,
     first_cycle: Option<u64>,
     last_cycle: Option<u64>,
     sha256: String,
@@ -190,6 +213,11 @@ pub fn start_loop(
     });
     let metap = dir.join("meta.json");
     write_json(&metap, &meta)?;
+    // Live-tuning events, one line each: the cycle whose step first saw the new value.
+    let ep = dir.join("events.csv");
+    let mut ev = BufWriter::new(std::fs::File::create(&ep).map_err(io(&ep))?);
+    ev.write_all(b"cycle,name,old,new,who\n").map_err(io(&ep))?;
+    let tunables: Vec<String> = model.tunables().into_iter().map(|t| t.name).collect();
     let width = model.inputs().len() + model.outputs().len();
     let (tx, rx) = bounded::<Row>((4096 * width.div_ceil(CHUNK)).clamp(1, MAX_QUEUED));
     let dropped = Arc::new(AtomicU64::new(0));
@@ -201,6 +229,7 @@ pub fn start_loop(
         .spawn(move || -> Written {
             let mut out = Written {
                 rows: 0,
+                events: 0,
                 first_cycle: None,
                 last_cycle: None,
                 sha256: String::new(),
@@ -231,6 +260,19 @@ pub fn start_loop(
                     Ok(r) => {
                         if out.error.is_some() {
                             continue; // keep draining so the loop never waits on a dead disk
+                        }
+                        if r.first == EVENT {
+                            let name = tunables.get(r.v[0] as usize).map_or("?", String::as_str);
+                            let who = crate::rt::tap::WHO
+                                .get(r.v[3] as usize)
+                                .copied()
+                                .unwrap_or("?");
+                            let l = format!("{},{name},{:?},{:?},{who}\n", r.cycle, r.v[1], r.v[2]);
+                            match ev.write_all(l.as_bytes()) {
+                                Ok(()) => out.events += 1,
+                                Err(e) => fail(e, &mut out),
+                            }
+                            continue;
                         }
                         let (first, n) = (r.first as usize, r.n as usize);
                         if first == 0 {
@@ -270,6 +312,9 @@ pub fn start_loop(
                 }
             }
             if let Err(e) = w.flush().and_then(|()| w.get_ref().sync_all()) {
+                fail(e, &mut out);
+            }
+            if let Err(e) = ev.flush().and_then(|()| ev.get_ref().sync_all()) {
                 fail(e, &mut out);
             }
             out.sha256 = hex(&digest.finalize());
@@ -321,6 +366,7 @@ impl LoopRecordWriter {
         let text = std::fs::read_to_string(&metap).map_err(io(&metap))?;
         let mut meta: serde_json::Value = serde_json::from_str(&text).unwrap_or_default();
         meta["rows"] = w.rows.into();
+        meta["events"] = w.events.into();
         meta["first_cycle"] = w.first_cycle.into();
         meta["last_cycle"] = w.last_cycle.into();
         meta["sha256"] = w.sha256.into();
@@ -452,6 +498,8 @@ pub fn verify(dir: &Path) -> Result<Verified, RecordError> {
     let mut model = crate::config::load(&mp)
         .map_err(|e| RecordError::Model(e.to_string()))?
         .into_model();
+    let events = read_events(dir, model.as_ref(), &meta)?;
+    let mut next_event = 0;
     let (ni, no) = (model.inputs().len(), model.outputs().len());
     let mut out = vec![0.0; no];
     let mut inp = vec![0.0; ni];
@@ -519,6 +567,27 @@ pub fn verify(dir: &Path) -> Result<Verified, RecordError> {
                 .parse()
                 .map_err(|_| bad(format!("`{t}` is not a number")))?;
         }
+        // The live-tuning changes this cycle's step first saw, as the loop applied them.
+        while let Some(e) = events.get(next_event).filter(|e| e.cycle == cycle) {
+            let old = model
+                .set_tunable(e.index, e.new)
+                .map_err(|why| RecordError::Format {
+                    file: dir.join("events.csv"),
+                    line: e.line,
+                    reason: format!("`{}` = {}: the model refuses it ({why:?})", e.name, e.new),
+                })?;
+            if old.to_bits() != e.old.to_bits() {
+                return Err(RecordError::Format {
+                    file: dir.join("events.csv"),
+                    line: e.line,
+                    reason: format!(
+                        "`{}` was {old} before cycle {cycle} when replayed, {} when recorded",
+                        e.name, e.old
+                    ),
+                });
+            }
+            next_event += 1;
+        }
         model.step(&inp, &mut out);
         for (j, (a, b)) in rec.iter().zip(&out).enumerate() {
             if a.to_bits() != b.to_bits() {
@@ -546,6 +615,87 @@ pub fn verify(dir: &Path) -> Result<Verified, RecordError> {
         cycles,
         first_mismatch: None,
     })
+}
+
+/// One live-tuning event of a record.
+struct Event {
+    line: usize,
+    cycle: u64,
+    name: String,
+    index: usize,
+    old: f64,
+    new: f64,
+}
+
+/// `events.csv` (absent in records made before live tuning: no events), in cycle order, each
+/// name one of the model's tunables; as many as `meta.json` counts.
+fn read_events(
+    dir: &Path,
+    model: &dyn Model,
+    meta: &serde_json::Value,
+) -> Result<Vec<Event>, RecordError> {
+    let ep = dir.join("events.csv");
+    let want = meta["events"].as_u64().unwrap_or(0);
+    if !ep.exists() {
+        return if want == 0 {
+            Ok(Vec::new())
+        } else {
+            Err(RecordError::Format {
+                file: ep,
+                line: 1,
+                reason: format!("missing: meta.json counts {want} live-tuning events"),
+            })
+        };
+    }
+    let text =
+        crate::files::read_text_bounded(&ep, crate::files::MAX_TRACE_BYTES).map_err(io(&ep))?;
+    let names: Vec<String> = model.tunables().into_iter().map(|t| t.name).collect();
+    let mut out: Vec<Event> = Vec::new();
+    for (li, line) in text.lines().enumerate().skip(1) {
+        let bad = |reason: String| RecordError::Format {
+            file: ep.clone(),
+            line: li + 1,
+            reason,
+        };
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() != 5 {
+            return Err(bad(format!(
+                "{} fields, `cycle,name,old,new,who` has 5",
+                f.len()
+            )));
+        }
+        let cycle: u64 = f[0]
+            .parse()
+            .map_err(|_| bad(format!("bad cycle `{}`", f[0])))?;
+        let index = names
+            .iter()
+            .position(|n| n == f[1])
+            .ok_or_else(|| bad(format!("`{}` is not one of the model's tunables", f[1])))?;
+        let num = |t: &str| {
+            t.parse::<f64>()
+                .map_err(|_| bad(format!("`{t}` is not a number")))
+        };
+        let (old, new) = (num(f[2])?, num(f[3])?);
+        if out.last().is_some_and(|e| e.cycle > cycle) {
+            return Err(bad(format!("cycle {cycle} comes after a later one")));
+        }
+        out.push(Event {
+            line: li + 1,
+            cycle,
+            name: f[1].to_string(),
+            index,
+            old,
+            new,
+        });
+    }
+    if out.len() as u64 != want {
+        return Err(RecordError::Format {
+            file: ep,
+            line: 1,
+            reason: format!("{} events, meta.json counts {want}", out.len()),
+        });
+    }
+    Ok(out)
 }
 
 /// Which side sent a frame on the rig's bus.

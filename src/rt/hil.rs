@@ -160,6 +160,9 @@ pub struct Counters {
     pub jitter_drops: u64,
     pub bus_errors: u64,
     pub fault_entries: u64,
+    /// Live-tuning changes applied at a cycle boundary, and refused by the model.
+    pub tunes_applied: u64,
+    pub tunes_refused: u64,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -182,6 +185,11 @@ pub struct RunSummary {
 pub trait CycleObserver: Send {
     /// `t_ns`: the cycle's deadline since the loop started — skipped cycles show as gaps.
     fn on_cycle(&mut self, cycle: u64, t_ns: u64, inputs: &[f64], outputs: &[f64]);
+    /// A tunable changed at the start of `cycle` (before its step): `index` into the model's
+    /// tunables, its old and new value, who asked ([`super::tap::WHO`]).
+    fn on_tune(&mut self, cycle: u64, index: usize, old: f64, new: f64, who: u8) {
+        let _ = (cycle, index, old, new, who);
+    }
 }
 
 /// The loop. Its state is its own: what a caller may read goes through methods, nothing is
@@ -224,6 +232,7 @@ pub struct Hil {
     jitter: Option<Sender<CycleRecord>>,
     observer: Option<Box<dyn CycleObserver>>,
     tap: Option<super::tap::TapWriter>,
+    tunes: Option<crossbeam_channel::Receiver<super::tap::TuneRequest>>,
     next_reopen_ns: u64,
     /// The CAN controller's state as the bus last reported it.
     controller: Option<CanState>,
@@ -278,6 +287,7 @@ impl Hil {
             jitter: None,
             observer: None,
             tap: None,
+            tunes: None,
             next_reopen_ns: 0,
             controller: None,
         }
@@ -296,6 +306,12 @@ impl Hil {
     /// Publishes a snapshot into `t` every few cycles (the operator's console).
     pub fn with_tap(mut self, t: super::tap::TapWriter) -> Self {
         self.tap = Some(t);
+        self
+    }
+
+    /// Takes live-tuning changes from `rx`, applied at cycle boundaries.
+    pub fn with_tunes(mut self, rx: crossbeam_channel::Receiver<super::tap::TuneRequest>) -> Self {
+        self.tunes = Some(rx);
         self
     }
 
@@ -461,6 +477,24 @@ impl Hil {
         }
     }
 
+    /// Applies the live-tuning changes waiting (at most [`super::tap::TUNES_PER_CYCLE`]),
+    /// each an event for the observer.
+    fn take_tunes(&mut self) {
+        let Some(rx) = &self.tunes else { return };
+        for _ in 0..super::tap::TUNES_PER_CYCLE {
+            let Ok(r) = rx.try_recv() else { break };
+            match self.model.set_tunable(r.index, r.value) {
+                Ok(old) => {
+                    self.counters.tunes_applied += 1;
+                    if let Some(o) = &mut self.observer {
+                        o.on_tune(self.cycle, r.index, old, r.value, r.who);
+                    }
+                }
+                Err(_) => self.counters.tunes_refused += 1,
+            }
+        }
+    }
+
     /// One cycle: sleep to the deadline, then the work. Returns its record.
     pub fn cycle(&mut self) -> CycleRecord {
         let deadline = self.deadline;
@@ -472,6 +506,7 @@ impl Hil {
         // Sees this cycle's reads and the previous cycle's sends, then starts afresh.
         self.update_state(wake, timeouts);
         self.bus_failed = false;
+        self.take_tunes();
         let st = self.model.step(&self.inputs, &mut self.outputs);
         self.model_fault = !st.ok();
         if self.model_fault {

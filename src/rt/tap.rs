@@ -109,6 +109,32 @@ impl TapWriter {
     }
 }
 
+/// A live-tuning change for the loop to apply at its next cycle boundary (the console
+/// validated it against the model's ranges; the model checks again).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TuneRequest {
+    /// Index into the model's [`crate::model::Model::tunables`].
+    pub index: usize,
+    pub value: f64,
+    /// Who asked: [`WHO`] index.
+    pub who: u8,
+}
+
+/// Who changed a tunable, by [`TuneRequest::who`].
+pub const WHO: [&str; 3] = ["api", "page", "cli"];
+
+/// The changes a cycle takes at most (more wait for the next): a bound on the loop's work.
+pub const TUNES_PER_CYCLE: usize = 8;
+
+/// The hand-over of changes into the loop: bounded, the loop only ever `try_recv`s (crossbeam's
+/// array channel: no lock on that side).
+pub fn tune_channel() -> (
+    crossbeam_channel::Sender<TuneRequest>,
+    crossbeam_channel::Receiver<TuneRequest>,
+) {
+    crossbeam_channel::bounded(64)
+}
+
 /// Copies `src` into `dst` as far as both reach.
 #[inline]
 pub fn copy_into(dst: &mut [f64], src: &[f64]) {
