@@ -142,10 +142,13 @@ fn hil_loop_cycles_allocate_nothing() {
 }
 
 /// The operator console's tap publishes from the loop without allocating: 5000 cycles with a
-/// snapshot every 20th, the reader taking the newest between cycles.
+/// snapshot every 20th, the reader taking the newest between cycles, and live-tuning changes
+/// applied at cycle boundaries.
 #[test]
-fn a_tapped_loop_allocates_nothing() {
+fn a_tapped_and_tuned_loop_allocates_nothing() {
     let mut b = common::bench();
+    let (tune_tx, tune_rx) = leafhil::rt::tap::tune_channel();
+    b.hil.set_tunes(tune_rx);
     let m = b.hil.model();
     let (w, mut r) = leafhil::rt::tap::tap(
         m.inputs().len(),
@@ -165,6 +168,15 @@ fn a_tapped_loop_allocates_nothing() {
         if k % 7 == 0 {
             seen = r.latest().seq;
         }
+        if k % 1000 == 500 {
+            // Sent from this thread between cycles (the console's side, not the loop's).
+            let value = 40_000.0 + k as f64;
+            let _ = tune_tx.try_send(leafhil::rt::tap::TuneRequest {
+                index: 0,
+                value,
+                who: 0,
+            });
+        }
     }
     let after = allocated();
     assert_eq!(
@@ -172,6 +184,7 @@ fn a_tapped_loop_allocates_nothing() {
         (0, 0),
         "allocations in the tapped loop"
     );
+    assert_eq!(b.hil.counters().tunes_applied, 5);
     let s = r.latest();
     assert_eq!(s.seq, 5300 / 20, "one snapshot every 20 cycles");
     assert!(

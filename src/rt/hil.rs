@@ -315,6 +315,11 @@ impl Hil {
         self
     }
 
+    /// As [`Self::with_tunes`] on a built loop.
+    pub fn set_tunes(&mut self, rx: crossbeam_channel::Receiver<super::tap::TuneRequest>) {
+        self.tunes = Some(rx);
+    }
+
     /// As [`Self::with_tap`] on a built loop.
     pub fn set_tap(&mut self, t: super::tap::TapWriter) {
         self.tap = Some(t);
