@@ -143,12 +143,28 @@ fn hil_loop_cycles_allocate_nothing() {
 
 /// The operator console's tap publishes from the loop without allocating: 5000 cycles with a
 /// snapshot every 20th, the reader taking the newest between cycles, and live-tuning changes
-/// applied at cycle boundaries.
+/// applied at cycle boundaries, and every kind of injected fault.
 #[test]
-fn a_tapped_and_tuned_loop_allocates_nothing() {
+fn a_tapped_tuned_and_faulted_loop_allocates_nothing() {
     let mut b = common::bench();
     let (tune_tx, tune_rx) = leafhil::rt::tap::tune_channel();
     b.hil.set_tunes(tune_rx);
+    let (fault_tx, fault_rx) = leafhil::rt::fault::fault_channel();
+    b.hil.set_faults(fault_rx);
+    use leafhil::rt::fault::{FaultCommand, FaultKind, FaultRequest};
+    // Every kind once, on EMU_AUX (send order 1) where it acts on one message.
+    let kinds = [
+        FaultKind::Delay(5),
+        FaultKind::FreezeAlive,
+        FaultKind::Stick {
+            signal: 1,
+            value: 3.0,
+        },
+        FaultKind::Drop,
+        FaultKind::AddExecUs(10),
+        FaultKind::ForceFault,
+        FaultKind::StopTx,
+    ];
     let m = b.hil.model();
     let (w, mut r) = leafhil::rt::tap::tap(
         m.inputs().len(),
@@ -168,6 +184,15 @@ fn a_tapped_and_tuned_loop_allocates_nothing() {
         if k % 7 == 0 {
             seen = r.latest().seq;
         }
+        if k % 600 == 100 {
+            let kind = kinds[(k / 600) as usize % kinds.len()];
+            let _ = fault_tx.try_send(FaultCommand::Inject(FaultRequest {
+                kind,
+                tx: 1,
+                cycles: Some(50),
+                who: 0,
+            }));
+        }
         if k % 1000 == 500 {
             // Sent from this thread between cycles (the console's side, not the loop's).
             let value = 40_000.0 + k as f64;
@@ -185,6 +210,7 @@ fn a_tapped_and_tuned_loop_allocates_nothing() {
         "allocations in the tapped loop"
     );
     assert_eq!(b.hil.counters().tunes_applied, 5);
+    assert_eq!(b.hil.counters().faults_refused, 0);
     let s = r.latest();
     assert_eq!(s.seq, 5300 / 20, "one snapshot every 20 cycles");
     assert!(

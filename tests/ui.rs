@@ -304,15 +304,43 @@ fn control_needs_the_token_and_a_change_reaches_the_force() {
         (after - before - 10_000.0).abs() < 2_500.0,
         "force at z = 0: {before} → {after} N"
     );
-    let (st, body) = http(
-        &ui.addr,
-        "POST",
-        "/api/faults",
-        &[("Authorization", &bearer)],
-        "{}",
-    );
-    assert_eq!(st, 501, "{body}");
-    assert!(body.contains("nothing was changed"), "{body}");
+    // Faults: a bad request says why; a forced FAULT shows in the state with its reason and
+    // ends with its window.
+    let auth = [("Authorization", bearer.as_str())];
+    let fault =
+        |body: &str, auth: &[(&str, &str)]| http(&ui.addr, "POST", "/api/faults", auth, body);
+    let (st, body) = fault("{}", &auth);
+    assert_eq!(st, 400, "{body}");
+    let (st, body) = fault("{\"kind\":\"drop\",\"message\":\"NOPE\"}", &auth);
+    assert_eq!(st, 404, "{body}");
+    assert!(body.contains("EMU_FORCE"), "{body}");
+    let (st, body) = fault("{\"kind\":\"melt\"}", &auth);
+    assert_eq!(st, 400, "{body}");
+    assert!(body.contains("no fault kind `melt`"), "{body}");
+    let (st, body) = fault("{\"kind\":\"force_fault\"}", &[]);
+    assert_eq!(st, 401, "{body}");
+    let (st, body) = fault("{\"kind\":\"force_fault\",\"duration_s\":0.3}", &auth);
+    assert_eq!(st, 202, "{body}");
+    let mut seen = None;
+    for _ in 0..200 {
+        let s = snapshot(&ui);
+        if s["state"] == "FAULT" {
+            seen = Some(s);
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let s = seen.expect("the forced FAULT shows");
+    assert_eq!(s["fault_reason"], "injected", "{s}");
+    let mut back = false;
+    for _ in 0..300 {
+        if snapshot(&ui)["state"] == "RUN" {
+            back = true;
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert!(back, "the window ends, the loop runs again");
     let (st, _) = http(&ui.addr, "GET", "/api/nothing", &[], "");
     assert_eq!(st, 404);
     let (st, _) = http(&ui.addr, "DELETE", "/api/params", &[], "");
@@ -326,6 +354,32 @@ fn control_needs_the_token_and_a_change_reaches_the_force() {
     let (ok, _, err) = tune("friction.coulomb_scale=20");
     assert!(!ok);
     assert!(err.contains("must be within 0…10"), "{err}");
+    let (ok, said, err) = common::leafhil(&[
+        "inject",
+        &ui.addr,
+        "corrupt_crc",
+        "--message",
+        "EMU_AUX",
+        "--for-s",
+        "0.1",
+        "--token",
+        token.as_str(),
+    ]);
+    assert!(!ok, "{said}");
+    assert!(err.contains("EMU_AUX carries no CRC"), "{err}");
+    let (ok, said, err) = common::leafhil(&[
+        "inject",
+        &ui.addr,
+        "drop",
+        "--message",
+        "EMU_AUX",
+        "--for-s",
+        "0.05",
+        "--token",
+        token.as_str(),
+    ]);
+    assert!(ok, "{err}");
+    assert!(said.contains("drop on EMU_AUX: injected"), "{said}");
     drop(ui);
     let ro = start(&["--ui-readonly"]);
     assert!(ro.token.is_none(), "no token in read-only mode");

@@ -245,6 +245,11 @@ impl Checker {
 pub struct Counter(u8);
 
 impl Counter {
+    /// The value the last frame carried (a frozen counter repeats it).
+    pub fn current(&self) -> u8 {
+        (self.0 + COUNTER_MODULO - 1) % COUNTER_MODULO
+    }
+
     pub fn advance(&mut self) -> u8 {
         let c = self.0;
         self.0 = (self.0 + 1) % COUNTER_MODULO;

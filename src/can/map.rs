@@ -166,6 +166,39 @@ struct Tx {
     binds: Vec<(usize, Source)>,
     mux_values: Vec<u64>,
     mux_pos: usize,
+    /// Injected faults on this message (the operator's console), none normally.
+    fault: TxFault,
+    /// The frames of the last [`MAX_DELAY`] periods, for a delay fault (allocated once).
+    ring: Vec<Option<Frame>>,
+    ring_pos: usize,
+}
+
+/// A sent message as fault injection sees it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TxMessage {
+    pub name: String,
+    pub signals: Vec<String>,
+    pub crc: bool,
+    pub alive: bool,
+}
+
+/// The most periods a delay fault may hold a message back.
+pub const MAX_DELAY: usize = 64;
+
+/// Faults injected into one sent message, set by the loop each cycle. `Copy`, so setting it
+/// never allocates.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct TxFault {
+    /// Not sent at all.
+    pub drop: bool,
+    /// Each frame goes out this many of its periods late (0: on time), at most [`MAX_DELAY`].
+    pub delay: u16,
+    /// The alive counter does not advance.
+    pub freeze_alive: bool,
+    /// The CRC goes out wrong (one bit flipped).
+    pub corrupt_crc: bool,
+    /// A signal (by name index in the message) goes out at this physical value.
+    pub stick: Option<(usize, f64)>,
 }
 
 /// What happened to a received frame.
@@ -533,6 +566,9 @@ impl CanMap {
                 binds,
                 mux_values,
                 mux_pos: 0,
+                fault: TxFault::default(),
+                ring: vec![None; MAX_DELAY + 1],
+                ring_pos: 0,
             });
         }
         txs.sort_by_key(|t| arbitration_key(db.messages[t.msg].id, db.messages[t.msg].extended));
@@ -690,6 +726,9 @@ impl CanMap {
             if cycle % tx.period != 0 {
                 continue;
             }
+            if tx.fault.drop {
+                continue;
+            }
             if full {
                 tx.dropped += 1;
                 continue;
@@ -724,20 +763,82 @@ impl CanMap {
                 };
                 clamped |= s.encode(data, v);
             }
+            if let Some((si, v)) = tx.fault.stick {
+                if let Some(s) = m.signals.get(si) {
+                    s.encode(data, v);
+                }
+            }
             if let Some(e) = &tx.e2e {
-                let c = tx.counter.advance();
+                let c = if tx.fault.freeze_alive {
+                    tx.counter.current()
+                } else {
+                    tx.counter.advance()
+                };
                 m.signals[e.alive].set_raw(data, c as u64);
                 if let Some((ci, byte, kind)) = e.crc {
-                    let crc = kind.compute(&e.data_id, data, byte);
+                    let mut crc = kind.compute(&e.data_id, data, byte);
+                    if tx.fault.corrupt_crc {
+                        crc ^= 1;
+                    }
                     m.signals[ci].set_raw(data, u64::from(crc));
                 }
             }
+            // A delayed message sends what it encoded `delay` periods ago (nothing until the
+            // ring has it): its sequence intact, its content late.
+            let slots = tx.ring.len();
+            tx.ring[tx.ring_pos] = Some(f);
+            let due = usize::from(tx.fault.delay).min(slots - 1);
+            let out = tx.ring[(tx.ring_pos + slots - due) % slots];
+            tx.ring_pos = (tx.ring_pos + 1) % slots;
+            let Some(f) = out else { continue };
             if send(&f) == Sent::Dropped {
                 tx.dropped += 1;
                 full = true;
             }
         }
         clamped
+    }
+
+    /// Sets the injected faults of every sent message, in [`Self::tx_names`] order (a slice
+    /// of another length sets as far as both reach).
+    pub fn set_tx_faults(&mut self, faults: &[TxFault]) {
+        for (tx, f) in self.tx.iter_mut().zip(faults) {
+            tx.fault = *f;
+        }
+    }
+
+    /// The sent messages in send order: name, signals, and whether they carry a CRC and an
+    /// alive counter (what a fault may act on).
+    pub fn tx_messages(&self) -> Vec<TxMessage> {
+        self.tx
+            .iter()
+            .map(|t| {
+                let m = &self.db.messages[t.msg];
+                TxMessage {
+                    name: m.name.clone(),
+                    signals: m.signals.iter().map(|s| s.name.clone()).collect(),
+                    crc: t.e2e.as_ref().is_some_and(|e| e.crc.is_some()),
+                    alive: t.e2e.is_some(),
+                }
+            })
+            .collect()
+    }
+
+    /// The sent messages' names, in send (arbitration) order.
+    pub fn tx_names(&self) -> Vec<String> {
+        self.tx
+            .iter()
+            .map(|t| self.db.messages[t.msg].name.clone())
+            .collect()
+    }
+
+    /// The index of signal `name` in sent message `tx` (send order), if it has it.
+    pub fn tx_signal(&self, tx: usize, name: &str) -> Option<usize> {
+        let t = self.tx.get(tx)?;
+        self.db.messages[t.msg]
+            .signals
+            .iter()
+            .position(|s| s.name == name)
     }
 
     /// (message name, frames the bus did not take) of every sent message, in send order.

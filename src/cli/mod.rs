@@ -45,6 +45,8 @@ pub enum Command {
     Dbc(dbc::DbcCommand),
     /// Change a tunable of a running loop through its console (`run --ui`).
     Tune(tune::TuneArgs),
+    /// Inject a fault into a running loop through its console (`run --ui`).
+    Inject(tune::InjectArgs),
     /// An ISO 8608 road under the truck's axles, as a CSV trace to replay.
     Road(road::RoadArgs),
     /// The CAN link: bitrate, state, queue, checked against a HIL config.
@@ -64,5 +66,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Link(c) => link::run(c),
         Command::Road(a) => road::run(a),
         Command::Tune(a) => tune::run(a),
+        Command::Inject(a) => tune::inject(a),
     }
 }

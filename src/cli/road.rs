@@ -76,6 +76,19 @@ pub fn run(a: RoadArgs) -> anyhow::Result<()> {
     if !(1..=100_000).contains(&a.harmonics) {
         bail!("--harmonics {}: must be 1…100000", a.harmonics);
     }
+    // Each sample sums every harmonic at six axle ends: bound the work (about a minute).
+    let samples = a.duration_s / (a.sample_ms * 1e-3);
+    let work = samples * a.harmonics as f64 * 6.0;
+    if work > 3e9 {
+        bail!(
+            "--duration-s {} at --sample-ms {} with --harmonics {}: {:.1e} harmonic evaluations, \
+             more than 3e9; take fewer harmonics, a longer sample interval or a shorter road",
+            a.duration_s,
+            a.sample_ms,
+            a.harmonics,
+            work
+        );
+    }
     let spec = RoadSpec {
         gd0,
         speed: a.speed_kmh / 3.6,

@@ -54,6 +54,10 @@ pub struct RunArgs {
     /// free port; the address and the control token are printed at start-up.
     #[arg(long, num_args = 0..=1, default_missing_value = "127.0.0.1:8080", value_name = "ADDR")]
     pub ui: Option<String>,
+    /// A fault scenario (TOML: `[[fault]] kind, message, at_s, for_s …`) the loop plays by its
+    /// own cycle count: every fault an event in a `--record`.
+    #[arg(long)]
+    pub faults: Option<PathBuf>,
     /// With `--ui`: no control endpoints at all.
     #[arg(long, requires = "ui")]
     pub ui_readonly: bool,
@@ -175,6 +179,11 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
             "waiting for the rig"
         }
     );
+    let tx_messages = map.tx_messages();
+    let schedule = match &a.faults {
+        Some(p) => Some(config::faults::load_scenario(p, &tx_messages, period)?),
+        None => None,
+    };
     let mut tap = None;
     let mut console = None;
     if let Some(addr) = &a.ui {
@@ -201,6 +210,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
             runtime,
             rx_names: rx_names.clone(),
             tunables: model.tunables(),
+            tx_messages: tx_messages.clone(),
             bus_load_percent: 100.0
                 * map.bus_load(
                     period,
@@ -209,10 +219,12 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
                 ),
         };
         let (ttx, trx) = leafhil::rt::tap::tune_channel();
+        let (ftx, frx) = leafhil::rt::fault::fault_channel();
         let c = crate::cli::ui::start(
             addr,
             r,
             ttx,
+            ftx,
             meta,
             a.ui_readonly,
             sched::loop_cpu(&rt),
@@ -241,7 +253,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
                 }
             );
         }
-        tap = Some((w, trx));
+        tap = Some((w, trx, frx));
         console = Some(c);
     }
     let mut recorder = None;
@@ -276,8 +288,11 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
                 hil.loop_settings(period),
             )
             .with_jitter(jtx);
-            if let Some((t, tunes)) = tap {
-                hil = hil.with_tap(t).with_tunes(tunes);
+            if let Some((t, tunes, faults)) = tap {
+                hil = hil.with_tap(t).with_tunes(tunes).with_faults(faults);
+            }
+            if let Some(s) = schedule {
+                hil.set_fault_schedule(s);
             }
             if let Some(r) = recorder {
                 hil = hil.with_observer(Box::new(r));

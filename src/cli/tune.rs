@@ -1,5 +1,6 @@
-//! `leafhil tune ADDR NAME=VALUE…`: live tuning from the command line, through a running
-//! console's `POST /api/params` (see `ui.rs`).
+//! `leafhil tune ADDR NAME=VALUE…` and `leafhil inject ADDR KIND …`: live tuning and fault
+//! injection from the command line, through a running console's `POST /api/params` and
+//! `POST /api/faults` (see `ui.rs`).
 
 use std::io::{Read, Write};
 use std::net::TcpStream;
@@ -18,6 +19,59 @@ pub struct TuneArgs {
     /// The control token `leafhil run` printed (default: `$LEAFHIL_TOKEN`).
     #[arg(long, env = "LEAFHIL_TOKEN", hide_env_values = true)]
     pub token: String,
+}
+
+#[derive(Debug, Args)]
+pub struct InjectArgs {
+    /// The console's address, as `leafhil run --ui` printed it.
+    pub addr: String,
+    /// drop, delay, freeze_alive, corrupt_crc, stick, stop_tx, add_exec, force_fault, or
+    /// clear (ends every active fault).
+    pub kind: String,
+    /// The sent message (drop, delay, freeze_alive, corrupt_crc, stick).
+    #[arg(long)]
+    pub message: Option<String>,
+    /// The signal a stick holds.
+    #[arg(long)]
+    pub signal: Option<String>,
+    /// delay: periods; add_exec: µs; stick: the physical value.
+    #[arg(long)]
+    pub value: Option<f64>,
+    /// How long [s] (default: until cleared).
+    #[arg(long)]
+    pub for_s: Option<f64>,
+    /// The control token `leafhil run` printed (default: `$LEAFHIL_TOKEN`).
+    #[arg(long, env = "LEAFHIL_TOKEN", hide_env_values = true)]
+    pub token: String,
+}
+
+pub fn inject(a: InjectArgs) -> anyhow::Result<()> {
+    let addr = a
+        .addr
+        .trim_start_matches("http://")
+        .trim_end_matches('/')
+        .to_string();
+    let body = serde_json::json!({
+        "kind": a.kind, "message": a.message, "signal": a.signal, "value": a.value,
+        "duration_s": a.for_s,
+    })
+    .to_string();
+    let (status, reply) = post(&addr, "/api/faults", &a.token, &body)?;
+    let j: serde_json::Value = serde_json::from_str(&reply).unwrap_or_default();
+    if status != 202 {
+        bail!(
+            "{}: refused ({status}): {}",
+            a.kind,
+            j["error"].as_str().unwrap_or(&reply)
+        );
+    }
+    println!(
+        "{}{}: injected ({})",
+        a.kind,
+        a.message.map_or(String::new(), |m| format!(" on {m}")),
+        j["applied"].as_str().unwrap_or("")
+    );
+    Ok(())
 }
 
 /// One HTTP/1.1 POST of a JSON body: (status, body).

@@ -18,6 +18,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use anyhow::Context;
+use leafhil::rt::fault::{FaultCommand, FaultRequest};
 use leafhil::rt::tap::{LATENCY_BINS, Snapshot, TapReader, TuneRequest, WHO};
 use serde_json::{Value, json};
 
@@ -43,6 +44,9 @@ pub struct UiMeta {
     pub bus_load_percent: f64,
     /// The model's tunables as built (their values then).
     pub tunables: Vec<leafhil::model::Tunable>,
+    /// The emulator's sent messages in send order, with their signals' names (what a fault
+    /// can act on).
+    pub tx_messages: Vec<leafhil::can::map::TxMessage>,
 }
 
 pub struct Console {
@@ -59,6 +63,7 @@ struct Shared {
     tunes: crossbeam_channel::Sender<TuneRequest>,
     values: Mutex<Vec<f64>>,
     accepted: AtomicUsize,
+    faults: crossbeam_channel::Sender<FaultCommand>,
     token: String,
     readonly: bool,
     streams: AtomicUsize,
@@ -83,6 +88,7 @@ pub fn start(
     addr: &str,
     reader: TapReader,
     tunes: crossbeam_channel::Sender<TuneRequest>,
+    faults: crossbeam_channel::Sender<FaultCommand>,
     meta: UiMeta,
     readonly: bool,
     loop_cpu: Option<usize>,
@@ -101,6 +107,7 @@ pub fn start(
         tunes,
         values: Mutex::new(values),
         accepted: AtomicUsize::new(0),
+        faults,
         meta,
         token: token.clone(),
         readonly,
@@ -207,7 +214,7 @@ fn route(sh: &Arc<Shared>, req: tiny_http::Request, loop_cpu: Option<usize>) {
 
 /// The control endpoints: refused read-only, refused without the token; `/api/params` takes
 /// `{"name": …, "value": …}`, checks it against the tunable's range and hands it to the loop;
-/// `/api/faults` is not built yet and says so. A refused request changes nothing.
+/// `/api/faults` a fault (see [`inject`]). A refused request changes nothing.
 fn control(sh: &Shared, mut req: tiny_http::Request, path: &str) {
     if sh.readonly {
         return error(
@@ -229,13 +236,6 @@ fn control(sh: &Shared, mut req: tiny_http::Request, path: &str) {
              (header `Authorization: Bearer TOKEN`)",
         );
     }
-    if path != "/api/params" {
-        return error(
-            req,
-            501,
-            &format!("{path}: fault injection is not in this build yet; nothing was changed"),
-        );
-    }
     let who = req
         .headers()
         .iter()
@@ -249,6 +249,9 @@ fn control(sh: &Shared, mut req: tiny_http::Request, path: &str) {
         return error(req, 400, "the body is not UTF-8 text");
     }
     let parsed: Result<Value, _> = serde_json::from_str(&body);
+    if path == "/api/faults" {
+        return inject(sh, req, parsed.ok(), &body, who);
+    }
     let (name, value) = match &parsed {
         Ok(v) => (v["name"].as_str(), v["value"].as_f64()),
         Err(_) => (None, None),
@@ -299,8 +302,86 @@ fn control(sh: &Shared, mut req: tiny_http::Request, path: &str) {
     );
 }
 
+/// `POST /api/faults`: `{"kind": …, "message": …, "signal": …, "value": …, "duration_s": …}`
+/// or `{"kind": "clear"}`, checked against the emulator's messages, handed to the loop.
+fn inject(sh: &Shared, req: tiny_http::Request, body: Option<Value>, text: &str, who: u8) {
+    let Some(b) = body.filter(|b| b["kind"].is_string()) else {
+        return error(
+            req,
+            400,
+            &format!("the body must be {{\"kind\": …, \"message\": …}}, not `{text}`"),
+        );
+    };
+    let kind_name = b["kind"].as_str().unwrap_or("");
+    let cmd = if kind_name == "clear" {
+        FaultCommand::ClearAll
+    } else {
+        let (tx, msg) = match b["message"].as_str() {
+            Some(m) => match sh.meta.tx_messages.iter().position(|x| x.name == m) {
+                Some(t) => (t, Some(&sh.meta.tx_messages[t])),
+                None => {
+                    let names: Vec<&str> = sh
+                        .meta
+                        .tx_messages
+                        .iter()
+                        .map(|x| x.name.as_str())
+                        .collect();
+                    return error(
+                        req,
+                        404,
+                        &format!(
+                            "the emulator does not send `{m}`; it sends: {}",
+                            names.join(", ")
+                        ),
+                    );
+                }
+            },
+            None => (0, None),
+        };
+        let kind = match leafhil::config::faults::fault_kind(
+            kind_name,
+            msg,
+            b["signal"].as_str(),
+            b["value"].as_f64(),
+        ) {
+            Ok(k) => k,
+            Err(e) => return error(req, 400, &e),
+        };
+        if kind.per_message() && b["message"].as_str().is_none() {
+            return error(req, 400, &format!("a `{kind_name}` fault needs `message`"));
+        }
+        let cycles = match b["duration_s"].as_f64() {
+            None => None,
+            Some(d) if d.is_finite() && d > 0.0 && d <= 1e6 => {
+                Some(((d * 1e9 / sh.meta.period_ns as f64).round() as u64).max(1))
+            }
+            Some(d) => {
+                return error(
+                    req,
+                    400,
+                    &format!("`duration_s` = {d}: must be > 0 and ≤ 1e6"),
+                );
+            }
+        };
+        FaultCommand::Inject(FaultRequest {
+            kind,
+            tx,
+            cycles,
+            who,
+        })
+    };
+    if sh.faults.try_send(cmd).is_err() {
+        return error(req, 503, "the loop has commands waiting: try again");
+    }
+    respond(
+        req,
+        202,
+        json!({ "kind": kind_name, "message": b["message"], "applied": "at the loop's next cycle boundary" }),
+    );
+}
+
 const STATES: [&str; 4] = ["INIT", "WAIT_RIG", "RUN", "FAULT"];
-const REASONS: [&str; 4] = ["-", "rx timeout", "overruns", "bus"];
+const REASONS: [&str; 5] = ["-", "rx timeout", "overruns", "bus", "injected"];
 
 fn name_of(table: &[&'static str], code: u8) -> &'static str {
     table.get(usize::from(code)).copied().unwrap_or("?")
@@ -367,6 +448,8 @@ fn snapshot_json(m: &UiMeta, s: &Snapshot) -> Value {
             "at_or_over_1ms": s.latency_over,
         },
         "control": "token",
+        "tx_messages": m.tx_messages.iter().map(|x| json!({ "name": x.name, "signals": x.signals,
+            "crc": x.crc, "alive": x.alive })).collect::<Vec<_>>(),
     })
 }
 

@@ -195,6 +195,20 @@ impl Hil {
 impl Hil {
     /// The rig controller's side of the same map: it sends what the emulator receives and
     /// receives what the emulator sends, on ports named like the model's (`z.z_mm` …).
+    /// (message, signal) of the emulator's `@state`, `@fault_reason` and `@overruns` as the
+    /// config binds them, for the rig's [`crate::replay::rig::Watch`].
+    pub fn state_signals(&self) -> [Option<(String, String)>; 3] {
+        let find = |field: &str| {
+            self.spec.tx.iter().find_map(|t| {
+                t.bind
+                    .iter()
+                    .find(|(_, p)| p.as_str() == field)
+                    .map(|(sig, _)| (t.message.clone(), sig.clone()))
+            })
+        };
+        [find("@state"), find("@fault_reason"), find("@overruns")]
+    }
+
     pub fn rig_map(
         &self,
         model: &dyn crate::model::Model,

@@ -11,6 +11,7 @@
 mod assembly;
 mod bogie;
 mod error;
+pub mod faults;
 pub mod hil;
 mod schema;
 mod spring;

@@ -30,6 +30,20 @@ const CHUNK: usize = 128;
 /// `Row::first` of a live-tuning event (`v` = index, old, new, who) rather than a piece of a
 /// cycle.
 const EVENT: u32 = u32::MAX;
+/// `Row::first` of a fault-injection event (`v` = kind code, message, value, who, cycles).
+const FAULT_EVENT: u32 = u32::MAX - 1;
+/// Fault kind codes in a [`FAULT_EVENT`] row; 8 clears all.
+const FAULT_KINDS: [&str; 9] = [
+    "drop",
+    "delay",
+    "freeze_alive",
+    "corrupt_crc",
+    "stick",
+    "stop_tx",
+    "add_exec",
+    "force_fault",
+    "clear_all",
+];
 /// Channel messages held for the writer at most (some 17 MB of rows).
 const MAX_QUEUED: usize = 16_384;
 
@@ -87,24 +101,50 @@ pub struct LoopRecorder {
     dropped: Arc<AtomicU64>,
 }
 
-impl CycleObserver for LoopRecorder {
-    fn on_tune(&mut self, cycle: u64, index: usize, old: f64, new: f64, who: u8) {
+impl LoopRecorder {
+    /// Hands an event (`first` = [`EVENT`] or [`FAULT_EVENT`], its numbers in `vals`) to the
+    /// writer; a lost event makes the record unverifiable, so it is counted like a lost row.
+    fn event(&mut self, cycle: u64, first: u32, vals: &[f64]) {
         let mut row = Row {
             cycle,
             t_ns: 0,
-            first: EVENT,
-            n: 4,
+            first,
+            n: vals.len() as u32,
             v: [0.0; CHUNK],
         };
-        row.v[..4].copy_from_slice(&[index as f64, old, new, f64::from(who)]);
+        row.v[..vals.len()].copy_from_slice(vals);
         let sent = match self.delivery {
             Delivery::Block => self.tx.send(row).is_ok(),
             Delivery::DropCounted => self.tx.try_send(row).is_ok(),
         };
         if !sent {
-            // A lost event makes the record unverifiable: counted like a lost row.
             self.dropped.fetch_add(1, Ordering::Relaxed);
         }
+    }
+}
+
+impl CycleObserver for LoopRecorder {
+    fn on_fault(&mut self, cycle: u64, cmd: &crate::rt::fault::FaultCommand) {
+        use crate::rt::fault::FaultCommand;
+        let (code, tx, value, who, cycles) = match cmd {
+            FaultCommand::ClearAll => (8, 0, 0.0, 0, 0.0),
+            FaultCommand::Inject(r) => (
+                FAULT_KINDS
+                    .iter()
+                    .position(|k| *k == r.kind.name())
+                    .unwrap_or(0),
+                r.tx,
+                r.kind.value(),
+                r.who,
+                r.cycles.map_or(-1.0, |c| c as f64),
+            ),
+        };
+        let vals = [code as f64, tx as f64, value, f64::from(who), cycles];
+        self.event(cycle, FAULT_EVENT, &vals);
+    }
+
+    fn on_tune(&mut self, cycle: u64, index: usize, old: f64, new: f64, who: u8) {
+        self.event(cycle, EVENT, &[index as f64, old, new, f64::from(who)]);
     }
 
     fn on_cycle(&mut self, cycle: u64, t_ns: u64, inputs: &[f64], outputs: &[f64]) {
@@ -260,6 +300,23 @@ pub fn start_loop(
                     Ok(r) => {
                         if out.error.is_some() {
                             continue; // keep draining so the loop never waits on a dead disk
+                        }
+                        if r.first == FAULT_EVENT {
+                            // For the reader: the model never sees a fault, `verify` skips it.
+                            let kind = FAULT_KINDS.get(r.v[0] as usize).copied().unwrap_or("?");
+                            let who = crate::rt::tap::WHO
+                                .get(r.v[3] as usize)
+                                .copied()
+                                .unwrap_or("?");
+                            let l = format!(
+                                "{},fault.{kind}.tx{},{:?},{:?},{who}\n",
+                                r.cycle, r.v[1] as usize, r.v[4], r.v[2]
+                            );
+                            match ev.write_all(l.as_bytes()) {
+                                Ok(()) => out.events += 1,
+                                Err(e) => fail(e, &mut out),
+                            }
+                            continue;
                         }
                         if r.first == EVENT {
                             let name = tunables.get(r.v[0] as usize).map_or("?", String::as_str);
@@ -667,6 +724,10 @@ fn read_events(
         let cycle: u64 = f[0]
             .parse()
             .map_err(|_| bad(format!("bad cycle `{}`", f[0])))?;
+        if f[1].starts_with("fault.") {
+            // A fault acted on the frames, never on the model: nothing to replay.
+            continue;
+        }
         let index = names
             .iter()
             .position(|n| n == f[1])
@@ -688,11 +749,16 @@ fn read_events(
             new,
         });
     }
-    if out.len() as u64 != want {
+    let faults = text
+        .lines()
+        .skip(1)
+        .filter(|l| l.split(',').nth(1).is_some_and(|n| n.starts_with("fault.")))
+        .count();
+    if (out.len() + faults) as u64 != want {
         return Err(RecordError::Format {
             file: ep,
             line: 1,
-            reason: format!("{} events, meta.json counts {want}", out.len()),
+            reason: format!("{} events, meta.json counts {want}", out.len() + faults),
         });
     }
     Ok(out)

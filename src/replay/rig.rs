@@ -3,7 +3,8 @@
 //! never paced by sleeps between frames.
 
 use super::record::Side;
-use crate::can::map::CanMap;
+use crate::can::Frame;
+use crate::can::map::{CanMap, RxOutcome};
 use crate::can::{Bus, Sent};
 
 /// A stimulus: the command port values at tick `k` (ports named like the model's inputs).
@@ -62,6 +63,210 @@ pub struct RigPlayer {
     /// Bus errors seen (a read or send failed); each drives a reopen, at most every 100 ms.
     pub bus_errors: u64,
     next_reopen_ns: u64,
+    /// What the rig checks of the emulator's frames (see [`Watch`]).
+    pub watch: Watch,
+}
+
+/// What a rig controller's safety logic checks of the emulator's frames, per message: missing
+/// frames (more than [`MISSING_PERIODS`] periods since the last), bad CRCs, repeated or
+/// out-of-sequence alive counters, a signal that stopped moving after it moved
+/// ([`FLAT_FRAMES`] frames of one raw value); and of the emulator's state message its STATE,
+/// FAULT_REASON and OVERRUNS. Each finding keeps the tick it was first seen at.
+#[derive(Debug, Clone, Default)]
+pub struct Watch {
+    pub messages: Vec<MessageWatch>,
+    /// The emulator's state (0…3), fault reason and overrun count as last decoded, with the
+    /// signals they come from: (message, signal) in the rig map's database.
+    pub state: Option<u64>,
+    pub fault_reason: Option<u64>,
+    pub overruns: Option<u64>,
+    state_signals: [Option<(usize, usize)>; 3],
+    /// First tick the emulator reported FAULT, and that its overruns grew.
+    pub fault_at: Option<u64>,
+    pub overruns_grew_at: Option<u64>,
+}
+
+/// Periods without a frame that make a message "missing".
+pub const MISSING_PERIODS: u64 = 3;
+/// Frames of one raw value that make a signal that moved before "flat".
+pub const FLAT_FRAMES: u32 = 50;
+
+#[derive(Debug, Clone, Default)]
+pub struct MessageWatch {
+    pub name: String,
+    /// In ticks.
+    pub period: u64,
+    pub last_seen: Option<u64>,
+    pub missing_at: Option<u64>,
+    pub bad_crc: u64,
+    pub bad_crc_at: Option<u64>,
+    pub bad_counter: u64,
+    pub bad_counter_at: Option<u64>,
+    /// Per signal of the message: last raw value, frames it held, whether it ever moved, and
+    /// the first tick it went flat.
+    signals: Vec<(u64, u32, bool)>,
+    pub flat_at: Option<(u64, String)>,
+}
+
+impl Watch {
+    /// Watches the received messages of `map` at their periods (`dt` seconds a tick), and
+    /// the emulator's state from the signals named in `state` (`@state`, `@fault_reason`,
+    /// `@overruns` as the HIL config binds them: (message, signal) names).
+    pub fn new(map: &CanMap, dt: f64, state: [Option<(String, String)>; 3]) -> Self {
+        let messages = map
+            .rx_table()
+            .into_iter()
+            .map(|(name, period_ms, _)| {
+                let n = map
+                    .db
+                    .messages
+                    .iter()
+                    .find(|m| m.name == name)
+                    .map_or(0, |m| m.signals.len());
+                MessageWatch {
+                    name,
+                    period: ((period_ms * 1e-3 / dt).round() as u64).max(1),
+                    signals: vec![(0, 0, false); n],
+                    ..MessageWatch::default()
+                }
+            })
+            .collect();
+        let find = |ms: &Option<(String, String)>| {
+            let (m, sg) = ms.as_ref()?;
+            let (mi, msg) = map
+                .db
+                .messages
+                .iter()
+                .enumerate()
+                .find(|(_, x)| &x.name == m)?;
+            Some((mi, msg.signals.iter().position(|x| &x.name == sg)?))
+        };
+        Watch {
+            messages,
+            state_signals: [find(&state[0]), find(&state[1]), find(&state[2])],
+            ..Watch::default()
+        }
+    }
+
+    fn frame(&mut self, map: &CanMap, f: &Frame, outcome: RxOutcome, tick: u64) {
+        let (rx, ok, verdict) = match outcome {
+            RxOutcome::Accepted { rx, .. } => (rx, true, None),
+            RxOutcome::Rejected { rx, verdict } => (rx, false, Some(verdict)),
+            RxOutcome::Unknown => return,
+        };
+        let Some(w) = self.messages.get_mut(rx) else {
+            return;
+        };
+        w.last_seen = Some(tick);
+        use crate::can::e2e::Verdict::*;
+        match verdict {
+            Some(BadCrc) => {
+                w.bad_crc += 1;
+                w.bad_crc_at.get_or_insert(tick);
+            }
+            Some(Repeated | WrongSequence | BadCounter) => {
+                w.bad_counter += 1;
+                w.bad_counter_at.get_or_insert(tick);
+            }
+            _ => {}
+        }
+        let Some((mi, m)) = map.db.by_id(f.raw_id(), f.is_extended()) else {
+            return;
+        };
+        if ok {
+            for (k, s) in m.signals.iter().enumerate() {
+                let raw = s.get_raw(f.data());
+                if let Some(slot) = w.signals.get_mut(k) {
+                    if slot.0 == raw {
+                        slot.1 = slot.1.saturating_add(1);
+                        if slot.2 && slot.1 == FLAT_FRAMES && w.flat_at.is_none() {
+                            w.flat_at = Some((tick, s.name.clone()));
+                        }
+                    } else {
+                        // Moving after a first value; E2E signals move every frame.
+                        slot.2 = slot.1 > 0 || slot.2;
+                        *slot = (raw, 1, slot.2);
+                    }
+                }
+            }
+        }
+        for (i, sig) in self.state_signals.iter().enumerate() {
+            let Some((smi, si)) = *sig else { continue };
+            if smi != mi {
+                continue;
+            }
+            let v = m.signals[si].get_raw(f.data());
+            match i {
+                0 => {
+                    self.state = Some(v);
+                    if v == 3 {
+                        self.fault_at.get_or_insert(tick);
+                    }
+                }
+                1 => self.fault_reason = Some(v),
+                _ => {
+                    if self.overruns.is_some_and(|o| v > o) {
+                        self.overruns_grew_at.get_or_insert(tick);
+                    }
+                    self.overruns = Some(v);
+                }
+            }
+        }
+    }
+
+    fn tick(&mut self, tick: u64) {
+        for w in &mut self.messages {
+            if let Some(last) = w.last_seen {
+                if tick > last + MISSING_PERIODS * w.period {
+                    w.missing_at.get_or_insert(tick);
+                }
+            }
+        }
+    }
+
+    /// Forgets the findings (not what it learnt of the signals): a new episode starts.
+    pub fn clear_findings(&mut self) {
+        for w in &mut self.messages {
+            (w.missing_at, w.bad_crc_at, w.bad_counter_at, w.flat_at) = (None, None, None, None);
+            (w.bad_crc, w.bad_counter) = (0, 0);
+        }
+        (self.fault_at, self.overruns_grew_at) = (None, None);
+    }
+
+    /// Every finding, for a person: `TRUCK_FORCE: bad CRC from tick 1201 (3 frames)`.
+    pub fn findings(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        for w in &self.messages {
+            if let Some(t) = w.missing_at {
+                out.push(format!("{}: missing from tick {t}", w.name));
+            }
+            if let Some(t) = w.bad_crc_at {
+                out.push(format!(
+                    "{}: bad CRC from tick {t} ({} frames)",
+                    w.name, w.bad_crc
+                ));
+            }
+            if let Some(t) = w.bad_counter_at {
+                out.push(format!(
+                    "{}: alive counter stale or out of sequence from tick {t} ({} frames)",
+                    w.name, w.bad_counter
+                ));
+            }
+            if let Some((t, s)) = &w.flat_at {
+                out.push(format!("{}: {s} flat from tick {t}", w.name));
+            }
+        }
+        if let Some(t) = self.fault_at {
+            out.push(format!(
+                "emulator in FAULT from tick {t} (reason code {})",
+                self.fault_reason.unwrap_or(0)
+            ));
+        }
+        if let Some(t) = self.overruns_grew_at {
+            out.push(format!("emulator overruns rising from tick {t}"));
+        }
+        out
+    }
 }
 
 impl RigPlayer {
@@ -78,6 +283,7 @@ impl RigPlayer {
             unsent: 0,
             bus_errors: 0,
             next_reopen_ns: 0,
+            watch: Watch::default(),
         }
     }
 
@@ -114,6 +320,7 @@ impl RigPlayer {
             self.bus_failed(now_ns);
         }
         self.drain(now_ns);
+        self.watch.tick(self.tick);
         if let Some(r) = self.recorder.as_mut() {
             r.tick(t, &self.cmd, &self.fb);
         }
@@ -130,7 +337,8 @@ impl RigPlayer {
                     if let Some(r) = self.recorder.as_mut() {
                         r.frame(t, &f, Side::Emulator);
                     }
-                    self.map.on_frame(&f, now_ns, &mut self.fb);
+                    let outcome = self.map.on_frame(&f, now_ns, &mut self.fb);
+                    self.watch.frame(&self.map, &f, outcome, self.tick);
                 }
                 Ok(None) => break,
                 Err(_) => {

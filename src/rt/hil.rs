@@ -39,6 +39,8 @@ pub enum FaultReason {
     Overrun = 2,
     /// The bus failed this cycle (interface down, bus-off, I/O error).
     Bus = 3,
+    /// An operator forced it (fault injection from the console).
+    Injected = 4,
 }
 
 /// The receive messages whose timeout bit is set in `timeouts`.
@@ -58,6 +60,7 @@ impl FaultReason {
             1 => FaultReason::RxTimeout,
             2 => FaultReason::Overrun,
             3 => FaultReason::Bus,
+            4 => FaultReason::Injected,
             _ => FaultReason::None,
         }
     }
@@ -71,6 +74,7 @@ impl FaultReason {
             }
             FaultReason::Overrun => "overruns".into(),
             FaultReason::Bus => "bus".into(),
+            FaultReason::Injected => "injected".into(),
         }
     }
 }
@@ -163,6 +167,8 @@ pub struct Counters {
     /// Live-tuning changes applied at a cycle boundary, and refused by the model.
     pub tunes_applied: u64,
     pub tunes_refused: u64,
+    /// Fault-injection requests the loop refused (the set full, no such message).
+    pub faults_refused: u64,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -189,6 +195,10 @@ pub trait CycleObserver: Send {
     /// tunables, its old and new value, who asked ([`super::tap::WHO`]).
     fn on_tune(&mut self, cycle: u64, index: usize, old: f64, new: f64, who: u8) {
         let _ = (cycle, index, old, new, who);
+    }
+    /// A fault-injection command took effect at the start of `cycle`.
+    fn on_fault(&mut self, cycle: u64, cmd: &super::fault::FaultCommand) {
+        let _ = (cycle, cmd);
     }
 }
 
@@ -233,6 +243,10 @@ pub struct Hil {
     observer: Option<Box<dyn CycleObserver>>,
     tap: Option<super::tap::TapWriter>,
     tunes: Option<crossbeam_channel::Receiver<super::tap::TuneRequest>>,
+    faults: Option<(
+        super::fault::Faults,
+        crossbeam_channel::Receiver<super::fault::FaultCommand>,
+    )>,
     next_reopen_ns: u64,
     /// The CAN controller's state as the bus last reported it.
     controller: Option<CanState>,
@@ -288,6 +302,7 @@ impl Hil {
             observer: None,
             tap: None,
             tunes: None,
+            faults: None,
             next_reopen_ns: 0,
             controller: None,
         }
@@ -313,6 +328,32 @@ impl Hil {
     pub fn with_tunes(mut self, rx: crossbeam_channel::Receiver<super::tap::TuneRequest>) -> Self {
         self.tunes = Some(rx);
         self
+    }
+
+    /// Takes fault-injection commands from `rx`, at cycle boundaries.
+    pub fn with_faults(
+        mut self,
+        rx: crossbeam_channel::Receiver<super::fault::FaultCommand>,
+    ) -> Self {
+        self.set_faults(rx);
+        self
+    }
+
+    /// As [`Self::with_faults`] on a built loop.
+    pub fn set_faults(&mut self, rx: crossbeam_channel::Receiver<super::fault::FaultCommand>) {
+        self.faults = Some((super::fault::Faults::new(self.map.tx_count()), rx));
+    }
+
+    /// A fault scenario's commands by cycle (needs [`Self::set_faults`] first; without it
+    /// this sets up faults with a channel nobody sends on).
+    pub fn set_fault_schedule(&mut self, s: Vec<(u64, super::fault::FaultCommand)>) {
+        if self.faults.is_none() {
+            let (_tx, rx) = super::fault::fault_channel();
+            self.set_faults(rx);
+        }
+        if let Some((f, _)) = &mut self.faults {
+            f.set_schedule(s);
+        }
     }
 
     /// As [`Self::with_tunes`] on a built loop.
@@ -403,7 +444,9 @@ impl Hil {
 
     fn update_state(&mut self, now: u64, timeouts: u32) {
         // The most direct cause first: a failed bus explains the timeouts that follow it.
-        let reason = if self.bus_failed {
+        let reason = if self.faults.as_ref().is_some_and(|f| f.0.force_fault) {
+            FaultReason::Injected
+        } else if self.bus_failed {
             FaultReason::Bus
         } else if timeouts != 0 {
             FaultReason::RxTimeout
@@ -482,6 +525,27 @@ impl Hil {
         }
     }
 
+    /// Takes the fault commands waiting (at most [`super::fault::MAX_ACTIVE`] a cycle), each
+    /// an event for the observer, and sets what acts this cycle on the map.
+    fn take_faults(&mut self) {
+        let Some((f, rx)) = &mut self.faults else {
+            return;
+        };
+        for _ in 0..super::fault::MAX_ACTIVE {
+            let Some(cmd) = f.due(self.cycle).or_else(|| rx.try_recv().ok()) else {
+                break;
+            };
+            if f.command(cmd, self.cycle) {
+                if let Some(o) = &mut self.observer {
+                    o.on_fault(self.cycle, &cmd);
+                }
+            }
+        }
+        f.update(self.cycle);
+        self.counters.faults_refused = f.refused;
+        self.map.set_tx_faults(&f.tx);
+    }
+
     /// Applies the live-tuning changes waiting (at most [`super::tap::TUNES_PER_CYCLE`]),
     /// each an event for the observer.
     fn take_tunes(&mut self) {
@@ -508,11 +572,21 @@ impl Hil {
         let latency = wake.saturating_sub(deadline);
         self.drain(wake);
         let timeouts = self.map.timeouts(wake);
+        self.take_faults();
         // Sees this cycle's reads and the previous cycle's sends, then starts afresh.
         self.update_state(wake, timeouts);
         self.bus_failed = false;
         self.take_tunes();
         let st = self.model.step(&self.inputs, &mut self.outputs);
+        if let Some(extra) = self
+            .faults
+            .as_ref()
+            .map(|f| f.0.add_exec_ns)
+            .filter(|n| *n > 0)
+        {
+            // Injected execution time: the cycle ends that much later, as a slow step would.
+            self.clock.sleep_until(self.clock.now_ns() + extra);
+        }
         self.model_fault = !st.ok();
         if self.model_fault {
             self.counters.model_faults += 1;

@@ -134,6 +134,7 @@ fn run(
                     (3, FaultReason::RxTimeout) => "  (FAULT: receive timeout)",
                     (3, FaultReason::Overrun) => "  (FAULT: overruns)",
                     (3, FaultReason::Bus) => "  (FAULT: bus)",
+                    (3, FaultReason::Injected) => "  (FAULT: injected)",
                     _ => "",
                 };
                 window.sort_unstable();

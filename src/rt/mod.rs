@@ -7,6 +7,7 @@
 //! calls; logging leaves the loop over a bounded channel that drops rather than waits.
 
 pub mod clock;
+pub mod fault;
 pub mod hil;
 pub mod histogram;
 pub mod jitter;

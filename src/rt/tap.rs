@@ -120,8 +120,8 @@ pub struct TuneRequest {
     pub who: u8,
 }
 
-/// Who changed a tunable, by [`TuneRequest::who`].
-pub const WHO: [&str; 3] = ["api", "page", "cli"];
+/// Who changed a tunable or injected a fault, by [`TuneRequest::who`].
+pub const WHO: [&str; 4] = ["api", "page", "cli", "scenario"];
 
 /// The changes a cycle takes at most (more wait for the next): a bound on the loop's work.
 pub const TUNES_PER_CYCLE: usize = 8;
