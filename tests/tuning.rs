@@ -144,7 +144,8 @@ fn tunables_have_ranges_and_the_model_refuses_outside_them() {
         [
             "design_load_n",
             "friction.coulomb_scale",
-            "front.sbump.gap_mm"
+            "front.sbump.gap_mm",
+            "front.sbump.stiffness_scale"
         ],
         "{t:?}"
     );

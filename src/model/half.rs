@@ -113,6 +113,8 @@ pub struct HalfSpring {
     s_bump: Option<SBumpDef>,
     /// Warm start (x_b, c, λ) from the previous solve.
     state: Vector3<f64>,
+    /// Factor on the S-bump's contact law (live tuning; 1 as configured).
+    sbump_scale: f64,
     /// Reduced coordinates of the last converged solve, for [`Self::tangent`].
     last_p: VecR,
     /// Full (unreduced) system kept for verification: stiffness, shortening, master indices.
@@ -292,6 +294,7 @@ impl HalfSpring {
             contact_node,
             s_bump: def.s_bump,
             state: Vector3::zeros(),
+            sbump_scale: 1.0,
             last_p: VecR::zeros(),
             full: FullSystem { k, h, masters },
             stress_per_moment,
@@ -317,6 +320,16 @@ impl HalfSpring {
         self.s_bump.as_ref().map(|s| s.gap)
     }
 
+    /// The factor on the S-bump's contact law.
+    pub fn sbump_scale(&self) -> f64 {
+        self.sbump_scale
+    }
+
+    /// Sets the factor on the S-bump's contact law (live tuning); returns the old one.
+    pub fn set_sbump_scale(&mut self, k: f64) -> f64 {
+        std::mem::replace(&mut self.sbump_scale, k)
+    }
+
     /// Sets the S-bump's free gap [m] (live tuning; the contact law is unchanged).
     pub fn set_sbump_gap(&mut self, gap: f64) -> Option<f64> {
         self.s_bump
@@ -332,6 +345,7 @@ impl HalfSpring {
                 let pen = sb.direction * c - sb.gap;
                 if pen > 0.0 {
                     let (f, k) = sb.law.eval(pen);
+                    let (f, k) = (f * self.sbump_scale, k * self.sbump_scale);
                     let f = f.max(0.0);
                     (sb.direction * f, k.max(0.0), f)
                 } else {

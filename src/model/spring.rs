@@ -260,6 +260,7 @@ enum Tune {
     FrictionScale,
     DamperScale,
     SbumpGap(usize),
+    SbumpStiffness(usize),
 }
 
 /// How far live tuning may take a value: a factor of the configured one either way, or a
@@ -380,6 +381,7 @@ impl LeafSpring {
         for i in 0..2 {
             if self.halves[i].sbump_gap().is_some() {
                 t.push(Tune::SbumpGap(i));
+                t.push(Tune::SbumpStiffness(i));
             }
         }
         self.tune = t;
@@ -864,6 +866,14 @@ impl Model for LeafSpring {
                         self.halves[i].sbump_gap().unwrap_or(0.0) / MM,
                         "free gap between leaf and S-bump at the design position",
                     ),
+                    Tune::SbumpStiffness(i) => (
+                        format!("{}.sbump.stiffness_scale", ["front", "rear"][i]),
+                        "",
+                        0.0,
+                        TUNE_SCALE_MAX,
+                        self.halves[i].sbump_scale(),
+                        "factor on the configured S-bump contact law",
+                    ),
                 };
                 super::Tunable {
                     name,
@@ -899,6 +909,10 @@ impl Model for LeafSpring {
                 let v = tune_range(value, 0.0, TUNE_SCALE_MAX)?;
                 let d = self.damper.as_mut().ok_or(TuneError::Unknown)?;
                 Ok(std::mem::replace(&mut d.scale, v))
+            }
+            Some(Tune::SbumpStiffness(i)) => {
+                let v = tune_range(value, 0.0, TUNE_SCALE_MAX)?;
+                Ok(self.halves[i].set_sbump_scale(v))
             }
             Some(Tune::SbumpGap(i)) => {
                 let v = tune_range(value, 0.0, TUNE_GAP_MAX / MM)?;
