@@ -182,3 +182,105 @@ fn tunables_have_ranges_and_the_model_refuses_outside_them() {
     assert!((old - 360e3 * 1.96 / 16.0).abs() < 0.01 * old, "{old}");
     assert_eq!(a.tunables()[i].value, 1000.0);
 }
+
+/// A geometry change (issue 11): a model rebuilt off the loop from changed config text takes
+/// over at a cycle boundary; the record keeps its config (`model_<id>.toml`) and a
+/// `model.swap` event, and `verify` rebuilds it there — the run verifies bit for bit; a model
+/// with other ports is refused and the old one keeps running.
+#[test]
+fn a_rebuilt_model_takes_over_at_a_cycle_boundary_and_the_record_verifies() {
+    let hil = leafhil::config::hil::load(Path::new("config/hil.toml")).unwrap();
+    let text = leafhil::config::record_text(&hil.model_path).unwrap();
+    let stiffer = text.replace(
+        "thickness_mm = 15, length_mm = 620",
+        "thickness_mm = 17, length_mm = 620",
+    );
+    assert_ne!(stiffer, text);
+    let model = leafhil::config::parse(&hil.model_path, &text)
+        .unwrap()
+        .into_model();
+    let dir = std::env::temp_dir().join(format!("leafhil-swap-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (rec, writer) =
+        record::start_loop(&dir, &text, model.as_ref(), record::Delivery::Block).unwrap();
+    std::fs::write(dir.join("model_1.toml"), &stiffer).unwrap();
+    let mut lc = LoadCase::load(
+        Path::new("config/loadcases/K1.toml"),
+        &model.input_defaults(),
+        1e-3,
+    )
+    .unwrap();
+    let mut nodes = leafhil::can::sim::bus(2, 4096);
+    let rig_node = nodes.pop().unwrap();
+    let emu_node = nodes.pop().unwrap();
+    let mut rig = RigPlayer::new(
+        hil.rig_map(model.as_ref(), model.step_ns()).unwrap(),
+        Box::new(rig_node),
+        model.default_inputs(),
+        model.outputs().len(),
+    );
+    let fz = model.output_index("z.fz_n").unwrap();
+    let map = hil.emulator_map(model.as_ref(), 1_000_000).unwrap();
+    let ((stx, srx), (rtx, rrx)) = leafhil::rt::tap::swap_channels();
+    let mut emu = Hil::new(
+        model,
+        map,
+        Box::new(emu_node),
+        Box::new(leafhil::rt::MockClock::new(1_000_000_000)),
+        hil.loop_settings(1_000_000),
+    )
+    .with_observer(Box::new(rec))
+    .with_swaps(srx, rtx);
+    let build = |t: &str| {
+        leafhil::config::parse(Path::new("x.toml"), t)
+            .unwrap()
+            .into_model()
+    };
+    let mut forces = Vec::new();
+    for k in 0..1500u64 {
+        if k == 400 {
+            let bogie = std::fs::read_to_string("config/bogie_multi_leaf_12.toml").unwrap();
+            stx.send(leafhil::rt::tap::ModelSwap {
+                model: build(&bogie),
+                id: 9,
+                who: 0,
+            })
+            .unwrap();
+        }
+        if k == 700 {
+            stx.send(leafhil::rt::tap::ModelSwap {
+                model: build(&stiffer),
+                id: 1,
+                who: 0,
+            })
+            .unwrap();
+        }
+        rig.tick(&mut lc as &mut dyn Stimulus, 0);
+        emu.cycle();
+        forces.push(emu.outputs()[fz]);
+    }
+    let c = emu.counters();
+    assert_eq!((c.model_swaps, c.swaps_refused), (1, 1));
+    assert_eq!(
+        rrx.try_iter().count(),
+        2,
+        "both the refused and the replaced model came back"
+    );
+    drop(emu.take_observer());
+    writer.finish().unwrap();
+    let ev = std::fs::read_to_string(dir.join("events.csv")).unwrap();
+    assert!(ev.contains("\n700,model.swap,1,0,api"), "{ev}");
+    let v = record::verify(&dir).unwrap();
+    assert_eq!((v.cycles, v.first_mismatch), (1500, None));
+    // The stiffer stack answers the same deflection with more force than the plain run did.
+    let (_, plain, _) = run("swap-plain", &[]);
+    let later: f64 = (1000..1400).map(|k| (forces[k] - plain[k]).abs()).sum();
+    assert!(later > 1000.0, "{later}");
+    for k in 0..700 {
+        assert_eq!(forces[k].to_bits(), plain[k].to_bits(), "cycle {k}");
+    }
+    // Without its config the record cannot be replayed past the swap.
+    std::fs::remove_file(dir.join("model_1.toml")).unwrap();
+    assert!(record::verify(&dir).is_err());
+    let _ = std::fs::remove_dir_all(&dir);
+}

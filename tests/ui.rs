@@ -380,6 +380,31 @@ fn control_needs_the_token_and_a_change_reaches_the_force() {
     ]);
     assert!(ok, "{err}");
     assert!(said.contains("drop on EMU_AUX: injected"), "{said}");
+    // A geometry change: the rig spring with a thicker third leaf, rebuilt by the server and
+    // taken by the loop; a bogie (other ports) and broken text refused.
+    let text = std::fs::read_to_string("config/rig_spring.toml").unwrap();
+    let stiffer = text.replace(
+        "thickness_mm = 15, length_mm = 620",
+        "thickness_mm = 17, length_mm = 620",
+    );
+    let model = |body: &str| http(&ui.addr, "POST", "/api/model", &auth, body);
+    let (st, body) = model(&stiffer);
+    assert_eq!(st, 202, "{body}");
+    let bogie = std::fs::read_to_string("config/bogie_multi_leaf_12.toml").unwrap();
+    let (st, body) = model(&bogie);
+    assert_eq!(st, 409, "{body}");
+    assert!(body.contains("ports"), "{body}");
+    let (st, body) = model("kind = \"spring\"\n[spring]\nelements = 0\n");
+    assert_eq!(st, 400, "{body}");
+    let mut swapped = false;
+    for _ in 0..100 {
+        if snapshot(&ui)["counters"]["model_swaps"] == 1 {
+            swapped = true;
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert!(swapped, "the loop took the rebuilt model");
     drop(ui);
     let ro = start(&["--ui-readonly"]);
     assert!(ro.token.is_none(), "no token in read-only mode");

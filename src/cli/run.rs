@@ -211,6 +211,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
             rx_names: rx_names.clone(),
             tunables: model.tunables(),
             tx_messages: tx_messages.clone(),
+            record_dir: a.record.clone(),
             bus_load_percent: 100.0
                 * map.bus_load(
                     period,
@@ -220,11 +221,16 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         };
         let (ttx, trx) = leafhil::rt::tap::tune_channel();
         let (ftx, frx) = leafhil::rt::fault::fault_channel();
+        let ((stx, srx), (rtx, rrx)) = leafhil::rt::tap::swap_channels();
         let c = crate::cli::ui::start(
             addr,
             r,
             ttx,
             ftx,
+            crate::cli::ui::Swaps {
+                tx: stx,
+                retired: rrx,
+            },
             meta,
             a.ui_readonly,
             sched::loop_cpu(&rt),
@@ -253,7 +259,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
                 }
             );
         }
-        tap = Some((w, trx, frx));
+        tap = Some((w, trx, frx, srx, rtx));
         console = Some(c);
     }
     let mut recorder = None;
@@ -288,8 +294,12 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
                 hil.loop_settings(period),
             )
             .with_jitter(jtx);
-            if let Some((t, tunes, faults)) = tap {
-                hil = hil.with_tap(t).with_tunes(tunes).with_faults(faults);
+            if let Some((t, tunes, faults, swaps, retired)) = tap {
+                hil = hil
+                    .with_tap(t)
+                    .with_tunes(tunes)
+                    .with_faults(faults)
+                    .with_swaps(swaps, retired);
             }
             if let Some(s) = schedule {
                 hil.set_fault_schedule(s);

@@ -47,6 +47,14 @@ pub struct UiMeta {
     /// The emulator's sent messages in send order, with their signals' names (what a fault
     /// can act on).
     pub tx_messages: Vec<leafhil::can::map::TxMessage>,
+    /// The run's record folder, where a rebuilt model's config is kept for `verify`.
+    pub record_dir: Option<std::path::PathBuf>,
+}
+
+/// The model hand-over: rebuilt models in, replaced ones back out (dropped here).
+pub struct Swaps {
+    pub tx: crossbeam_channel::Sender<leafhil::rt::tap::ModelSwap>,
+    pub retired: crossbeam_channel::Receiver<Box<dyn leafhil::model::Model>>,
 }
 
 pub struct Console {
@@ -64,6 +72,9 @@ struct Shared {
     values: Mutex<Vec<f64>>,
     accepted: AtomicUsize,
     faults: crossbeam_channel::Sender<FaultCommand>,
+    swaps: Swaps,
+    /// The next rebuilt model's id (`model_<id>.toml` in the record).
+    next_model: AtomicUsize,
     token: String,
     readonly: bool,
     streams: AtomicUsize,
@@ -89,6 +100,7 @@ pub fn start(
     reader: TapReader,
     tunes: crossbeam_channel::Sender<TuneRequest>,
     faults: crossbeam_channel::Sender<FaultCommand>,
+    swaps: Swaps,
     meta: UiMeta,
     readonly: bool,
     loop_cpu: Option<usize>,
@@ -108,6 +120,8 @@ pub fn start(
         values: Mutex::new(values),
         accepted: AtomicUsize::new(0),
         faults,
+        swaps,
+        next_model: AtomicUsize::new(1),
         meta,
         token: token.clone(),
         readonly,
@@ -121,6 +135,8 @@ pub fn start(
                 leafhil::rt::sched::keep_off(cpu);
             }
             while !shared.stop.load(Ordering::Relaxed) {
+                // Models the loop let go are freed here, never on the loop's thread.
+                while shared.swaps.retired.try_recv().is_ok() {}
                 match server.recv_timeout(Duration::from_millis(100)) {
                     Ok(Some(req)) => route(&shared, req, loop_cpu),
                     Ok(None) => {}
@@ -206,7 +222,9 @@ fn route(sh: &Arc<Shared>, req: tiny_http::Request, loop_cpu: Option<usize>) {
                 eprintln!("leafhil ui: could not start a stream thread");
             }
         }
-        (Post, "/api/params") | (Post, "/api/faults") => control(sh, req, &path),
+        (Post, "/api/params") | (Post, "/api/faults") | (Post, "/api/model") => {
+            control(sh, req, &path)
+        }
         (Get, _) | (Post, _) => error(req, 404, &format!("no such endpoint: {path}")),
         (m, _) => error(req, 405, &format!("method {m} not allowed")),
     }
@@ -243,10 +261,14 @@ fn control(sh: &Shared, mut req: tiny_http::Request, path: &str) {
         .and_then(|h| WHO.iter().position(|w| *w == h.value.as_str()))
         .unwrap_or(0) as u8;
     let mut body = String::new();
-    if std::io::Read::read_to_string(&mut std::io::Read::take(req.as_reader(), 4096), &mut body)
+    let limit = if path == "/api/model" { 1 << 20 } else { 4096 };
+    if std::io::Read::read_to_string(&mut std::io::Read::take(req.as_reader(), limit), &mut body)
         .is_err()
     {
         return error(req, 400, "the body is not UTF-8 text");
+    }
+    if path == "/api/model" {
+        return swap(sh, req, &body, who);
     }
     let parsed: Result<Value, _> = serde_json::from_str(&body);
     if path == "/api/faults" {
@@ -299,6 +321,62 @@ fn control(sh: &Shared, mut req: tiny_http::Request, path: &str) {
         202,
         json!({ "name": name, "old": finite(old), "value": value, "unit": t.unit,
                 "accepted": n, "applied": "at the loop's next cycle boundary (counters.tunes_applied)" }),
+    );
+}
+
+/// `POST /api/model`: a model config (TOML, self-contained: an assembly's parts inline) built
+/// here, off the loop; refused unless it has the running model's ports and step; kept in the
+/// record as `model_<id>.toml`; taken by the loop at a cycle boundary.
+fn swap(sh: &Shared, req: tiny_http::Request, text: &str, who: u8) {
+    let model = match leafhil::config::parse(std::path::Path::new("posted model"), text) {
+        Ok(b) => b.into_model(),
+        Err(e) => return error(req, 400, &e.to_string()),
+    };
+    let names = |ps: &[leafhil::model::Port]| ps.iter().map(|p| p.name.clone()).collect::<Vec<_>>();
+    let want_in: Vec<String> = sh.meta.inputs.iter().map(|(n, _)| n.clone()).collect();
+    let want_out: Vec<String> = sh.meta.outputs.iter().map(|(n, _)| n.clone()).collect();
+    if names(model.inputs()) != want_in || names(model.outputs()) != want_out {
+        return error(
+            req,
+            409,
+            "the posted model's ports are not the running model's: only a model of the same \
+             kind and parts can take over (a geometry change, not another model)",
+        );
+    }
+    if model.step_ns() != sh.meta.period_ns {
+        return error(
+            req,
+            409,
+            &format!(
+                "the posted model steps every {} µs, the loop every {} µs",
+                model.step_ns() / 1000,
+                sh.meta.period_ns / 1000
+            ),
+        );
+    }
+    let id = sh.next_model.fetch_add(1, Ordering::SeqCst) as u32;
+    if let Some(dir) = &sh.meta.record_dir {
+        let p = dir.join(format!("model_{id}.toml"));
+        if let Err(e) = std::fs::write(&p, text) {
+            return error(
+                req,
+                500,
+                &format!("{}: {e}: the record could not keep it", p.display()),
+            );
+        }
+    }
+    let swap = leafhil::rt::tap::ModelSwap { model, id, who };
+    if sh.swaps.tx.try_send(swap).is_err() {
+        return error(
+            req,
+            503,
+            "a model is already waiting for the loop: try again",
+        );
+    }
+    respond(
+        req,
+        202,
+        json!({ "model": id, "applied": "at the loop's next cycle boundary (counters.model_swaps)" }),
     );
 }
 

@@ -32,6 +32,8 @@ const CHUNK: usize = 128;
 const EVENT: u32 = u32::MAX;
 /// `Row::first` of a fault-injection event (`v` = kind code, message, value, who, cycles).
 const FAULT_EVENT: u32 = u32::MAX - 1;
+/// `Row::first` of a model swap (`v` = id, who).
+const SWAP_EVENT: u32 = u32::MAX - 2;
 /// Fault kind codes in a [`FAULT_EVENT`] row; 8 clears all.
 const FAULT_KINDS: [&str; 9] = [
     "drop",
@@ -124,6 +126,10 @@ impl LoopRecorder {
 }
 
 impl CycleObserver for LoopRecorder {
+    fn on_swap(&mut self, cycle: u64, id: u32, who: u8) {
+        self.event(cycle, SWAP_EVENT, &[f64::from(id), f64::from(who)]);
+    }
+
     fn on_fault(&mut self, cycle: u64, cmd: &crate::rt::fault::FaultCommand) {
         use crate::rt::fault::FaultCommand;
         let (code, tx, value, who, cycles) = match cmd {
@@ -300,6 +306,18 @@ pub fn start_loop(
                     Ok(r) => {
                         if out.error.is_some() {
                             continue; // keep draining so the loop never waits on a dead disk
+                        }
+                        if r.first == SWAP_EVENT {
+                            let who = crate::rt::tap::WHO
+                                .get(r.v[1] as usize)
+                                .copied()
+                                .unwrap_or("?");
+                            let l = format!("{},model.swap,{},0,{who}\n", r.cycle, r.v[0] as u32);
+                            match ev.write_all(l.as_bytes()) {
+                                Ok(()) => out.events += 1,
+                                Err(e) => fail(e, &mut out),
+                            }
+                            continue;
                         }
                         if r.first == FAULT_EVENT {
                             // For the reader: the model never sees a fault, `verify` skips it.
@@ -626,6 +644,26 @@ pub fn verify(dir: &Path) -> Result<Verified, RecordError> {
         }
         // The live-tuning changes this cycle's step first saw, as the loop applied them.
         while let Some(e) = events.get(next_event).filter(|e| e.cycle == cycle) {
+            if e.index == usize::MAX {
+                // A rebuilt model took over at this cycle: the record keeps its config.
+                let mp = dir.join(format!("model_{}.toml", e.old as u32));
+                let next = crate::config::load(&mp)
+                    .map_err(|e| RecordError::Model(e.to_string()))?
+                    .into_model();
+                let same = |a: &[Port], b: &[Port]| {
+                    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.name == y.name)
+                };
+                if !same(next.inputs(), model.inputs()) || !same(next.outputs(), model.outputs()) {
+                    return Err(RecordError::Format {
+                        file: mp,
+                        line: 1,
+                        reason: "its ports are not the recorded model's".into(),
+                    });
+                }
+                model = next;
+                next_event += 1;
+                continue;
+            }
             let old = model
                 .set_tunable(e.index, e.new)
                 .map_err(|why| RecordError::Format {
@@ -726,6 +764,20 @@ fn read_events(
             .map_err(|_| bad(format!("bad cycle `{}`", f[0])))?;
         if f[1].starts_with("fault.") {
             // A fault acted on the frames, never on the model: nothing to replay.
+            continue;
+        }
+        if f[1] == "model.swap" {
+            let id: u32 = f[2]
+                .parse()
+                .map_err(|_| bad(format!("bad model id `{}`", f[2])))?;
+            out.push(Event {
+                line: li + 1,
+                cycle,
+                name: f[1].to_string(),
+                index: usize::MAX,
+                old: f64::from(id),
+                new: 0.0,
+            });
             continue;
         }
         let index = names

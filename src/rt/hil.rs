@@ -169,6 +169,9 @@ pub struct Counters {
     pub tunes_refused: u64,
     /// Fault-injection requests the loop refused (the set full, no such message).
     pub faults_refused: u64,
+    /// Rebuilt models taken at a cycle boundary, and refused (other ports or step).
+    pub model_swaps: u64,
+    pub swaps_refused: u64,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -195,6 +198,10 @@ pub trait CycleObserver: Send {
     /// tunables, its old and new value, who asked ([`super::tap::WHO`]).
     fn on_tune(&mut self, cycle: u64, index: usize, old: f64, new: f64, who: u8) {
         let _ = (cycle, index, old, new, who);
+    }
+    /// A rebuilt model (`model_<id>.toml`) replaced the running one at the start of `cycle`.
+    fn on_swap(&mut self, cycle: u64, id: u32, who: u8) {
+        let _ = (cycle, id, who);
     }
     /// A fault-injection command took effect at the start of `cycle`.
     fn on_fault(&mut self, cycle: u64, cmd: &super::fault::FaultCommand) {
@@ -247,6 +254,7 @@ pub struct Hil {
         super::fault::Faults,
         crossbeam_channel::Receiver<super::fault::FaultCommand>,
     )>,
+    swaps: Option<(super::tap::SwapReceiver, super::tap::RetiredSender)>,
     next_reopen_ns: u64,
     /// The CAN controller's state as the bus last reported it.
     controller: Option<CanState>,
@@ -303,6 +311,7 @@ impl Hil {
             tap: None,
             tunes: None,
             faults: None,
+            swaps: None,
             next_reopen_ns: 0,
             controller: None,
         }
@@ -327,6 +336,17 @@ impl Hil {
     /// Takes live-tuning changes from `rx`, applied at cycle boundaries.
     pub fn with_tunes(mut self, rx: crossbeam_channel::Receiver<super::tap::TuneRequest>) -> Self {
         self.tunes = Some(rx);
+        self
+    }
+
+    /// Takes rebuilt models from `rx` at cycle boundaries and hands the replaced ones to
+    /// `retired` (dropped there, not in the loop).
+    pub fn with_swaps(
+        mut self,
+        rx: super::tap::SwapReceiver,
+        retired: super::tap::RetiredSender,
+    ) -> Self {
+        self.swaps = Some((rx, retired));
         self
     }
 
@@ -546,6 +566,33 @@ impl Hil {
         self.map.set_tx_faults(&f.tx);
     }
 
+    /// Takes a rebuilt model if one waits and it fits (the same ports in the same order, the
+    /// same step): the old one goes out to be dropped elsewhere, an event for the observer.
+    fn take_swap(&mut self) {
+        let Some((rx, retired)) = &self.swaps else {
+            return;
+        };
+        let Ok(s) = rx.try_recv() else { return };
+        let same = |a: &[crate::model::Port], b: &[crate::model::Port]| {
+            a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.name == y.name)
+        };
+        let fits = s.model.step_ns() == self.model.step_ns()
+            && same(s.model.inputs(), self.model.inputs())
+            && same(s.model.outputs(), self.model.outputs());
+        if !fits {
+            self.counters.swaps_refused += 1;
+            let _ = retired.try_send(s.model);
+            return;
+        }
+        let old = std::mem::replace(&mut self.model, s.model);
+        self.counters.model_swaps += 1;
+        if let Some(o) = &mut self.observer {
+            o.on_swap(self.cycle, s.id, s.who);
+        }
+        // Full (nobody drains it): the old model is freed here, once, rather than kept.
+        let _ = retired.try_send(old);
+    }
+
     /// Applies the live-tuning changes waiting (at most [`super::tap::TUNES_PER_CYCLE`]),
     /// each an event for the observer.
     fn take_tunes(&mut self) {
@@ -576,6 +623,7 @@ impl Hil {
         // Sees this cycle's reads and the previous cycle's sends, then starts afresh.
         self.update_state(wake, timeouts);
         self.bus_failed = false;
+        self.take_swap();
         self.take_tunes();
         let st = self.model.step(&self.inputs, &mut self.outputs);
         if let Some(extra) = self

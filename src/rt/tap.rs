@@ -135,6 +135,27 @@ pub fn tune_channel() -> (
     crossbeam_channel::bounded(64)
 }
 
+/// A model rebuilt off the loop (a geometry change) for the loop to take at a cycle boundary:
+/// it must have the running model's ports, in order, and its step. `id` names it in the
+/// record (`model_<id>.toml`).
+pub struct ModelSwap {
+    pub model: Box<dyn crate::model::Model>,
+    pub id: u32,
+    pub who: u8,
+}
+
+pub type SwapSender = crossbeam_channel::Sender<ModelSwap>;
+pub type SwapReceiver = crossbeam_channel::Receiver<ModelSwap>;
+/// Models the loop let go, to be dropped off it.
+pub type RetiredSender = crossbeam_channel::Sender<Box<dyn crate::model::Model>>;
+pub type RetiredReceiver = crossbeam_channel::Receiver<Box<dyn crate::model::Model>>;
+
+/// The hand-over of rebuilt models into the loop, and of the models it let go back out (so
+/// that the loop never frees one: the receiver drops them on its own thread).
+pub fn swap_channels() -> ((SwapSender, SwapReceiver), (RetiredSender, RetiredReceiver)) {
+    (crossbeam_channel::bounded(1), crossbeam_channel::bounded(4))
+}
+
 /// Copies `src` into `dst` as far as both reach.
 #[inline]
 pub fn copy_into(dst: &mut [f64], src: &[f64]) {
