@@ -11,21 +11,27 @@ use leafhil::replay::rig::{RigPlayer, Stimulus};
 use leafhil::rt::hil::{Hil, State};
 use leafhil::rt::tap::{TuneRequest, tune_channel};
 
-/// K1 through the shipped set-up on the in-process bus, recorded, with `changes` (cycle,
-/// tunable name, value) sent into the loop; returns the record's folder and the vertical
-/// force per cycle.
-fn run(name: &str, changes: &[(u64, &str, f64)]) -> (std::path::PathBuf, Vec<f64>, u64) {
+/// The shipped set-up on the in-process bus, recording into `dir`: K1, the rig, the loop
+/// (its config text, to be given what it takes), the record's writer, the `z.fz_n` index.
+struct Setup {
+    text: String,
+    lc: LoadCase,
+    rig: RigPlayer,
+    emu: Hil,
+    writer: record::LoopRecordWriter,
+    fz: usize,
+}
+
+fn setup(dir: &Path) -> Setup {
     let hil = leafhil::config::hil::load(Path::new("config/hil.toml")).unwrap();
     let text = leafhil::config::record_text(&hil.model_path).unwrap();
     let model = leafhil::config::parse(&hil.model_path, &text)
         .unwrap()
         .into_model();
-    let tunables = model.tunables();
-    let dir = std::env::temp_dir().join(format!("leafhil-tune-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(dir);
     let (rec, writer) =
-        record::start_loop(&dir, &text, model.as_ref(), record::Delivery::Block).unwrap();
-    let mut lc = LoadCase::load(
+        record::start_loop(dir, &text, model.as_ref(), record::Delivery::Block).unwrap();
+    let lc = LoadCase::load(
         Path::new("config/loadcases/K1.toml"),
         &model.input_defaults(),
         1e-3,
@@ -34,25 +40,42 @@ fn run(name: &str, changes: &[(u64, &str, f64)]) -> (std::path::PathBuf, Vec<f64
     let mut nodes = leafhil::can::sim::bus(2, 4096);
     let rig_node = nodes.pop().unwrap();
     let emu_node = nodes.pop().unwrap();
-    let mut rig = RigPlayer::new(
+    let rig = RigPlayer::new(
         hil.rig_map(model.as_ref(), model.step_ns()).unwrap(),
         Box::new(rig_node),
         model.default_inputs(),
         model.outputs().len(),
     );
     let fz = model.output_index("z.fz_n").unwrap();
-    let (tx, rx) = tune_channel();
-    let clock = leafhil::rt::MockClock::new(1_000_000_000);
     let map = hil.emulator_map(model.as_ref(), 1_000_000).unwrap();
-    let mut emu = Hil::new(
+    let emu = Hil::new(
         model,
         map,
         Box::new(emu_node),
-        Box::new(clock),
+        Box::new(leafhil::rt::MockClock::new(1_000_000_000)),
         hil.loop_settings(1_000_000),
     )
-    .with_observer(Box::new(rec))
-    .with_tunes(rx);
+    .with_observer(Box::new(rec));
+    Setup {
+        text,
+        lc,
+        rig,
+        emu,
+        writer,
+        fz,
+    }
+}
+
+/// K1 through the shipped set-up on the in-process bus, recorded, with `changes` (cycle,
+/// tunable name, value) sent into the loop; returns the record's folder and the vertical
+/// force per cycle.
+fn run(name: &str, changes: &[(u64, &str, f64)]) -> (std::path::PathBuf, Vec<f64>, u64) {
+    let dir = std::env::temp_dir().join(format!("leafhil-tune-{name}-{}", std::process::id()));
+    let s = setup(&dir);
+    let tunables = s.emu.model().tunables();
+    let (tx, rx) = tune_channel();
+    let (mut lc, mut rig, writer, fz) = (s.lc, s.rig, s.writer, s.fz);
+    let mut emu = s.emu.with_tunes(rx);
     let mut forces = Vec::new();
     for k in 0..1500u64 {
         for (at, n, v) in changes {
@@ -189,48 +212,18 @@ fn tunables_have_ranges_and_the_model_refuses_outside_them() {
 /// with other ports is refused and the old one keeps running.
 #[test]
 fn a_rebuilt_model_takes_over_at_a_cycle_boundary_and_the_record_verifies() {
-    let hil = leafhil::config::hil::load(Path::new("config/hil.toml")).unwrap();
-    let text = leafhil::config::record_text(&hil.model_path).unwrap();
+    let dir = std::env::temp_dir().join(format!("leafhil-swap-{}", std::process::id()));
+    let s = setup(&dir);
+    let text = s.text.clone();
     let stiffer = text.replace(
         "thickness_mm = 15, length_mm = 620",
         "thickness_mm = 17, length_mm = 620",
     );
     assert_ne!(stiffer, text);
-    let model = leafhil::config::parse(&hil.model_path, &text)
-        .unwrap()
-        .into_model();
-    let dir = std::env::temp_dir().join(format!("leafhil-swap-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let (rec, writer) =
-        record::start_loop(&dir, &text, model.as_ref(), record::Delivery::Block).unwrap();
     std::fs::write(dir.join("model_1.toml"), &stiffer).unwrap();
-    let mut lc = LoadCase::load(
-        Path::new("config/loadcases/K1.toml"),
-        &model.input_defaults(),
-        1e-3,
-    )
-    .unwrap();
-    let mut nodes = leafhil::can::sim::bus(2, 4096);
-    let rig_node = nodes.pop().unwrap();
-    let emu_node = nodes.pop().unwrap();
-    let mut rig = RigPlayer::new(
-        hil.rig_map(model.as_ref(), model.step_ns()).unwrap(),
-        Box::new(rig_node),
-        model.default_inputs(),
-        model.outputs().len(),
-    );
-    let fz = model.output_index("z.fz_n").unwrap();
-    let map = hil.emulator_map(model.as_ref(), 1_000_000).unwrap();
     let ((stx, srx), (rtx, rrx)) = leafhil::rt::tap::swap_channels();
-    let mut emu = Hil::new(
-        model,
-        map,
-        Box::new(emu_node),
-        Box::new(leafhil::rt::MockClock::new(1_000_000_000)),
-        hil.loop_settings(1_000_000),
-    )
-    .with_observer(Box::new(rec))
-    .with_swaps(srx, rtx);
+    let (mut lc, mut rig, writer, fz) = (s.lc, s.rig, s.writer, s.fz);
+    let mut emu = s.emu.with_swaps(srx, rtx);
     let build = |t: &str| {
         leafhil::config::parse(Path::new("x.toml"), t)
             .unwrap()
