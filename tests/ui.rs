@@ -413,6 +413,15 @@ fn control_needs_the_token_and_a_change_reaches_the_force() {
     assert!(body.contains("read-only"), "{body}");
 }
 
+/// The rig side's console needs a real-time rig: with `sim` it is refused, saying why.
+#[test]
+fn a_rig_console_needs_a_real_time_replay() {
+    let (ok, _, err) =
+        common::leafhil(&["replay", "config/loadcases/K1.toml", "--ui", "127.0.0.1:0"]);
+    assert!(!ok);
+    assert!(err.contains("--ui watches a real-time rig"), "{err}");
+}
+
 /// A console on a wider address than this machine says so.
 #[test]
 fn a_non_loopback_console_is_warned_about() {

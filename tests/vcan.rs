@@ -402,6 +402,8 @@ fn the_truck_runs_from_the_command_line_with_a_rig_on_vcan0() {
             "--iface",
             "vcan0",
             "--quiet",
+            "--ui",
+            "127.0.0.1:0",
         ])
         .arg(&road)
         .output()
@@ -411,6 +413,10 @@ fn the_truck_runs_from_the_command_line_with_a_rig_on_vcan0() {
         "{}{}",
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("leafhil ui: http://127.0.0.1:"),
+        "the rig side's console was served"
     );
     std::thread::sleep(Duration::from_millis(300));
     run.stop();

@@ -40,6 +40,11 @@ pub struct ReplayArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// With a real-time `--iface`: serve a read-only console of the rig's side on ADDR
+    /// (default 127.0.0.1:8080): its commands, the emulator's answers as decoded, the
+    /// emulator's state as its frames report it.
+    #[arg(long, num_args = 0..=1, default_missing_value = "127.0.0.1:8080", value_name = "ADDR")]
+    pub ui: Option<String>,
     #[command(flatten)]
     pub link: crate::cli::link::LinkArgs,
 }
@@ -97,6 +102,54 @@ pub fn case_list(a: &ReplayArgs) -> anyhow::Result<Vec<PathBuf>> {
     Ok(cases)
 }
 
+/// The rig side's console: read-only, its ports the model's (commands in, answers out).
+fn rig_console(
+    addr: &str,
+    hil: &config::hil::Hil,
+    model: &dyn leafhil::model::Model,
+    stop: Arc<AtomicBool>,
+) -> anyhow::Result<(leafhil::rt::tap::TapWriter, crate::cli::ui::Console)> {
+    let period = model.step_ns();
+    let every = (20_000_000 / period).max(1);
+    let (w, r) = leafhil::rt::tap::tap(model.inputs().len(), model.outputs().len(), 0, every);
+    let ports = |ps: &[leafhil::model::Port]| -> Vec<(String, String)> {
+        ps.iter()
+            .map(|p| (p.name.clone(), p.unit.to_string()))
+            .collect()
+    };
+    let rig_map = hil.rig_map(model, period)?;
+    let meta = crate::cli::ui::UiMeta {
+        model: format!("rig side of {}", hil.model_path.display()),
+        iface: String::new(),
+        period_ns: period,
+        every,
+        inputs: ports(model.inputs()),
+        outputs: ports(model.outputs()),
+        runtime: Vec::new(),
+        rx_names: Vec::new(),
+        tunables: Vec::new(),
+        tx_messages: Vec::new(),
+        record_dir: None,
+        bus_load_percent: 100.0
+            * rig_map.bus_load(
+                period,
+                f64::from(hil.spec.bitrate),
+                hil.spec.data_bitrate.map(f64::from),
+            ),
+    };
+    // Nothing on the rig side takes changes: the console is read-only, the channels idle.
+    let (ttx, _) = leafhil::rt::tap::tune_channel();
+    let (ftx, _) = leafhil::rt::fault::fault_channel();
+    let ((stx, _), (_, rrx)) = leafhil::rt::tap::swap_channels();
+    let swaps = crate::cli::ui::Swaps {
+        tx: stx,
+        retired: rrx,
+    };
+    let c = crate::cli::ui::start(addr, r, ttx, ftx, swaps, meta, true, None, stop)?;
+    eprintln!("leafhil ui: http://{}/ (read-only: the rig side)", c.addr);
+    Ok((w, c))
+}
+
 pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
     let hil = config::hil::load(&a.config)?;
     // What records store: an assembly with its parts inlined, so a record verifies alone.
@@ -113,6 +166,16 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
         let stop = stop.clone();
         ctrlc::set_handler(move || stop.store(true, std::sync::atomic::Ordering::SeqCst))
             .context("installing the signal handler")?;
+    }
+    let mut console = None;
+    if let Some(addr) = &a.ui {
+        if a.iface == "sim" {
+            bail!(
+                "--ui watches a real-time rig: give --iface (vcan0, can0); a `sim` replay runs faster than real time"
+            );
+        }
+        let model = config::parse(&hil.model_path, &model_text)?.into_model();
+        console = Some(rig_console(addr, &hil, model.as_ref(), stop.clone())?);
     }
     let mut results: Vec<CaseStats> = Vec::new();
     let log_iface = a.log_iface.clone().unwrap_or_else(|| {
@@ -168,12 +231,29 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
         } else {
             let fd = hil.rig_map(model.as_ref(), model.step_ns())?.needs_fd();
             let bus = crate::cli::run::open_bus(&a.iface, fd)?;
-            session::run_rig_realtime(&hil, model.as_ref(), case, bus, &stop, tick)?
+            let tap = &mut console;
+            session::run_rig_realtime(&hil, model.as_ref(), case, bus, &stop, |k, rig| {
+                tick(k);
+                if let Some((w, _)) = tap.as_mut().filter(|(w, _)| w.due(k)) {
+                    w.publish(|s| {
+                        s.cycle = k;
+                        s.t_ns = (k as f64 * rig.dt * 1e9) as u64;
+                        s.state = rig.watch.state.map_or(0, |v| v.min(3) as u8);
+                        s.fault_reason = rig.watch.fault_reason.map_or(0, |v| v.min(4) as u8);
+                        leafhil::rt::tap::copy_into(&mut s.inputs, &rig.cmd);
+                        leafhil::rt::tap::copy_into(&mut s.outputs, &rig.fb);
+                    });
+                }
+            })?
         };
         bar.finish_and_clear();
         results.push(s);
     }
     print_table(&results);
+    if let Some((_, c)) = console {
+        stop.store(true, std::sync::atomic::Ordering::SeqCst);
+        c.join();
+    }
     if let Some(d) = &a.record {
         std::fs::write(
             d.join("summary.json"),

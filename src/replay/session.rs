@@ -434,7 +434,7 @@ pub fn run_rig_realtime(
     case: Case,
     bus: Box<dyn Bus>,
     stop: &std::sync::atomic::AtomicBool,
-    mut on_tick: impl FnMut(u64),
+    mut on_tick: impl FnMut(u64, &RigPlayer),
 ) -> Result<CaseStats, ReplayError> {
     let Case {
         name,
@@ -444,6 +444,7 @@ pub fn run_rig_realtime(
     } = case;
     let period = model.step_ns();
     let mut rig = rig_player(cfg, model, bus, record)?;
+    rig.watch = super::rig::Watch::new(&rig.map, period as f64 * 1e-9, cfg.state_signals());
     let outs = port_names(model.outputs());
     let mut tr = Tracker::new(name, &outs);
     let clock = MonotonicClock;
@@ -458,7 +459,7 @@ pub fn run_rig_realtime(
         next = next_deadline(next, clock.now_ns(), period);
         rig.tick(stim, clock.now_ns());
         tr.update(&rig.fb);
-        on_tick(k);
+        on_tick(k, &rig);
     }
     let mut s = tr.finish();
     s.rig_frames_in = rig.frames_in;
