@@ -112,30 +112,16 @@ fn rig_console(
     let period = model.step_ns();
     let every = (20_000_000 / period).max(1);
     let (w, r) = leafhil::rt::tap::tap(model.inputs().len(), model.outputs().len(), 0, every);
-    let ports = |ps: &[leafhil::model::Port]| -> Vec<(String, String)> {
-        ps.iter()
-            .map(|p| (p.name.clone(), p.unit.to_string()))
-            .collect()
-    };
     let rig_map = hil.rig_map(model, period)?;
     let meta = crate::cli::ui::UiMeta {
-        model: format!("rig side of {}", hil.model_path.display()),
-        iface: String::new(),
-        period_ns: period,
-        every,
-        inputs: ports(model.inputs()),
-        outputs: ports(model.outputs()),
-        runtime: Vec::new(),
-        rx_names: Vec::new(),
         tunables: Vec::new(),
-        tx_messages: Vec::new(),
-        record_dir: None,
-        bus_load_percent: 100.0
-            * rig_map.bus_load(
-                period,
-                f64::from(hil.spec.bitrate),
-                hil.spec.data_bitrate.map(f64::from),
-            ),
+        ..crate::cli::ui::UiMeta::of(
+            format!("rig side of {}", hil.model_path.display()),
+            model,
+            &rig_map,
+            hil,
+            every,
+        )
     };
     // Nothing on the rig side takes changes: the console is read-only, the channels idle.
     let (ttx, _) = leafhil::rt::tap::tune_channel();

@@ -195,29 +195,19 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
             runtime.len(),
             every,
         );
-        let ports = |ps: &[leafhil::model::Port]| -> Vec<(String, String)> {
-            ps.iter()
-                .map(|p| (p.name.clone(), p.unit.to_string()))
-                .collect()
-        };
         let meta = crate::cli::ui::UiMeta {
-            model: hil.model_path.display().to_string(),
             iface: a.iface.clone(),
-            period_ns: period,
-            every,
-            inputs: ports(model.inputs()),
-            outputs: ports(model.outputs()),
             runtime,
             rx_names: rx_names.clone(),
-            tunables: model.tunables(),
             tx_messages: tx_messages.clone(),
             record_dir: a.record.clone(),
-            bus_load_percent: 100.0
-                * map.bus_load(
-                    period,
-                    f64::from(hil.spec.bitrate),
-                    hil.spec.data_bitrate.map(f64::from),
-                ),
+            ..crate::cli::ui::UiMeta::of(
+                hil.model_path.display().to_string(),
+                model.as_ref(),
+                &map,
+                &hil,
+                every,
+            )
         };
         let (ttx, trx) = leafhil::rt::tap::tune_channel();
         let (ftx, frx) = leafhil::rt::fault::fault_channel();

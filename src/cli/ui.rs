@@ -51,6 +51,44 @@ pub struct UiMeta {
     pub record_dir: Option<std::path::PathBuf>,
 }
 
+impl UiMeta {
+    /// The model's ports and tunables under `label`, the bus load of `map` at the HIL
+    /// config's bitrates; the runtime, watchdog, fault and record fields empty until set.
+    pub fn of(
+        label: String,
+        model: &dyn leafhil::model::Model,
+        map: &leafhil::can::map::CanMap,
+        hil: &leafhil::config::hil::Hil,
+        every: u64,
+    ) -> Self {
+        let period_ns = model.step_ns();
+        let ports = |ps: &[leafhil::model::Port]| -> Vec<(String, String)> {
+            ps.iter()
+                .map(|p| (p.name.clone(), p.unit.to_string()))
+                .collect()
+        };
+        Self {
+            model: label,
+            iface: String::new(),
+            period_ns,
+            every,
+            inputs: ports(model.inputs()),
+            outputs: ports(model.outputs()),
+            runtime: Vec::new(),
+            rx_names: Vec::new(),
+            bus_load_percent: 100.0
+                * map.bus_load(
+                    period_ns,
+                    f64::from(hil.spec.bitrate),
+                    hil.spec.data_bitrate.map(f64::from),
+                ),
+            tunables: model.tunables(),
+            tx_messages: Vec::new(),
+            record_dir: None,
+        }
+    }
+}
+
 /// The model hand-over: rebuilt models in, replaced ones back out (dropped here).
 pub struct Swaps {
     pub tx: crossbeam_channel::Sender<leafhil::rt::tap::ModelSwap>,
