@@ -4,6 +4,8 @@
 //!   drain the rig's frames, E2E, decode, the spring step, encode and send — timed alone (the
 //!   rig's own encode and read are outside the timed part; each sample adds one clock read,
 //!   some 20 ns).
+//! - `cycle_shipped_tapped`: the same with the console's tap publishing a snapshot every
+//!   cycle (the worst case: `run --ui` publishes every 20th) — what the console costs the loop.
 //! - `cycle_truck`: the same for the triple-axle truck (two springs and a bogie,
 //!   `config/hil_truck.toml`): two 20-byte CAN FD frames with CRC-16 a cycle.
 //! - `spring_step_elements_N`: the model step with N beam elements per half (the
@@ -46,6 +48,40 @@ fn cycle(c: &mut Criterion) {
                 black_box(b.hil.cycle());
                 total += t0.elapsed();
                 b.rig.recv();
+            }
+            total
+        })
+    });
+}
+
+fn tapped(c: &mut Criterion) {
+    let mut b = common::bench();
+    let m = b.hil.model();
+    let (w, mut r) = leafhil::rt::tap::tap(
+        m.inputs().len(),
+        m.outputs().len(),
+        leafhil::rt::hil::RUNTIME.len() + b.hil.map().rx_count(),
+        1,
+    );
+    b.hil.set_tap(w);
+    for _ in 0..400 {
+        b.step();
+    }
+    let mut k = 0u64;
+    c.bench_function("cycle_shipped_tapped", |bench| {
+        bench.iter_custom(|iters| {
+            let mut total = Duration::ZERO;
+            for _ in 0..iters {
+                k += 1;
+                b.rig.set("z.z_mm", 20.0 + ((k % 64) as f64 - 32.0) * 0.05);
+                b.rig.send();
+                let t0 = Instant::now();
+                black_box(b.hil.cycle());
+                total += t0.elapsed();
+                b.rig.recv();
+                if k % 20 == 0 {
+                    black_box(r.latest().seq);
+                }
             }
             total
         })
@@ -184,6 +220,6 @@ fn springs(c: &mut Criterion) {
 criterion_group! {
     name = g;
     config = Criterion::default().sample_size(50).measurement_time(Duration::from_secs(3));
-    targets = cycle, truck, scale, springs
+    targets = cycle, tapped, truck, scale, springs
 }
 criterion_main!(g);
