@@ -30,14 +30,28 @@ mod common;
 #[path = "support/ripple.rs"]
 mod ripple;
 
-fn cycle(c: &mut Criterion) {
+/// Times `Hil::cycle` alone on the shipped set-up in RUN, the rig's ripple outside the timing;
+/// with a tap, publishing every cycle and read every 20th as the console would.
+fn shipped(c: &mut Criterion, name: &str, tapped: bool) {
     let mut b = common::bench();
+    let mut reader = None;
+    if tapped {
+        let m = b.hil.model();
+        let (w, r) = leafhil::rt::tap::tap(
+            m.inputs().len(),
+            m.outputs().len(),
+            leafhil::rt::hil::RUNTIME.len() + b.hil.map().rx_count(),
+            1,
+        );
+        b.hil.set_tap(w);
+        reader = Some(r);
+    }
     for _ in 0..400 {
         b.step();
     }
     assert_eq!(b.hil.state(), leafhil::rt::hil::State::Run);
     let mut k = 0u64;
-    c.bench_function("cycle_shipped", |bench| {
+    c.bench_function(name, |bench| {
         bench.iter_custom(|iters| {
             let mut total = Duration::ZERO;
             for _ in 0..iters {
@@ -48,44 +62,21 @@ fn cycle(c: &mut Criterion) {
                 black_box(b.hil.cycle());
                 total += t0.elapsed();
                 b.rig.recv();
-            }
-            total
-        })
-    });
-}
-
-fn tapped(c: &mut Criterion) {
-    let mut b = common::bench();
-    let m = b.hil.model();
-    let (w, mut r) = leafhil::rt::tap::tap(
-        m.inputs().len(),
-        m.outputs().len(),
-        leafhil::rt::hil::RUNTIME.len() + b.hil.map().rx_count(),
-        1,
-    );
-    b.hil.set_tap(w);
-    for _ in 0..400 {
-        b.step();
-    }
-    let mut k = 0u64;
-    c.bench_function("cycle_shipped_tapped", |bench| {
-        bench.iter_custom(|iters| {
-            let mut total = Duration::ZERO;
-            for _ in 0..iters {
-                k += 1;
-                b.rig.set("z.z_mm", 20.0 + ((k % 64) as f64 - 32.0) * 0.05);
-                b.rig.send();
-                let t0 = Instant::now();
-                black_box(b.hil.cycle());
-                total += t0.elapsed();
-                b.rig.recv();
-                if k % 20 == 0 {
+                if let Some(r) = reader.as_mut().filter(|_| k % 20 == 0) {
                     black_box(r.latest().seq);
                 }
             }
             total
         })
     });
+}
+
+fn cycle(c: &mut Criterion) {
+    shipped(c, "cycle_shipped", false);
+}
+
+fn tapped(c: &mut Criterion) {
+    shipped(c, "cycle_shipped_tapped", true);
 }
 
 fn truck(c: &mut Criterion) {
