@@ -171,6 +171,8 @@ struct Tx {
     /// The frames of the last [`MAX_DELAY`] periods, for a delay fault (allocated once).
     ring: Vec<Option<Frame>>,
     ring_pos: usize,
+    /// Frames in the ring since the delay began.
+    ring_filled: usize,
 }
 
 /// A sent message as fault injection sees it.
@@ -569,6 +571,7 @@ impl CanMap {
                 fault: TxFault::default(),
                 ring: vec![None; MAX_DELAY + 1],
                 ring_pos: 0,
+                ring_filled: 0,
             });
         }
         txs.sort_by_key(|t| arbitration_key(db.messages[t.msg].id, db.messages[t.msg].extended));
@@ -784,13 +787,23 @@ impl CanMap {
                 }
             }
             // A delayed message sends what it encoded `delay` periods ago (nothing until the
-            // ring has it): its sequence intact, its content late.
-            let slots = tx.ring.len();
-            tx.ring[tx.ring_pos] = Some(f);
-            let due = usize::from(tx.fault.delay).min(slots - 1);
-            let out = tx.ring[(tx.ring_pos + slots - due) % slots];
-            tx.ring_pos = (tx.ring_pos + 1) % slots;
-            let Some(f) = out else { continue };
+            // ring has it): its sequence intact, its content late. Without a delay the ring
+            // is left alone (and forgotten, so a new delay starts empty).
+            let f = if tx.fault.delay == 0 {
+                tx.ring_filled = 0;
+                f
+            } else {
+                let slots = tx.ring.len();
+                tx.ring[tx.ring_pos] = Some(f);
+                tx.ring_filled = (tx.ring_filled + 1).min(slots);
+                let due = usize::from(tx.fault.delay).min(slots - 1);
+                let out = tx.ring[(tx.ring_pos + slots - due) % slots];
+                tx.ring_pos = (tx.ring_pos + 1) % slots;
+                match out.filter(|_| tx.ring_filled > due) {
+                    Some(f) => f,
+                    None => continue,
+                }
+            };
             if send(&f) == Sent::Dropped {
                 tx.dropped += 1;
                 full = true;
