@@ -153,6 +153,15 @@ pub fn tune_range(v: f64, min: f64, max: f64) -> Result<f64, TuneError> {
     }
 }
 
+/// Whether `b` has `a`'s ports, by name and in order (what lets one take the other's place in
+/// a running loop or a record).
+pub fn same_ports(a: &dyn Model, b: &dyn Model) -> bool {
+    let same = |x: &[Port], y: &[Port]| {
+        x.len() == y.len() && x.iter().zip(y).all(|(p, q)| p.name == q.name)
+    };
+    same(a.inputs(), b.inputs()) && same(a.outputs(), b.outputs())
+}
+
 pub trait Model: Send {
     fn inputs(&self) -> &[Port];
     fn outputs(&self) -> &[Port];

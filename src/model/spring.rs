@@ -294,6 +294,13 @@ impl JacobianMemo {
     }
 }
 
+/// The design load's holding force on each pin [N]: the seat load shared by the halves'
+/// lever arms, each eye taking the share of the other half's length.
+fn preload_of(load: f64, [lf, lr]: [f64; 2]) -> [f64; 2] {
+    let total = lf + lr;
+    [-load * lr / total, -load * lf / total]
+}
+
 fn skew(r: &nalgebra::Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -r.z, r.y, r.z, 0.0, -r.x, -r.y, r.x, 0.0)
 }
@@ -333,8 +340,7 @@ impl LeafSpring {
         }
         let mut t = SMatrix::<f64, 6, 6>::identity();
         t[(0, AX_WINDUP)] = def.brake_lever; // x_seat = x_brake + h_b β
-        let total = lf + lr;
-        let preload = [-def.design_load * lr / total, -def.design_load * lf / total];
+        let preload = preload_of(def.design_load, [lf, lr]);
         let front = HalfSpring::new(def.front)?;
         let rear = HalfSpring::new(def.rear)?;
         let mut inputs = Port::from_table(&inp::TABLE, Direction::Input);
@@ -894,9 +900,7 @@ impl Model for LeafSpring {
             Some(Tune::DesignLoad { configured }) => {
                 let v = tune_range(value, 0.0, TUNE_SCALE_MAX * configured.max(1.0))?;
                 let old = self.design_load();
-                let (lf, lr) = (self.lengths[0], self.lengths[1]);
-                let total = lf + lr;
-                self.preload = [-v * lr / total, -v * lf / total];
+                self.preload = preload_of(v, self.lengths);
                 self.f_rest[AX_Z] = v;
                 Ok(old)
             }

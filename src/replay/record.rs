@@ -34,18 +34,16 @@ const EVENT: u32 = u32::MAX;
 const FAULT_EVENT: u32 = u32::MAX - 1;
 /// `Row::first` of a model swap (`v` = id, who).
 const SWAP_EVENT: u32 = u32::MAX - 2;
-/// Fault kind codes in a [`FAULT_EVENT`] row; 8 clears all.
-const FAULT_KINDS: [&str; 9] = [
-    "drop",
-    "delay",
-    "freeze_alive",
-    "corrupt_crc",
-    "stick",
-    "stop_tx",
-    "add_exec",
-    "force_fault",
-    "clear_all",
-];
+/// The code of a clear-all in a [`FAULT_EVENT`] row (after the kinds' own codes).
+const CLEAR_ALL: usize = crate::rt::fault::KIND_NAMES.len();
+
+/// The name of a [`crate::rt::tap::WHO`] code carried in a row.
+fn who_name(code: f64) -> &'static str {
+    crate::rt::tap::WHO
+        .get(code as usize)
+        .copied()
+        .unwrap_or("?")
+}
 /// Channel messages held for the writer at most (some 17 MB of rows).
 const MAX_QUEUED: usize = 16_384;
 
@@ -133,12 +131,9 @@ impl CycleObserver for LoopRecorder {
     fn on_fault(&mut self, cycle: u64, cmd: &crate::rt::fault::FaultCommand) {
         use crate::rt::fault::FaultCommand;
         let (code, tx, value, who, cycles) = match cmd {
-            FaultCommand::ClearAll => (8, 0, 0.0, 0, 0.0),
+            FaultCommand::ClearAll => (CLEAR_ALL, 0, 0.0, 0, 0.0),
             FaultCommand::Inject(r) => (
-                FAULT_KINDS
-                    .iter()
-                    .position(|k| *k == r.kind.name())
-                    .unwrap_or(0),
+                r.kind.code(),
                 r.tx,
                 r.kind.value(),
                 r.who,
@@ -307,42 +302,37 @@ pub fn start_loop(
                         if out.error.is_some() {
                             continue; // keep draining so the loop never waits on a dead disk
                         }
-                        if r.first == SWAP_EVENT {
-                            let who = crate::rt::tap::WHO
-                                .get(r.v[1] as usize)
-                                .copied()
-                                .unwrap_or("?");
-                            let l = format!("{},model.swap,{},0,{who}\n", r.cycle, r.v[0] as u32);
-                            match ev.write_all(l.as_bytes()) {
-                                Ok(()) => out.events += 1,
-                                Err(e) => fail(e, &mut out),
-                            }
-                            continue;
-                        }
-                        if r.first == FAULT_EVENT {
+                        let event = match r.first {
+                            SWAP_EVENT => Some(format!(
+                                "{},model.swap,{},0,{}\n",
+                                r.cycle,
+                                r.v[0] as u32,
+                                who_name(r.v[1])
+                            )),
                             // For the reader: the model never sees a fault, `verify` skips it.
-                            let kind = FAULT_KINDS.get(r.v[0] as usize).copied().unwrap_or("?");
-                            let who = crate::rt::tap::WHO
-                                .get(r.v[3] as usize)
-                                .copied()
-                                .unwrap_or("?");
-                            let l = format!(
-                                "{},fault.{kind}.tx{},{:?},{:?},{who}\n",
-                                r.cycle, r.v[1] as usize, r.v[4], r.v[2]
-                            );
-                            match ev.write_all(l.as_bytes()) {
-                                Ok(()) => out.events += 1,
-                                Err(e) => fail(e, &mut out),
-                            }
-                            continue;
-                        }
-                        if r.first == EVENT {
-                            let name = tunables.get(r.v[0] as usize).map_or("?", String::as_str);
-                            let who = crate::rt::tap::WHO
-                                .get(r.v[3] as usize)
-                                .copied()
-                                .unwrap_or("?");
-                            let l = format!("{},{name},{:?},{:?},{who}\n", r.cycle, r.v[1], r.v[2]);
+                            FAULT_EVENT => Some(format!(
+                                "{},fault.{}.tx{},{:?},{:?},{}\n",
+                                r.cycle,
+                                crate::rt::fault::KIND_NAMES
+                                    .get(r.v[0] as usize)
+                                    .copied()
+                                    .unwrap_or("clear_all"),
+                                r.v[1] as usize,
+                                r.v[4],
+                                r.v[2],
+                                who_name(r.v[3])
+                            )),
+                            EVENT => Some(format!(
+                                "{},{},{:?},{:?},{}\n",
+                                r.cycle,
+                                tunables.get(r.v[0] as usize).map_or("?", String::as_str),
+                                r.v[1],
+                                r.v[2],
+                                who_name(r.v[3])
+                            )),
+                            _ => None,
+                        };
+                        if let Some(l) = event {
                             match ev.write_all(l.as_bytes()) {
                                 Ok(()) => out.events += 1,
                                 Err(e) => fail(e, &mut out),

@@ -34,19 +34,37 @@ pub enum FaultKind {
     ForceFault,
 }
 
+/// The kinds' names, by [`FaultKind::code`]: what the API, the scenario file and the record
+/// use.
+pub const KIND_NAMES: [&str; 8] = [
+    "drop",
+    "delay",
+    "freeze_alive",
+    "corrupt_crc",
+    "stick",
+    "stop_tx",
+    "add_exec",
+    "force_fault",
+];
+
 impl FaultKind {
+    /// The kind's index in [`KIND_NAMES`].
+    pub fn code(&self) -> usize {
+        match self {
+            FaultKind::Drop => 0,
+            FaultKind::Delay(_) => 1,
+            FaultKind::FreezeAlive => 2,
+            FaultKind::CorruptCrc => 3,
+            FaultKind::Stick { .. } => 4,
+            FaultKind::StopTx => 5,
+            FaultKind::AddExecUs(_) => 6,
+            FaultKind::ForceFault => 7,
+        }
+    }
+
     /// The name the API, the scenario file and the record use.
     pub fn name(&self) -> &'static str {
-        match self {
-            FaultKind::Drop => "drop",
-            FaultKind::Delay(_) => "delay",
-            FaultKind::FreezeAlive => "freeze_alive",
-            FaultKind::CorruptCrc => "corrupt_crc",
-            FaultKind::Stick { .. } => "stick",
-            FaultKind::StopTx => "stop_tx",
-            FaultKind::AddExecUs(_) => "add_exec",
-            FaultKind::ForceFault => "force_fault",
-        }
+        KIND_NAMES[self.code()]
     }
 
     /// The number the record keeps beside the name (cycles, µs, the stuck value).
@@ -120,6 +138,8 @@ pub struct Faults {
     pub add_exec_ns: u64,
     /// Requests refused (the set full, a message that does not exist).
     pub refused: u64,
+    /// No fault acted at the last update (and the flags above are all clear).
+    idle: bool,
 }
 
 impl Faults {
@@ -132,6 +152,7 @@ impl Faults {
             force_fault: false,
             add_exec_ns: 0,
             refused: 0,
+            idle: true,
         }
     }
 
@@ -180,13 +201,18 @@ impl Faults {
         }
     }
 
-    /// Ends what expired before `cycle` and recomputes what acts now.
-    pub fn update(&mut self, cycle: u64) {
+    /// Ends what expired before `cycle` and recomputes what acts now; `false` when nothing
+    /// acted before or acts now (the flags were and stay clear: nothing to hand on).
+    pub fn update(&mut self, cycle: u64) -> bool {
         for a in self.active.iter_mut() {
             if a.is_some_and(|a| cycle >= a.until) {
                 *a = None;
             }
         }
+        if self.idle && !self.any() {
+            return false;
+        }
+        self.idle = !self.any();
         for t in self.tx.iter_mut() {
             *t = TxFault::default();
         }
@@ -213,6 +239,7 @@ impl Faults {
                 }
             }
         }
+        true
     }
 
     /// Whether any fault acts.

@@ -561,9 +561,10 @@ impl Hil {
                 }
             }
         }
-        f.update(self.cycle);
         self.counters.faults_refused = f.refused;
-        self.map.set_tx_faults(&f.tx);
+        if f.update(self.cycle) {
+            self.map.set_tx_faults(&f.tx);
+        }
     }
 
     /// Takes a rebuilt model if one waits and it fits (the same ports in the same order, the
@@ -573,12 +574,8 @@ impl Hil {
             return;
         };
         let Ok(s) = rx.try_recv() else { return };
-        let same = |a: &[crate::model::Port], b: &[crate::model::Port]| {
-            a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.name == y.name)
-        };
         let fits = s.model.step_ns() == self.model.step_ns()
-            && same(s.model.inputs(), self.model.inputs())
-            && same(s.model.outputs(), self.model.outputs());
+            && crate::model::same_ports(s.model.as_ref(), self.model.as_ref());
         if !fits {
             self.counters.swaps_refused += 1;
             let _ = retired.try_send(s.model);
