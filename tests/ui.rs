@@ -7,45 +7,42 @@ mod common;
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::TcpStream;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::Duration;
 
 struct Ui {
-    child: Child,
+    child: common::ChildGuard,
     addr: String,
     token: Option<String>,
 }
 
 impl Drop for Ui {
     fn drop(&mut self) {
-        // SAFETY: signalling our own child process by its PID.
-        unsafe {
-            libc::kill(self.child.id() as i32, libc::SIGINT);
-        }
-        let _ = self.child.wait();
+        self.child
+            .interrupt_or_kill(std::time::Duration::from_secs(10));
     }
 }
 
 /// `leafhil run --rig sine --ui 127.0.0.1:0 …`, returned once it printed its console line.
 fn start(extra: &[&str]) -> Ui {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_leafhil"))
-        .args([
-            "run",
-            "--rig",
-            "sine",
-            "--no-rt",
-            "--quiet",
-            "--duration",
-            "120",
-            "--ui",
-            "127.0.0.1:0",
-        ])
-        .args(extra)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut err = BufReader::new(child.stderr.take().unwrap());
+    let mut child = common::ChildGuard::spawn(
+        Command::new(env!("CARGO_BIN_EXE_leafhil"))
+            .args([
+                "run",
+                "--rig",
+                "sine",
+                "--no-rt",
+                "--quiet",
+                "--duration",
+                "120",
+                "--ui",
+                "127.0.0.1:0",
+            ])
+            .args(extra)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped()),
+    );
+    let mut err = BufReader::new(child.child().stderr.take().unwrap());
     let mut line = String::new();
     for _ in 0..5 {
         line.clear();

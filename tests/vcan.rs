@@ -12,11 +12,63 @@ use leafhil::can::socket::SocketCanBus;
 use leafhil::can::{Bus, Frame};
 use leafhil::rt::hil::State;
 
-/// One vcan0 for the whole suite: tests that share it run one at a time whatever the test
-/// runner's thread count (a script flag is not enough to rely on).
-fn serial() -> std::sync::MutexGuard<'static, ()> {
+/// The suite's one vcan0, held by one test at a time whatever the test runner's thread count
+/// (a script flag is not enough to rely on). It is handed over quiet — a frame from a process
+/// an earlier test left behind would be read as this test's — and put back in the suite's
+/// state when the test ends, however it ends: link up, MTU 72 (CAN FD), no queueing
+/// discipline, the transmit queue length it had.
+struct Vcan0 {
+    _lock: std::sync::MutexGuard<'static, ()>,
+    txqueuelen: Option<u32>,
+}
+
+/// How long the bus must stay silent before a test may start on it.
+const QUIET_MS: u64 = 50;
+
+fn vcan0() -> Vcan0 {
     static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
-    LOCK.lock().unwrap_or_else(|p| p.into_inner())
+    let lock = LOCK.lock().unwrap_or_else(|p| p.into_inner());
+    let info = leafhil::can::link::query("vcan0").expect("vcan0 must exist for the vcan suite");
+    let guard = Vcan0 {
+        _lock: lock,
+        txqueuelen: info.txqueuelen,
+    };
+    let mut listen = open();
+    if let Some(f) = recv_within(&mut listen, QUIET_MS) {
+        let hex: String = f.data().iter().map(|b| format!("{b:02X}")).collect();
+        panic!(
+            "vcan0 is not quiet before the test: a frame {:X}#{hex} arrived within {QUIET_MS} ms \
+             (a process of an earlier test, or another sender, is still on the bus)",
+            f.raw_id()
+        );
+    }
+    guard
+}
+
+impl Drop for Vcan0 {
+    fn drop(&mut self) {
+        let quiet = |args: &[&str], tool: &str| {
+            let _ = Command::new(tool)
+                .args(args)
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .status();
+        };
+        quiet(&["qdisc", "del", "dev", "vcan0", "root"], "tc");
+        if let Ok(i) = leafhil::can::link::query("vcan0") {
+            if i.mtu != Some(72) {
+                quiet(&["link", "set", "vcan0", "down"], "ip");
+                quiet(&["link", "set", "vcan0", "mtu", "72"], "ip");
+            }
+            if let Some(q) = self.txqueuelen.filter(|q| i.txqueuelen != Some(*q)) {
+                quiet(
+                    &["link", "set", "vcan0", "txqueuelen", &q.to_string()],
+                    "ip",
+                );
+            }
+        }
+        quiet(&["link", "set", "vcan0", "up"], "ip");
+    }
 }
 
 fn open() -> SocketCanBus {
@@ -37,7 +89,7 @@ fn recv_within(bus: &mut SocketCanBus, ms: u64) -> Option<Frame> {
 
 #[test]
 fn two_sockets_see_each_other_with_kernel_timestamps() {
-    let _vcan = serial();
+    let _vcan = vcan0();
     let mut a = open();
     let mut b = open();
     let f = Frame::new(0x123, false, &[0xDE, 0xAD, 0xBE, 0xEF]).unwrap();
@@ -55,7 +107,7 @@ fn two_sockets_see_each_other_with_kernel_timestamps() {
 
 #[test]
 fn cansend_reaches_the_emulator() {
-    let _vcan = serial();
+    let _vcan = vcan0();
     let mut b = common::bench_on(Box::new(open()), Box::new(open()));
     // Two RIG_CMD_As with good CRCs, alive 0 then 1 (E2E accepts the second of two in
     // sequence), all displacement-driven, z = 25.00 mm (raw 2500).
@@ -85,21 +137,44 @@ fn cansend_reaches_the_emulator() {
 
 #[test]
 fn candump_sees_what_the_emulator_publishes() {
-    let _vcan = serial();
-    let dump = Command::new("candump")
-        .args(["-L", "-n", "20", "vcan0,200:7FF"])
-        .stdout(Stdio::piped())
-        .spawn()
-        .expect("candump (can-utils)");
-    std::thread::sleep(Duration::from_millis(300));
+    let _vcan = vcan0();
+    // candump prints no "ready": it is ready once it shows a probe frame (ID 7F0) sent
+    // after it started, however slowly a loaded machine started it (no sleep-and-hope).
+    let mut dump = common::ChildGuard::spawn(
+        Command::new("candump")
+            .args(["-L", "vcan0,200:7FF,7F0:7FF"])
+            .stdout(Stdio::piped()),
+    );
+    let (tx, rx) = crossbeam_channel::unbounded::<String>();
+    let stdout = dump.child().stdout.take().unwrap();
+    std::thread::spawn(move || {
+        for line in std::io::BufRead::lines(std::io::BufReader::new(stdout)).map_while(Result::ok) {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    let mut probe = open();
+    let ping = Frame::new(0x7F0, false, &[0x55]).unwrap();
+    let ready = (0..600).any(|_| {
+        probe.send(&ping).unwrap();
+        rx.recv_timeout(Duration::from_millis(100))
+            .is_ok_and(|l| l.contains(" vcan0 7F0#"))
+    });
+    assert!(ready, "candump showed no probe frame within a minute");
     let mut b = common::bench_on(Box::new(open()), Box::new(open()));
     for _ in 0..40 {
         b.hil.cycle();
     }
-    let out = dump.wait_with_output().unwrap();
-    let text = String::from_utf8_lossy(&out.stdout);
-    let lines: Vec<&str> = text.lines().filter(|l| l.contains(" vcan0 200#")).collect();
-    assert_eq!(lines.len(), 20, "{text}");
+    let mut lines = Vec::new();
+    while lines.len() < 20 {
+        match rx.recv_timeout(Duration::from_secs(30)) {
+            Ok(l) if l.contains(" vcan0 200#") => lines.push(l),
+            Ok(_) => {}
+            Err(e) => panic!("candump: {} of 20 force frames, then {e}", lines.len()),
+        }
+    }
+    drop(dump);
     // candump -L: "(sec.usec) vcan0 200#DATA", the format canplayer reads back.
     let data = lines[0].split('#').nth(1).unwrap();
     let fz = i16::from_le_bytes([
@@ -111,7 +186,7 @@ fn candump_sees_what_the_emulator_publishes() {
 
 #[test]
 fn rig_and_emulator_run_over_vcan0() {
-    let _vcan = serial();
+    let _vcan = vcan0();
     let mut b = common::bench_on(Box::new(open()), Box::new(open()));
     for k in 0..400 {
         b.rig.set("z.z_mm", 20.0 * (k as f64 * 0.01).sin());
@@ -131,7 +206,7 @@ fn rig_and_emulator_run_over_vcan0() {
 
 #[test]
 fn interface_down_is_reported_and_reopened() {
-    let _vcan = serial();
+    let _vcan = vcan0();
     let mut b = common::bench_on(Box::new(open()), Box::new(open()));
     for _ in 0..10 {
         b.hil.cycle();
@@ -227,13 +302,31 @@ fn run_over_vcan0_verifies(hil_path: &str, case: &str, cycles: u64) -> Vec<(Stri
         hil.loop_settings(1_000_000),
     )
     .with_observer(Box::new(rec));
+    // A true lock step: after each side sends, wait until a third socket has seen every
+    // frame sent so far. vcan hands a frame to all its sockets at once, so the other side's
+    // queue then holds it too, however late a loaded kernel ran its receive work (a fixed
+    // nap is a bound that holds only on a quiet machine).
+    let mut witness = sock();
+    let mut seen = 0u64;
+    let mut settle = |want: u64| {
+        for _ in 0..200_000 {
+            if seen >= want {
+                return;
+            }
+            match witness.try_recv().unwrap() {
+                Some(_) => seen += 1,
+                None => std::thread::sleep(Duration::from_micros(50)),
+            }
+        }
+        panic!("vcan0 delivered {seen} of {want} frames sent");
+    };
     for _ in 0..cycles {
         rig.tick(stim.as_mut(), 0);
-        std::thread::sleep(Duration::from_micros(300));
+        settle(rig.bus.stats().tx_frames + emu.bus_stats().tx_frames);
         emu.cycle();
+        settle(rig.bus.stats().tx_frames + emu.bus_stats().tx_frames);
     }
-    // One more rig tick reads what the emulator sent last (long after vcan delivered it).
-    std::thread::sleep(Duration::from_millis(20));
+    // One more rig tick reads what the emulator sent last.
     rig.tick(stim.as_mut(), 0);
     assert_eq!(emu.state(), State::Run);
     assert_eq!(emu.counters().bad_frames, 0);
@@ -254,7 +347,7 @@ fn run_over_vcan0_verifies(hil_path: &str, case: &str, cycles: u64) -> Vec<(Stri
 
 #[test]
 fn a_run_over_vcan0_verifies_bit_for_bit() {
-    let _vcan = serial();
+    let _vcan = vcan0();
     run_over_vcan0_verifies("config/hil.toml", "config/loadcases/K2.toml", 1500);
 }
 
@@ -263,7 +356,7 @@ fn a_run_over_vcan0_verifies_bit_for_bit() {
 /// rig decodes are the emulator's within the DBC's 5 N resolution.
 #[test]
 fn the_truck_runs_over_vcan0_on_can_fd_and_verifies() {
-    let _vcan = serial();
+    let _vcan = vcan0();
     let ports = run_over_vcan0_verifies(
         "config/hil_truck.toml",
         "config/loadcases/road_iso8608_D_15kmh.csv",
@@ -288,7 +381,7 @@ fn the_truck_runs_over_vcan0_on_can_fd_and_verifies() {
 
 #[test]
 fn can_fd_frames_cross_vcan0() {
-    let _vcan = serial();
+    let _vcan = vcan0();
     let mut a = SocketCanBus::open_fd("vcan0").expect("vcan0 with CAN FD (mtu 72)");
     let mut b = SocketCanBus::open_fd("vcan0").unwrap();
     let payload: Vec<u8> = (0..12).collect();
@@ -303,7 +396,7 @@ fn can_fd_frames_cross_vcan0() {
 
 #[test]
 fn canplayer_plays_an_exported_rig_log_into_leafhil_run() {
-    let _vcan = serial();
+    let _vcan = vcan0();
     use leafhil::replay::export::{Format, export};
     use leafhil::replay::record::Side;
     use leafhil::replay::session::{self, Case, RecordTo};
@@ -376,7 +469,7 @@ fn canplayer_plays_an_exported_rig_log_into_leafhil_run() {
 /// emulator's record shows the road at every axle end and verifies.
 #[test]
 fn the_truck_runs_from_the_command_line_with_a_rig_on_vcan0() {
-    let _vcan = serial();
+    let _vcan = vcan0();
     let root = std::env::temp_dir().join(format!("leafhil-vcan-truck-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&root);
     std::fs::create_dir_all(&root).unwrap();
@@ -394,28 +487,23 @@ fn the_truck_runs_from_the_command_line_with_a_rig_on_vcan0() {
     );
     let rec = root.join("emu");
     let run = common::spawn_run_on_vcan0("config/hil_truck.toml", &rec);
-    let out = Command::new(bin)
-        .args([
-            "replay",
-            "--config",
-            "config/hil_truck.toml",
-            "--iface",
-            "vcan0",
-            "--quiet",
-            "--ui",
-            "127.0.0.1:0",
-        ])
-        .arg(&road)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
+    let out = common::output_within(
+        Command::new(bin)
+            .args([
+                "replay",
+                "--config",
+                "config/hil_truck.toml",
+                "--iface",
+                "vcan0",
+                "--quiet",
+                "--ui",
+                "127.0.0.1:0",
+            ])
+            .arg(&road),
     );
+    assert!(out.status.success(), "{}{}", out.stdout, out.stderr);
     assert!(
-        String::from_utf8_lossy(&out.stderr).contains("leafhil ui: http://127.0.0.1:"),
+        out.stderr.contains("leafhil ui: http://127.0.0.1:"),
         "the rig side's console was served"
     );
     std::thread::sleep(Duration::from_millis(300));
@@ -449,7 +537,7 @@ fn the_truck_runs_from_the_command_line_with_a_rig_on_vcan0() {
 
 #[test]
 fn a_full_receive_queue_is_counted_as_kernel_drops() {
-    let _vcan = serial();
+    let _vcan = vcan0();
     let mut a = open();
     let mut b = open();
     // b reads nothing while a floods: b's receive queue (a few hundred frames) overflows.
@@ -481,7 +569,7 @@ fn a_full_receive_queue_is_counted_as_kernel_drops() {
 
 #[test]
 fn remote_and_error_frames_are_read_and_counted() {
-    let _vcan = serial();
+    let _vcan = vcan0();
     let mut b = open();
     for args in [["vcan0", "123#R"], ["vcan0", "12345678#R4"]] {
         assert!(
@@ -510,7 +598,7 @@ fn ip(args: &[&str]) -> bool {
 
 #[test]
 fn the_link_is_read_over_netlink_and_checked() {
-    let _vcan = serial();
+    let _vcan = vcan0();
     use leafhil::can::link::{self, Need};
     let i = link::query("vcan0").unwrap();
     assert_eq!(
@@ -566,25 +654,22 @@ fn the_link_is_read_over_netlink_and_checked() {
 
 #[test]
 fn run_refuses_a_down_link_with_the_fix_and_setup_link_brings_it_up() {
-    let _vcan = serial();
+    let _vcan = vcan0();
     let run = |extra: &[&str]| {
-        let out = Command::new(env!("CARGO_BIN_EXE_leafhil"))
-            .args([
-                "run",
-                "--iface",
-                "vcan0",
-                "--no-rt",
-                "--quiet",
-                "--duration",
-                "0.2",
-            ])
-            .args(extra)
-            .output()
-            .unwrap();
-        (
-            out.status.success(),
-            String::from_utf8_lossy(&out.stderr).into_owned(),
-        )
+        let out = common::output_within(
+            Command::new(env!("CARGO_BIN_EXE_leafhil"))
+                .args([
+                    "run",
+                    "--iface",
+                    "vcan0",
+                    "--no-rt",
+                    "--quiet",
+                    "--duration",
+                    "0.2",
+                ])
+                .args(extra),
+        );
+        (out.status.success(), out.stderr)
     };
     assert!(ip(&["link", "set", "vcan0", "down"]));
     let (ok, err) = run(&[]);
@@ -611,7 +696,7 @@ fn run_refuses_a_down_link_with_the_fix_and_setup_link_brings_it_up() {
 
 #[test]
 fn a_full_transmit_queue_is_counted_per_message_and_never_blocks() {
-    let _vcan = serial();
+    let _vcan = vcan0();
     // A slow "bus": a token bucket of 10 kbit/s (some 80 frames a second) holding about six
     // frames, so the loop's 1 kHz force frame alone overfills it.
     let tc = |args: &[&str]| Command::new("tc").args(args).status().unwrap().success();
@@ -659,7 +744,7 @@ fn a_full_transmit_queue_is_counted_per_message_and_never_blocks() {
 
 #[test]
 fn error_frames_set_the_controller_state() {
-    let _vcan = serial();
+    let _vcan = vcan0();
     use leafhil::can::link::CanState;
     let mut b = open();
     let send = |f: &str| {

@@ -265,9 +265,138 @@ pub fn leafhil(args: &[&str]) -> (bool, String, String) {
     )
 }
 
-/// A `leafhil run` in the background.
+/// A child process that dies with its test: killed (SIGKILL) and reaped when the guard drops,
+/// however the test ends — a failed assertion included — so one failure stays one failure and
+/// no process of a finished test is left sending on a shared bus.
+pub struct ChildGuard(Option<std::process::Child>);
+
+impl ChildGuard {
+    /// Spawns `cmd` under the guard.
+    pub fn spawn(cmd: &mut std::process::Command) -> Self {
+        Self(Some(
+            cmd.spawn()
+                .unwrap_or_else(|e| panic!("spawning {cmd:?}: {e}")),
+        ))
+    }
+
+    /// The child, still running or not yet reaped.
+    pub fn child(&mut self) -> &mut std::process::Child {
+        self.0
+            .as_mut()
+            .expect("a guarded child is present until waited for")
+    }
+
+    /// Its process ID.
+    pub fn id(&self) -> u32 {
+        self.0.as_ref().map_or(0, std::process::Child::id)
+    }
+
+    /// Sends it `sig` (SIGINT: the operator's Ctrl-C).
+    pub fn signal(&self, sig: libc::c_int) {
+        if let Some(c) = &self.0 {
+            let pid = i32::try_from(c.id()).expect("a PID fits i32");
+            // SAFETY: signalling our own, not yet reaped child by its PID.
+            unsafe {
+                libc::kill(pid, sig);
+            }
+        }
+    }
+
+    /// Waits for its exit, at most `limit`; past it the child is killed and the test fails
+    /// with the limit named (a hung child must not hang the suite).
+    pub fn wait_within(&mut self, limit: std::time::Duration) -> std::process::ExitStatus {
+        let c = self.child();
+        let mut waited = std::time::Duration::ZERO;
+        let nap = std::time::Duration::from_millis(10);
+        loop {
+            if let Some(st) = c.try_wait().expect("try_wait on a child") {
+                self.0 = None;
+                return st;
+            }
+            if waited >= limit {
+                let _ = c.kill();
+                let _ = c.wait();
+                self.0 = None;
+                panic!("a child did not exit within {limit:?}: killed");
+            }
+            std::thread::sleep(nap);
+            waited += nap;
+        }
+    }
+}
+
+impl ChildGuard {
+    /// SIGINT, then up to `grace` for it to exit, then SIGKILL: never panics, so it may run
+    /// in a `Drop`. Returns its exit status if it exited on the SIGINT.
+    pub fn interrupt_or_kill(
+        &mut self,
+        grace: std::time::Duration,
+    ) -> Option<std::process::ExitStatus> {
+        self.signal(libc::SIGINT);
+        let c = self.0.as_mut()?;
+        let nap = std::time::Duration::from_millis(10);
+        let mut waited = std::time::Duration::ZERO;
+        while waited < grace {
+            if let Ok(Some(st)) = c.try_wait() {
+                self.0 = None;
+                return Some(st);
+            }
+            std::thread::sleep(nap);
+            waited += nap;
+        }
+        None // Drop kills and reaps it.
+    }
+}
+
+impl Drop for ChildGuard {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.0.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// What [`output_within`] gives: exit status, stdout and stderr.
+pub struct Output {
+    /// Its exit status.
+    pub status: std::process::ExitStatus,
+    /// All it wrote to stdout.
+    pub stdout: String,
+    /// All it wrote to stderr.
+    pub stderr: String,
+}
+
+/// Runs `cmd` to its end as [`std::process::Command::output`] does, but under a
+/// [`ChildGuard`] with a generous limit (`LIMIT_S`): a child that hangs is killed, and the
+/// panic says what it had printed.
+pub fn output_within(cmd: &mut std::process::Command) -> Output {
+    use std::process::Stdio;
+    const LIMIT_S: u64 = 600;
+    let mut g = ChildGuard::spawn(cmd.stdout(Stdio::piped()).stderr(Stdio::piped()));
+    let drain = |r: Option<Box<dyn std::io::Read + Send>>| {
+        std::thread::spawn(move || {
+            let mut s = Vec::new();
+            if let Some(mut r) = r {
+                let _ = r.read_to_end(&mut s);
+            }
+            String::from_utf8_lossy(&s).into_owned()
+        })
+    };
+    let out = drain(g.child().stdout.take().map(|r| Box::new(r) as _));
+    let err = drain(g.child().stderr.take().map(|r| Box::new(r) as _));
+    let status = g.wait_within(std::time::Duration::from_secs(LIMIT_S));
+    Output {
+        status,
+        stdout: out.join().unwrap_or_default(),
+        stderr: err.join().unwrap_or_default(),
+    }
+}
+
+/// A `leafhil run` in the background; killed and reaped if the test ends before
+/// [`Running::stop`].
 pub struct Running {
-    child: std::process::Child,
+    child: ChildGuard,
     /// Its first stderr line.
     pub first: String,
     rest: std::thread::JoinHandle<String>,
@@ -278,14 +407,14 @@ pub struct Running {
 /// starts the process (no sleep-and-hope).
 pub fn spawn_run(args: &[&str]) -> Running {
     use std::process::{Command, Stdio};
-    let mut child = Command::new(env!("CARGO_BIN_EXE_leafhil"))
-        .arg("run")
-        .args(args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("leafhil run");
-    let mut err = std::io::BufReader::new(child.stderr.take().unwrap());
+    let mut child = ChildGuard::spawn(
+        Command::new(env!("CARGO_BIN_EXE_leafhil"))
+            .arg("run")
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped()),
+    );
+    let mut err = std::io::BufReader::new(child.child().stderr.take().unwrap());
     let mut first = String::new();
     std::io::BufRead::read_line(&mut err, &mut first).unwrap();
     assert!(first.starts_with("leafhil run:"), "{first}");
@@ -317,13 +446,15 @@ pub fn spawn_run_on_vcan0(config: &str, record: &Path) -> Running {
 impl Running {
     /// Stops it as an operator would (SIGINT) and asserts it exited cleanly; returns all its
     /// stderr.
-    pub fn stop(mut self) -> String {
-        // SAFETY: signalling our own child process by its PID.
-        unsafe {
-            libc::kill(self.child.id() as i32, libc::SIGINT);
-        }
-        let status = self.child.wait().unwrap();
-        let stderr = format!("{}{}", self.first, self.rest.join().unwrap());
+    pub fn stop(self) -> String {
+        let Running {
+            mut child,
+            first,
+            rest,
+        } = self;
+        child.signal(libc::SIGINT);
+        let status = child.wait_within(std::time::Duration::from_secs(60));
+        let stderr = format!("{first}{}", rest.join().unwrap());
         assert!(status.success(), "{stderr}");
         stderr
     }
