@@ -224,10 +224,15 @@ fn a_report_of_a_record_without_rows_is_an_error_not_a_hang() {
     let rec = dir.join("K1");
     std::fs::create_dir_all(&rec).unwrap();
     std::fs::write(rec.join("loop.csv"), "cycle,in:z.z_mm,out:z.fz_n\n").unwrap();
-    let e = leafhil::replay::report::write(&dir, &dir.join("out"))
-        .expect_err("refused")
-        .to_string();
-    assert!(e.contains("no cycles"), "{e}");
+    let out = dir.join("out");
+    let (ok, _, e) = common::leafhil(&[
+        "report",
+        dir.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!ok, "refused with a failing exit status: {e}");
+    assert!(e.contains("no cycles") && e.contains("loop.csv"), "{e}");
 }
 
 #[test]

@@ -5,7 +5,7 @@ mod common;
 
 use std::path::PathBuf;
 
-use leafhil::replay::report::LoopData;
+use leafhil::replay::columns::LoopData;
 use leafhil::replay::road::{self, Profile};
 
 fn tmp(name: &str) -> PathBuf {

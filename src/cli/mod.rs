@@ -8,6 +8,7 @@ pub mod dbc;
 pub mod export;
 pub mod link;
 pub mod replay;
+mod report;
 mod road;
 pub mod run;
 mod tune;

@@ -353,7 +353,7 @@ pub struct ReportArgs {
 }
 
 pub fn report(a: ReportArgs) -> anyhow::Result<()> {
-    let stats = leafhil::replay::report::write(&a.record, &a.out)?;
+    let stats = crate::cli::report::write(&a.record, &a.out)?;
     print_table(&stats);
     println!("report: {}", a.out.join("index.html").display());
     Ok(())

@@ -3,15 +3,14 @@
 //! seed 001 Fig. 6; the jitter histogram of a real-time run; an HTML page and a Markdown table
 //! that a person reads first.
 //!
-//! Rooms by idea: [`read`] (a record's columns), [`draw`] (plots as SVG with plotters,
-//! rasterised to PNG with resvg — pure Rust; text uses the system's fonts where it finds
-//! them), and here the assembling of one case and of the whole report.
+//! Rooms by idea: a record's columns are the library's ([`leafhil::replay::columns`]),
+//! [`draw`] (plots as SVG with plotters, rasterised to PNG with resvg — pure Rust; text uses
+//! the system's fonts where it finds them), and here the assembling of one case and of the
+//! whole report. It lives in the binary so that the library does not pull in a plotting stack.
 
 mod draw;
-mod read;
 
-pub use draw::{histogram, plot, plot2, save};
-pub use read::LoopData;
+pub use leafhil::replay::columns::LoopData;
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -21,18 +20,31 @@ use std::f64::consts::PI;
 use plotters::style::colors::{BLACK, BLUE, CYAN, GREEN, MAGENTA, RED};
 use thiserror::Error;
 
-use super::session::{CaseStats, Tracker};
-use draw::series;
+use draw::{histogram, plot, plot2, save, series};
+use leafhil::replay::session::{CaseStats, Tracker};
 
+/// Why a report could not be made.
 #[derive(Debug, Error)]
 pub enum ReportError {
+    /// A record or an output is not what a report needs.
     #[error("{file}: {reason}")]
-    Bad { file: PathBuf, reason: String },
+    Bad {
+        /// The file.
+        file: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A file could not be read or written.
     #[error("{file}: {cause}")]
     Io {
+        /// The file.
         file: PathBuf,
+        /// The operating system's error.
         cause: std::io::Error,
     },
+    /// A record's `loop.csv` could not be read.
+    #[error(transparent)]
+    Columns(#[from] leafhil::replay::columns::ColumnsError),
 }
 
 fn io(file: &Path) -> impl Fn(std::io::Error) -> ReportError + '_ {
@@ -178,7 +190,7 @@ pub fn case(
         tr.update(&r[first_out..]);
     }
     let mut s = tr.finish();
-    s.verified = super::record::verify(dir)
+    s.verified = leafhil::replay::record::verify(dir)
         .ok()
         .map(|v| v.first_mismatch.is_none());
     Ok((s, images))

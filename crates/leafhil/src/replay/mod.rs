@@ -5,10 +5,10 @@
 //! [`crate::can::Bus`], as a real bench controller does; it never steps the model itself
 //! (except `verify`, which recomputes a recorded run offline).
 
+pub mod columns;
 pub mod export;
 pub mod loadcase;
 pub mod record;
-pub mod report;
 pub mod rig;
 pub mod road;
 pub mod session;

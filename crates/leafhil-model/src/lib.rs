@@ -1,4 +1,6 @@
-//! The physics of leafhil: pure, deterministic, no I/O, no clock, no allocation per step.
+//! leafhil-model: the physics of leafhil — pure, deterministic, no I/O, no clock, no CAN,
+//! no thread, no allocation per step. The crate boundary holds it: this crate depends on
+//! nothing that could read a socket or a clock.
 //!
 //! Owns the massless leaf-spring model (seed 001), the tandem equalizer (seed 000), the UMTRI
 //! leaf friction (seed 004), the damper table, the two parameterizations and the virtual test
@@ -6,13 +8,17 @@
 //! the CAN layer, the runtime or anything that reads time; the step size is a number handed
 //! in at construction.
 //!
-//! The seam to the rest of the crate is [`Model`]: a step function over preallocated input
+//! [`config`] turns model config files (TOML text) into models; the files they name are read
+//! through the caller's [`config::Files`], never by this crate.
+//!
+//! The seam to the rest of leafhil is [`Model`]: a step function over preallocated input
 //! and output slices whose meaning is given by named, unit-carrying [`Port`]s, so a DBC map
 //! can bind signals to ports from config without code changes.
 
 pub mod assembly;
 pub mod beam;
 pub mod bench;
+pub mod config;
 pub mod equalizer;
 pub mod friction;
 pub mod half;

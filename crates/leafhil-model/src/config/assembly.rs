@@ -3,8 +3,10 @@
 
 use std::path::{Path, PathBuf};
 
-use super::{Built, ConfigError, ModelFile, ModelKind, PartConfig, Source, from_toml, read_text};
-use crate::model::assembly::Assembly;
+use super::{
+    Built, ConfigError, Files, ModelFile, ModelKind, PartConfig, Source, from_toml, read_text,
+};
+use crate::assembly::Assembly;
 
 fn part_text(src: &Source, i: usize, p: &PartConfig) -> Result<(PathBuf, String), ConfigError> {
     super::nested_text(
@@ -27,11 +29,11 @@ pub(super) fn build_assembly(
             "kind = \"assembly\" needs [[part]] entries (name, config)",
         ));
     }
-    if parts.len() > crate::model::assembly::MAX_PARTS {
+    if parts.len() > crate::assembly::MAX_PARTS {
         return Err(src.err(
             "part",
             parts.len(),
-            format!("at most {} parts", crate::model::assembly::MAX_PARTS),
+            format!("at most {} parts", crate::assembly::MAX_PARTS),
         ));
     }
     let mut models = Vec::with_capacity(parts.len());
@@ -52,8 +54,8 @@ pub(super) fn build_parts(
     let mut built = Vec::with_capacity(parts.len());
     for (i, p) in parts.iter().enumerate() {
         let (path, text) = part_text(src, i, p)?;
-        let b = super::parse_nested(&path, &text, true)?;
-        let model: &dyn crate::model::Model = match &b {
+        let b = super::parse_nested(src.files, &path, &text, true)?;
+        let model: &dyn crate::Model = match &b {
             Built::Spring { model, .. } => model.as_ref(),
             Built::Bogie(m) => m.as_ref(),
             Built::Assembly(m) => m.as_ref(),
@@ -78,14 +80,14 @@ pub(super) fn build_parts(
 /// The model config text a record stores: the file itself, or — for an assembly, or a bogie
 /// whose equalizer leaf is a spring file — the same config with every file it names inlined
 /// as `text`, so that the record verifies on its own.
-pub fn record_text(path: &Path) -> Result<String, ConfigError> {
-    let text = read_text(path)?;
-    inline(path, &text)
+pub fn record_text(files: &dyn Files, path: &Path) -> Result<String, ConfigError> {
+    let text = read_text(files, path)?;
+    inline(files, path, &text)
 }
 
-fn inline(path: &Path, text: &str) -> Result<String, ConfigError> {
+fn inline(files: &dyn Files, path: &Path, text: &str) -> Result<String, ConfigError> {
     let file: ModelFile = from_toml(path, text)?;
-    let src = Source { path, text };
+    let src = Source { path, text, files };
     let mut doc: toml::Table = from_toml(path, text)?;
     match file.kind {
         ModelKind::Spring => return Ok(text.to_string()),
@@ -114,7 +116,7 @@ fn inline(path: &Path, text: &str) -> Result<String, ConfigError> {
                 for (i, (v, part)) in list.iter_mut().zip(&parts).enumerate() {
                     let Some(t) = v.as_table_mut() else { continue };
                     let (part_path, body) = part_text(&src, i, part)?;
-                    let body = inline(&part_path, &body)?;
+                    let body = inline(files, &part_path, &body)?;
                     t.remove("config");
                     t.insert("text".into(), toml::Value::String(body));
                 }

@@ -15,7 +15,7 @@ use std::path::Path;
 
 use serde::Deserialize;
 
-use super::error::{ConfigError, Source, from_toml, read_text};
+use super::{ConfigError, from_toml, read_text};
 use crate::can::map::TxMessage;
 use crate::rt::fault::{FaultCommand, FaultKind, FaultRequest};
 
@@ -127,7 +127,7 @@ pub fn load_scenario(
 ) -> Result<Vec<(u64, FaultCommand)>, ConfigError> {
     let text = read_text(path)?;
     let file: ScenarioFile = from_toml(path, &text)?;
-    let src = Source { path, text: &text };
+    let src = super::source(path, &text);
     let cycles = |s: f64| (s * 1e9 / period_ns as f64).round() as u64;
     let mut out = Vec::new();
     for (i, f) in file.fault.iter().enumerate() {

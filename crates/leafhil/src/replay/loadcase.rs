@@ -156,12 +156,13 @@ impl LoadCase {
     ) -> Result<Self, ConfigError> {
         let inputs: Vec<&str> = ports.iter().map(|p| p.0).collect();
         let f: LoadCaseFile = crate::config::from_toml(path, text)?;
-        let src = Source { path, text };
+        let src = crate::config::source(path, text);
         let mut modes = Vec::new();
         for (axis, m) in &f.modes {
             let port = format!("{axis}.mode");
             let i = inputs.iter().position(|p| *p == port).ok_or_else(|| {
-                src.err_at(
+                err_at(
+                    &src,
                     &format!("modes.{axis}"),
                     axis,
                     format!("the model has no axis `{axis}` (no port {port})"),
@@ -174,7 +175,8 @@ impl LoadCase {
         for (ci, c) in f.channels.iter().enumerate() {
             let key = format!("channel[{ci}].port");
             let port = inputs.iter().position(|p| *p == c.port).ok_or_else(|| {
-                src.err_at(
+                err_at(
+                    &src,
                     &key,
                     &c.port,
                     format!(
@@ -187,7 +189,8 @@ impl LoadCase {
             let mut start = ports[port].1;
             let mut pieces = Vec::new();
             if c.segments.is_empty() {
-                return Err(src.err_at(
+                return Err(err_at(
+                    &src,
                     &format!("channel[{ci}].segments"),
                     "[]",
                     "a channel needs at least one segment",
@@ -197,7 +200,12 @@ impl LoadCase {
                 let d = seg_duration(seg);
                 let skey = format!("channel[{ci}].segments[{si}].duration_s");
                 if !(d.is_finite() && d > 0.0) {
-                    return Err(src.err_at(&skey, d, "must be a finite number of seconds > 0"));
+                    return Err(err_at(
+                        &src,
+                        &skey,
+                        d,
+                        "must be a finite number of seconds > 0",
+                    ));
                 }
                 let nums: Vec<f64> = match *seg {
                     Segment::Hold { value, .. } => value.into_iter().collect(),
@@ -213,7 +221,8 @@ impl LoadCase {
                             && frequency_hz > 0.0
                             && frequency_hz < 0.5 / dt)
                         {
-                            return Err(src.err_at(
+                            return Err(err_at(
+                                &src,
                                 &format!("channel[{ci}].segments[{si}].frequency_hz"),
                                 frequency_hz,
                                 format!(
@@ -231,7 +240,8 @@ impl LoadCase {
                     .iter()
                     .find(|v| !(v.is_finite() && v.abs() <= MAX_VALUE))
                 {
-                    return Err(src.err_at(
+                    return Err(err_at(
+                        &src,
                         &format!("channel[{ci}].segments[{si}]"),
                         bad,
                         format!("values must be finite and within ±{MAX_VALUE:e}"),
@@ -247,7 +257,8 @@ impl LoadCase {
                 t += d;
             }
             if t > MAX_DURATION_S {
-                return Err(src.err_at(
+                return Err(err_at(
+                    &src,
                     &format!("channel[{ci}].segments"),
                     t,
                     format!("the channel lasts {t} s: at most {MAX_DURATION_S} s (24 h)"),
@@ -257,7 +268,12 @@ impl LoadCase {
             channels.push(Channel { port, pieces });
         }
         if channels.is_empty() {
-            return Err(src.err_at("channel", "[]", "a load case needs at least one channel"));
+            return Err(err_at(
+                &src,
+                "channel",
+                "[]",
+                "a load case needs at least one channel",
+            ));
         }
         let ticks = (duration / dt).round() as u64;
         Ok(Self {
@@ -303,21 +319,19 @@ impl Stimulus for LoadCase {
     }
 }
 
-impl Source<'_> {
-    /// An error at a dotted key of a load case or trace file.
-    pub fn err_at(
-        &self,
-        key: &str,
-        value: impl std::fmt::Display,
-        reason: impl Into<String>,
-    ) -> ConfigError {
-        ConfigError {
-            file: self.path.to_path_buf(),
-            line: locate(self.text, key)
-                .or_else(|| locate(self.text, key.split('.').next().unwrap_or(key))),
-            key: Some(key.to_string()),
-            value: Some(value.to_string()),
-            reason: reason.into(),
-        }
+/// An error at a dotted key of a load case or trace file: its line, or its table's.
+fn err_at(
+    src: &Source<'_>,
+    key: &str,
+    value: impl std::fmt::Display,
+    reason: impl Into<String>,
+) -> ConfigError {
+    ConfigError {
+        file: src.path.to_path_buf(),
+        line: locate(src.text, key)
+            .or_else(|| locate(src.text, key.split('.').next().unwrap_or(key))),
+        key: Some(key.to_string()),
+        value: Some(value.to_string()),
+        reason: reason.into(),
     }
 }

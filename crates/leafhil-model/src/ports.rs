@@ -31,8 +31,8 @@ macro_rules! port_table {
             /// Number of ports in the table.
             pub const COUNT: usize = Index::__Count as usize;
             /// The ports, in index order.
-            pub const TABLE: [$crate::model::ports::PortDecl; COUNT] = [
-                $( $crate::model::ports::PortDecl { name: $name, unit: $unit, doc: $doc }, )*
+            pub const TABLE: [$crate::ports::PortDecl; COUNT] = [
+                $( $crate::ports::PortDecl { name: $name, unit: $unit, doc: $doc }, )*
             ];
         }
     };

@@ -8,8 +8,8 @@ use std::path::{Path, PathBuf};
 
 use thiserror::Error;
 
-use crate::model::ModelError;
-use crate::model::table::Table;
+use crate::ModelError;
+use crate::table::Table;
 
 /// A config error with the place it was found.
 #[derive(Debug, Error)]
@@ -40,10 +40,36 @@ impl fmt::Display for ConfigError {
     }
 }
 
-/// Config text with its origin, for locating keys in messages.
+/// Where the config files a config names (an assembly's parts, a bogie's equalizer leaf)
+/// come from. This crate does no I/O itself: the `leafhil` library reads them from disk
+/// (regular files only, size-bounded); an FMU or a record hands them in, or gives them inline.
+pub trait Files {
+    /// The whole text of `path`.
+    fn read(&self, path: &Path) -> std::io::Result<String>;
+}
+
+/// No files at all: every nested config must be given inline as `text` (as a record stores
+/// it). Reading one is an error that says so.
+pub struct NoFiles;
+
+impl Files for NoFiles {
+    fn read(&self, _path: &Path) -> std::io::Result<String> {
+        Err(std::io::Error::new(
+            std::io::ErrorKind::Unsupported,
+            "no file access here: give the nested config inline as `text`",
+        ))
+    }
+}
+
+/// Config text with its origin, for locating keys in messages, and where the files it names
+/// are read from.
 pub struct Source<'a> {
+    /// The file the text came from (or the outer file and key of an inline text).
     pub path: &'a Path,
+    /// The config text.
     pub text: &'a str,
+    /// Where nested config files are read from.
+    pub files: &'a dyn Files,
 }
 
 impl Source<'_> {
@@ -52,7 +78,7 @@ impl Source<'_> {
         locate(self.text, key)
     }
 
-    pub(crate) fn err(
+    pub fn err(
         &self,
         key: &str,
         value: impl fmt::Display,
@@ -67,7 +93,7 @@ impl Source<'_> {
         }
     }
 
-    pub(crate) fn positive(&self, key: &str, v: f64) -> Result<f64, ConfigError> {
+    pub fn positive(&self, key: &str, v: f64) -> Result<f64, ConfigError> {
         if v.is_finite() && v > 0.0 {
             Ok(v)
         } else {
@@ -75,7 +101,7 @@ impl Source<'_> {
         }
     }
 
-    pub(crate) fn nonneg(&self, key: &str, v: f64) -> Result<f64, ConfigError> {
+    pub fn nonneg(&self, key: &str, v: f64) -> Result<f64, ConfigError> {
         if v.is_finite() && v >= 0.0 {
             Ok(v)
         } else {
@@ -85,7 +111,7 @@ impl Source<'_> {
 
     /// A value inside `[lo, hi]`: for material data, where a number far outside what any
     /// steel has is a typo (a missing unit prefix), not a spring.
-    pub(crate) fn within(&self, key: &str, v: f64, lo: f64, hi: f64) -> Result<f64, ConfigError> {
+    pub fn within(&self, key: &str, v: f64, lo: f64, hi: f64) -> Result<f64, ConfigError> {
         if v.is_finite() && (lo..=hi).contains(&v) {
             Ok(v)
         } else {
@@ -93,7 +119,7 @@ impl Source<'_> {
         }
     }
 
-    pub(crate) fn finite(&self, key: &str, v: f64) -> Result<f64, ConfigError> {
+    pub fn finite(&self, key: &str, v: f64) -> Result<f64, ConfigError> {
         if v.is_finite() {
             Ok(v)
         } else {
@@ -101,7 +127,7 @@ impl Source<'_> {
         }
     }
 
-    pub(crate) fn table(
+    pub fn table(
         &self,
         key: &str,
         x: &[f64],
@@ -117,7 +143,7 @@ impl Source<'_> {
         .map_err(|e| self.err(key, format!("{x:?} / {y:?}"), e.to_string()))
     }
 
-    pub(crate) fn model(&self, key: &str, e: ModelError) -> ConfigError {
+    pub fn model(&self, key: &str, e: ModelError) -> ConfigError {
         let value = match &e {
             ModelError::Parameter { value, .. } => value.to_string(),
             _ => "(as configured)".to_string(),
@@ -217,9 +243,9 @@ pub fn locate(text: &str, key: &str) -> Option<usize> {
     Spans::parse(text).line_of(key)
 }
 
-/// Reads a config-like file, naming it if it cannot be read.
-pub fn read_text(path: &Path) -> Result<String, ConfigError> {
-    crate::files::read_text_bounded(path, crate::files::MAX_CONFIG_BYTES).map_err(|e| ConfigError {
+/// Reads a config-like file through `files`, naming it if it cannot be read.
+pub fn read_text(files: &dyn Files, path: &Path) -> Result<String, ConfigError> {
+    files.read(path).map_err(|e| ConfigError {
         file: path.to_path_buf(),
         line: None,
         key: None,

@@ -1,33 +1,32 @@
 //! Model configuration files (TOML): what they may say, their defaults and units, and their
-//! validation into [`crate::model`] definitions.
+//! validation into the model definitions of this crate.
 //!
 //! Owns reading and checking config text. Every error names the file, the key, the value and
 //! the line where it can be found; nothing here panics on input. It must not touch CAN,
 //! threads or clocks: the result is a model ready to step.
 //!
 //! Rooms: `error` (errors and where they are), `schema` (every key, unit and default),
-//! `spring` and `bogie` (validation into model definitions), `hil` (the HIL set-up).
+//! `spring`, `bogie` and `assembly` (validation into model definitions). The HIL set-up
+//! (`hil.toml`) is the `leafhil` library's: it binds CAN, which this crate never sees.
 
 mod assembly;
 mod bogie;
 mod error;
-pub mod faults;
-pub mod hil;
 mod schema;
 mod spring;
 
 use std::path::Path;
 
 pub use bogie::PresetData;
-pub use error::{ConfigError, Source, Spans, from_toml, locate, read_text};
+pub use error::{ConfigError, Files, NoFiles, Source, Spans, from_toml, locate, read_text};
 pub use schema::*;
 
-use crate::model::Model;
-use crate::model::assembly::Assembly;
-use crate::model::bench::BenchSettings;
-use crate::model::equalizer::Bogie;
-use crate::model::param;
-use crate::model::spring::LeafSpring;
+use crate::Model;
+use crate::assembly::Assembly;
+use crate::bench::BenchSettings;
+use crate::equalizer::Bogie;
+use crate::param;
+use crate::spring::LeafSpring;
 
 /// A model built from a config file.
 pub enum Built {
@@ -53,20 +52,24 @@ impl Built {
 
 pub use assembly::record_text;
 
-/// Reads, parses and validates a model config file.
-pub fn load(path: &Path) -> Result<Built, ConfigError> {
-    let text = read_text(path)?;
-    parse(path, &text)
+/// Reads (through `files`), parses and validates a model config file.
+pub fn load(files: &dyn Files, path: &Path) -> Result<Built, ConfigError> {
+    let text = read_text(files, path)?;
+    parse(files, path, &text)
 }
 
 /// An assembly's parts, each built on its own (for `leafhil bench`), named by prefix; for a
 /// spring or bogie file, that one model under the name "".
-pub fn load_parts(path: &Path) -> Result<Vec<(String, Built)>, ConfigError> {
-    let text = read_text(path)?;
+pub fn load_parts(files: &dyn Files, path: &Path) -> Result<Vec<(String, Built)>, ConfigError> {
+    let text = read_text(files, path)?;
     let file: ModelFile = from_toml(path, &text)?;
-    let src = Source { path, text: &text };
+    let src = Source {
+        path,
+        text: &text,
+        files,
+    };
     if file.kind != ModelKind::Assembly {
-        return Ok(vec![(String::new(), parse(path, &text)?)]);
+        return Ok(vec![(String::new(), parse(files, path, &text)?)]);
     }
     let dt = step_s(&src, &file)?;
     assembly::build_parts(&src, file.part.as_deref().unwrap_or(&[]), dt)
@@ -124,7 +127,7 @@ fn nested_text(
     match (config, text) {
         (Some(c), None) => {
             let path = src.path.parent().unwrap_or(Path::new(".")).join(c);
-            Ok((path.clone(), read_text(&path)?))
+            Ok((path.clone(), read_text(src.files, &path)?))
         }
         (None, Some(t)) => Ok((
             std::path::PathBuf::from(format!("{}#{key}", src.path.display())),
@@ -144,14 +147,19 @@ fn nested_text(
 }
 
 /// Parses config text; `path` is used in messages (and an assembly's part files are found
-/// relative to it).
-pub fn parse(path: &Path, text: &str) -> Result<Built, ConfigError> {
-    parse_nested(path, text, false)
+/// relative to it, read through `files`).
+pub fn parse(files: &dyn Files, path: &Path, text: &str) -> Result<Built, ConfigError> {
+    parse_nested(files, path, text, false)
 }
 
-fn parse_nested(path: &Path, text: &str, in_assembly: bool) -> Result<Built, ConfigError> {
+fn parse_nested(
+    files: &dyn Files,
+    path: &Path,
+    text: &str,
+    in_assembly: bool,
+) -> Result<Built, ConfigError> {
     let file: ModelFile = from_toml(path, text)?;
-    let src = Source { path, text };
+    let src = Source { path, text, files };
     let dt = step_s(&src, &file)?;
     match file.kind {
         ModelKind::Spring => {

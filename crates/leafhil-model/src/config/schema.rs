@@ -2,7 +2,7 @@
 
 use serde::Deserialize;
 
-use crate::model::AxisMode;
+use crate::AxisMode;
 
 /// Top level of a model config file.
 #[derive(Debug, Clone, Deserialize)]

@@ -1,18 +1,18 @@
-//! Leaf-spring configs into [`crate::model::spring`] definitions: both parameterizations
+//! Leaf-spring configs into [`crate::spring`] definitions: both parameterizations
 //! (geometry- and stiffness-based), eyes, bushings, S-bump, friction and damper.
 
 use super::Built;
 use super::error::{ConfigError, Source};
 use super::schema::*;
-use crate::model::beam::Leaf;
-use crate::model::bench::BenchSettings;
-use crate::model::friction::UmtriParams;
-use crate::model::half::{Bushing, HalfDef, SBumpDef, SectionLaw};
-use crate::model::param::{self, LeafStack, Parabolic, Profile, StackLeaf};
-use crate::model::spring::{EndKind, LeafSpring, SpringDef};
-use crate::model::table::Table;
-use crate::model::units::{MM, MPA, N_PER_MM};
-use crate::model::{ModelError, bench};
+use crate::beam::Leaf;
+use crate::bench::BenchSettings;
+use crate::friction::UmtriParams;
+use crate::half::{Bushing, HalfDef, SBumpDef, SectionLaw};
+use crate::param::{self, LeafStack, Parabolic, Profile, StackLeaf};
+use crate::spring::{EndKind, LeafSpring, SpringDef};
+use crate::table::Table;
+use crate::units::{MM, MPA, N_PER_MM};
+use crate::{ModelError, bench};
 
 /// The conical rates of an eye bushing when the config gives none [N·m/rad]: about
 /// 260 N·m/deg, a rubber truck eye bushing.
@@ -323,7 +323,7 @@ pub(super) fn build_spring(
     dt: f64,
 ) -> Result<Built, ConfigError> {
     let elements = s.elements;
-    if elements == 0 || elements > crate::model::half::MAX_ELEMENTS {
+    if elements == 0 || elements > crate::half::MAX_ELEMENTS {
         return Err(src.err(
             "spring.elements",
             elements,

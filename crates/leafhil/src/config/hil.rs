@@ -90,7 +90,7 @@ pub struct Hil {
 pub fn load(path: &Path) -> Result<Hil, ConfigError> {
     let text = super::read_text(path)?;
     let spec: HilFile = super::from_toml(path, &text)?;
-    let src = super::Source { path, text: &text };
+    let src = super::source(path, &text);
     for (k, v) in [
         ("watchdog.ramp_ms", spec.watchdog.ramp_ms),
         ("watchdog.grace_ms", spec.watchdog.grace_ms),
@@ -125,10 +125,7 @@ pub enum HilError {
 
 impl Hil {
     fn bind_error(&self, e: crate::can::map::BindError) -> HilError {
-        let src = super::Source {
-            path: &self.file,
-            text: &self.text,
-        };
+        let src = super::source(&self.file, &self.text);
         HilError::Map(Box::new(ConfigError {
             file: self.file.clone(),
             line: src.line_of(&e.key),

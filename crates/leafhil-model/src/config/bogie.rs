@@ -1,4 +1,4 @@
-//! Tandem equalizer bogie configs (seed 000) into [`crate::model::equalizer`] definitions,
+//! Tandem equalizer bogie configs (seed 000) into [`crate::equalizer`] definitions,
 //! and the four spring presets of its Table 1.
 //!
 //! C_M comes from a preset, a bench rate, a figure, or the equalizer leaf's own spring
@@ -13,12 +13,12 @@ use super::Built;
 use super::error::{ConfigError, Source};
 use super::schema::*;
 use super::spring::{damper, umtri};
-use crate::model::bench;
-use crate::model::equalizer::{Bogie, BogieDef};
-use crate::model::friction::UmtriParams;
-use crate::model::spring::AX_Z;
-use crate::model::table::Table;
-use crate::model::units::{MM, N_PER_MM};
+use crate::bench;
+use crate::equalizer::{Bogie, BogieDef};
+use crate::friction::UmtriParams;
+use crate::spring::AX_Z;
+use crate::table::Table;
+use crate::units::{MM, N_PER_MM};
 
 /// The equalizer leaf from its own spring config: its eye-to-eye length [m], its tangent
 /// vertical rate at its design load [N/m] and that load [N].
@@ -35,7 +35,7 @@ fn equalizer_leaf(src: &Source, eq: &EqualizerSpringConfig) -> Result<EqualizerL
         mut model,
         design_load,
         ..
-    } = super::parse_nested(&path, &text, true)?
+    } = super::parse_nested(src.files, &path, &text, true)?
     else {
         return Err(src.err(
             &format!("{key}.config"),
