@@ -206,7 +206,7 @@ fn a_replay_through_a_rigs_own_dbc_puts_every_frame_on_its_own_id() {
         |_, _| {},
     )
     .unwrap();
-    assert_eq!(s.final_state, "Run");
+    assert_eq!(s.final_state, "RUN");
     assert_eq!((s.bad_frames, s.model_faults), (0, 0));
     assert_eq!(s.verified, Some(true));
     // The same physics as through leafhil's own DBC: K2 brakes at 30 kN.

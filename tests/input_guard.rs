@@ -211,7 +211,7 @@ fn a_replay_whose_emulator_ends_out_of_run_exits_non_zero_and_says_why() {
     assert!(err.contains("K8: final state"), "{err}");
     let s = CaseStats {
         name: "X".into(),
-        final_state: "Run".into(),
+        final_state: "RUN".into(),
         model_faults: 3,
         ..CaseStats::default()
     };

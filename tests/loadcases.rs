@@ -79,7 +79,7 @@ fn every_load_case_runs_end_to_end_and_its_record_verifies() {
     for k in 1..=8 {
         let dir = root.join(format!("K{k}"));
         let (s, _) = run_case(k, Some(&dir), &[]);
-        assert_eq!(s.final_state, "Run", "K{k}");
+        assert_eq!(s.final_state, "RUN", "K{k}");
         assert_eq!((s.bad_frames, s.model_faults), (0, 0), "K{k}");
         assert!(
             s.rig_frames_in as f64 > 0.9 * s.ticks as f64,

@@ -147,7 +147,7 @@ fn hil_loop_cycles_allocate_nothing() {
 #[test]
 fn a_tapped_tuned_and_faulted_loop_allocates_nothing() {
     let mut b = common::bench();
-    let (tune_tx, tune_rx) = leafhil::rt::tap::tune_channel();
+    let (tune_tx, tune_rx) = leafhil::rt::requests::tune_channel();
     b.hil.set_tunes(tune_rx);
     let (fault_tx, fault_rx) = leafhil::rt::fault::fault_channel();
     b.hil.set_faults(fault_rx);
@@ -196,7 +196,7 @@ fn a_tapped_tuned_and_faulted_loop_allocates_nothing() {
         if k % 1000 == 500 {
             // Sent from this thread between cycles (the console's side, not the loop's).
             let value = 40_000.0 + k as f64;
-            let _ = tune_tx.try_send(leafhil::rt::tap::TuneRequest {
+            let _ = tune_tx.try_send(leafhil::rt::requests::TuneRequest {
                 index: 0,
                 value,
                 who: 0,
@@ -214,7 +214,7 @@ fn a_tapped_tuned_and_faulted_loop_allocates_nothing() {
     let s = r.latest();
     assert_eq!(s.seq, 5300 / 20, "one snapshot every 20 cycles");
     assert!(
-        seen > 0 && s.cycle >= 5280 && s.state == 2,
+        seen > 0 && s.cycle >= 5280 && s.state == leafhil::rt::status::State::Run,
         "{} {}",
         s.cycle,
         s.state

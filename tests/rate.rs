@@ -53,7 +53,7 @@ fn a_load_case_at_10_khz_matches_1_khz_at_every_millisecond() {
     for case in ["K1", "K5"] {
         let (names, slow, st1) = outputs_per_ms(case, 1000, 3000);
         let (_, fast, st10) = outputs_per_ms(case, 100, 3000);
-        assert_eq!((st1.as_str(), st10.as_str()), ("Run", "Run"), "{case}");
+        assert_eq!((st1.as_str(), st10.as_str()), ("RUN", "RUN"), "{case}");
         assert_eq!(slow.len(), fast.len());
         let col = |n: &str| names.iter().position(|x| x == n).unwrap();
         let mut worst = Vec::new();

@@ -9,7 +9,7 @@ use leafhil::replay::loadcase::LoadCase;
 use leafhil::replay::record;
 use leafhil::replay::rig::{RigPlayer, Stimulus};
 use leafhil::rt::hil::{Hil, State};
-use leafhil::rt::tap::{TuneRequest, tune_channel};
+use leafhil::rt::requests::{TuneRequest, tune_channel};
 
 /// The shipped set-up on the in-process bus, recording into `dir`: K1, the rig, the loop
 /// (its config text, to be given what it takes), the record's writer, the `z.fz_n` index.
@@ -221,7 +221,7 @@ fn a_rebuilt_model_takes_over_at_a_cycle_boundary_and_the_record_verifies() {
     );
     assert_ne!(stiffer, text);
     std::fs::write(dir.join("model_1.toml"), &stiffer).unwrap();
-    let ((stx, srx), (rtx, rrx)) = leafhil::rt::tap::swap_channels();
+    let ((stx, srx), (rtx, rrx)) = leafhil::rt::requests::swap_channels();
     let (mut lc, mut rig, writer, fz) = (s.lc, s.rig, s.writer, s.fz);
     let mut emu = s.emu.with_swaps(srx, rtx);
     let build = |t: &str| {
@@ -233,7 +233,7 @@ fn a_rebuilt_model_takes_over_at_a_cycle_boundary_and_the_record_verifies() {
     for k in 0..1500u64 {
         if k == 400 {
             let bogie = std::fs::read_to_string("config/bogie_multi_leaf_12.toml").unwrap();
-            stx.send(leafhil::rt::tap::ModelSwap {
+            stx.send(leafhil::rt::requests::ModelSwap {
                 model: build(&bogie),
                 id: 9,
                 who: 0,
@@ -241,7 +241,7 @@ fn a_rebuilt_model_takes_over_at_a_cycle_boundary_and_the_record_verifies() {
             .unwrap();
         }
         if k == 700 {
-            stx.send(leafhil::rt::tap::ModelSwap {
+            stx.send(leafhil::rt::requests::ModelSwap {
                 model: build(&stiffer),
                 id: 1,
                 who: 0,

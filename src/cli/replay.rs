@@ -124,9 +124,9 @@ fn rig_console(
         )
     };
     // Nothing on the rig side takes changes: the console is read-only, the channels idle.
-    let (ttx, _) = leafhil::rt::tap::tune_channel();
+    let (ttx, _) = leafhil::rt::requests::tune_channel();
     let (ftx, _) = leafhil::rt::fault::fault_channel();
-    let ((stx, _), (_, rrx)) = leafhil::rt::tap::swap_channels();
+    let ((stx, _), (_, rrx)) = leafhil::rt::requests::swap_channels();
     let swaps = crate::cli::ui::Swaps {
         tx: stx,
         retired: rrx,
@@ -224,8 +224,8 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
                     w.publish(|s| {
                         s.cycle = k;
                         s.t_ns = (k as f64 * rig.dt * 1e9) as u64;
-                        s.state = rig.watch.state.map_or(0, |v| v.min(3) as u8);
-                        s.fault_reason = rig.watch.fault_reason.map_or(0, |v| v.min(4) as u8);
+                        s.state = rig.watch.state().unwrap_or_default();
+                        s.fault_reason = rig.watch.fault_reason().unwrap_or_default();
                         leafhil::rt::tap::copy_into(&mut s.inputs, &rig.cmd);
                         leafhil::rt::tap::copy_into(&mut s.outputs, &rig.fb);
                     });

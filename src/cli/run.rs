@@ -209,9 +209,9 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
                 every,
             )
         };
-        let (ttx, trx) = leafhil::rt::tap::tune_channel();
+        let (ttx, trx) = leafhil::rt::requests::tune_channel();
         let (ftx, frx) = leafhil::rt::fault::fault_channel();
-        let ((stx, srx), (rtx, rrx)) = leafhil::rt::tap::swap_channels();
+        let ((stx, srx), (rtx, rrx)) = leafhil::rt::requests::swap_channels();
         let c = crate::cli::ui::start(
             addr,
             r,

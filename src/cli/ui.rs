@@ -19,7 +19,8 @@ use std::time::Duration;
 
 use anyhow::Context;
 use leafhil::rt::fault::{FaultCommand, FaultRequest};
-use leafhil::rt::tap::{LATENCY_BINS, Snapshot, TapReader, TuneRequest, WHO};
+use leafhil::rt::requests::{TuneRequest, WHO};
+use leafhil::rt::tap::{LATENCY_BINS, Snapshot, TapReader};
 use serde_json::{Value, json};
 
 /// The page: HTML, CSS and plain-canvas charts in one file, no CDN (a bench PC may have no
@@ -91,7 +92,7 @@ impl UiMeta {
 
 /// The model hand-over: rebuilt models in, replaced ones back out (dropped here).
 pub struct Swaps {
-    pub tx: crossbeam_channel::Sender<leafhil::rt::tap::ModelSwap>,
+    pub tx: crossbeam_channel::Sender<leafhil::rt::requests::ModelSwap>,
     pub retired: crossbeam_channel::Receiver<Box<dyn leafhil::model::Model>>,
 }
 
@@ -403,7 +404,7 @@ fn swap(sh: &Shared, req: tiny_http::Request, text: &str, who: u8) {
             );
         }
     }
-    let swap = leafhil::rt::tap::ModelSwap { model, id, who };
+    let swap = leafhil::rt::requests::ModelSwap { model, id, who };
     if sh.swaps.tx.try_send(swap).is_err() {
         return error(
             req,
@@ -496,13 +497,6 @@ fn inject(sh: &Shared, req: tiny_http::Request, body: Option<Value>, text: &str,
     );
 }
 
-const STATES: [&str; 4] = ["INIT", "WAIT_RIG", "RUN", "FAULT"];
-const REASONS: [&str; 5] = ["-", "rx timeout", "overruns", "bus", "injected"];
-
-fn name_of(table: &[&'static str], code: u8) -> &'static str {
-    table.get(usize::from(code)).copied().unwrap_or("?")
-}
-
 fn finite(v: f64) -> Value {
     // JSON has no NaN: a non-finite value reads as null.
     serde_json::Number::from_f64(v).map_or(Value::Null, Value::Number)
@@ -543,8 +537,8 @@ fn snapshot_json(m: &UiMeta, s: &Snapshot) -> Value {
         "seq": s.seq,
         "cycle": s.cycle,
         "t_s": s.t_ns as f64 * 1e-9,
-        "state": name_of(&STATES, s.state),
-        "fault_reason": name_of(&REASONS, s.fault_reason),
+        "state": s.state.name(),
+        "fault_reason": s.fault_reason.label(),
         "model": m.model,
         "iface": m.iface,
         "rate_hz": 1e9 / m.period_ns as f64,
@@ -597,8 +591,8 @@ fn stream(sh: &Shared, req: tiny_http::Request) {
                     "missed": missed,
                     "cycle": s.cycle,
                     "t_s": s.t_ns as f64 * 1e-9,
-                    "state": name_of(&STATES, s.state),
-                    "fault_reason": name_of(&REASONS, s.fault_reason),
+                    "state": s.state.name(),
+                    "fault_reason": s.fault_reason.label(),
                     "latency_us": s.latency_ns as f64 * 1e-3,
                     "exec_us": s.exec_ns as f64 * 1e-3,
                     "bad_frames": s.counters.bad_frames,

@@ -221,7 +221,7 @@ pub fn bench() -> Bench {
 
 impl Bench {
     /// One rig cycle then one emulator cycle, then the rig reads the answer.
-    pub fn step(&mut self) -> leafhil::rt::jitter::CycleRecord {
+    pub fn step(&mut self) -> leafhil::rt::status::CycleRecord {
         self.rig.send();
         let r = self.hil.cycle();
         self.rig.recv();

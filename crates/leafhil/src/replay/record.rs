@@ -37,9 +37,9 @@ const SWAP_EVENT: u32 = u32::MAX - 2;
 /// The code of a clear-all in a [`FAULT_EVENT`] row (after the kinds' own codes).
 const CLEAR_ALL: usize = crate::rt::fault::KIND_NAMES.len();
 
-/// The name of a [`crate::rt::tap::WHO`] code carried in a row.
+/// The name of a [`crate::rt::requests::WHO`] code carried in a row.
 fn who_name(code: f64) -> &'static str {
-    crate::rt::tap::WHO
+    crate::rt::requests::WHO
         .get(code as usize)
         .copied()
         .unwrap_or("?")

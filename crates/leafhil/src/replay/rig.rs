@@ -6,6 +6,7 @@ use super::record::Side;
 use crate::can::Frame;
 use crate::can::map::{CanMap, RxOutcome};
 use crate::can::{Bus, Sent};
+use crate::rt::status::{FaultReason, State};
 
 /// A stimulus: the command port values at tick `k` (ports named like the model's inputs).
 pub trait Stimulus: Send {
@@ -199,7 +200,7 @@ impl Watch {
             match i {
                 0 => {
                     self.state = Some(v);
-                    if v == 3 {
+                    if State::from_code(v) == Some(State::Fault) {
                         self.fault_at.get_or_insert(tick);
                     }
                 }
@@ -222,6 +223,17 @@ impl Watch {
                 }
             }
         }
+    }
+
+    /// The emulator's state as its frames last reported it (`None`: not seen, or a code no
+    /// state has).
+    pub fn state(&self) -> Option<State> {
+        self.state.and_then(State::from_code)
+    }
+
+    /// Why the emulator last said it is in FAULT (`None`: not seen, or an unknown code).
+    pub fn fault_reason(&self) -> Option<FaultReason> {
+        self.fault_reason.and_then(FaultReason::from_code)
     }
 
     /// Forgets the findings (not what it learnt of the signals): a new episode starts.
@@ -258,8 +270,9 @@ impl Watch {
         }
         if let Some(t) = self.fault_at {
             out.push(format!(
-                "emulator in FAULT from tick {t} (reason code {})",
-                self.fault_reason.unwrap_or(0)
+                "emulator in FAULT from tick {t} (reason: {})",
+                self.fault_reason()
+                    .map_or("unknown code", FaultReason::label)
             ));
         }
         if let Some(t) = self.overruns_grew_at {

@@ -14,6 +14,7 @@ use crate::can::Bus;
 use crate::config::hil::{Hil as HilConfig, HilError};
 use crate::model::Model;
 use crate::rt::hil::Hil;
+use crate::rt::status::State;
 use crate::rt::{Clock, MockClock, MonotonicClock};
 
 #[derive(Debug, Error)]
@@ -69,7 +70,7 @@ impl CaseStats {
     /// model that faulted, a record that did not verify, a stopped case.
     pub fn failure(&self) -> Option<String> {
         let mut why = Vec::new();
-        if self.final_state != "Run" && self.final_state != "remote" {
+        if self.final_state != State::Run.name() && self.final_state != "remote" {
             why.push(format!("final state {}", self.final_state));
         }
         if self.model_faults > 0 {
@@ -392,7 +393,7 @@ pub fn run_sim_until(
     rig.drain(clock.now_ns());
     let mut s = tr.finish();
     let c = hil.counters();
-    s.final_state = format!("{:?}", hil.state());
+    s.final_state = hil.state().name().to_string();
     s.bad_frames = c.bad_frames;
     s.overruns = c.overruns;
     s.model_faults = c.model_faults;

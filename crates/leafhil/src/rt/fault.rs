@@ -97,7 +97,7 @@ pub struct FaultRequest {
     pub kind: FaultKind,
     pub tx: usize,
     pub cycles: Option<u64>,
-    /// Who asked: [`super::tap::WHO`] index.
+    /// Who asked: [`super::requests::WHO`] index.
     pub who: u8,
 }
 

@@ -11,73 +11,14 @@ use serde::Serialize;
 
 use super::clock::Clock;
 use super::histogram::{Histogram, Summary};
-use super::jitter::CycleRecord;
+pub use super::status::{
+    Counters, CycleRecord, FaultReason, RUNTIME, State, runtime_names, timed_out,
+};
 use crate::can::e2e::Verdict;
 use crate::can::link::CanState;
 use crate::can::map::{CanMap, RxOutcome};
 use crate::can::{Bus, BusStats, Received, Sent};
 use crate::model::Model;
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "SCREAMING_SNAKE_CASE")]
-pub enum State {
-    Init = 0,
-    WaitRig = 1,
-    Run = 2,
-    Fault = 3,
-}
-
-/// Why the loop is in FAULT (0 when it is not), as `EMU_DIAG.FAULT_REASON` carries it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum FaultReason {
-    #[default]
-    None = 0,
-    /// A receive watchdog expired (which ones: the `TIMEOUT_*` flags).
-    RxTimeout = 1,
-    /// `overrun_fault_after` consecutive overruns.
-    Overrun = 2,
-    /// The bus failed this cycle (interface down, bus-off, I/O error).
-    Bus = 3,
-    /// An operator forced it (fault injection from the console).
-    Injected = 4,
-}
-
-/// The receive messages whose timeout bit is set in `timeouts`.
-pub fn timed_out(timeouts: u32, rx_names: &[String]) -> Vec<&str> {
-    rx_names
-        .iter()
-        .enumerate()
-        .filter(|(i, _)| timeouts & (1 << i) != 0)
-        .map(|(_, n)| n.as_str())
-        .collect()
-}
-
-impl FaultReason {
-    /// The reason a [`CycleRecord`]'s `fault_reason` code stands for.
-    pub fn from_code(code: u8) -> Self {
-        match code {
-            1 => FaultReason::RxTimeout,
-            2 => FaultReason::Overrun,
-            3 => FaultReason::Bus,
-            4 => FaultReason::Injected,
-            _ => FaultReason::None,
-        }
-    }
-
-    /// For a person: `rx timeout (RIG_CMD_B)`, `overruns`, `bus`.
-    pub fn describe(self, timeouts: u32, rx_names: &[String]) -> String {
-        match self {
-            FaultReason::None => "-".into(),
-            FaultReason::RxTimeout => {
-                format!("rx timeout ({})", timed_out(timeouts, rx_names).join(", "))
-            }
-            FaultReason::Overrun => "overruns".into(),
-            FaultReason::Bus => "bus".into(),
-            FaultReason::Injected => "injected".into(),
-        }
-    }
-}
 
 /// What the outputs do while in FAULT.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
@@ -118,62 +59,6 @@ impl Default for LoopSettings {
     }
 }
 
-/// Runtime values a sent signal can carry as `@name`; `timeout.<message>` follow per receive
-/// message.
-pub const RUNTIME: [&str; 15] = [
-    "state",
-    "input_clamped",
-    "model_fault",
-    "overrun",
-    "overruns",
-    "cycle",
-    "last_latency_us",
-    "max_latency_us",
-    "bad_frames",
-    "unknown_ids",
-    "last_exec_us",
-    "max_exec_us",
-    "output_invalid",
-    "fault_reason",
-    "can_state",
-];
-
-pub fn runtime_names(rx_names: &[String]) -> Vec<String> {
-    RUNTIME
-        .iter()
-        .map(|s| s.to_string())
-        .chain(rx_names.iter().map(|n| format!("timeout.{n}")))
-        .collect()
-}
-
-#[derive(Debug, Clone, Copy, Default, Serialize, PartialEq, Eq)]
-pub struct Counters {
-    pub cycles: u64,
-    pub overruns: u64,
-    pub max_consecutive_overruns: u32,
-    pub bad_frames: u64,
-    /// Good frames that could not be accepted yet: the first of a sequence (start-up, after a
-    /// gap) — E2E accepts the second of two in a row.
-    pub unsequenced_frames: u64,
-    pub unknown_ids: u64,
-    pub clamped_inputs: u64,
-    pub clamped_outputs: u64,
-    pub model_faults: u64,
-    /// Cycles in which an output to be sent was not a finite number.
-    pub invalid_outputs: u64,
-    pub jitter_drops: u64,
-    pub bus_errors: u64,
-    pub fault_entries: u64,
-    /// Live-tuning changes applied at a cycle boundary, and refused by the model.
-    pub tunes_applied: u64,
-    pub tunes_refused: u64,
-    /// Fault-injection requests the loop refused (the set full, no such message).
-    pub faults_refused: u64,
-    /// Rebuilt models taken at a cycle boundary, and refused (other ports or step).
-    pub model_swaps: u64,
-    pub swaps_refused: u64,
-}
-
 #[derive(Debug, Clone, Serialize)]
 pub struct RunSummary {
     pub state: State,
@@ -195,7 +80,7 @@ pub trait CycleObserver: Send {
     /// `t_ns`: the cycle's deadline since the loop started — skipped cycles show as gaps.
     fn on_cycle(&mut self, cycle: u64, t_ns: u64, inputs: &[f64], outputs: &[f64]);
     /// A tunable changed at the start of `cycle` (before its step): `index` into the model's
-    /// tunables, its old and new value, who asked ([`super::tap::WHO`]).
+    /// tunables, its old and new value, who asked ([`super::requests::WHO`]).
     fn on_tune(&mut self, cycle: u64, index: usize, old: f64, new: f64, who: u8) {
         let _ = (cycle, index, old, new, who);
     }
@@ -249,12 +134,15 @@ pub struct Hil {
     jitter: Option<Sender<CycleRecord>>,
     observer: Option<Box<dyn CycleObserver>>,
     tap: Option<super::tap::TapWriter>,
-    tunes: Option<crossbeam_channel::Receiver<super::tap::TuneRequest>>,
+    tunes: Option<crossbeam_channel::Receiver<super::requests::TuneRequest>>,
     faults: Option<(
         super::fault::Faults,
         crossbeam_channel::Receiver<super::fault::FaultCommand>,
     )>,
-    swaps: Option<(super::tap::SwapReceiver, super::tap::RetiredSender)>,
+    swaps: Option<(
+        super::requests::SwapReceiver,
+        super::requests::RetiredSender,
+    )>,
     next_reopen_ns: u64,
     /// The CAN controller's state as the bus last reported it.
     controller: Option<CanState>,
@@ -334,7 +222,10 @@ impl Hil {
     }
 
     /// Takes live-tuning changes from `rx`, applied at cycle boundaries.
-    pub fn with_tunes(mut self, rx: crossbeam_channel::Receiver<super::tap::TuneRequest>) -> Self {
+    pub fn with_tunes(
+        mut self,
+        rx: crossbeam_channel::Receiver<super::requests::TuneRequest>,
+    ) -> Self {
         self.tunes = Some(rx);
         self
     }
@@ -343,8 +234,8 @@ impl Hil {
     /// `retired` (dropped there, not in the loop).
     pub fn with_swaps(
         mut self,
-        rx: super::tap::SwapReceiver,
-        retired: super::tap::RetiredSender,
+        rx: super::requests::SwapReceiver,
+        retired: super::requests::RetiredSender,
     ) -> Self {
         self.swaps = Some((rx, retired));
         self
@@ -377,7 +268,7 @@ impl Hil {
     }
 
     /// As [`Self::with_tunes`] on a built loop.
-    pub fn set_tunes(&mut self, rx: crossbeam_channel::Receiver<super::tap::TuneRequest>) {
+    pub fn set_tunes(&mut self, rx: crossbeam_channel::Receiver<super::requests::TuneRequest>) {
         self.tunes = Some(rx);
     }
 
@@ -523,7 +414,7 @@ impl Hil {
     fn fill_runtime(&mut self, timeouts: u32) {
         let us = |ns: u64| (ns as f64 / 1e3).round();
         let v = [
-            self.state as u8 as f64,
+            self.state.code(),
             self.input_clamped as u8 as f64,
             self.model_fault as u8 as f64,
             self.last_overrun as u8 as f64,
@@ -536,7 +427,7 @@ impl Hil {
             us(self.last_exec_ns),
             us(self.max_exec_ns),
             self.output_invalid as u8 as f64,
-            self.fault_reason as u8 as f64,
+            self.fault_reason.code(),
             self.controller.map_or(0, CanState::diag_code) as f64,
         ];
         self.rt[..v.len()].copy_from_slice(&v);
@@ -590,11 +481,11 @@ impl Hil {
         let _ = retired.try_send(old);
     }
 
-    /// Applies the live-tuning changes waiting (at most [`super::tap::TUNES_PER_CYCLE`]),
+    /// Applies the live-tuning changes waiting (at most [`super::requests::TUNES_PER_CYCLE`]),
     /// each an event for the observer.
     fn take_tunes(&mut self) {
         let Some(rx) = &self.tunes else { return };
-        for _ in 0..super::tap::TUNES_PER_CYCLE {
+        for _ in 0..super::requests::TUNES_PER_CYCLE {
             let Ok(r) = rx.try_recv() else { break };
             match self.model.set_tunable(r.index, r.value) {
                 Ok(old) => {
@@ -689,8 +580,8 @@ impl Hil {
             t.publish(|s| {
                 s.cycle = self.cycle;
                 s.t_ns = deadline - self.start_ns;
-                s.state = self.state as u8;
-                s.fault_reason = self.fault_reason as u8;
+                s.state = self.state;
+                s.fault_reason = self.fault_reason;
                 s.latency_ns = latency;
                 s.exec_ns = exec;
                 s.counters = self.counters;
@@ -715,9 +606,9 @@ impl Hil {
             exec_ns: exec,
             tx_ns: end.saturating_sub(tx0),
             overrun,
-            state: self.state as u8,
+            state: self.state,
             timeouts,
-            fault_reason: self.fault_reason as u8,
+            fault_reason: self.fault_reason,
             controller: self.controller,
         };
         if let Some(j) = &self.jitter {

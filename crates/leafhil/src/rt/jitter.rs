@@ -8,27 +8,7 @@ use std::thread::JoinHandle;
 
 use crossbeam_channel::{Receiver, Sender, bounded};
 
-/// What one cycle did, in the loop's clock.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct CycleRecord {
-    pub cycle: u64,
-    pub deadline_ns: u64,
-    /// Wake time minus deadline.
-    pub latency_ns: u64,
-    /// Wake to end of transmit.
-    pub exec_ns: u64,
-    /// Time spent in the transmit calls.
-    pub tx_ns: u64,
-    pub overrun: bool,
-    /// State machine code (0 INIT, 1 WAIT_RIG, 2 RUN, 3 FAULT).
-    pub state: u8,
-    /// Receive timeout bits.
-    pub timeouts: u32,
-    /// [`crate::rt::hil::FaultReason`] code: 0 none, 1 rx timeout, 2 overruns, 3 bus.
-    pub fault_reason: u8,
-    /// The CAN controller's state as the bus last reported it (`None`: no controller).
-    pub controller: Option<crate::can::link::CanState>,
-}
+use super::status::{CycleRecord, FaultReason, State, timed_out};
 
 pub struct Logger {
     pub tx: Sender<CycleRecord>,
@@ -65,15 +45,6 @@ pub fn start(
             Ok(())
         })?;
     Ok(Logger { tx, handle })
-}
-
-fn state_name(s: u8) -> &'static str {
-    match s {
-        0 => "INIT",
-        1 => "WAIT_RIG",
-        2 => "RUN",
-        _ => "FAULT",
-    }
 }
 
 fn run(
@@ -113,7 +84,7 @@ fn run(
                     r.exec_ns,
                     r.tx_ns,
                     r.overrun as u8,
-                    r.state,
+                    r.state.code(),
                     r.timeouts
                 )?;
             }
@@ -122,19 +93,18 @@ fn run(
             max_exec = max_exec.max(r.exec_ns);
             overruns += r.overrun as u64;
             if progress && r.cycle % every == 0 && r.cycle > 0 {
-                let waiting = crate::rt::hil::timed_out(r.timeouts, rx_names);
+                let waiting = timed_out(r.timeouts, rx_names);
                 let wd = if waiting.is_empty() {
                     "ok".to_string()
                 } else {
                     format!("timeout {}", waiting.join(","))
                 };
-                use crate::rt::hil::FaultReason;
-                let hint = match (r.state, FaultReason::from_code(r.fault_reason)) {
-                    (1, _) => "  (waiting for the rig)",
-                    (3, FaultReason::RxTimeout) => "  (FAULT: receive timeout)",
-                    (3, FaultReason::Overrun) => "  (FAULT: overruns)",
-                    (3, FaultReason::Bus) => "  (FAULT: bus)",
-                    (3, FaultReason::Injected) => "  (FAULT: injected)",
+                let hint = match (r.state, r.fault_reason) {
+                    (State::WaitRig, _) => "  (waiting for the rig)",
+                    (State::Fault, FaultReason::RxTimeout) => "  (FAULT: receive timeout)",
+                    (State::Fault, FaultReason::Overrun) => "  (FAULT: overruns)",
+                    (State::Fault, FaultReason::Bus) => "  (FAULT: bus)",
+                    (State::Fault, FaultReason::Injected) => "  (FAULT: injected)",
                     _ => "",
                 };
                 window.sort_unstable();
@@ -152,7 +122,7 @@ fn run(
                 eprintln!(
                     "t={:>7.1} s  {:<8} watchdog {}  latency p50 {:.0} p99 {:.0} max {:.0} µs  max exec {:.0} µs  overruns {}{can}{}",
                     r.cycle as f64 * period_ns as f64 / 1e9,
-                    state_name(r.state),
+                    r.state.name(),
                     wd,
                     q(0.5),
                     q(0.99),

@@ -11,7 +11,9 @@ pub mod fault;
 pub mod hil;
 pub mod histogram;
 pub mod jitter;
+pub mod requests;
 pub mod sched;
+pub mod status;
 pub mod tap;
 
 pub use clock::{Clock, MockClock, MonotonicClock, SpinClock};

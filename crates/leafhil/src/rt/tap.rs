@@ -11,7 +11,7 @@
 
 use triple_buffer::{Input, Output, triple_buffer};
 
-use super::hil::Counters;
+use super::status::{Counters, FaultReason, State};
 use crate::can::BusStats;
 
 /// Wake-latency bins the snapshot carries: 1 µs each up to 1 ms (the rest counted above).
@@ -25,10 +25,10 @@ pub struct Snapshot {
     pub cycle: u64,
     /// The cycle's deadline since the loop started [ns].
     pub t_ns: u64,
-    /// [`super::hil::State`] code: 0 INIT, 1 WAIT_RIG, 2 RUN, 3 FAULT.
-    pub state: u8,
-    /// [`super::hil::FaultReason`] code.
-    pub fault_reason: u8,
+    /// The loop's state.
+    pub state: State,
+    /// Why it is in FAULT ([`FaultReason::None`] outside it).
+    pub fault_reason: FaultReason,
     pub latency_ns: u64,
     pub exec_ns: u64,
     pub counters: Counters,
@@ -49,8 +49,8 @@ impl Snapshot {
             seq: 0,
             cycle: 0,
             t_ns: 0,
-            state: 0,
-            fault_reason: 0,
+            state: State::Init,
+            fault_reason: FaultReason::None,
             latency_ns: 0,
             exec_ns: 0,
             counters: Counters::default(),
@@ -107,53 +107,6 @@ impl TapWriter {
         s.seq = self.seq;
         self.input.publish();
     }
-}
-
-/// A live-tuning change for the loop to apply at its next cycle boundary (the console
-/// validated it against the model's ranges; the model checks again).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TuneRequest {
-    /// Index into the model's [`crate::model::Model::tunables`].
-    pub index: usize,
-    pub value: f64,
-    /// Who asked: [`WHO`] index.
-    pub who: u8,
-}
-
-/// Who changed a tunable or injected a fault, by [`TuneRequest::who`].
-pub const WHO: [&str; 4] = ["api", "page", "cli", "scenario"];
-
-/// The changes a cycle takes at most (more wait for the next): a bound on the loop's work.
-pub const TUNES_PER_CYCLE: usize = 8;
-
-/// The hand-over of changes into the loop: bounded, the loop only ever `try_recv`s (crossbeam's
-/// array channel: no lock on that side).
-pub fn tune_channel() -> (
-    crossbeam_channel::Sender<TuneRequest>,
-    crossbeam_channel::Receiver<TuneRequest>,
-) {
-    crossbeam_channel::bounded(64)
-}
-
-/// A model rebuilt off the loop (a geometry change) for the loop to take at a cycle boundary:
-/// it must have the running model's ports, in order, and its step. `id` names it in the
-/// record (`model_<id>.toml`).
-pub struct ModelSwap {
-    pub model: Box<dyn crate::model::Model>,
-    pub id: u32,
-    pub who: u8,
-}
-
-pub type SwapSender = crossbeam_channel::Sender<ModelSwap>;
-pub type SwapReceiver = crossbeam_channel::Receiver<ModelSwap>;
-/// Models the loop let go, to be dropped off it.
-pub type RetiredSender = crossbeam_channel::Sender<Box<dyn crate::model::Model>>;
-pub type RetiredReceiver = crossbeam_channel::Receiver<Box<dyn crate::model::Model>>;
-
-/// The hand-over of rebuilt models into the loop, and of the models it let go back out (so
-/// that the loop never frees one: the receiver drops them on its own thread).
-pub fn swap_channels() -> ((SwapSender, SwapReceiver), (RetiredSender, RetiredReceiver)) {
-    (crossbeam_channel::bounded(1), crossbeam_channel::bounded(4))
 }
 
 /// Copies `src` into `dst` as far as both reach.
