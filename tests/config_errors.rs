@@ -22,22 +22,35 @@ fn line_of(text: &str, needle: &str) -> usize {
 
 #[test]
 fn shipped_configs_load() {
-    for f in std::fs::read_dir("config").unwrap() {
-        let p = f.unwrap().path();
-        if p.extension().is_none_or(|e| e != "toml") {
-            continue;
+    // Every model and HIL config the repository ships, in every config folder (the load cases
+    // are tests/loadcases.rs's); each folder must hold some, so a moved folder fails here.
+    let mut loaded = 0;
+    for folder in ["config", "config/equalizer"] {
+        let before = loaded;
+        for f in std::fs::read_dir(folder).unwrap_or_else(|e| panic!("{folder}: {e}")) {
+            let p = f.unwrap().path();
+            if p.extension().is_some_and(|e| e == "toml") {
+                load_shipped(&p);
+                loaded += 1;
+            }
         }
+        assert!(loaded > before, "{folder} holds no config");
+    }
+}
+
+fn load_shipped(p: &std::path::Path) {
+    {
         if p.file_name()
             .is_some_and(|n| n.to_string_lossy().starts_with("hil"))
         {
-            let h = config::hil::load(&p).unwrap_or_else(|e| panic!("{e}"));
+            let h = config::hil::load(p).unwrap_or_else(|e| panic!("{e}"));
             let m = config::load(&h.model_path)
                 .unwrap_or_else(|e| panic!("{e}"))
                 .into_model();
             h.emulator_map(m.as_ref(), m.step_ns())
                 .unwrap_or_else(|e| panic!("{e}"));
         } else {
-            config::load(&p).unwrap_or_else(|e| panic!("{e}"));
+            config::load(p).unwrap_or_else(|e| panic!("{e}"));
         }
     }
 }

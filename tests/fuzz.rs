@@ -316,15 +316,21 @@ fn run_guarded(f: Entry, input: String) -> Result<(), String> {
     }
 }
 
+/// Crash inputs kept in the source tree: each once failed and was fixed; they replay as tests.
 fn fixtures() -> PathBuf {
     PathBuf::from("tests/fixtures/fuzz")
 }
 
+/// Where a fuzz run writes a new crash input: under the build directory, never into the
+/// source tree (a developer moves one into [`fixtures`] when its fix lands).
+fn new_crashes() -> PathBuf {
+    PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("fuzz-crashes")
+}
+
 #[test]
 fn kept_crashes_stay_fixed() {
-    let Ok(dir) = std::fs::read_dir(fixtures()) else {
-        return; // no crash has ever been kept
-    };
+    let dir =
+        std::fs::read_dir(fixtures()).expect("tests/fixtures/fuzz holds the kept crash inputs");
     let table = entries();
     let mut n = 0;
     for e in dir {
@@ -341,6 +347,11 @@ fn kept_crashes_stay_fixed() {
         n += 1;
     }
     eprintln!("{n} kept fuzz inputs replayed");
+    assert!(
+        n > 0,
+        "no kept fuzz input was replayed: {}",
+        fixtures().display()
+    );
 }
 
 #[test]
@@ -365,8 +376,8 @@ fn mutated_inputs_never_panic_or_hang() {
             let input = mutate(base, &mut r);
             total += 1;
             if let Err(e) = run_guarded(f, input.clone()) {
-                let _ = std::fs::create_dir_all(fixtures());
-                let keep = fixtures().join(format!("{name}-{seed}-{i}.txt"));
+                let _ = std::fs::create_dir_all(new_crashes());
+                let keep = new_crashes().join(format!("{name}-{seed}-{i}.txt"));
                 let _ = std::fs::write(&keep, &input);
                 failures.push(format!("{name} case {i}: {e} (kept as {})", keep.display()));
             }
