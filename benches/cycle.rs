@@ -62,7 +62,7 @@ fn shipped(c: &mut Criterion, name: &str, tapped: bool) {
                 black_box(b.hil.cycle());
                 total += t0.elapsed();
                 b.rig.recv();
-                if let Some(r) = reader.as_mut().filter(|_| k % 20 == 0) {
+                if let Some(r) = reader.as_mut().filter(|_| k.is_multiple_of(20)) {
                     black_box(r.latest().seq);
                 }
             }

@@ -169,12 +169,12 @@ fn hil_config(t: &str) {
         );
     let p = dir.join("hil.toml");
     std::fs::write(&p, t).unwrap();
-    if let Ok(h) = config::hil::load(&p) {
-        if let Ok(b) = config::load(&h.model_path) {
-            let m = b.into_model();
-            let _ = h.emulator_map(m.as_ref(), m.step_ns());
-            let _ = h.rig_map(m.as_ref(), m.step_ns());
-        }
+    if let Ok(h) = config::hil::load(&p)
+        && let Ok(b) = config::load(&h.model_path)
+    {
+        let m = b.into_model();
+        let _ = h.emulator_map(m.as_ref(), m.step_ns());
+        let _ = h.rig_map(m.as_ref(), m.step_ns());
     }
 }
 

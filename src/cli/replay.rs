@@ -197,7 +197,7 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
         );
         bar.set_prefix(name.clone());
         let tick = |k: u64| {
-            if k % 100 == 0 {
+            if k.is_multiple_of(100) {
                 bar.set_position(k);
                 bar.set_message(format!("t={:.1} s", k as f64 * 1e-3));
             }

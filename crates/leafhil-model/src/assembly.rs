@@ -17,6 +17,7 @@ struct Part {
     tunes: usize,
 }
 
+/// Named parts (springs, bogies) stepped together as one model: each part's ports appear under its name (`front.left.z.z_mm`); the parts share nothing.
 pub struct Assembly {
     parts: Vec<Part>,
     names: Vec<String>,

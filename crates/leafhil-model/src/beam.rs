@@ -12,7 +12,7 @@ use nalgebra::{DMatrix, Matrix2, Matrix4, SMatrix};
 /// Stiffness properties of one cross-section, SI units.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Section {
-    /// Axial stiffness E·A [N].
+    /// Axial stiffness E·A \[N\].
     pub ea: f64,
     /// Torsional stiffness G·J [N·m²].
     pub gj: f64,
@@ -22,10 +22,12 @@ pub struct Section {
     pub ei_z: f64,
 }
 
-/// One rectangular leaf of width `b` and thickness `h` [m].
+/// One rectangular leaf of width `b` and thickness `h` \[m\].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Leaf {
+    /// Width \[m\].
     pub width: f64,
+    /// Thickness \[m\].
     pub thickness: f64,
 }
 

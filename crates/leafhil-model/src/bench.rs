@@ -14,32 +14,47 @@ use super::units::MM;
 use super::{AxisMode, Model};
 
 #[derive(Debug, Clone, Serialize, PartialEq)]
+/// One point of the bench's vertical sweep: where the seat and the eyes are at a deflection.
 pub struct ShorteningPoint {
+    /// Vertical seat displacement \[mm\] (up is compression).
     pub z_mm: f64,
+    /// Vertical seat force there \[N\].
     pub fz_n: f64,
+    /// Longitudinal seat position \[mm\] (it finds its own x).
     pub seat_x_mm: f64,
+    /// Front half's shortening Δ \[mm\].
     pub front_shortening_mm: f64,
+    /// Rear half's shortening Δ \[mm\].
     pub rear_shortening_mm: f64,
+    /// Rear (shackle) eye's swing along x \[mm\].
     pub rear_eye_swing_mm: f64,
 }
 
 #[derive(Debug, Clone, Serialize, PartialEq)]
+/// The friction loop the bench drives: a vertical sine and the energy the leaf friction takes.
 pub struct Hysteresis {
+    /// Sine amplitude \[mm\].
     pub amplitude_mm: f64,
+    /// Sine frequency \[Hz\].
     pub frequency_hz: f64,
-    /// ∮ F dz over the second cycle [J].
+    /// ∮ F dz over the second cycle \[J\].
     pub loop_area_j: f64,
-    /// Force mismatch after one full cycle [N]: a closed loop is ~0.
+    /// Force mismatch after one full cycle \[N\]: a closed loop is ~0.
     pub closure_n: f64,
 }
 
 /// The five rates of a spring (SI).
 #[derive(Debug, Clone, Copy, Serialize, PartialEq)]
 pub struct Rates {
+    /// Vertical rate \[N/m\].
     pub vertical_rate_n_per_m: f64,
+    /// Torsional (roll) rate \[N·m/rad\].
     pub torsional_rate_nm_per_rad: f64,
+    /// Wind-up rate \[N·m/rad\].
     pub windup_rate_nm_per_rad: f64,
+    /// Lateral rate \[N/m\].
     pub lateral_rate_n_per_m: f64,
+    /// Longitudinal rate \[N/m\].
     pub longitudinal_rate_n_per_m: f64,
 }
 
@@ -81,7 +96,9 @@ pub fn secant_rates(s: &mut LeafSpring) -> Result<Rates, String> {
 }
 
 #[derive(Debug, Clone, Serialize, PartialEq)]
+/// What `leafhil bench` reports for a spring.
 pub struct BenchReport {
+    /// The seat load of the design position \[N\].
     pub design_load_n: f64,
     /// The rates as tangents at the design point: the model's own stiffness there.
     #[serde(flatten)]
@@ -89,23 +106,29 @@ pub struct BenchReport {
     /// The same rates as ±1 mm (±1 mrad; ±0.1 mm longitudinally) secants, as a bench with a
     /// finite stroke measures them.
     pub secant: Rates,
-    /// The main leaf's bending stress at the design load [MPa] (the von Mises stress of its
+    /// The main leaf's bending stress at the design load \[MPa\] (the von Mises stress of its
     /// outer fibre, where the shear vanishes) and where it peaks.
     pub main_leaf_stress_mpa: f64,
+    /// Where the main leaf's stress peaks, from the seat centre \[mm\].
     pub main_leaf_stress_at_mm: f64,
+    /// The vertical sweep, `sweep_points` points over ±`travel`.
     pub shortening_curve: Vec<ShorteningPoint>,
+    /// The friction loop, for a spring with friction.
     pub hysteresis: Option<Hysteresis>,
 }
 
 /// Bench settings.
 #[derive(Debug, Clone, Copy)]
 pub struct BenchSettings {
-    /// Vertical travel of the shortening sweep, ± [m].
+    /// Vertical travel of the shortening sweep, ± \[m\].
     pub travel: f64,
+    /// Points of the sweep.
     pub sweep_points: usize,
-    /// Friction loop amplitude [m] and frequency [Hz].
+    /// Friction loop amplitude \[m\] and frequency \[Hz\].
     pub amplitude: f64,
+    /// See `amplitude`.
     pub frequency: f64,
+    /// The model's step \[s\].
     pub dt: f64,
 }
 
@@ -165,6 +188,7 @@ pub fn tangent_rate(s: &mut LeafSpring, axis: usize) -> Result<f64, String> {
     Ok(jm[axis][axis] - (kau * x)[(0, 0)])
 }
 
+/// The vertical rate as a ±1 mm secant \[N/m\].
 pub fn vertical_rate(s: &mut LeafSpring) -> Result<f64, String> {
     rate(s, AX_Z, 1.0 * MM)
 }
@@ -193,6 +217,7 @@ pub fn sanity(s: &mut LeafSpring) -> Result<(), String> {
     Ok(())
 }
 
+/// Runs the whole bench: tangent and secant rates, the main leaf's stress, the sweep and, with friction, the loop.
 pub fn run(
     s: &mut LeafSpring,
     design_load: f64,
@@ -267,10 +292,11 @@ pub fn friction_loop(
         if k == 2 * per {
             f_end = f;
         }
-        if k > per && k <= 2 * per {
-            if let Some((z0, f0)) = prev {
-                area += 0.5 * (f + f0) * (z - z0);
-            }
+        if k > per
+            && k <= 2 * per
+            && let Some((z0, f0)) = prev
+        {
+            area += 0.5 * (f + f0) * (z - z0);
         }
         prev = Some((z, f));
     }

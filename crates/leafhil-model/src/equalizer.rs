@@ -19,21 +19,25 @@ use super::table::Table;
 use super::units::{MM, MRAD};
 use super::{Direction, Model, ModelError, Port, StepStatus};
 
+/// What a tandem equalizer is built from (SI units).
 pub struct BogieDef {
-    /// Spring track B1 [m].
+    /// Spring track B1 \[m\].
     pub spring_track: f64,
-    /// Equalizer spring length l_b [m].
+    /// Equalizer spring length l_b \[m\].
     pub length: f64,
     /// Angular bending stiffness C_M [N·m/rad].
     pub c_m: f64,
-    /// Frame load per side on the trunnion at the design position [N].
+    /// Frame load per side on the trunnion at the design position \[N\].
     pub design_load_per_side: f64,
+    /// UMTRI leaf friction per axle end, if the spring has it.
     pub friction: Option<UmtriParams>,
-    /// Damper force [N] against deflection rate [m/s], per axle end.
+    /// Damper force \[N\] against deflection rate [m/s], per axle end.
     pub damper: Option<Table>,
+    /// Fixed step \[s\].
     pub dt: f64,
 }
 
+/// The tandem equalizer of seed 000 (eq. 5–8): a free trunnion, the equalizer spring's angular bending stiffness C_M, axle loads and roll moments.
 pub struct Bogie {
     def_track: f64,
     arm: f64,
@@ -120,16 +124,19 @@ pub const END_IN: [[usize; 2]; 2] = [
     [inp::AXLE2_LEFT_Z, inp::AXLE2_RIGHT_Z],
     [inp::AXLE3_LEFT_Z, inp::AXLE3_RIGHT_Z],
 ];
+/// Axle-end force outputs, `[axle][side]`.
 pub const END_OUT: [[usize; 2]; 2] = [
     [out::AXLE2_LEFT_FZ, out::AXLE2_RIGHT_FZ],
     [out::AXLE3_LEFT_FZ, out::AXLE3_RIGHT_FZ],
 ];
+/// Axle force and roll-moment outputs, `[axle]`.
 pub const AXLE_OUT: [(usize, usize); 2] = [
     (out::AXLE2_FZ, out::AXLE2_MX),
     (out::AXLE3_FZ, out::AXLE3_MX),
 ];
 
 impl Bogie {
+    /// Builds the bogie, refusing a non-physical definition with the parameter named.
     pub fn new(def: BogieDef) -> Result<Self, ModelError> {
         for (name, v) in [
             ("spring_track", def.spring_track),
@@ -191,11 +198,11 @@ impl Bogie {
     pub fn c_m(&self) -> f64 {
         self.c_m
     }
-    /// Spring track B1 [m].
+    /// Spring track B1 \[m\].
     pub fn spring_track(&self) -> f64 {
         self.def_track
     }
-    /// Half the equalizer spring's length, the arm from trunnion to axle [m].
+    /// Half the equalizer spring's length, the arm from trunnion to axle \[m\].
     pub fn arm(&self) -> f64 {
         self.arm
     }

@@ -14,13 +14,13 @@ use super::table::Table;
 /// UMTRI parameters, SI units.
 #[derive(Debug, Clone)]
 pub struct UmtriParams {
-    /// Coulomb force [N] against deflection [m] (half-width of the envelope).
+    /// Coulomb force \[N\] against deflection \[m\] (half-width of the envelope).
     pub coulomb: Table,
-    /// β_c while the deflection grows (approach to the upper envelope) [m].
+    /// β_c while the deflection grows (approach to the upper envelope) \[m\].
     pub beta_c_loading: f64,
     /// β_s while the deflection grows [-].
     pub beta_s_loading: f64,
-    /// β_c while the deflection shrinks [m].
+    /// β_c while the deflection shrinks \[m\].
     pub beta_c_unloading: f64,
     /// β_s while the deflection shrinks [-].
     pub beta_s_unloading: f64,
@@ -57,6 +57,7 @@ pub fn smooth_sign(v: f64, v_limit: f64) -> (f64, f64) {
 /// Friction state per spring: the previous step's friction force and deflection.
 #[derive(Debug, Clone)]
 pub struct Umtri {
+    /// The parameters (seed 004 eq. 1.1 and its table).
     pub p: UmtriParams,
     /// Multiplies the Coulomb force (a live-tuning parameter; 1 as configured). A parameter,
     /// not state: `reset` keeps it.
@@ -70,13 +71,14 @@ pub struct Umtri {
 /// A friction evaluation that has not been committed yet.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct FrictionEval {
-    /// Total force (elastic + friction) [N].
+    /// Total force (elastic + friction) \[N\].
     pub force: f64,
     /// d force / d deflection [N/m].
     pub slope: f64,
 }
 
 impl Umtri {
+    /// Friction with `p` at step `dt` \[s\], at rest.
     pub fn new(p: UmtriParams, dt: f64) -> Self {
         Self {
             p,
@@ -88,6 +90,7 @@ impl Umtri {
         }
     }
 
+    /// Back to rest (the scale, a parameter, is kept).
     pub fn reset(&mut self) {
         self.started = false;
         self.h_prev = 0.0;
@@ -160,7 +163,7 @@ impl Umtri {
     }
 }
 
-/// Damper force from a table of force [N] against deflection rate [m/s].
+/// Damper force from a table of force \[N\] against deflection rate [m/s].
 #[derive(Debug, Clone)]
 pub struct Damper {
     table: Table,
@@ -172,6 +175,7 @@ pub struct Damper {
 }
 
 impl Damper {
+    /// A damper with force \[N\] over deflection rate \[m/s\] at step `dt` \[s\].
     pub fn new(table: Table, dt: f64) -> Self {
         Self {
             table,
@@ -181,6 +185,7 @@ impl Damper {
             started: false,
         }
     }
+    /// Back to rest: the next step sees no rate.
     pub fn reset(&mut self) {
         self.started = false;
         self.z_prev = 0.0;
@@ -193,6 +198,7 @@ impl Damper {
         let (f, k) = self.table.eval((z - self.z_prev) / self.dt);
         (f * self.scale, k * self.scale / self.dt)
     }
+    /// Takes `z` \[m\] as the last deflection, after a step is accepted.
     pub fn commit(&mut self, z: f64) {
         self.z_prev = z;
         self.started = true;

@@ -33,10 +33,13 @@ pub const NR: usize = 6;
 const C: usize = 5;
 /// Pin coordinates handed to a solve: x_pin, y, z, α, ψ.
 pub const NE: usize = 5;
+/// A matrix over the reduced coordinates.
 pub type MatR = SMatrix<f64, NR, NR>;
+/// A vector over the reduced coordinates.
 pub type VecR = SMatrix<f64, NR, 1>;
-/// Pin displacement (x, y, z [m], α, ψ [rad]) and the holding force on it (N, N·m).
+/// Pin displacement (x, y, z \[m\], α, ψ \[rad\]) and the holding force on it (N, N·m).
 pub type Pin = SMatrix<f64, NE, 1>;
+/// The tangent of the pin force over the pin coordinates.
 pub type PinMat = SMatrix<f64, NE, NE>;
 
 /// Maximum number of elements in one half (seed 001: "up to 10").
@@ -44,9 +47,9 @@ pub const MAX_ELEMENTS: usize = 10;
 
 /// The cross-section law along the flexible part of one half.
 pub trait SectionLaw {
-    /// Section at distance `x` [m] from the seat centre.
+    /// Section at distance `x` \[m\] from the seat centre.
     fn section(&self, x: f64) -> Section;
-    /// Positions [m] where the section changes abruptly (leaf ends): nodes go there.
+    /// Positions \[m\] where the section changes abruptly (leaf ends): nodes go there.
     fn breakpoints(&self) -> Vec<f64>;
     /// E · (half the main leaf's thickness) at `x` [Pa·m]: with leaves that share the
     /// curvature (no shear between them), the main leaf's outer-fibre stress is
@@ -60,13 +63,13 @@ const STRESS_SAMPLES: usize = 400;
 /// An S-bump (wind-up stop) fixed to the seat, acting on one node.
 #[derive(Debug, Clone)]
 pub struct SBumpDef {
-    /// Position from the seat centre [m].
+    /// Position from the seat centre \[m\].
     pub x: f64,
-    /// Free gap between leaf and stop [m].
+    /// Free gap between leaf and stop \[m\].
     pub gap: f64,
     /// +1: the stop is above the leaf; −1: below.
     pub direction: f64,
-    /// Contact force [N] against penetration [m]; zero at zero penetration.
+    /// Contact force \[N\] against penetration \[m\]; zero at zero penetration.
     pub law: Table,
 }
 
@@ -85,28 +88,30 @@ pub struct Bushing {
 
 /// Everything needed to build one half, SI units.
 pub struct HalfDef {
-    /// Seat centre to eye centre [m].
+    /// Seat centre to eye centre \[m\].
     pub length: f64,
-    /// Rigid length from the seat centre (half of the U-bolt seat) [m].
+    /// Rigid length from the seat centre (half of the U-bolt seat) \[m\].
     pub clamp: f64,
     /// Number of beam elements over the flexible part.
     pub elements: usize,
-    /// Eye centre above the beam axis [m] (negative: below).
+    /// Eye centre above the beam axis \[m\] (negative: below).
     pub eye_radius: f64,
     /// Eye bushing; `None`: the pin is rigid to the beam end.
     pub bushing: Option<Bushing>,
+    /// The S-bump contact, if the half has one.
     pub s_bump: Option<SBumpDef>,
+    /// The leaves' sections along the half.
     pub sections: Box<dyn SectionLaw>,
 }
 
 /// The reduced half spring, ready to step.
 #[derive(Debug, Clone)]
 pub struct HalfSpring {
-    /// Reduced stiffness over p = (x_b, y, z, α, c) [SI].
+    /// Reduced stiffness over p = (x_b, y, z, α, c) \[SI\].
     pub k: MatR,
     /// Shortening form: Δ = ½ pᵀ D p [1/m].
     pub d: MatR,
-    /// Node positions from the seat centre [m], clamp root first.
+    /// Node positions from the seat centre \[m\], clamp root first.
     pub nodes: Vec<f64>,
     /// Index of the S-bump node, if any.
     pub contact_node: Option<usize>,
@@ -126,7 +131,9 @@ pub struct HalfSpring {
 /// The unreduced system after the eye transformation, for tests and the bench.
 #[derive(Debug, Clone)]
 pub struct FullSystem {
+    /// Stiffness over every DOF \[SI\].
     pub k: DMatrix<f64>,
+    /// Shortening form over every DOF \[1/m\].
     pub h: DMatrix<f64>,
     /// DOF index of each reduced coordinate (x_b, y, z, α, ψ, c); c absent without S-bump.
     pub masters: Vec<usize>,
@@ -135,15 +142,17 @@ pub struct FullSystem {
 /// Result of one half solve.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct HalfSolution {
-    /// Holding force on the pin (Fx, Fy, Fz [N], Mα, Mψ [N·m]) in the half frame.
+    /// Holding force on the pin (Fx, Fy, Fz \[N\], Mα, Mψ [N·m]) in the half frame.
     pub force: Pin,
     /// d force / d (x_pin, y, z, α, ψ).
     pub tangent: PinMat,
-    /// Force of the S-bump on the leaf [N], ≥ 0.
+    /// Force of the S-bump on the leaf \[N\], ≥ 0.
     pub contact_force: f64,
-    /// Shortening Δ [m].
+    /// Shortening Δ \[m\].
     pub shortening: f64,
+    /// Newton iterations of the half solve.
     pub iterations: u32,
+    /// The solve converged.
     pub converged: bool,
 }
 
@@ -197,6 +206,7 @@ fn place_nodes(def: &HalfDef) -> Result<(Vec<f64>, Option<usize>), ModelError> {
 }
 
 impl HalfSpring {
+    /// Builds and reduces the half: beam elements, the eye transformation and bushing, the Guyan reduction onto the pin (and the S-bump node).
     pub fn new(def: HalfDef) -> Result<Self, ModelError> {
         if def.elements == 0 || def.elements > MAX_ELEMENTS {
             return Err(ModelError::Geometry(format!(
@@ -301,8 +311,8 @@ impl HalfSpring {
         })
     }
 
-    /// The main leaf's peak outer-fibre bending stress [Pa] and where it is [m from the seat
-    /// centre] for a vertical load `eye_load` [N] on the flat half — the design position,
+    /// The main leaf's peak outer-fibre bending stress \[Pa\] and where it is [m from the seat
+    /// centre] for a vertical load `eye_load` \[N\] on the flat half — the design position,
     /// where the beam is straight and the moment is the cantilever's F·(L − x).
     pub fn main_leaf_stress(&self, eye_load: f64, length: f64) -> (f64, f64) {
         self.stress_per_moment
@@ -311,11 +321,12 @@ impl HalfSpring {
             .fold((0.0, 0.0), |a, b| if b.0 > a.0 { b } else { a })
     }
 
+    /// Back to the state right after construction.
     pub fn reset(&mut self) {
         self.state = Vector3::zeros();
     }
 
-    /// The S-bump's free gap [m], if there is one.
+    /// The S-bump's free gap \[m\], if there is one.
     pub fn sbump_gap(&self) -> Option<f64> {
         self.s_bump.as_ref().map(|s| s.gap)
     }
@@ -330,7 +341,7 @@ impl HalfSpring {
         std::mem::replace(&mut self.sbump_scale, k)
     }
 
-    /// Sets the S-bump's free gap [m] (live tuning; the contact law is unchanged).
+    /// Sets the S-bump's free gap \[m\] (live tuning; the contact law is unchanged).
     pub fn set_sbump_gap(&mut self, gap: f64) -> Option<f64> {
         self.s_bump
             .as_mut()

@@ -15,6 +15,8 @@
 //! and output slices whose meaning is given by named, unit-carrying [`Port`]s, so a DBC map
 //! can bind signals to ports from config without code changes.
 
+#![deny(missing_docs)]
+
 pub mod assembly;
 pub mod beam;
 pub mod bench;
@@ -34,34 +36,52 @@ use thiserror::Error;
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum ModelError {
     #[error("table {what}: {reason}")]
-    Table { what: String, reason: String },
+    /// A table (friction, damper, contact) is not usable.
+    Table {
+        /// Which table.
+        what: String,
+        /// Why not.
+        reason: String,
+    },
     #[error("geometry: {0}")]
+    /// The geometry cannot be built (elements, leaf ends, sections).
     Geometry(String),
     #[error("parameter {name} = {value}: {reason}")]
+    /// A parameter is outside what the model can take.
     Parameter {
+        /// The parameter.
         name: String,
+        /// Its value, in SI.
         value: f64,
+        /// Why it is refused.
         reason: String,
     },
     #[error("stiffness target not reachable: {0}")]
+    /// A stiffness-based parameterization cannot reach its target rate.
     Unreachable(String),
 }
 
 /// Whether a port is read or written by the model.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Direction {
+    /// Read by the model: a command from the rig.
     Input,
+    /// Written by the model: a response.
     Output,
 }
 
 /// A named model port: `axle2.left.fz_n`, unit `N`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Port {
+    /// Dotted name, unique in its model: `z.fz_n`, `axle2.left.fz_n`.
     pub name: String,
+    /// Unit as written in configs and DBCs (`mm`, `N`, `N·m`, `mrad`; `""` for a mode).
     pub unit: &'static str,
+    /// Input or output.
     pub direction: Direction,
     /// Value before the first frame arrives (inputs) or before the first step (outputs).
     pub default: f64,
+    /// One line for a person: what the port carries.
     pub doc: &'static str,
 }
 
@@ -85,6 +105,7 @@ impl Port {
 /// the last good values and its state untouched, and says so here.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct StepStatus {
+    /// The solve converged within its tolerance.
     pub converged: bool,
     /// Newton iterations of the outer (rig) solve.
     pub iterations: u32,
@@ -93,6 +114,7 @@ pub struct StepStatus {
 }
 
 impl StepStatus {
+    /// Converged, on valid input: the outputs are this step's.
     pub fn ok(&self) -> bool {
         self.converged && !self.invalid_input
     }
@@ -109,12 +131,14 @@ pub enum AxisMode {
 }
 
 impl AxisMode {
+    /// The code an input port carries: 0 displacement, 1 force.
     pub fn code(self) -> f64 {
         match self {
             AxisMode::Displacement => 0.0,
             AxisMode::Force => 1.0,
         }
     }
+    /// The mode of a received code (exactly 0 or 1), if any.
     pub fn from_code(v: f64) -> Option<Self> {
         if v == 0.0 {
             Some(AxisMode::Displacement)
@@ -131,12 +155,17 @@ impl AxisMode {
 /// applied at a cycle boundary, never needing the model rebuilt.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Tunable {
+    /// Dotted name: `spring.design_load_n`, `front.left.friction_scale`.
     pub name: String,
+    /// Unit of its value.
     pub unit: &'static str,
+    /// Smallest value it takes.
     pub min: f64,
+    /// Largest value it takes.
     pub max: f64,
     /// The value now (the configured one until changed).
     pub value: f64,
+    /// One line for a person: what it changes.
     pub doc: &'static str,
 }
 
@@ -146,7 +175,12 @@ pub enum TuneError {
     /// No tunable of that index.
     Unknown,
     /// Outside the tunable's range (or not a finite number).
-    OutOfRange { min: f64, max: f64 },
+    OutOfRange {
+        /// Smallest allowed value.
+        min: f64,
+        /// Largest allowed value.
+        max: f64,
+    },
 }
 
 /// Checks `v` against `[min, max]`.
@@ -168,15 +202,36 @@ pub fn same_ports(a: &dyn Model, b: &dyn Model) -> bool {
     same(a.inputs(), b.inputs()) && same(a.outputs(), b.outputs())
 }
 
+/// A model the loop can run: a fixed step over preallocated input and output slices, whose
+/// meaning the named, unit-carrying [`Port`]s give. The loop never knows which spring it runs.
+///
+/// ```
+/// use leafhil_model::config::{self, NoFiles};
+/// use std::path::Path;
+///
+/// let path = Path::new("../../config/rig_spring.toml");
+/// let text = std::fs::read_to_string(path).unwrap();
+/// let mut m = config::parse(&NoFiles, path, &text).unwrap().into_model();
+/// let (z, fz) = (m.input_index("z.z_mm").unwrap(), m.output_index("z.fz_n").unwrap());
+/// let mut input = m.default_inputs();
+/// let mut output = vec![0.0; m.outputs().len()];
+/// m.step(&input, &mut output); // at the design position: the design load
+/// let at_rest = output[fz];
+/// input[z] = 10.0; // 10 mm up (compression)
+/// assert!(m.step(&input, &mut output).ok());
+/// assert!(output[fz] > at_rest, "{} N at +10 mm against {at_rest} N", output[fz]);
+/// ```
 pub trait Model: Send {
+    /// The input ports, in the order `step` reads them.
     fn inputs(&self) -> &[Port];
+    /// The output ports, in the order `step` writes them.
     fn outputs(&self) -> &[Port];
     /// One fixed step. `input.len()` and `output.len()` must match the port lists.
     /// Must not allocate, block or panic.
     fn step(&mut self, input: &[f64], output: &mut [f64]) -> StepStatus;
     /// Back to the state right after construction.
     fn reset(&mut self);
-    /// The fixed step the model was built for [ns]: the loop's cycle.
+    /// The fixed step the model was built for \[ns\]: the loop's cycle.
     fn step_ns(&self) -> u64;
 
     /// What can be changed while running (built off the loop: it may allocate).
@@ -190,12 +245,15 @@ pub trait Model: Send {
         Err(TuneError::Unknown)
     }
 
+    /// Index of the input port `name`, if the model has it.
     fn input_index(&self, name: &str) -> Option<usize> {
         self.inputs().iter().position(|p| p.name == name)
     }
+    /// Index of the output port `name`, if the model has it.
     fn output_index(&self, name: &str) -> Option<usize> {
         self.outputs().iter().position(|p| p.name == name)
     }
+    /// Every input at its default, in port order: a ready input slice.
     fn default_inputs(&self) -> Vec<f64> {
         self.inputs().iter().map(|p| p.default).collect()
     }
@@ -210,7 +268,9 @@ pub trait Model: Send {
 
 /// Millimetres to metres, and the other unit conversions at the port boundary.
 pub mod units {
+    /// Millimetres to metres.
     pub const MM: f64 = 1e-3;
+    /// Milliradians to radians.
     pub const MRAD: f64 = 1e-3;
     /// N/mm to N/m.
     pub const N_PER_MM: f64 = 1e3;

@@ -10,18 +10,22 @@ use super::beam::{Leaf, Section, stack_section};
 use super::half::SectionLaw;
 use super::table::Table;
 
-/// A stack of leaves; each leaf reaches `extent` [m] from the seat centre.
+/// A stack of leaves; each leaf reaches `extent` \[m\] from the seat centre.
 pub struct LeafStack {
+    /// The leaves, main leaf first.
     pub leaves: Vec<StackLeaf>,
+    /// Young's modulus \[Pa\].
     pub e: f64,
+    /// Shear modulus \[Pa\].
     pub g: f64,
 }
 
 /// One leaf of a [`LeafStack`].
 #[derive(Debug, Clone, Copy)]
 pub struct StackLeaf {
+    /// Its cross-section.
     pub leaf: Leaf,
-    /// Reach from the seat centre [m].
+    /// Reach from the seat centre \[m\].
     pub extent: f64,
     /// It carries the eye's axial force: it reaches the eye or wraps it.
     pub axial: bool,
@@ -54,12 +58,17 @@ impl SectionLaw for LeafStack {
 
 /// Width and thickness as tables over the distance from the seat centre, `count` equal leaves.
 pub struct Profile {
+    /// Width \[m\] over the distance from the seat centre \[m\].
     pub width: Table,
+    /// Thickness \[m\] over the distance from the seat centre \[m\].
     pub thickness: Table,
+    /// Number of equal leaves.
     pub count: usize,
     /// Leaves that carry the eye's axial force, 1…count.
     pub eye_leaves: usize,
+    /// Young's modulus \[Pa\].
     pub e: f64,
+    /// Shear modulus \[Pa\].
     pub g: f64,
 }
 
@@ -90,21 +99,25 @@ impl SectionLaw for Profile {
 /// never thinner than h_max / ratio, with h_max taken at the clamp edge.
 #[derive(Debug, Clone, Copy)]
 pub struct Parabolic {
-    /// Seat centre to eye [m].
+    /// Seat centre to eye \[m\].
     pub length: f64,
-    /// Clamp edge from the seat centre [m].
+    /// Clamp edge from the seat centre \[m\].
     pub clamp: f64,
-    /// Eye load at the design load [N].
+    /// Eye load at the design load \[N\].
     pub eye_load: f64,
+    /// Leaf width \[m\].
     pub width: f64,
+    /// Number of equal leaves.
     pub count: usize,
     /// Leaves that carry the eye's axial force, 1…count.
     pub eye_leaves: usize,
-    /// Bending stress at the design load [Pa].
+    /// Bending stress at the design load \[Pa\].
     pub sigma: f64,
     /// h_max / h_min.
     pub ratio: f64,
+    /// Young's modulus \[Pa\].
     pub e: f64,
+    /// Shear modulus \[Pa\].
     pub g: f64,
 }
 
@@ -112,16 +125,19 @@ impl Parabolic {
     fn raw(&self, xi: f64) -> f64 {
         (6.0 * self.eye_load * xi.max(0.0) / (self.count as f64 * self.width * self.sigma)).sqrt()
     }
+    /// Thickness at the clamp edge \[m\].
     pub fn h_max(&self) -> f64 {
         self.raw(self.length - self.clamp)
     }
+    /// Thickness at the eye end \[m\]: h_max / ratio.
     pub fn h_min(&self) -> f64 {
         self.h_max() / self.ratio
     }
+    /// Thickness at `x` from the seat centre \[m\].
     pub fn thickness(&self, x: f64) -> f64 {
         self.raw(self.length - x).max(self.h_min())
     }
-    /// Where the parabola meets h_min, as distance from the seat centre [m].
+    /// Where the parabola meets h_min, as distance from the seat centre \[m\].
     pub fn transition(&self) -> f64 {
         let h = self.h_min();
         let xi0 = h * h * self.count as f64 * self.width * self.sigma / (6.0 * self.eye_load);
@@ -148,10 +164,11 @@ impl SectionLaw for Parabolic {
 /// Result of the stiffness-based fit.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Fit {
-    /// Bending stress at F_N that meets the target [Pa].
+    /// Bending stress at F_N that meets the target \[Pa\].
     pub sigma: f64,
     /// Achieved vertical rate [N/m].
     pub rate: f64,
+    /// Iterations the fit took.
     pub iterations: u32,
 }
 

@@ -1,7 +1,7 @@
 //! Port tables: each model declares its ports once, in a `const` table whose indices are
 //! generated from that same declaration.
 //!
-//! Owns [`PortDecl`] and the [`port_table!`] macro. A model writes `o[out::SEAT_FX]` and
+//! Owns [`PortDecl`] and the `port_table!` macro. A model writes `o[out::SEAT_FX]` and
 //! publishes `out::TABLE` as its port list, so the index a step writes and the name a DBC map
 //! binds are one line of source and cannot drift apart; adding a port renumbers everything
 //! after it at compile time. Nothing here knows a model: it only turns declarations into
@@ -11,8 +11,11 @@
 /// assembly that prefixes parts builds owned [`super::Port`]s from these.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct PortDecl {
+    /// Dotted port name.
     pub name: &'static str,
+    /// Unit.
     pub unit: &'static str,
+    /// One line for a person.
     pub doc: &'static str,
 }
 
@@ -27,7 +30,7 @@ macro_rules! port_table {
             #[allow(non_camel_case_types, clippy::upper_case_acronyms, dead_code)]
             #[repr(usize)]
             enum Index { $($id,)* __Count }
-            $( pub const $id: usize = Index::$id as usize; )*
+            $( #[doc = concat!("`", $name, "` \\[", $unit, "\\]: its index.")] pub const $id: usize = Index::$id as usize; )*
             /// Number of ports in the table.
             pub const COUNT: usize = Index::__Count as usize;
             /// The ports, in index order.

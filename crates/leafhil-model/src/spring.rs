@@ -28,24 +28,35 @@ use super::{AxisMode, Direction, Model, ModelError, Port, StepStatus};
 pub enum EndKind {
     /// Pin fixed to the frame: the shortening becomes an axial force.
     Fixed,
-    /// Pin on a swinging link of `length` [m]; `hanging` links (frame bracket above the eye)
+    /// Pin on a swinging link of `length` \[m\]; `hanging` links (frame bracket above the eye)
     /// are in compression under load and destabilise, standing links are in tension.
-    Shackle { length: f64, hanging: bool },
+    Shackle {
+        /// Link length \[m\].
+        length: f64,
+        /// A hanging link (else standing).
+        hanging: bool,
+    },
 }
 
+/// What a leaf spring on the test rig is built from (SI units).
 pub struct SpringDef {
+    /// The front half, seat centre to front eye.
     pub front: HalfDef,
+    /// The rear half, seat centre to rear eye.
     pub rear: HalfDef,
+    /// How the front eye is held.
     pub front_end: EndKind,
+    /// How the rear eye is held.
     pub rear_end: EndKind,
-    /// Vertical seat load at the design position [N].
+    /// Vertical seat load at the design position \[N\].
     pub design_load: f64,
-    /// Brake lever: distance of the brake force line below the seat [m].
+    /// Brake lever: distance of the brake force line below the seat \[m\].
     pub brake_lever: f64,
+    /// UMTRI leaf friction on the vertical axis, if the spring has it.
     pub friction: Option<UmtriParams>,
-    /// Damper force [N] against vertical deflection rate [m/s].
+    /// Damper force \[N\] against vertical deflection rate [m/s].
     pub damper: Option<Table>,
-    /// Fixed step [s], for deflection rates.
+    /// Fixed step \[s\], for deflection rates.
     pub dt: f64,
     /// Axis modes used before the rig says otherwise.
     pub modes: [AxisMode; 6],
@@ -54,19 +65,31 @@ pub struct SpringDef {
 /// The ports of one rig axis, as indices into [`inp`] and [`out`], and the scale from its
 /// displacement port's unit to SI.
 pub struct Axis {
+    /// Input index of the axis's mode (0 displacement, 1 force).
     pub mode: usize,
+    /// Input index of its displacement command.
     pub pos_in: usize,
+    /// Input index of its force command.
     pub force_in: usize,
+    /// Output index of its displacement response.
     pub pos_out: usize,
+    /// Output index of its force response.
     pub force_out: usize,
+    /// From the displacement port's unit to SI (1e-3 for mm and mrad).
     pub pos_scale: f64,
 }
 
+/// Rig axis: brake (longitudinal force at the lever).
 pub const AX_BRAKE: usize = 0;
+/// Rig axis: lateral, y.
 pub const AX_Y: usize = 1;
+/// Rig axis: vertical, z.
 pub const AX_Z: usize = 2;
+/// Rig axis: roll, about x.
 pub const AX_ROLL: usize = 3;
+/// Rig axis: wind-up, about y.
 pub const AX_WINDUP: usize = 4;
+/// Rig axis: yaw, about z.
 pub const AX_YAW: usize = 5;
 
 macro_rules! axis {
@@ -181,7 +204,7 @@ const EYE_OUT: [[usize; 3]; 2] = [
 /// A converged static state of the spring on the rig.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct SpringState {
-    /// Rig coordinates (brake x, y, z [m]; roll, windup, yaw [rad]).
+    /// Rig coordinates (brake x, y, z \[m\]; roll, windup, yaw \[rad\]).
     pub r: Vector6<f64>,
     /// Seat motion (x, y, z, α, β, γ).
     pub u: Vector6<f64>,
@@ -189,18 +212,23 @@ pub struct SpringState {
     pub f_rig: Vector6<f64>,
     /// Seat forces and moments (Fx, Fy, Fz, Mx, My, Mz).
     pub f_seat: Vector6<f64>,
-    /// Elastic vertical seat force without friction and damper [N].
+    /// Elastic vertical seat force without friction and damper \[N\].
     pub fz_elastic: f64,
+    /// Friction force on the vertical axis \[N\].
     pub friction: f64,
+    /// Damper force on the vertical axis \[N\].
     pub damper: f64,
-    /// Eye pin holding forces in the global frame [N].
+    /// Eye pin holding forces in the global frame \[N\].
     pub eye_force: [[f64; 3]; 2],
-    /// Shackle swing of each pin along its half's x [m].
+    /// Shackle swing of each pin along its half's x \[m\].
     pub eye_swing: [f64; 2],
+    /// S-bump contact force of each half \[N\].
     pub contact: [f64; 2],
+    /// Shortening Δ of each half \[m\].
     pub shortening: [f64; 2],
+    /// Newton iterations of the rig solve.
     pub iterations: u32,
-    /// What is left of each shackle's balance (pin x force against the link) [N], within the
+    /// What is left of each shackle's balance (pin x force against the link) \[N\], within the
     /// force tolerance.
     pub shackle_residual: [f64; 2],
 }
@@ -218,6 +246,7 @@ const MAX_SUBSTEPS: u32 = 16;
 /// digits nobody can measure.
 const FORCE_TOL: f64 = 0.2;
 
+/// The massless leaf spring of seed 001 on its test rig: two reduced halves, the eyes (fixed or shackled), six rig axes each displacement- or force-driven, friction and damper on the vertical axis.
 pub struct LeafSpring {
     halves: [HalfSpring; 2],
     ends: [EndKind; 2],
@@ -240,6 +269,7 @@ pub struct LeafSpring {
     f_rest: Vector6<f64>,
     inputs: Vec<Port>,
     outputs: Vec<Port>,
+    /// Eye-to-seat length of each half \[m\].
     pub lengths: [f64; 2],
     dt: f64,
     /// Solves that needed the continuation path (a diagnostic, not state).
@@ -306,6 +336,7 @@ fn skew(r: &nalgebra::Vector3<f64>) -> Matrix3<f64> {
 }
 
 impl LeafSpring {
+    /// Builds the spring and finds its design position, refusing a definition it cannot build with the reason.
     pub fn new(def: SpringDef) -> Result<Self, ModelError> {
         if def.front_end != EndKind::Fixed && def.rear_end != EndKind::Fixed {
             return Err(ModelError::Geometry(
@@ -394,7 +425,7 @@ impl LeafSpring {
         self
     }
 
-    /// The vertical seat load at the design position [N].
+    /// The vertical seat load at the design position \[N\].
     pub fn design_load(&self) -> f64 {
         -(self.preload[0] + self.preload[1])
     }
@@ -404,10 +435,12 @@ impl LeafSpring {
         self.continuations
     }
 
+    /// Half `i` (0 front, 1 rear).
     pub fn half(&self, i: usize) -> &HalfSpring {
         &self.halves[i]
     }
 
+    /// Whether the spring has leaf friction.
     pub fn has_friction(&self) -> bool {
         self.friction.is_some()
     }
@@ -596,20 +629,19 @@ impl LeafSpring {
             // The first corrections use the remembered Jacobian (a chord step: no tangents of
             // the halves, which cost as much as an evaluation); if they do not converge, Newton
             // proper takes over and refreshes the memo.
-            if it <= CHORD_STEPS {
-                if let Some(m) = self
+            if it <= CHORD_STEPS
+                && let Some(m) = self
                     .memo
                     .as_ref()
                     .filter(|m| m.modes == targets.map(|t| t.0))
-                {
-                    let mut b = [0.0; 8];
-                    for (p, &ip) in m.active[..m.n].iter().enumerate() {
-                        b[p] = -res[ip];
-                    }
-                    if m.lu.solve(&mut b) {
-                        m.apply(&b, &mut r, &mut s);
-                        continue;
-                    }
+            {
+                let mut b = [0.0; 8];
+                for (p, &ip) in m.active[..m.n].iter().enumerate() {
+                    b[p] = -res[ip];
+                }
+                if m.lu.solve(&mut b) {
+                    m.apply(&b, &mut r, &mut s);
+                    continue;
                 }
             }
             let jm = self.rig_jacobian(&s, &kap, kz_extra);
@@ -679,7 +711,7 @@ impl LeafSpring {
     }
 
     /// The elastic tangent stiffness of the rig at `targets` (SI): solves without
-    /// committing, then returns the Jacobian of [`Self::rig_jacobian`] (friction and damper
+    /// committing, then returns the Jacobian of `rig_jacobian` (friction and damper
     /// left out) and the state. `None` if the solve does not converge.
     pub fn tangent_at(
         &mut self,
@@ -696,7 +728,7 @@ impl LeafSpring {
         Some((self.rig_jacobian(&st.eye_swing, &kap, 0.0), st))
     }
 
-    /// The main leaf's peak bending stress at the design load [Pa] and its place [m from the
+    /// The main leaf's peak bending stress at the design load \[Pa\] and its place [m from the
     /// seat centre, negative on the rear half].
     pub fn main_leaf_stress(&self) -> (f64, f64) {
         let mut best = (0.0, 0.0);

@@ -89,10 +89,12 @@ impl Table {
         self.y.windows(2).all(|w| w[1] >= w[0])
     }
 
+    /// The breakpoints.
     pub fn xs(&self) -> &[f64] {
         &self.x
     }
 
+    /// The values at the breakpoints.
     pub fn ys(&self) -> &[f64] {
         &self.y
     }

@@ -5,9 +5,9 @@
 use std::io::Read;
 use std::path::Path;
 
-/// Largest model or HIL config, DBC [bytes].
+/// Largest model or HIL config, DBC \[bytes\].
 pub const MAX_CONFIG_BYTES: u64 = 64 << 20;
-/// Largest trace (candump log, CSV) [bytes].
+/// Largest trace (candump log, CSV) \[bytes\].
 pub const MAX_TRACE_BYTES: u64 = 4 << 30;
 
 /// The whole of `path`, if it is a regular file of at most `limit` bytes.

@@ -118,21 +118,21 @@ pub fn case(
             (format!("in:{p}brake.fx_n"), "brake force [kN]", GREEN),
             (format!("in:{p}y.fy_n"), "lateral force [kN]", MAGENTA),
         ] {
-            if let Some(v) = d.col(&col) {
-                if v.iter().any(|x| *x != 0.0) {
-                    bottom.push(series(
-                        label,
-                        &t,
-                        &v.iter().map(|x| x / 1e3).collect::<Vec<_>>(),
-                        c,
-                    ));
-                }
+            if let Some(v) = d.col(&col)
+                && v.iter().any(|x| *x != 0.0)
+            {
+                bottom.push(series(
+                    label,
+                    &t,
+                    &v.iter().map(|x| x / 1e3).collect::<Vec<_>>(),
+                    c,
+                ));
             }
         }
-        if let Some(y) = d.col(&format!("out:{p}y.y_mm")) {
-            if y.iter().any(|v| v.abs() > 1e-6) {
-                top.push(series("y [mm]", &t, &y, MAGENTA));
-            }
+        if let Some(y) = d.col(&format!("out:{p}y.y_mm"))
+            && y.iter().any(|v| v.abs() > 1e-6)
+        {
+            top.push(series("y [mm]", &t, &y, MAGENTA));
         }
         save(
             out,

@@ -146,6 +146,7 @@ pub(super) fn build_bogie(src: &Source, b: &BogieConfig, dt: f64) -> Result<Buil
 /// The four springs of seed 000 Table 1.
 #[derive(Debug, Clone, Copy)]
 pub struct PresetData {
+    /// Leaves in the equalizer spring.
     pub leaves: u32,
     /// Bench rate at the trunnion seat (centre load over centre deflection, ends supported).
     pub bench_rate_n_per_m: f64,
@@ -155,6 +156,7 @@ pub struct PresetData {
 }
 
 impl Preset {
+    /// The preset's figures.
     pub fn get(self) -> PresetData {
         match self {
             Preset::FewLeaf3 => PresetData {

@@ -14,6 +14,7 @@ use crate::table::Table;
 /// A config error with the place it was found.
 #[derive(Debug, Error)]
 pub struct ConfigError {
+    /// The file (or, for an inline text, the outer file and its key).
     pub file: PathBuf,
     /// 1-based line, where it could be located.
     pub line: Option<usize>,
@@ -21,6 +22,7 @@ pub struct ConfigError {
     pub key: Option<String>,
     /// The offending value as written.
     pub value: Option<String>,
+    /// What is wrong and, where it helps, how to fix it.
     pub reason: String,
 }
 
@@ -78,6 +80,7 @@ impl Source<'_> {
         locate(self.text, key)
     }
 
+    /// An error at `key` with the value as written and the reason; the line from the parser's spans.
     pub fn err(
         &self,
         key: &str,
@@ -93,6 +96,7 @@ impl Source<'_> {
         }
     }
 
+    /// `v` if finite and > 0, else an error at `key`.
     pub fn positive(&self, key: &str, v: f64) -> Result<f64, ConfigError> {
         if v.is_finite() && v > 0.0 {
             Ok(v)
@@ -101,6 +105,7 @@ impl Source<'_> {
         }
     }
 
+    /// `v` if finite and ≥ 0, else an error at `key`.
     pub fn nonneg(&self, key: &str, v: f64) -> Result<f64, ConfigError> {
         if v.is_finite() && v >= 0.0 {
             Ok(v)
@@ -119,6 +124,7 @@ impl Source<'_> {
         }
     }
 
+    /// `v` if finite, else an error at `key`.
     pub fn finite(&self, key: &str, v: f64) -> Result<f64, ConfigError> {
         if v.is_finite() {
             Ok(v)
@@ -127,6 +133,7 @@ impl Source<'_> {
         }
     }
 
+    /// A table from `xs` and `ys` (scaled to SI), or an error at `key` naming why not.
     pub fn table(
         &self,
         key: &str,
@@ -143,6 +150,7 @@ impl Source<'_> {
         .map_err(|e| self.err(key, format!("{x:?} / {y:?}"), e.to_string()))
     }
 
+    /// A model's construction error, placed at `key`.
     pub fn model(&self, key: &str, e: ModelError) -> ConfigError {
         let value = match &e {
             ModelError::Parameter { value, .. } => value.to_string(),

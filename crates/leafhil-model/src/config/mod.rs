@@ -30,17 +30,25 @@ use crate::spring::LeafSpring;
 
 /// A model built from a config file.
 pub enum Built {
+    /// A leaf spring on the test rig (`kind = "spring"`).
     Spring {
+        /// The spring, ready to step.
         model: Box<LeafSpring>,
+        /// Its design load \[N\].
         design_load: f64,
+        /// The `[bench]` settings of `leafhil bench`.
         bench: BenchSettings,
+        /// For the stiffness-based parameterization: the fit that met the target rate.
         fit: Option<param::Fit>,
     },
+    /// A tandem equalizer (`kind = "bogie"`).
     Bogie(Box<Bogie>),
+    /// Named parts stepped together (`kind = "assembly"`).
     Assembly(Box<Assembly>),
 }
 
 impl Built {
+    /// The model, whatever its kind.
     pub fn into_model(self) -> Box<dyn Model> {
         match self {
             Built::Spring { model, .. } => model,
@@ -76,7 +84,9 @@ pub fn load_parts(files: &dyn Files, path: &Path) -> Result<Vec<(String, Built)>
 }
 
 /// The loop rate bounds: 1 Hz to 10 kHz.
+/// Shortest step \[µs\] (10 kHz).
 pub const STEP_US_MIN: u32 = 100;
+/// Longest step \[µs\] (1 Hz).
 pub const STEP_US_MAX: u32 = 1_000_000;
 
 /// The model step [s] from `step_us` or `rate_hz` (one of them; default 1 ms).

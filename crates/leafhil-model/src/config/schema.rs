@@ -11,11 +11,11 @@ pub struct ModelFile {
     /// Which model the file describes: `"spring"` (one leaf spring on the leaf-spring test rig),
     /// `"bogie"` (tandem equalizer) or `"assembly"` (named parts stepped together). Required.
     pub kind: ModelKind,
-    /// Fixed model step [µs]: the loop's cycle, 100 (10 kHz) … 1 000 000 (1 Hz). Default
+    /// Fixed model step \[µs\]: the loop's cycle, 100 (10 kHz) … 1 000 000 (1 Hz). Default
     /// 1000 (1 kHz). The DBC's messages keep their own periods whatever the rate (sent every
     /// so many cycles; received values held between frames).
     pub step_us: Option<u32>,
-    /// The loop rate [Hz], 1 … 10 000, instead of `step_us`: its period must be a whole number
+    /// The loop rate \[Hz\], 1 … 10 000, instead of `step_us`: its period must be a whole number
     /// of microseconds. Default: from `step_us`.
     pub rate_hz: Option<u32>,
     /// The leaf spring (kind = "spring").
@@ -51,9 +51,13 @@ pub struct PartConfig {
 
 #[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "snake_case")]
+/// Which model a config file describes.
 pub enum ModelKind {
+    /// One leaf spring on the leaf-spring test rig.
     Spring,
+    /// A tandem equalizer (two axles on an equalizer leaf spring per side).
     Bogie,
+    /// Named springs and bogies stepped together.
     Assembly,
 }
 
@@ -61,17 +65,17 @@ pub enum ModelKind {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SpringConfig {
-    /// Vertical seat load at the design (flat) position, F_N [N]. Default 0.
+    /// Vertical seat load at the design (flat) position, F_N \[N\]. Default 0.
     #[serde(default)]
     pub design_load_n: f64,
-    /// Total length of the rigid U-bolt seat (centre clamp) [mm]; half of it is rigid on each
+    /// Total length of the rigid U-bolt seat (centre clamp) \[mm\]; half of it is rigid on each
     /// side of the seat centre. Default 150.
     #[serde(default = "default_clamp")]
     pub clamp_length_mm: f64,
-    /// Young's modulus E [MPa]. Default 206000 (spring steel).
+    /// Young's modulus E \[MPa\]. Default 206000 (spring steel).
     #[serde(default = "default_e")]
     pub youngs_modulus_mpa: f64,
-    /// Shear modulus G [MPa]. Default 79300.
+    /// Shear modulus G \[MPa\]. Default 79300.
     #[serde(default = "default_g")]
     pub shear_modulus_mpa: f64,
     /// Beam elements per half, 1..=10 (seed 001). Nodes are placed at leaf ends and the
@@ -103,18 +107,18 @@ fn default_elements() -> usize {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct HalfConfig {
-    /// Seat centre to eye centre [mm]. Required.
+    /// Seat centre to eye centre \[mm\]. Required.
     pub length_mm: f64,
     /// How the eye is held: `"fixed"` or `"shackle"`. Default `"fixed"`.
     #[serde(default)]
     pub end: EndConfig,
-    /// Shackle link length, pin to pin [mm]. Required for a shackle end.
+    /// Shackle link length, pin to pin \[mm\]. Required for a shackle end.
     pub shackle_length_mm: Option<f64>,
     /// `"hanging"` (frame bracket above the eye: link in compression, the usual truck rear
     /// shackle) or `"standing"` (link in tension). Default `"hanging"`.
     #[serde(default)]
     pub shackle: ShackleKind,
-    /// Eye centre above the beam axis [mm]; negative for a down-turned eye. Default 0.
+    /// Eye centre above the beam axis \[mm\]; negative for a down-turned eye. Default 0.
     #[serde(default)]
     pub eye_radius_mm: f64,
     /// Radial (x, z) stiffness of the eye bushing in series with the leaf [N/mm].
@@ -131,7 +135,7 @@ pub struct HalfConfig {
     /// pin under lateral load [N·m/rad]. Only with a bushing. Default 15000. Without a bushing
     /// the yaw is free (seed 001).
     pub eye_yaw_stiffness_nm_per_rad: Option<f64>,
-    /// Leaf width for `leaves` [mm].
+    /// Leaf width for `leaves` \[mm\].
     pub width_mm: Option<f64>,
     /// Geometry: a leaf stack, main leaf first. Exclusive with `profile`.
     pub leaves: Option<Vec<LeafConfig>>,
@@ -143,17 +147,23 @@ pub struct HalfConfig {
 
 #[derive(Debug, Clone, Copy, Default, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "snake_case")]
+/// How a spring's eye is held to the frame.
 pub enum EndConfig {
     #[default]
+    /// Pinned to the frame: the shortening becomes an axial force. Default.
     Fixed,
+    /// On a swinging shackle link: the eye moves with the shortening.
     Shackle,
 }
 
 #[derive(Debug, Clone, Copy, Default, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "snake_case")]
+/// Which way a shackle link stands.
 pub enum ShackleKind {
     #[default]
+    /// Frame bracket above the eye: the link is in compression under load. Default.
     Hanging,
+    /// Frame bracket below the eye: the link is in tension.
     Standing,
 }
 
@@ -161,12 +171,12 @@ pub enum ShackleKind {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LeafConfig {
-    /// Leaf thickness [mm]. Required.
+    /// Leaf thickness \[mm\]. Required.
     pub thickness_mm: f64,
-    /// Reach of the leaf from the seat centre in this half [mm]; the main leaf reaches the
+    /// Reach of the leaf from the seat centre in this half \[mm\]; the main leaf reaches the
     /// eye. Required.
     pub length_mm: f64,
-    /// Width of this leaf [mm]. Default: the half's `width_mm`.
+    /// Width of this leaf \[mm\]. Default: the half's `width_mm`.
     pub width_mm: Option<f64>,
     /// The leaf wraps the main leaf's eye (a wrapper, "Berlin" or military wrap) and so
     /// carries the eye's axial force with it. Leaves that reach the eye always do; the
@@ -179,11 +189,11 @@ pub struct LeafConfig {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ProfileConfig {
-    /// Positions from the seat centre [mm], strictly increasing. Required.
+    /// Positions from the seat centre \[mm\], strictly increasing. Required.
     pub x_mm: Vec<f64>,
-    /// Width at each position [mm]. Required.
+    /// Width at each position \[mm\]. Required.
     pub width_mm: Vec<f64>,
-    /// Thickness at each position [mm]. Required.
+    /// Thickness at each position \[mm\]. Required.
     pub thickness_mm: Vec<f64>,
     /// Number of identical leaves with this profile, 1…50. Default 1.
     #[serde(default = "one")]
@@ -202,9 +212,9 @@ fn one() -> usize {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SBumpConfig {
-    /// Position from the seat centre [mm]; a node is placed here. Required.
+    /// Position from the seat centre \[mm\]; a node is placed here. Required.
     pub x_mm: f64,
-    /// Free gap at the design position [mm]. Required.
+    /// Free gap at the design position \[mm\]. Required.
     pub gap_mm: f64,
     /// `"up"` (stop above the leaf) or `"down"`. Default `"up"`.
     #[serde(default)]
@@ -217,18 +227,22 @@ pub struct SBumpConfig {
 
 #[derive(Debug, Clone, Copy, Default, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "snake_case")]
+/// Which side of the leaf an S-bump is on.
 pub enum BumpDirection {
     #[default]
+    /// Above the leaf: it touches as the spring deflects up. Default.
     Up,
+    /// Below the leaf.
     Down,
 }
 
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
+/// An S-bump contact law as a table of force over penetration.
 pub struct PenetrationTable {
-    /// Penetration [mm].
+    /// Penetration \[mm\].
     pub penetration_mm: Vec<f64>,
-    /// Contact force [N].
+    /// Contact force \[N\].
     pub force_n: Vec<f64>,
 }
 
@@ -238,9 +252,9 @@ pub struct PenetrationTable {
 pub struct StiffnessConfig {
     /// Required vertical rate at the seat, C_z0 [N/mm]. Required.
     pub vertical_rate_n_per_mm: f64,
-    /// Leaf width b [mm]. Required.
+    /// Leaf width b \[mm\]. Required.
     pub width_mm: f64,
-    /// Maximum bending stress at the design load, σ_B [MPa]. Required.
+    /// Maximum bending stress at the design load, σ_B \[MPa\]. Required.
     pub sigma_b_mpa: f64,
     /// Number of identical parabolic leaves, 1…50. Default 1.
     #[serde(default = "one")]
@@ -268,7 +282,7 @@ fn default_tol() -> f64 {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RigConfig {
-    /// Distance of the brake force line below the seat (brake lever) [mm]. Default 500.
+    /// Distance of the brake force line below the seat (brake lever) \[mm\]. Default 500.
     #[serde(default = "default_brake_lever")]
     pub brake_lever_mm: f64,
     /// Control mode of each axis before the rig commands one.
@@ -276,6 +290,7 @@ pub struct RigConfig {
     pub modes: RigModes,
 }
 
+/// The default brake lever \[mm\]: 500.
 pub fn default_brake_lever() -> f64 {
     500.0
 }
@@ -302,17 +317,17 @@ pub struct RigModes {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FrictionConfig {
-    /// Constant Coulomb force, the envelope half-width [N]. Exclusive with `coulomb`.
+    /// Constant Coulomb force, the envelope half-width \[N\]. Exclusive with `coulomb`.
     pub coulomb_n: Option<f64>,
     /// Coulomb force against deflection. Exclusive with `coulomb_n`.
     pub coulomb: Option<CoulombTable>,
-    /// β_c while loading [mm]. Default 1.0 (seed: 1e-3 m).
+    /// β_c while loading \[mm\]. Default 1.0 (seed: 1e-3 m).
     #[serde(default = "one_f")]
     pub beta_c_loading_mm: f64,
     /// β_s while loading [-]. Default 1e-3 (seed).
     #[serde(default = "milli")]
     pub beta_s_loading: f64,
-    /// β_c while unloading [mm]. Default 1.0.
+    /// β_c while unloading \[mm\]. Default 1.0.
     #[serde(default = "one_f")]
     pub beta_c_unloading_mm: f64,
     /// β_s while unloading [-]. Default 1e-3.
@@ -336,10 +351,11 @@ fn milli() -> f64 {
 
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
+/// Coulomb friction force as a table over deflection.
 pub struct CoulombTable {
-    /// Deflection [mm].
+    /// Deflection \[mm\].
     pub deflection_mm: Vec<f64>,
-    /// Coulomb force [N], ≥ 0.
+    /// Coulomb force \[N\], ≥ 0.
     pub force_n: Vec<f64>,
 }
 
@@ -349,7 +365,7 @@ pub struct CoulombTable {
 pub struct DamperConfig {
     /// Deflection rate [mm/s], strictly increasing.
     pub velocity_mm_per_s: Vec<f64>,
-    /// Damper force [N].
+    /// Damper force \[N\].
     pub force_n: Vec<f64>,
 }
 
@@ -357,13 +373,13 @@ pub struct DamperConfig {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct BenchConfig {
-    /// Vertical travel of the shortening sweep, ± [mm], 0 < travel ≤ 500. Default 80.
+    /// Vertical travel of the shortening sweep, ± \[mm\], 0 < travel ≤ 500. Default 80.
     pub travel_mm: f64,
     /// Points of the sweep, 2…10 000. Default 17.
     pub sweep_points: usize,
-    /// Amplitude of the friction loop [mm], 0 < amplitude ≤ 500. Default 20.
+    /// Amplitude of the friction loop \[mm\], 0 < amplitude ≤ 500. Default 20.
     pub amplitude_mm: f64,
-    /// Frequency of the friction loop [Hz], 0.01…100 (and below half the step rate).
+    /// Frequency of the friction loop \[Hz\], 0.01…100 (and below half the step rate).
     /// Default 1.
     pub frequency_hz: f64,
 }
@@ -386,10 +402,10 @@ pub struct BogieConfig {
     /// One of the four springs of seed 000 Table 1: `"few_leaf_3"`, `"few_leaf_5"`,
     /// `"multi_leaf_9"`, `"multi_leaf_12"`. Sets the rate and the friction level.
     pub preset: Option<Preset>,
-    /// Spring track B1 [mm]. Default 1000.
+    /// Spring track B1 \[mm\]. Default 1000.
     #[serde(default = "default_track")]
     pub spring_track_mm: f64,
-    /// Equalizer spring length l_b, end to end [mm]. Default 1400, or the eye-to-eye length
+    /// Equalizer spring length l_b, end to end \[mm\]. Default 1400, or the eye-to-eye length
     /// of the `equalizer` spring (giving both, they must agree within 1 mm).
     pub equalizer_length_mm: Option<f64>,
     /// Bench rate at the trunnion seat [N/mm]; C_M = rate·l_b²/16. Overrides the preset.
@@ -400,7 +416,7 @@ pub struct BogieConfig {
     /// from its tangent vertical rate at its design load, C_M = k·l_b²/16. Exclusive with
     /// `bench_rate_n_per_mm` and `c_m_nm_per_rad`; overrides the preset's rate.
     pub equalizer: Option<EqualizerSpringConfig>,
-    /// Trunnion load per side at the design position [N]. Default 0, or the `equalizer`
+    /// Trunnion load per side at the design position \[N\]. Default 0, or the `equalizer`
     /// spring's `design_load_n`.
     pub design_load_per_side_n: Option<f64>,
     /// Leaf friction per side; overrides the preset's level.
@@ -426,14 +442,19 @@ fn default_track() -> f64 {
 
 #[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "snake_case")]
+/// The four springs of seed 000 Table 1.
 pub enum Preset {
     #[serde(rename = "few_leaf_3")]
+    /// Few-leaf spring, 3 leaves.
     FewLeaf3,
     #[serde(rename = "few_leaf_5")]
+    /// Few-leaf spring, 5 leaves.
     FewLeaf5,
     #[serde(rename = "multi_leaf_9")]
+    /// Multi-leaf spring, 9 leaves.
     MultiLeaf9,
     #[serde(rename = "multi_leaf_12")]
+    /// Multi-leaf spring, 12 leaves.
     MultiLeaf12,
 }
 

@@ -706,17 +706,17 @@ pub fn check(info: &LinkInfo, need: &Need) -> Verdict {
         }
         None => {}
     }
-    if let Some(st) = &can.stats {
-        if st.bus_off > 0 || st.error_passive > 0 {
-            say(
-                Severity::Ok,
-                format!(
-                    "since the driver loaded: {} bus-off, {} error-passive, {} restarts, \
+    if let Some(st) = &can.stats
+        && (st.bus_off > 0 || st.error_passive > 0)
+    {
+        say(
+            Severity::Ok,
+            format!(
+                "since the driver loaded: {} bus-off, {} error-passive, {} restarts, \
                      {} bus errors",
-                    st.bus_off, st.error_passive, st.restarts, st.bus_error
-                ),
-            );
-        }
+                st.bus_off, st.error_passive, st.restarts, st.bus_error
+            ),
+        );
     }
     let qneed = queue_needed(need);
     let mut set_queue = false;

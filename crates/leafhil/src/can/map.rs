@@ -21,11 +21,11 @@ use super::frame::Frame;
 pub struct RxSpec {
     /// DBC message name. Required.
     pub message: String,
-    /// The period the rig sends this message at [ms]: overrides the DBC's `GenMsgCycleTime`,
+    /// The period the rig sends this message at \[ms\]: overrides the DBC's `GenMsgCycleTime`,
     /// and is required where the DBC gives none (or marks an event message). The rig player
     /// sends at it, the bus load counts it, the watchdog's default follows it.
     pub period_ms: Option<f64>,
-    /// Receive watchdog [ms]: no valid frame for this long flags a timeout. Default: 20× the
+    /// Receive watchdog \[ms\]: no valid frame for this long flags a timeout. Default: 20× the
     /// period.
     pub timeout_ms: Option<f64>,
     /// Name of the CRC signal: 8 bits (CRC-8/SAE-J1850) or 16 bits (CRC-16/CCITT-FALSE), on
@@ -47,7 +47,7 @@ pub struct RxSpec {
 pub struct TxSpec {
     /// DBC message name. Required.
     pub message: String,
-    /// Send period [ms], a whole number of cycles: overrides the DBC's `GenMsgCycleTime`,
+    /// Send period \[ms\], a whole number of cycles: overrides the DBC's `GenMsgCycleTime`,
     /// required where the DBC gives none (or marks an event message).
     pub period_ms: Option<f64>,
     /// CRC signal to fill (see [`RxSpec::crc`]). Default: none.
@@ -214,7 +214,32 @@ pub enum RxOutcome {
     Unknown,
 }
 
+/// A DBC bound to a model's ports: which signals of which messages carry which port, with
+/// the E2E (CRC, alive counter) of each message. One side encodes the ports it sends, the
+/// other decodes them into its own — the emulator's map and the rig's are the two ends.
+///
+/// ```
+/// use leafhil::config;
+/// use std::path::Path;
+///
+/// let h = config::hil::load(Path::new("../../config/hil.toml")).unwrap();
+/// let model = config::load(&h.model_path).unwrap().into_model();
+/// let mut emu = h.emulator_map(model.as_ref(), model.step_ns()).unwrap();
+/// let mut rig = h.rig_map(model.as_ref(), model.step_ns()).unwrap();
+/// let fz = model.output_index("z.fz_n").unwrap();
+/// let mut out = vec![0.0; model.outputs().len()];
+/// out[fz] = 12_345.0;
+/// let mut frames = Vec::new();
+/// emu.encode_due(0, &out, &[0.0; 64], |f| frames.push(*f));
+/// // The rig decodes what the emulator sent, to the DBC's 5 N resolution.
+/// let mut got = vec![f64::NAN; model.outputs().len()];
+/// for f in &frames {
+///     let _ = rig.on_frame(f, 0, &mut got);
+/// }
+/// assert_eq!(got[fz], 12_345.0);
+/// ```
 pub struct CanMap {
+    /// The DBC the map was bound from.
     pub db: Database,
     rx: Vec<Rx>,
     tx: Vec<Tx>,
@@ -537,10 +562,10 @@ impl CanMap {
                             (si, Source::Port(pi))
                         }
                     };
-                if let Some(v) = m.signals[si].tx_mux_value() {
-                    if !mux_values.contains(&v) {
-                        mux_values.push(v);
-                    }
+                if let Some(v) = m.signals[si].tx_mux_value()
+                    && !mux_values.contains(&v)
+                {
+                    mux_values.push(v);
                 }
                 binds.push((si, src));
             }
@@ -726,7 +751,7 @@ impl CanMap {
         let mut clamped = false;
         let mut full = false;
         for tx in &mut self.tx {
-            if cycle % tx.period != 0 {
+            if !cycle.is_multiple_of(tx.period) {
                 continue;
             }
             if tx.fault.drop {
@@ -753,10 +778,10 @@ impl CanMap {
             };
             for &(si, src) in &tx.binds {
                 let s = &m.signals[si];
-                if let (Mux::Multiplexed(_), Some(cur)) = (s.mux, mux) {
-                    if s.tx_mux_value() != Some(cur) {
-                        continue;
-                    }
+                if let (Mux::Multiplexed(_), Some(cur)) = (s.mux, mux)
+                    && s.tx_mux_value() != Some(cur)
+                {
+                    continue;
                 }
                 let v = match src {
                     // Bound against the model's own port table; a slice that does not
@@ -766,10 +791,10 @@ impl CanMap {
                 };
                 clamped |= s.encode(data, v);
             }
-            if let Some((si, v)) = tx.fault.stick {
-                if let Some(s) = m.signals.get(si) {
-                    s.encode(data, v);
-                }
+            if let Some((si, v)) = tx.fault.stick
+                && let Some(s) = m.signals.get(si)
+            {
+                s.encode(data, v);
             }
             if let Some(e) = &tx.e2e {
                 let c = if tx.fault.freeze_alive {
@@ -891,7 +916,7 @@ impl CanMap {
         self.tx.len()
     }
 
-    /// (message name, period [ms], payload bytes) of every received message.
+    /// (message name, period \[ms\], payload bytes) of every received message.
     pub fn rx_table(&self) -> Vec<(String, f64, usize)> {
         self.rx
             .iter()
@@ -902,7 +927,7 @@ impl CanMap {
             .collect()
     }
 
-    /// (message name, period [ms], payload bytes) of every sent message.
+    /// (message name, period \[ms\], payload bytes) of every sent message.
     pub fn tx_table(&self, cycle_ns: u64) -> Vec<(String, f64, usize)> {
         self.tx
             .iter()
@@ -917,7 +942,7 @@ impl CanMap {
             .collect()
     }
 
-    /// The worst-case wire time [s] of message `name` (see [`crate::can::dbc::Message::wire_time_s`]).
+    /// The worst-case wire time \[s\] of message `name` (see [`crate::can::dbc::Message::wire_time_s`]).
     pub fn wire_time_s(&self, name: &str, nominal: f64, data: Option<f64>) -> Option<f64> {
         self.db
             .messages

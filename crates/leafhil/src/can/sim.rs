@@ -14,7 +14,18 @@ pub struct SimNode {
     stats: BusStats,
 }
 
-/// Builds `n` connected nodes, each with a receive queue of `depth` frames.
+/// Builds `n` connected nodes, each with a receive queue of `depth` frames: every node sees
+/// what every other node sends, never its own frames, as on a CAN bus.
+///
+/// ```
+/// use leafhil::can::{Bus, Frame, sim};
+///
+/// let mut nodes = sim::bus(2, 16);
+/// let f = Frame::new(0x100, false, &[1, 2, 3]).unwrap();
+/// nodes[0].send(&f).unwrap();
+/// assert_eq!(nodes[1].try_recv().unwrap().map(|g| g.raw_id()), Some(0x100));
+/// assert!(nodes[0].try_recv().unwrap().is_none(), "no echo of its own frame");
+/// ```
 pub fn bus(n: usize, depth: usize) -> Vec<SimNode> {
     let chans: Vec<(Sender<Frame>, Receiver<Frame>)> = (0..n).map(|_| bounded(depth)).collect();
     (0..n)

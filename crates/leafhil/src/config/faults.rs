@@ -38,10 +38,10 @@ pub struct FaultSpec {
     pub signal: Option<String>,
     /// delay: periods; add_exec: µs; stick: the physical value.
     pub value: Option<f64>,
-    /// Start, from the loop's start [s]. Default 0.
+    /// Start, from the loop's start \[s\]. Default 0.
     #[serde(default)]
     pub at_s: f64,
-    /// Length [s]. Default: until the run ends.
+    /// Length \[s\]. Default: until the run ends.
     pub for_s: Option<f64>,
 }
 

@@ -54,13 +54,13 @@ fn default_load() -> f64 {
 pub struct WatchdogConfig {
     /// Outputs in FAULT: `"hold"` the last values or `"ramp"` them to zero. Default `"hold"`.
     pub policy: OutputPolicy,
-    /// Ramp time with `policy = "ramp"` [ms]. Default 200.
+    /// Ramp time with `policy = "ramp"` \[ms\]. Default 200.
     pub ramp_ms: f64,
     /// Consecutive overruns that fault the loop. Default 10.
     pub overrun_fault_after: u32,
-    /// Start-up grace before overruns fault [ms]. Default 1000.
+    /// Start-up grace before overruns fault \[ms\]. Default 1000.
     pub grace_ms: f64,
-    /// On-time running that clears an overrun fault [ms]. Default 500.
+    /// On-time running that clears an overrun fault \[ms\]. Default 500.
     pub recover_ms: f64,
 }
 

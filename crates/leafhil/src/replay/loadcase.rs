@@ -10,7 +10,7 @@ use super::rig::Stimulus;
 use crate::config::{ConfigError, Source, locate};
 use crate::model::AxisMode;
 
-/// The longest load case or trace leafhil plays [s]: a day.
+/// The longest load case or trace leafhil plays \[s\]: a day.
 pub const MAX_DURATION_S: f64 = 86_400.0;
 /// The largest magnitude a load-case value may have (in its port's unit).
 pub const MAX_VALUE: f64 = 1e9;

@@ -217,10 +217,10 @@ impl Watch {
 
     fn tick(&mut self, tick: u64) {
         for w in &mut self.messages {
-            if let Some(last) = w.last_seen {
-                if tick > last + MISSING_PERIODS * w.period {
-                    w.missing_at.get_or_insert(tick);
-                }
+            if let Some(last) = w.last_seen
+                && tick > last + MISSING_PERIODS * w.period
+            {
+                w.missing_at.get_or_insert(tick);
             }
         }
     }

@@ -34,13 +34,13 @@ pub const N0: f64 = 0.1;
 pub const N_MIN: f64 = 0.011;
 pub const N_MAX: f64 = 2.83;
 
-/// G_d(n₀) of a class letter [m³], or `None`.
+/// G_d(n₀) of a class letter \[m³\], or `None`.
 pub fn class_gd0(class: char) -> Option<f64> {
     let c = class.to_ascii_uppercase();
     CLASSES.iter().find(|(k, _)| *k == c).map(|(_, g)| *g)
 }
 
-/// The class PSD at `n` [cycle/m]: G_d(n₀)·(n/n₀)⁻² [m³].
+/// The class PSD at `n` [cycle/m]: G_d(n₀)·(n/n₀)⁻² \[m³\].
 pub fn psd(gd0: f64, n: f64) -> f64 {
     gd0 * (N0 / n) * (N0 / n)
 }
@@ -48,22 +48,22 @@ pub fn psd(gd0: f64, n: f64) -> f64 {
 /// A road and the truck driving over it.
 #[derive(Debug, Clone, Copy)]
 pub struct RoadSpec {
-    /// G_d(n₀) [m³].
+    /// G_d(n₀) \[m³\].
     pub gd0: f64,
     /// Speed [m/s].
     pub speed: f64,
-    /// Length of the trace [s].
+    /// Length of the trace \[s\].
     pub duration: f64,
-    /// Sample interval of the trace [s].
+    /// Sample interval of the trace \[s\].
     pub dt: f64,
-    /// Distance of axles 2 and 3 behind the front axle [m].
+    /// Distance of axles 2 and 3 behind the front axle \[m\].
     pub axle2_behind: f64,
     pub axle3_behind: f64,
-    /// Front spring track (the front springs' seat spacing) [m], for the axle's roll.
+    /// Front spring track (the front springs' seat spacing) \[m\], for the axle's roll.
     pub front_track: f64,
-    /// Body bounce frequency [Hz]: the high-pass corner; 0 for none.
+    /// Body bounce frequency \[Hz\]: the high-pass corner; 0 for none.
     pub body_hz: f64,
-    /// Fade-in [s]: the profile grows from zero under a half-cosine window, so the rig
+    /// Fade-in \[s\]: the profile grows from zero under a half-cosine window, so the rig
     /// starts from the design position instead of stepping onto the road (a step would be a
     /// velocity spike for every damper).
     pub ramp: f64,
@@ -72,7 +72,7 @@ pub struct RoadSpec {
     pub seed: u64,
 }
 
-/// One track's profile: (spatial frequency [cycle/m], amplitude [m], phase [rad]).
+/// One track's profile: (spatial frequency [cycle/m], amplitude \[m\], phase \[rad\]).
 pub struct Profile {
     pub terms: Vec<(f64, f64, f64)>,
 }
@@ -107,7 +107,7 @@ impl Profile {
         Self { terms }
     }
 
-    /// Height at `x` [m], each harmonic through the body high-pass at speed `v` first
+    /// Height at `x` \[m\], each harmonic through the body high-pass at speed `v` first
     /// (gain (f/f_c)/√(1+(f/f_c)²), phase lead atan(f_c/f), f = n·v).
     pub fn height(&self, x: f64, v: f64, body_hz: f64) -> f64 {
         self.terms
@@ -137,7 +137,7 @@ pub const COLUMNS: [(&str, &str); 8] = [
     ("rear.axle3.right.z_mm", "mm"),
 ];
 
-/// Rows of (time [s], the [`COLUMNS`] values) for `spec`. The truck starts with its rear
+/// Rows of (time \[s\], the [`COLUMNS`] values) for `spec`. The truck starts with its rear
 /// axle at x = 0 so that every axle is on the profile from the first sample.
 pub fn trace(spec: &RoadSpec) -> Vec<(f64, [f64; 8])> {
     let left = Profile::new(spec.gd0, spec.harmonics, spec.seed);

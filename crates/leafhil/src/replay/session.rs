@@ -43,12 +43,12 @@ pub struct CaseStats {
     pub sbump_max_n: f64,
     /// Least-squares dFz/dz over the case [N/mm].
     pub vertical_rate_n_per_mm: f64,
-    /// ∮ Fz dz over the case [J]: the energy the friction took.
+    /// ∮ Fz dz over the case \[J\]: the energy the friction took.
     pub hysteresis_j: f64,
     /// Where the spring columns come from: "" for a spring, a part's prefix (`front.left`)
     /// for an assembly's first spring.
     pub spring: String,
-    /// Range of every equalizer bending angle of a bogie [mrad] (±∞ without one).
+    /// Range of every equalizer bending angle of a bogie \[mrad\] (±∞ without one).
     pub equalizer_min_mrad: f64,
     pub equalizer_max_mrad: f64,
     pub final_state: String,
@@ -87,9 +87,9 @@ impl CaseStats {
 }
 
 impl CaseStats {
-    /// The figures every summary shows, formatted alike: duration [s], Fz min and max [N],
-    /// max |Fx| [N], wind-up range [mrad], lateral range [mm], rate [N/mm], ∮Fz dz [J],
-    /// S-bump max [N].
+    /// The figures every summary shows, formatted alike: duration \[s\], Fz min and max \[N\],
+    /// max |Fx| \[N\], wind-up range \[mrad\], lateral range \[mm\], rate [N/mm], ∮Fz dz \[J\],
+    /// S-bump max \[N\].
     pub fn cells(&self) -> [String; 10] {
         // A figure the model has no port for reads "-", never inf or NaN.
         let f = |v: f64, digits: usize| {

@@ -152,14 +152,14 @@ impl CsvTrace {
                     })
             };
             let t = num(f[0])?;
-            if let Some(&prev) = times.last() {
-                if t <= prev {
-                    return Err(bad(
-                        path,
-                        li + 1,
-                        format!("time goes backwards: {t} s after {prev} s"),
-                    ));
-                }
+            if let Some(&prev) = times.last()
+                && t <= prev
+            {
+                return Err(bad(
+                    path,
+                    li + 1,
+                    format!("time goes backwards: {t} s after {prev} s"),
+                ));
             }
             times.push(t);
             for (c, s) in cols.iter_mut().zip(&f[1..]) {
@@ -235,14 +235,14 @@ fn push_frame(
     if !known(raw, ext) {
         return Err(bad(path, n, format!("CAN ID {id_text} is not in the DBC")));
     }
-    if let Some(prev) = out.last().map(|x| x.t_s) {
-        if t < prev {
-            return Err(bad(
-                path,
-                n,
-                format!("time goes backwards: {t} s after {prev} s"),
-            ));
-        }
+    if let Some(prev) = out.last().map(|x| x.t_s)
+        && t < prev
+    {
+        return Err(bad(
+            path,
+            n,
+            format!("time goes backwards: {t} s after {prev} s"),
+        ));
     }
     out.push(LogLine { t_s: t, frame });
     Ok(())

@@ -6,7 +6,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 pub trait Clock: Send {
-    /// Monotonic time [ns].
+    /// Monotonic time \[ns\].
     fn now_ns(&self) -> u64;
     /// Sleeps until the absolute time `deadline_ns`; returns at once if it has passed.
     fn sleep_until(&self, deadline_ns: u64);

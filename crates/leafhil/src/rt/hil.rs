@@ -35,9 +35,9 @@ pub struct LoopSettings {
     pub period_ns: u64,
     /// Consecutive overruns that drive the state to FAULT.
     pub overrun_fault_after: u32,
-    /// Start-up time during which overruns are counted but do not fault [ns].
+    /// Start-up time during which overruns are counted but do not fault \[ns\].
     pub grace_ns: u64,
-    /// On-time running that clears an overrun fault [ns].
+    /// On-time running that clears an overrun fault \[ns\].
     pub recover_ns: u64,
     pub policy: OutputPolicy,
     pub ramp_ns: u64,
@@ -96,6 +96,28 @@ pub trait CycleObserver: Send {
 
 /// The loop. Its state is its own: what a caller may read goes through methods, nothing is
 /// written from outside between cycles.
+///
+/// The shipped set-up on the in-process bus with a mock clock: each [`Hil::cycle`] is one
+/// 1 ms cycle in virtual time, so a test runs as fast as the machine allows.
+///
+/// ```
+/// use leafhil::{can::sim, config, rt::MockClock, rt::hil::Hil, rt::status::State};
+/// use std::path::Path;
+///
+/// let h = config::hil::load(Path::new("../../config/hil.toml")).unwrap();
+/// let model = config::load(&h.model_path).unwrap().into_model();
+/// let period = model.step_ns();
+/// let map = h.emulator_map(model.as_ref(), period).unwrap();
+/// let mut nodes = sim::bus(2, 64);
+/// let clock = MockClock::new(1_000_000_000);
+/// let mut hil = Hil::new(model, map, Box::new(nodes.pop().unwrap()), Box::new(clock), h.loop_settings(period));
+/// for _ in 0..10 {
+///     hil.cycle();
+/// }
+/// // No rig has sent anything yet: the loop waits for it and says so on the bus.
+/// assert_eq!(hil.state(), State::WaitRig);
+/// assert!(hil.bus_stats().tx_frames > 0);
+/// ```
 pub struct Hil {
     model: Box<dyn Model>,
     map: CanMap,
@@ -446,10 +468,10 @@ impl Hil {
             let Some(cmd) = f.due(self.cycle).or_else(|| rx.try_recv().ok()) else {
                 break;
             };
-            if f.command(cmd, self.cycle) {
-                if let Some(o) = &mut self.observer {
-                    o.on_fault(self.cycle, &cmd);
-                }
+            if f.command(cmd, self.cycle)
+                && let Some(o) = &mut self.observer
+            {
+                o.on_fault(self.cycle, &cmd);
             }
         }
         self.counters.faults_refused = f.refused;
@@ -611,10 +633,10 @@ impl Hil {
             fault_reason: self.fault_reason,
             controller: self.controller,
         };
-        if let Some(j) = &self.jitter {
-            if j.try_send(rec).is_err() {
-                self.counters.jitter_drops += 1;
-            }
+        if let Some(j) = &self.jitter
+            && j.try_send(rec).is_err()
+        {
+            self.counters.jitter_drops += 1;
         }
         self.cycle += 1;
         self.counters.cycles += 1;

@@ -4,7 +4,7 @@
 use serde::Serialize;
 
 const BUCKETS: usize = 20_000;
-/// The top of the histogram's range [µs].
+/// The top of the histogram's range \[µs\].
 pub const RANGE_US: f64 = BUCKETS as f64;
 
 /// A quantile for a person: "> 20 ms" past the range.
@@ -31,7 +31,7 @@ impl Default for Histogram {
     }
 }
 
-/// Percentiles of a histogram [µs].
+/// Percentiles of a histogram \[µs\].
 #[derive(Debug, Clone, Copy, Default, Serialize, PartialEq)]
 pub struct Summary {
     pub count: u64,
@@ -78,7 +78,7 @@ impl Histogram {
         self.n - within
     }
 
-    /// The value at quantile `q` [µs]: the upper edge of the bucket it falls in.
+    /// The value at quantile `q` \[µs\]: the upper edge of the bucket it falls in.
     pub fn quantile_us(&self, q: f64) -> f64 {
         if self.n == 0 {
             return 0.0;
@@ -111,7 +111,7 @@ impl Histogram {
         }
     }
 
-    /// Non-empty buckets as (upper edge [µs], count), for plots and the full JSON.
+    /// Non-empty buckets as (upper edge \[µs\], count), for plots and the full JSON.
     pub fn buckets(&self) -> Vec<(u32, u32)> {
         self.counts
             .iter()

@@ -18,7 +18,7 @@ pub struct RtSetup {
     pub lock_memory: bool,
     /// Switch the real-time set-up off entirely (tests, CI). Default false.
     pub disabled: bool,
-    /// Hybrid wait [µs]: sleep to this long before each deadline, then spin on the clock.
+    /// Hybrid wait \[µs\]: sleep to this long before each deadline, then spin on the clock.
     /// 0 (default) sleeps to the deadline. Costs the loop's core up to this long a cycle;
     /// at most half the cycle.
     pub spin_us: u32,
@@ -132,7 +132,7 @@ pub fn keep_off(cpu: usize) -> bool {
     }
 }
 
-/// CPU time the calling thread has used [ns] (CLOCK_THREAD_CPUTIME_ID): what the loop costs
+/// CPU time the calling thread has used \[ns\] (CLOCK_THREAD_CPUTIME_ID): what the loop costs
 /// its core, spinning included.
 pub fn thread_cpu_ns() -> u64 {
     let mut ts = libc::timespec {

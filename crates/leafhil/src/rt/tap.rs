@@ -23,7 +23,7 @@ pub struct Snapshot {
     /// Snapshots published before this one (0: none yet).
     pub seq: u64,
     pub cycle: u64,
-    /// The cycle's deadline since the loop started [ns].
+    /// The cycle's deadline since the loop started \[ns\].
     pub t_ns: u64,
     /// The loop's state.
     pub state: State,
@@ -94,7 +94,7 @@ impl TapWriter {
     /// Whether `cycle` publishes.
     #[inline]
     pub fn due(&self, cycle: u64) -> bool {
-        cycle % self.every == 0
+        cycle.is_multiple_of(self.every)
     }
 
     /// Fills the back buffer through `fill` and publishes it. Slices of other lengths than

@@ -31,7 +31,7 @@ pub enum DbcError {
 /// The pseudo-message CANdb++ writes to hold signals assigned to no frame; not a frame.
 const INDEPENDENT_SIGNALS: &str = "VECTOR__INDEPENDENT_SIG_MSG";
 
-/// The longest period leafhil accepts from a DBC or a config [ms]: one hour.
+/// The longest period leafhil accepts from a DBC or a config \[ms\]: one hour.
 pub const MAX_PERIOD_MS: u32 = 3_600_000;
 
 pub(super) fn load(path: &Path) -> Result<Database, DbcError> {
@@ -89,10 +89,10 @@ fn scan(text: &str) -> Lines {
                 }
             }
             Some("BA_") if t.get(2) == Some(&"BO_") => {
-                if let (Some(a), Some(id)) = (t.get(1), t.get(3).and_then(|s| s.parse().ok())) {
-                    if *a == "\"GenMsgCycleTime\"" {
-                        out.extras.insert((id, "cycle", String::new()), n);
-                    }
+                if let (Some(a), Some(id)) = (t.get(1), t.get(3).and_then(|s| s.parse().ok()))
+                    && *a == "\"GenMsgCycleTime\""
+                {
+                    out.extras.insert((id, "cycle", String::new()), n);
                 }
             }
             Some(kw @ ("SIG_VALTYPE_" | "SG_MUL_VAL_")) => {
@@ -361,13 +361,13 @@ fn signal(
         ValueType::Float64 => Some(64),
         _ => None,
     };
-    if let Some(bits) = need {
-        if size != bits {
-            return Err(bad(
-                vt_line,
-                format!("{value_type:?} needs {bits} bits, the signal has {size}"),
-            ));
-        }
+    if let Some(bits) = need
+        && size != bits
+    {
+        return Err(bad(
+            vt_line,
+            format!("{value_type:?} needs {bits} bits, the signal has {size}"),
+        ));
     }
     if !(s.factor.is_finite() && s.factor != 0.0) {
         return Err(bad(

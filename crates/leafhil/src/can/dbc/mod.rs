@@ -3,7 +3,7 @@
 //! factor/offset, min/max clamping, plain multiplexing and one multiplexor with value ranges),
 //! so a user can load their rig controller's DBC with no rebuild.
 //!
-//! Loading ([`load`]) reads the text (UTF-8 or cp1252), parses it with `can-dbc`, and checks
+//! Loading (`load.rs`) reads the text (UTF-8 or cp1252), parses it with `can-dbc`, and checks
 //! every number it keeps against what a frame can carry. A defect is attached to its message
 //! with the file line, never a refusal of the whole file: only a message the config binds must
 //! be clean (the map refuses it by name). Per-frame packing never allocates and never panics.
@@ -70,7 +70,7 @@ pub enum Cycle {
     Unset,
     /// `GenMsgCycleTime 0`: an event message, no period.
     Event,
-    /// A period [ms].
+    /// A period \[ms\].
     Ms(u32),
 }
 
@@ -99,7 +99,7 @@ pub struct Message {
     /// The frame's CAN ID: 11 bits, or 29 bits when `extended` (bit 31 of the DBC's ID).
     pub id: u32,
     pub extended: bool,
-    /// Payload length [bytes]: 0…8, or a CAN FD length 12…64.
+    /// Payload length \[bytes\]: 0…8, or a CAN FD length 12…64.
     pub dlc: u8,
     /// The signals that passed the checks (a defective one is left out, with a defect).
     pub signals: Vec<Signal>,
@@ -161,7 +161,11 @@ impl Signal {
                 // Walk from the MSB (start bit) down i' = size−1−i steps in sawtooth order.
                 let mut pos = self.start_bit;
                 for _ in 0..(self.size - 1 - i) {
-                    pos = if pos % 8 == 0 { pos + 15 } else { pos - 1 };
+                    pos = if pos.is_multiple_of(8) {
+                        pos + 15
+                    } else {
+                        pos - 1
+                    };
                 }
                 pos
             }
@@ -442,7 +446,7 @@ impl Message {
         None
     }
 
-    /// Worst-case time of one frame on the wire [s] at `nominal` bit/s. A CAN FD frame (more
+    /// Worst-case time of one frame on the wire \[s\] at `nominal` bit/s. A CAN FD frame (more
     /// than 8 bytes) sends its data phase at `data` bit/s (bit-rate switch) when given, else
     /// at the nominal rate.
     ///
@@ -465,7 +469,7 @@ impl Message {
         nominal_bits as f64 / nominal + data_bits as f64 / data.unwrap_or(nominal)
     }
 
-    /// Worst-case frame length on the wire [bits] with bit stuffing and the interframe space:
+    /// Worst-case frame length on the wire \[bits\] with bit stuffing and the interframe space:
     /// 47 + 8n (+ 18 for a 29-bit ID) plus ⌊(34 + 8n − 1)/4⌋ stuff bits (54 with a 29-bit ID).
     /// For a CAN FD frame this is the same formula at the nominal rate, an upper bound.
     pub fn worst_case_bits(&self) -> u32 {
