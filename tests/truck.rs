@@ -6,7 +6,7 @@ mod common;
 use std::path::PathBuf;
 
 use leafhil::replay::columns::LoopData;
-use leafhil::replay::road::{self, Profile};
+use leafhil::replay::road::{self, RoadProfile};
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("leafhil-truck-{name}-{}", std::process::id()));
@@ -157,7 +157,7 @@ fn bench_of_the_truck_gives_every_part_by_prefix() {
 #[test]
 fn the_road_profile_is_iso_8608_class_d() {
     let gd0 = road::class_gd0('D').unwrap();
-    let p = Profile::new(gd0, 2000, 7);
+    let p = RoadProfile::new(gd0, 2000, 7);
     let (len, dx) = (1000.0, 0.1);
     let n = (len / dx) as usize;
     let z: Vec<f64> = (0..n).map(|i| p.height(i as f64 * dx, 1.0, 0.0)).collect();

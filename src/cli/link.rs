@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::{Args, Subcommand};
 
-use leafhil::can::link::{self, LinkInfo, Need, Verdict};
+use leafhil::can::link::{self, LinkInfo, LinkVerdict, Need};
 use leafhil::can::map::CanMap;
 use leafhil::config;
 
@@ -28,7 +28,7 @@ pub struct CheckArgs {
 }
 
 /// What the emulator side of `hil` needs of its link.
-pub fn need(hil: &config::hil::Hil, map: &CanMap, cycle_ns: u64) -> Need {
+pub fn need(hil: &config::hil::HilConfig, map: &CanMap, cycle_ns: u64) -> Need {
     Need {
         bitrate: hil.spec.bitrate,
         data_bitrate: hil.spec.data_bitrate,
@@ -84,7 +84,7 @@ pub struct LinkArgs {
     pub setup_link: bool,
 }
 
-fn apply(iface: &str, v: &Verdict) -> anyhow::Result<()> {
+fn apply(iface: &str, v: &LinkVerdict) -> anyhow::Result<()> {
     for args in &v.fix {
         let out = std::process::Command::new("ip")
             .args(args)

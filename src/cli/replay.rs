@@ -57,7 +57,7 @@ pub struct VerifyArgs {
 
 fn stimulus(
     path: &Path,
-    hil: &config::hil::Hil,
+    hil: &config::hil::HilConfig,
     model: &dyn leafhil::model::Model,
 ) -> anyhow::Result<(Box<dyn Stimulus>, u64)> {
     let dt = model.step_ns() as f64 * 1e-9;
@@ -105,7 +105,7 @@ pub fn case_list(a: &ReplayArgs) -> anyhow::Result<Vec<PathBuf>> {
 /// The rig side's console: read-only, its ports the model's (commands in, answers out).
 fn rig_console(
     addr: &str,
-    hil: &config::hil::Hil,
+    hil: &config::hil::HilConfig,
     model: &dyn leafhil::model::Model,
     stop: Arc<AtomicBool>,
 ) -> anyhow::Result<(leafhil::rt::tap::TapWriter, crate::cli::ui::Console)> {

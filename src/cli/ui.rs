@@ -59,7 +59,7 @@ impl UiMeta {
         label: String,
         model: &dyn leafhil::model::Model,
         map: &leafhil::can::map::CanMap,
-        hil: &leafhil::config::hil::Hil,
+        hil: &leafhil::config::hil::HilConfig,
         every: u64,
     ) -> Self {
         let period_ns = model.step_ns();

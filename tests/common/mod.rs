@@ -235,7 +235,7 @@ pub fn model_and_case(
     hil_path: &str,
     case: &str,
 ) -> (
-    config::hil::Hil,
+    config::hil::HilConfig,
     Box<dyn Model>,
     String,
     leafhil::replay::loadcase::LoadCase,

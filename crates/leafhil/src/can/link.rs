@@ -492,12 +492,12 @@ pub struct Finding {
 /// The verdict on a link: findings, and the `ip` invocations that fix every error and
 /// warning that has a fix (each is the argument list after `ip`).
 #[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Verdict {
+pub struct LinkVerdict {
     pub findings: Vec<Finding>,
     pub fix: Vec<Vec<String>>,
 }
 
-impl Verdict {
+impl LinkVerdict {
     pub fn errors(&self) -> usize {
         self.findings
             .iter()
@@ -537,7 +537,7 @@ fn ip_link_set(iface: &str, args: &[&str]) -> Vec<String> {
 }
 
 /// Compares the link with what the set-up needs.
-pub fn check(info: &LinkInfo, need: &Need) -> Verdict {
+pub fn check(info: &LinkInfo, need: &Need) -> LinkVerdict {
     let mut f = Vec::new();
     let mut say = |severity, what: String| f.push(Finding { severity, what });
     let iface = info.name.clone();
@@ -581,7 +581,7 @@ pub fn check(info: &LinkInfo, need: &Need) -> Verdict {
         } else if bring_up {
             fix.push(ip_link_set(&iface, &["up"]));
         }
-        return Verdict { findings: f, fix };
+        return LinkVerdict { findings: f, fix };
     }
     let Some(can) = &info.can else {
         say(
@@ -591,7 +591,7 @@ pub fn check(info: &LinkInfo, need: &Need) -> Verdict {
                 info.kind.as_deref().unwrap_or("none")
             ),
         );
-        return Verdict { findings: f, fix };
+        return LinkVerdict { findings: f, fix };
     };
     // What `ip link set … type can …` must set; the controller has to be down for it.
     let mut type_can: Vec<String> = Vec::new();
@@ -768,11 +768,11 @@ pub fn check(info: &LinkInfo, need: &Need) -> Verdict {
         }
         fix.push(c);
     }
-    Verdict { findings: f, fix }
+    LinkVerdict { findings: f, fix }
 }
 
 /// The verdict as the text `leafhil link check` prints.
-pub fn describe(info: &LinkInfo, v: &Verdict) -> String {
+pub fn describe(info: &LinkInfo, v: &LinkVerdict) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,

@@ -150,7 +150,8 @@ struct Rx {
 
 /// Where a sent signal's value comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Source {
+pub enum ValueSource {
+    /// Index into the model's outputs.
     Port(usize),
     /// Index into the runtime values handed to [`CanMap::encode_due`].
     Runtime(usize),
@@ -163,7 +164,7 @@ struct Tx {
     period: u64,
     e2e: Option<E2e>,
     counter: Counter,
-    binds: Vec<(usize, Source)>,
+    binds: Vec<(usize, ValueSource)>,
     mux_values: Vec<u64>,
     mux_pos: usize,
     /// Injected faults on this message (the operator's console), none normally.
@@ -555,11 +556,11 @@ impl CanMap {
                                     }),
                                 }
                             })?;
-                            (si, Source::Runtime(ri))
+                            (si, ValueSource::Runtime(ri))
                         }
                         None => {
                             let (si, pi) = bind_port(m, sig, port, outputs).map_err(at(key))?;
-                            (si, Source::Port(pi))
+                            (si, ValueSource::Port(pi))
                         }
                     };
                 if let Some(v) = m.signals[si].tx_mux_value()
@@ -786,8 +787,8 @@ impl CanMap {
                 let v = match src {
                     // Bound against the model's own port table; a slice that does not
                     // match (a drift) goes out as "not available", never as a plausible 0.
-                    Source::Port(i) => outputs.get(i).copied().unwrap_or(f64::NAN),
-                    Source::Runtime(i) => runtime.get(i).copied().unwrap_or(f64::NAN),
+                    ValueSource::Port(i) => outputs.get(i).copied().unwrap_or(f64::NAN),
+                    ValueSource::Runtime(i) => runtime.get(i).copied().unwrap_or(f64::NAN),
                 };
                 clamped |= s.encode(data, v);
             }

@@ -78,7 +78,7 @@ impl Default for WatchdogConfig {
 
 /// A parsed HIL config with its paths made absolute-ish (joined to the file's folder).
 #[derive(Debug, Clone)]
-pub struct Hil {
+pub struct HilConfig {
     pub file: PathBuf,
     pub model_path: PathBuf,
     pub dbc_path: PathBuf,
@@ -87,7 +87,7 @@ pub struct Hil {
     pub text: String,
 }
 
-pub fn load(path: &Path) -> Result<Hil, ConfigError> {
+pub fn load(path: &Path) -> Result<HilConfig, ConfigError> {
     let text = super::read_text(path)?;
     let spec: HilFile = super::from_toml(path, &text)?;
     let src = super::source(path, &text);
@@ -102,7 +102,7 @@ pub fn load(path: &Path) -> Result<Hil, ConfigError> {
         return Err(src.err("watchdog.overrun_fault_after", 0, "must be ≥ 1"));
     }
     let dir = path.parent().unwrap_or(Path::new("."));
-    Ok(Hil {
+    Ok(HilConfig {
         file: path.to_path_buf(),
         model_path: dir.join(&spec.model),
         dbc_path: dir.join(&spec.dbc),
@@ -123,7 +123,7 @@ pub enum HilError {
     Map(Box<ConfigError>),
 }
 
-impl Hil {
+impl HilConfig {
     fn bind_error(&self, e: crate::can::map::BindError) -> HilError {
         let src = super::source(&self.file, &self.text);
         HilError::Map(Box::new(ConfigError {
@@ -136,7 +136,7 @@ impl Hil {
     }
 }
 
-impl Hil {
+impl HilConfig {
     /// Compiles the emulator's CAN map for `model` at the model's cycle `period_ns`.
     pub fn emulator_map(
         &self,
@@ -189,7 +189,7 @@ impl Hil {
     }
 }
 
-impl Hil {
+impl HilConfig {
     /// The rig controller's side of the same map: it sends what the emulator receives and
     /// receives what the emulator sends, on ports named like the model's (`z.z_mm` …).
     /// (message, signal) of the emulator's `@state`, `@fault_reason` and `@overruns` as the

@@ -73,7 +73,7 @@ pub struct RoadSpec {
 }
 
 /// One track's profile: (spatial frequency [cycle/m], amplitude \[m\], phase \[rad\]).
-pub struct Profile {
+pub struct RoadProfile {
     pub terms: Vec<(f64, f64, f64)>,
 }
 
@@ -92,7 +92,7 @@ impl SplitMix {
     }
 }
 
-impl Profile {
+impl RoadProfile {
     /// `harmonics` equally spaced frequencies over the standard's band, amplitudes from the
     /// class PSD, phases from the seeded generator.
     pub fn new(gd0: f64, harmonics: usize, seed: u64) -> Self {
@@ -140,10 +140,10 @@ pub const COLUMNS: [(&str, &str); 8] = [
 /// Rows of (time \[s\], the [`COLUMNS`] values) for `spec`. The truck starts with its rear
 /// axle at x = 0 so that every axle is on the profile from the first sample.
 pub fn trace(spec: &RoadSpec) -> Vec<(f64, [f64; 8])> {
-    let left = Profile::new(spec.gd0, spec.harmonics, spec.seed);
-    let right = Profile::new(spec.gd0, spec.harmonics, spec.seed ^ 0xA5A5_5A5A_0F0F_F0F0);
+    let left = RoadProfile::new(spec.gd0, spec.harmonics, spec.seed);
+    let right = RoadProfile::new(spec.gd0, spec.harmonics, spec.seed ^ 0xA5A5_5A5A_0F0F_F0F0);
     let samples = (spec.duration / spec.dt).round() as usize;
-    let h = |p: &Profile, x: f64| p.height(x, spec.speed, spec.body_hz) * 1e3;
+    let h = |p: &RoadProfile, x: f64| p.height(x, spec.speed, spec.body_hz) * 1e3;
     (0..=samples)
         .map(|k| {
             let t = k as f64 * spec.dt;
@@ -152,7 +152,7 @@ pub fn trace(spec: &RoadSpec) -> Vec<(f64, [f64; 8])> {
             } else {
                 1.0
             };
-            let h = |p: &Profile, x: f64| w * h(p, x);
+            let h = |p: &RoadProfile, x: f64| w * h(p, x);
             let x1 = spec.axle3_behind + spec.speed * t;
             let (fl, fr) = (h(&left, x1), h(&right, x1));
             let roll = (fl - fr) / spec.front_track; // mm/m = mrad

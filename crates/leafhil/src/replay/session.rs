@@ -11,7 +11,7 @@ use thiserror::Error;
 use super::record::{self, RecordError, RigRecorder};
 use super::rig::{RigPlayer, Stimulus};
 use crate::can::Bus;
-use crate::config::hil::{Hil as HilConfig, HilError};
+use crate::config::hil::{HilConfig, HilError};
 use crate::model::Model;
 use crate::rt::hil::Hil;
 use crate::rt::status::State;
