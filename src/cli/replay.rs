@@ -61,11 +61,7 @@ fn stimulus(
     model: &dyn leafhil::model::Model,
 ) -> anyhow::Result<(Box<dyn Stimulus>, u64)> {
     let dt = model.step_ns() as f64 * 1e-9;
-    let units: Vec<(&str, &str)> = model
-        .inputs()
-        .iter()
-        .map(|p| (p.name.as_str(), p.unit))
-        .collect();
+    let units = leafhil::can::map::PortTable::of(model.inputs()).names;
     match path.extension().and_then(|e| e.to_str()) {
         Some("toml") => {
             let lc = LoadCase::load(path, &model.input_defaults(), dt)?;

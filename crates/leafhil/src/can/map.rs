@@ -319,7 +319,18 @@ pub fn arbitration_key(id: u32, extended: bool) -> (u32, bool, u32) {
 
 /// Port lookup for binding: name → (index, unit).
 pub struct PortTable<'a> {
+    /// (name, unit) of each port, in port order.
     pub names: Vec<(&'a str, &'a str)>,
+}
+
+impl<'a> PortTable<'a> {
+    /// The table of a model's ports (its `inputs()` or `outputs()`): the one place a port
+    /// list becomes names and units.
+    pub fn of(ports: &'a [crate::model::Port]) -> Self {
+        Self {
+            names: ports.iter().map(|p| (p.name.as_str(), p.unit)).collect(),
+        }
+    }
 }
 
 impl PortTable<'_> {

@@ -144,20 +144,8 @@ impl HilConfig {
         period_ns: u64,
     ) -> Result<crate::can::map::CanMap, HilError> {
         let db = crate::can::dbc::Database::load(&self.dbc_path)?;
-        let inputs = crate::can::map::PortTable {
-            names: model
-                .inputs()
-                .iter()
-                .map(|p| (p.name.as_str(), p.unit))
-                .collect(),
-        };
-        let outputs = crate::can::map::PortTable {
-            names: model
-                .outputs()
-                .iter()
-                .map(|p| (p.name.as_str(), p.unit))
-                .collect(),
-        };
+        let inputs = crate::can::map::PortTable::of(model.inputs());
+        let outputs = crate::can::map::PortTable::of(model.outputs());
         let rx_names: Vec<String> = self.spec.rx.iter().map(|r| r.message.clone()).collect();
         let runtime = crate::rt::hil::runtime_names(&rx_names);
         let rt: Vec<&str> = runtime.iter().map(String::as_str).collect();
@@ -244,20 +232,8 @@ impl HilConfig {
                     .collect(),
             })
             .collect();
-        let outs = PortTable {
-            names: model
-                .inputs()
-                .iter()
-                .map(|p| (p.name.as_str(), p.unit))
-                .collect(),
-        };
-        let ins = PortTable {
-            names: model
-                .outputs()
-                .iter()
-                .map(|p| (p.name.as_str(), p.unit))
-                .collect(),
-        };
+        let outs = PortTable::of(model.inputs());
+        let ins = PortTable::of(model.outputs());
         crate::can::map::CanMap::new(db, &rx, &tx, &ins, &outs, &[], period_ns, ("tx", "rx"))
             .map_err(|e| self.bind_error(e))
     }

@@ -309,7 +309,7 @@ fn port_names(p: &[crate::model::Port]) -> Vec<&str> {
 }
 
 fn port_units(p: &[crate::model::Port]) -> Vec<(&str, &str)> {
-    p.iter().map(|p| (p.name.as_str(), p.unit)).collect()
+    crate::can::map::PortTable::of(p).names
 }
 
 /// Runs a stimulus through the whole stack on the in-process bus. `model_text` is the model
@@ -415,17 +415,7 @@ pub fn run_sim_until(
     Ok(s)
 }
 
-/// The deadline after `prev` for a loop woken at `now`: the next one still ahead. A rig
-/// that stalled (a hypervisor pause, a slow disk) skips the ticks it missed instead of
-/// sending them in a burst, as the emulator's loop does.
-pub fn next_deadline(prev: u64, now: u64, period: u64) -> u64 {
-    let next = prev + period;
-    if now >= next {
-        next + ((now - next) / period + 1) * period
-    } else {
-        next
-    }
-}
+pub use crate::rt::clock::next_deadline;
 
 /// Plays the rig in real time (1 tick per model step on the monotonic clock) against an
 /// emulator elsewhere on `bus`. Statistics come from the decoded feedback.

@@ -122,6 +122,19 @@ impl Clock for MockClock {
     }
 }
 
+/// The deadline after `prev` for a loop that finished its work at `now` \[ns\]: the first one
+/// still ahead. A loop that stalled (a hypervisor pause, a slow disk) skips the cycles it
+/// missed instead of running them in a burst — the one rule the emulator's loop and the rig
+/// players share. A cycle that ends exactly on the next deadline has overrun it.
+pub fn next_deadline(prev: u64, now: u64, period: u64) -> u64 {
+    let next = prev + period;
+    if now >= next {
+        next + ((now - next) / period + 1) * period
+    } else {
+        next
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -614,13 +614,8 @@ impl Hil {
                 s.latency_over = hist.copy_head(&mut s.latency_hist);
             });
         }
-        // Next deadline: the first one still ahead — skipped cycles are not made up.
-        self.deadline = if end >= next {
-            let behind = (end - next) / self.set.period_ns + 1;
-            next + behind * self.set.period_ns
-        } else {
-            next
-        };
+        // Skipped cycles are not made up.
+        self.deadline = super::clock::next_deadline(deadline, end, self.set.period_ns);
         let rec = CycleRecord {
             cycle: self.cycle,
             deadline_ns: deadline - self.start_ns,
