@@ -772,3 +772,17 @@ fn error_frames_set_the_controller_state() {
     );
     assert_eq!(s.rx_error_frames, 2);
 }
+
+/// Records verify on another CPU (issue 17): this suite runs, where the host kernel has no
+/// CAN, inside a VM whose emulated CPU has no AVX or FMA, and the checked-in record was made
+/// on an AVX2/FMA machine. The model's construction must not depend on which SIMD kernels a
+/// CPU offers (matrixmultiply's runtime dispatch made it depend on them: this record failed
+/// at cycle 1 there), nor its step on the platform's math library.
+#[test]
+fn a_record_made_on_another_cpu_verifies_here() {
+    let v = leafhil::replay::record::verify(std::path::Path::new(
+        "tests/fixtures/records/mixed_x86_64",
+    ))
+    .unwrap();
+    assert_eq!((v.cycles, v.first_mismatch), (600, None));
+}
