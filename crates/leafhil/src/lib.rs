@@ -12,5 +12,6 @@ pub use leafhil_model as model;
 pub mod can;
 pub mod config;
 pub mod files;
+pub mod num;
 pub mod replay;
 pub mod rt;

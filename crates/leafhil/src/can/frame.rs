@@ -1,6 +1,8 @@
 //! A small `Copy` CAN frame (classic or FD), like socketcan-rs's, with `embedded-can` and
 //! `TryFrom` conversions that say what was wrong.
 
+#![deny(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+
 use embedded_can::{ExtendedId, Id, StandardId};
 use thiserror::Error;
 
@@ -66,7 +68,7 @@ impl Frame {
             id,
             extended,
             fd: data.len() > 8,
-            len: data.len() as u8,
+            len: u8::try_from(data.len()).map_err(|_| FrameError::TooLong(data.len()))?,
             data: d,
             timestamp_ns: 0,
         })
@@ -113,7 +115,10 @@ impl embedded_can::Frame for Frame {
         if self.extended {
             ExtendedId::new(self.id).map_or(Id::Standard(StandardId::ZERO), Id::Extended)
         } else {
-            StandardId::new(self.id as u16).map_or(Id::Standard(StandardId::ZERO), Id::Standard)
+            u16::try_from(self.id)
+                .ok()
+                .and_then(StandardId::new)
+                .map_or(Id::Standard(StandardId::ZERO), Id::Standard)
         }
     }
     fn dlc(&self) -> usize {

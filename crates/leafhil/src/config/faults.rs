@@ -11,6 +11,8 @@
 //! # value = 5              # delay: periods (1…64); add_exec: µs (1…100000); stick: the value
 //! ```
 
+#![deny(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+
 use std::path::Path;
 
 use serde::Deserialize;
@@ -86,11 +88,13 @@ pub fn fault_kind(
         "force_fault" => FaultKind::ForceFault,
         "delay" => {
             let v = value.ok_or_else(|| need("value (periods)"))?;
-            FaultKind::Delay(whole(v, 1.0, crate::can::map::MAX_DELAY as f64, "a delay")? as u16)
+            let n = whole(v, 1.0, crate::can::map::MAX_DELAY as f64, "a delay")?;
+            FaultKind::Delay(u16::try_from(crate::num::saturating_u64(n)).unwrap_or(u16::MAX))
         }
         "add_exec" => {
             let v = value.ok_or_else(|| need("value (µs)"))?;
-            FaultKind::AddExecUs(whole(v, 1.0, 100_000.0, "added execution time")? as u32)
+            let n = whole(v, 1.0, 100_000.0, "added execution time")?;
+            FaultKind::AddExecUs(u32::try_from(crate::num::saturating_u64(n)).unwrap_or(u32::MAX))
         }
         "stick" => {
             let s = signal.ok_or_else(|| need("signal"))?;
@@ -128,7 +132,7 @@ pub fn load_scenario(
     let text = read_text(path)?;
     let file: ScenarioFile = from_toml(path, &text)?;
     let src = super::source(path, &text);
-    let cycles = |s: f64| (s * 1e9 / period_ns as f64).round() as u64;
+    let cycles = |s: f64| crate::num::ticks(s * 1e9, period_ns as f64);
     let mut out = Vec::new();
     for (i, f) in file.fault.iter().enumerate() {
         let key = |k: &str| format!("fault[{i}].{k}");

@@ -1,6 +1,8 @@
 //! The HIL config: which model, which DBC, how signals bind to ports, the watchdog and the
 //! real-time set-up. Paths are relative to the config file.
 
+#![deny(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
@@ -164,7 +166,7 @@ impl HilConfig {
 
     pub fn loop_settings(&self, period_ns: u64) -> crate::rt::hil::LoopSettings {
         let w = &self.spec.watchdog;
-        let ms = |v: f64| (v * 1e6) as u64;
+        let ms = |v: f64| crate::num::saturating_u64(v * 1e6);
         crate::rt::hil::LoopSettings {
             period_ns,
             overrun_fault_after: w.overrun_fault_after,

@@ -2,6 +2,8 @@
 //! segments — hold, ramp, sine — on the rig's command ports, with the axis modes they need.
 //! Evaluated per tick, so a case is exact at any cycle and costs nothing to seek.
 
+#![deny(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+
 use std::path::Path;
 
 use serde::Deserialize;
@@ -275,7 +277,7 @@ impl LoadCase {
                 "a load case needs at least one channel",
             ));
         }
-        let ticks = (duration / dt).round() as u64;
+        let ticks = crate::num::ticks(duration, dt);
         Ok(Self {
             name: f.name,
             description: f.description,

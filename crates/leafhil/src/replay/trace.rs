@@ -3,6 +3,8 @@
 //! decoded through the DBC. Both become a [`Stimulus`] indexed by tick. Every error names the
 //! file and the line.
 
+#![deny(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+
 use std::path::{Path, PathBuf};
 
 use thiserror::Error;
@@ -191,7 +193,7 @@ impl CsvTrace {
 
     pub fn ticks(&self) -> u64 {
         let span = self.times.last().copied().unwrap_or(0.0) - self.times[0];
-        (span / self.dt).round() as u64 + 1
+        crate::num::ticks(span, self.dt) + 1
     }
 }
 
@@ -457,7 +459,7 @@ impl CandumpTrace {
 
     pub fn ticks(&self) -> u64 {
         let span = self.lines.last().map_or(0.0, |l| l.t_s) - self.lines[0].t_s;
-        (span / self.dt).round() as u64 + 1
+        crate::num::ticks(span, self.dt) + 1
     }
 }
 
@@ -466,7 +468,9 @@ impl Stimulus for CandumpTrace {
         let t = self.lines[0].t_s + k as f64 * self.dt;
         while self.cursor < self.lines.len() && self.lines[self.cursor].t_s <= t + 0.5 * self.dt {
             let f = self.lines[self.cursor].frame;
-            if let RxOutcome::Rejected { .. } = self.decoder.on_frame(&f, (t * 1e9) as u64, cmd) {
+            if let RxOutcome::Rejected { .. } =
+                self.decoder.on_frame(&f, crate::num::ns_of_s(t), cmd)
+            {
                 self.rejected += 1;
             }
             self.cursor += 1;

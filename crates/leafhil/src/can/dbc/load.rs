@@ -3,6 +3,8 @@
 //! attribute, and the message ID exactly as written (`can-dbc` keeps 16 bits of an 11-bit ID,
 //! so `BO_ 65792` would read as 0x100). Every number is range-checked before it is narrowed.
 
+#![deny(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
@@ -156,7 +158,10 @@ fn cycle_of(v: &can_dbc::AttributeValue) -> Result<Cycle, String> {
              (0 marks an event message)"
         ))
     } else {
-        Ok(Cycle::Ms(ms as u32))
+        // A whole number of ms in 1..=MAX_PERIOD_MS (checked above).
+        Ok(Cycle::Ms(
+            u32::try_from(crate::num::saturating_u64(ms)).unwrap_or(MAX_PERIOD_MS),
+        ))
     }
 }
 
@@ -201,11 +206,12 @@ pub(super) fn parse(path: &Path, text: &str, encoding: &'static str) -> Result<D
         let mut defect = |line: usize, text: String| defects.push(Defect { line, text });
 
         // The frame ID: bit 31 marks 29 bits; without it the ID must fit 11.
-        let (id, extended) = if raw_id > u32::MAX as u64 {
+        let raw32 = u32::try_from(raw_id);
+        let (id, extended) = if raw32.is_err() {
             defect(line, format!("ID {raw_id} does not fit 32 bits"));
             (0, false)
         } else if raw_id & 0x8000_0000 != 0 {
-            let id = raw_id as u32 & 0x7FFF_FFFF;
+            let id = raw32.unwrap_or(0) & 0x7FFF_FFFF;
             if id > 0x1FFF_FFFF {
                 defect(
                     line,
@@ -226,7 +232,7 @@ pub(super) fn parse(path: &Path, text: &str, encoding: &'static str) -> Result<D
             );
             (0, false)
         } else {
-            (raw_id as u32, false)
+            (raw32.unwrap_or(0), false)
         };
         if id_uses.get(&m.id).copied().unwrap_or(0) > 1 {
             defect(
