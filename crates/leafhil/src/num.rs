@@ -18,7 +18,7 @@ pub fn saturating_u64(x: f64) -> u64 {
     }
 }
 
-/// A whole number of ticks of `dt` [s] in `span` [s], rounded to the nearest.
+/// A whole number of ticks of `dt` \[s\] in `span` \[s\], rounded to the nearest.
 pub fn ticks(span: f64, dt: f64) -> u64 {
     saturating_u64((span / dt).round())
 }
