@@ -15,6 +15,7 @@ use leafhil::replay::record;
 use leafhil::replay::rig::Stimulus;
 use leafhil::replay::session::{self, CaseStats};
 use leafhil::replay::trace::{CandumpTrace, CsvTrace};
+use leafhil::rt::status::State;
 
 #[derive(Debug, Args)]
 pub struct ReplayArgs {
@@ -220,7 +221,11 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
                     w.publish(|s| {
                         s.cycle = k;
                         s.t_ns = (k as f64 * rig.dt * 1e9) as u64;
-                        s.state = rig.watch.state().unwrap_or_default();
+                        // A code no state has reads as FAULT, never as a benign state.
+                        s.state = rig
+                            .watch
+                            .state
+                            .map_or(State::Init, |c| State::from_code(c).unwrap_or(State::Fault));
                         s.fault_reason = rig.watch.fault_reason().unwrap_or_default();
                         leafhil::rt::tap::copy_into(&mut s.inputs, &rig.cmd);
                         leafhil::rt::tap::copy_into(&mut s.outputs, &rig.fb);
