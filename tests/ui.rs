@@ -422,28 +422,17 @@ fn a_rig_console_needs_a_real_time_replay() {
 /// A console on a wider address than this machine says so.
 #[test]
 fn a_non_loopback_console_is_warned_about() {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_leafhil"))
-        .args([
-            "run",
-            "--no-rt",
-            "--quiet",
-            "--duration",
-            "0.3",
-            "--ui",
-            "0.0.0.0:0",
-        ])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut err = String::new();
-    child
-        .stderr
-        .take()
-        .unwrap()
-        .read_to_string(&mut err)
-        .unwrap();
-    assert!(child.wait().unwrap().success(), "{err}");
+    let out = common::output_within(Command::new(env!("CARGO_BIN_EXE_leafhil")).args([
+        "run",
+        "--no-rt",
+        "--quiet",
+        "--duration",
+        "0.3",
+        "--ui",
+        "0.0.0.0:0",
+    ]));
+    let err = out.stderr;
+    assert!(out.status.success(), "{err}");
     assert!(
         err.contains("warning: the console listens on 0.0.0.0:"),
         "{err}"

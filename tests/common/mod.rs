@@ -305,27 +305,11 @@ impl ChildGuard {
     /// Waits for its exit, at most `limit`; past it the child is killed and the test fails
     /// with the limit named (a hung child must not hang the suite).
     pub fn wait_within(&mut self, limit: std::time::Duration) -> std::process::ExitStatus {
-        let c = self.child();
-        let mut waited = std::time::Duration::ZERO;
-        let nap = std::time::Duration::from_millis(10);
-        loop {
-            if let Some(st) = c.try_wait().expect("try_wait on a child") {
-                self.0 = None;
-                return st;
-            }
-            if waited >= limit {
-                let _ = c.kill();
-                let _ = c.wait();
-                self.0 = None;
-                panic!("a child did not exit within {limit:?}: killed");
-            }
-            std::thread::sleep(nap);
-            waited += nap;
-        }
+        // Past the limit the panic unwinds through the guard's owner: Drop kills and reaps.
+        self.exit_within(limit)
+            .unwrap_or_else(|| panic!("a child did not exit within {limit:?}: killed"))
     }
-}
 
-impl ChildGuard {
     /// SIGINT, then up to `grace` for it to exit, then SIGKILL: never panics, so it may run
     /// in a `Drop`. Returns its exit status if it exited on the SIGINT.
     pub fn interrupt_or_kill(
@@ -333,18 +317,24 @@ impl ChildGuard {
         grace: std::time::Duration,
     ) -> Option<std::process::ExitStatus> {
         self.signal(libc::SIGINT);
-        let c = self.0.as_mut()?;
+        self.exit_within(grace) // if None, Drop kills and reaps it
+    }
+
+    /// Its exit status if it exits within `limit` (then reaped and out of the guard).
+    fn exit_within(&mut self, limit: std::time::Duration) -> Option<std::process::ExitStatus> {
         let nap = std::time::Duration::from_millis(10);
         let mut waited = std::time::Duration::ZERO;
-        while waited < grace {
-            if let Ok(Some(st)) = c.try_wait() {
+        loop {
+            if let Ok(Some(st)) = self.0.as_mut()?.try_wait() {
                 self.0 = None;
                 return Some(st);
+            }
+            if waited >= limit {
+                return None;
             }
             std::thread::sleep(nap);
             waited += nap;
         }
-        None // Drop kills and reaps it.
     }
 }
 
