@@ -1,0 +1,385 @@
+//! The loop's record, loop side and disk side: [`LoopRecorder`] (a [`CycleObserver`] that
+//! copies each cycle into fixed-size rows, never allocating, never waiting in real time) and
+//! the writer thread behind [`LoopRecordWriter`] that writes `loop.csv`, `events.csv` and
+//! `meta.json`.
+
+use std::fmt::Write as _;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::thread::JoinHandle;
+
+use crossbeam_channel::{Sender, TryRecvError, bounded};
+use sha2::{Digest, Sha256};
+
+use super::{
+    CHUNK, CLEAR_ALL, EVENT, FAULT_EVENT, MAX_PORTS, MAX_QUEUED, RecordError, SWAP_EVENT, hex, io,
+    names, who_name, write_json,
+};
+use crate::model::Model;
+use crate::rt::hil::CycleObserver;
+
+#[derive(Clone, Copy)]
+struct Row {
+    cycle: u64,
+    t_ns: u64,
+    first: u32,
+    n: u32,
+    v: [f64; CHUNK],
+}
+
+/// How the loop hands rows to the writer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Delivery {
+    /// Virtual time (a `sim` replay): wait for room — the loop's clock waits too, so nothing
+    /// is ever dropped.
+    Block,
+    /// Real time: never wait; a full channel drops the row, counted, and the record is then
+    /// marked incomplete for `verify`.
+    DropCounted,
+}
+
+/// The loop-side half: hand it to [`crate::rt::hil::Hil::with_observer`].
+pub struct LoopRecorder {
+    tx: Sender<Row>,
+    delivery: Delivery,
+    dropped: Arc<AtomicU64>,
+}
+
+impl LoopRecorder {
+    /// Hands an event (`first` = [`EVENT`] or [`FAULT_EVENT`], its numbers in `vals`) to the
+    /// writer; a lost event makes the record unverifiable, so it is counted like a lost row.
+    fn event(&mut self, cycle: u64, first: u32, vals: &[f64]) {
+        let mut row = Row {
+            cycle,
+            t_ns: 0,
+            first,
+            n: vals.len() as u32,
+            v: [0.0; CHUNK],
+        };
+        row.v[..vals.len()].copy_from_slice(vals);
+        let sent = match self.delivery {
+            Delivery::Block => self.tx.send(row).is_ok(),
+            Delivery::DropCounted => self.tx.try_send(row).is_ok(),
+        };
+        if !sent {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+}
+
+impl CycleObserver for LoopRecorder {
+    fn on_swap(&mut self, cycle: u64, id: u32, who: u8) {
+        self.event(cycle, SWAP_EVENT, &[f64::from(id), f64::from(who)]);
+    }
+
+    fn on_fault(&mut self, cycle: u64, cmd: &crate::rt::fault::FaultCommand) {
+        use crate::rt::fault::FaultCommand;
+        let (code, tx, value, who, cycles) = match cmd {
+            FaultCommand::ClearAll => (CLEAR_ALL, 0, 0.0, 0, 0.0),
+            FaultCommand::Inject(r) => (
+                r.kind.code(),
+                r.tx,
+                r.kind.value(),
+                r.who,
+                r.cycles.map_or(-1.0, |c| c as f64),
+            ),
+        };
+        let vals = [code as f64, tx as f64, value, f64::from(who), cycles];
+        self.event(cycle, FAULT_EVENT, &vals);
+    }
+
+    fn on_tune(&mut self, cycle: u64, index: usize, old: f64, new: f64, who: u8) {
+        self.event(cycle, EVENT, &[index as f64, old, new, f64::from(who)]);
+    }
+
+    fn on_cycle(&mut self, cycle: u64, t_ns: u64, inputs: &[f64], outputs: &[f64]) {
+        let width = inputs.len() + outputs.len();
+        let mut first = 0;
+        while first < width {
+            let n = CHUNK.min(width - first);
+            let mut row = Row {
+                cycle,
+                t_ns,
+                first: first as u32,
+                n: n as u32,
+                v: [0.0; CHUNK],
+            };
+            for (j, slot) in row.v[..n].iter_mut().enumerate() {
+                let k = first + j;
+                *slot = if k < inputs.len() {
+                    inputs[k]
+                } else {
+                    outputs[k - inputs.len()]
+                };
+            }
+            let sent = match self.delivery {
+                Delivery::Block => self.tx.send(row).is_ok(),
+                Delivery::DropCounted => self.tx.try_send(row).is_ok(),
+            };
+            if !sent {
+                // The cycle is lost (the writer discards what came of it): one drop.
+                self.dropped.fetch_add(1, Ordering::Relaxed);
+                return;
+            }
+            first += n;
+        }
+    }
+}
+
+/// What the writer thread saw: rows written, the cycle range, the digest, the first error.
+struct Written {
+    rows: u64,
+    events: u64,
+    first_cycle: Option<u64>,
+    last_cycle: Option<u64>,
+    sha256: String,
+    error: Option<String>,
+}
+
+/// The writer-side half.
+pub struct LoopRecordWriter {
+    dir: PathBuf,
+    handle: JoinHandle<Written>,
+    dropped: Arc<AtomicU64>,
+    failed: Arc<AtomicBool>,
+}
+
+/// How a finished loop record came out.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct RecordOutcome {
+    /// Rows on disk (cycles and events).
+    pub rows: u64,
+    /// Cycles the loop could not hand over (real time, the channel full).
+    pub dropped: u64,
+    /// The first write error, if the disk refused (the rows after it are not on disk).
+    pub write_error: Option<String>,
+    /// No drop and no write error: `verify` can check every cycle.
+    pub complete: bool,
+}
+
+/// `loop.csv`'s format tag in `meta.json`.
+pub const LOOP_FORMAT: &str = "leafhil loop record 3";
+
+/// Starts a loop record in `dir`: `model.toml` (the config text), `loop.csv`, `meta.json`
+/// (written now with `"complete": false`, finalised by [`LoopRecordWriter::finish`] with the
+/// row count, the cycle range and the SHA-256 of `loop.csv` — a killed run's record says so).
+pub fn start_loop(
+    dir: &Path,
+    model_config: &str,
+    model: &dyn Model,
+    delivery: Delivery,
+) -> Result<(LoopRecorder, LoopRecordWriter), RecordError> {
+    if model.inputs().len() > MAX_PORTS || model.outputs().len() > MAX_PORTS {
+        return Err(RecordError::TooManyPorts(
+            model.inputs().len().max(model.outputs().len()),
+        ));
+    }
+    std::fs::create_dir_all(dir).map_err(io(dir))?;
+    let mp = dir.join("model.toml");
+    std::fs::write(&mp, model_config).map_err(io(&mp))?;
+    let lp = dir.join("loop.csv");
+    let mut w = BufWriter::new(std::fs::File::create(&lp).map_err(io(&lp))?);
+    let mut header = String::from("cycle,t_ns");
+    for n in names(model.inputs()) {
+        let _ = write!(header, ",in:{n}");
+    }
+    for n in names(model.outputs()) {
+        let _ = write!(header, ",out:{n}");
+    }
+    header.push('\n');
+    w.write_all(header.as_bytes()).map_err(io(&lp))?;
+    let meta = serde_json::json!({
+        "format": LOOP_FORMAT,
+        "step_ns": model.step_ns(),
+        "inputs": names(model.inputs()),
+        "outputs": names(model.outputs()),
+        "complete": false,
+    });
+    let metap = dir.join("meta.json");
+    write_json(&metap, &meta)?;
+    // Live-tuning events, one line each: the cycle whose step first saw the new value.
+    let ep = dir.join("events.csv");
+    let mut ev = BufWriter::new(std::fs::File::create(&ep).map_err(io(&ep))?);
+    ev.write_all(b"cycle,name,old,new,who\n").map_err(io(&ep))?;
+    let tunables: Vec<String> = model.tunables().into_iter().map(|t| t.name).collect();
+    let width = model.inputs().len() + model.outputs().len();
+    let (tx, rx) = bounded::<Row>((4096 * width.div_ceil(CHUNK)).clamp(1, MAX_QUEUED));
+    let dropped = Arc::new(AtomicU64::new(0));
+    let failed = Arc::new(AtomicBool::new(false));
+    let failed2 = failed.clone();
+    let lp2 = lp.clone();
+    let handle = std::thread::Builder::new()
+        .name("leafhil-record".into())
+        .spawn(move || -> Written {
+            let mut out = Written {
+                rows: 0,
+                events: 0,
+                first_cycle: None,
+                last_cycle: None,
+                sha256: String::new(),
+                error: None,
+            };
+            let mut digest = Sha256::new();
+            digest.update(header.as_bytes());
+            let mut line = String::with_capacity(4096);
+            // The cycle being assembled from its pieces, and how much of it has come.
+            let mut cur = vec![0.0f64; width];
+            let (mut cur_cycle, mut filled) = (None, 0usize);
+            let fail = |e: std::io::Error, out: &mut Written| {
+                if out.error.is_none() {
+                    let msg = format!("{}: {e}", lp2.display());
+                    // Said at once, not at the end: the run goes on, the record is lost.
+                    eprintln!(
+                        "leafhil: record write failed: {msg}; the loop keeps serving the rig, \
+                         the record is marked incomplete"
+                    );
+                    out.error = Some(msg);
+                    failed2.store(true, Ordering::Relaxed);
+                }
+            };
+            loop {
+                // Polled, so the loop never has to wake this thread (a futex wake would cost
+                // the real-time thread a syscall per row).
+                match rx.try_recv() {
+                    Ok(r) => {
+                        if out.error.is_some() {
+                            continue; // keep draining so the loop never waits on a dead disk
+                        }
+                        let event = match r.first {
+                            SWAP_EVENT => Some(format!(
+                                "{},model.swap,{},0,{}\n",
+                                r.cycle,
+                                r.v[0] as u32,
+                                who_name(r.v[1])
+                            )),
+                            // For the reader: the model never sees a fault, `verify` skips it.
+                            FAULT_EVENT => Some(format!(
+                                "{},fault.{}.tx{},{:?},{:?},{}\n",
+                                r.cycle,
+                                crate::rt::fault::KIND_NAMES
+                                    .get(r.v[0] as usize)
+                                    .copied()
+                                    .unwrap_or("clear_all"),
+                                r.v[1] as usize,
+                                r.v[4],
+                                r.v[2],
+                                who_name(r.v[3])
+                            )),
+                            EVENT => Some(format!(
+                                "{},{},{:?},{:?},{}\n",
+                                r.cycle,
+                                tunables.get(r.v[0] as usize).map_or("?", String::as_str),
+                                r.v[1],
+                                r.v[2],
+                                who_name(r.v[3])
+                            )),
+                            _ => None,
+                        };
+                        if let Some(l) = event {
+                            match ev.write_all(l.as_bytes()) {
+                                Ok(()) => out.events += 1,
+                                Err(e) => fail(e, &mut out),
+                            }
+                            continue;
+                        }
+                        let (first, n) = (r.first as usize, r.n as usize);
+                        if first == 0 {
+                            (cur_cycle, filled) = (Some(r.cycle), 0);
+                        } else if cur_cycle != Some(r.cycle) || filled != first {
+                            // The rest of a cycle whose start was dropped: counted there.
+                            continue;
+                        }
+                        if first + n > width {
+                            continue;
+                        }
+                        cur[first..first + n].copy_from_slice(&r.v[..n]);
+                        filled = first + n;
+                        if filled < width {
+                            continue;
+                        }
+                        line.clear();
+                        let _ = write!(line, "{},{}", r.cycle, r.t_ns);
+                        for v in &cur {
+                            let _ = write!(line, ",{v:?}");
+                        }
+                        line.push('\n');
+                        match w.write_all(line.as_bytes()) {
+                            Ok(()) => {
+                                digest.update(line.as_bytes());
+                                out.rows += 1;
+                                out.first_cycle.get_or_insert(r.cycle);
+                                out.last_cycle = Some(r.cycle);
+                            }
+                            Err(e) => fail(e, &mut out),
+                        }
+                    }
+                    Err(TryRecvError::Empty) => {
+                        std::thread::sleep(std::time::Duration::from_millis(2))
+                    }
+                    Err(TryRecvError::Disconnected) => break,
+                }
+            }
+            if let Err(e) = w.flush().and_then(|()| w.get_ref().sync_all()) {
+                fail(e, &mut out);
+            }
+            if let Err(e) = ev.flush().and_then(|()| ev.get_ref().sync_all()) {
+                fail(e, &mut out);
+            }
+            out.sha256 = hex(&digest.finalize());
+            out
+        })
+        .map_err(io(dir))?;
+    Ok((
+        LoopRecorder {
+            tx,
+            delivery,
+            dropped: dropped.clone(),
+        },
+        LoopRecordWriter {
+            dir: dir.to_path_buf(),
+            handle,
+            dropped,
+            failed,
+        },
+    ))
+}
+
+impl LoopRecordWriter {
+    /// Whether a write has failed (the record is already incomplete).
+    pub fn failed(&self) -> bool {
+        self.failed.load(Ordering::Relaxed)
+    }
+
+    /// Waits for every row to be written (the recorder must have been dropped) and finalises
+    /// `meta.json`: rows, cycle range, digest, drops, the write error, `complete`. An
+    /// incomplete record is an outcome, not an error: the caller reports it; an error here
+    /// means `meta.json` itself could not be written.
+    pub fn finish(self) -> Result<RecordOutcome, RecordError> {
+        let w = self
+            .handle
+            .join()
+            .map_err(|_| RecordError::Model("record writer panicked".into()))?;
+        let dropped = self.dropped.load(Ordering::Relaxed);
+        let complete = dropped == 0 && w.error.is_none();
+        let metap = self.dir.join("meta.json");
+        let text = std::fs::read_to_string(&metap).map_err(io(&metap))?;
+        let mut meta: serde_json::Value = serde_json::from_str(&text).unwrap_or_default();
+        meta["rows"] = w.rows.into();
+        meta["events"] = w.events.into();
+        meta["first_cycle"] = w.first_cycle.into();
+        meta["last_cycle"] = w.last_cycle.into();
+        meta["sha256"] = w.sha256.into();
+        meta["dropped"] = dropped.into();
+        meta["write_error"] = w.error.clone().into();
+        meta["complete"] = complete.into();
+        write_json(&metap, &meta)?;
+        Ok(RecordOutcome {
+            rows: w.rows,
+            dropped,
+            write_error: w.error,
+            complete,
+        })
+    }
+}
