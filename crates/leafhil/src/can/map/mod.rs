@@ -161,8 +161,6 @@ struct Rx {
     last_ok_ns: Option<u64>,
 }
 
-/// Where a sent signal's value comes from.
-
 struct Tx {
     msg: usize,
     /// Frames of this message the bus did not take (full queue, bus error).
