@@ -2,15 +2,27 @@
 
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
 
 use anyhow::Context;
 use clap::Args;
+use crossbeam_channel::Receiver;
 
+use crate::cli::ui::{Console, Swaps, UiMeta};
 use leafhil::can::Bus;
+use leafhil::can::map::CanMap;
 use leafhil::config;
+use leafhil::config::hil::HilConfig;
+use leafhil::model::Model;
+use leafhil::replay::record::{LoopRecordWriter, LoopRecorder};
 use leafhil::replay::rig::{RigPlayer, Sine};
-use leafhil::rt::hil::{Hil, RunSummary};
+use leafhil::rt::fault::FaultCommand;
+use leafhil::rt::hil::{Hil, LoopSettings, RunSummary};
+use leafhil::rt::requests::{RetiredSender, SwapReceiver, TuneRequest};
+use leafhil::rt::sched::RtSetup;
+use leafhil::rt::status::CycleRecord;
+use leafhil::rt::tap::TapWriter;
 use leafhil::rt::{Clock, MonotonicClock, jitter, sched};
 
 #[derive(Debug, Args)]
@@ -88,85 +100,17 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     let period = model.step_ns();
     let map = hil.emulator_map(model.as_ref(), period)?;
     let stop = Arc::new(AtomicBool::new(false));
-    let (bus, rig_thread): (Box<dyn Bus>, Option<std::thread::JoinHandle<()>>) =
-        match (&a.rig, a.iface.as_str()) {
-            (None, "sim") => (open_bus("sim", map.needs_fd())?, None),
-            (None, iface) => {
-                let need = crate::cli::link::need(&hil, &map, period);
-                crate::cli::link::preflight(iface, &need, a.link)?;
-                (open_bus(iface, map.needs_fd())?, None)
-            }
-            (Some(_), "sim") => {
-                let mut nodes = leafhil::can::sim::bus(2, 1024);
-                let rig_node = nodes.pop().ok_or_else(|| anyhow::anyhow!("sim bus"))?;
-                let rig_map = hil.rig_map(model.as_ref(), period)?;
-                let zs = Sine::vertical_ports(model.inputs());
-                if zs.is_empty() {
-                    anyhow::bail!("the model has no vertical displacement port (…z_mm) to drive");
-                }
-                let mut player = RigPlayer::new(
-                    rig_map,
-                    Box::new(rig_node),
-                    model.default_inputs(),
-                    model.outputs().len(),
-                );
-                let stop = stop.clone();
-                let h = std::thread::Builder::new()
-                    .name("leafhil-rig".into())
-                    .spawn(move || {
-                        let clock = MonotonicClock;
-                        let mut stim = Sine {
-                            ports: zs,
-                            amplitude: 30.0,
-                            frequency_hz: 1.5,
-                            dt: period as f64 * 1e-9,
-                        };
-                        // The rig runs half a cycle out of phase with the emulator, like a real peer.
-                        let mut next = clock.now_ns() + period / 2;
-                        while !stop.load(std::sync::atomic::Ordering::Relaxed) {
-                            clock.sleep_until(next);
-                            player.tick(&mut stim, clock.now_ns());
-                            next = leafhil::replay::session::next_deadline(
-                                next,
-                                clock.now_ns(),
-                                period,
-                            );
-                        }
-                    })?;
-                (Box::new(nodes.remove(0)), Some(h))
-            }
-            (Some(_), other) => {
-                anyhow::bail!("--rig runs an in-process rig and needs --iface sim, not {other}")
-            }
-        };
+    let (bus, rig_thread) = open_emulator_bus(&a, &hil, model.as_ref(), &map, &stop)?;
     let rx_names = map.rx_names().to_vec();
     let logger = jitter::start(a.jitter_csv.clone(), !a.quiet, period, rx_names.clone())
         .context("starting the jitter logger")?;
     {
         let stop = stop.clone();
-        ctrlc::set_handler(move || stop.store(true, std::sync::atomic::Ordering::SeqCst))
+        ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst))
             .context("installing the SIGINT/SIGTERM handler")?;
     }
-    // Wall-clock seconds: a run whose cycles overran still ends on time.
-    let duration_ns = match a.duration {
-        None => None,
-        Some(d) if d.is_finite() && d > 0.0 && d <= 1e8 => Some((d * 1e9).round() as u64),
-        Some(d) => anyhow::bail!("--duration {d}: must be a number of seconds > 0 and ≤ 1e8"),
-    };
-    let mut rt = hil.spec.realtime;
-    rt.disabled |= a.no_rt;
-    if let Some(us) = a.spin_us {
-        rt.spin_us = us;
-    }
-    if u64::from(rt.spin_us) * 2000 > period {
-        anyhow::bail!(
-            "{}: key `realtime.spin_us` = {}: more than half the {} µs cycle would be spent \
-             spinning",
-            a.config.display(),
-            rt.spin_us,
-            period / 1000
-        );
-    }
+    let duration_ns = duration_ns(a.duration)?;
+    let rt = realtime_setup(&a, &hil, period)?;
     eprintln!(
         "leafhil run: {} on {} at {:.0} Hz, rx {} ({})",
         hil.model_path.display(),
@@ -179,142 +123,49 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
             "waiting for the rig"
         }
     );
-    let tx_messages = map.tx_messages();
     let schedule = match &a.faults {
-        Some(p) => Some(config::faults::load_scenario(p, &tx_messages, period)?),
+        Some(p) => Some(config::faults::load_scenario(
+            p,
+            &map.tx_messages(),
+            period,
+        )?),
         None => None,
     };
-    let mut tap = None;
-    let mut console = None;
-    if let Some(addr) = &a.ui {
-        let every = (1_000_000_000 / UI_SNAPSHOT_HZ / period).max(1);
-        let runtime = leafhil::rt::hil::runtime_names(&rx_names);
-        let (w, r) = leafhil::rt::tap::tap(
-            model.inputs().len(),
-            model.outputs().len(),
-            runtime.len(),
-            every,
-        );
-        let meta = crate::cli::ui::UiMeta {
-            iface: a.iface.clone(),
-            runtime,
-            rx_names: rx_names.clone(),
-            tx_messages: tx_messages.clone(),
-            record_dir: a.record.clone(),
-            ..crate::cli::ui::UiMeta::of(
-                hil.model_path.display().to_string(),
-                model.as_ref(),
-                &map,
-                &hil,
-                every,
-            )
-        };
-        let (ttx, trx) = leafhil::rt::requests::tune_channel();
-        let (ftx, frx) = leafhil::rt::fault::fault_channel();
-        let ((stx, srx), (rtx, rrx)) = leafhil::rt::requests::swap_channels();
-        let c = crate::cli::ui::start(
-            addr,
-            r,
-            ttx,
-            ftx,
-            crate::cli::ui::Swaps {
-                tx: stx,
-                retired: rrx,
-            },
-            meta,
-            a.ui_readonly,
-            sched::loop_cpu(&rt),
-            stop.clone(),
-        )?;
-        eprintln!(
-            "leafhil ui: http://{}/ {}",
-            c.addr,
-            if a.ui_readonly {
-                "(read-only)".to_string()
-            } else {
-                format!(
-                    "(control token: {}; with it: http://{}/?token={})",
-                    c.token, c.addr, c.token
-                )
-            }
-        );
-        if !crate::cli::ui::is_loopback(&c.addr) {
-            eprintln!(
-                "warning: the console listens on {}, beyond this machine: anyone who can reach                  it sees the run{}",
-                c.addr,
-                if a.ui_readonly {
-                    ""
-                } else {
-                    ", and with the token can control it"
-                }
-            );
+    let (links, console) = match &a.ui {
+        Some(addr) => {
+            let (l, c) = start_console(&a, addr, &hil, model.as_ref(), &map, &rt, &stop)?;
+            (Some(l), Some(c))
         }
-        tap = Some((w, trx, frx, srx, rtx));
-        console = Some(c);
-    }
-    let mut recorder = None;
-    let mut writer = None;
-    if let Some(dir) = &a.record {
-        let text = config::record_text(&hil.model_path)?;
-        let (r, w) = leafhil::replay::record::start_loop(
-            dir,
-            &text,
-            model.as_ref(),
-            leafhil::replay::record::Delivery::DropCounted,
-        )?;
-        recorder = Some(r);
-        writer = Some(w);
-    }
-    let jtx = logger.tx.clone();
-    let stop_loop = stop.clone();
-    let handle = std::thread::Builder::new()
-        .name("leafhil-rt".into())
-        .stack_size(8 << 20)
-        .spawn(move || {
-            for w in sched::apply(&rt) {
-                eprintln!("warning: {w}");
-            }
-            let cpu0 = sched::thread_cpu_ns();
-            let wall0 = MonotonicClock.now_ns();
-            let mut hil = Hil::new(
-                model,
-                map,
-                bus,
-                leafhil::rt::clock::realtime(rt.spin_us),
-                hil.loop_settings(period),
-            )
-            .with_jitter(jtx);
-            if let Some((t, tunes, faults, swaps, retired)) = tap {
-                hil = hil
-                    .with_tap(t)
-                    .with_tunes(tunes)
-                    .with_faults(faults)
-                    .with_swaps(swaps, retired);
-            }
-            if let Some(s) = schedule {
-                hil.set_fault_schedule(s);
-            }
-            if let Some(r) = recorder {
-                hil = hil.with_observer(Box::new(r));
-            }
-            let summary = hil.run(&stop_loop, duration_ns);
-            let cpu = LoopCpu {
-                cpu_s: (sched::thread_cpu_ns() - cpu0) as f64 * 1e-9,
-                wall_s: (MonotonicClock.now_ns() - wall0) as f64 * 1e-9,
-                spin_us: rt.spin_us,
-            };
-            drop(hil.take_observer());
-            let hist: Vec<(String, Vec<(u32, u32)>)> = hil
-                .histograms()
-                .iter()
-                .map(|(n, h)| (n.to_string(), h.buckets()))
-                .collect();
-            (summary, hist, cpu)
-        })?;
-    let (summary, hist, cpu) = handle
+        None => (None, None),
+    };
+    let (recorder, writer) = match &a.record {
+        Some(dir) => {
+            let text = config::record_text(&hil.model_path)?;
+            let (r, w) = leafhil::replay::record::start_loop(
+                dir,
+                &text,
+                model.as_ref(),
+                leafhil::replay::record::Delivery::DropCounted,
+            )?;
+            (Some(r), Some(w))
+        }
+        None => (None, None),
+    };
+    let parts = LoopParts {
+        model,
+        map,
+        bus,
+        settings: hil.loop_settings(period),
+        rt,
+        jitter: logger.tx.clone(),
+        links,
+        schedule,
+        recorder,
+    };
+    let (summary, hist, cpu) = spawn_loop(parts, stop.clone(), duration_ns)?
         .join()
         .map_err(|_| anyhow::anyhow!("the loop thread panicked"))?;
-    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    stop.store(true, Ordering::SeqCst);
     if let Some(h) = rig_thread {
         let _ = h.join();
     }
@@ -323,37 +174,13 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     }
     // The summary reaches the screen first, whatever the disk does afterwards.
     print_summary(&summary);
-    println!(
-        "  loop thread CPU {:.2} s of {:.2} s ({:.1} %{})",
-        cpu.cpu_s,
-        cpu.wall_s,
-        100.0 * cpu.cpu_s / cpu.wall_s.max(1e-9),
-        if cpu.spin_us > 0 {
-            format!(", hybrid wait spinning {} µs a cycle", cpu.spin_us)
-        } else {
-            String::new()
-        }
-    );
+    print_cpu(&cpu);
     let mut problems = Vec::new();
     if let Err(e) = logger.finish() {
         problems.push(format!("jitter log: {e:#}"));
     }
     if let Some(w) = writer {
-        let dir = a
-            .record
-            .as_ref()
-            .map_or(String::new(), |d| d.display().to_string());
-        match w.finish() {
-            Ok(o) if o.complete => eprintln!("recorded {} cycles into {dir}", o.rows),
-            Ok(o) => problems.push(format!(
-                "record {dir} is incomplete: {} rows written, {} dropped{}",
-                o.rows,
-                o.dropped,
-                o.write_error
-                    .map_or(String::new(), |e| format!(", write failed: {e}"))
-            )),
-            Err(e) => problems.push(format!("record {dir}: {e}")),
-        }
+        problems.extend(finish_record(w, a.record.as_deref()));
     }
     let v = serde_json::json!({
         "summary": summary,
@@ -370,6 +197,297 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         anyhow::bail!("{}", problems.join("; "));
     }
     Ok(())
+}
+
+/// The emulator's bus, and the in-process rig's thread where there is one.
+type EmulatorBus = (Box<dyn Bus>, Option<JoinHandle<()>>);
+
+/// The emulator's bus as the command line names it, after the link's preflight check on a
+/// kernel interface; with `--rig sine` on `sim`, the in-process rig's thread beside it.
+fn open_emulator_bus(
+    a: &RunArgs,
+    hil: &HilConfig,
+    model: &dyn Model,
+    map: &CanMap,
+    stop: &Arc<AtomicBool>,
+) -> anyhow::Result<EmulatorBus> {
+    let period = model.step_ns();
+    match (&a.rig, a.iface.as_str()) {
+        (None, "sim") => Ok((open_bus("sim", map.needs_fd())?, None)),
+        (None, iface) => {
+            let need = crate::cli::link::need(hil, map, period);
+            crate::cli::link::preflight(iface, &need, a.link)?;
+            Ok((open_bus(iface, map.needs_fd())?, None))
+        }
+        (Some(_), "sim") => {
+            let mut nodes = leafhil::can::sim::bus(2, 1024);
+            let rig_node = nodes.pop().ok_or_else(|| anyhow::anyhow!("sim bus"))?;
+            let player = RigPlayer::new(
+                hil.rig_map(model, period)?,
+                Box::new(rig_node),
+                model.default_inputs(),
+                model.outputs().len(),
+            );
+            let h = spawn_sine_rig(player, model, stop.clone())?;
+            Ok((Box::new(nodes.remove(0)), Some(h)))
+        }
+        (Some(_), other) => {
+            anyhow::bail!("--rig runs an in-process rig and needs --iface sim, not {other}")
+        }
+    }
+}
+
+/// `--rig sine`: a rig thread that drives ±30 mm at 1.5 Hz on every vertical displacement
+/// port, half a cycle out of phase with the emulator, like a real peer.
+fn spawn_sine_rig(
+    mut player: RigPlayer,
+    model: &dyn Model,
+    stop: Arc<AtomicBool>,
+) -> anyhow::Result<JoinHandle<()>> {
+    let period = model.step_ns();
+    let zs = Sine::vertical_ports(model.inputs());
+    if zs.is_empty() {
+        anyhow::bail!("the model has no vertical displacement port (…z_mm) to drive");
+    }
+    let mut stim = Sine {
+        ports: zs,
+        amplitude: 30.0,
+        frequency_hz: 1.5,
+        dt: period as f64 * 1e-9,
+    };
+    Ok(std::thread::Builder::new()
+        .name("leafhil-rig".into())
+        .spawn(move || {
+            let clock = MonotonicClock;
+            let mut next = clock.now_ns() + period / 2;
+            while !stop.load(Ordering::Relaxed) {
+                clock.sleep_until(next);
+                player.tick(&mut stim, clock.now_ns());
+                next = leafhil::rt::clock::next_deadline(next, clock.now_ns(), period);
+            }
+        })?)
+}
+
+/// `--duration` in wall-clock nanoseconds: a run whose cycles overran still ends on time.
+fn duration_ns(duration_s: Option<f64>) -> anyhow::Result<Option<u64>> {
+    match duration_s {
+        None => Ok(None),
+        Some(d) if d.is_finite() && d > 0.0 && d <= 1e8 => Ok(Some((d * 1e9).round() as u64)),
+        Some(d) => anyhow::bail!("--duration {d}: must be a number of seconds > 0 and ≤ 1e8"),
+    }
+}
+
+/// The real-time set-up of the config with the command line's overrides, refused where the
+/// hybrid wait would spin more than half a cycle.
+fn realtime_setup(a: &RunArgs, hil: &HilConfig, period: u64) -> anyhow::Result<RtSetup> {
+    let mut rt = hil.spec.realtime;
+    rt.disabled |= a.no_rt;
+    if let Some(us) = a.spin_us {
+        rt.spin_us = us;
+    }
+    if u64::from(rt.spin_us) * 2000 > period {
+        anyhow::bail!(
+            "{}: key `realtime.spin_us` = {}: more than half the {} µs cycle would be spent \
+             spinning",
+            a.config.display(),
+            rt.spin_us,
+            period / 1000
+        );
+    }
+    Ok(rt)
+}
+
+/// The loop's ends of the console: the snapshot tap and the request channels.
+struct ConsoleLinks {
+    tap: TapWriter,
+    tunes: Receiver<TuneRequest>,
+    faults: Receiver<FaultCommand>,
+    swaps: SwapReceiver,
+    retired: RetiredSender,
+}
+
+/// `--ui ADDR`: the console's server started, its address and token printed (with a warning
+/// for an address beyond this machine); the loop's ends of its channels returned.
+fn start_console(
+    a: &RunArgs,
+    addr: &str,
+    hil: &HilConfig,
+    model: &dyn Model,
+    map: &CanMap,
+    rt: &RtSetup,
+    stop: &Arc<AtomicBool>,
+) -> anyhow::Result<(ConsoleLinks, Console)> {
+    let period = model.step_ns();
+    let rx_names = map.rx_names().to_vec();
+    let every = (1_000_000_000 / UI_SNAPSHOT_HZ / period).max(1);
+    let runtime = leafhil::rt::hil::runtime_names(&rx_names);
+    let (w, r) = leafhil::rt::tap::tap(
+        model.inputs().len(),
+        model.outputs().len(),
+        runtime.len(),
+        every,
+    );
+    let meta = UiMeta {
+        iface: a.iface.clone(),
+        runtime,
+        rx_names,
+        tx_messages: map.tx_messages(),
+        record_dir: a.record.clone(),
+        ..UiMeta::of(hil.model_path.display().to_string(), model, map, hil, every)
+    };
+    let (ttx, trx) = leafhil::rt::requests::tune_channel();
+    let (ftx, frx) = leafhil::rt::fault::fault_channel();
+    let ((stx, srx), (rtx, rrx)) = leafhil::rt::requests::swap_channels();
+    let c = crate::cli::ui::start(
+        addr,
+        r,
+        ttx,
+        ftx,
+        Swaps {
+            tx: stx,
+            retired: rrx,
+        },
+        meta,
+        a.ui_readonly,
+        sched::loop_cpu(rt),
+        stop.clone(),
+    )?;
+    eprintln!(
+        "leafhil ui: http://{}/ {}",
+        c.addr,
+        if a.ui_readonly {
+            "(read-only)".to_string()
+        } else {
+            format!(
+                "(control token: {}; with it: http://{}/?token={})",
+                c.token, c.addr, c.token
+            )
+        }
+    );
+    if !crate::cli::ui::is_loopback(&c.addr) {
+        eprintln!(
+            "warning: the console listens on {}, beyond this machine: anyone who can reach it \
+             sees the run{}",
+            c.addr,
+            if a.ui_readonly {
+                ""
+            } else {
+                ", and with the token can control it"
+            }
+        );
+    }
+    let links = ConsoleLinks {
+        tap: w,
+        tunes: trx,
+        faults: frx,
+        swaps: srx,
+        retired: rtx,
+    };
+    Ok((links, c))
+}
+
+/// Everything the loop thread takes with it.
+struct LoopParts {
+    model: Box<dyn Model>,
+    map: CanMap,
+    bus: Box<dyn Bus>,
+    settings: LoopSettings,
+    rt: RtSetup,
+    jitter: crossbeam_channel::Sender<CycleRecord>,
+    links: Option<ConsoleLinks>,
+    schedule: Option<Vec<(u64, FaultCommand)>>,
+    recorder: Option<LoopRecorder>,
+}
+
+/// What the loop thread hands back: its summary, the histograms [µs], what it cost.
+type LoopResult = (RunSummary, Vec<(String, Vec<(u32, u32)>)>, LoopCpu);
+
+/// The loop's thread: the real-time set-up applied on it (a refusal is a warning, not an
+/// end), the loop built and run until `stop` or `duration_ns`.
+fn spawn_loop(
+    p: LoopParts,
+    stop: Arc<AtomicBool>,
+    duration_ns: Option<u64>,
+) -> anyhow::Result<JoinHandle<LoopResult>> {
+    Ok(std::thread::Builder::new()
+        .name("leafhil-rt".into())
+        .stack_size(8 << 20)
+        .spawn(move || {
+            for w in sched::apply(&p.rt) {
+                eprintln!("warning: {w}");
+            }
+            let cpu0 = sched::thread_cpu_ns();
+            let wall0 = MonotonicClock.now_ns();
+            let mut hil = Hil::new(
+                p.model,
+                p.map,
+                p.bus,
+                leafhil::rt::clock::realtime(p.rt.spin_us),
+                p.settings,
+            )
+            .with_jitter(p.jitter);
+            if let Some(l) = p.links {
+                hil = hil
+                    .with_tap(l.tap)
+                    .with_tunes(l.tunes)
+                    .with_faults(l.faults)
+                    .with_swaps(l.swaps, l.retired);
+            }
+            if let Some(s) = p.schedule {
+                hil.set_fault_schedule(s);
+            }
+            if let Some(r) = p.recorder {
+                hil = hil.with_observer(Box::new(r));
+            }
+            let summary = hil.run(&stop, duration_ns);
+            let cpu = LoopCpu {
+                cpu_s: (sched::thread_cpu_ns() - cpu0) as f64 * 1e-9,
+                wall_s: (MonotonicClock.now_ns() - wall0) as f64 * 1e-9,
+                spin_us: p.rt.spin_us,
+            };
+            drop(hil.take_observer());
+            let hist = hil
+                .histograms()
+                .iter()
+                .map(|(n, h)| (n.to_string(), h.buckets()))
+                .collect();
+            (summary, hist, cpu)
+        })?)
+}
+
+/// The loop thread's CPU share: a thread that sleeps should be far below 100 %, a spinning
+/// hybrid wait says how much it spins.
+fn print_cpu(cpu: &LoopCpu) {
+    println!(
+        "  loop thread CPU {:.2} s of {:.2} s ({:.1} %{})",
+        cpu.cpu_s,
+        cpu.wall_s,
+        100.0 * cpu.cpu_s / cpu.wall_s.max(1e-9),
+        if cpu.spin_us > 0 {
+            format!(", hybrid wait spinning {} µs a cycle", cpu.spin_us)
+        } else {
+            String::new()
+        }
+    );
+}
+
+/// Finalises the loop record; what went wrong with it, if anything.
+fn finish_record(w: LoopRecordWriter, dir: Option<&std::path::Path>) -> Option<String> {
+    let dir = dir.map_or(String::new(), |d| d.display().to_string());
+    match w.finish() {
+        Ok(o) if o.complete => {
+            eprintln!("recorded {} cycles into {dir}", o.rows);
+            None
+        }
+        Ok(o) => Some(format!(
+            "record {dir} is incomplete: {} rows written, {} dropped{}",
+            o.rows,
+            o.dropped,
+            o.write_error
+                .map_or(String::new(), |e| format!(", write failed: {e}"))
+        )),
+        Err(e) => Some(format!("record {dir}: {e}")),
+    }
 }
 
 /// What the loop thread cost its core.
