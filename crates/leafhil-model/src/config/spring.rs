@@ -70,6 +70,8 @@ struct HalfCommon {
     elements: usize,
 }
 
+/// One half of a spring from its config: length, sections (stiffness-based, leaf by leaf or
+/// as a profile), eye bushing, S-bump, and how its end is held.
 fn half_def(
     src: &Source,
     key: &str,
@@ -94,95 +96,8 @@ fn half_def(
                 "stiffness-based parameterization: this half must not give `leaves` or `profile`",
             ));
         }
-        (None, Some(leaves), None) => {
-            let wkey = format!("{key}.width_mm");
-            let width = src.positive(
-                &wkey,
-                h.width_mm
-                    .ok_or_else(|| src.err(&wkey, "(missing)", "`leaves` need `width_mm`"))?,
-            )?;
-            if leaves.is_empty() || leaves.len() > MAX_LEAVES {
-                return Err(src.err(
-                    &format!("{key}.leaves"),
-                    format!("{} leaves", leaves.len()),
-                    format!("must be 1…{MAX_LEAVES} leaves"),
-                ));
-            }
-            let mut out = Vec::new();
-            for (i, l) in leaves.iter().enumerate() {
-                let t =
-                    src.positive(&format!("{key}.leaves[{i}].thickness_mm"), l.thickness_mm)? * MM;
-                let lk = format!("{key}.leaves[{i}].length_mm");
-                let ext = src.positive(&lk, l.length_mm)? * MM;
-                if ext <= c.clamp {
-                    return Err(src.err(&lk, l.length_mm, "leaf ends inside the clamp"));
-                }
-                let reaches = ext >= length - 1e-9;
-                out.push(StackLeaf {
-                    leaf: Leaf {
-                        width: l.width_mm.map_or(Ok(width), |w| {
-                            src.positive(&format!("{key}.leaves[{i}].width_mm"), w)
-                        })? * MM,
-                        thickness: t,
-                    },
-                    extent: ext.min(length),
-                    axial: reaches || l.wraps_eye,
-                });
-            }
-            if out.iter().all(|l| l.extent < length - 1e-9) {
-                return Err(src.err(
-                    &format!("{key}.leaves"),
-                    format!("{} leaves", leaves.len()),
-                    format!(
-                        "no leaf reaches the eye at {:.1} mm: the main leaf must",
-                        h.length_mm
-                    ),
-                ));
-            }
-            Box::new(LeafStack {
-                leaves: out,
-                e: c.e,
-                g: c.g,
-            })
-        }
-        (None, None, Some(p)) => {
-            let k = format!("{key}.profile");
-            let width = src.table(&format!("{k}.width_mm"), &p.x_mm, MM, &p.width_mm, MM)?;
-            let thick = src.table(
-                &format!("{k}.thickness_mm"),
-                &p.x_mm,
-                MM,
-                &p.thickness_mm,
-                MM,
-            )?;
-            for (name, t) in [("width_mm", &width), ("thickness_mm", &thick)] {
-                if let Some(v) = t.ys().iter().find(|v| **v <= 0.0) {
-                    return Err(src.err(&format!("{k}.{name}"), v / MM, "must be > 0"));
-                }
-            }
-            if !(1..=MAX_LEAVES).contains(&p.count) {
-                return Err(src.err(
-                    &format!("{k}.count"),
-                    p.count,
-                    format!("must be 1…{MAX_LEAVES} leaves"),
-                ));
-            }
-            if !(1..=p.count).contains(&p.eye_leaves) {
-                return Err(src.err(
-                    &format!("{k}.eye_leaves"),
-                    p.eye_leaves,
-                    format!("must be 1…count ({})", p.count),
-                ));
-            }
-            Box::new(Profile {
-                width,
-                thickness: thick,
-                count: p.count,
-                eye_leaves: p.eye_leaves,
-                e: c.e,
-                g: c.g,
-            })
-        }
+        (None, Some(leaves), None) => leaf_stack(src, key, h, leaves, c, length)?,
+        (None, None, Some(p)) => profile(src, key, p, c)?,
         (None, _, _) => {
             return Err(src.err(
                 key,
@@ -191,6 +106,128 @@ fn half_def(
             ));
         }
     };
+    Ok((
+        HalfDef {
+            length,
+            clamp: c.clamp,
+            elements: c.elements,
+            eye_radius: src.finite(&format!("{key}.eye_radius_mm"), h.eye_radius_mm)? * MM,
+            bushing: eye_bushing(src, key, h)?,
+            s_bump: s_bump(src, key, h)?,
+            sections,
+        },
+        half_end(src, key, h)?,
+    ))
+}
+
+/// A half given leaf by leaf: each leaf's width, thickness and extent checked, the main leaf
+/// reaching the eye.
+fn leaf_stack(
+    src: &Source,
+    key: &str,
+    h: &HalfConfig,
+    leaves: &[LeafConfig],
+    c: &HalfCommon,
+    length: f64,
+) -> Result<Box<dyn SectionLaw>, ConfigError> {
+    let wkey = format!("{key}.width_mm");
+    let width = src.positive(
+        &wkey,
+        h.width_mm
+            .ok_or_else(|| src.err(&wkey, "(missing)", "`leaves` need `width_mm`"))?,
+    )?;
+    if leaves.is_empty() || leaves.len() > MAX_LEAVES {
+        return Err(src.err(
+            &format!("{key}.leaves"),
+            format!("{} leaves", leaves.len()),
+            format!("must be 1…{MAX_LEAVES} leaves"),
+        ));
+    }
+    let mut out = Vec::new();
+    for (i, l) in leaves.iter().enumerate() {
+        let t = src.positive(&format!("{key}.leaves[{i}].thickness_mm"), l.thickness_mm)? * MM;
+        let lk = format!("{key}.leaves[{i}].length_mm");
+        let ext = src.positive(&lk, l.length_mm)? * MM;
+        if ext <= c.clamp {
+            return Err(src.err(&lk, l.length_mm, "leaf ends inside the clamp"));
+        }
+        let reaches = ext >= length - 1e-9;
+        out.push(StackLeaf {
+            leaf: Leaf {
+                width: l.width_mm.map_or(Ok(width), |w| {
+                    src.positive(&format!("{key}.leaves[{i}].width_mm"), w)
+                })? * MM,
+                thickness: t,
+            },
+            extent: ext.min(length),
+            axial: reaches || l.wraps_eye,
+        });
+    }
+    if out.iter().all(|l| l.extent < length - 1e-9) {
+        return Err(src.err(
+            &format!("{key}.leaves"),
+            format!("{} leaves", leaves.len()),
+            format!(
+                "no leaf reaches the eye at {:.1} mm: the main leaf must",
+                h.length_mm
+            ),
+        ));
+    }
+    Ok(Box::new(LeafStack {
+        leaves: out,
+        e: c.e,
+        g: c.g,
+    }))
+}
+
+/// A half given as width and thickness profiles along it, with a leaf count.
+fn profile(
+    src: &Source,
+    key: &str,
+    p: &ProfileConfig,
+    c: &HalfCommon,
+) -> Result<Box<dyn SectionLaw>, ConfigError> {
+    let k = format!("{key}.profile");
+    let width = src.table(&format!("{k}.width_mm"), &p.x_mm, MM, &p.width_mm, MM)?;
+    let thick = src.table(
+        &format!("{k}.thickness_mm"),
+        &p.x_mm,
+        MM,
+        &p.thickness_mm,
+        MM,
+    )?;
+    for (name, t) in [("width_mm", &width), ("thickness_mm", &thick)] {
+        if let Some(v) = t.ys().iter().find(|v| **v <= 0.0) {
+            return Err(src.err(&format!("{k}.{name}"), v / MM, "must be > 0"));
+        }
+    }
+    if !(1..=MAX_LEAVES).contains(&p.count) {
+        return Err(src.err(
+            &format!("{k}.count"),
+            p.count,
+            format!("must be 1…{MAX_LEAVES} leaves"),
+        ));
+    }
+    if !(1..=p.count).contains(&p.eye_leaves) {
+        return Err(src.err(
+            &format!("{k}.eye_leaves"),
+            p.eye_leaves,
+            format!("must be 1…count ({})", p.count),
+        ));
+    }
+    Ok(Box::new(Profile {
+        width,
+        thickness: thick,
+        count: p.count,
+        eye_leaves: p.eye_leaves,
+        e: c.e,
+        g: c.g,
+    }))
+}
+
+/// The eye's bushing: radial and axial rates given together, the conical rates defaulted;
+/// none at all is a rigid eye, and a conical rate without the bushing is refused.
+fn eye_bushing(src: &Source, key: &str, h: &HalfConfig) -> Result<Option<Bushing>, ConfigError> {
     let bushing = match (
         h.eye_radial_stiffness_n_per_mm,
         h.eye_axial_stiffness_n_per_mm,
@@ -240,12 +277,18 @@ fn half_def(
                 return Err(src.err(
                     &format!("{key}.{name}"),
                     v,
-                    "an eye bushing's conical rate needs the bushing: give                      `eye_radial_stiffness_n_per_mm` and `eye_axial_stiffness_n_per_mm` too",
+                    "an eye bushing's conical rate needs the bushing: give `eye_radial_stiffness_n_per_mm` and `eye_axial_stiffness_n_per_mm` too",
                 ));
             }
         }
     }
-    let s_bump = match &h.s_bump {
+    Ok(bushing)
+}
+
+/// The S-bump (contact with the frame bracket) if the half has one: where, the gap, the
+/// direction, a linear rate or a force table.
+fn s_bump(src: &Source, key: &str, h: &HalfConfig) -> Result<Option<SBumpDef>, ConfigError> {
+    Ok(match &h.s_bump {
         None => None,
         Some(sb) => {
             let k = format!("{key}.s_bump");
@@ -283,8 +326,12 @@ fn half_def(
                 law,
             })
         }
-    };
-    let end = match h.end {
+    })
+}
+
+/// How the half's end is held: fixed, or a shackle of its length and kind.
+fn half_end(src: &Source, key: &str, h: &HalfConfig) -> Result<EndKind, ConfigError> {
+    Ok(match h.end {
         EndConfig::Fixed => EndKind::Fixed,
         EndConfig::Shackle => {
             let k = format!("{key}.shackle_length_mm");
@@ -298,19 +345,7 @@ fn half_def(
                 hanging: h.shackle == ShackleKind::Hanging,
             }
         }
-    };
-    Ok((
-        HalfDef {
-            length,
-            clamp: c.clamp,
-            elements: c.elements,
-            eye_radius: src.finite(&format!("{key}.eye_radius_mm"), h.eye_radius_mm)? * MM,
-            bushing,
-            s_bump,
-            sections,
-        },
-        end,
-    ))
+    })
 }
 
 pub(super) fn build_spring(
