@@ -192,7 +192,7 @@ fn the_rig_detects_every_injected_fault_in_time() {
     let fb = b.rig.fb[b.emu.model().output_index("front.left.z.fz_n").unwrap()];
     assert!((fb - 12_345.0).abs() <= 2.5, "the rig reads {fb}");
     b.cycles(100);
-    let (flat, sig) = b.watch("TRUCK_FORCE").flat_at.clone().expect("flat signal");
+    let (flat, sig) = b.watch("TRUCK_FORCE").flat().expect("flat signal");
     assert_eq!(sig, "FL_FZ_N");
     within(
         Some(flat),

@@ -39,9 +39,9 @@ fn waits_for_the_rig_then_runs_and_answers() {
     // The rig decodes the model's force to the DBC resolution (5 N).
     let fz = out(&b, "z.fz_n");
     assert!(
-        (b.rig.get("fz_n") - fz).abs() <= 2.5,
+        (b.rig.get("z.fz_n") - fz).abs() <= 2.5,
         "{} vs {fz}",
-        b.rig.get("fz_n")
+        b.rig.get("z.fz_n")
     );
     assert!(fz > 40_000.0);
     let c = b.hil.counters();
@@ -77,7 +77,7 @@ fn receive_timeout_faults_holds_outputs_and_recovers() {
         leafhil::rt::hil::FaultReason::RxTimeout
     );
     b.rig.recv();
-    assert!(b.rig.frames_seen > 0);
+    assert!(b.rig.frames_seen() > 0);
     let s = b.hil.summary();
     assert!(
         s.fault_reason.starts_with("rx timeout (RIG_CMD_A"),
@@ -153,7 +153,7 @@ fn bad_crc_and_stale_counter_change_no_signal() {
     // The rig's own next frame is fine; then a repeat of its counter is stale.
     b.step();
     let good = b.hil.inputs().to_vec();
-    let last_counter = ((b.rig.cycle - 1) % 15) as u8;
+    let last_counter = ((b.rig.cycle() - 1) % 15) as u8;
     b.rig.send_raw(&cmd_a(last_counter, 9900, false));
     b.hil.cycle();
     assert_eq!(b.hil.inputs(), &good[..]);
@@ -168,7 +168,7 @@ fn out_of_range_input_is_clamped_and_flagged_unknown_ids_counted() {
         b.step();
     }
     // 320 mm is inside the raw range but outside the DBC's [-300, 300].
-    let next = (b.rig.cycle % 15) as u8;
+    let next = (b.rig.cycle() % 15) as u8;
     b.rig.send_raw(&cmd_a(next, 32000, false));
     b.rig
         .send_raw(&Frame::new(0x7AB, false, &[1, 2, 3]).unwrap());

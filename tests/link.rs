@@ -189,7 +189,7 @@ fn the_controller_state_reaches_emu_diag_and_the_summary() {
         for _ in 0..cycles {
             b.rig.send();
             b.hil.cycle();
-            while let Some(f) = b.rig.node.try_recv().unwrap() {
+            while let Some(f) = b.rig.player.bus.try_recv().unwrap() {
                 if f.raw_id() == 0x211 {
                     seen = Some(sig.decode(f.data()).0);
                 }

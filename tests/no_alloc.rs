@@ -133,7 +133,7 @@ fn hil_loop_cycles_allocate_nothing() {
     }
     let after = allocated();
     assert_eq!(b.hil.state(), leafhil::rt::hil::State::Run);
-    assert!(b.rig.frames_seen > 5000);
+    assert!(b.rig.frames_seen() > 5000);
     assert_eq!(
         (after.0 - before.0, after.1 - before.1),
         (0, 0),

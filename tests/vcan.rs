@@ -197,9 +197,9 @@ fn rig_and_emulator_run_over_vcan0() {
     assert_eq!(b.hil.state(), State::Run);
     let fz = b.hil.sent()[b.hil.model().output_index("z.fz_n").unwrap()];
     assert!(
-        (b.rig.get("fz_n") - fz).abs() < 2_000.0,
+        (b.rig.get("z.fz_n") - fz).abs() < 2_000.0,
         "{} vs {fz}",
-        b.rig.get("fz_n")
+        b.rig.get("z.fz_n")
     );
     assert_eq!(b.hil.counters().bad_frames, 0);
 }

@@ -2,155 +2,80 @@
 //! and a rig node that speaks the other side of `dbc/leafhil.dbc`.
 #![allow(dead_code)]
 
-use std::collections::BTreeMap;
 use std::path::Path;
 
-use leafhil::can::dbc::Database;
-use leafhil::can::map::{CanMap, PortTable, RxSpec, TxSpec};
 use leafhil::can::sim;
 use leafhil::can::{Bus, Frame};
 use leafhil::config;
+use leafhil::config::hil::HilConfig;
 use leafhil::model::Model;
+use leafhil::replay::rig::RigPlayer;
 use leafhil::rt::MockClock;
 use leafhil::rt::hil::{Hil, LoopSettings};
 
-pub const RIG_OUT: [(&str, &str); 9] = [
-    ("z.mode", ""),
-    ("brake.mode", ""),
-    ("y.mode", ""),
-    ("z.z_mm", "mm"),
-    ("brake.fx_n", "N"),
-    ("y.fy_n", "N"),
-    ("z.fz_n", "N"),
-    ("brake.x_mm", "mm"),
-    ("y.y_mm", "mm"),
-];
-pub const RIG_IN: [(&str, &str); 3] = [("fz_n", "N"), ("brake_x_mm", "mm"), ("state", "")];
-
-fn bind(pairs: &[(&str, &str)]) -> BTreeMap<String, String> {
-    pairs
-        .iter()
-        .map(|(a, b)| (a.to_string(), b.to_string()))
-        .collect()
-}
-
+/// The rig of a HIL config on the test's bus node: leafhil's own rig player
+/// ([`RigPlayer`], the one `replay` and `run --rig` drive), stepped by hand so a test can
+/// put the emulator's cycle between the rig's send and its read.
 pub struct Rig {
-    pub map: CanMap,
-    pub node: Box<dyn Bus>,
-    /// What the rig sends, in RIG_OUT order.
-    pub out: Vec<f64>,
-    /// What the rig received, in RIG_IN order.
-    pub got: Vec<f64>,
-    pub cycle: u64,
-    pub frames_seen: usize,
+    pub player: RigPlayer,
+    /// Command port names (the model's inputs), in port order.
+    inputs: Vec<String>,
+    /// Feedback port names (the model's outputs), in port order.
+    outputs: Vec<String>,
 }
 
 impl Rig {
-    pub fn new(node: Box<dyn Bus>) -> Self {
-        let db = Database::load(Path::new("dbc/leafhil.dbc")).unwrap();
-        let tx = vec![
-            TxSpec {
-                message: "RIG_CMD_A".into(),
-                period_ms: None,
-                crc: Some("CMD_A_CRC".into()),
-                alive: Some("CMD_A_ALIVE".into()),
-                bind: bind(&[
-                    ("MODE_VERT", "z.mode"),
-                    ("MODE_BRAKE", "brake.mode"),
-                    ("MODE_LAT", "y.mode"),
-                    ("VERT_Z_MM", "z.z_mm"),
-                    ("BRAKE_FX_N", "brake.fx_n"),
-                    ("LAT_FY_N", "y.fy_n"),
-                ]),
-            },
-            TxSpec {
-                message: "RIG_CMD_B".into(),
-                period_ms: None,
-                crc: Some("CMD_B_CRC".into()),
-                alive: Some("CMD_B_ALIVE".into()),
-                bind: bind(&[
-                    ("VERT_FZ_N_SP", "z.fz_n"),
-                    ("BRAKE_X_MM_SP", "brake.x_mm"),
-                    ("LAT_Y_MM_SP", "y.y_mm"),
-                ]),
-            },
-        ];
-        let rx = vec![
-            RxSpec {
-                message: "EMU_FORCE".into(),
-                period_ms: None,
-                timeout_ms: None,
-                crc: None,
-                alive: None,
-                max_counter_jump: 2,
-                bind: bind(&[("VERT_FZ_N", "fz_n"), ("BRAKE_X_MM", "brake_x_mm")]),
-            },
-            RxSpec {
-                message: "EMU_STATE".into(),
-                period_ms: None,
-                timeout_ms: None,
-                crc: None,
-                alive: Some("STATE_ALIVE".into()),
-                max_counter_jump: 2,
-                bind: bind(&[("STATE", "state")]),
-            },
-        ];
-        let map = CanMap::new(
-            db,
-            &rx,
-            &tx,
-            &PortTable {
-                names: RIG_IN.to_vec(),
-            },
-            &PortTable {
-                names: RIG_OUT.to_vec(),
-            },
-            &[],
-            1_000_000,
-            ("tx", "rx"),
-        )
-        .unwrap();
-        let mut out = vec![0.0; RIG_OUT.len()];
-        out[1] = 1.0; // brake force-driven
-        out[2] = 1.0; // lateral force-driven
+    /// The rig side of `hil` for `model`'s ports on `node`.
+    pub fn new(hil: &HilConfig, model: &dyn Model, node: Box<dyn Bus>) -> Self {
+        let names = |p: &[leafhil::model::Port]| p.iter().map(|p| p.name.clone()).collect();
         Self {
-            map,
-            node,
-            out,
-            got: vec![f64::NAN; RIG_IN.len()],
-            cycle: 0,
-            frames_seen: 0,
+            player: RigPlayer::for_hil(hil, model, node).unwrap(),
+            inputs: names(model.inputs()),
+            outputs: names(model.outputs()),
         }
     }
 
+    /// Sets a command port (an emulator input: `z.z_mm`, `brake.fx_n`).
     pub fn set(&mut self, port: &str, v: f64) {
-        let i = RIG_OUT.iter().position(|(n, _)| *n == port).unwrap();
-        self.out[i] = v;
+        let i = self.inputs.iter().position(|n| n == port);
+        self.player.cmd[i.unwrap_or_else(|| panic!("no command port {port}"))] = v;
     }
 
+    /// The last decoded feedback port (an emulator output: `z.fz_n`), or the emulator's
+    /// state code for `"state"`.
     pub fn get(&self, port: &str) -> f64 {
-        self.got[RIG_IN.iter().position(|(n, _)| *n == port).unwrap()]
+        if port == "state" {
+            return self.player.watch.state.map_or(f64::NAN, |s| s as f64);
+        }
+        let i = self.outputs.iter().position(|n| n == port);
+        self.player.fb[i.unwrap_or_else(|| panic!("no feedback port {port}"))]
     }
 
-    /// Sends what is due this cycle.
+    /// Sends what is due this tick and closes it; a failed bus fails the test.
     pub fn send(&mut self) {
-        let node = &mut self.node;
-        self.map.encode_due(self.cycle, &self.out, &[], |f| {
-            node.send(f).unwrap();
-        });
-        self.cycle += 1;
+        let errors = self.player.bus_errors;
+        self.player.send_due(0);
+        assert_eq!(self.player.bus_errors, errors, "the rig's bus failed");
+        self.player.end_tick();
     }
 
     /// Reads what the emulator sent.
     pub fn recv(&mut self) {
-        while let Some(f) = self.node.try_recv().unwrap() {
-            self.frames_seen += 1;
-            self.map.on_frame(&f, 0, &mut self.got);
-        }
+        self.player.drain(0);
+    }
+
+    /// Ticks sent so far.
+    pub fn cycle(&self) -> u64 {
+        self.player.tick
+    }
+
+    /// Frames received from the emulator so far.
+    pub fn frames_seen(&self) -> u64 {
+        self.player.frames_in
     }
 
     pub fn send_raw(&mut self, f: &Frame) {
-        self.node.send(f).unwrap();
+        self.player.bus.send(f).unwrap();
     }
 }
 
@@ -181,7 +106,7 @@ pub fn bench_clocked(
     let period = model.step_ns();
     let map = h.emulator_map(model.as_ref(), period).unwrap();
     let mut nodes = sim::bus(2, 4096);
-    let rig = Rig::new(Box::new(nodes.pop().unwrap()));
+    let rig = Rig::new(&h, model.as_ref(), Box::new(nodes.pop().unwrap()));
     let emu = nodes.pop().unwrap();
     let mut set = h.loop_settings(period);
     tweak(&mut set);
@@ -201,6 +126,7 @@ pub fn bench_on_config(hil_path: &Path, emu: Box<dyn Bus>, rig: Box<dyn Bus>) ->
     let h = config::hil::load(hil_path).unwrap();
     let period = model.step_ns();
     let map = h.emulator_map(model.as_ref(), period).unwrap();
+    let rig = Rig::new(&h, model.as_ref(), rig);
     let hil = Hil::new(
         model,
         map,
@@ -208,11 +134,7 @@ pub fn bench_on_config(hil_path: &Path, emu: Box<dyn Bus>, rig: Box<dyn Bus>) ->
         Box::new(clock.clone()),
         h.loop_settings(period),
     );
-    Bench {
-        hil,
-        rig: Rig::new(rig),
-        clock,
-    }
+    Bench { hil, rig, clock }
 }
 
 pub fn bench() -> Bench {

@@ -6,6 +6,8 @@ use super::record::Side;
 use crate::can::Frame;
 use crate::can::map::{CanMap, RxOutcome};
 use crate::can::{Bus, Sent};
+use crate::config::hil::{HilConfig, HilError};
+use crate::model::Model;
 use crate::rt::status::{FaultReason, State};
 
 /// A stimulus: the command port values at tick `k` (ports named like the model's inputs).
@@ -92,21 +94,41 @@ pub const MISSING_PERIODS: u64 = 3;
 /// Frames of one raw value that make a signal that moved before "flat".
 pub const FLAT_FRAMES: u32 = 50;
 
+/// What the rig found of one received message; each `…_at` is the first tick it was seen.
 #[derive(Debug, Clone, Default)]
 pub struct MessageWatch {
+    /// DBC message name.
     pub name: String,
-    /// In ticks.
+    /// Its period [ticks].
     pub period: u64,
+    /// Tick of the last frame (accepted or rejected).
     pub last_seen: Option<u64>,
+    /// First tick it was more than [`MISSING_PERIODS`] periods late.
     pub missing_at: Option<u64>,
+    /// Frames with a wrong CRC.
     pub bad_crc: u64,
+    /// First tick of a wrong CRC.
     pub bad_crc_at: Option<u64>,
+    /// Frames whose alive counter repeated or jumped.
     pub bad_counter: u64,
+    /// First tick of a bad alive counter.
     pub bad_counter_at: Option<u64>,
-    /// Per signal of the message: last raw value, frames it held, whether it ever moved, and
-    /// the first tick it went flat.
+    /// Per signal of the message: last raw value, frames it held, whether it ever moved.
     signals: Vec<(u64, u32, bool)>,
-    pub flat_at: Option<(u64, String)>,
+    /// The message's signal names, in DBC order (named here so a finding never allocates
+    /// on the rig's tick).
+    signal_names: Vec<String>,
+    /// First tick a signal that moved went flat, and the signal's index.
+    flat_at: Option<(u64, usize)>,
+}
+
+impl MessageWatch {
+    /// The first tick a signal that had moved held one raw value for [`FLAT_FRAMES`]
+    /// frames, and the signal's name.
+    pub fn flat(&self) -> Option<(u64, &str)> {
+        let (t, k) = self.flat_at?;
+        Some((t, self.signal_names.get(k).map_or("?", String::as_str)))
+    }
 }
 
 impl Watch {
@@ -118,16 +140,19 @@ impl Watch {
             .rx_table()
             .into_iter()
             .map(|(name, period_ms, _)| {
-                let n = map
+                let signal_names: Vec<String> = map
                     .db
                     .messages
                     .iter()
                     .find(|m| m.name == name)
-                    .map_or(0, |m| m.signals.len());
+                    .map_or(Vec::new(), |m| {
+                        m.signals.iter().map(|s| s.name.clone()).collect()
+                    });
                 MessageWatch {
                     name,
                     period: ((period_ms * 1e-3 / dt).round() as u64).max(1),
-                    signals: vec![(0, 0, false); n],
+                    signals: vec![(0, 0, false); signal_names.len()],
+                    signal_names,
                     ..MessageWatch::default()
                 }
             })
@@ -181,7 +206,7 @@ impl Watch {
                     if slot.0 == raw {
                         slot.1 = slot.1.saturating_add(1);
                         if slot.2 && slot.1 == FLAT_FRAMES && w.flat_at.is_none() {
-                            w.flat_at = Some((tick, s.name.clone()));
+                            w.flat_at = Some((tick, k));
                         }
                     } else {
                         // Moving after a first value; E2E signals move every frame.
@@ -264,7 +289,7 @@ impl Watch {
                     w.name, w.bad_counter
                 ));
             }
-            if let Some((t, s)) = &w.flat_at {
+            if let Some((t, s)) = w.flat() {
                 out.push(format!("{}: {s} flat from tick {t}", w.name));
             }
         }
@@ -300,9 +325,38 @@ impl RigPlayer {
         }
     }
 
+    /// The player of a HIL config's rig side on `bus`: the config's map mirrored
+    /// ([`HilConfig::rig_map`]), the model's input defaults as the first commands, one tick a
+    /// model step, and the watch on the emulator's messages and state signals.
+    pub fn for_hil(
+        cfg: &HilConfig,
+        model: &dyn Model,
+        bus: Box<dyn Bus>,
+    ) -> Result<Self, HilError> {
+        let period = model.step_ns();
+        let mut rig = Self::new(
+            cfg.rig_map(model, period)?,
+            bus,
+            model.default_inputs(),
+            model.outputs().len(),
+        );
+        rig.dt = period as f64 * 1e-9;
+        rig.watch = Watch::new(&rig.map, rig.dt, cfg.state_signals());
+        Ok(rig)
+    }
+
     /// One rig tick at time `now_ns`: stimulus → frames out, frames in → feedback.
     pub fn tick(&mut self, stim: &mut dyn Stimulus, now_ns: u64) -> bool {
         let more = stim.at(self.tick, &mut self.cmd);
+        self.send_due(now_ns);
+        self.drain(now_ns);
+        self.end_tick();
+        more
+    }
+
+    /// The frames due this tick from the commands in [`Self::cmd`]; a frame the bus refuses
+    /// is counted in [`Self::unsent`], a failed bus drives a reopen.
+    pub fn send_due(&mut self, now_ns: u64) {
         let bus = &mut self.bus;
         let t = self.tick as f64 * self.dt;
         let rec = &mut self.recorder;
@@ -332,15 +386,19 @@ impl RigPlayer {
         if failed {
             self.bus_failed(now_ns);
         }
-        self.drain(now_ns);
-        self.watch.tick(self.tick);
-        if let Some(r) = self.recorder.as_mut() {
-            r.tick(t, &self.cmd, &self.fb);
-        }
-        self.tick += 1;
-        more
     }
 
+    /// Closes the tick: the watch's missing-frame check, the record's row, the next tick.
+    pub fn end_tick(&mut self) {
+        self.watch.tick(self.tick);
+        if let Some(r) = self.recorder.as_mut() {
+            r.tick(self.tick as f64 * self.dt, &self.cmd, &self.fb);
+        }
+        self.tick += 1;
+    }
+
+    /// Every frame the emulator sent since the last call: decoded into [`Self::fb`], checked
+    /// by the watch, recorded.
     pub fn drain(&mut self, now_ns: u64) {
         let t = self.tick as f64 * self.dt;
         loop {

@@ -284,14 +284,7 @@ fn rig_player(
     bus: Box<dyn Bus>,
     record: Option<RecordTo>,
 ) -> Result<RigPlayer, ReplayError> {
-    let period = model.step_ns();
-    let mut rig = RigPlayer::new(
-        cfg.rig_map(model, period)?,
-        bus,
-        model.default_inputs(),
-        model.outputs().len(),
-    );
-    rig.dt = period as f64 * 1e-9;
+    let mut rig = RigPlayer::for_hil(cfg, model, bus)?;
     if let Some(r) = record {
         rig.recorder = Some(RigRecorder::create(
             r.dir,
@@ -435,7 +428,6 @@ pub fn run_rig_realtime(
     } = case;
     let period = model.step_ns();
     let mut rig = rig_player(cfg, model, bus, record)?;
-    rig.watch = super::rig::Watch::new(&rig.map, period as f64 * 1e-9, cfg.state_signals());
     let outs = port_names(model.outputs());
     let mut tr = Tracker::new(name, &outs);
     let clock = MonotonicClock;
