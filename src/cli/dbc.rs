@@ -10,11 +10,11 @@ use leafhil::config;
 #[derive(Debug, Subcommand)]
 pub enum DbcCommand {
     /// Check that the HIL config binds to the DBC and that the bus load fits.
-    Check(CheckArgs),
+    Check(DbcCheckArgs),
 }
 
 #[derive(Debug, Args)]
-pub struct CheckArgs {
+pub struct DbcCheckArgs {
     /// DBC to check (default: the one the config names).
     pub dbc: Option<PathBuf>,
     #[arg(long, default_value = "config/hil.toml")]

@@ -12,11 +12,11 @@ use leafhil::config;
 #[derive(Debug, Subcommand)]
 pub enum LinkCommand {
     /// Read a CAN interface over netlink and compare it with a HIL config.
-    Check(CheckArgs),
+    Check(LinkCheckArgs),
 }
 
 #[derive(Debug, Args)]
-pub struct CheckArgs {
+pub struct LinkCheckArgs {
     /// The interface (can0, vcan0).
     pub iface: String,
     /// HIL config whose bitrate, DBC and transmit rate the link must serve.

@@ -16,16 +16,22 @@ use super::{ByteOrder, Cycle, Database, Defect, FD_LENGTHS, Message, Mux, Signal
 /// is a [`Defect`] of one message.
 #[derive(Debug, Error)]
 pub enum DbcError {
+    /// The file could not be read.
     #[error("{}: cannot read: {cause}", file.display())]
     Read {
+        /// The DBC file.
         file: PathBuf,
+        /// The operating system's error.
         cause: std::io::Error,
     },
+    /// The text is not DBC syntax.
     #[error("{}:{line}: DBC syntax: {reason}", file.display())]
     Parse {
+        /// The DBC file.
         file: PathBuf,
         /// 1-based line (1 where the parser gives none).
         line: usize,
+        /// What the parser expected.
         reason: String,
     },
 }

@@ -8,12 +8,15 @@
 //! with the file line, never a refusal of the whole file: only a message the config binds must
 //! be clean (the map refuses it by name). Per-frame packing never allocates and never panics.
 
+#![deny(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+
 mod load;
 
 use std::path::PathBuf;
 
 pub use load::{DbcError, MAX_PERIOD_MS};
 
+/// The order of a signal's bits in the payload (`@1` Intel, `@0` Motorola).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ByteOrder {
     /// Little endian; the start bit is the LSB.
@@ -25,6 +28,7 @@ pub enum ByteOrder {
 /// How the raw bits of a signal read as a number (`@1+`/`@1-`, `SIG_VALTYPE_ … : 1|2;`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ValueType {
+    /// Plain binary.
     Unsigned,
     /// Two's complement.
     Signed,
@@ -34,32 +38,48 @@ pub enum ValueType {
     Float64,
 }
 
+/// A signal's part in multiplexing.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Mux {
+    /// Always present.
     Plain,
+    /// The message's multiplexor (`M`): says which multiplexed signals a frame carries.
     Multiplexor,
     /// Present when the message's multiplexor reads this value (`mN`).
     Multiplexed(u64),
 }
 
+/// A signal as packed on the wire: where its bits are and how they read as a physical value.
 #[derive(Debug, Clone)]
 pub struct Signal {
+    /// Signal name.
     pub name: String,
     /// 1-based line of the `SG_` in the DBC (0 for signals built in code).
     pub line: usize,
+    /// Start bit in the DBC's numbering (Intel: the LSB; Motorola: the MSB, sawtooth).
     pub start_bit: u16,
+    /// Width [bits], 1…64.
     pub size: u8,
+    /// Byte order.
     pub order: ByteOrder,
+    /// How the raw bits read as a number.
     pub value_type: ValueType,
+    /// Physical = raw · factor + offset.
     pub factor: f64,
+    /// Physical = raw · factor + offset.
     pub offset: f64,
+    /// Smallest physical value; values are clamped to it where min < max (else: no range).
     pub min: f64,
+    /// Largest physical value; values are clamped to it where min < max (else: no range).
     pub max: f64,
+    /// Unit as the DBC writes it (`mm`, `N`).
     pub unit: String,
+    /// Its part in multiplexing.
     pub mux: Mux,
     /// `SG_MUL_VAL_` ranges of multiplexor values (inclusive) for which a multiplexed signal is
     /// present; empty means the `mN` value alone.
     pub mux_ranges: Vec<(u64, u64)>,
+    /// `CM_ SG_` comment.
     pub comment: Option<String>,
 }
 
@@ -75,6 +95,7 @@ pub enum Cycle {
 }
 
 impl Cycle {
+    /// The period [ms], if the DBC gives one.
     pub fn ms(self) -> Option<u32> {
         match self {
             Cycle::Ms(ms) => Some(ms),
@@ -88,33 +109,43 @@ impl Cycle {
 pub struct Defect {
     /// 1-based DBC line.
     pub line: usize,
+    /// What is wrong, with the values.
     pub text: String,
 }
 
+/// A message: its frame's ID and length, its signals, its period.
 #[derive(Debug, Clone)]
 pub struct Message {
+    /// Message name.
     pub name: String,
     /// 1-based line of the `BO_`.
     pub line: usize,
     /// The frame's CAN ID: 11 bits, or 29 bits when `extended` (bit 31 of the DBC's ID).
     pub id: u32,
+    /// A 29-bit ID.
     pub extended: bool,
     /// Payload length \[bytes\]: 0…8, or a CAN FD length 12…64.
     pub dlc: u8,
     /// The signals that passed the checks (a defective one is left out, with a defect).
     pub signals: Vec<Signal>,
+    /// Its `GenMsgCycleTime`.
     pub cycle: Cycle,
+    /// `CM_ BO_` comment.
     pub comment: Option<String>,
+    /// The sending node (`BO_ … NODE`), unless `Vector__XXX`.
     pub transmitter: Option<String>,
     /// Why this message cannot be bound, if anything; empty for a clean message.
     pub defects: Vec<Defect>,
 }
 
+/// A DBC as leafhil uses it: every message, each with the defects that keep it from being bound.
 #[derive(Debug, Clone)]
 pub struct Database {
+    /// The file it was loaded from.
     pub file: PathBuf,
     /// `"UTF-8"` or `"windows-1252"`: how the file's bytes were read.
     pub encoding: &'static str,
+    /// Every message in file order, defective ones included (with their defects).
     pub messages: Vec<Message>,
 }
 
@@ -148,6 +179,7 @@ impl Signal {
         }
     }
 
+    /// A float signal (IEEE 754): its raw bits are the value, never scaled to an integer.
     pub fn is_float(&self) -> bool {
         matches!(self.value_type, ValueType::Float32 | ValueType::Float64)
     }
@@ -192,6 +224,7 @@ impl Signal {
         m
     }
 
+    /// The signal's raw bits from a payload; bits beyond the payload read as 0.
     pub fn get_raw(&self, data: &[u8]) -> u64 {
         let mut raw = 0u64;
         for i in 0..self.size {
@@ -202,6 +235,7 @@ impl Signal {
         raw
     }
 
+    /// Writes the signal's raw bits into a payload; bits beyond it are left out.
     pub fn set_raw(&self, data: &mut [u8], raw: u64) {
         for i in 0..self.size {
             let p = self.position(i) as usize;
@@ -242,7 +276,12 @@ impl Signal {
     /// The raw value as a number before factor and offset: the integer, or the IEEE value.
     pub fn raw_number(&self, data: &[u8]) -> f64 {
         match self.value_type {
-            ValueType::Float32 => f32::from_bits(self.get_raw(data) as u32) as f64,
+            // A float32 signal is 32 bits wide (load checks it): the mask loses nothing.
+            ValueType::Float32 => {
+                f64::from(f32::from_bits(
+                    u32::try_from(self.get_raw(data) & 0xFFFF_FFFF).unwrap_or(0),
+                ))
+            }
             ValueType::Float64 => f64::from_bits(self.get_raw(data)),
             ValueType::Unsigned => self.get_raw(data) as f64,
             ValueType::Signed => self.raw_value(data) as f64,
@@ -286,6 +325,10 @@ impl Signal {
         let x = (v - self.offset) / self.factor;
         match self.value_type {
             ValueType::Float32 => {
+                #[expect(
+                    clippy::cast_possible_truncation,
+                    reason = "rounding to the DBC's binary32 is the encoding; an overflow to ±inf is caught below"
+                )]
                 let mut f = x as f32;
                 if x.is_nan() {
                     f = f32::NAN;
@@ -294,7 +337,7 @@ impl Signal {
                     f = f32::MAX.copysign(f);
                     clamped = true;
                 }
-                self.set_raw(data, f.to_bits() as u64);
+                self.set_raw(data, u64::from(f.to_bits()));
             }
             ValueType::Float64 => {
                 let mut f = x;
@@ -321,9 +364,16 @@ impl Signal {
                     clamped = true;
                     hi
                 } else {
-                    raw as i128
+                    #[expect(
+                        clippy::cast_possible_truncation,
+                        reason = "raw is a whole number within [lo, hi], which i128 holds"
+                    )]
+                    let r = raw as i128;
+                    r
                 };
-                self.set_raw(data, r as u64);
+                // Two's complement in the low 64 bits; set_raw keeps the signal's width of them.
+                let bits = u64::try_from(r & i128::from(u64::MAX)).unwrap_or(0);
+                self.set_raw(data, bits);
             }
         }
         clamped
@@ -369,10 +419,12 @@ impl Database {
         load::parse(path, text, "UTF-8")
     }
 
+    /// The message of that name.
     pub fn message(&self, name: &str) -> Option<&Message> {
         self.messages.iter().find(|m| m.name == name)
     }
 
+    /// The clean message with that ID (index, message); a defective one is never matched.
     pub fn by_id(&self, id: u32, extended: bool) -> Option<(usize, &Message)> {
         self.messages
             .iter()
@@ -389,6 +441,7 @@ impl Database {
 }
 
 impl Message {
+    /// The signal of that name (index, signal).
     pub fn signal(&self, name: &str) -> Option<(usize, &Signal)> {
         self.signals
             .iter()
@@ -396,6 +449,7 @@ impl Message {
             .find(|(_, s)| s.name == name)
     }
 
+    /// The multiplexor signal, if the message is multiplexed.
     pub fn multiplexor(&self) -> Option<&Signal> {
         self.signals.iter().find(|s| s.mux == Mux::Multiplexor)
     }
