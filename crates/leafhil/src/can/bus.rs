@@ -9,21 +9,31 @@ use thiserror::Error;
 use super::Frame;
 use super::link::CanState;
 
+/// Why a bus call failed; every variant names the interface.
 #[derive(Debug, Error)]
 pub enum BusError {
+    /// The socket could not be opened or bound (no such interface, no CAN support).
     #[error("cannot open CAN interface {iface}: {cause}")]
     Open {
+        /// The interface.
         iface: Arc<str>,
+        /// The system call's error.
         cause: std::io::Error,
     },
+    /// The interface went down (`ENETDOWN`): the link watcher brings it back.
     #[error("CAN interface {iface} is down: {cause}")]
     Down {
+        /// The interface.
         iface: Arc<str>,
+        /// The system call's error.
         cause: std::io::Error,
     },
+    /// Any other read or write failure.
     #[error("CAN I/O on {iface}: {cause}")]
     Io {
+        /// The interface.
         iface: Arc<str>,
+        /// The system call's error.
         cause: std::io::Error,
     },
 }
@@ -34,18 +44,29 @@ pub const CAN_ERR_BUSOFF: u32 = 0x040;
 /// Error frames by cause (linux/can/error.h classes), and what the backend dropped.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 pub struct BusStats {
+    /// Frames sent.
     pub tx_frames: u64,
+    /// Data frames received.
     pub rx_frames: u64,
     /// Frames the backend could not queue (transmit buffer full, peer queue full).
     pub tx_dropped: u64,
+    /// `CAN_ERR_TX_TIMEOUT`: a send timed out in the driver.
     pub err_tx_timeout: u64,
+    /// `CAN_ERR_LOSTARB`: arbitration lost.
     pub err_lost_arbitration: u64,
+    /// `CAN_ERR_CRTL`: controller problems (error-warning, error-passive, overflows).
     pub err_controller: u64,
+    /// `CAN_ERR_PROT`: protocol violations (bit, form, stuff errors).
     pub err_protocol: u64,
+    /// `CAN_ERR_TRX`: transceiver status.
     pub err_transceiver: u64,
+    /// `CAN_ERR_ACK`: no one acknowledged a frame (alone on the bus, or the rig is off).
     pub err_no_ack: u64,
+    /// `CAN_ERR_BUSOFF`: the controller went bus-off.
     pub err_bus_off: u64,
+    /// `CAN_ERR_BUSERROR`: bus errors.
     pub err_bus_error: u64,
+    /// `CAN_ERR_RESTARTED`: the controller restarted after bus-off.
     pub err_restarted: u64,
     /// Remote (RTR) frames received: they carry no signals and are read and counted.
     pub rx_remote: u64,
@@ -108,6 +129,7 @@ pub enum Sent {
 /// One read from the bus.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Received {
+    /// A data frame.
     Data(Frame),
     /// A remote, error or otherwise signal-less frame, counted in [`BusStats`]: returned so
     /// the reader counts it against its per-cycle budget (a flood of them cannot hold the
@@ -131,8 +153,10 @@ pub trait Bus: Send {
             }
         }
     }
+    /// The counters since the endpoint was opened.
     fn stats(&self) -> BusStats;
     /// Tries to bring the endpoint back after an error; `Ok(true)` if it is up again.
     fn reopen(&mut self) -> Result<bool, BusError>;
+    /// The interface's name (`vcan0`, `sim`).
     fn name(&self) -> &str;
 }

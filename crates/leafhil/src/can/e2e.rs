@@ -42,6 +42,7 @@ impl Crc {
         }
     }
 
+    /// Bytes the CRC occupies in the payload.
     pub fn bytes(self) -> usize {
         match self {
             Crc::Crc8 => 1,
@@ -116,6 +117,7 @@ impl DataId {
         }
     }
 
+    /// The bytes that go into the CRC ahead of the payload.
     pub fn bytes(&self) -> &[u8] {
         &self.bytes[..self.len as usize]
     }
@@ -127,9 +129,12 @@ pub fn crc8(data_id: &DataId, payload: &[u8], crc_byte: usize) -> u8 {
     Crc::Crc8.compute(data_id, payload, crc_byte) as u8
 }
 
+/// What the E2E check says of a received frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Verdict {
+    /// CRC right, counter in sequence.
     Ok,
+    /// The CRC does not match: no signal of the frame is used.
     BadCrc,
     /// Counter out of range (15).
     BadCounter,
@@ -189,6 +194,7 @@ impl Checker {
         self.candidate = None;
     }
 
+    /// A frame in sequence has been seen since start-up or the last reset.
     pub fn synchronised(&self) -> bool {
         self.last.is_some()
     }
@@ -250,6 +256,7 @@ impl Counter {
         (self.0 + COUNTER_MODULO - 1) % COUNTER_MODULO
     }
 
+    /// The value for the next frame, then one step on (modulo 15).
     pub fn advance(&mut self) -> u8 {
         let c = self.0;
         self.0 = (self.0 + 1) % COUNTER_MODULO;

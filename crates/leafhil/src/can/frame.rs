@@ -9,16 +9,21 @@ use thiserror::Error;
 /// Largest payload (CAN FD).
 pub const MAX_DATA: usize = 64;
 
+/// Why a frame cannot be made.
 #[derive(Debug, Error, Clone, Copy, PartialEq, Eq)]
 pub enum FrameError {
+    /// The ID (first) does not fit the bits (second) of a standard or extended frame.
     #[error("CAN ID {0:#x} does not fit {1} bits")]
     IdOutOfRange(u32, u8),
+    /// More payload bytes than a frame carries.
     #[error("payload of {0} bytes is too long (classic CAN 8, CAN FD 64)")]
     TooLong(usize),
+    /// A remote or error frame was asked to become a data frame.
     #[error("remote and error frames carry no signals")]
     NotData,
 }
 
+/// A CAN or CAN FD data frame, `Copy` and at most 64 bytes: what leafhil sends and reads.
 #[derive(Clone, Copy, PartialEq, Eq)]
 pub struct Frame {
     id: u32,
@@ -74,18 +79,23 @@ impl Frame {
         })
     }
 
+    /// The CAN ID: 11 bits, or 29 bits when [`Self::is_extended`].
     pub fn raw_id(&self) -> u32 {
         self.id
     }
+    /// A 29-bit ID.
     pub fn is_extended(&self) -> bool {
         self.extended
     }
+    /// A CAN FD frame (payloads up to 64 bytes).
     pub fn is_fd(&self) -> bool {
         self.fd
     }
+    /// The payload.
     pub fn data(&self) -> &[u8] {
         &self.data[..self.len as usize]
     }
+    /// The payload, to write signals into.
     pub fn data_mut(&mut self) -> &mut [u8] {
         &mut self.data[..self.len as usize]
     }

@@ -33,6 +33,9 @@ enum Sock {
     Fd(CanFdSocket),
 }
 
+/// A kernel CAN interface (`vcan0`, `can0`) as a [`super::Bus`]: a non-blocking raw CAN or
+/// CAN FD socket that reads error frames, reopens after the interface went down, and counts
+/// what it drops.
 pub struct SocketCanBus {
     iface: Arc<str>,
     sock: Option<Sock>,
