@@ -164,6 +164,7 @@ impl HilConfig {
         .map_err(|e| self.bind_error(e))
     }
 
+    /// The loop's settings from the `[watchdog]` table, at the model's step `period_ns` \[ns\].
     pub fn loop_settings(&self, period_ns: u64) -> crate::rt::hil::LoopSettings {
         let w = &self.spec.watchdog;
         let ms = |v: f64| crate::num::saturating_u64(v * 1e6);

@@ -5,6 +5,8 @@
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
+/// Where the loop gets its time and waits for its deadlines: real ([`MonotonicClock`],
+/// [`SpinClock`]) or mock ([`MockClock`]). Integer nanoseconds, so a replay is exact.
 pub trait Clock: Send {
     /// Monotonic time \[ns\].
     fn now_ns(&self) -> u64;
@@ -22,6 +24,7 @@ pub struct MonotonicClock;
 /// deadline instead of after it, at the price of a core kept busy for `spin_ns` a cycle.
 #[derive(Debug, Clone, Copy)]
 pub struct SpinClock {
+    /// Time before each deadline spent spinning rather than sleeping \[ns\].
     pub spin_ns: u64,
 }
 
@@ -93,15 +96,19 @@ pub struct MockClock {
 }
 
 impl MockClock {
+    /// A mock clock standing at `start_ns` \[ns\].
     pub fn new(start_ns: u64) -> Self {
         Self {
             t: Arc::new(AtomicU64::new(start_ns)),
             wake_latency: Arc::new(AtomicU64::new(0)),
         }
     }
+    /// Moves the clock `ns` \[ns\] on (the test's hand, between cycles).
     pub fn advance(&self, ns: u64) {
         self.t.fetch_add(ns, Ordering::SeqCst);
     }
+    /// Makes each `sleep_until` overshoot its deadline by `ns` \[ns\], as a loaded kernel's
+/// wake-up would.
     pub fn set_wake_latency(&self, ns: u64) {
         self.wake_latency.store(ns, Ordering::SeqCst);
     }

@@ -25,7 +25,12 @@ pub enum FaultKind {
     /// Send the message's CRC wrong.
     CorruptCrc,
     /// Send signal (index in the message) at a fixed physical value.
-    Stick { signal: usize, value: f64 },
+    Stick {
+        /// The signal's index in the message's bound signals.
+        signal: usize,
+        /// The physical value it is stuck at.
+        value: f64,
+    },
     /// Send nothing at all.
     StopTx,
     /// Make every cycle this many µs longer (to provoke overruns).
@@ -94,8 +99,12 @@ impl FaultKind {
 /// `cycles` cycles (`None`: until cleared).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FaultRequest {
+    /// What the fault does.
     pub kind: FaultKind,
+    /// The sent message it acts on (index in send order); ignored by the faults of the whole
+    /// loop ([`FaultKind::StopTx`], [`FaultKind::AddExecUs`]).
     pub tx: usize,
+    /// For how many cycles; `None`: until cleared.
     pub cycles: Option<u64>,
     /// Who asked: [`super::requests::WHO`] index.
     pub who: u8,
@@ -104,6 +113,7 @@ pub struct FaultRequest {
 /// A command for the loop.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum FaultCommand {
+    /// Start a fault.
     Inject(FaultRequest),
     /// End every active fault.
     ClearAll,
@@ -134,7 +144,9 @@ pub struct Faults {
     next: usize,
     /// Per sent message, what the map applies (allocated once, at the map's size).
     pub tx: Vec<TxFault>,
+    /// The loop enters FAULT while this is set (a forced-fault request).
     pub force_fault: bool,
+    /// Extra busy time added to every cycle \[ns\] (an [`FaultKind::AddExecUs`] fault).
     pub add_exec_ns: u64,
     /// Requests refused (the set full, a message that does not exist).
     pub refused: u64,
@@ -143,6 +155,7 @@ pub struct Faults {
 }
 
 impl Faults {
+    /// No fault active, for a map that sends `tx_count` messages.
     pub fn new(tx_count: usize) -> Self {
         Self {
             active: [None; MAX_ACTIVE],

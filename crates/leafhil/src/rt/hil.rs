@@ -30,8 +30,11 @@ pub enum OutputPolicy {
     Ramp,
 }
 
+/// How the loop runs: its period, when overruns fault, what it sends in FAULT. From the HIL
+/// config's `[watchdog]` table ([`crate::config::hil::HilConfig::loop_settings`]).
 #[derive(Debug, Clone, Copy)]
 pub struct LoopSettings {
+    /// The cycle \[ns\]: the model's step. Default 1 ms.
     pub period_ns: u64,
     /// Consecutive overruns that drive the state to FAULT.
     pub overrun_fault_after: u32,
@@ -39,7 +42,9 @@ pub struct LoopSettings {
     pub grace_ns: u64,
     /// On-time running that clears an overrun fault \[ns\].
     pub recover_ns: u64,
+    /// What the loop sends while in FAULT. Default [`OutputPolicy::Hold`].
     pub policy: OutputPolicy,
+    /// With [`OutputPolicy::Ramp`]: the ramp to zero \[ns\]. Default 200 ms.
     pub ramp_ns: u64,
     /// Most frames read in one cycle, so a flooded bus cannot starve the step.
     pub max_rx_per_cycle: usize,
@@ -59,17 +64,27 @@ impl Default for LoopSettings {
     }
 }
 
+/// How a run ended: state, counters, the bus, and the three timing histograms' summaries.
 #[derive(Debug, Clone, Serialize)]
 pub struct RunSummary {
+    /// The state at the end.
     pub state: State,
     /// Why the loop is in FAULT at the end (`-` when it is not), and why it last entered it.
     pub fault_reason: String,
+    /// Why the loop last entered FAULT (`-` if it never did).
     pub last_fault_reason: String,
+    /// The loop's counters.
     pub counters: Counters,
+    /// The bus's counters.
     pub bus: BusStats,
+    /// Wake-up latency: how late the thread woke after each deadline.
     pub wake_latency: Summary,
+    /// Execution: from the wake-up to the last frame handed to the bus.
     pub execution: Summary,
+    /// From the deadline to the last frame handed to the bus: wake latency plus execution,
+    /// what the rig sees.
     pub wake_to_tx_done: Summary,
+    /// The cycle \[µs\].
     pub period_us: f64,
     /// (message, frames the bus did not take), in send (arbitration) order.
     pub tx_drops: Vec<(String, u64)>,
@@ -110,7 +125,8 @@ pub trait CycleObserver: Send {
 /// let map = h.emulator_map(model.as_ref(), period).unwrap();
 /// let mut nodes = sim::bus(2, 64);
 /// let clock = MockClock::new(1_000_000_000);
-/// let mut hil = Hil::new(model, map, Box::new(nodes.pop().unwrap()), Box::new(clock), h.loop_settings(period));
+/// let mut hil = Hil::new(model, map, Box::new(nodes.pop().unwrap()), Box::new(clock),
+/// h.loop_settings(period));
 /// for _ in 0..10 {
 ///     hil.cycle();
 /// }
@@ -171,6 +187,8 @@ pub struct Hil {
 }
 
 impl Hil {
+    /// The loop over `model`, `map` and `bus`, timed by `clock`; it starts in INIT and reaches RUN
+    /// once every received message has been seen and none timed out.
     pub fn new(
         model: Box<dyn Model>,
         map: CanMap,
@@ -227,11 +245,14 @@ impl Hil {
         }
     }
 
+    /// Hands every cycle's timing record to the jitter logger on `tx` (never waiting: a full
+    /// channel counts a drop).
     pub fn with_jitter(mut self, tx: Sender<CycleRecord>) -> Self {
         self.jitter = Some(tx);
         self
     }
 
+    /// Shows every cycle to `o` (the loop record).
     pub fn with_observer(mut self, o: Box<dyn CycleObserver>) -> Self {
         self.observer = Some(o);
         self
@@ -304,24 +325,32 @@ impl Hil {
         self.observer.take()
     }
 
+    /// The loop's state.
     pub fn state(&self) -> State {
         self.state
     }
+    /// The model it runs.
     pub fn model(&self) -> &dyn Model {
         self.model.as_ref()
     }
+    /// Its CAN map.
     pub fn map(&self) -> &CanMap {
         &self.map
     }
+    /// The loop's counters.
     pub fn counters(&self) -> Counters {
         self.counters
     }
+    /// The bus's counters.
     pub fn bus_stats(&self) -> BusStats {
         self.bus.stats()
     }
+    /// The inputs the last cycle used (decoded from the rig's frames, held where none came).
     pub fn inputs(&self) -> &[f64] {
         &self.inputs
     }
+    /// The outputs the model produced in the last cycle (before the FAULT policy: see
+    /// [`Self::sent`]).
     pub fn outputs(&self) -> &[f64] {
         &self.outputs
     }
@@ -693,6 +722,7 @@ impl Hil {
         });
     }
 
+    /// How the run stands: state, counters, the bus, the timing summaries.
     pub fn summary(&self) -> RunSummary {
         let names = self.map.rx_names();
         let timeouts = self.map.timeouts(self.clock.now_ns());
@@ -710,6 +740,7 @@ impl Hil {
         }
     }
 
+    /// The three timing histograms by name: `wake_latency`, `execution`, `wake_to_tx_done`.
     pub fn histograms(&self) -> [(&'static str, &Histogram); 3] {
         [
             ("wake_latency", &self.hist_latency),

@@ -16,6 +16,7 @@ pub fn show_us(v: f64) -> String {
     }
 }
 
+/// Durations in 1 µs buckets to 20 ms, an overflow count, the exact minimum and maximum.
 #[derive(Clone)]
 pub struct Histogram {
     counts: Vec<u32>,
@@ -34,12 +35,19 @@ impl Default for Histogram {
 /// Percentiles of a histogram \[µs\].
 #[derive(Debug, Clone, Copy, Default, Serialize, PartialEq)]
 pub struct Summary {
+    /// Samples.
     pub count: u64,
+    /// Smallest sample \[µs\] (exact).
     pub min_us: f64,
+    /// Median \[µs\] (bucket upper edge).
     pub p50_us: f64,
+    /// 90th percentile \[µs\].
     pub p90_us: f64,
+    /// 99th percentile \[µs\].
     pub p99_us: f64,
+    /// 99.9th percentile \[µs\].
     pub p999_us: f64,
+    /// Largest sample \[µs\] (exact).
     pub max_us: f64,
     /// Samples beyond the 20 ms range; a quantile among them reads as 20 000 µs and prints
     /// as "> 20 ms".
@@ -47,6 +55,7 @@ pub struct Summary {
 }
 
 impl Histogram {
+    /// An empty histogram (its 20 000 buckets allocated here, never in the loop).
     pub fn new() -> Self {
         Self {
             counts: vec![0; BUCKETS],
@@ -57,6 +66,7 @@ impl Histogram {
         }
     }
 
+    /// Counts one duration `ns` \[ns\]; O(1), no allocation.
     #[inline]
     pub fn record(&mut self, ns: u64) {
         let b = (ns / 1000) as usize;
@@ -95,6 +105,7 @@ impl Histogram {
         RANGE_US
     }
 
+    /// Count, extremes and the percentiles.
     pub fn summary(&self) -> Summary {
         if self.n == 0 {
             return Summary::default();

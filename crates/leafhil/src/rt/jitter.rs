@@ -10,7 +10,10 @@ use crossbeam_channel::{Receiver, Sender, bounded};
 
 use super::status::{CycleRecord, FaultReason, State, timed_out};
 
+/// The jitter logger's thread: it takes the loop's cycle records off the loop, writes the CSV,
+/// prints the progress line.
 pub struct Logger {
+    /// Where the loop hands its cycle records (bounded; the loop never waits on it).
     pub tx: Sender<CycleRecord>,
     handle: JoinHandle<std::io::Result<()>>,
 }

@@ -7,6 +7,8 @@ use thread_priority::{
     set_thread_priority_and_policy, thread_native_id,
 };
 
+/// The loop thread's real-time set-up (the HIL config's `[realtime]` table): memory locked,
+/// SCHED_FIFO, a CPU of its own.
 #[derive(Debug, Clone, Copy, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RtSetup {

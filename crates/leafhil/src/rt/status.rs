@@ -57,6 +57,7 @@ impl std::fmt::Display for State {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum FaultReason {
+    /// Not in FAULT.
     #[default]
     None = 0,
     /// A receive watchdog expired (which ones: the `TIMEOUT_*` flags).
@@ -146,6 +147,8 @@ pub const RUNTIME: [&str; 15] = [
     "can_state",
 ];
 
+/// The runtime values' names (`@state`, `@cycle` … as a sent signal binds them, without the `@`),
+/// then one `timeout.MESSAGE` flag per received message.
 pub fn runtime_names(rx_names: &[String]) -> Vec<String> {
     RUNTIME
         .iter()
@@ -154,38 +157,56 @@ pub fn runtime_names(rx_names: &[String]) -> Vec<String> {
         .collect()
 }
 
+/// The loop's counters since it started; each only ever grows (the `max_` one excepted, which is a
+/// maximum).
 #[derive(Debug, Clone, Copy, Default, Serialize, PartialEq, Eq)]
 pub struct Counters {
+    /// Cycles run.
     pub cycles: u64,
+    /// Cycles that ended on or after the next deadline.
     pub overruns: u64,
+    /// The longest run of consecutive overruns.
     pub max_consecutive_overruns: u32,
+    /// Received frames E2E rejected (bad CRC, counter out of sequence).
     pub bad_frames: u64,
     /// Good frames that could not be accepted yet: the first of a sequence (start-up, after a
     /// gap) — E2E accepts the second of two in a row.
     pub unsequenced_frames: u64,
+    /// Frames with an ID the map does not receive.
     pub unknown_ids: u64,
+    /// Received frames with a value outside its DBC range (decoded clamped to it).
     pub clamped_inputs: u64,
+    /// Cycles in which a sent value had to be clamped to its signal's range or width.
     pub clamped_outputs: u64,
+    /// Model steps that failed (the model's outputs then held).
     pub model_faults: u64,
     /// Cycles in which an output to be sent was not a finite number.
     pub invalid_outputs: u64,
+    /// Cycle records the jitter logger could not take (its channel full): timing lost, the loop not
+    /// slowed.
     pub jitter_drops: u64,
+    /// Bus sends or reads that failed.
     pub bus_errors: u64,
+    /// Times the loop entered FAULT.
     pub fault_entries: u64,
     /// Live-tuning changes applied at a cycle boundary, and refused by the model.
     pub tunes_applied: u64,
+    /// Live-tuning changes the model refused.
     pub tunes_refused: u64,
     /// Fault-injection requests the loop refused (the set full, no such message).
     pub faults_refused: u64,
     /// Rebuilt models taken at a cycle boundary, and refused (other ports or step).
     pub model_swaps: u64,
+    /// Rebuilt models refused.
     pub swaps_refused: u64,
 }
 
 /// What one cycle did, in the loop's clock.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct CycleRecord {
+    /// The cycle's number, from 0.
     pub cycle: u64,
+    /// The cycle's deadline on the loop's clock \[ns\].
     pub deadline_ns: u64,
     /// Wake time minus deadline.
     pub latency_ns: u64,
@@ -193,6 +214,7 @@ pub struct CycleRecord {
     pub exec_ns: u64,
     /// Time spent in the transmit calls.
     pub tx_ns: u64,
+    /// The cycle ended on or after the next deadline.
     pub overrun: bool,
     /// The state machine's state after this cycle.
     pub state: State,

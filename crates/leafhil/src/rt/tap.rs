@@ -22,6 +22,7 @@ pub const LATENCY_BINS: usize = 1000;
 pub struct Snapshot {
     /// Snapshots published before this one (0: none yet).
     pub seq: u64,
+    /// The loop cycle it shows.
     pub cycle: u64,
     /// The cycle's deadline since the loop started \[ns\].
     pub t_ns: u64,
@@ -29,17 +30,23 @@ pub struct Snapshot {
     pub state: State,
     /// Why it is in FAULT ([`FaultReason::None`] outside it).
     pub fault_reason: FaultReason,
+    /// That cycle's wake latency \[ns\].
     pub latency_ns: u64,
+    /// That cycle's execution, wake to the last frame out \[ns\].
     pub exec_ns: u64,
+    /// The loop's counters.
     pub counters: Counters,
+    /// The bus's counters.
     pub bus: BusStats,
     /// The model's inputs as the loop used them, its outputs as the model produced them.
     pub inputs: Vec<f64>,
+    /// The outputs, in port order.
     pub outputs: Vec<f64>,
     /// [`super::hil::runtime_names`] values (`@state` … and `timeout.<message>`).
     pub runtime: Vec<f64>,
     /// Wake latency, 1 µs bins from 0; `latency_over`: samples at 1 ms or more.
     pub latency_hist: Vec<u32>,
+    /// Wake-latency samples past the bins.
     pub latency_over: u64,
 }
 
