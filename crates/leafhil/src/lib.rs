@@ -7,6 +7,8 @@
 //! server, progress bars and the report's plots live in the `leafhil` binary (the workspace's
 //! root package), with `anyhow`: this library has none of them.
 
+#![deny(missing_docs)]
+
 pub use leafhil_model as model;
 
 pub mod can;

@@ -21,9 +21,11 @@ use super::{ConfigError, from_toml, read_text};
 use crate::can::map::TxMessage;
 use crate::rt::fault::{FaultCommand, FaultKind, FaultRequest};
 
+/// A fault scenario file (`--faults`): faults the loop plays by its own cycle count.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ScenarioFile {
+    /// `[[fault]]` entries, in any order (sorted by start time when loaded).
     #[serde(default)]
     pub fault: Vec<FaultSpec>,
 }

@@ -32,8 +32,11 @@ pub struct HilFile {
     /// Largest bus load `leafhil dbc check` accepts [%]. Default 50.
     #[serde(default = "default_load")]
     pub max_bus_load_percent: f64,
+    /// `[watchdog]`: receive and overrun watchdogs, the FAULT policy. Default: see
+    /// [`WatchdogConfig`].
     #[serde(default)]
     pub watchdog: WatchdogConfig,
+    /// `[realtime]`: the loop thread's real-time set-up. Default: see [`RtSetup`].
     #[serde(default)]
     pub realtime: RtSetup,
     /// Messages the emulator receives.
@@ -51,6 +54,7 @@ fn default_load() -> f64 {
     50.0
 }
 
+/// The `[watchdog]` table: when the loop faults and what it sends then.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct WatchdogConfig {
@@ -81,14 +85,20 @@ impl Default for WatchdogConfig {
 /// A parsed HIL config with its paths made absolute-ish (joined to the file's folder).
 #[derive(Debug, Clone)]
 pub struct HilConfig {
+    /// The HIL config file.
     pub file: PathBuf,
+    /// The model config, relative to the HIL config's folder.
     pub model_path: PathBuf,
+    /// The DBC, relative to the HIL config's folder.
     pub dbc_path: PathBuf,
+    /// The file as parsed.
     pub spec: HilFile,
     /// The file's text, to place binding errors on their line.
     pub text: String,
 }
 
+/// Reads and checks a HIL config: the file, its watchdog values; the model and DBC are named here
+/// and loaded by their users.
 pub fn load(path: &Path) -> Result<HilConfig, ConfigError> {
     let text = super::read_text(path)?;
     let spec: HilFile = super::from_toml(path, &text)?;
@@ -116,8 +126,10 @@ pub fn load(path: &Path) -> Result<HilConfig, ConfigError> {
 /// Errors building the CAN side of a HIL config.
 #[derive(Debug, thiserror::Error)]
 pub enum HilError {
+    /// The model config is refused.
     #[error(transparent)]
     Config(#[from] Box<ConfigError>),
+    /// The DBC cannot be read or parsed.
     #[error(transparent)]
     Dbc(#[from] crate::can::dbc::DbcError),
     /// A binding refused, placed on the key's line in the HIL config.
@@ -181,8 +193,6 @@ impl HilConfig {
 }
 
 impl HilConfig {
-    /// The rig controller's side of the same map: it sends what the emulator receives and
-    /// receives what the emulator sends, on ports named like the model's (`z.z_mm` …).
     /// (message, signal) of the emulator's `@state`, `@fault_reason` and `@overruns` as the
     /// config binds them, for the rig's [`crate::replay::rig::Watch`].
     pub fn state_signals(&self) -> [Option<(String, String)>; 3] {
@@ -197,6 +207,8 @@ impl HilConfig {
         [find("@state"), find("@fault_reason"), find("@overruns")]
     }
 
+    /// The rig controller's side of the same map: it sends what the emulator receives and
+    /// receives what the emulator sends, on ports named like the model's (`z.z_mm` …).
     pub fn rig_map(
         &self,
         model: &dyn crate::model::Model,

@@ -10,25 +10,41 @@ use thiserror::Error;
 use super::record::{RIG_FORMAT, Side};
 use super::trace::{TraceError, parse_candump};
 
+/// Why a rig record could not be exported.
 #[derive(Debug, Error)]
 pub enum ExportError {
+    /// A file of the record could not be read.
     #[error("{}: cannot read: {cause}", file.display())]
     Read {
+        /// The file.
         file: PathBuf,
+        /// The operating system's error.
         cause: std::io::Error,
     },
+    /// `rig.json` is missing what the export needs, or is not a rig record's.
     #[error("{}: {reason}", file.display())]
-    Meta { file: PathBuf, reason: String },
+    Meta {
+        /// The file.
+        file: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+    /// `bus.log` does not read as a candump log.
     #[error(transparent)]
     Log(#[from] TraceError),
+    /// A frame the target format cannot carry.
     #[error("{}:{line}: {reason}", file.display())]
     Unsupported {
+        /// The log.
         file: PathBuf,
+        /// 1-based line of the frame.
         line: usize,
+        /// Why the format cannot carry it.
         reason: String,
     },
 }
 
+/// The log formats a rig record exports to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Format {
     /// candump `-L` (`(sec.usec) iface id#data`).

@@ -34,6 +34,7 @@ pub struct LoadCaseFile {
     pub channels: Vec<ChannelFile>,
 }
 
+/// One `[[channel]]` of a load-case file: a command port and its time function.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ChannelFile {
@@ -48,20 +49,33 @@ pub struct ChannelFile {
 #[serde(deny_unknown_fields, tag = "kind", rename_all = "snake_case")]
 pub enum Segment {
     /// Constant `value` (default: where the channel is) for `duration_s`.
-    Hold { duration_s: f64, value: Option<f64> },
+    Hold {
+        /// How long \[s\].
+        duration_s: f64,
+        /// The value; default: where the channel is.
+        value: Option<f64>,
+    },
     /// Linear from where the channel is (or `from`) to `to` over `duration_s`.
     Ramp {
+        /// How long \[s\].
         duration_s: f64,
+        /// The value at the end.
         to: f64,
+        /// The value at the start; default: where the channel is.
         from: Option<f64>,
     },
     /// `offset + amplitude·sin(2π f t + phase)` (t from the segment start) for `duration_s`;
     /// `offset` defaults to where the channel is.
     Sine {
+        /// How long \[s\].
         duration_s: f64,
+        /// Amplitude, in the port's unit.
         amplitude: f64,
+        /// Frequency \[Hz\].
         frequency_hz: f64,
+        /// The mean; default: where the channel is.
         offset: Option<f64>,
+        /// Phase at the segment's start \[°\]. Default 0.
         #[serde(default)]
         phase_deg: f64,
     },
@@ -84,8 +98,11 @@ struct Channel {
 /// A load case bound to a model's input ports.
 #[derive(Debug, Clone)]
 pub struct LoadCase {
+    /// The case's name (`K1`).
     pub name: String,
+    /// What it loads, in words (the paper's Table 1 row).
     pub description: String,
+    /// Its length \[s\].
     pub duration_s: f64,
     channels: Vec<Channel>,
     modes: Vec<(usize, f64)>,
@@ -150,6 +167,8 @@ impl LoadCase {
         Self::parse(path, &text, ports, dt)
     }
 
+    /// A load case from the text of its file (`path` names it in errors), bound to the
+    /// model's `(port, default)` inputs at a tick of `dt` \[s\].
     pub fn parse(
         path: &Path,
         text: &str,
@@ -289,6 +308,7 @@ impl LoadCase {
         })
     }
 
+    /// Its length in loop ticks.
     pub fn ticks(&self) -> u64 {
         self.ticks
     }

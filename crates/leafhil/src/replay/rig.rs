@@ -19,9 +19,13 @@ pub trait Stimulus: Send {
 /// A vertical sine, for a quick live rig: z = A·sin(2π f t) on every vertical displacement
 /// port (one spring's `z.z_mm`, every axle end of a truck), everything else at defaults.
 pub struct Sine {
+    /// The input ports it drives (see [`Sine::vertical_ports`]).
     pub ports: Vec<usize>,
+    /// Amplitude \[mm\].
     pub amplitude: f64,
+    /// Frequency \[Hz\].
     pub frequency_hz: f64,
+    /// A tick \[s\].
     pub dt: f64,
 }
 
@@ -49,17 +53,26 @@ impl Stimulus for Sine {
     }
 }
 
+/// The rig controller's side of a session, in software: it sends the rig's command frames
+/// from a [`Stimulus`] tick by tick, reads the emulator's frames back into feedback ports, and
+/// checks them as a rig's safety logic would ([`Watch`]). `replay`, `run --rig` and the tests
+/// all drive the emulator through it.
 pub struct RigPlayer {
+    /// The rig's record, if the session keeps one.
     pub recorder: Option<super::record::RigRecorder>,
     /// Seconds per tick, for the record's timestamps.
     pub dt: f64,
+    /// The rig's side of the HIL config's map (it sends what the emulator receives).
     pub map: CanMap,
+    /// The rig's bus node.
     pub bus: Box<dyn Bus>,
     /// Command ports (the model's input names), preset to the model's defaults.
     pub cmd: Vec<f64>,
     /// Feedback ports (the model's output names).
     pub fb: Vec<f64>,
+    /// The next tick.
     pub tick: u64,
+    /// Frames received from the emulator.
     pub frames_in: u64,
     /// Frames the bus refused (counted, not recorded).
     pub unsent: u64,
@@ -77,15 +90,19 @@ pub struct RigPlayer {
 /// FAULT_REASON and OVERRUNS. Each finding keeps the tick it was first seen at.
 #[derive(Debug, Clone, Default)]
 pub struct Watch {
+    /// One per received message, in the map's order.
     pub messages: Vec<MessageWatch>,
     /// The emulator's state (0…3), fault reason and overrun count as last decoded, with the
     /// signals they come from: (message, signal) in the rig map's database.
     pub state: Option<u64>,
+    /// The emulator's fault reason code as last decoded.
     pub fault_reason: Option<u64>,
+    /// The emulator's overrun count as last decoded.
     pub overruns: Option<u64>,
     state_signals: [Option<(usize, usize)>; 3],
-    /// First tick the emulator reported FAULT, and that its overruns grew.
+    /// First tick the emulator reported FAULT.
     pub fault_at: Option<u64>,
+    /// First tick its overrun count grew.
     pub overruns_grew_at: Option<u64>,
 }
 
@@ -99,7 +116,7 @@ pub const FLAT_FRAMES: u32 = 50;
 pub struct MessageWatch {
     /// DBC message name.
     pub name: String,
-    /// Its period [ticks].
+    /// Its period \[ticks\].
     pub period: u64,
     /// Tick of the last frame (accepted or rejected).
     pub last_seen: Option<u64>,
@@ -308,6 +325,8 @@ impl Watch {
 }
 
 impl RigPlayer {
+    /// A player on `map` and `bus` whose commands start at `defaults`, with `n_fb` feedback
+    /// ports (unread: NaN); no record, no watch (see [`Self::for_hil`]).
     pub fn new(map: CanMap, bus: Box<dyn Bus>, defaults: Vec<f64>, n_fb: usize) -> Self {
         Self {
             recorder: None,

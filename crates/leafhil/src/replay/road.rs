@@ -30,8 +30,9 @@ pub const CLASSES: [(char, f64); 8] = [
 
 /// Reference spatial frequency n₀ [cycle/m].
 pub const N0: f64 = 0.1;
-/// The standard's band [cycle/m].
+/// The lower end of the standard's band [cycle/m].
 pub const N_MIN: f64 = 0.011;
+/// The upper end of the standard's band [cycle/m].
 pub const N_MAX: f64 = 2.83;
 
 /// G_d(n₀) of a class letter \[m³\], or `None`.
@@ -56,8 +57,9 @@ pub struct RoadSpec {
     pub duration: f64,
     /// Sample interval of the trace \[s\].
     pub dt: f64,
-    /// Distance of axles 2 and 3 behind the front axle \[m\].
+    /// Distance of axle 2 behind the front axle \[m\].
     pub axle2_behind: f64,
+    /// Distance of axle 3 behind the front axle \[m\].
     pub axle3_behind: f64,
     /// Front spring track (the front springs' seat spacing) \[m\], for the axle's roll.
     pub front_track: f64,
@@ -69,11 +71,13 @@ pub struct RoadSpec {
     pub ramp: f64,
     /// Harmonics per track.
     pub harmonics: usize,
+    /// Seed of the phases: the same seed, the same road.
     pub seed: u64,
 }
 
 /// One track's profile: (spatial frequency [cycle/m], amplitude \[m\], phase \[rad\]).
 pub struct RoadProfile {
+    /// The harmonics that sum to the profile.
     pub terms: Vec<(f64, f64, f64)>,
 }
 

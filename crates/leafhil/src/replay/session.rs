@@ -17,12 +17,17 @@ use crate::rt::hil::Hil;
 use crate::rt::status::State;
 use crate::rt::{Clock, MockClock, MonotonicClock};
 
+/// Why a replay could not run (a case that ran and failed is a [`CaseStats::failure`], not an
+/// error).
 #[derive(Debug, Error)]
 pub enum ReplayError {
+    /// The HIL config does not bind.
     #[error(transparent)]
     Hil(#[from] HilError),
+    /// A record could not be written or verified.
     #[error(transparent)]
     Record(#[from] RecordError),
+    /// A model or load-case file is refused.
     #[error(transparent)]
     Config(#[from] Box<crate::config::ConfigError>),
 }
@@ -30,16 +35,27 @@ pub enum ReplayError {
 /// What a case did, for the summary table and the report.
 #[derive(Debug, Clone, Serialize, Default)]
 pub struct CaseStats {
+    /// The case's name (`K1`, a trace's file name).
     pub name: String,
+    /// Loop ticks played.
     pub ticks: u64,
+    /// Smallest vertical force `z.fz_n` \[N\].
     pub fz_min_n: f64,
+    /// Largest vertical force `z.fz_n` \[N\].
     pub fz_max_n: f64,
+    /// Largest |longitudinal seat force| `seat.fx_n` \[N\].
     pub seat_fx_absmax_n: f64,
+    /// Smallest axle wind-up angle \[mrad\].
     pub windup_min_mrad: f64,
+    /// Largest axle wind-up angle \[mrad\].
     pub windup_max_mrad: f64,
+    /// Smallest lateral displacement `y.y_mm` \[mm\].
     pub y_min_mm: f64,
+    /// Largest lateral displacement `y.y_mm` \[mm\].
     pub y_max_mm: f64,
+    /// Largest |lateral force| `y.fy_n` \[N\].
     pub fy_absmax_n: f64,
+    /// Largest S-bump contact force, either half \[N\].
     pub sbump_max_n: f64,
     /// Least-squares dFz/dz over the case [N/mm].
     pub vertical_rate_n_per_mm: f64,
@@ -50,16 +66,24 @@ pub struct CaseStats {
     pub spring: String,
     /// Range of every equalizer bending angle of a bogie \[mrad\] (±∞ without one).
     pub equalizer_min_mrad: f64,
+    /// See `equalizer_min_mrad`.
     pub equalizer_max_mrad: f64,
+    /// The emulator's state at the end (`RUN`, `FAULT` …; `remote` for a rig against an
+    /// emulator elsewhere).
     pub final_state: String,
+    /// Received frames the emulator rejected (E2E).
     pub bad_frames: u64,
+    /// Emulator cycles that overran.
     pub overruns: u64,
+    /// Model steps that failed.
     pub model_faults: u64,
     /// Received values outside their DBC range (clamped before the model saw them).
     pub clamped_inputs: u64,
     /// Cycles in which a sent value had to be clamped to its signal's range.
     pub clamped_outputs: u64,
+    /// Frames the rig received from the emulator.
     pub rig_frames_in: u64,
+    /// Whether the loop record verified (`None`: not recorded).
     pub verified: Option<bool>,
     /// Stopped by SIGINT/SIGTERM before its last tick.
     pub stopped: bool,
@@ -128,6 +152,7 @@ pub struct Tracker {
     first: bool,
     prev: (f64, f64),
     sums: [f64; 5],
+    /// What it has gathered so far.
     pub s: CaseStats,
 }
 
@@ -143,6 +168,7 @@ const TRACKED: [&str; 8] = [
 ];
 
 impl Tracker {
+    /// A tracker of the case `name` over a model with `outputs` (port names).
     pub fn new(name: &str, outputs: &[&str]) -> Self {
         // A spring's own ports, or the first part of an assembly that has them (its ports
         // are `prefix.z.fz_n`).
@@ -181,6 +207,7 @@ impl Tracker {
         }
     }
 
+    /// Takes one tick's outputs.
     pub fn update(&mut self, o: &[f64]) {
         let g = |i: usize| {
             self.idx[i]
@@ -227,6 +254,7 @@ impl Tracker {
         }
     }
 
+    /// The statistics, with the vertical rate fitted and the hysteresis loop's area.
     pub fn finish(mut self) -> CaseStats {
         let [n, sz, sf, szz, szf] = self.sums;
         let den = n * szz - sz * sz;
@@ -242,15 +270,20 @@ impl Tracker {
 
 /// One case to play: its name, its stimulus and length, and where to record it.
 pub struct Case<'a> {
+    /// The case's name.
     pub name: &'a str,
+    /// What the rig commands, tick by tick.
     pub stim: &'a mut dyn Stimulus,
+    /// Ticks to play.
     pub ticks: u64,
+    /// Where to record it, if anywhere.
     pub record: Option<RecordTo<'a>>,
 }
 
 /// Where a case is recorded, and how its `bus.log` is stamped.
 #[derive(Debug, Clone, Copy)]
 pub struct RecordTo<'a> {
+    /// The record's folder.
     pub dir: &'a Path,
     /// The interface name `bus.log` carries (`canplayer -I` plays onto it).
     pub log_iface: &'a str,

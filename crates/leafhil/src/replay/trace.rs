@@ -15,17 +15,25 @@ use crate::can::Frame;
 use crate::can::map::same_unit;
 use crate::can::map::{CanMap, RxOutcome};
 
+/// Why a trace cannot be played; `Bad` names the line.
 #[derive(Debug, Error)]
 pub enum TraceError {
+    /// The file could not be read.
     #[error("{file}: cannot read: {cause}")]
     Read {
+        /// The trace file.
         file: PathBuf,
+        /// The operating system's error.
         cause: std::io::Error,
     },
+    /// A line that does not parse, or a trace that cannot be played (too short, time going back).
     #[error("{file}:{line}: {reason}")]
     Bad {
+        /// The trace file.
         file: PathBuf,
+        /// 1-based line.
         line: usize,
+        /// What is wrong, with the value.
         reason: String,
     },
 }
@@ -187,10 +195,13 @@ impl CsvTrace {
         })
     }
 
+    /// A CSV trace from `path`, its columns bound to the model's `(port, unit)` inputs, played at a
+    /// tick of `dt` \[s\].
     pub fn load(path: &Path, ports: &[(&str, &str)], dt: f64) -> Result<Self, TraceError> {
         Self::parse(path, &read(path)?, ports, dt)
     }
 
+    /// Its length in loop ticks, first sample to last.
     pub fn ticks(&self) -> u64 {
         let span = self.times.last().copied().unwrap_or(0.0) - self.times[0];
         crate::num::ticks(span, self.dt) + 1
@@ -219,7 +230,9 @@ impl Stimulus for CsvTrace {
 /// One parsed candump log line.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LogLine {
+    /// Time stamp \[s\] as the log gives it.
     pub t_s: f64,
+    /// The frame.
     pub frame: Frame,
 }
 
@@ -435,6 +448,9 @@ pub struct CandumpTrace {
 }
 
 impl CandumpTrace {
+    /// A candump (`-L`) or Vector ASC (by its `.asc` extension) log from `path`, decoded with the
+    /// rig's-eye `decoder` (a map that receives the rig's messages), played at a tick of `dt`
+    /// \[s\].
     pub fn load(path: &Path, mut decoder: CanMap, dt: f64) -> Result<Self, TraceError> {
         decoder.trust_first_frames();
         let text = read(path)?;
@@ -457,6 +473,7 @@ impl CandumpTrace {
         })
     }
 
+    /// Its length in loop ticks, first frame to last.
     pub fn ticks(&self) -> u64 {
         let span = self.lines.last().map_or(0.0, |l| l.t_s) - self.lines[0].t_s;
         crate::num::ticks(span, self.dt) + 1

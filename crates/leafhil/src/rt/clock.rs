@@ -108,7 +108,7 @@ impl MockClock {
         self.t.fetch_add(ns, Ordering::SeqCst);
     }
     /// Makes each `sleep_until` overshoot its deadline by `ns` \[ns\], as a loaded kernel's
-/// wake-up would.
+    /// wake-up would.
     pub fn set_wake_latency(&self, ns: u64) {
         self.wake_latency.store(ns, Ordering::SeqCst);
     }

@@ -58,7 +58,7 @@ pub struct Signal {
     pub line: usize,
     /// Start bit in the DBC's numbering (Intel: the LSB; Motorola: the MSB, sawtooth).
     pub start_bit: u16,
-    /// Width [bits], 1…64.
+    /// Width \[bits\], 1…64.
     pub size: u8,
     /// Byte order.
     pub order: ByteOrder,
@@ -95,7 +95,7 @@ pub enum Cycle {
 }
 
 impl Cycle {
-    /// The period [ms], if the DBC gives one.
+    /// The period \[ms\], if the DBC gives one.
     pub fn ms(self) -> Option<u32> {
         match self {
             Cycle::Ms(ms) => Some(ms),
@@ -277,11 +277,9 @@ impl Signal {
     pub fn raw_number(&self, data: &[u8]) -> f64 {
         match self.value_type {
             // A float32 signal is 32 bits wide (load checks it): the mask loses nothing.
-            ValueType::Float32 => {
-                f64::from(f32::from_bits(
-                    u32::try_from(self.get_raw(data) & 0xFFFF_FFFF).unwrap_or(0),
-                ))
-            }
+            ValueType::Float32 => f64::from(f32::from_bits(
+                u32::try_from(self.get_raw(data) & 0xFFFF_FFFF).unwrap_or(0),
+            )),
             ValueType::Float64 => f64::from_bits(self.get_raw(data)),
             ValueType::Unsigned => self.get_raw(data) as f64,
             ValueType::Signed => self.raw_value(data) as f64,

@@ -4,7 +4,7 @@
 //!
 //! Three rooms: this module holds the link's vocabulary ([`LinkInfo`] and its parts, read from
 //! the kernel's structs); [`netlink`] the wire format (the `RTM_GETLINK` request, the parser of
-//! its answer, the query); [`check`] the comparison with a [`Need`] and the fixes it proposes.
+//! its answer, the query); [`mod@check`] the comparison with a [`Need`] and the fixes it proposes.
 //! The parser is a pure function over the bytes of a netlink datagram, so it is tested against
 //! messages laid out as the kernel's CAN driver layer writes them
 //! (`drivers/net/can/dev/netlink.c`: `can_fill_info`, `can_fill_xstats`) without hardware.
@@ -57,15 +57,15 @@ pub struct BitTiming {
     pub bitrate: u32,
     /// Sample point [‰] (the kernel's "tenths of a percent").
     pub sample_point_permille: u32,
-    /// Time quantum [ns].
+    /// Time quantum \[ns\].
     pub tq_ns: u32,
-    /// Propagation segment [tq].
+    /// Propagation segment \[tq\].
     pub prop_seg: u32,
-    /// Phase segment 1 [tq].
+    /// Phase segment 1 \[tq\].
     pub phase_seg1: u32,
-    /// Phase segment 2 [tq].
+    /// Phase segment 2 \[tq\].
     pub phase_seg2: u32,
-    /// Synchronisation jump width [tq].
+    /// Synchronisation jump width \[tq\].
     pub sjw: u32,
     /// Bitrate prescaler.
     pub brp: u32,
@@ -181,7 +181,7 @@ pub struct CanParams {
     pub data_bittiming: Option<BitTiming>,
     /// Controller name from its bit-timing constants (`mcp251x`, `sja1000`, …).
     pub controller: Option<String>,
-    /// Controller clock [Hz].
+    /// Controller clock \[Hz\].
     pub clock_hz: Option<u32>,
     /// Controller state.
     pub state: Option<CanState>,
@@ -215,9 +215,9 @@ pub struct LinkInfo {
     pub up: bool,
     /// Carrier: the driver says the link works (`IFF_LOWER_UP`).
     pub lower_up: bool,
-    /// `IFLA_MTU` [bytes]: 16 for classic CAN, 72 ([`CANFD_MTU`]) for CAN FD.
+    /// `IFLA_MTU` \[bytes\]: 16 for classic CAN, 72 ([`CANFD_MTU`]) for CAN FD.
     pub mtu: Option<u32>,
-    /// `IFLA_TXQLEN` [frames]: the queue in front of the driver.
+    /// `IFLA_TXQLEN` \[frames\]: the queue in front of the driver.
     pub txqueuelen: Option<u32>,
     /// `IFLA_INFO_KIND`: `can` for a real controller, `vcan`, `vxcan`.
     pub kind: Option<String>,

@@ -1,7 +1,7 @@
 //! The rtnetlink wire format of a CAN link: the `RTM_GETLINK` request, the parser of the
 //! kernel's `RTM_NEWLINK` answer (attributes as `rtnl_fill_ifinfo` and `can_fill_info` write
 //! them), and the query over a netlink socket. Owns no judgement of what it reads: that is
-//! [`super::check`]. The parser never panics on a short or lying datagram: it names it.
+//! [`mod@super::check`]. The parser never panics on a short or lying datagram: it names it.
 
 use super::{BitTiming, CanParams, CanState, DeviceStats, LinkError, LinkInfo};
 

@@ -104,7 +104,7 @@ impl RigRecorder {
         self.keep(r, "bus.log");
     }
 
-    /// Appends tick `t_s` [s]: the commands to `commands.csv`, commands and feedback to `signals.csv`.
+    /// Appends tick `t_s` \[s\]: the commands to `commands.csv`, commands and feedback to `signals.csv`.
     pub fn tick(&mut self, t_s: f64, cmd: &[f64], fb: &[f64]) {
         self.line.clear();
         let _ = write!(self.line, "{t_s:?}");
