@@ -13,7 +13,7 @@ pub use leafhil_model as model;
 
 pub mod can;
 pub mod config;
-pub mod files;
+pub(crate) mod files;
 pub mod num;
 pub mod replay;
 pub mod rt;

@@ -86,7 +86,7 @@ pub struct BusStats {
 
 impl BusStats {
     /// Takes a state report; counts a change.
-    pub fn set_controller(&mut self, s: CanState) {
+    pub(crate) fn set_controller(&mut self, s: CanState) {
         if self.controller != Some(s) {
             if self.controller.is_some() {
                 self.controller_changes += 1;
@@ -96,7 +96,7 @@ impl BusStats {
     }
 
     /// Counts an error frame by its class bits.
-    pub fn count_error_class(&mut self, class: u32) {
+    pub(crate) fn count_error_class(&mut self, class: u32) {
         let pairs: [(u32, &mut u64); 9] = [
             (0x001, &mut self.err_tx_timeout),
             (0x002, &mut self.err_lost_arbitration),

@@ -34,7 +34,7 @@ pub enum Crc {
 
 impl Crc {
     /// The CRC for a signal of `bits`, if there is one.
-    pub fn for_width(bits: u8) -> Option<Self> {
+    pub(crate) fn for_width(bits: u8) -> Option<Self> {
         match bits {
             8 => Some(Crc::Crc8),
             16 => Some(Crc::Crc16),
@@ -91,7 +91,7 @@ impl Crc {
 }
 
 /// Counter values run 0..=14; 15 is never sent (profile 1).
-pub const COUNTER_MODULO: u8 = 15;
+pub(crate) const COUNTER_MODULO: u8 = 15;
 
 /// The bytes a message's CRC starts with: see the module header.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -166,7 +166,7 @@ pub enum Verdict {
 ///   checker resynchronises on that next frame, which is accepted; if the next frame
 ///   continues the old reference instead (a stray frame), the stray is forgotten.
 #[derive(Debug, Clone, Copy)]
-pub struct Checker {
+pub(crate) struct Checker {
     /// Last accepted counter.
     last: Option<u8>,
     /// The previous frame's counter, if it had a good CRC but was not accepted.
@@ -179,7 +179,7 @@ pub struct Checker {
 
 impl Checker {
     /// A checker for a message protected by `crc` (`None`: an alive counter alone).
-    pub fn new(max_delta: u8, crc: Option<Crc>) -> Self {
+    pub(crate) fn new(max_delta: u8, crc: Option<Crc>) -> Self {
         Self {
             last: None,
             candidate: None,
@@ -188,20 +188,14 @@ impl Checker {
         }
     }
 
-    /// Back to start-up: the next two frames in sequence are needed again.
-    pub fn reset(&mut self) {
-        self.last = None;
-        self.candidate = None;
-    }
-
-    /// A frame in sequence has been seen since start-up or the last reset.
-    pub fn synchronised(&self) -> bool {
+    /// A frame in sequence has been seen since start-up.
+    pub(crate) fn synchronised(&self) -> bool {
         self.last.is_some()
     }
 
     /// Takes `counter` as the last accepted one (for decoding a recorded log, where the
     /// first frame is as trustworthy as the rest).
-    pub fn adopt(&mut self, counter: u8) {
+    pub(crate) fn adopt(&mut self, counter: u8) {
         self.last = Some(counter);
         self.candidate = None;
     }
@@ -223,7 +217,7 @@ impl Checker {
     }
 
     /// The alive-counter rules alone (a message with a counter but no CRC).
-    pub fn check_counter(&mut self, counter: u8) -> Verdict {
+    pub(crate) fn check_counter(&mut self, counter: u8) -> Verdict {
         if counter >= COUNTER_MODULO {
             self.candidate = None;
             return Verdict::BadCounter;
@@ -248,16 +242,16 @@ impl Checker {
 
 /// Send-side counter.
 #[derive(Debug, Clone, Copy, Default)]
-pub struct Counter(u8);
+pub(crate) struct Counter(u8);
 
 impl Counter {
     /// The value the last frame carried (a frozen counter repeats it).
-    pub fn current(&self) -> u8 {
+    pub(crate) fn current(&self) -> u8 {
         (self.0 + COUNTER_MODULO - 1) % COUNTER_MODULO
     }
 
     /// The value for the next frame, then one step on (modulo 15).
-    pub fn advance(&mut self) -> u8 {
+    pub(crate) fn advance(&mut self) -> u8 {
         let c = self.0;
         self.0 = (self.0 + 1) % COUNTER_MODULO;
         c
@@ -327,7 +321,7 @@ mod tests {
         assert_eq!(c.check(true, 10), Verdict::WrongSequence);
         assert_eq!(c.check(true, 11), Verdict::Ok, "resynchronised");
         // A bad CRC between two frames breaks the sequence they would start.
-        c.reset();
+        let mut c = Checker::new(2, Some(Crc::Crc8));
         assert_eq!(c.check(true, 4), Verdict::NoSequence);
         assert_eq!(c.check(false, 5), Verdict::BadCrc);
         assert_eq!(c.check(true, 6), Verdict::NoSequence);

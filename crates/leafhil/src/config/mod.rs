@@ -14,7 +14,7 @@ use std::path::Path;
 pub use leafhil_model::config::*;
 
 /// Reads the config files a config names from disk: regular files only, at most
-/// [`crate::files::MAX_CONFIG_BYTES`], so `/dev/zero` or a FIFO is an error at once.
+/// 64 MiB each, so `/dev/zero` or a FIFO is an error at once.
 pub struct DiskFiles;
 
 impl Files for DiskFiles {

@@ -170,7 +170,7 @@ impl Faults {
     }
 
     /// Sets a scenario: commands by cycle, sorted.
-    pub fn set_schedule(&mut self, mut s: Vec<(u64, FaultCommand)>) {
+    pub(crate) fn set_schedule(&mut self, mut s: Vec<(u64, FaultCommand)>) {
         s.sort_by_key(|(c, _)| *c);
         self.schedule = s;
         self.next = 0;

@@ -11,9 +11,7 @@ use serde::Serialize;
 
 use super::clock::Clock;
 use super::histogram::{Histogram, Summary};
-pub use super::status::{
-    Counters, CycleRecord, FaultReason, RUNTIME, State, runtime_names, timed_out,
-};
+pub use super::status::{Counters, CycleRecord, FaultReason, RUNTIME, State, runtime_names};
 use crate::can::e2e::Verdict;
 use crate::can::link::CanState;
 use crate::can::map::{CanMap, RxOutcome};
@@ -714,7 +712,7 @@ impl Hil {
     }
 
     /// Every sent message once, whatever its period.
-    pub fn final_frames(&mut self) {
+    pub(crate) fn final_frames(&mut self) {
         self.fill_runtime(self.map.timeouts(self.clock.now_ns()));
         let bus = &mut self.bus;
         self.map.transmit_due(0, &self.sent, &self.rt, |f| {

@@ -18,7 +18,7 @@ pub struct TuneRequest {
 pub const WHO: [&str; 4] = ["api", "page", "cli", "scenario"];
 
 /// The changes a cycle takes at most (more wait for the next): a bound on the loop's work.
-pub const TUNES_PER_CYCLE: usize = 8;
+pub(crate) const TUNES_PER_CYCLE: usize = 8;
 
 /// The hand-over of changes into the loop: bounded, the loop only ever `try_recv`s (crossbeam's
 /// array channel: no lock on that side).

@@ -71,7 +71,7 @@ pub enum FaultReason {
 }
 
 /// The receive messages whose timeout bit is set in `timeouts`.
-pub fn timed_out(timeouts: u32, rx_names: &[String]) -> Vec<&str> {
+pub(crate) fn timed_out(timeouts: u32, rx_names: &[String]) -> Vec<&str> {
     rx_names
         .iter()
         .enumerate()

@@ -378,7 +378,7 @@ impl Signal {
     }
 
     /// Whether this multiplexed signal is present for multiplexor value `v`.
-    pub fn present_for(&self, v: u64) -> bool {
+    pub(crate) fn present_for(&self, v: u64) -> bool {
         match self.mux {
             Mux::Multiplexed(m) if self.mux_ranges.is_empty() => m == v,
             Mux::Multiplexed(_) => self.mux_ranges.iter().any(|&(a, b)| a <= v && v <= b),
@@ -481,7 +481,7 @@ impl Message {
     }
 
     /// Two signals that can be present together and share a bit, if any.
-    pub fn overlap(&self) -> Option<(&Signal, &Signal)> {
+    pub(crate) fn overlap(&self) -> Option<(&Signal, &Signal)> {
         for (i, a) in self.signals.iter().enumerate() {
             for b in &self.signals[i + 1..] {
                 let together = match (a.presence(), b.presence()) {

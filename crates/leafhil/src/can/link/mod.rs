@@ -104,7 +104,7 @@ impl CanState {
     }
     /// The code `EMU_DIAG.CAN_STATE` carries: 0 active, 1 warning, 2 passive, 3 bus-off or not
     /// on the bus (stopped, sleeping).
-    pub fn diag_code(self) -> u8 {
+    pub(crate) fn diag_code(self) -> u8 {
         match self {
             CanState::ErrorActive => 0,
             CanState::ErrorWarning => 1,
@@ -127,7 +127,7 @@ impl CanState {
 
 /// The state an error frame reports (linux/can/error.h), if it reports one: the `class`
 /// bits of its ID and its payload (`data[1]` carries the controller status).
-pub fn state_from_error_frame(class: u32, data: &[u8]) -> Option<CanState> {
+pub(crate) fn state_from_error_frame(class: u32, data: &[u8]) -> Option<CanState> {
     const CAN_ERR_CRTL: u32 = 0x004;
     const CAN_ERR_BUSOFF: u32 = 0x040;
     const CAN_ERR_RESTARTED: u32 = 0x100;

@@ -29,7 +29,7 @@ pub enum RxOutcome {
 impl CanMap {
     /// For decoding a recorded log: the first frame of each message is accepted rather than
     /// taken as the start of a sequence (every later rule stays).
-    pub fn trust_first_frames(&mut self) {
+    pub(crate) fn trust_first_frames(&mut self) {
         self.trust_first = true;
     }
 
@@ -110,7 +110,7 @@ impl CanMap {
     }
 
     /// Bit i set: receive message i has never been valid.
-    pub fn never_seen(&self) -> u32 {
+    pub(crate) fn never_seen(&self) -> u32 {
         self.rx.iter().enumerate().fold(0, |b, (i, r)| {
             if r.last_ok_ns.is_none() && i < 32 {
                 b | 1 << i
@@ -118,15 +118,6 @@ impl CanMap {
                 b
             }
         })
-    }
-
-    /// Forgets every message's last frame and alive counter: after a bus reopen, a sequence
-    /// starts afresh and the watchdog waits for a first frame.
-    pub fn reset_rx(&mut self) {
-        for r in &mut self.rx {
-            r.last_ok_ns = None;
-            r.checker.reset();
-        }
     }
 
     /// (message name, period \[ms\], payload bytes) of every received message.

@@ -168,7 +168,7 @@ impl CanMap {
 
     /// Sets the injected faults of every sent message, in [`Self::tx_names`] order (a slice
     /// of another length sets as far as both reach).
-    pub fn set_tx_faults(&mut self, faults: &[TxFault]) {
+    pub(crate) fn set_tx_faults(&mut self, faults: &[TxFault]) {
         for (tx, f) in self.tx.iter_mut().zip(faults) {
             tx.fault = *f;
         }
