@@ -19,7 +19,7 @@ fn outputs_per_ms(case: &str, step_us: u32, ms: u64) -> (Vec<String>, Vec<Vec<f6
         .replace("step_us = 1000", &format!("step_us = {step_us}"));
     let model = config::parse(&hil.model_path, &text).unwrap().into_model();
     assert_eq!(model.step_ns(), u64::from(step_us) * 1000);
-    let names: Vec<String> = model.outputs().iter().map(|p| p.name.clone()).collect();
+    let names: Vec<String> = model.output_names().into_iter().map(String::from).collect();
     let mut lc = LoadCase::load(
         Path::new(&format!("config/loadcases/{case}.toml")),
         &model.input_defaults(),

@@ -293,7 +293,7 @@ fn run_over_vcan0_verifies(hil_path: &str, case: &str, cycles: u64) -> Vec<(Stri
     );
     let emu_map = hil.emulator_map(model.as_ref(), model.step_ns()).unwrap();
     let clock = leafhil::rt::MockClock::new(1_000_000_000);
-    let names: Vec<String> = model.outputs().iter().map(|p| p.name.clone()).collect();
+    let names: Vec<String> = model.output_names().into_iter().map(String::from).collect();
     let mut emu = leafhil::rt::hil::Hil::new(
         model,
         emu_map,

@@ -27,11 +27,11 @@ pub struct Rig {
 impl Rig {
     /// The rig side of `hil` for `model`'s ports on `node`.
     pub fn new(hil: &HilConfig, model: &dyn Model, node: Box<dyn Bus>) -> Self {
-        let names = |p: &[leafhil::model::Port]| p.iter().map(|p| p.name.clone()).collect();
+        let owned = |v: Vec<&str>| v.into_iter().map(String::from).collect();
         Self {
             player: RigPlayer::for_hil(hil, model, node).unwrap(),
-            inputs: names(model.inputs()),
-            outputs: names(model.outputs()),
+            inputs: owned(model.input_names()),
+            outputs: owned(model.output_names()),
         }
     }
 

@@ -70,6 +70,12 @@ pub enum Direction {
     Output,
 }
 
+/// The names of `ports`, in port order: the one place a port list becomes names (tables of
+/// names and units: `leafhil::can::map::PortTable::of`).
+pub fn port_names(ports: &[Port]) -> Vec<&str> {
+    ports.iter().map(|p| p.name.as_str()).collect()
+}
+
 /// A named model port: `axle2.left.fz_n`, unit `N`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Port {
@@ -256,6 +262,14 @@ pub trait Model: Send {
     /// Every input at its default, in port order: a ready input slice.
     fn default_inputs(&self) -> Vec<f64> {
         self.inputs().iter().map(|p| p.default).collect()
+    }
+    /// Input port names, in port order.
+    fn input_names(&self) -> Vec<&str> {
+        port_names(self.inputs())
+    }
+    /// Output port names, in port order.
+    fn output_names(&self) -> Vec<&str> {
+        port_names(self.outputs())
     }
     /// Input port names with their defaults, in port order (what a load case binds to).
     fn input_defaults(&self) -> Vec<(&str, f64)> {

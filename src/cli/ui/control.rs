@@ -112,10 +112,9 @@ pub(super) fn swap(sh: &Shared, req: tiny_http::Request, text: &str, who: u8) {
         Ok(b) => b.into_model(),
         Err(e) => return error(req, 400, &e.to_string()),
     };
-    let names = |ps: &[leafhil::model::Port]| ps.iter().map(|p| p.name.clone()).collect::<Vec<_>>();
-    let want_in: Vec<String> = sh.meta.inputs.iter().map(|(n, _)| n.clone()).collect();
-    let want_out: Vec<String> = sh.meta.outputs.iter().map(|(n, _)| n.clone()).collect();
-    if names(model.inputs()) != want_in || names(model.outputs()) != want_out {
+    let want_in: Vec<&str> = sh.meta.inputs.iter().map(|(n, _)| n.as_str()).collect();
+    let want_out: Vec<&str> = sh.meta.outputs.iter().map(|(n, _)| n.as_str()).collect();
+    if model.input_names() != want_in || model.output_names() != want_out {
         return error(
             req,
             409,

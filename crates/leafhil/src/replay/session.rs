@@ -330,10 +330,6 @@ fn rig_player(
     Ok(rig)
 }
 
-fn port_names(p: &[crate::model::Port]) -> Vec<&str> {
-    p.iter().map(|p| p.name.as_str()).collect()
-}
-
 fn port_units(p: &[crate::model::Port]) -> Vec<(&str, &str)> {
     crate::can::map::PortTable::of(p).names
 }
@@ -371,7 +367,7 @@ pub fn run_sim_until(
     } = case;
     let period = model.step_ns();
     let emu_map = cfg.emulator_map(model.as_ref(), period)?;
-    let outs: Vec<String> = model.outputs().iter().map(|p| p.name.clone()).collect();
+    let outs: Vec<String> = model.output_names().into_iter().map(String::from).collect();
     let [emu_node, rig_node]: [crate::can::sim::SimNode; 2] =
         match crate::can::sim::bus(2, 4096).try_into() {
             Ok(n) => n,
@@ -461,7 +457,7 @@ pub fn run_rig_realtime(
     } = case;
     let period = model.step_ns();
     let mut rig = rig_player(cfg, model, bus, record)?;
-    let outs = port_names(model.outputs());
+    let outs = model.output_names();
     let mut tr = Tracker::new(name, &outs);
     let clock = MonotonicClock;
     let mut s_stopped = false;

@@ -15,7 +15,7 @@ use sha2::{Digest, Sha256};
 
 use super::{
     CHUNK, CLEAR_ALL, EVENT, FAULT_EVENT, MAX_PORTS, MAX_QUEUED, RecordError, SWAP_EVENT, hex, io,
-    names, who_name, write_json,
+    who_name, write_json,
 };
 use crate::model::Model;
 use crate::rt::hil::CycleObserver;
@@ -182,10 +182,10 @@ pub fn start_loop(
     let lp = dir.join("loop.csv");
     let mut w = BufWriter::new(std::fs::File::create(&lp).map_err(io(&lp))?);
     let mut header = String::from("cycle,t_ns");
-    for n in names(model.inputs()) {
+    for n in model.input_names() {
         let _ = write!(header, ",in:{n}");
     }
-    for n in names(model.outputs()) {
+    for n in model.output_names() {
         let _ = write!(header, ",out:{n}");
     }
     header.push('\n');
@@ -193,8 +193,8 @@ pub fn start_loop(
     let meta = serde_json::json!({
         "format": LOOP_FORMAT,
         "step_ns": model.step_ns(),
-        "inputs": names(model.inputs()),
-        "outputs": names(model.outputs()),
+        "inputs": model.input_names(),
+        "outputs": model.output_names(),
         "complete": false,
     });
     let metap = dir.join("meta.json");

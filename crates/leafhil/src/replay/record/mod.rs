@@ -26,8 +26,6 @@ use std::path::{Path, PathBuf};
 
 use thiserror::Error;
 
-use crate::model::Port;
-
 /// Ports a record holds at most per side (inputs, outputs): wider than any assembly, and a
 /// bound on a row's memory.
 pub const MAX_PORTS: usize = 8192;
@@ -88,10 +86,6 @@ fn io(file: &Path) -> impl Fn(std::io::Error) -> RecordError + '_ {
         file: file.to_path_buf(),
         cause: source,
     }
-}
-
-fn names(ports: &[Port]) -> Vec<String> {
-    ports.iter().map(|p| p.name.clone()).collect()
 }
 
 fn hex(b: &[u8]) -> String {
