@@ -1,6 +1,6 @@
 //! `leafhil tune ADDR NAME=VALUE…` and `leafhil inject ADDR KIND …`: live tuning and fault
 //! injection from the command line, through a running console's `POST /api/params` and
-//! `POST /api/faults` (see `ui.rs`).
+//! `POST /api/faults` (see `ui/control.rs`).
 
 use std::io::{Read, Write};
 use std::net::TcpStream;
