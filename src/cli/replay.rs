@@ -128,7 +128,9 @@ fn rig_console(
         tx: stx,
         retired: rrx,
     };
-    let c = crate::cli::ui::start(addr, r, ttx, ftx, swaps, meta, true, None, stop)?;
+    let tuner = leafhil::rt::requests::Tuner::new(ttx, Vec::new());
+    let reader = std::sync::Arc::new(std::sync::Mutex::new(r));
+    let c = crate::cli::ui::start(addr, reader, tuner, ftx, swaps, meta, true, None, stop)?;
     eprintln!("leafhil ui: http://{}/ (read-only: the rig side)", c.addr);
     Ok((w, c))
 }

@@ -338,10 +338,11 @@ fn start_console(
     let (ttx, trx) = leafhil::rt::requests::tune_channel();
     let (ftx, frx) = leafhil::rt::fault::fault_channel();
     let ((stx, srx), (rtx, rrx)) = leafhil::rt::requests::swap_channels();
+    let tuner = leafhil::rt::requests::Tuner::new(ttx, model.tunables());
     let c = crate::cli::ui::start(
         addr,
-        r,
-        ttx,
+        Arc::new(std::sync::Mutex::new(r)),
+        tuner,
         ftx,
         Swaps {
             tx: stx,

@@ -5,7 +5,7 @@
 use std::sync::atomic::Ordering;
 
 use leafhil::rt::fault::{FaultCommand, FaultRequest};
-use leafhil::rt::requests::{TuneRequest, WHO};
+use leafhil::rt::requests::{TuneRefused, WHO};
 use serde_json::{Value, json};
 
 use super::{Shared, error, finite, respond};
@@ -65,7 +65,7 @@ pub(super) fn control(sh: &Shared, mut req: tiny_http::Request, path: &str) {
             &format!("the body must be {{\"name\": \"…\", \"value\": number}}, not `{body}`"),
         );
     };
-    let Some(index) = sh.meta.tunables.iter().position(|t| t.name == name) else {
+    let Some(index) = sh.tuner.index(name) else {
         let names: Vec<&str> = sh.meta.tunables.iter().map(|t| t.name.as_str()).collect();
         return error(
             req,
@@ -74,28 +74,12 @@ pub(super) fn control(sh: &Shared, mut req: tiny_http::Request, path: &str) {
         );
     };
     let t = &sh.meta.tunables[index];
-    if !(value.is_finite() && value >= t.min && value <= t.max) {
-        return error(
-            req,
-            400,
-            &format!(
-                "`{name}` = {value}: must be within {}…{} {}",
-                t.min, t.max, t.unit
-            ),
-        );
-    }
-    if sh
-        .tunes
-        .try_send(TuneRequest { index, value, who })
-        .is_err()
-    {
-        return error(req, 503, "the loop has changes waiting: try again");
-    }
-    let old = {
-        let mut v = sh.values.lock().unwrap_or_else(|p| p.into_inner());
-        std::mem::replace(&mut v[index], value)
+    let old = match sh.tuner.set(index, value, who) {
+        Ok(old) => old,
+        Err(e @ TuneRefused::Busy) => return error(req, 503, &e.to_string()),
+        Err(e) => return error(req, 400, &e.to_string()),
     };
-    let n = sh.accepted.fetch_add(1, Ordering::SeqCst) + 1;
+    let n = sh.tuner.accepted();
     respond(
         req,
         202,

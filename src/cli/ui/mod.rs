@@ -26,7 +26,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use leafhil::rt::fault::FaultCommand;
-use leafhil::rt::requests::TuneRequest;
+use leafhil::rt::requests::Tuner;
 use leafhil::rt::tap::TapReader;
 use serde_json::{Value, json};
 
@@ -114,13 +114,12 @@ pub struct Console {
 }
 
 struct Shared {
-    reader: Mutex<TapReader>,
+    /// The loop's snapshots, shared with any other reader (an XCP slave).
+    reader: Arc<Mutex<TapReader>>,
     meta: UiMeta,
-    /// Changes into the loop, and the values as last accepted (the loop applies them at
-    /// its next cycle boundary; `counters.tunes_applied` counts them in).
-    tunes: crossbeam_channel::Sender<TuneRequest>,
-    values: Mutex<Vec<f64>>,
-    accepted: AtomicUsize,
+    /// Changes into the loop, and the values as last asked for by any client (the loop
+    /// applies them at its next cycle boundary; `counters.tunes_applied` counts them in).
+    tuner: Tuner,
     faults: crossbeam_channel::Sender<FaultCommand>,
     swaps: Swaps,
     /// The next rebuilt model's id (`model_<id>.toml` in the record).
@@ -147,8 +146,8 @@ pub fn is_loopback(addr: &SocketAddr) -> bool {
 #[allow(clippy::too_many_arguments)]
 pub fn start(
     addr: &str,
-    reader: TapReader,
-    tunes: crossbeam_channel::Sender<TuneRequest>,
+    reader: Arc<Mutex<TapReader>>,
+    tuner: Tuner,
     faults: crossbeam_channel::Sender<FaultCommand>,
     swaps: Swaps,
     meta: UiMeta,
@@ -163,12 +162,9 @@ pub fn start(
         .to_ip()
         .context("the console listens on an IP address")?;
     let token = new_token().context("making the console's token")?;
-    let values = meta.tunables.iter().map(|t| t.value).collect();
     let shared = Arc::new(Shared {
-        reader: Mutex::new(reader),
-        tunes,
-        values: Mutex::new(values),
-        accepted: AtomicUsize::new(0),
+        reader,
+        tuner,
         faults,
         swaps,
         next_model: AtomicUsize::new(1),
@@ -239,7 +235,7 @@ fn route(sh: &Arc<Shared>, req: tiny_http::Request, loop_cpu: Option<usize>) {
                 let mut r = sh.reader.lock().unwrap_or_else(|p| p.into_inner());
                 snapshot_json(&sh.meta, r.latest())
             };
-            let values = sh.values.lock().unwrap_or_else(|p| p.into_inner()).clone();
+            let values = sh.tuner.values();
             body["params"] = sh
                 .meta
                 .tunables
@@ -250,7 +246,7 @@ fn route(sh: &Arc<Shared>, req: tiny_http::Request, loop_cpu: Option<usize>) {
                             "value": finite(v), "doc": t.doc })
                 })
                 .collect();
-            body["params_accepted"] = sh.accepted.load(Ordering::Relaxed).into();
+            body["params_accepted"] = sh.tuner.accepted().into();
             respond(req, 200, body);
         }
         (Get, "/api/stream") => {
