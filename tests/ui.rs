@@ -25,7 +25,7 @@ impl Drop for Ui {
 
 /// `leafhil run --rig sine --ui 127.0.0.1:0 …`, returned once it printed its console line.
 fn start(extra: &[&str]) -> Ui {
-    let mut child = common::ChildGuard::spawn(
+    let (child, line) = common::spawn_until_line(
         Command::new(env!("CARGO_BIN_EXE_leafhil"))
             .args([
                 "run",
@@ -39,23 +39,11 @@ fn start(extra: &[&str]) -> Ui {
                 "127.0.0.1:0",
             ])
             .args(extra)
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped()),
+            .stdout(Stdio::null()),
+        "leafhil ui:",
+        5,
     );
-    let mut err = BufReader::new(child.child().stderr.take().unwrap());
-    let mut line = String::new();
-    for _ in 0..5 {
-        line.clear();
-        err.read_line(&mut line).unwrap();
-        if line.starts_with("leafhil ui:") {
-            break;
-        }
-    }
     assert!(line.starts_with("leafhil ui: http://127.0.0.1:"), "{line}");
-    std::thread::spawn(move || {
-        let mut s = String::new();
-        let _ = err.read_to_string(&mut s);
-    });
     let addr = line["leafhil ui: http://".len()..]
         .split('/')
         .next()

@@ -13,6 +13,7 @@ mod road;
 pub mod run;
 mod tune;
 mod ui;
+mod xcp;
 
 use clap::{Parser, Subcommand};
 

@@ -19,10 +19,10 @@ use leafhil::replay::record::{LoopRecordWriter, LoopRecorder};
 use leafhil::replay::rig::{RigPlayer, Sine};
 use leafhil::rt::fault::FaultCommand;
 use leafhil::rt::hil::{Hil, LoopSettings, RunSummary};
-use leafhil::rt::requests::{RetiredSender, SwapReceiver, TuneRequest};
+use leafhil::rt::requests::{RetiredSender, SwapReceiver, TuneRequest, Tuner};
 use leafhil::rt::sched::RtSetup;
 use leafhil::rt::status::CycleRecord;
-use leafhil::rt::tap::TapWriter;
+use leafhil::rt::tap::{TapReader, TapWriter};
 use leafhil::rt::{Clock, MonotonicClock, jitter, sched};
 
 #[derive(Debug, Args)]
@@ -73,6 +73,14 @@ pub struct RunArgs {
     /// With `--ui`: no control endpoints at all.
     #[arg(long, requires = "ui")]
     pub ui_readonly: bool,
+    /// Serve XCP (ASAM MCD-1, for CANape, INCA, pyxcp) on TRANSPORT: `udp:ADDR:PORT`
+    /// (`udp:127.0.0.1:5555`; port 0 takes any free port; the address is printed at start-up).
+    /// Every port a measurement, every tunable a characteristic (see docs/xcp.md).
+    #[arg(long, value_name = "TRANSPORT")]
+    pub xcp: Option<String>,
+    /// With `--xcp`: refuse every write (measure only).
+    #[arg(long, requires = "xcp")]
+    pub xcp_readonly: bool,
     #[command(flatten)]
     pub link: crate::cli::link::LinkArgs,
 }
@@ -131,12 +139,28 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         )?),
         None => None,
     };
-    let (links, console) = match &a.ui {
-        Some(addr) => {
-            let (l, c) = start_console(&a, addr, &hil, model.as_ref(), &map, &rt, &stop)?;
+    let taps = (a.ui.is_some() || a.xcp.is_some()).then(|| Taps::new(model.as_ref(), &map));
+    let (tune_tx, tune_rx) = leafhil::rt::requests::tune_channel();
+    let tuner = Tuner::new(tune_tx, model.tunables());
+    let (links, console) = match (&a.ui, &taps) {
+        (Some(addr), Some(t)) => {
+            let (l, c) =
+                start_console(&a, addr, &hil, model.as_ref(), &map, &rt, &stop, t, &tuner)?;
             (Some(l), Some(c))
         }
-        None => (None, None),
+        _ => (None, None),
+    };
+    let xcp = match (&a.xcp, &taps) {
+        (Some(spec), Some(t)) => Some(crate::cli::xcp::start(
+            spec,
+            a.xcp_readonly,
+            &hil,
+            t.reader.clone(),
+            tuner.clone(),
+            sched::loop_cpu(&rt),
+            stop.clone(),
+        )?),
+        _ => None,
     };
     let (recorder, writer) = match &a.record {
         Some(dir) => {
@@ -158,6 +182,8 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         settings: hil.loop_settings(period),
         rt,
         jitter: logger.tx.clone(),
+        tap: taps.map(|t| t.writer),
+        tunes: (a.ui.is_some() || a.xcp.is_some()).then_some(tune_rx),
         links,
         schedule,
         recorder,
@@ -171,6 +197,9 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     }
     if let Some(c) = console {
         c.join();
+    }
+    if let Some(x) = xcp {
+        x.join();
     }
     // The summary reaches the screen first, whatever the disk does afterwards.
     print_summary(&summary);
@@ -297,10 +326,35 @@ fn realtime_setup(a: &RunArgs, hil: &HilConfig, period: u64) -> anyhow::Result<R
     Ok(rt)
 }
 
-/// The loop's ends of the console: the snapshot tap and the request channels.
+/// The loop's snapshots for the clients that read them (the console, an XCP slave): the
+/// loop's writer, and one reader they share.
+struct Taps {
+    writer: TapWriter,
+    reader: Arc<std::sync::Mutex<TapReader>>,
+    /// Cycles between snapshots.
+    every: u64,
+}
+
+impl Taps {
+    fn new(model: &dyn Model, map: &CanMap) -> Self {
+        let every = (1_000_000_000 / UI_SNAPSHOT_HZ / model.step_ns()).max(1);
+        let runtime = leafhil::rt::hil::runtime_names(map.rx_names());
+        let (writer, reader) = leafhil::rt::tap::tap(
+            model.inputs().len(),
+            model.outputs().len(),
+            runtime.len(),
+            every,
+        );
+        Self {
+            writer,
+            reader: Arc::new(std::sync::Mutex::new(reader)),
+            every,
+        }
+    }
+}
+
+/// The loop's ends of the console's own channels: faults and model swaps.
 struct ConsoleLinks {
-    tap: TapWriter,
-    tunes: Receiver<TuneRequest>,
     faults: Receiver<FaultCommand>,
     swaps: SwapReceiver,
     retired: RetiredSender,
@@ -308,6 +362,7 @@ struct ConsoleLinks {
 
 /// `--ui ADDR`: the console's server started, its address and token printed (with a warning
 /// for an address beyond this machine); the loop's ends of its channels returned.
+#[allow(clippy::too_many_arguments)]
 fn start_console(
     a: &RunArgs,
     addr: &str,
@@ -316,17 +371,12 @@ fn start_console(
     map: &CanMap,
     rt: &RtSetup,
     stop: &Arc<AtomicBool>,
+    taps: &Taps,
+    tuner: &Tuner,
 ) -> anyhow::Result<(ConsoleLinks, Console)> {
-    let period = model.step_ns();
     let rx_names = map.rx_names().to_vec();
-    let every = (1_000_000_000 / UI_SNAPSHOT_HZ / period).max(1);
+    let every = taps.every;
     let runtime = leafhil::rt::hil::runtime_names(&rx_names);
-    let (w, r) = leafhil::rt::tap::tap(
-        model.inputs().len(),
-        model.outputs().len(),
-        runtime.len(),
-        every,
-    );
     let meta = UiMeta {
         iface: a.iface.clone(),
         runtime,
@@ -335,14 +385,12 @@ fn start_console(
         record_dir: a.record.clone(),
         ..UiMeta::of(hil.model_path.display().to_string(), model, map, hil, every)
     };
-    let (ttx, trx) = leafhil::rt::requests::tune_channel();
     let (ftx, frx) = leafhil::rt::fault::fault_channel();
     let ((stx, srx), (rtx, rrx)) = leafhil::rt::requests::swap_channels();
-    let tuner = leafhil::rt::requests::Tuner::new(ttx, model.tunables());
     let c = crate::cli::ui::start(
         addr,
-        Arc::new(std::sync::Mutex::new(r)),
-        tuner,
+        taps.reader.clone(),
+        tuner.clone(),
         ftx,
         Swaps {
             tx: stx,
@@ -378,8 +426,6 @@ fn start_console(
         );
     }
     let links = ConsoleLinks {
-        tap: w,
-        tunes: trx,
         faults: frx,
         swaps: srx,
         retired: rtx,
@@ -395,6 +441,8 @@ struct LoopParts {
     settings: LoopSettings,
     rt: RtSetup,
     jitter: crossbeam_channel::Sender<CycleRecord>,
+    tap: Option<TapWriter>,
+    tunes: Option<Receiver<TuneRequest>>,
     links: Option<ConsoleLinks>,
     schedule: Option<Vec<(u64, FaultCommand)>>,
     recorder: Option<LoopRecorder>,
@@ -427,12 +475,14 @@ fn spawn_loop(
                 p.settings,
             )
             .with_jitter(p.jitter);
+            if let Some(t) = p.tap {
+                hil = hil.with_tap(t);
+            }
+            if let Some(t) = p.tunes {
+                hil = hil.with_tunes(t);
+            }
             if let Some(l) = p.links {
-                hil = hil
-                    .with_tap(l.tap)
-                    .with_tunes(l.tunes)
-                    .with_faults(l.faults)
-                    .with_swaps(l.swaps, l.retired);
+                hil = hil.with_faults(l.faults).with_swaps(l.swaps, l.retired);
             }
             if let Some(s) = p.schedule {
                 hil.set_fault_schedule(s);
@@ -501,7 +551,7 @@ struct LoopCpu {
 
 pub fn print_summary(s: &RunSummary) {
     println!(
-        "leafhil run summary: state {:?}{}, {} cycles at {:.0} µs (last fault: {})",
+        "leafhil run summary: state {}{}, {} cycles at {:.0} µs (last fault: {})",
         s.state,
         if s.fault_reason == "-" {
             String::new()

@@ -371,3 +371,29 @@ impl Running {
         stderr
     }
 }
+
+/// Spawns `cmd` (its stderr piped) and reads its stderr until a line starting with `prefix`
+/// (at most `lines` lines); the rest of stderr is drained on a thread so the child never
+/// blocks on it. Returns the guard and the line.
+pub fn spawn_until_line(
+    cmd: &mut std::process::Command,
+    prefix: &str,
+    lines: usize,
+) -> (ChildGuard, String) {
+    use std::io::{BufRead, Read};
+    let mut child = ChildGuard::spawn(cmd.stderr(std::process::Stdio::piped()));
+    let mut err = std::io::BufReader::new(child.child().stderr.take().unwrap());
+    let mut line = String::new();
+    for _ in 0..lines {
+        line.clear();
+        err.read_line(&mut line).unwrap();
+        if line.starts_with(prefix) {
+            break;
+        }
+    }
+    std::thread::spawn(move || {
+        let mut s = String::new();
+        let _ = err.read_to_string(&mut s);
+    });
+    (child, line)
+}

@@ -17,3 +17,4 @@ pub(crate) mod files;
 pub mod num;
 pub mod replay;
 pub mod rt;
+pub mod xcp;

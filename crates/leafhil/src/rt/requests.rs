@@ -85,7 +85,7 @@ pub enum TuneRefused {
         /// Its unit.
         unit: &'static str,
     },
-    /// The loop has [`TUNES_PER_CYCLE`]-many changes and more waiting: try again.
+    /// The channel into the loop is full (64 changes waiting for a cycle boundary): try again.
     #[error("the loop has changes waiting: try again")]
     Busy,
 }

@@ -1,0 +1,196 @@
+//! The XCP address map of a running model: every port and runtime value a MEASUREMENT, every
+//! tunable a CHARACTERISTIC, each a little-endian IEEE 754 float64 at a fixed address, and the
+//! A2L file's text readable for `GET_ID`. Reads come from the loop's newest snapshot (one
+//! snapshot per read, so a multi-value upload is one cycle's values); a write goes through
+//! the [`Tuner`], the console's path: range-checked, applied at a cycle boundary, an event in
+//! the record under `who = xcp`.
+//!
+//! | extension 0, address | what | access |
+//! |---|---|---|
+//! | `0x0001_0000 + 8·i` | input port i | read |
+//! | `0x0002_0000 + 8·i` | output port i | read |
+//! | `0x0003_0000 + 8·i` | runtime value i ([`crate::rt::hil::runtime_names`]) | read |
+//! | `0x0004_0000 + 8·i` | tunable i | read, write (one whole value) |
+//! | `0x0010_0000` | the A2L text | read |
+
+use std::sync::{Arc, Mutex};
+
+use super::ErrorCode;
+use super::protocol::Memory;
+use crate::rt::requests::{Tuner, WHO_XCP};
+use crate::rt::tap::TapReader;
+
+/// Base address of the input ports.
+pub const INPUTS: u32 = 0x0001_0000;
+/// Base address of the output ports.
+pub const OUTPUTS: u32 = 0x0002_0000;
+/// Base address of the runtime values.
+pub const RUNTIME: u32 = 0x0003_0000;
+/// Base address of the tunables.
+pub const TUNABLES: u32 = 0x0004_0000;
+/// Address of the A2L file's text.
+pub const A2L: u32 = 0x0010_0000;
+/// Bytes of one value.
+pub const VALUE_BYTES: u32 = 8;
+/// The most values a segment holds (its address range).
+pub const SEGMENT_VALUES: u32 = 0x1_0000 / VALUE_BYTES;
+
+/// A segment of the map by its base address.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Segment {
+    /// Input ports.
+    Inputs,
+    /// Output ports.
+    Outputs,
+    /// Runtime values.
+    Runtime,
+    /// Tunables.
+    Tunables,
+}
+
+impl Segment {
+    /// The segment's base address.
+    pub fn base(self) -> u32 {
+        match self {
+            Segment::Inputs => INPUTS,
+            Segment::Outputs => OUTPUTS,
+            Segment::Runtime => RUNTIME,
+            Segment::Tunables => TUNABLES,
+        }
+    }
+
+    /// The address of value `index` of the segment; `None` past the segment's range.
+    pub fn address(self, index: usize) -> Option<u32> {
+        let i = u32::try_from(index).ok().filter(|i| *i < SEGMENT_VALUES)?;
+        Some(self.base() + i * VALUE_BYTES)
+    }
+
+    fn of(addr: u32) -> Option<Self> {
+        [
+            Segment::Inputs,
+            Segment::Outputs,
+            Segment::Runtime,
+            Segment::Tunables,
+        ]
+        .into_iter()
+        .find(|s| addr >= s.base() && addr - s.base() < SEGMENT_VALUES * VALUE_BYTES)
+    }
+}
+
+/// The loop's memory as an XCP master sees it.
+pub struct LoopMemory {
+    reader: Arc<Mutex<TapReader>>,
+    tuner: Tuner,
+    a2l: Vec<u8>,
+    readonly: bool,
+    /// Writes refused (read-only, outside a characteristic, a bad value).
+    pub writes_refused: u64,
+    /// Tunables changed.
+    pub writes_applied: u64,
+    values: Vec<f64>,
+}
+
+impl LoopMemory {
+    /// The map over the loop's snapshots and the tuner; `a2l` is the A2L text; `readonly`
+    /// refuses every write.
+    pub fn new(reader: Arc<Mutex<TapReader>>, tuner: Tuner, a2l: Vec<u8>, readonly: bool) -> Self {
+        Self {
+            reader,
+            tuner,
+            a2l,
+            readonly,
+            writes_refused: 0,
+            writes_applied: 0,
+            values: Vec::new(),
+        }
+    }
+
+    /// Bytes of A2L text.
+    pub fn a2l_len(&self) -> usize {
+        self.a2l.len()
+    }
+
+    /// The values of `seg` now, in index order.
+    fn segment_values(&mut self, seg: Segment) {
+        self.values.clear();
+        match seg {
+            Segment::Tunables => self.values.extend(self.tuner.values()),
+            _ => {
+                let mut r = self.reader.lock().unwrap_or_else(|p| p.into_inner());
+                let s = r.latest();
+                let v = match seg {
+                    Segment::Inputs => &s.inputs,
+                    Segment::Outputs => &s.outputs,
+                    _ => &s.runtime,
+                };
+                self.values.extend_from_slice(v);
+            }
+        }
+    }
+}
+
+impl Memory for LoopMemory {
+    fn read(&mut self, ext: u8, addr: u32, out: &mut [u8]) -> Result<(), ErrorCode> {
+        if ext != 0 {
+            return Err(ErrorCode::AccessDenied);
+        }
+        let n = u32::try_from(out.len()).map_err(|_| ErrorCode::OutOfRange)?;
+        if addr >= A2L {
+            let i = usize::try_from(addr - A2L).map_err(|_| ErrorCode::AccessDenied)?;
+            let text = self
+                .a2l
+                .get(i..i + out.len())
+                .ok_or(ErrorCode::AccessDenied)?;
+            out.copy_from_slice(text);
+            return Ok(());
+        }
+        let seg = Segment::of(addr).ok_or(ErrorCode::AccessDenied)?;
+        self.segment_values(seg);
+        // The whole block within the segment's values, or nothing.
+        let off = usize::try_from(addr - seg.base()).map_err(|_| ErrorCode::AccessDenied)?;
+        let end = off + usize::try_from(n).map_err(|_| ErrorCode::OutOfRange)?;
+        if end > self.values.len() * 8 {
+            return Err(ErrorCode::AccessDenied);
+        }
+        for (k, b) in out.iter_mut().enumerate() {
+            let at = off + k;
+            *b = self.values[at / 8].to_le_bytes()[at % 8];
+        }
+        Ok(())
+    }
+
+    fn write(&mut self, ext: u8, addr: u32, data: &[u8]) -> Result<(), ErrorCode> {
+        let refuse = |m: &mut Self, e| {
+            m.writes_refused += 1;
+            Err(e)
+        };
+        if self.readonly {
+            return refuse(self, ErrorCode::AccessDenied);
+        }
+        if ext != 0 || Segment::of(addr) != Some(Segment::Tunables) {
+            return refuse(self, ErrorCode::AccessDenied);
+        }
+        let off = addr - TUNABLES;
+        let Ok(index) = usize::try_from(off / VALUE_BYTES) else {
+            return refuse(self, ErrorCode::AccessDenied);
+        };
+        if index >= self.tuner.tunables().len() {
+            return refuse(self, ErrorCode::AccessDenied);
+        }
+        // One whole characteristic per write: a partial float is no value to range-check.
+        let Ok(bytes) = <[u8; 8]>::try_from(data) else {
+            return refuse(self, ErrorCode::OutOfRange);
+        };
+        if !off.is_multiple_of(VALUE_BYTES) {
+            return refuse(self, ErrorCode::OutOfRange);
+        }
+        match self.tuner.set(index, f64::from_le_bytes(bytes), WHO_XCP) {
+            Ok(_) => {
+                self.writes_applied += 1;
+                Ok(())
+            }
+            Err(crate::rt::requests::TuneRefused::Busy) => refuse(self, ErrorCode::CmdBusy),
+            Err(_) => refuse(self, ErrorCode::OutOfRange),
+        }
+    }
+}

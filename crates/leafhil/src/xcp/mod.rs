@@ -1,0 +1,121 @@
+//! leafhil as an XCP slave (ASAM MCD-1 XCP, protocol layer 1.x): a measurement and
+//! calibration tool (CANape, INCA, pyxcp) connects, reads every port and tunable at the
+//! addresses the memory map gives them, and changes tunables through the same validated path
+//! as the console.
+//!
+//! Rooms: [`protocol`] (the command processor: one command packet in, one response out, pure
+//! over a [`protocol::Memory`]), [`memory`] (the address map of a model's ports and tunables
+//! over the loop's snapshots and the [`crate::rt::requests::Tuner`]), [`udp`] (XCP on
+//! Ethernet over UDP: the transport's header and its thread). This module holds the protocol's
+//! vocabulary: command codes, error codes, packet identifiers.
+//!
+//! Nothing here runs on the loop's thread: the loop publishes snapshots through its tap and
+//! takes tuning requests at a cycle boundary, as it does for the console.
+
+pub mod memory;
+pub mod protocol;
+pub mod udp;
+
+/// Command codes (the first byte of a command packet) this slave answers.
+pub mod cmd {
+    /// `CONNECT`.
+    pub const CONNECT: u8 = 0xFF;
+    /// `DISCONNECT`.
+    pub const DISCONNECT: u8 = 0xFE;
+    /// `GET_STATUS`.
+    pub const GET_STATUS: u8 = 0xFD;
+    /// `SYNCH`.
+    pub const SYNCH: u8 = 0xFC;
+    /// `GET_COMM_MODE_INFO`.
+    pub const GET_COMM_MODE_INFO: u8 = 0xFB;
+    /// `GET_ID`.
+    pub const GET_ID: u8 = 0xFA;
+    /// `SET_MTA`.
+    pub const SET_MTA: u8 = 0xF6;
+    /// `UPLOAD`.
+    pub const UPLOAD: u8 = 0xF5;
+    /// `SHORT_UPLOAD`.
+    pub const SHORT_UPLOAD: u8 = 0xF4;
+    /// `BUILD_CHECKSUM`.
+    pub const BUILD_CHECKSUM: u8 = 0xF3;
+    /// `DOWNLOAD`.
+    pub const DOWNLOAD: u8 = 0xF0;
+    /// `SHORT_DOWNLOAD`.
+    pub const SHORT_DOWNLOAD: u8 = 0xED;
+}
+
+/// Packet identifiers of slave → master packets.
+pub mod pid {
+    /// A positive response (`RES`).
+    pub const RES: u8 = 0xFF;
+    /// An error packet (`ERR`).
+    pub const ERR: u8 = 0xFE;
+}
+
+/// Error codes of an `ERR` packet (the standard's names).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum ErrorCode {
+    /// `ERR_CMD_SYNCH`: the answer to `SYNCH`.
+    CmdSynch = 0x00,
+    /// `ERR_CMD_BUSY`: the command cannot be taken now (the loop's tuning queue is full).
+    CmdBusy = 0x10,
+    /// `ERR_CMD_UNKNOWN`: a command this slave does not implement.
+    CmdUnknown = 0x20,
+    /// `ERR_CMD_SYNTAX`: a packet too short for its command.
+    CmdSyntax = 0x21,
+    /// `ERR_OUT_OF_RANGE`: a parameter outside what the command takes (a length, a value
+    /// outside a tunable's limits).
+    OutOfRange = 0x22,
+    /// `ERR_WRITE_PROTECTED`: the memory is read-only.
+    WriteProtected = 0x23,
+    /// `ERR_ACCESS_DENIED`: no memory at that address, or a write outside a characteristic.
+    AccessDenied = 0x24,
+}
+
+impl ErrorCode {
+    /// Every code, in code order (for counters).
+    pub const ALL: [ErrorCode; 7] = [
+        ErrorCode::CmdSynch,
+        ErrorCode::CmdBusy,
+        ErrorCode::CmdUnknown,
+        ErrorCode::CmdSyntax,
+        ErrorCode::OutOfRange,
+        ErrorCode::WriteProtected,
+        ErrorCode::AccessDenied,
+    ];
+
+    /// The standard's name (`ERR_ACCESS_DENIED`).
+    pub fn name(self) -> &'static str {
+        match self {
+            ErrorCode::CmdSynch => "ERR_CMD_SYNCH",
+            ErrorCode::CmdBusy => "ERR_CMD_BUSY",
+            ErrorCode::CmdUnknown => "ERR_CMD_UNKNOWN",
+            ErrorCode::CmdSyntax => "ERR_CMD_SYNTAX",
+            ErrorCode::OutOfRange => "ERR_OUT_OF_RANGE",
+            ErrorCode::WriteProtected => "ERR_WRITE_PROTECTED",
+            ErrorCode::AccessDenied => "ERR_ACCESS_DENIED",
+        }
+    }
+}
+
+/// Why the XCP slave could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum XcpError {
+    /// `--xcp` does not name a transport this slave has.
+    #[error("--xcp {spec}: {reason}")]
+    Spec {
+        /// What was given.
+        spec: String,
+        /// What it should look like.
+        reason: String,
+    },
+    /// The socket could not be bound.
+    #[error("--xcp {addr}: {cause}")]
+    Bind {
+        /// The address asked for.
+        addr: String,
+        /// The operating system's error.
+        cause: std::io::Error,
+    },
+}

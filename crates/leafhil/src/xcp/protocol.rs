@@ -1,0 +1,486 @@
+//! The XCP command processor: one command packet (CTO) in, at most one response out, over a
+//! [`Memory`]. Transport-free and clock-free, so every command's bytes are tested as the
+//! standard lays them out. Byte order Intel, address granularity one byte, no block mode, no
+//! page switching, no programming.
+//!
+//! What `CONNECT` and `GET_COMM_MODE_INFO` report is what this processor does: a command it
+//! does not implement answers `ERR_CMD_UNKNOWN`, a packet too short for its command
+//! `ERR_CMD_SYNTAX`; before `CONNECT` every other command goes unanswered, as the standard asks.
+
+use super::{ErrorCode, cmd, pid};
+
+/// Memory a master may read and write, by (address extension, address).
+pub trait Memory {
+    /// Fills `out` with the bytes at `addr`; an address with no memory is refused whole.
+    fn read(&mut self, ext: u8, addr: u32, out: &mut [u8]) -> Result<(), ErrorCode>;
+    /// Writes `data` at `addr`; a refused write changes nothing.
+    fn write(&mut self, ext: u8, addr: u32, data: &[u8]) -> Result<(), ErrorCode>;
+}
+
+/// What the slave says of itself at `CONNECT`.
+#[derive(Debug, Clone)]
+pub struct SlaveInfo {
+    /// Largest command or response packet \[bytes\] (8 on classic CAN, up to 255).
+    pub max_cto: u8,
+    /// Largest data packet \[bytes\].
+    pub max_dto: u16,
+    /// `GET_ID` type 0: a line of text naming the slave.
+    pub ascii_id: String,
+    /// `GET_ID` type 1: the A2L file's name without path or extension.
+    pub a2l_name: String,
+    /// Where the A2L file's text lies in the memory, and its length, for `GET_ID` type 4
+    /// (the master uploads it); `None` when the slave carries none.
+    pub a2l_at: Option<(u8, u32, u32)>,
+}
+
+/// `GET_ID` types (the standard's numbering).
+const ID_ASCII: u8 = 0;
+const ID_A2L_NAME: u8 = 1;
+const ID_A2L_UPLOAD: u8 = 4;
+
+/// `BUILD_CHECKSUM`'s type code for CRC-32 (IEEE 802.3, as zlib computes it).
+pub const CHECKSUM_CRC32: u8 = 0x09;
+/// The largest block `BUILD_CHECKSUM` sums \[bytes\]: past it, `ERR_OUT_OF_RANGE`.
+pub const MAX_CHECKSUM_BLOCK: u32 = 16 << 20;
+
+/// The slave's session: connected or not, the memory transfer address, what it counted.
+#[derive(Debug)]
+pub struct Slave {
+    info: SlaveInfo,
+    connected: bool,
+    mta: (u8, u32),
+    /// Commands answered positively.
+    pub answered: u64,
+    /// Error packets sent, by [`ErrorCode::ALL`] index.
+    pub errors: [u64; ErrorCode::ALL.len()],
+    /// Commands ignored before `CONNECT`.
+    pub ignored: u64,
+}
+
+impl Slave {
+    /// A disconnected slave that will report `info`.
+    pub fn new(info: SlaveInfo) -> Self {
+        Self {
+            info,
+            connected: false,
+            mta: (0, 0),
+            answered: 0,
+            errors: [0; ErrorCode::ALL.len()],
+            ignored: 0,
+        }
+    }
+
+    /// Whether a master is connected.
+    pub fn connected(&self) -> bool {
+        self.connected
+    }
+
+    /// What the slave reports of itself.
+    pub fn info(&self) -> &SlaveInfo {
+        &self.info
+    }
+
+    /// Processes one command packet; the response goes into `out` (cleared first). `false`:
+    /// no response is due (a command before `CONNECT`, an empty packet).
+    pub fn handle(&mut self, packet: &[u8], mem: &mut dyn Memory, out: &mut Vec<u8>) -> bool {
+        out.clear();
+        let Some(&code) = packet.first() else {
+            self.ignored += 1;
+            return false;
+        };
+        if !self.connected && code != cmd::CONNECT {
+            self.ignored += 1;
+            return false;
+        }
+        match self.command(code, packet, mem, out) {
+            Ok(()) => {
+                self.answered += 1;
+            }
+            Err(e) => {
+                out.clear();
+                out.extend_from_slice(&[pid::ERR, e as u8]);
+                if let Some(i) = ErrorCode::ALL.iter().position(|c| *c == e) {
+                    self.errors[i] += 1;
+                }
+            }
+        }
+        true
+    }
+
+    fn command(
+        &mut self,
+        code: u8,
+        p: &[u8],
+        mem: &mut dyn Memory,
+        out: &mut Vec<u8>,
+    ) -> Result<(), ErrorCode> {
+        let need = |n: usize| {
+            if p.len() < n {
+                Err(ErrorCode::CmdSyntax)
+            } else {
+                Ok(())
+            }
+        };
+        let max_cto = usize::from(self.info.max_cto);
+        out.push(pid::RES);
+        match code {
+            cmd::CONNECT => {
+                need(2)?;
+                self.connected = true;
+                self.mta = (0, 0);
+                // RESOURCE: calibration (CAL/PAG) only; COMM_MODE_BASIC: Intel, byte
+                // granularity, no slave block mode, GET_COMM_MODE_INFO available (OPTIONAL).
+                let [dlo, dhi] = self.info.max_dto.to_le_bytes();
+                out.extend_from_slice(&[0x01, 0x80, self.info.max_cto, dlo, dhi, 0x01, 0x01]);
+            }
+            cmd::DISCONNECT => {
+                self.connected = false;
+            }
+            cmd::GET_STATUS => {
+                // No session status bits, no resource protected, state 0, configuration id 0.
+                out.extend_from_slice(&[0x00, 0x00, 0x00, 0x00, 0x00]);
+            }
+            cmd::SYNCH => return Err(ErrorCode::CmdSynch),
+            cmd::GET_COMM_MODE_INFO => {
+                // No master block mode, no interleaving; driver version 1.0.
+                out.extend_from_slice(&[0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x10]);
+            }
+            cmd::GET_ID => {
+                need(2)?;
+                self.get_id(p[1], out)?;
+            }
+            cmd::SET_MTA => {
+                need(8)?;
+                self.mta = (p[3], u32_at(p, 4));
+            }
+            cmd::UPLOAD => {
+                need(2)?;
+                let n = usize::from(p[1]);
+                if n == 0 || n > max_cto - 1 {
+                    return Err(ErrorCode::OutOfRange);
+                }
+                self.upload(n, mem, out)?;
+            }
+            cmd::SHORT_UPLOAD => {
+                need(8)?;
+                let n = usize::from(p[1]);
+                if n == 0 || n > max_cto - 1 {
+                    return Err(ErrorCode::OutOfRange);
+                }
+                self.mta = (p[3], u32_at(p, 4));
+                self.upload(n, mem, out)?;
+            }
+            cmd::BUILD_CHECKSUM => {
+                need(8)?;
+                let size = u32_at(p, 4);
+                if size == 0 || size > MAX_CHECKSUM_BLOCK {
+                    return Err(ErrorCode::OutOfRange);
+                }
+                let crc = self.checksum(size, mem)?;
+                out.extend_from_slice(&[CHECKSUM_CRC32, 0x00, 0x00]);
+                out.extend_from_slice(&crc.to_le_bytes());
+            }
+            cmd::DOWNLOAD => {
+                need(2)?;
+                let n = usize::from(p[1]);
+                if n == 0 || n > max_cto - 2 {
+                    return Err(ErrorCode::OutOfRange);
+                }
+                need(2 + n)?;
+                self.download(&p[2..2 + n], mem)?;
+            }
+            cmd::SHORT_DOWNLOAD => {
+                need(8)?;
+                let n = usize::from(p[1]);
+                if n == 0 || n > max_cto.saturating_sub(8) {
+                    return Err(ErrorCode::OutOfRange);
+                }
+                need(8 + n)?;
+                self.mta = (p[3], u32_at(p, 4));
+                self.download(&p[8..8 + n], mem)?;
+            }
+            _ => return Err(ErrorCode::CmdUnknown),
+        }
+        Ok(())
+    }
+
+    fn get_id(&mut self, kind: u8, out: &mut Vec<u8>) -> Result<(), ErrorCode> {
+        let inline = |out: &mut Vec<u8>, text: &str, room: usize| {
+            let b = text.as_bytes();
+            // mode 1: the identification follows in this packet, if it fits.
+            let n = b.len().min(room);
+            out.extend_from_slice(&[0x01, 0x00, 0x00]);
+            out.extend_from_slice(&u32::try_from(n).unwrap_or(0).to_le_bytes());
+            out.extend_from_slice(&b[..n]);
+        };
+        let room = usize::from(self.info.max_cto).saturating_sub(8);
+        match kind {
+            ID_ASCII => inline(out, &self.info.ascii_id.clone(), room),
+            ID_A2L_NAME => inline(out, &self.info.a2l_name.clone(), room),
+            ID_A2L_UPLOAD => {
+                // mode 0: the master uploads `length` bytes from the MTA set here.
+                let (ext, addr, len) = self.info.a2l_at.unwrap_or((0, 0, 0));
+                if len > 0 {
+                    self.mta = (ext, addr);
+                }
+                out.extend_from_slice(&[0x00, 0x00, 0x00]);
+                out.extend_from_slice(&len.to_le_bytes());
+            }
+            _ => {
+                // An identification this slave does not have: length 0, as the standard
+                // allows.
+                out.extend_from_slice(&[0x00, 0x00, 0x00, 0, 0, 0, 0]);
+            }
+        }
+        Ok(())
+    }
+
+    fn upload(
+        &mut self,
+        n: usize,
+        mem: &mut dyn Memory,
+        out: &mut Vec<u8>,
+    ) -> Result<(), ErrorCode> {
+        let (ext, addr) = self.mta;
+        let end = addr_after(addr, n)?;
+        let start = out.len();
+        out.resize(start + n, 0);
+        mem.read(ext, addr, &mut out[start..])?;
+        self.mta = (ext, end);
+        Ok(())
+    }
+
+    fn download(&mut self, data: &[u8], mem: &mut dyn Memory) -> Result<(), ErrorCode> {
+        let (ext, addr) = self.mta;
+        let end = addr_after(addr, data.len())?;
+        mem.write(ext, addr, data)?;
+        self.mta = (ext, end);
+        Ok(())
+    }
+
+    fn checksum(&mut self, size: u32, mem: &mut dyn Memory) -> Result<u32, ErrorCode> {
+        const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+        let (ext, addr) = self.mta;
+        let n = usize::try_from(size).map_err(|_| ErrorCode::OutOfRange)?;
+        let end = addr_after(addr, n)?;
+        let mut digest = CRC.digest();
+        let mut buf = [0u8; 256];
+        let mut at = addr;
+        let mut left = n;
+        while left > 0 {
+            let k = left.min(buf.len());
+            mem.read(ext, at, &mut buf[..k])?;
+            digest.update(&buf[..k]);
+            at = addr_after(at, k)?;
+            left -= k;
+        }
+        self.mta = (ext, end);
+        Ok(digest.finalize())
+    }
+}
+
+fn u32_at(p: &[u8], i: usize) -> u32 {
+    u32::from_le_bytes([p[i], p[i + 1], p[i + 2], p[i + 3]])
+}
+
+/// The address after `n` bytes from `addr`; a block past the 32-bit address space is out of
+/// range, never wrapped.
+fn addr_after(addr: u32, n: usize) -> Result<u32, ErrorCode> {
+    u32::try_from(n)
+        .ok()
+        .and_then(|n| addr.checked_add(n))
+        .ok_or(ErrorCode::OutOfRange)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// 64 bytes at 0x1000 (byte i = i), the first 8 writable.
+    struct Ram([u8; 64]);
+
+    impl Memory for Ram {
+        fn read(&mut self, ext: u8, addr: u32, out: &mut [u8]) -> Result<(), ErrorCode> {
+            let i = addr.checked_sub(0x1000).ok_or(ErrorCode::AccessDenied)? as usize;
+            if ext != 0 || i + out.len() > self.0.len() {
+                return Err(ErrorCode::AccessDenied);
+            }
+            out.copy_from_slice(&self.0[i..i + out.len()]);
+            Ok(())
+        }
+        fn write(&mut self, _: u8, addr: u32, data: &[u8]) -> Result<(), ErrorCode> {
+            let i = addr.checked_sub(0x1000).ok_or(ErrorCode::AccessDenied)? as usize;
+            if i + data.len() > 8 {
+                return Err(ErrorCode::AccessDenied);
+            }
+            self.0[i..i + data.len()].copy_from_slice(data);
+            Ok(())
+        }
+    }
+
+    fn setup() -> (Slave, Ram) {
+        let mut ram = [0u8; 64];
+        for (i, b) in ram.iter_mut().enumerate() {
+            *b = i as u8;
+        }
+        let s = Slave::new(SlaveInfo {
+            max_cto: 255,
+            max_dto: 1024,
+            ascii_id: "leafhil test".into(),
+            a2l_name: "leafhil".into(),
+            a2l_at: Some((0, 0x1010, 20)),
+        });
+        (s, Ram(ram))
+    }
+
+    fn ask(s: &mut Slave, m: &mut Ram, p: &[u8]) -> Option<Vec<u8>> {
+        let mut out = Vec::new();
+        s.handle(p, m, &mut out).then_some(out)
+    }
+
+    #[test]
+    fn nothing_is_answered_before_connect_and_connect_reports_what_the_slave_does() {
+        let (mut s, mut m) = setup();
+        assert_eq!(ask(&mut s, &mut m, &[cmd::GET_STATUS]), None);
+        assert_eq!(ask(&mut s, &mut m, &[]), None);
+        assert_eq!(s.ignored, 2);
+        // RES, resource CAL/PAG, OPTIONAL + Intel + byte granularity, MAX_CTO 255, MAX_DTO
+        // 1024 (Intel), protocol layer 1, transport layer 1.
+        assert_eq!(
+            ask(&mut s, &mut m, &[cmd::CONNECT, 0]).unwrap(),
+            [0xFF, 0x01, 0x80, 0xFF, 0x00, 0x04, 0x01, 0x01]
+        );
+        assert_eq!(
+            ask(&mut s, &mut m, &[cmd::GET_STATUS]).unwrap(),
+            [0xFF, 0, 0, 0, 0, 0]
+        );
+        assert_eq!(
+            ask(&mut s, &mut m, &[cmd::SYNCH]).unwrap(),
+            [0xFE, 0x00],
+            "SYNCH answers ERR_CMD_SYNCH"
+        );
+        assert_eq!(
+            ask(&mut s, &mut m, &[0xC0, 0x00]).unwrap(),
+            [0xFE, 0x20],
+            "an unimplemented command is ERR_CMD_UNKNOWN"
+        );
+        assert_eq!(ask(&mut s, &mut m, &[cmd::DISCONNECT]).unwrap(), [0xFF]);
+        assert_eq!(ask(&mut s, &mut m, &[cmd::GET_STATUS]), None);
+    }
+
+    #[test]
+    fn upload_and_download_move_the_mta_and_refusals_change_nothing() {
+        let (mut s, mut m) = setup();
+        ask(&mut s, &mut m, &[cmd::CONNECT, 0]);
+        assert_eq!(
+            ask(&mut s, &mut m, &[cmd::SET_MTA, 0, 0, 0, 0x02, 0x10, 0, 0]).unwrap(),
+            [0xFF]
+        );
+        assert_eq!(
+            ask(&mut s, &mut m, &[cmd::UPLOAD, 3]).unwrap(),
+            [0xFF, 2, 3, 4]
+        );
+        assert_eq!(
+            ask(&mut s, &mut m, &[cmd::UPLOAD, 2]).unwrap(),
+            [0xFF, 5, 6],
+            "UPLOAD continues where the last ended"
+        );
+        assert_eq!(
+            ask(
+                &mut s,
+                &mut m,
+                &[cmd::SHORT_UPLOAD, 1, 0, 0, 0x3F, 0x10, 0, 0]
+            )
+            .unwrap(),
+            [0xFF, 63]
+        );
+        assert_eq!(
+            ask(
+                &mut s,
+                &mut m,
+                &[cmd::SHORT_UPLOAD, 2, 0, 0, 0x3F, 0x10, 0, 0]
+            )
+            .unwrap(),
+            [0xFE, 0x24],
+            "past the memory's end: ERR_ACCESS_DENIED"
+        );
+        assert_eq!(
+            ask(&mut s, &mut m, &[cmd::UPLOAD, 255]).unwrap(),
+            [0xFE, 0x22],
+            "more than MAX_CTO - 1: ERR_OUT_OF_RANGE"
+        );
+        assert_eq!(
+            ask(&mut s, &mut m, &[cmd::SHORT_UPLOAD, 1]).unwrap(),
+            [0xFE, 0x21],
+            "a short packet: ERR_CMD_SYNTAX"
+        );
+        ask(&mut s, &mut m, &[cmd::SET_MTA, 0, 0, 0, 0x00, 0x10, 0, 0]);
+        assert_eq!(
+            ask(&mut s, &mut m, &[cmd::DOWNLOAD, 2, 0xAA, 0xBB]).unwrap(),
+            [0xFF]
+        );
+        assert_eq!(&m.0[..3], &[0xAA, 0xBB, 2]);
+        assert_eq!(
+            ask(&mut s, &mut m, &[cmd::DOWNLOAD, 3, 1]).unwrap(),
+            [0xFE, 0x21],
+            "a DOWNLOAD shorter than its count"
+        );
+        assert_eq!(
+            ask(
+                &mut s,
+                &mut m,
+                &[cmd::SHORT_DOWNLOAD, 1, 0, 0, 0x20, 0x10, 0, 0, 0x55]
+            )
+            .unwrap(),
+            [0xFE, 0x24],
+            "a write outside the writable bytes is refused"
+        );
+        assert_eq!(m.0[0x20], 0x20, "and changes nothing");
+        assert_eq!(s.errors[ErrorCode::ALL.len() - 1], 2);
+    }
+
+    #[test]
+    fn get_id_and_checksum_are_laid_out_as_the_standard_says() {
+        let (mut s, mut m) = setup();
+        ask(&mut s, &mut m, &[cmd::CONNECT, 0]);
+        let r = ask(&mut s, &mut m, &[cmd::GET_ID, 1]).unwrap();
+        assert_eq!(&r[..8], &[0xFF, 0x01, 0, 0, 7, 0, 0, 0]);
+        assert_eq!(&r[8..], b"leafhil");
+        // Type 4: mode 0, the length, and the MTA set to the A2L's text.
+        let r = ask(&mut s, &mut m, &[cmd::GET_ID, 4]).unwrap();
+        assert_eq!(r, [0xFF, 0x00, 0, 0, 20, 0, 0, 0]);
+        assert_eq!(
+            ask(&mut s, &mut m, &[cmd::UPLOAD, 1]).unwrap(),
+            [0xFF, 0x10]
+        );
+        // CRC-32 of bytes 0..8 at 0x1000, as zlib computes it (the check value of
+        // CRC-32/ISO-HDLC over 00 01 … 07 is 0x88AA689F).
+        ask(&mut s, &mut m, &[cmd::SET_MTA, 0, 0, 0, 0x00, 0x10, 0, 0]);
+        let r = ask(&mut s, &mut m, &[cmd::BUILD_CHECKSUM, 0, 0, 0, 8, 0, 0, 0]).unwrap();
+        assert_eq!(r, [0xFF, CHECKSUM_CRC32, 0, 0, 0x9F, 0x68, 0xAA, 0x88]);
+        assert_eq!(
+            ask(&mut s, &mut m, &[cmd::BUILD_CHECKSUM, 0, 0, 0, 0, 0, 0, 0]).unwrap(),
+            [0xFE, 0x22]
+        );
+    }
+
+    #[test]
+    fn garbage_never_panics_and_each_packet_gets_one_answer_or_none() {
+        let (mut s, mut m) = setup();
+        let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
+        let mut out = Vec::new();
+        for _ in 0..20_000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let n = (x % 12) as usize;
+            let mut p: Vec<u8> = (0..n).map(|i| (x >> (i * 5)) as u8).collect();
+            if x.is_multiple_of(3) && !p.is_empty() {
+                p[0] = 0xF0 | (p[0] & 0x0F);
+            }
+            let answered = s.handle(&p, &mut m, &mut out);
+            assert!(!answered || matches!(out.first(), Some(0xFF | 0xFE)));
+            assert!(out.len() <= 255);
+        }
+    }
+}

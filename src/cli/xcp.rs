@@ -1,0 +1,88 @@
+//! `leafhil run --xcp TRANSPORT`: the XCP slave beside the loop, on the run's snapshots and
+//! its tuner. Owns parsing the transport, printing the address, and the warning for an
+//! address beyond this machine; the protocol is [`leafhil::xcp`].
+
+use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, Mutex};
+
+use leafhil::config::hil::HilConfig;
+use leafhil::rt::requests::Tuner;
+use leafhil::rt::tap::TapReader;
+use leafhil::xcp::XcpError;
+use leafhil::xcp::memory::{A2L, LoopMemory};
+use leafhil::xcp::protocol::{Slave, SlaveInfo};
+use leafhil::xcp::udp::UdpServer;
+
+/// Largest command and response packet on UDP \[bytes\].
+const UDP_MAX_CTO: u8 = 255;
+/// Largest data packet on UDP \[bytes\]: one Ethernet frame's payload with room for the IP,
+/// UDP and XCP headers.
+const UDP_MAX_DTO: u16 = 1400;
+
+/// A running slave.
+pub struct Xcp {
+    server: UdpServer,
+}
+
+impl Xcp {
+    /// Waits for the slave's thread (it ends with the run) and says what it did.
+    pub fn join(self) {
+        if let Some((slave, udp)) = self.server.join() {
+            let errors: u64 = slave.errors.iter().sum();
+            eprintln!(
+                "leafhil xcp: {} commands answered, {} errors, {} ignored before CONNECT; \
+                 {} datagrams ({} malformed)",
+                slave.answered, errors, slave.ignored, udp.datagrams, udp.garbage
+            );
+        }
+    }
+}
+
+/// Starts the slave on `spec` (`udp:ADDR:PORT`).
+pub fn start(
+    spec: &str,
+    readonly: bool,
+    hil: &HilConfig,
+    reader: Arc<Mutex<TapReader>>,
+    tuner: Tuner,
+    loop_cpu: Option<usize>,
+    stop: Arc<AtomicBool>,
+) -> anyhow::Result<Xcp> {
+    let Some(addr) = spec.strip_prefix("udp:") else {
+        return Err(XcpError::Spec {
+            spec: spec.to_string(),
+            reason: "the transport is `udp:ADDR:PORT` (XCP on CAN is not built yet)".into(),
+        }
+        .into());
+    };
+    let a2l = Vec::new();
+    let info = SlaveInfo {
+        max_cto: UDP_MAX_CTO,
+        max_dto: UDP_MAX_DTO,
+        ascii_id: format!("leafhil {}", hil.model_path.display()),
+        a2l_name: "leafhil".into(),
+        a2l_at: (!a2l.is_empty())
+            .then(|| u32::try_from(a2l.len()).ok().map(|n| (0, A2L, n)))
+            .flatten(),
+    };
+    let mem = LoopMemory::new(reader, tuner, a2l, readonly);
+    let server = UdpServer::start(addr, Slave::new(info), mem, loop_cpu, stop)?;
+    eprintln!(
+        "leafhil xcp: udp://{}{}",
+        server.addr,
+        if readonly { " (read-only)" } else { "" }
+    );
+    if !server.addr.ip().is_loopback() {
+        eprintln!(
+            "warning: the XCP slave listens on {}, beyond this machine: anyone who can reach it \
+             measures the run{}",
+            server.addr,
+            if readonly {
+                ""
+            } else {
+                " and can change its tunables, and with them what the actuators do"
+            }
+        );
+    }
+    Ok(Xcp { server })
+}

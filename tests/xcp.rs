@@ -1,0 +1,228 @@
+//! leafhil as an XCP slave over UDP (issue 21): raw XCP-on-Ethernet packets against a real
+//! `leafhil run --xcp udp:127.0.0.1:0`, and — with `--features pyxcp`, as `.ci/run` runs it —
+//! pyxcp, someone else's master. Waiting is bounded by counts of reads, never by timed
+//! assertions.
+
+mod common;
+
+use std::net::UdpSocket;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+struct Run {
+    child: common::ChildGuard,
+    port: u16,
+}
+
+impl Drop for Run {
+    fn drop(&mut self) {
+        self.child.interrupt_or_kill(Duration::from_secs(10));
+    }
+}
+
+/// `leafhil run --rig sine --xcp udp:127.0.0.1:0 …`, returned once it printed its address.
+fn start(extra: &[&str]) -> Run {
+    let (child, line) = common::spawn_until_line(
+        Command::new(env!("CARGO_BIN_EXE_leafhil"))
+            .args(["run", "--rig", "sine", "--no-rt", "--quiet"])
+            .args(["--xcp", "udp:127.0.0.1:0"])
+            .args(extra)
+            .stdout(Stdio::null()),
+        "leafhil xcp:",
+        5,
+    );
+    assert!(line.starts_with("leafhil xcp: udp://127.0.0.1:"), "{line}");
+    let port = line["leafhil xcp: udp://127.0.0.1:".len()..]
+        .split_whitespace()
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    Run { child, port }
+}
+
+/// A bare XCP-on-UDP master: one command, its one response (header stripped).
+struct Master {
+    sock: UdpSocket,
+    ctr: u16,
+}
+
+impl Master {
+    fn new(port: u16) -> Self {
+        let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+        sock.connect(("127.0.0.1", port)).unwrap();
+        sock.set_read_timeout(Some(Duration::from_secs(10)))
+            .unwrap();
+        Self { sock, ctr: 0 }
+    }
+
+    fn send_raw(&self, d: &[u8]) {
+        self.sock.send(d).unwrap();
+    }
+
+    fn ask(&mut self, p: &[u8]) -> Vec<u8> {
+        let mut d = (p.len() as u16).to_le_bytes().to_vec();
+        d.extend_from_slice(&self.ctr.to_le_bytes());
+        d.extend_from_slice(p);
+        self.ctr += 1;
+        self.send_raw(&d);
+        let mut buf = [0u8; 2048];
+        let n = self.sock.recv(&mut buf).expect("an answer");
+        let len = usize::from(u16::from_le_bytes([buf[0], buf[1]]));
+        assert_eq!(n, 4 + len, "one packet, its header's length");
+        buf[4..n].to_vec()
+    }
+
+    fn short_upload_f64(&mut self, addr: u32) -> f64 {
+        let a = addr.to_le_bytes();
+        let r = self.ask(&[0xF4, 8, 0, 0, a[0], a[1], a[2], a[3]]);
+        assert_eq!(r[0], 0xFF, "{r:?}");
+        f64::from_le_bytes(r[1..9].try_into().unwrap())
+    }
+
+    fn short_download_f64(&mut self, addr: u32, v: f64) -> Vec<u8> {
+        let a = addr.to_le_bytes();
+        let mut p = vec![0xED, 8, 0, 0, a[0], a[1], a[2], a[3]];
+        p.extend_from_slice(&v.to_le_bytes());
+        self.ask(&p)
+    }
+}
+
+/// (index, value as built) of the rig spring's design load, and the index of `z.fz_n`.
+fn design_load() -> (usize, f64, usize) {
+    let m = common::model();
+    let t = m.tunables();
+    let i = t
+        .iter()
+        .position(|t| t.name.ends_with("design_load_n"))
+        .unwrap();
+    (i, t[i].value, m.output_index("z.fz_n").unwrap())
+}
+
+fn tunable_addr(i: usize) -> u32 {
+    leafhil::xcp::memory::Segment::Tunables.address(i).unwrap()
+}
+
+#[test]
+fn a_read_only_slave_measures_refuses_every_write_and_survives_garbage() {
+    let run = start(&["--duration", "120", "--xcp-readonly"]);
+    let mut m = Master::new(run.port);
+    // Before CONNECT nothing is answered; a datagram whose header lies is dropped whole.
+    m.send_raw(&[0x40, 0x00, 0x00, 0x00, 0xFF, 0x00]);
+    m.send_raw(&[0x01]);
+    let r = m.ask(&[0xFF, 0x00]);
+    assert_eq!(
+        r,
+        [0xFF, 0x01, 0x80, 0xFF, 0x78, 0x05, 0x01, 0x01],
+        "CONNECT: CAL/PAG, Intel, MAX_CTO 255, MAX_DTO 1400"
+    );
+    let (ti, built, _) = design_load();
+    assert_eq!(m.short_upload_f64(tunable_addr(ti)), built);
+    assert_eq!(
+        m.short_download_f64(tunable_addr(ti), built + 1000.0),
+        [0xFE, 0x24],
+        "read-only: ERR_ACCESS_DENIED"
+    );
+    assert_eq!(
+        m.short_upload_f64(tunable_addr(ti)),
+        built,
+        "nothing changed"
+    );
+    // An unimplemented command and a short one, then the slave still answers.
+    assert_eq!(m.ask(&[0xC0, 0x01]), [0xFE, 0x20]);
+    assert_eq!(m.ask(&[0xF6, 0x00]), [0xFE, 0x21]);
+    assert_eq!(m.ask(&[0xFD]), [0xFF, 0, 0, 0, 0, 0]);
+    assert_eq!(m.ask(&[0xFE]), [0xFF]);
+}
+
+#[test]
+fn a_download_is_applied_recorded_and_replayed_by_verify() {
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("xcp_download");
+    let _ = std::fs::remove_dir_all(&dir);
+    let (ti, built, fz) = design_load();
+    let new = built + 10_000.0;
+    {
+        let run = start(&["--duration", "120", "--record", dir.to_str().unwrap()]);
+        let mut m = Master::new(run.port);
+        assert_eq!(m.ask(&[0xFF, 0x00])[0], 0xFF);
+        let out = leafhil::xcp::memory::Segment::Outputs.address(fz).unwrap();
+        // The force moves with the rig's sine: measured, it is a finite number of newtons.
+        assert!(m.short_upload_f64(out).is_finite());
+        assert_eq!(
+            m.short_download_f64(tunable_addr(ti), 1e12),
+            [0xFE, 0x22],
+            "outside the tunable's limits: ERR_OUT_OF_RANGE"
+        );
+        assert_eq!(m.short_download_f64(tunable_addr(ti), new), [0xFF]);
+        assert_eq!(m.short_upload_f64(tunable_addr(ti)), new);
+        // Let the loop run on with the new load, then end the run (SIGINT, as Ctrl-C).
+        for _ in 0..200 {
+            let _ = m.short_upload_f64(out);
+        }
+    }
+    let events = std::fs::read_to_string(dir.join("events.csv")).unwrap();
+    let line = events
+        .lines()
+        .find(|l| l.ends_with(",xcp"))
+        .unwrap_or_else(|| panic!("no xcp event in {events}"));
+    assert!(line.contains(&format!("{new:?}")), "{line}");
+    let (ok, out, err) = common::leafhil(&["verify", dir.to_str().unwrap()]);
+    assert!(ok, "{out}{err}");
+    // Undo the download in the record alone: the recorded forces no longer follow, so the
+    // download really changed what the loop sent.
+    let undone = events.replace(&format!(",{new:?},xcp"), &format!(",{built:?},xcp"));
+    assert_ne!(undone, events);
+    std::fs::write(dir.join("events.csv"), undone).unwrap();
+    let (ok, out, err) = common::leafhil(&["verify", dir.to_str().unwrap()]);
+    assert!(!ok, "verify must fail without the download: {out}{err}");
+}
+
+/// pyxcp (PyPI), someone else's master, over UDP on this machine.
+#[cfg(feature = "pyxcp")]
+#[test]
+fn pyxcp_connects_reads_downloads_and_gets_the_standards_errors() {
+    let run = start(&["--duration", "120"]);
+    let (ti, built, fz) = design_load();
+    let new = built + 5_000.0;
+    let out = Command::new("python3")
+        .args([
+            "tools/xcp_check.py",
+            &run.port.to_string(),
+            &ti.to_string(),
+            &fz.to_string(),
+            &new.to_string(),
+        ])
+        .output()
+        .expect("python3");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // pyxcp logs to stdout too: the result is the last line.
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let last = stdout.lines().last().unwrap_or("");
+    let v: serde_json::Value =
+        serde_json::from_str(last).unwrap_or_else(|e| panic!("{e}: {stdout}"));
+    assert_eq!(v["max_cto"], 255, "{v}");
+    assert_eq!(v["max_dto"], 1400);
+    assert_eq!(v["byte_order"], "INTEL");
+    assert_eq!(
+        (v["calpag"].as_bool(), v["daq"].as_bool()),
+        (Some(true), Some(false))
+    );
+    assert_eq!(v["a2l_name"], "leafhil");
+    assert!(v["ascii_id"].as_str().unwrap().contains("rig_spring.toml"));
+    assert_eq!(v["tunable_before"].as_f64(), Some(built));
+    assert_eq!(v["tunable_after"].as_f64(), Some(new));
+    assert!(v["output"].as_f64().unwrap().is_finite());
+    assert_eq!(v["checksum_type"], "XCP_CRC_32");
+    assert_eq!(v["err_short_download"], 0x22, "ERR_OUT_OF_RANGE");
+    assert_eq!(v["err_out_of_limits"], 0x22, "ERR_OUT_OF_RANGE");
+    assert_eq!(v["err_write_measurement"], 0x24, "ERR_ACCESS_DENIED");
+    assert_eq!(
+        v["tunable_end"].as_f64(),
+        Some(new),
+        "refusals changed nothing"
+    );
+}
