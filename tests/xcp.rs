@@ -99,6 +99,26 @@ fn design_load() -> (usize, f64, usize) {
     (i, t[i].value, m.output_index("z.fz_n").unwrap())
 }
 
+/// Polls the float64 at `addr` until `done` holds of it (bounded by a count of reads, not by
+/// time); the value it ended at.
+fn wait_for(m: &mut Master, addr: u32, done: impl Fn(f64) -> bool) -> f64 {
+    for _ in 0..1_000_000 {
+        let v = m.short_upload_f64(addr);
+        if done(v) {
+            return v;
+        }
+    }
+    panic!("the value at {addr:#x} never got there");
+}
+
+/// Index of a runtime value in the XCP map.
+fn runtime_index(name: &str) -> usize {
+    leafhil::rt::status::RUNTIME
+        .iter()
+        .position(|n| *n == name)
+        .unwrap()
+}
+
 fn tunable_addr(i: usize) -> u32 {
     leafhil::xcp::memory::Segment::Tunables.address(i).unwrap()
 }
@@ -146,6 +166,12 @@ fn a_download_is_applied_recorded_and_replayed_by_verify() {
         let mut m = Master::new(run.port);
         assert_eq!(m.ask(&[0xFF, 0x00])[0], 0xFF);
         let out = leafhil::xcp::memory::Segment::Outputs.address(fz).unwrap();
+        // The loop's cycle as its snapshots give it: the download goes in once the loop runs,
+        // and the run ends once it has run on with the new load.
+        let cycle_at = leafhil::xcp::memory::Segment::Runtime
+            .address(runtime_index("cycle"))
+            .unwrap();
+        let started = wait_for(&mut m, cycle_at, |c| c > 0.0);
         // The force moves with the rig's sine: measured, it is a finite number of newtons.
         assert!(m.short_upload_f64(out).is_finite());
         assert_eq!(
@@ -155,10 +181,7 @@ fn a_download_is_applied_recorded_and_replayed_by_verify() {
         );
         assert_eq!(m.short_download_f64(tunable_addr(ti), new), [0xFF]);
         assert_eq!(m.short_upload_f64(tunable_addr(ti)), new);
-        // Let the loop run on with the new load, then end the run (SIGINT, as Ctrl-C).
-        for _ in 0..200 {
-            let _ = m.short_upload_f64(out);
-        }
+        wait_for(&mut m, cycle_at, |c| c > started + 200.0);
     }
     let events = std::fs::read_to_string(dir.join("events.csv")).unwrap();
     let line = events
@@ -177,21 +200,12 @@ fn a_download_is_applied_recorded_and_replayed_by_verify() {
     assert!(!ok, "verify must fail without the download: {out}{err}");
 }
 
-/// pyxcp (PyPI), someone else's master, over UDP on this machine.
+/// `python3 ARGS…`, which must succeed; its last line of stdout as JSON (pyxcp and pya2ldb
+/// log to stdout too).
 #[cfg(feature = "pyxcp")]
-#[test]
-fn pyxcp_connects_reads_downloads_and_gets_the_standards_errors() {
-    let run = start(&["--duration", "120"]);
-    let (ti, built, fz) = design_load();
-    let new = built + 5_000.0;
+fn python_json(args: &[&str]) -> serde_json::Value {
     let out = Command::new("python3")
-        .args([
-            "tools/xcp_check.py",
-            &run.port.to_string(),
-            &ti.to_string(),
-            &fz.to_string(),
-            &new.to_string(),
-        ])
+        .args(args)
         .output()
         .expect("python3");
     assert!(
@@ -199,11 +213,25 @@ fn pyxcp_connects_reads_downloads_and_gets_the_standards_errors() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    // pyxcp logs to stdout too: the result is the last line.
     let stdout = String::from_utf8_lossy(&out.stdout);
     let last = stdout.lines().last().unwrap_or("");
-    let v: serde_json::Value =
-        serde_json::from_str(last).unwrap_or_else(|e| panic!("{e}: {stdout}"));
+    serde_json::from_str(last).unwrap_or_else(|e| panic!("{e}: {stdout}"))
+}
+
+/// pyxcp (PyPI), someone else's master, over UDP on this machine.
+#[cfg(feature = "pyxcp")]
+#[test]
+fn pyxcp_connects_reads_downloads_and_gets_the_standards_errors() {
+    let run = start(&["--duration", "120"]);
+    let (ti, built, fz) = design_load();
+    let new = built + 5_000.0;
+    let v = python_json(&[
+        "tools/xcp_check.py",
+        &run.port.to_string(),
+        &ti.to_string(),
+        &fz.to_string(),
+        &new.to_string(),
+    ]);
     assert_eq!(v["max_cto"], 255, "{v}");
     assert_eq!(v["max_dto"], 1400);
     assert_eq!(v["byte_order"], "INTEL");
@@ -225,4 +253,64 @@ fn pyxcp_connects_reads_downloads_and_gets_the_standards_errors() {
         Some(new),
         "refusals changed nothing"
     );
+    // GET_ID type 4: the A2L itself by upload, the same text `leafhil a2l` writes.
+    let (ok, a2l, err) = common::leafhil(&["a2l"]);
+    assert!(ok, "{err}");
+    assert_eq!(v["a2l_text"].as_str(), Some(a2l.as_str()));
+}
+
+/// The A2L of the rig spring: a2ltool's consistency check passes, and pya2ldb (a parser that
+/// is not leafhil's writer) finds every port, runtime value and tunable at the slave's
+/// address, with the tunable's limits.
+#[cfg(feature = "pyxcp")]
+#[test]
+fn the_a2l_passes_a2ltool_and_pya2ldb_finds_every_value_at_the_slaves_address() {
+    use leafhil::xcp::memory::Segment;
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("xcp_a2l");
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("leafhil.a2l");
+    let (ok, _, err) = common::leafhil(&["a2l", "-o", file.to_str().unwrap()]);
+    assert!(ok, "{err}");
+    let out = Command::new("a2ltool")
+        .args(["--check", file.to_str().unwrap()])
+        .output()
+        .expect("a2ltool (pip install a2ltool)");
+    let said =
+        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success() && said.contains("No problems found"),
+        "{said}"
+    );
+    let v = python_json(&["tools/a2l_check.py", file.to_str().unwrap()]);
+    let m = common::model();
+    let addr = |name: &str| v["measurements"][name]["address"].as_u64();
+    for (i, p) in m.inputs().iter().enumerate() {
+        let a = Segment::Inputs.address(i).map(u64::from);
+        assert_eq!(addr(&format!("in.{}", p.name)), a, "{}", p.name);
+    }
+    for (i, p) in m.outputs().iter().enumerate() {
+        let name = format!("out.{}", p.name);
+        assert_eq!(
+            addr(&name),
+            Segment::Outputs.address(i).map(u64::from),
+            "{name}"
+        );
+        assert_eq!(v["measurements"][&name]["datatype"], "FLOAT64_IEEE");
+    }
+    for (i, n) in leafhil::rt::status::RUNTIME.iter().enumerate() {
+        let a = Segment::Runtime.address(i).map(u64::from);
+        assert_eq!(addr(&format!("rt.{n}")), a, "{n}");
+    }
+    let chars = v["characteristics"].as_object().unwrap();
+    assert_eq!(chars.len(), m.tunables().len());
+    for (i, t) in m.tunables().iter().enumerate() {
+        let c = &v["characteristics"][format!("par.{}", t.name)];
+        let a = Segment::Tunables.address(i).map(u64::from);
+        assert_eq!(c["address"].as_u64(), a, "{}", t.name);
+        assert_eq!(
+            (c["lower"].as_f64(), c["upper"].as_f64()),
+            (Some(t.min), Some(t.max))
+        );
+        assert_eq!(c["type"], "VALUE");
+    }
 }

@@ -48,6 +48,7 @@ with Master("eth", config=app) as x:
         "daq": bool(c.resource.daq),
         "a2l_name": x.identifier(0x01),
         "ascii_id": x.identifier(0x00),
+        "a2l_text": x.identifier(0x04),
     }
     at = TUNABLES + 8 * ti
     out["tunable_before"] = struct.unpack("<d", x.shortUpload(8, at))[0]

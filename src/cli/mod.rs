@@ -54,6 +54,8 @@ pub enum Command {
     /// The CAN link: bitrate, state, queue, checked against a HIL config.
     #[command(subcommand)]
     Link(link::LinkCommand),
+    /// The A2L file of the XCP slave's memory map (`run --xcp`), for CANape, INCA or pyxcp.
+    A2l(xcp::A2lArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -69,5 +71,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Road(a) => road::run(a),
         Command::Tune(a) => tune::run(a),
         Command::Inject(a) => tune::inject(a),
+        Command::A2l(a) => xcp::a2l(a),
     }
 }

@@ -155,6 +155,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
             spec,
             a.xcp_readonly,
             &hil,
+            model.as_ref(),
             t.reader.clone(),
             tuner.clone(),
             sched::loop_cpu(&rt),

@@ -2,10 +2,13 @@
 //! its tuner. Owns parsing the transport, printing the address, and the warning for an
 //! address beyond this machine; the protocol is [`leafhil::xcp`].
 
+use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
 
+use anyhow::Context;
 use leafhil::config::hil::HilConfig;
+use leafhil::model::Model;
 use leafhil::rt::requests::Tuner;
 use leafhil::rt::tap::TapReader;
 use leafhil::xcp::XcpError;
@@ -38,11 +41,51 @@ impl Xcp {
     }
 }
 
-/// Starts the slave on `spec` (`udp:ADDR:PORT`).
+/// `leafhil a2l`.
+#[derive(Debug, clap::Args)]
+pub struct A2lArgs {
+    /// HIL config (its model and bindings).
+    #[arg(long, default_value = "config/hil.toml")]
+    pub config: PathBuf,
+    /// Where to write the A2L (default: standard output).
+    #[arg(short, long)]
+    pub output: Option<PathBuf>,
+}
+
+/// The MODULE's name, which `GET_ID` type 1 reports.
+const A2L_NAME: &str = "leafhil";
+
+/// The A2L text of `hil`'s model as the slave maps it.
+fn a2l_text(hil: &HilConfig, model: &dyn Model) -> anyhow::Result<String> {
+    let map = hil.emulator_map(model, model.step_ns())?;
+    let runtime = leafhil::rt::hil::runtime_names(map.rx_names());
+    Ok(leafhil::xcp::a2l::text(
+        A2L_NAME,
+        &format!("leafhil XCP slave: {}", hil.model_path.display()),
+        model,
+        &runtime,
+    ))
+}
+
+/// Writes the A2L of a HIL config's model.
+pub fn a2l(a: A2lArgs) -> anyhow::Result<()> {
+    let hil = leafhil::config::hil::load(&a.config)?;
+    let model = leafhil::config::load(&hil.model_path)?.into_model();
+    let text = a2l_text(&hil, model.as_ref())?;
+    match &a.output {
+        Some(p) => std::fs::write(p, &text).with_context(|| format!("writing {}", p.display()))?,
+        None => print!("{text}"),
+    }
+    Ok(())
+}
+
+/// Starts the slave on `spec` (`udp:ADDR:PORT`) for `model`, the loop's.
+#[allow(clippy::too_many_arguments)]
 pub fn start(
     spec: &str,
     readonly: bool,
     hil: &HilConfig,
+    model: &dyn Model,
     reader: Arc<Mutex<TapReader>>,
     tuner: Tuner,
     loop_cpu: Option<usize>,
@@ -55,12 +98,12 @@ pub fn start(
         }
         .into());
     };
-    let a2l = Vec::new();
+    let a2l = a2l_text(hil, model)?.into_bytes();
     let info = SlaveInfo {
         max_cto: UDP_MAX_CTO,
         max_dto: UDP_MAX_DTO,
         ascii_id: format!("leafhil {}", hil.model_path.display()),
-        a2l_name: "leafhil".into(),
+        a2l_name: A2L_NAME.into(),
         a2l_at: (!a2l.is_empty())
             .then(|| u32::try_from(a2l.len()).ok().map(|n| (0, A2L, n)))
             .flatten(),

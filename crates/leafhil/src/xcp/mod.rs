@@ -12,6 +12,7 @@
 //! Nothing here runs on the loop's thread: the loop publishes snapshots through its tap and
 //! takes tuning requests at a cycle boundary, as it does for the console.
 
+pub mod a2l;
 pub mod memory;
 pub mod protocol;
 pub mod udp;
