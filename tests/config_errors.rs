@@ -159,3 +159,22 @@ fn missing_file_is_named() {
         .unwrap();
     assert!(e.to_string().contains("does_not_exist.toml"));
 }
+
+#[test]
+fn a_short_xcp_secret_is_refused_with_its_file_line_and_key() {
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("xcp_secret");
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join("hil.toml");
+    let text = "model = \"m.toml\"\ndbc = \"d.dbc\"\n\n[xcp]\nsecret = \"too short\"\n";
+    std::fs::write(&p, text).unwrap();
+    let e = config::hil::load(&p).unwrap_err().to_string();
+    assert!(e.contains("hil.toml:5"), "{e}");
+    assert!(
+        e.contains("xcp.secret") && e.contains("at least 16 characters"),
+        "{e}"
+    );
+    assert!(
+        !e.contains("too short"),
+        "the secret itself is never echoed: {e}"
+    );
+}

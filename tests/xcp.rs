@@ -218,20 +218,30 @@ fn python_json(args: &[&str]) -> serde_json::Value {
     serde_json::from_str(last).unwrap_or_else(|e| panic!("{e}: {stdout}"))
 }
 
+/// `tools/xcp_check.py` against a run started with `args`: the design load downloaded as
+/// `new`, with the seed and key of `secret` first if given.
+#[cfg(feature = "pyxcp")]
+fn xcp_check(args: &[&str], new: f64, secret: Option<&str>) -> serde_json::Value {
+    let run = start(args);
+    let (ti, _, fz) = design_load();
+    let (port, ti, fz, new) = (
+        run.port.to_string(),
+        ti.to_string(),
+        fz.to_string(),
+        new.to_string(),
+    );
+    let mut a = vec!["tools/xcp_check.py", &port, &ti, &fz, &new];
+    a.extend(secret);
+    python_json(&a)
+}
+
 /// pyxcp (PyPI), someone else's master, over UDP on this machine.
 #[cfg(feature = "pyxcp")]
 #[test]
 fn pyxcp_connects_reads_downloads_and_gets_the_standards_errors() {
-    let run = start(&["--duration", "120"]);
-    let (ti, built, fz) = design_load();
+    let (_, built, _) = design_load();
     let new = built + 5_000.0;
-    let v = python_json(&[
-        "tools/xcp_check.py",
-        &run.port.to_string(),
-        &ti.to_string(),
-        &fz.to_string(),
-        &new.to_string(),
-    ]);
+    let v = xcp_check(&["--duration", "120"], new, None);
     assert_eq!(v["max_cto"], 255, "{v}");
     assert_eq!(v["max_dto"], 1400);
     assert_eq!(v["byte_order"], "INTEL");
@@ -257,6 +267,53 @@ fn pyxcp_connects_reads_downloads_and_gets_the_standards_errors() {
     let (ok, a2l, err) = common::leafhil(&["a2l"]);
     assert!(ok, "{err}");
     assert_eq!(v["a2l_text"].as_str(), Some(a2l.as_str()));
+}
+
+/// Seed and key with pyxcp's own unlock: a HIL config with `[xcp] secret` locks calibration;
+/// a download is refused until pyxcp's seed-and-key hook gives HMAC-SHA256(secret, seed) (in
+/// Python's `hmac`, not leafhil's), a wrong key is refused and ends the session.
+#[cfg(feature = "pyxcp")]
+#[test]
+fn pyxcp_unlocks_calibration_with_the_key_and_a_wrong_key_is_refused() {
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("xcp_locked");
+    std::fs::create_dir_all(&dir).unwrap();
+    let root = std::env::current_dir().unwrap();
+    let secret = "a bench secret of 32 characters!";
+    let text = std::fs::read_to_string("config/hil.toml")
+        .unwrap()
+        .replace(
+            "model = \"rig_spring.toml\"",
+            &format!("model = {:?}", root.join("config/rig_spring.toml")),
+        )
+        .replace(
+            "dbc = \"../dbc/leafhil.dbc\"",
+            &format!("dbc = {:?}", root.join("dbc/leafhil.dbc")),
+        )
+        .replace(
+            "[watchdog]",
+            &format!("[xcp]\nsecret = {secret:?}\n\n[watchdog]"),
+        );
+    assert!(text.contains("[xcp]"));
+    let hil = dir.join("hil_locked.toml");
+    std::fs::write(&hil, text).unwrap();
+    let (_, built, _) = design_load();
+    let new = built + 2_500.0;
+    let v = xcp_check(
+        &["--duration", "120", "--config", hil.to_str().unwrap()],
+        new,
+        Some(secret),
+    );
+    assert_eq!(v["locked"], true, "{v}");
+    assert_eq!(v["err_locked_download"], 0x25, "ERR_ACCESS_LOCKED");
+    assert_eq!(v["seed_length"], 16);
+    assert_eq!(v["err_wrong_key"], 0x25, "ERR_ACCESS_LOCKED");
+    assert_eq!(v["unlocked"], true);
+    assert_eq!(
+        v["tunable_before"].as_f64(),
+        Some(built),
+        "the locked download changed nothing"
+    );
+    assert_eq!(v["tunable_after"].as_f64(), Some(new));
 }
 
 /// The A2L of the rig spring: a2ltool's consistency check passes, and pya2ldb (a parser that

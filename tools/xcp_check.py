@@ -5,8 +5,13 @@ address leafhil's memory map gives it, a DOWNLOAD of a new value read back, an o
 BUILD_CHECKSUM, and the error codes of a download of the wrong length, of a value outside the
 tunable's range and of a write outside a characteristic. The Rust test (tests/xcp.rs) asserts.
 
-usage: xcp_check.py PORT TUNABLE_INDEX OUTPUT_INDEX NEW_VALUE
+With SECRET (the HIL config's `[xcp] secret`), first the seed and key: a download while
+calibration is locked, a wrong key, then pyxcp's own unlock with the key function below.
+
+usage: xcp_check.py PORT TUNABLE_INDEX OUTPUT_INDEX NEW_VALUE [SECRET]
 """
+import hashlib
+import hmac
 import json
 import struct
 import sys
@@ -19,11 +24,22 @@ TUNABLES = 0x0004_0000
 OUTPUTS = 0x0002_0000
 
 port, ti, oi, new = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
+secret = sys.argv[5].encode() if len(sys.argv) > 5 else None
+
+
+def key_for(resource, seed):
+    """leafhil's key: HMAC-SHA256(secret, seed), its first 16 bytes (docs/xcp.md)."""
+    return hmac.new(secret, bytes(seed), hashlib.sha256).digest()[:16]
+
+
+general = {"disable_error_handling": True}
+if secret:
+    general["seed_n_key_function"] = key_for
 # pyxcp's error handler retries and then exits on some codes; without it an error packet is
 # an XcpResponseError carrying the slave's code, which is what is checked here.
 app = create_application_from_config(
     {
-        "General": {"disable_error_handling": True},
+        "General": general,
         "Transport": {"Eth": {"host": "127.0.0.1", "port": port, "protocol": "UDP", "ipv6": False}},
     }
 )
@@ -51,6 +67,15 @@ with Master("eth", config=app) as x:
         "a2l_text": x.identifier(0x04),
     }
     at = TUNABLES + 8 * ti
+    if secret:
+        out["locked"] = bool(x.getStatus().resourceProtectionStatus.calpag)
+        x.setMta(at)
+        out["err_locked_download"] = code(lambda: x.download(struct.pack("<d", new)))
+        out["seed_length"] = x.getSeed(0, 1).length
+        out["err_wrong_key"] = code(lambda: x.unlock(16, bytes(16)))
+        x.connect()  # a wrong key ends the session
+        x.cond_unlock()
+        out["unlocked"] = not x.getStatus().resourceProtectionStatus.calpag
     out["tunable_before"] = struct.unpack("<d", x.shortUpload(8, at))[0]
     x.setMta(at)
     x.download(struct.pack("<d", new))

@@ -33,9 +33,14 @@ impl Xcp {
         if let Some((slave, udp)) = self.server.join() {
             let errors: u64 = slave.errors.iter().sum();
             eprintln!(
-                "leafhil xcp: {} commands answered, {} errors, {} ignored before CONNECT; \
-                 {} datagrams ({} malformed)",
-                slave.answered, errors, slave.ignored, udp.datagrams, udp.garbage
+                "leafhil xcp: {} commands answered, {} errors, {} ignored before CONNECT, \
+                 {} wrong keys; {} datagrams ({} malformed)",
+                slave.answered,
+                errors,
+                slave.ignored,
+                slave.unlock_refused,
+                udp.datagrams,
+                udp.garbage
             );
         }
     }
@@ -104,16 +109,25 @@ pub fn start(
         max_dto: UDP_MAX_DTO,
         ascii_id: format!("leafhil {}", hil.model_path.display()),
         a2l_name: A2L_NAME.into(),
+        secret: hil.spec.xcp.secret.as_ref().map(|s| s.as_bytes().to_vec()),
         a2l_at: (!a2l.is_empty())
             .then(|| u32::try_from(a2l.len()).ok().map(|n| (0, A2L, n)))
             .flatten(),
     };
     let mem = LoopMemory::new(reader, tuner, a2l, readonly);
-    let server = UdpServer::start(addr, Slave::new(info), mem, loop_cpu, stop)?;
+    let locked = info.secret.is_some();
+    let slave = Slave::new(info, leafhil::xcp::kernel_seeds());
+    let server = UdpServer::start(addr, slave, mem, loop_cpu, stop)?;
     eprintln!(
         "leafhil xcp: udp://{}{}",
         server.addr,
-        if readonly { " (read-only)" } else { "" }
+        if readonly {
+            " (read-only)"
+        } else if locked {
+            " (calibration locked: seed and key)"
+        } else {
+            ""
+        }
     );
     if !server.addr.ip().is_loopback() {
         eprintln!(
@@ -122,6 +136,8 @@ pub fn start(
             server.addr,
             if readonly {
                 ""
+            } else if locked {
+                ", and with the key can change its tunables"
             } else {
                 " and can change its tunables, and with them what the actuators do"
             }

@@ -39,6 +39,9 @@ pub struct HilFile {
     /// `[realtime]`: the loop thread's real-time set-up. Default: see [`RtSetup`].
     #[serde(default)]
     pub realtime: RtSetup,
+    /// `[xcp]`: who may calibrate over XCP (`run --xcp`). Default: no protection.
+    #[serde(default)]
+    pub xcp: XcpConfig,
     /// Messages the emulator receives.
     #[serde(default)]
     pub rx: Vec<RxSpec>,
@@ -53,6 +56,20 @@ fn default_bitrate() -> u32 {
 fn default_load() -> f64 {
     50.0
 }
+
+/// The `[xcp]` table: what protects calibration over XCP.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct XcpConfig {
+    /// Secret of the seed and key: with it set, calibration (a download) is locked until a
+    /// master answers `GET_SEED` with the key HMAC-SHA256(secret, seed), its first 16 bytes
+    /// (`UNLOCK`). At least 16 characters. Default: none (calibration unlocked; keep the slave
+    /// on loopback or `--xcp-readonly`).
+    pub secret: Option<String>,
+}
+
+/// The shortest XCP secret a HIL config may give \[characters\].
+pub const MIN_XCP_SECRET: usize = 16;
 
 /// The `[watchdog]` table: when the loop faults and what it sends then.
 #[derive(Debug, Clone, Deserialize)]
@@ -112,6 +129,16 @@ pub fn load(path: &Path) -> Result<HilConfig, ConfigError> {
     }
     if spec.watchdog.overrun_fault_after == 0 {
         return Err(src.err("watchdog.overrun_fault_after", 0, "must be ≥ 1"));
+    }
+    if let Some(s) = &spec.xcp.secret {
+        let n = s.chars().count();
+        if n < MIN_XCP_SECRET {
+            return Err(src.err(
+                "xcp.secret",
+                format!("({n} characters)"),
+                format!("must be at least {MIN_XCP_SECRET} characters"),
+            ));
+        }
     }
     let dir = path.parent().unwrap_or(Path::new("."));
     Ok(HilConfig {

@@ -31,6 +31,10 @@ pub mod cmd {
     pub const GET_COMM_MODE_INFO: u8 = 0xFB;
     /// `GET_ID`.
     pub const GET_ID: u8 = 0xFA;
+    /// `GET_SEED`.
+    pub const GET_SEED: u8 = 0xF8;
+    /// `UNLOCK`.
+    pub const UNLOCK: u8 = 0xF7;
     /// `SET_MTA`.
     pub const SET_MTA: u8 = 0xF6;
     /// `UPLOAD`.
@@ -72,11 +76,17 @@ pub enum ErrorCode {
     WriteProtected = 0x23,
     /// `ERR_ACCESS_DENIED`: no memory at that address, or a write outside a characteristic.
     AccessDenied = 0x24,
+    /// `ERR_ACCESS_LOCKED`: calibration is locked (seed and key), or the key was wrong.
+    AccessLocked = 0x25,
+    /// `ERR_SEQUENCE`: an `UNLOCK` without a `GET_SEED` before it.
+    Sequence = 0x29,
+    /// `ERR_GENERIC`: the slave could not do it (no random seed to give).
+    Generic = 0x31,
 }
 
 impl ErrorCode {
     /// Every code, in code order (for counters).
-    pub const ALL: [ErrorCode; 7] = [
+    pub const ALL: [ErrorCode; 10] = [
         ErrorCode::CmdSynch,
         ErrorCode::CmdBusy,
         ErrorCode::CmdUnknown,
@@ -84,6 +94,9 @@ impl ErrorCode {
         ErrorCode::OutOfRange,
         ErrorCode::WriteProtected,
         ErrorCode::AccessDenied,
+        ErrorCode::AccessLocked,
+        ErrorCode::Sequence,
+        ErrorCode::Generic,
     ];
 
     /// The standard's name (`ERR_ACCESS_DENIED`).
@@ -96,8 +109,29 @@ impl ErrorCode {
             ErrorCode::OutOfRange => "ERR_OUT_OF_RANGE",
             ErrorCode::WriteProtected => "ERR_WRITE_PROTECTED",
             ErrorCode::AccessDenied => "ERR_ACCESS_DENIED",
+            ErrorCode::AccessLocked => "ERR_ACCESS_LOCKED",
+            ErrorCode::Sequence => "ERR_SEQUENCE",
+            ErrorCode::Generic => "ERR_GENERIC",
         }
     }
+}
+
+/// Seeds from the kernel's random bytes (`getrandom(2)`).
+pub fn kernel_seeds() -> protocol::SeedSource {
+    Box::new(|buf: &mut [u8]| {
+        let mut filled = 0;
+        while filled < buf.len() {
+            let rest = &mut buf[filled..];
+            // SAFETY: the pointer and length are those of `rest`, a live, writable slice.
+            let n = unsafe { libc::getrandom(rest.as_mut_ptr().cast(), rest.len(), 0) };
+            match usize::try_from(n) {
+                Ok(n) if n > 0 => filled += n,
+                _ if std::io::Error::last_os_error().kind() == std::io::ErrorKind::Interrupted => {}
+                _ => return false,
+            }
+        }
+        true
+    })
 }
 
 /// Why the XCP slave could not start.

@@ -6,6 +6,14 @@
 //! What `CONNECT` and `GET_COMM_MODE_INFO` report is what this processor does: a command it
 //! does not implement answers `ERR_CMD_UNKNOWN`, a packet too short for its command
 //! `ERR_CMD_SYNTAX`; before `CONNECT` every other command goes unanswered, as the standard asks.
+//!
+//! Seed and key: with a secret, calibration (CAL/PAG) is locked at every `CONNECT`. `GET_SEED`
+//! hands out [`SEED_LEN`] fresh bytes; `UNLOCK` takes the key HMAC-SHA256(secret, seed), its
+//! first [`KEY_LEN`] bytes, compared in constant time. A wrong key is counted and ends the
+//! session (the standard's rule), so each guess costs a new `CONNECT` and a new seed.
+
+use hmac::{Hmac, Mac};
+use sha2::Sha256;
 
 use super::{ErrorCode, cmd, pid};
 
@@ -31,7 +39,30 @@ pub struct SlaveInfo {
     /// Where the A2L file's text lies in the memory, and its length, for `GET_ID` type 4
     /// (the master uploads it); `None` when the slave carries none.
     pub a2l_at: Option<(u8, u32, u32)>,
+    /// The seed-and-key secret: `Some` locks calibration at every `CONNECT`.
+    pub secret: Option<Vec<u8>>,
 }
+
+/// Bytes of a seed.
+pub const SEED_LEN: usize = 16;
+/// Bytes of a key: the first of HMAC-SHA256(secret, seed).
+pub const KEY_LEN: usize = 16;
+/// The CAL/PAG resource bit (`CONNECT`, `GET_STATUS`, `GET_SEED`, `UNLOCK`).
+pub const RESOURCE_CALPAG: u8 = 0x01;
+
+/// The key for `seed` under `secret`: HMAC-SHA256, its first [`KEY_LEN`] bytes.
+pub fn key_for(secret: &[u8], seed: &[u8]) -> [u8; KEY_LEN] {
+    let mut out = [0u8; KEY_LEN];
+    if let Ok(mut mac) = Hmac::<Sha256>::new_from_slice(secret) {
+        mac.update(seed);
+        out.copy_from_slice(&mac.finalize().into_bytes()[..KEY_LEN]);
+    }
+    out
+}
+
+/// Where seeds come from (the kernel's random bytes in a server, [`super::kernel_seeds`]; a
+/// fixed sequence in a test); `false` when it has none to give.
+pub type SeedSource = Box<dyn FnMut(&mut [u8]) -> bool + Send>;
 
 /// `GET_ID` types (the standard's numbering).
 const ID_ASCII: u8 = 0;
@@ -44,11 +75,17 @@ pub const CHECKSUM_CRC32: u8 = 0x09;
 pub const MAX_CHECKSUM_BLOCK: u32 = 16 << 20;
 
 /// The slave's session: connected or not, the memory transfer address, what it counted.
-#[derive(Debug)]
 pub struct Slave {
     info: SlaveInfo,
     connected: bool,
     mta: (u8, u32),
+    /// Calibration locked (a secret is set and no key has been given this session).
+    locked: bool,
+    /// The seed handed out by the last `GET_SEED`, until an `UNLOCK` uses it.
+    seed: Option<[u8; SEED_LEN]>,
+    seeds: SeedSource,
+    /// Wrong keys given.
+    pub unlock_refused: u64,
     /// Commands answered positively.
     pub answered: u64,
     /// Error packets sent, by [`ErrorCode::ALL`] index.
@@ -58,12 +95,16 @@ pub struct Slave {
 }
 
 impl Slave {
-    /// A disconnected slave that will report `info`.
-    pub fn new(info: SlaveInfo) -> Self {
+    /// A disconnected slave that will report `info`, its seeds from `seeds`.
+    pub fn new(info: SlaveInfo, seeds: SeedSource) -> Self {
         Self {
             info,
             connected: false,
             mta: (0, 0),
+            locked: false,
+            seed: None,
+            seeds,
+            unlock_refused: 0,
             answered: 0,
             errors: [0; ErrorCode::ALL.len()],
             ignored: 0,
@@ -128,6 +169,8 @@ impl Slave {
                 need(2)?;
                 self.connected = true;
                 self.mta = (0, 0);
+                self.locked = self.info.secret.is_some();
+                self.seed = None;
                 // RESOURCE: calibration (CAL/PAG) only; COMM_MODE_BASIC: Intel, byte
                 // granularity, no slave block mode, GET_COMM_MODE_INFO available (OPTIONAL).
                 let [dlo, dhi] = self.info.max_dto.to_le_bytes();
@@ -137,8 +180,19 @@ impl Slave {
                 self.connected = false;
             }
             cmd::GET_STATUS => {
-                // No session status bits, no resource protected, state 0, configuration id 0.
-                out.extend_from_slice(&[0x00, 0x00, 0x00, 0x00, 0x00]);
+                // No session status bits; CAL/PAG protected while locked; state 0;
+                // configuration id 0.
+                out.extend_from_slice(&[0x00, self.protection(), 0x00, 0x00, 0x00]);
+            }
+            cmd::GET_SEED => {
+                need(3)?;
+                self.get_seed(p[1], p[2], out)?;
+            }
+            cmd::UNLOCK => {
+                need(2)?;
+                let n = usize::from(p[1]);
+                need(2 + n)?;
+                self.unlock(&p[2..2 + n], out)?;
             }
             cmd::SYNCH => return Err(ErrorCode::CmdSynch),
             cmd::GET_COMM_MODE_INFO => {
@@ -180,6 +234,9 @@ impl Slave {
                 out.extend_from_slice(&[CHECKSUM_CRC32, 0x00, 0x00]);
                 out.extend_from_slice(&crc.to_le_bytes());
             }
+            cmd::DOWNLOAD | cmd::SHORT_DOWNLOAD if self.locked => {
+                return Err(ErrorCode::AccessLocked);
+            }
             cmd::DOWNLOAD => {
                 need(2)?;
                 let n = usize::from(p[1]);
@@ -201,6 +258,56 @@ impl Slave {
             }
             _ => return Err(ErrorCode::CmdUnknown),
         }
+        Ok(())
+    }
+
+    /// The resource protection status: CAL/PAG while locked.
+    fn protection(&self) -> u8 {
+        if self.locked { RESOURCE_CALPAG } else { 0 }
+    }
+
+    fn get_seed(&mut self, mode: u8, resource: u8, out: &mut Vec<u8>) -> Result<(), ErrorCode> {
+        // The seed fits one packet: there is never a remaining part to ask for.
+        if mode != 0 {
+            return Err(ErrorCode::Sequence);
+        }
+        if resource != RESOURCE_CALPAG {
+            return Err(ErrorCode::OutOfRange);
+        }
+        if !self.locked {
+            // Length 0: the resource is not protected.
+            out.push(0);
+            return Ok(());
+        }
+        let mut seed = [0u8; SEED_LEN];
+        // A seed that is not random would make the key guessable: none is given then.
+        if !(self.seeds)(&mut seed) {
+            return Err(ErrorCode::Generic);
+        }
+        self.seed = Some(seed);
+        out.push(SEED_LEN as u8);
+        out.extend_from_slice(&seed);
+        Ok(())
+    }
+
+    fn unlock(&mut self, key: &[u8], out: &mut Vec<u8>) -> Result<(), ErrorCode> {
+        let Some(seed) = self.seed.take() else {
+            return Err(ErrorCode::Sequence);
+        };
+        let secret = self.info.secret.as_deref().unwrap_or(&[]);
+        let ok = Hmac::<Sha256>::new_from_slice(secret)
+            .map(|mut mac| {
+                mac.update(&seed);
+                key.len() == KEY_LEN && mac.verify_truncated_left(key).is_ok()
+            })
+            .unwrap_or(false);
+        if !ok {
+            self.unlock_refused += 1;
+            self.connected = false;
+            return Err(ErrorCode::AccessLocked);
+        }
+        self.locked = false;
+        out.push(self.protection());
         Ok(())
     }
 
@@ -323,14 +430,92 @@ mod tests {
         for (i, b) in ram.iter_mut().enumerate() {
             *b = i as u8;
         }
-        let s = Slave::new(SlaveInfo {
-            max_cto: 255,
-            max_dto: 1024,
-            ascii_id: "leafhil test".into(),
-            a2l_name: "leafhil".into(),
-            a2l_at: Some((0, 0x1010, 20)),
-        });
-        (s, Ram(ram))
+        (slave(None), Ram(ram))
+    }
+
+    fn slave(secret: Option<&[u8]>) -> Slave {
+        let mut n = 0u8;
+        Slave::new(
+            SlaveInfo {
+                max_cto: 255,
+                max_dto: 1024,
+                ascii_id: "leafhil test".into(),
+                a2l_name: "leafhil".into(),
+                a2l_at: Some((0, 0x1010, 20)),
+                secret: secret.map(<[u8]>::to_vec),
+            },
+            Box::new(move |b: &mut [u8]| {
+                for x in b.iter_mut() {
+                    n = n.wrapping_add(1);
+                    *x = n;
+                }
+                true
+            }),
+        )
+    }
+
+    #[test]
+    fn with_a_secret_calibration_is_locked_until_the_key_and_a_wrong_key_ends_the_session() {
+        let secret = b"sixteen chars ok";
+        let mut s = slave(Some(secret));
+        let mut m = setup().1;
+        assert_eq!(ask(&mut s, &mut m, &[cmd::CONNECT, 0]).unwrap()[0], 0xFF);
+        assert_eq!(
+            ask(&mut s, &mut m, &[cmd::GET_STATUS]).unwrap(),
+            [0xFF, 0, RESOURCE_CALPAG, 0, 0, 0],
+            "CAL/PAG protected"
+        );
+        let write = [cmd::SHORT_DOWNLOAD, 1, 0, 0, 0x00, 0x10, 0, 0, 0x55];
+        assert_eq!(ask(&mut s, &mut m, &write).unwrap(), [0xFE, 0x25]);
+        assert_eq!(m.0[0], 0, "a locked write changes nothing");
+        assert_eq!(
+            ask(&mut s, &mut m, &[cmd::UNLOCK, 16]).unwrap(),
+            [0xFE, 0x21],
+            "a key shorter than its count"
+        );
+        assert_eq!(
+            ask(&mut s, &mut m, &[cmd::UNLOCK, 1, 0]).unwrap(),
+            [0xFE, 0x29],
+            "UNLOCK without GET_SEED: ERR_SEQUENCE"
+        );
+        // A wrong key: ERR_ACCESS_LOCKED, counted, and the session is over.
+        let r = ask(&mut s, &mut m, &[cmd::GET_SEED, 0, RESOURCE_CALPAG]).unwrap();
+        assert_eq!(r[..2], [0xFF, SEED_LEN as u8]);
+        let mut bad = vec![cmd::UNLOCK, KEY_LEN as u8];
+        bad.extend_from_slice(&[0u8; KEY_LEN]);
+        assert_eq!(ask(&mut s, &mut m, &bad).unwrap(), [0xFE, 0x25]);
+        assert_eq!(s.unlock_refused, 1);
+        assert!(!s.connected());
+        // The right key for a fresh seed unlocks.
+        ask(&mut s, &mut m, &[cmd::CONNECT, 0]);
+        let r = ask(&mut s, &mut m, &[cmd::GET_SEED, 0, RESOURCE_CALPAG]).unwrap();
+        let seed = &r[2..];
+        assert_eq!(seed.len(), SEED_LEN);
+        let mut good = vec![cmd::UNLOCK, KEY_LEN as u8];
+        good.extend_from_slice(&key_for(secret, seed));
+        assert_eq!(ask(&mut s, &mut m, &good).unwrap(), [0xFF, 0x00]);
+        assert_eq!(ask(&mut s, &mut m, &write).unwrap(), [0xFF]);
+        assert_eq!(m.0[0], 0x55);
+        // Without a secret there is nothing to unlock: GET_SEED answers length 0.
+        let (mut open, mut m) = setup();
+        ask(&mut open, &mut m, &[cmd::CONNECT, 0]);
+        assert_eq!(
+            ask(&mut open, &mut m, &[cmd::GET_SEED, 0, RESOURCE_CALPAG]).unwrap(),
+            [0xFF, 0]
+        );
+    }
+
+    #[test]
+    fn the_key_is_hmac_sha256_as_rfc_4231_computes_it() {
+        // RFC 4231 test case 2: key "Jefe", data "what do ya want for nothing?".
+        let k = key_for(b"Jefe", b"what do ya want for nothing?");
+        assert_eq!(
+            k,
+            [
+                0x5b, 0xdc, 0xc1, 0x46, 0xbf, 0x60, 0x75, 0x4e, 0x6a, 0x04, 0x24, 0x26, 0x08, 0x95,
+                0x75, 0xc7
+            ]
+        );
     }
 
     fn ask(s: &mut Slave, m: &mut Ram, p: &[u8]) -> Option<Vec<u8>> {
@@ -436,7 +621,11 @@ mod tests {
             "a write outside the writable bytes is refused"
         );
         assert_eq!(m.0[0x20], 0x20, "and changes nothing");
-        assert_eq!(s.errors[ErrorCode::ALL.len() - 1], 2);
+        let denied = ErrorCode::ALL
+            .iter()
+            .position(|c| *c == ErrorCode::AccessDenied)
+            .unwrap();
+        assert_eq!(s.errors[denied], 2);
     }
 
     #[test]
