@@ -210,7 +210,7 @@ impl Slave {
             cmd::UPLOAD => {
                 need(2)?;
                 let n = usize::from(p[1]);
-                if n == 0 || n > max_cto - 1 {
+                if n == 0 || n > max_cto.saturating_sub(1) {
                     return Err(ErrorCode::OutOfRange);
                 }
                 self.upload(n, mem, out)?;
@@ -218,7 +218,7 @@ impl Slave {
             cmd::SHORT_UPLOAD => {
                 need(8)?;
                 let n = usize::from(p[1]);
-                if n == 0 || n > max_cto - 1 {
+                if n == 0 || n > max_cto.saturating_sub(1) {
                     return Err(ErrorCode::OutOfRange);
                 }
                 self.mta = (p[3], u32_at(p, 4));
@@ -240,7 +240,7 @@ impl Slave {
             cmd::DOWNLOAD => {
                 need(2)?;
                 let n = usize::from(p[1]);
-                if n == 0 || n > max_cto - 2 {
+                if n == 0 || n > max_cto.saturating_sub(2) {
                     return Err(ErrorCode::OutOfRange);
                 }
                 need(2 + n)?;
