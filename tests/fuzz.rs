@@ -1,6 +1,7 @@
 //! A stable-Rust mutation fuzzer over the shipped files, through the same entry points the
 //! commands use: model configs, the HIL config (bound to its DBC), load cases, DBCs, candump
-//! and ASC logs, CSV traces and records. Each input is mutated (bytes flipped, inserted,
+//! and ASC logs, CSV traces, records, and XCP-on-UDP datagrams (as hex lines, one datagram
+//! each) into the XCP slave over a live memory map. Each input is mutated (bytes flipped, inserted,
 //! deleted; numbers swapped for extremes; lines dropped or doubled; multibyte text; cuts)
 //! and fed to its parser on a worker thread: a panic or a case that takes over 20 s fails
 //! the test, and the input is kept under `tests/fixtures/fuzz/` as a regression fixture
@@ -241,6 +242,57 @@ fn record_meta(t: &str) {
     let _ = leafhil::replay::record::verify(&dir);
 }
 
+/// Hex lines as datagrams, each through the XCP-on-UDP framing and a slave with a secret over
+/// the rig spring's memory map; a non-hex character ends its line's bytes.
+fn xcp(t: &str) {
+    use leafhil::xcp::memory::LoopMemory;
+    use leafhil::xcp::protocol::{Slave, SlaveInfo};
+    let model = config::load(Path::new("config/rig_spring.toml"))
+        .unwrap()
+        .into_model();
+    let (_w, r) = leafhil::rt::tap::tap(model.inputs().len(), model.outputs().len(), 15, 1);
+    let (tx, _rx) = leafhil::rt::requests::tune_channel();
+    let tuner = leafhil::rt::requests::Tuner::new(tx, model.tunables());
+    let reader = std::sync::Arc::new(std::sync::Mutex::new(r));
+    let mut mem = LoopMemory::new(reader, tuner, b"ASAP2_VERSION 1 71".to_vec(), false);
+    let info = SlaveInfo {
+        max_cto: 255,
+        max_dto: 1400,
+        ascii_id: "fuzz".into(),
+        a2l_name: "leafhil".into(),
+        a2l_at: Some((0, leafhil::xcp::memory::A2L, 18)),
+        secret: t
+            .len()
+            .is_multiple_of(2)
+            .then(|| b"sixteen chars ok".to_vec()),
+    };
+    let mut slave = Slave::new(
+        info,
+        Box::new(|b: &mut [u8]| {
+            b.fill(7);
+            true
+        }),
+    );
+    let mut out = Vec::new();
+    for line in t.lines() {
+        let hex: Vec<u8> = line
+            .as_bytes()
+            .chunks(2)
+            .map_while(|c| {
+                std::str::from_utf8(c)
+                    .ok()
+                    .and_then(|h| u8::from_str_radix(h, 16).ok())
+            })
+            .collect();
+        let (pkts, _) = leafhil::xcp::udp::packets(&hex);
+        for (_, p) in pkts {
+            if slave.handle(p, &mut mem, &mut out) {
+                assert!(matches!(out.first(), Some(0xFF | 0xFE)) && out.len() <= 255);
+            }
+        }
+    }
+}
+
 fn entries() -> Vec<(&'static str, Entry, Vec<String>, usize)> {
     let read = |p: &str| std::fs::read_to_string(p).unwrap();
     let mut loadcases = Vec::new();
@@ -288,6 +340,21 @@ fn entries() -> Vec<(&'static str, Entry, Vec<String>, usize)> {
         ("candump", candump as Entry, vec![log], 1500),
         ("asc", asc as Entry, vec![asc_text], 1500),
         ("csv", csv as Entry, vec![csv_text], 1500),
+        (
+            "xcp",
+            xcp as Entry,
+            // CONNECT, GET_STATUS, GET_ID 4, UPLOAD, SHORT_UPLOAD of output 0, GET_SEED,
+            // UNLOCK (wrong), CONNECT, SHORT_DOWNLOAD of tunable 0, BUILD_CHECKSUM, SYNCH.
+            vec![
+                "0200 0000 FF00\n0100 0100 FD\n0200 0200 FA04\n0200 0300 F508\n\
+                 0800 0400 F408000000000200\n0300 0500 F80001\n\
+                 1200 0600 F71000000000000000000000000000000000\n0200 0700 FF00\n\
+                 1000 0800 ED080000000004000000000000006A40\n\
+                 0800 0900 F300000008000000\n0100 0A00 FC\n"
+                    .replace(' ', ""),
+            ],
+            400,
+        ),
         (
             "meta",
             record_meta as Entry,
@@ -384,7 +451,7 @@ fn mutated_inputs_never_panic_or_hang() {
         }
     }
     eprintln!(
-        "fuzz: {total} mutated inputs through 8 entry points, {} failures",
+        "fuzz: {total} mutated inputs through 9 entry points, {} failures",
         failures.len()
     );
     assert!(failures.is_empty(), "{}", failures.join("\n"));
