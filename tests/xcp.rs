@@ -120,7 +120,7 @@ fn runtime_index(name: &str) -> usize {
 }
 
 fn tunable_addr(i: usize) -> u32 {
-    leafhil::xcp::memory::Segment::Tunables.address(i).unwrap()
+    leafhil::xcp::memory::Region::Tunables.address(i).unwrap()
 }
 
 #[test]
@@ -165,10 +165,10 @@ fn a_download_is_applied_recorded_and_replayed_by_verify() {
         let run = start(&["--duration", "120", "--record", dir.to_str().unwrap()]);
         let mut m = Master::new(run.port);
         assert_eq!(m.ask(&[0xFF, 0x00])[0], 0xFF);
-        let out = leafhil::xcp::memory::Segment::Outputs.address(fz).unwrap();
+        let out = leafhil::xcp::memory::Region::Outputs.address(fz).unwrap();
         // The loop's cycle as its snapshots give it: the download goes in once the loop runs,
         // and the run ends once it has run on with the new load.
-        let cycle_at = leafhil::xcp::memory::Segment::Runtime
+        let cycle_at = leafhil::xcp::memory::Region::Runtime
             .address(runtime_index("cycle"))
             .unwrap();
         let started = wait_for(&mut m, cycle_at, |c| c > 0.0);
@@ -322,7 +322,7 @@ fn pyxcp_unlocks_calibration_with_the_key_and_a_wrong_key_is_refused() {
 #[cfg(feature = "pyxcp")]
 #[test]
 fn the_a2l_passes_a2ltool_and_pya2ldb_finds_every_value_at_the_slaves_address() {
-    use leafhil::xcp::memory::Segment;
+    use leafhil::xcp::memory::Region;
     let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("xcp_a2l");
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join("leafhil.a2l");
@@ -342,27 +342,27 @@ fn the_a2l_passes_a2ltool_and_pya2ldb_finds_every_value_at_the_slaves_address() 
     let m = common::model();
     let addr = |name: &str| v["measurements"][name]["address"].as_u64();
     for (i, p) in m.inputs().iter().enumerate() {
-        let a = Segment::Inputs.address(i).map(u64::from);
+        let a = Region::Inputs.address(i).map(u64::from);
         assert_eq!(addr(&format!("in.{}", p.name)), a, "{}", p.name);
     }
     for (i, p) in m.outputs().iter().enumerate() {
         let name = format!("out.{}", p.name);
         assert_eq!(
             addr(&name),
-            Segment::Outputs.address(i).map(u64::from),
+            Region::Outputs.address(i).map(u64::from),
             "{name}"
         );
         assert_eq!(v["measurements"][&name]["datatype"], "FLOAT64_IEEE");
     }
     for (i, n) in leafhil::rt::status::RUNTIME.iter().enumerate() {
-        let a = Segment::Runtime.address(i).map(u64::from);
+        let a = Region::Runtime.address(i).map(u64::from);
         assert_eq!(addr(&format!("rt.{n}")), a, "{n}");
     }
     let chars = v["characteristics"].as_object().unwrap();
     assert_eq!(chars.len(), m.tunables().len());
     for (i, t) in m.tunables().iter().enumerate() {
         let c = &v["characteristics"][format!("par.{}", t.name)];
-        let a = Segment::Tunables.address(i).map(u64::from);
+        let a = Region::Tunables.address(i).map(u64::from);
         assert_eq!(c["address"].as_u64(), a, "{}", t.name);
         assert_eq!(
             (c["lower"].as_f64(), c["upper"].as_f64()),

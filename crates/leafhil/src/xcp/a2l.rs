@@ -10,7 +10,7 @@ use a2lfile::{
     PhysUnit, Project, RecordLayout,
 };
 
-use super::memory::Segment;
+use super::memory::Region;
 use crate::model::Model;
 
 /// The record layout of every characteristic: one float64.
@@ -81,8 +81,8 @@ pub fn build(module: &str, comment: &str, model: &dyn Model, runtime: &[String])
         ));
     }
     let ports = [
-        ("in", Segment::Inputs, model.inputs()),
-        ("out", Segment::Outputs, model.outputs()),
+        ("in", Region::Inputs, model.inputs()),
+        ("out", Region::Outputs, model.outputs()),
     ];
     for (prefix, seg, list) in ports {
         for (i, p) in list.iter().enumerate() {
@@ -96,7 +96,7 @@ pub fn build(module: &str, comment: &str, model: &dyn Model, runtime: &[String])
         }
     }
     for (i, n) in runtime.iter().enumerate() {
-        let Some(addr) = Segment::Runtime.address(i) else {
+        let Some(addr) = Region::Runtime.address(i) else {
             break;
         };
         m.measurement.push(measurement(
@@ -107,7 +107,7 @@ pub fn build(module: &str, comment: &str, model: &dyn Model, runtime: &[String])
         ));
     }
     for (i, t) in model.tunables().iter().enumerate() {
-        let Some(addr) = Segment::Tunables.address(i) else {
+        let Some(addr) = Region::Tunables.address(i) else {
             break;
         };
         m.characteristic.push(Characteristic::new(
@@ -171,12 +171,12 @@ mod tests {
         let k = model.output_index("z.fz_n").unwrap();
         assert_eq!(
             fz.ecu_address.as_ref().unwrap().address,
-            Segment::Outputs.address(k).unwrap()
+            Region::Outputs.address(k).unwrap()
         );
         let t = model.tunables();
         assert_eq!(m.characteristic.len(), t.len());
         let c = m.characteristic.get(&format!("par.{}", t[0].name)).unwrap();
-        assert_eq!(c.address, Segment::Tunables.address(0).unwrap());
+        assert_eq!(c.address, Region::Tunables.address(0).unwrap());
         assert_eq!((c.lower_limit, c.upper_limit), (t[0].min, t[0].max));
     }
 

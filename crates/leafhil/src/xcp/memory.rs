@@ -32,12 +32,12 @@ pub const TUNABLES: u32 = 0x0004_0000;
 pub const A2L: u32 = 0x0010_0000;
 /// Bytes of one value.
 pub const VALUE_BYTES: u32 = 8;
-/// The most values a segment holds (its address range).
-pub const SEGMENT_VALUES: u32 = 0x1_0000 / VALUE_BYTES;
+/// The most values a region holds (its address range).
+pub const REGION_VALUES: u32 = 0x1_0000 / VALUE_BYTES;
 
-/// A segment of the map by its base address.
+/// A region of the map, by its base address.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Segment {
+pub enum Region {
     /// Input ports.
     Inputs,
     /// Output ports.
@@ -48,32 +48,32 @@ pub enum Segment {
     Tunables,
 }
 
-impl Segment {
-    /// The segment's base address.
+impl Region {
+    /// The region's base address.
     pub fn base(self) -> u32 {
         match self {
-            Segment::Inputs => INPUTS,
-            Segment::Outputs => OUTPUTS,
-            Segment::Runtime => RUNTIME,
-            Segment::Tunables => TUNABLES,
+            Region::Inputs => INPUTS,
+            Region::Outputs => OUTPUTS,
+            Region::Runtime => RUNTIME,
+            Region::Tunables => TUNABLES,
         }
     }
 
-    /// The address of value `index` of the segment; `None` past the segment's range.
+    /// The address of value `index` of the region; `None` past the region's range.
     pub fn address(self, index: usize) -> Option<u32> {
-        let i = u32::try_from(index).ok().filter(|i| *i < SEGMENT_VALUES)?;
+        let i = u32::try_from(index).ok().filter(|i| *i < REGION_VALUES)?;
         Some(self.base() + i * VALUE_BYTES)
     }
 
     fn of(addr: u32) -> Option<Self> {
         [
-            Segment::Inputs,
-            Segment::Outputs,
-            Segment::Runtime,
-            Segment::Tunables,
+            Region::Inputs,
+            Region::Outputs,
+            Region::Runtime,
+            Region::Tunables,
         ]
         .into_iter()
-        .find(|s| addr >= s.base() && addr - s.base() < SEGMENT_VALUES * VALUE_BYTES)
+        .find(|s| addr >= s.base() && addr - s.base() < REGION_VALUES * VALUE_BYTES)
     }
 }
 
@@ -111,16 +111,16 @@ impl LoopMemory {
     }
 
     /// The values of `seg` now, in index order.
-    fn segment_values(&mut self, seg: Segment) {
+    fn region_values(&mut self, seg: Region) {
         self.values.clear();
         match seg {
-            Segment::Tunables => self.values.extend(self.tuner.values()),
+            Region::Tunables => self.values.extend(self.tuner.values()),
             _ => {
                 let mut r = self.reader.lock().unwrap_or_else(|p| p.into_inner());
                 let s = r.latest();
                 let v = match seg {
-                    Segment::Inputs => &s.inputs,
-                    Segment::Outputs => &s.outputs,
+                    Region::Inputs => &s.inputs,
+                    Region::Outputs => &s.outputs,
                     _ => &s.runtime,
                 };
                 self.values.extend_from_slice(v);
@@ -144,9 +144,9 @@ impl Memory for LoopMemory {
             out.copy_from_slice(text);
             return Ok(());
         }
-        let seg = Segment::of(addr).ok_or(ErrorCode::AccessDenied)?;
-        self.segment_values(seg);
-        // The whole block within the segment's values, or nothing.
+        let seg = Region::of(addr).ok_or(ErrorCode::AccessDenied)?;
+        self.region_values(seg);
+        // The whole block within the region's values, or nothing.
         let off = usize::try_from(addr - seg.base()).map_err(|_| ErrorCode::AccessDenied)?;
         let end = off + usize::try_from(n).map_err(|_| ErrorCode::OutOfRange)?;
         if end > self.values.len() * 8 {
@@ -167,7 +167,7 @@ impl Memory for LoopMemory {
         if self.readonly {
             return refuse(self, ErrorCode::AccessDenied);
         }
-        if ext != 0 || Segment::of(addr) != Some(Segment::Tunables) {
+        if ext != 0 || Region::of(addr) != Some(Region::Tunables) {
             return refuse(self, ErrorCode::AccessDenied);
         }
         let off = addr - TUNABLES;
