@@ -139,7 +139,9 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         )?),
         None => None,
     };
-    let taps = (a.ui.is_some() || a.xcp.is_some()).then(|| Taps::new(model.as_ref(), &map));
+    // The console and an XCP slave read the loop's snapshots and send it tuning requests.
+    let clients = a.ui.is_some() || a.xcp.is_some();
+    let taps = clients.then(|| Taps::new(model.as_ref(), &map));
     let (tune_tx, tune_rx) = leafhil::rt::requests::tune_channel();
     let tuner = Tuner::new(tune_tx, model.tunables());
     let (links, console) = match (&a.ui, &taps) {
@@ -184,7 +186,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         rt,
         jitter: logger.tx.clone(),
         tap: taps.map(|t| t.writer),
-        tunes: (a.ui.is_some() || a.xcp.is_some()).then_some(tune_rx),
+        tunes: clients.then_some(tune_rx),
         links,
         schedule,
         recorder,

@@ -110,9 +110,10 @@ pub fn start(
         ascii_id: format!("leafhil {}", hil.model_path.display()),
         a2l_name: A2L_NAME.into(),
         secret: hil.spec.xcp.secret.as_ref().map(|s| s.as_bytes().to_vec()),
-        a2l_at: (!a2l.is_empty())
-            .then(|| u32::try_from(a2l.len()).ok().map(|n| (0, A2L, n)))
-            .flatten(),
+        a2l_at: u32::try_from(a2l.len())
+            .ok()
+            .filter(|n| *n > 0)
+            .map(|n| (0, A2L, n)),
     };
     let mem = LoopMemory::new(reader, tuner, a2l, readonly);
     let locked = info.secret.is_some();

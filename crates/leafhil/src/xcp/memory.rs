@@ -134,7 +134,6 @@ impl Memory for LoopMemory {
         if ext != 0 {
             return Err(ErrorCode::AccessDenied);
         }
-        let n = u32::try_from(out.len()).map_err(|_| ErrorCode::OutOfRange)?;
         if addr >= A2L {
             let i = usize::try_from(addr - A2L).map_err(|_| ErrorCode::AccessDenied)?;
             let text = self
@@ -148,8 +147,7 @@ impl Memory for LoopMemory {
         self.region_values(seg);
         // The whole block within the region's values, or nothing.
         let off = usize::try_from(addr - seg.base()).map_err(|_| ErrorCode::AccessDenied)?;
-        let end = off + usize::try_from(n).map_err(|_| ErrorCode::OutOfRange)?;
-        if end > self.values.len() * 8 {
+        if off + out.len() > self.values.len() * 8 {
             return Err(ErrorCode::AccessDenied);
         }
         for (k, b) in out.iter_mut().enumerate() {

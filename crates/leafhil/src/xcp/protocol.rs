@@ -322,8 +322,8 @@ impl Slave {
         };
         let room = usize::from(self.info.max_cto).saturating_sub(8);
         match kind {
-            ID_ASCII => inline(out, &self.info.ascii_id.clone(), room),
-            ID_A2L_NAME => inline(out, &self.info.a2l_name.clone(), room),
+            ID_ASCII => inline(out, &self.info.ascii_id, room),
+            ID_A2L_NAME => inline(out, &self.info.a2l_name, room),
             ID_A2L_UPLOAD => {
                 // mode 0: the master uploads `length` bytes from the MTA set here.
                 let (ext, addr, len) = self.info.a2l_at.unwrap_or((0, 0, 0));
