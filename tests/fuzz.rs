@@ -254,7 +254,14 @@ fn xcp(t: &str) {
     let (tx, _rx) = leafhil::rt::requests::tune_channel();
     let tuner = leafhil::rt::requests::Tuner::new(tx, model.tunables());
     let reader = std::sync::Arc::new(std::sync::Mutex::new(r));
-    let mut mem = LoopMemory::new(reader, tuner, b"ASAP2_VERSION 1 71".to_vec(), false);
+    let layout = leafhil::rt::feed::Layout {
+        inputs: model.inputs().len(),
+        outputs: model.outputs().len(),
+        runtime: 15,
+    };
+    let (mut fw, mut fr) = leafhil::rt::feed::feed(layout, 4);
+    let mut mem = LoopMemory::new(reader, tuner, b"ASAP2_VERSION 1 71".to_vec(), false)
+        .with_daq(layout, fr.clock());
     let info = SlaveInfo {
         max_cto: 255,
         max_dto: 1400,
@@ -265,6 +272,8 @@ fn xcp(t: &str) {
             .len()
             .is_multiple_of(2)
             .then(|| b"sixteen chars ok".to_vec()),
+        protect_daq: t.len().is_multiple_of(4),
+        events: leafhil::xcp::daq::loop_events(1_000_000),
     };
     let mut slave = Slave::new(
         info,
@@ -274,6 +283,7 @@ fn xcp(t: &str) {
         }),
     );
     let mut out = Vec::new();
+    let mut cycle = 0u64;
     for line in t.lines() {
         let hex: Vec<u8> = line
             .as_bytes()
@@ -289,6 +299,13 @@ fn xcp(t: &str) {
             if slave.handle(p, &mut mem, &mut out) {
                 assert!(matches!(out.first(), Some(0xFF | 0xFE)) && out.len() <= 255);
             }
+        }
+        // A sample after each datagram: whatever lists the garbage built, each DTO fits.
+        fr.arm(slave.daq_running());
+        cycle += 1;
+        fw.push(cycle, cycle * 1_000_000, &[1.5; 8], &[2.5; 8], &[0.0; 15]);
+        while let Some(s) = fr.pop() {
+            slave.daq_sample(&s, &mut |d| assert!(!d.is_empty() && d.len() <= 1400));
         }
     }
 }

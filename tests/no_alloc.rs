@@ -456,3 +456,99 @@ fn an_assembly_and_its_wide_record_allocate_nothing() {
     assert_eq!(o.rows + o.dropped, 2050, "every cycle written or counted");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// XCP DAQ with a list of every output running on the cycle event: the loop writes each
+/// cycle into the feed, and the XCP side — counted on this same thread — takes each sample
+/// and builds its DTOs into a preallocated buffer; then the feed runs full and drops.
+#[test]
+fn a_running_daq_list_allocates_nothing_in_the_loop_or_per_sample() {
+    use leafhil::xcp::daq::{cmd, loop_events};
+    use leafhil::xcp::memory::{LoopMemory, Region};
+    use leafhil::xcp::protocol::{Slave, SlaveInfo};
+    let mut b = common::bench();
+    let m = b.hil.model();
+    let layout = leafhil::rt::feed::Layout {
+        inputs: m.inputs().len(),
+        outputs: m.outputs().len(),
+        runtime: leafhil::rt::hil::RUNTIME.len() + b.hil.map().rx_count(),
+    };
+    let n_out = layout.outputs;
+    let (_tw, tr) = leafhil::rt::tap::tap(layout.inputs, n_out, layout.runtime, 20);
+    let (tx, _rx) = leafhil::rt::requests::tune_channel();
+    let tuner = leafhil::rt::requests::Tuner::new(tx, m.tunables());
+    let (fw, mut fr) = leafhil::rt::feed::feed(layout, 64);
+    b.hil.set_feed(fw);
+    let reader = std::sync::Arc::new(std::sync::Mutex::new(tr));
+    let mut mem = LoopMemory::new(reader, tuner, Vec::new(), true).with_daq(layout, fr.clock());
+    let mut slave = Slave::new(
+        SlaveInfo {
+            max_cto: 255,
+            max_dto: 1400,
+            ascii_id: String::new(),
+            a2l_name: String::new(),
+            a2l_at: None,
+            secret: None,
+            protect_daq: false,
+            events: loop_events(1_000_000),
+        },
+        Box::new(|_: &mut [u8]| true),
+    );
+    let mut res = Vec::new();
+    let mut ask = |p: &[u8]| {
+        assert!(
+            slave.handle(p, &mut mem, &mut res) && res[0] == 0xFF,
+            "{p:02X?} {res:02X?}"
+        );
+    };
+    let out = Region::Outputs.address(0).unwrap().to_le_bytes();
+    let entries = u8::try_from(n_out).unwrap();
+    ask(&[0xFF, 0]);
+    ask(&[cmd::ALLOC_DAQ, 0, 1, 0]);
+    ask(&[cmd::ALLOC_ODT, 0, 0, 0, 1]);
+    ask(&[cmd::ALLOC_ODT_ENTRY, 0, 0, 0, 0, entries]);
+    ask(&[cmd::SET_DAQ_PTR, 0, 0, 0, 0, 0]);
+    for i in 0..u32::from(entries) {
+        let a = (u32::from_le_bytes(out) + 8 * i).to_le_bytes();
+        ask(&[cmd::WRITE_DAQ, 0xFF, 8, 0, a[0], a[1], a[2], a[3]]);
+    }
+    ask(&[cmd::SET_DAQ_LIST_MODE, 0x10, 0, 0, 0, 0, 1, 0]);
+    ask(&[cmd::START_STOP_DAQ_LIST, 1, 0, 0]);
+    assert!(slave.daq_running());
+    fr.arm(true);
+    let mut wire = Vec::with_capacity(1 << 16);
+    let mut take = |slave: &mut Slave, fr: &mut leafhil::rt::feed::FeedReader| {
+        wire.clear();
+        while let Some(s) = fr.pop() {
+            slave.daq_sample(&s, &mut |d| wire.extend_from_slice(d));
+        }
+        wire.len()
+    };
+    for _ in 0..300 {
+        b.step();
+        take(&mut slave, &mut fr);
+    }
+    let before = allocated();
+    let mut bytes = 0;
+    for k in 0..3000 {
+        b.rig.set("z.z_mm", 50.0 * (k as f64 * 3e-3).sin());
+        b.step();
+        bytes += take(&mut slave, &mut fr);
+    }
+    // Nobody reads for 100 cycles: the feed runs full and drops, still allocating nothing.
+    for _ in 0..100 {
+        b.step();
+    }
+    let after = allocated();
+    assert_eq!(
+        (after.0 - before.0, after.1 - before.1),
+        (0, 0),
+        "allocations with a DAQ list running"
+    );
+    assert_eq!(
+        bytes,
+        3000 * (1 + 4 + 8 * n_out),
+        "one DTO a cycle, every output"
+    );
+    assert_eq!(slave.daq().dtos, 3300);
+    assert_eq!(b.hil.counters().feed_drops, 100 - 64);
+}

@@ -133,8 +133,8 @@ fn a_read_only_slave_measures_refuses_every_write_and_survives_garbage() {
     let r = m.ask(&[0xFF, 0x00]);
     assert_eq!(
         r,
-        [0xFF, 0x01, 0x80, 0xFF, 0x78, 0x05, 0x01, 0x01],
-        "CONNECT: CAL/PAG, Intel, MAX_CTO 255, MAX_DTO 1400"
+        [0xFF, 0x05, 0x80, 0xFF, 0x78, 0x05, 0x01, 0x01],
+        "CONNECT: CAL/PAG and DAQ, Intel, MAX_CTO 255, MAX_DTO 1400"
     );
     let (ti, built, _) = design_load();
     assert_eq!(m.short_upload_f64(tunable_addr(ti)), built);
@@ -247,7 +247,7 @@ fn pyxcp_connects_reads_downloads_and_gets_the_standards_errors() {
     assert_eq!(v["byte_order"], "INTEL");
     assert_eq!(
         (v["calpag"].as_bool(), v["daq"].as_bool()),
-        (Some(true), Some(false))
+        (Some(true), Some(true))
     );
     assert_eq!(v["a2l_name"], "leafhil");
     assert!(v["ascii_id"].as_str().unwrap().contains("rig_spring.toml"));
@@ -370,4 +370,120 @@ fn the_a2l_passes_a2ltool_and_pya2ldb_finds_every_value_at_the_slaves_address() 
         );
         assert_eq!(c["type"], "VALUE");
     }
+}
+
+/// `loop.csv` of a record: each row's `t_ns`, `cycle` and its input and output columns as
+/// IEEE 754 bits, in port order.
+#[cfg(feature = "pyxcp")]
+fn loop_rows(dir: &std::path::Path) -> Vec<(u64, u64, Vec<u64>)> {
+    let text = std::fs::read_to_string(dir.join("loop.csv")).unwrap();
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let ports: Vec<usize> = (0..head.len())
+        .filter(|&i| head[i].starts_with("in:") || head[i].starts_with("out:"))
+        .collect();
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            let bits = ports
+                .iter()
+                .map(|&i| f[i].parse::<f64>().unwrap().to_bits())
+                .collect();
+            (f[1].parse().unwrap(), f[0].parse().unwrap(), bits)
+        })
+        .collect()
+}
+
+/// pyxcp's DAQ: it allocates two lists itself — every port on the loop's cycle with
+/// timestamps, the cycle counter on the every-tenth event — and decodes 2 s of DTOs. No
+/// transport counter step is lost, no overload is reported, every cycle of the loop between
+/// the first sample and the last is there, its timestamp is the row's `t_ns` and every value
+/// equals `loop.csv` bit for bit.
+#[cfg(feature = "pyxcp")]
+#[test]
+fn pyxcp_daq_measures_every_cycle_equal_to_the_record_bit_for_bit() {
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("xcp_daq");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let json = dir.join("daq.json");
+    let m = common::model();
+    let (n_in, n_out) = (m.inputs().len(), m.outputs().len());
+    {
+        let rec = dir.join("rec");
+        let run = start(&["--duration", "120", "--record", rec.to_str().unwrap()]);
+        let args = [
+            run.port.to_string(),
+            n_in.to_string(),
+            n_out.to_string(),
+            runtime_index("cycle").to_string(),
+            "2".to_string(),
+            json.to_str().unwrap().to_string(),
+        ];
+        let mut a = vec!["tools/xcp_daq.py"];
+        a.extend(args.iter().map(String::as_str));
+        python_json(&a);
+    }
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["daq"], true);
+    assert_eq!(v["config_type"], "DYNAMIC");
+    assert_eq!(v["max_event_channel"], 2);
+    assert_eq!(
+        v["event_cycles"],
+        serde_json::json!([
+            [1, "EVENT_CHANNEL_TIME_UNIT_1MS"],
+            [1, "EVENT_CHANNEL_TIME_UNIT_10MS"]
+        ])
+    );
+    assert_eq!(v["first_pids"], serde_json::json!([0, 1]));
+    assert_eq!(
+        v["lost_counter_steps"], 0,
+        "every DTO's counter one step on"
+    );
+    assert_eq!(v["events"], serde_json::json!([]), "no EV_DAQ_OVERLOAD");
+    let rows = loop_rows(&dir.join("rec"));
+    let by_t: std::collections::HashMap<u64, usize> =
+        rows.iter().enumerate().map(|(i, r)| (r.0, i)).collect();
+    let t0 = v["first_raw_us"].as_u64().unwrap() * 1000;
+    let samples = v["ports"].as_array().unwrap();
+    assert!(samples.len() > 100, "{} samples", samples.len());
+    let mut at = Vec::new();
+    for s in samples {
+        let t = t0 + s[0].as_u64().unwrap();
+        let i = *by_t
+            .get(&t)
+            .unwrap_or_else(|| panic!("no loop.csv row at t_ns {t}"));
+        let bits: Vec<u64> = s[1]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|b| b.as_u64().unwrap())
+            .collect();
+        assert_eq!(bits, rows[i].2, "the sample at t_ns {t}");
+        at.push(i);
+    }
+    let (first, last) = (at[0], *at.last().unwrap());
+    assert_eq!(
+        at,
+        (first..=last).collect::<Vec<_>>(),
+        "every cycle from the first sample to the last, once, in order"
+    );
+    // The decimated list: the loop's cycle counter (mod 65536) in steps of ten.
+    let dec: Vec<u64> = v["decimated"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| f64::from_bits(s[1].as_u64().unwrap()) as u64)
+        .collect();
+    assert!(
+        dec.len() >= samples.len() / 10 - 2,
+        "{} of {}",
+        dec.len(),
+        samples.len()
+    );
+    assert!(dec[0].is_multiple_of(10), "{dec:?}");
+    assert!(
+        dec.windows(2).all(|w| (w[1] + 65536 - w[0]) % 65536 == 10),
+        "{dec:?}"
+    );
 }

@@ -10,40 +10,17 @@ calibration is locked, a wrong key, then pyxcp's own unlock with the key functio
 
 usage: xcp_check.py PORT TUNABLE_INDEX OUTPUT_INDEX NEW_VALUE [SECRET]
 """
-import hashlib
-import hmac
 import json
 import struct
 import sys
 
+from leafhil_xcp import OUTPUTS, TUNABLES, application
 from pyxcp import Master
-from pyxcp.config import create_application_from_config, set_application
 from pyxcp.types import XcpResponseError
-
-TUNABLES = 0x0004_0000
-OUTPUTS = 0x0002_0000
 
 port, ti, oi, new = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
 secret = sys.argv[5].encode() if len(sys.argv) > 5 else None
-
-
-def key_for(resource, seed):
-    """leafhil's key: HMAC-SHA256(secret, seed), its first 16 bytes (docs/xcp.md)."""
-    return hmac.new(secret, bytes(seed), hashlib.sha256).digest()[:16]
-
-
-general = {"disable_error_handling": True}
-if secret:
-    general["seed_n_key_function"] = key_for
-# pyxcp's error handler retries and then exits on some codes; without it an error packet is
-# an XcpResponseError carrying the slave's code, which is what is checked here.
-app = create_application_from_config(
-    {
-        "General": general,
-        "Transport": {"Eth": {"host": "127.0.0.1", "port": port, "protocol": "UDP", "ipv6": False}},
-    }
-)
-set_application(app)
+app = application(port, secret)
 
 
 def code(f):

@@ -87,6 +87,9 @@ pub struct RunArgs {
 
 /// Snapshots the console gets per second: enough for a strip chart, a fraction of the loop.
 const UI_SNAPSHOT_HZ: u64 = 50;
+/// Samples the DAQ feed holds between the XCP thread's reads: a second of a 1 kHz loop, so
+/// only a thread stalled that long loses any (and says so with `EV_DAQ_OVERLOAD`).
+const FEED_SAMPLES: usize = 1000;
 
 /// The bus named on the command line; a CAN FD socket where the map needs one.
 pub fn open_bus(iface: &str, fd: bool) -> anyhow::Result<Box<dyn Bus>> {
@@ -152,18 +155,29 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         }
         _ => (None, None),
     };
-    let xcp = match (&a.xcp, &taps) {
-        (Some(spec), Some(t)) => Some(crate::cli::xcp::start(
-            spec,
-            a.xcp_readonly,
-            &hil,
-            model.as_ref(),
-            t.reader.clone(),
-            tuner.clone(),
-            sched::loop_cpu(&rt),
-            stop.clone(),
-        )?),
-        _ => None,
+    let (xcp, feed) = match (&a.xcp, &taps) {
+        (Some(spec), Some(t)) => {
+            // Every cycle for DAQ, while a list runs.
+            let layout = leafhil::rt::feed::Layout {
+                inputs: model.inputs().len(),
+                outputs: model.outputs().len(),
+                runtime: leafhil::rt::hil::runtime_names(map.rx_names()).len(),
+            };
+            let (w, r) = leafhil::rt::feed::feed(layout, FEED_SAMPLES);
+            let x = crate::cli::xcp::start(
+                spec,
+                a.xcp_readonly,
+                &hil,
+                model.as_ref(),
+                t.reader.clone(),
+                tuner.clone(),
+                r,
+                sched::loop_cpu(&rt),
+                stop.clone(),
+            )?;
+            (Some(x), Some(w))
+        }
+        _ => (None, None),
     };
     let (recorder, writer) = match &a.record {
         Some(dir) => {
@@ -186,6 +200,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         rt,
         jitter: logger.tx.clone(),
         tap: taps.map(|t| t.writer),
+        feed,
         tunes: clients.then_some(tune_rx),
         links,
         schedule,
@@ -445,6 +460,7 @@ struct LoopParts {
     rt: RtSetup,
     jitter: crossbeam_channel::Sender<CycleRecord>,
     tap: Option<TapWriter>,
+    feed: Option<leafhil::rt::feed::FeedWriter>,
     tunes: Option<Receiver<TuneRequest>>,
     links: Option<ConsoleLinks>,
     schedule: Option<Vec<(u64, FaultCommand)>>,
@@ -478,6 +494,9 @@ fn spawn_loop(
                 p.settings,
             )
             .with_jitter(p.jitter);
+            if let Some(f) = p.feed {
+                hil = hil.with_feed(f);
+            }
             if let Some(t) = p.tap {
                 hil = hil.with_tap(t);
             }

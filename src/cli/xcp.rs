@@ -9,6 +9,7 @@ use std::sync::{Arc, Mutex};
 use anyhow::Context;
 use leafhil::config::hil::HilConfig;
 use leafhil::model::Model;
+use leafhil::rt::feed::FeedReader;
 use leafhil::rt::requests::Tuner;
 use leafhil::rt::tap::TapReader;
 use leafhil::xcp::XcpError;
@@ -34,13 +35,18 @@ impl Xcp {
             let errors: u64 = slave.errors.iter().sum();
             eprintln!(
                 "leafhil xcp: {} commands answered, {} errors, {} ignored before CONNECT, \
-                 {} wrong keys; {} datagrams ({} malformed)",
+                 {} wrong keys; {} DTOs, {} overloads; {} datagrams in ({} malformed), {} out \
+                 ({} failed)",
                 slave.answered,
                 errors,
                 slave.ignored,
                 slave.unlock_refused,
+                slave.daq().dtos,
+                slave.daq().overloads,
                 udp.datagrams,
-                udp.garbage
+                udp.garbage,
+                udp.sent,
+                udp.send_errors
             );
         }
     }
@@ -84,7 +90,7 @@ pub fn a2l(a: A2lArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Starts the slave on `spec` (`udp:ADDR:PORT`) for `model`, the loop's.
+/// Starts the slave on `spec` (`udp:ADDR:PORT`) for `model`, the loop's; DAQ over `feed`.
 #[allow(clippy::too_many_arguments)]
 pub fn start(
     spec: &str,
@@ -93,6 +99,7 @@ pub fn start(
     model: &dyn Model,
     reader: Arc<Mutex<TapReader>>,
     tuner: Tuner,
+    feed: FeedReader,
     loop_cpu: Option<usize>,
     stop: Arc<AtomicBool>,
 ) -> anyhow::Result<Xcp> {
@@ -110,15 +117,17 @@ pub fn start(
         ascii_id: format!("leafhil {}", hil.model_path.display()),
         a2l_name: A2L_NAME.into(),
         secret: hil.spec.xcp.secret.as_ref().map(|s| s.as_bytes().to_vec()),
+        protect_daq: hil.spec.xcp.protect_daq,
+        events: leafhil::xcp::daq::loop_events(model.step_ns()),
         a2l_at: u32::try_from(a2l.len())
             .ok()
             .filter(|n| *n > 0)
             .map(|n| (0, A2L, n)),
     };
-    let mem = LoopMemory::new(reader, tuner, a2l, readonly);
+    let mem = LoopMemory::new(reader, tuner, a2l, readonly).with_daq(feed.layout(), feed.clock());
     let locked = info.secret.is_some();
     let slave = Slave::new(info, leafhil::xcp::kernel_seeds());
-    let server = UdpServer::start(addr, slave, mem, loop_cpu, stop)?;
+    let server = UdpServer::start(addr, slave, mem, Some(feed), loop_cpu, stop)?;
     eprintln!(
         "leafhil xcp: udp://{}{}",
         server.addr,

@@ -66,6 +66,9 @@ pub struct XcpConfig {
     /// (`UNLOCK`). At least 16 characters. Default: none (calibration unlocked; keep the slave
     /// on loopback or `--xcp-readonly`).
     pub secret: Option<String>,
+    /// With `secret`: lock DAQ (measurement lists) as well, so a master without the key can
+    /// only poll by upload. Default false.
+    pub protect_daq: bool,
 }
 
 /// The shortest XCP secret a HIL config may give \[characters\].
@@ -139,6 +142,13 @@ pub fn load(path: &Path) -> Result<HilConfig, ConfigError> {
                 format!("must be at least {MIN_XCP_SECRET} characters"),
             ));
         }
+    }
+    if spec.xcp.protect_daq && spec.xcp.secret.is_none() {
+        return Err(src.err(
+            "xcp.protect_daq",
+            true,
+            "needs `xcp.secret`: without one there is no key to lock DAQ with",
+        ));
     }
     let dir = path.parent().unwrap_or(Path::new("."));
     Ok(HilConfig {

@@ -170,6 +170,7 @@ pub struct Hil {
     jitter: Option<Sender<CycleRecord>>,
     observer: Option<Box<dyn CycleObserver>>,
     tap: Option<super::tap::TapWriter>,
+    feed: Option<super::feed::FeedWriter>,
     tunes: Option<crossbeam_channel::Receiver<super::requests::TuneRequest>>,
     faults: Option<(
         super::fault::Faults,
@@ -235,6 +236,7 @@ impl Hil {
             jitter: None,
             observer: None,
             tap: None,
+            feed: None,
             tunes: None,
             faults: None,
             swaps: None,
@@ -259,6 +261,12 @@ impl Hil {
     /// Publishes a snapshot into `t` every few cycles (the operator's console).
     pub fn with_tap(mut self, t: super::tap::TapWriter) -> Self {
         self.tap = Some(t);
+        self
+    }
+
+    /// Writes every cycle's sample into `f` while its reader has armed it (XCP DAQ).
+    pub fn with_feed(mut self, f: super::feed::FeedWriter) -> Self {
+        self.feed = Some(f);
         self
     }
 
@@ -311,6 +319,11 @@ impl Hil {
     /// As [`Self::with_tunes`] on a built loop.
     pub fn set_tunes(&mut self, rx: crossbeam_channel::Receiver<super::requests::TuneRequest>) {
         self.tunes = Some(rx);
+    }
+
+    /// As [`Self::with_feed`] on a built loop.
+    pub fn set_feed(&mut self, f: super::feed::FeedWriter) {
+        self.feed = Some(f);
     }
 
     /// As [`Self::with_tap`] on a built loop.
@@ -589,6 +602,16 @@ impl Hil {
                 &self.inputs,
                 &self.outputs,
             );
+        }
+        if let Some(f) = &mut self.feed {
+            f.push(
+                self.cycle,
+                deadline - self.start_ns,
+                &self.inputs,
+                &self.outputs,
+                &self.rt,
+            );
+            self.counters.feed_drops = f.dropped;
         }
         let tx0 = self.clock.now_ns();
         let bus = &mut self.bus;

@@ -8,6 +8,7 @@
 
 pub mod clock;
 pub mod fault;
+pub mod feed;
 pub mod hil;
 pub mod histogram;
 pub mod jitter;

@@ -199,6 +199,9 @@ pub struct Counters {
     pub model_swaps: u64,
     /// Rebuilt models refused.
     pub swaps_refused: u64,
+    /// Samples the sample feed (XCP DAQ) had no room for: a gap in that measurement, which
+    /// its reader reports; the loop was not slowed.
+    pub feed_drops: u64,
 }
 
 /// What one cycle did, in the loop's clock.

@@ -12,11 +12,15 @@
 //! | `0x0003_0000 + 8·i` | runtime value i ([`crate::rt::hil::runtime_names`]) | read |
 //! | `0x0004_0000 + 8·i` | tunable i | read, write (one whole value) |
 //! | `0x0010_0000` | the A2L text | read |
+//!
+//! DAQ measures the inputs, outputs and runtime values, from the loop's feed (every cycle,
+//! [`crate::rt::feed`]); the tunables and the A2L are read by upload only.
 
 use std::sync::{Arc, Mutex};
 
 use super::ErrorCode;
 use super::protocol::Memory;
+use crate::rt::feed::{FeedClock, Layout};
 use crate::rt::requests::{Tuner, WHO_XCP};
 use crate::rt::tap::TapReader;
 
@@ -88,6 +92,7 @@ pub struct LoopMemory {
     /// Tunables changed.
     pub writes_applied: u64,
     values: Vec<f64>,
+    daq: Option<(Layout, FeedClock)>,
 }
 
 impl LoopMemory {
@@ -102,7 +107,14 @@ impl LoopMemory {
             writes_refused: 0,
             writes_applied: 0,
             values: Vec::new(),
+            daq: None,
         }
+    }
+
+    /// DAQ over the loop's feed: samples laid out as `layout`, its clock `clock`.
+    pub fn with_daq(mut self, layout: Layout, clock: FeedClock) -> Self {
+        self.daq = Some((layout, clock));
+        self
     }
 
     /// Bytes of A2L text.
@@ -155,6 +167,24 @@ impl Memory for LoopMemory {
             *b = self.values[at / 8].to_le_bytes()[at % 8];
         }
         Ok(())
+    }
+
+    fn daq_offset(&self, ext: u8, addr: u32, len: usize) -> Option<usize> {
+        let (l, _) = self.daq.as_ref()?;
+        let region = Region::of(addr).filter(|_| ext == 0)?;
+        // The sample's image: inputs, outputs, runtime, 8 bytes each.
+        let (before, count) = match region {
+            Region::Inputs => (0, l.inputs),
+            Region::Outputs => (l.inputs, l.outputs),
+            Region::Runtime => (l.inputs + l.outputs, l.runtime),
+            Region::Tunables => return None,
+        };
+        let off = usize::try_from(addr - region.base()).ok()?;
+        (len > 0 && off + len <= count * 8).then_some(before * 8 + off)
+    }
+
+    fn daq_clock_ns(&self) -> u64 {
+        self.daq.as_ref().map_or(0, |(_, c)| c.now_ns())
     }
 
     fn write(&mut self, ext: u8, addr: u32, data: &[u8]) -> Result<(), ErrorCode> {

@@ -13,6 +13,7 @@
 //! takes tuning requests at a cycle boundary, as it does for the console.
 
 pub mod a2l;
+pub mod daq;
 pub mod memory;
 pub mod protocol;
 pub mod udp;
@@ -55,6 +56,8 @@ pub mod pid {
     pub const RES: u8 = 0xFF;
     /// An error packet (`ERR`).
     pub const ERR: u8 = 0xFE;
+    /// An event packet (`EV`).
+    pub const EV: u8 = 0xFD;
 }
 
 /// Error codes of an `ERR` packet (the standard's names).
@@ -65,6 +68,8 @@ pub enum ErrorCode {
     CmdSynch = 0x00,
     /// `ERR_CMD_BUSY`: the command cannot be taken now (the loop's tuning queue is full).
     CmdBusy = 0x10,
+    /// `ERR_DAQ_ACTIVE`: the DAQ configuration cannot change while a list runs.
+    DaqActive = 0x11,
     /// `ERR_CMD_UNKNOWN`: a command this slave does not implement.
     CmdUnknown = 0x20,
     /// `ERR_CMD_SYNTAX`: a packet too short for its command.
@@ -78,24 +83,35 @@ pub enum ErrorCode {
     AccessDenied = 0x24,
     /// `ERR_ACCESS_LOCKED`: calibration is locked (seed and key), or the key was wrong.
     AccessLocked = 0x25,
-    /// `ERR_SEQUENCE`: an `UNLOCK` without a `GET_SEED` before it.
+    /// `ERR_MODE_NOT_VALID`: a mode this slave does not have (STIM, PID_OFF, …).
+    ModeNotValid = 0x27,
+    /// `ERR_SEQUENCE`: an `UNLOCK` without a `GET_SEED` before it, a DAQ allocation out of
+    /// its order.
     Sequence = 0x29,
+    /// `ERR_DAQ_CONFIG`: a DAQ list that cannot start (no event, no ODT, an ODT too long).
+    DaqConfig = 0x2A,
+    /// `ERR_MEMORY_OVERFLOW`: more DAQ lists, ODTs or entries than the slave has room for.
+    MemoryOverflow = 0x30,
     /// `ERR_GENERIC`: the slave could not do it (no random seed to give).
     Generic = 0x31,
 }
 
 impl ErrorCode {
     /// Every code, in code order (for counters).
-    pub const ALL: [ErrorCode; 10] = [
+    pub const ALL: [ErrorCode; 14] = [
         ErrorCode::CmdSynch,
         ErrorCode::CmdBusy,
+        ErrorCode::DaqActive,
         ErrorCode::CmdUnknown,
         ErrorCode::CmdSyntax,
         ErrorCode::OutOfRange,
         ErrorCode::WriteProtected,
         ErrorCode::AccessDenied,
         ErrorCode::AccessLocked,
+        ErrorCode::ModeNotValid,
         ErrorCode::Sequence,
+        ErrorCode::DaqConfig,
+        ErrorCode::MemoryOverflow,
         ErrorCode::Generic,
     ];
 
@@ -104,16 +120,40 @@ impl ErrorCode {
         match self {
             ErrorCode::CmdSynch => "ERR_CMD_SYNCH",
             ErrorCode::CmdBusy => "ERR_CMD_BUSY",
+            ErrorCode::DaqActive => "ERR_DAQ_ACTIVE",
             ErrorCode::CmdUnknown => "ERR_CMD_UNKNOWN",
             ErrorCode::CmdSyntax => "ERR_CMD_SYNTAX",
             ErrorCode::OutOfRange => "ERR_OUT_OF_RANGE",
             ErrorCode::WriteProtected => "ERR_WRITE_PROTECTED",
             ErrorCode::AccessDenied => "ERR_ACCESS_DENIED",
             ErrorCode::AccessLocked => "ERR_ACCESS_LOCKED",
+            ErrorCode::ModeNotValid => "ERR_MODE_NOT_VALID",
             ErrorCode::Sequence => "ERR_SEQUENCE",
+            ErrorCode::DaqConfig => "ERR_DAQ_CONFIG",
+            ErrorCode::MemoryOverflow => "ERR_MEMORY_OVERFLOW",
             ErrorCode::Generic => "ERR_GENERIC",
         }
     }
+}
+
+/// `ERR_CMD_SYNTAX` for a packet shorter than `n` bytes: what a command checks before it
+/// reads its parameters.
+pub(crate) fn need(p: &[u8], n: usize) -> Result<(), ErrorCode> {
+    if p.len() < n {
+        Err(ErrorCode::CmdSyntax)
+    } else {
+        Ok(())
+    }
+}
+
+/// The Intel (little-endian) word at `p[i..i + 2]` (checked by [`need`] first).
+pub(crate) fn u16_at(p: &[u8], i: usize) -> u16 {
+    u16::from_le_bytes([p[i], p[i + 1]])
+}
+
+/// The Intel double word at `p[i..i + 4]` (checked by [`need`] first).
+pub(crate) fn u32_at(p: &[u8], i: usize) -> u32 {
+    u32::from_le_bytes([p[i], p[i + 1], p[i + 2], p[i + 3]])
 }
 
 /// Seeds from the kernel's random bytes (`getrandom(2)`).

@@ -7,15 +7,22 @@
 //! does not implement answers `ERR_CMD_UNKNOWN`, a packet too short for its command
 //! `ERR_CMD_SYNTAX`; before `CONNECT` every other command goes unanswered, as the standard asks.
 //!
-//! Seed and key: with a secret, calibration (CAL/PAG) is locked at every `CONNECT`. `GET_SEED`
-//! hands out [`SEED_LEN`] fresh bytes; `UNLOCK` takes the key HMAC-SHA256(secret, seed), its
-//! first [`KEY_LEN`] bytes, compared in constant time. A wrong key is counted and ends the
-//! session (the standard's rule), so each guess costs a new `CONNECT` and a new seed.
+//! Seed and key: with a secret, calibration (CAL/PAG) — and DAQ, if the config says so — is
+//! locked at every `CONNECT`. `GET_SEED` hands out [`SEED_LEN`] fresh bytes for one resource;
+//! `UNLOCK` takes the key HMAC-SHA256(secret, seed), its first [`KEY_LEN`] bytes, compared in
+//! constant time, and unlocks that resource. A wrong key is counted and ends the session (the
+//! standard's rule), so each guess costs a new `CONNECT` and a new seed.
+//!
+//! DAQ (with event channels in [`SlaveInfo`]) is [`super::daq`]'s; the event channels' names
+//! are uploaded from address extension [`EXT_SLAVE_TEXT`], which `GET_DAQ_EVENT_INFO` points
+//! the MTA at.
 
 use hmac::{Hmac, Mac};
 use sha2::Sha256;
 
-use super::{ErrorCode, cmd, pid};
+use super::daq::{self, Daq, EventChannel};
+use super::{ErrorCode, cmd, pid, u32_at};
+use crate::rt::feed::Sample;
 
 /// Memory a master may read and write, by (address extension, address).
 pub trait Memory {
@@ -23,7 +30,20 @@ pub trait Memory {
     fn read(&mut self, ext: u8, addr: u32, out: &mut [u8]) -> Result<(), ErrorCode>;
     /// Writes `data` at `addr`; a refused write changes nothing.
     fn write(&mut self, ext: u8, addr: u32, data: &[u8]) -> Result<(), ErrorCode>;
+    /// Where `len` bytes at `addr` lie in a DAQ sample's image (its values as little-endian
+    /// float64s, [`Sample::values`]); `None`: not measurable by DAQ.
+    fn daq_offset(&self, ext: u8, addr: u32, len: usize) -> Option<usize> {
+        let _ = (ext, addr, len);
+        None
+    }
+    /// The loop's clock for `GET_DAQ_CLOCK` \[ns\] (the newest cycle's deadline).
+    fn daq_clock_ns(&self) -> u64 {
+        0
+    }
 }
+
+/// The address extension of the slave's own texts (event channel names), 256 bytes each.
+pub const EXT_SLAVE_TEXT: u8 = 0xFF;
 
 /// What the slave says of itself at `CONNECT`.
 #[derive(Debug, Clone)]
@@ -41,6 +61,10 @@ pub struct SlaveInfo {
     pub a2l_at: Option<(u8, u32, u32)>,
     /// The seed-and-key secret: `Some` locks calibration at every `CONNECT`.
     pub secret: Option<Vec<u8>>,
+    /// With a secret: lock DAQ as well.
+    pub protect_daq: bool,
+    /// DAQ's event channels; none: the slave has no DAQ (CONNECT says so).
+    pub events: Vec<EventChannel>,
 }
 
 /// Bytes of a seed.
@@ -49,6 +73,10 @@ pub const SEED_LEN: usize = 16;
 pub const KEY_LEN: usize = 16;
 /// The CAL/PAG resource bit (`CONNECT`, `GET_STATUS`, `GET_SEED`, `UNLOCK`).
 pub const RESOURCE_CALPAG: u8 = 0x01;
+/// The DAQ resource bit.
+pub const RESOURCE_DAQ: u8 = 0x04;
+/// `GET_STATUS`'s session status bit: a DAQ list runs.
+const STATUS_DAQ_RUNNING: u8 = 0x40;
 
 /// The key for `seed` under `secret`: HMAC-SHA256, its first [`KEY_LEN`] bytes.
 pub fn key_for(secret: &[u8], seed: &[u8]) -> [u8; KEY_LEN] {
@@ -79,11 +107,13 @@ pub struct Slave {
     info: SlaveInfo,
     connected: bool,
     mta: (u8, u32),
-    /// Calibration locked (a secret is set and no key has been given this session).
-    locked: bool,
-    /// The seed handed out by the last `GET_SEED`, until an `UNLOCK` uses it.
-    seed: Option<[u8; SEED_LEN]>,
+    /// The resources locked (a secret is set and no key for them has been given this
+    /// session).
+    locked: u8,
+    /// The resource and seed of the last `GET_SEED`, until an `UNLOCK` uses it.
+    seed: Option<(u8, [u8; SEED_LEN])>,
     seeds: SeedSource,
+    daq: Daq,
     /// Wrong keys given.
     pub unlock_refused: u64,
     /// Commands answered positively.
@@ -97,13 +127,15 @@ pub struct Slave {
 impl Slave {
     /// A disconnected slave that will report `info`, its seeds from `seeds`.
     pub fn new(info: SlaveInfo, seeds: SeedSource) -> Self {
+        let daq = Daq::new(info.events.clone(), info.max_dto);
         Self {
             info,
             connected: false,
             mta: (0, 0),
-            locked: false,
+            locked: 0,
             seed: None,
             seeds,
+            daq,
             unlock_refused: 0,
             answered: 0,
             errors: [0; ErrorCode::ALL.len()],
@@ -119,6 +151,34 @@ impl Slave {
     /// What the slave reports of itself.
     pub fn info(&self) -> &SlaveInfo {
         &self.info
+    }
+
+    /// The DAQ lists and what they sent.
+    pub fn daq(&self) -> &Daq {
+        &self.daq
+    }
+
+    /// Whether a DAQ list runs: the transport should arm the loop's feed and hand its samples
+    /// to [`Self::daq_sample`].
+    pub fn daq_running(&self) -> bool {
+        self.connected && self.daq.running()
+    }
+
+    /// The DTOs of one sample of the loop's feed, each handed to `emit`.
+    pub fn daq_sample(&mut self, s: &Sample<'_>, emit: &mut dyn FnMut(&[u8])) {
+        if self.connected {
+            self.daq.sample(s, emit);
+        }
+    }
+
+    /// The resources this slave has: CAL/PAG, and DAQ with event channels.
+    fn resources(&self) -> u8 {
+        RESOURCE_CALPAG
+            | if self.info.events.is_empty() {
+                0
+            } else {
+                RESOURCE_DAQ
+            }
     }
 
     /// Processes one command packet; the response goes into `out` (cleared first). `false`:
@@ -155,13 +215,7 @@ impl Slave {
         mem: &mut dyn Memory,
         out: &mut Vec<u8>,
     ) -> Result<(), ErrorCode> {
-        let need = |n: usize| {
-            if p.len() < n {
-                Err(ErrorCode::CmdSyntax)
-            } else {
-                Ok(())
-            }
-        };
+        let need = |n: usize| super::need(p, n);
         let max_cto = usize::from(self.info.max_cto);
         out.push(pid::RES);
         match code {
@@ -169,20 +223,33 @@ impl Slave {
                 need(2)?;
                 self.connected = true;
                 self.mta = (0, 0);
-                self.locked = self.info.secret.is_some();
+                self.daq.reset();
+                self.locked = match &self.info.secret {
+                    None => 0,
+                    Some(_) if self.info.protect_daq => self.resources(),
+                    Some(_) => RESOURCE_CALPAG,
+                };
                 self.seed = None;
-                // RESOURCE: calibration (CAL/PAG) only; COMM_MODE_BASIC: Intel, byte
-                // granularity, no slave block mode, GET_COMM_MODE_INFO available (OPTIONAL).
+                // RESOURCE: calibration (CAL/PAG), DAQ if it has events; COMM_MODE_BASIC:
+                // Intel, byte granularity, no slave block mode, GET_COMM_MODE_INFO available
+                // (OPTIONAL).
                 let [dlo, dhi] = self.info.max_dto.to_le_bytes();
-                out.extend_from_slice(&[0x01, 0x80, self.info.max_cto, dlo, dhi, 0x01, 0x01]);
+                let r = self.resources();
+                out.extend_from_slice(&[r, 0x80, self.info.max_cto, dlo, dhi, 0x01, 0x01]);
             }
             cmd::DISCONNECT => {
                 self.connected = false;
+                self.daq.reset();
             }
             cmd::GET_STATUS => {
-                // No session status bits; CAL/PAG protected while locked; state 0;
-                // configuration id 0.
-                out.extend_from_slice(&[0x00, self.protection(), 0x00, 0x00, 0x00]);
+                // Session status: DAQ running; the resources locked; state 0; configuration
+                // id 0.
+                let status = if self.daq.running() {
+                    STATUS_DAQ_RUNNING
+                } else {
+                    0
+                };
+                out.extend_from_slice(&[status, self.locked, 0x00, 0x00, 0x00]);
             }
             cmd::GET_SEED => {
                 need(3)?;
@@ -234,7 +301,7 @@ impl Slave {
                 out.extend_from_slice(&[CHECKSUM_CRC32, 0x00, 0x00]);
                 out.extend_from_slice(&crc.to_le_bytes());
             }
-            cmd::DOWNLOAD | cmd::SHORT_DOWNLOAD if self.locked => {
+            cmd::DOWNLOAD | cmd::SHORT_DOWNLOAD if self.locked & RESOURCE_CALPAG != 0 => {
                 return Err(ErrorCode::AccessLocked);
             }
             cmd::DOWNLOAD => {
@@ -256,14 +323,39 @@ impl Slave {
                 self.mta = (p[3], u32_at(p, 4));
                 self.download(&p[8..8 + n], mem)?;
             }
+            c if daq::cmd::is_daq(c) && self.info.events.is_empty() => {
+                return Err(ErrorCode::CmdUnknown);
+            }
+            c if daq::cmd::is_daq(c) && self.locked & RESOURCE_DAQ != 0 => {
+                return Err(ErrorCode::AccessLocked);
+            }
+            c if daq::cmd::is_daq(c) => {
+                let now = mem.daq_clock_ns();
+                self.daq.command(c, p, mem, now, out)?;
+                if c == daq::cmd::GET_DAQ_EVENT_INFO {
+                    // The name is uploaded from here (the command checked the event exists).
+                    let ev = u32::from(super::u16_at(p, 2));
+                    self.mta = (EXT_SLAVE_TEXT, ev << 8);
+                }
+            }
             _ => return Err(ErrorCode::CmdUnknown),
         }
         Ok(())
     }
 
-    /// The resource protection status: CAL/PAG while locked.
-    fn protection(&self) -> u8 {
-        if self.locked { RESOURCE_CALPAG } else { 0 }
+    /// Reads the slave's own texts (extension [`EXT_SLAVE_TEXT`]): event channel `addr >> 8`'s
+    /// name from byte `addr & 0xFF`.
+    fn read_text(&self, addr: u32, out: &mut [u8]) -> Result<(), ErrorCode> {
+        let ev = usize::try_from(addr >> 8).map_err(|_| ErrorCode::AccessDenied)?;
+        let at = usize::try_from(addr & 0xFF).map_err(|_| ErrorCode::AccessDenied)?;
+        let name = self.info.events.get(ev).ok_or(ErrorCode::AccessDenied)?;
+        let b = name
+            .name
+            .as_bytes()
+            .get(at..at + out.len())
+            .ok_or(ErrorCode::AccessDenied)?;
+        out.copy_from_slice(b);
+        Ok(())
     }
 
     fn get_seed(&mut self, mode: u8, resource: u8, out: &mut Vec<u8>) -> Result<(), ErrorCode> {
@@ -271,10 +363,11 @@ impl Slave {
         if mode != 0 {
             return Err(ErrorCode::Sequence);
         }
-        if resource != RESOURCE_CALPAG {
+        // One resource a seed, one this slave has.
+        if resource.count_ones() != 1 || resource & self.resources() == 0 {
             return Err(ErrorCode::OutOfRange);
         }
-        if !self.locked {
+        if self.locked & resource == 0 {
             // Length 0: the resource is not protected.
             out.push(0);
             return Ok(());
@@ -284,14 +377,14 @@ impl Slave {
         if !(self.seeds)(&mut seed) {
             return Err(ErrorCode::Generic);
         }
-        self.seed = Some(seed);
+        self.seed = Some((resource, seed));
         out.push(SEED_LEN as u8);
         out.extend_from_slice(&seed);
         Ok(())
     }
 
     fn unlock(&mut self, key: &[u8], out: &mut Vec<u8>) -> Result<(), ErrorCode> {
-        let Some(seed) = self.seed.take() else {
+        let Some((resource, seed)) = self.seed.take() else {
             return Err(ErrorCode::Sequence);
         };
         let secret = self.info.secret.as_deref().unwrap_or(&[]);
@@ -304,10 +397,11 @@ impl Slave {
         if !ok {
             self.unlock_refused += 1;
             self.connected = false;
+            self.daq.reset();
             return Err(ErrorCode::AccessLocked);
         }
-        self.locked = false;
-        out.push(self.protection());
+        self.locked &= !resource;
+        out.push(self.locked);
         Ok(())
     }
 
@@ -352,7 +446,11 @@ impl Slave {
         let end = addr_after(addr, n)?;
         let start = out.len();
         out.resize(start + n, 0);
-        mem.read(ext, addr, &mut out[start..])?;
+        if ext == EXT_SLAVE_TEXT {
+            self.read_text(addr, &mut out[start..])?;
+        } else {
+            mem.read(ext, addr, &mut out[start..])?;
+        }
         self.mta = (ext, end);
         Ok(())
     }
@@ -384,10 +482,6 @@ impl Slave {
         self.mta = (ext, end);
         Ok(digest.finalize())
     }
-}
-
-fn u32_at(p: &[u8], i: usize) -> u32 {
-    u32::from_le_bytes([p[i], p[i + 1], p[i + 2], p[i + 3]])
 }
 
 /// The address after `n` bytes from `addr`; a block past the 32-bit address space is out of
@@ -443,6 +537,8 @@ mod tests {
                 a2l_name: "leafhil".into(),
                 a2l_at: Some((0, 0x1010, 20)),
                 secret: secret.map(<[u8]>::to_vec),
+                protect_daq: false,
+                events: Vec::new(),
             },
             Box::new(move |b: &mut [u8]| {
                 for x in b.iter_mut() {

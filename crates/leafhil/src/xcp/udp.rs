@@ -1,6 +1,11 @@
 //! XCP on Ethernet over UDP: each XCP packet behind a 4-byte header (LEN, CTR, both
 //! little-endian u16), several to a datagram; responses go back to the sender with the slave's
-//! own counter. The server's thread stays off the loop's CPU and ends with the run's stop flag.
+//! own counter, which every slave → master packet (response, event, DTO) steps by one. The
+//! server's thread stays off the loop's CPU and ends with the run's stop flag.
+//!
+//! While a DAQ list runs the thread arms the loop's feed, wakes every [`DAQ_POLL`] to take
+//! what the loop wrote, and sends the DTOs to the master that last sent a command, packed into
+//! datagrams of at most [`DATAGRAM`] bytes.
 
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::Arc;
@@ -9,9 +14,16 @@ use std::time::Duration;
 
 use super::XcpError;
 use super::protocol::{Memory, Slave};
+use crate::rt::feed::FeedReader;
 
 /// The transport header's length \[bytes\].
 pub const HEADER: usize = 4;
+/// The largest datagram the slave sends \[bytes\]: one Ethernet frame's UDP payload.
+pub const DATAGRAM: usize = 1472;
+/// How often the thread takes the feed's samples while DAQ runs (the receive timeout).
+pub const DAQ_POLL: Duration = Duration::from_millis(2);
+/// The receive timeout otherwise, so the stop flag is seen.
+const IDLE_POLL: Duration = Duration::from_millis(100);
 
 /// The XCP packets of one datagram, in order; a header whose length runs past the datagram
 /// (or is zero) ends it, and is counted by the caller as garbage.
@@ -40,8 +52,42 @@ pub struct UdpStats {
     pub datagrams: u64,
     /// Datagrams with a header that lied about its length (the rest of them dropped).
     pub garbage: u64,
-    /// Responses that could not be sent.
+    /// Datagrams sent (responses, events, DTOs).
+    pub sent: u64,
+    /// Datagrams that could not be sent.
     pub send_errors: u64,
+}
+
+/// Packs slave → master packets into datagrams, each packet behind its header with the
+/// slave's counter.
+struct Outbox {
+    buf: Vec<u8>,
+    ctr: u16,
+}
+
+impl Outbox {
+    /// Appends `p`; a full datagram is sent first.
+    fn put(&mut self, p: &[u8], sock: &UdpSocket, peer: SocketAddr, stats: &mut UdpStats) {
+        if self.buf.len() + HEADER + p.len() > DATAGRAM {
+            self.flush(sock, peer, stats);
+        }
+        let len = u16::try_from(p.len()).unwrap_or(0);
+        self.buf.extend_from_slice(&len.to_le_bytes());
+        self.buf.extend_from_slice(&self.ctr.to_le_bytes());
+        self.buf.extend_from_slice(p);
+        self.ctr = self.ctr.wrapping_add(1);
+    }
+
+    fn flush(&mut self, sock: &UdpSocket, peer: SocketAddr, stats: &mut UdpStats) {
+        if self.buf.is_empty() {
+            return;
+        }
+        match sock.send_to(&self.buf, peer) {
+            Ok(_) => stats.sent += 1,
+            Err(_) => stats.send_errors += 1,
+        }
+        self.buf.clear();
+    }
 }
 
 /// A running XCP-on-UDP slave.
@@ -53,11 +99,12 @@ pub struct UdpServer {
 
 impl UdpServer {
     /// Binds `addr` (`127.0.0.1:5555`; port 0 takes any free port) and serves `slave` over
-    /// `mem` on its own thread, kept off `loop_cpu`, until `stop`.
+    /// `mem` (and DAQ over `feed`) on its own thread, kept off `loop_cpu`, until `stop`.
     pub fn start<M: Memory + Send + 'static>(
         addr: &str,
         mut slave: Slave,
         mut mem: M,
+        mut feed: Option<FeedReader>,
         loop_cpu: Option<usize>,
         stop: Arc<AtomicBool>,
     ) -> Result<Self, XcpError> {
@@ -66,8 +113,7 @@ impl UdpServer {
             cause,
         };
         let sock = UdpSocket::bind(addr).map_err(bind)?;
-        sock.set_read_timeout(Some(Duration::from_millis(100)))
-            .map_err(bind)?;
+        sock.set_read_timeout(Some(IDLE_POLL)).map_err(bind)?;
         let local = sock.local_addr().map_err(bind)?;
         let handle = std::thread::Builder::new()
             .name("leafhil-xcp".into())
@@ -78,30 +124,48 @@ impl UdpServer {
                 let mut stats = UdpStats::default();
                 let mut buf = vec![0u8; 65_536];
                 let mut res = Vec::with_capacity(256);
-                let mut reply = Vec::with_capacity(2048);
-                let mut ctr: u16 = 0;
+                let mut out = Outbox {
+                    buf: Vec::with_capacity(DATAGRAM),
+                    ctr: 0,
+                };
+                let mut peer: Option<SocketAddr> = None;
+                let mut polling = false;
                 while !stop.load(Ordering::Relaxed) {
-                    let Ok((n, peer)) = sock.recv_from(&mut buf) else {
-                        continue;
-                    };
-                    stats.datagrams += 1;
-                    let (pkts, whole) = packets(&buf[..n]);
-                    if !whole {
-                        stats.garbage += 1;
+                    if let Ok((n, from)) = sock.recv_from(&mut buf) {
+                        stats.datagrams += 1;
+                        let (pkts, whole) = packets(&buf[..n]);
+                        if !whole {
+                            stats.garbage += 1;
+                        }
+                        for (_, p) in pkts {
+                            if slave.handle(p, &mut mem, &mut res) {
+                                out.put(&res, &sock, from, &mut stats);
+                                // DTOs go to the master that is talking to the slave.
+                                peer = Some(from);
+                            }
+                        }
+                        out.flush(&sock, from, &mut stats);
                     }
-                    reply.clear();
-                    for (_, p) in pkts {
-                        if slave.handle(p, &mut mem, &mut res) {
-                            let len = u16::try_from(res.len()).unwrap_or(0);
-                            reply.extend_from_slice(&len.to_le_bytes());
-                            reply.extend_from_slice(&ctr.to_le_bytes());
-                            reply.extend_from_slice(&res);
-                            ctr = ctr.wrapping_add(1);
+                    let running = slave.daq_running();
+                    if let Some(f) = feed.as_mut() {
+                        if f.armed() != running {
+                            f.arm(running);
+                        }
+                        if let (true, Some(to)) = (running, peer) {
+                            while let Some(s) = f.pop() {
+                                slave.daq_sample(&s, &mut |p| out.put(p, &sock, to, &mut stats));
+                            }
+                            out.flush(&sock, to, &mut stats);
                         }
                     }
-                    if !reply.is_empty() && sock.send_to(&reply, peer).is_err() {
-                        stats.send_errors += 1;
+                    if running != polling {
+                        polling = running;
+                        let t = if running { DAQ_POLL } else { IDLE_POLL };
+                        let _ = sock.set_read_timeout(Some(t));
                     }
+                }
+                if let Some(f) = feed.as_mut() {
+                    f.arm(false);
                 }
                 (slave, stats)
             })
