@@ -6,6 +6,11 @@
 //!   some 20 ns).
 //! - `cycle_shipped_tapped`: the same with the console's tap publishing a snapshot every
 //!   cycle (the worst case: `run --ui` publishes every 20th) — what the console costs the loop.
+//! - `cycle_shipped_daq`: the same with the XCP DAQ feed armed (a list running): every cycle
+//!   written into the ring, drained between cycles as the XCP thread does — what DAQ costs
+//!   the loop.
+//! - `daq_dtos_all_outputs`: the XCP thread's side of one sample, a list of every output
+//!   on the cycle event turned into its DTO (off the loop, timed for the record).
 //! - `cycle_truck`: the same for the triple-axle truck (two springs and a bogie,
 //!   `config/hil_truck.toml`): two 20-byte CAN FD frames with CRC-16 a cycle.
 //! - `spring_step_elements_N`: the model step with N beam elements per half (the
@@ -30,21 +35,46 @@ mod common;
 #[path = "support/ripple.rs"]
 mod ripple;
 
-/// Times `Hil::cycle` alone on the shipped set-up in RUN, the rig's ripple outside the timing;
-/// with a tap, publishing every cycle and read every 20th as the console would.
-fn shipped(c: &mut Criterion, name: &str, tapped: bool) {
+/// What rides on the loop beside the step.
+#[derive(Clone, Copy, PartialEq)]
+enum Rider {
+    None,
+    /// The console's tap, publishing every cycle, read every 20th.
+    Tap,
+    /// The DAQ feed armed, drained between cycles.
+    Feed,
+}
+
+/// The sample layout of the shipped set-up.
+fn layout(b: &common::Bench) -> leafhil::rt::feed::Layout {
+    let m = b.hil.model();
+    leafhil::rt::feed::Layout {
+        inputs: m.inputs().len(),
+        outputs: m.outputs().len(),
+        runtime: leafhil::rt::hil::RUNTIME.len() + b.hil.map().rx_count(),
+    }
+}
+
+/// Times `Hil::cycle` alone on the shipped set-up in RUN, the rig's ripple outside the timing,
+/// with `rider` on the loop.
+fn shipped(c: &mut Criterion, name: &str, rider: Rider) {
     let mut b = common::bench();
     let mut reader = None;
-    if tapped {
-        let m = b.hil.model();
-        let (w, r) = leafhil::rt::tap::tap(
-            m.inputs().len(),
-            m.outputs().len(),
-            leafhil::rt::hil::RUNTIME.len() + b.hil.map().rx_count(),
-            1,
-        );
-        b.hil.set_tap(w);
-        reader = Some(r);
+    let mut feed = None;
+    let l = layout(&b);
+    match rider {
+        Rider::None => {}
+        Rider::Tap => {
+            let (w, r) = leafhil::rt::tap::tap(l.inputs, l.outputs, l.runtime, 1);
+            b.hil.set_tap(w);
+            reader = Some(r);
+        }
+        Rider::Feed => {
+            let (w, mut r) = leafhil::rt::feed::feed(l, 1000);
+            r.arm(true);
+            b.hil.set_feed(w);
+            feed = Some(r);
+        }
     }
     for _ in 0..400 {
         b.step();
@@ -65,18 +95,95 @@ fn shipped(c: &mut Criterion, name: &str, tapped: bool) {
                 if let Some(r) = reader.as_mut().filter(|_| k.is_multiple_of(20)) {
                     black_box(r.latest().seq);
                 }
+                if let Some(f) = feed.as_mut() {
+                    while let Some(s) = f.pop() {
+                        black_box(s.values[0]);
+                    }
+                }
             }
             total
+        })
+    });
+    assert_eq!(b.hil.counters().feed_drops, 0);
+}
+
+/// The XCP side of one sample: a list of every output on the cycle event, with timestamps,
+/// turned into its DTO.
+fn daq_dtos(c: &mut Criterion) {
+    use leafhil::xcp::daq::{cmd, loop_events};
+    use leafhil::xcp::memory::{LoopMemory, Region};
+    use leafhil::xcp::protocol::{Slave, SlaveInfo};
+    let b = common::bench();
+    let l = layout(&b);
+    let m = b.hil.model();
+    let (_tw, tr) = leafhil::rt::tap::tap(l.inputs, l.outputs, l.runtime, 20);
+    let (tx, _rx) = leafhil::rt::requests::tune_channel();
+    let tuner = leafhil::rt::requests::Tuner::new(tx, m.tunables());
+    let (_fw, fr) = leafhil::rt::feed::feed(l, 1);
+    let reader = std::sync::Arc::new(std::sync::Mutex::new(tr));
+    let mut mem = LoopMemory::new(reader, tuner, Vec::new(), true).with_daq(l, fr.clock());
+    let mut slave = Slave::new(
+        SlaveInfo {
+            max_cto: 255,
+            max_dto: 1400,
+            ascii_id: String::new(),
+            a2l_name: String::new(),
+            a2l_at: None,
+            secret: None,
+            protect_daq: false,
+            events: loop_events(1_000_000),
+        },
+        Box::new(|_: &mut [u8]| true),
+    );
+    let n = u8::try_from(l.outputs).unwrap();
+    let base = Region::Outputs.address(0).unwrap();
+    let mut setup: Vec<Vec<u8>> = vec![
+        vec![0xFF, 0],
+        vec![cmd::ALLOC_DAQ, 0, 1, 0],
+        vec![cmd::ALLOC_ODT, 0, 0, 0, 1],
+        vec![cmd::ALLOC_ODT_ENTRY, 0, 0, 0, 0, n],
+        vec![cmd::SET_DAQ_PTR, 0, 0, 0, 0, 0],
+    ];
+    for i in 0..u32::from(n) {
+        let mut w = vec![cmd::WRITE_DAQ, 0xFF, 8, 0];
+        w.extend_from_slice(&(base + 8 * i).to_le_bytes());
+        setup.push(w);
+    }
+    setup.push(vec![cmd::SET_DAQ_LIST_MODE, 0x10, 0, 0, 0, 0, 1, 0]);
+    setup.push(vec![cmd::START_STOP_DAQ_LIST, 1, 0, 0]);
+    let mut res = Vec::new();
+    for p in &setup {
+        assert!(slave.handle(p, &mut mem, &mut res) && res[0] == 0xFF);
+    }
+    let values: Vec<f64> = (0..l.width()).map(|i| i as f64 * 1.25).collect();
+    let mut wire = Vec::with_capacity(4096);
+    let mut cycle = 0u64;
+    c.bench_function("daq_dtos_all_outputs", |bench| {
+        bench.iter(|| {
+            cycle += 1;
+            wire.clear();
+            let s = leafhil::rt::feed::Sample {
+                cycle,
+                t_ns: cycle * 1_000_000,
+                values: &values,
+            };
+            slave.daq_sample(&s, &mut |d| wire.extend_from_slice(d));
+            black_box(wire.len())
         })
     });
 }
 
 fn cycle(c: &mut Criterion) {
-    shipped(c, "cycle_shipped", false);
+    shipped(c, "cycle_shipped", Rider::None);
 }
 
 fn tapped(c: &mut Criterion) {
-    shipped(c, "cycle_shipped_tapped", true);
+    shipped(c, "cycle_shipped_tapped", Rider::Tap);
+}
+
+fn daq(c: &mut Criterion) {
+    shipped(c, "cycle_shipped_daq", Rider::Feed);
+    daq_dtos(c);
 }
 
 fn truck(c: &mut Criterion) {
@@ -211,6 +318,6 @@ fn springs(c: &mut Criterion) {
 criterion_group! {
     name = g;
     config = Criterion::default().sample_size(50).measurement_time(Duration::from_secs(3));
-    targets = cycle, tapped, truck, scale, springs
+    targets = cycle, tapped, daq, truck, scale, springs
 }
 criterion_main!(g);

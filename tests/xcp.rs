@@ -148,6 +148,30 @@ fn a_read_only_slave_measures_refuses_every_write_and_survives_garbage() {
         built,
         "nothing changed"
     );
+    // DAQ beyond the slave's limits, out of sequence, an ODT entry on a tunable: the
+    // standard's errors, and no list runs.
+    assert_eq!(
+        m.ask(&[0xD5, 0, 17, 0]),
+        [0xFE, 0x30],
+        "ERR_MEMORY_OVERFLOW"
+    );
+    assert_eq!(m.ask(&[0xD4, 0, 0, 0, 1]), [0xFE, 0x29], "ERR_SEQUENCE");
+    assert_eq!(m.ask(&[0xD5, 0, 1, 0]), [0xFF]);
+    assert_eq!(m.ask(&[0xD4, 0, 0, 0, 1]), [0xFF]);
+    assert_eq!(m.ask(&[0xD3, 0, 0, 0, 0, 1]), [0xFF]);
+    assert_eq!(m.ask(&[0xE2, 0, 0, 0, 0, 0]), [0xFF]);
+    let t = tunable_addr(ti).to_le_bytes();
+    assert_eq!(
+        m.ask(&[0xE1, 0xFF, 8, 0, t[0], t[1], t[2], t[3]]),
+        [0xFE, 0x24],
+        "tunables are not measured by DAQ"
+    );
+    assert_eq!(
+        m.ask(&[0xDE, 1, 0, 0]),
+        [0xFE, 0x2A],
+        "no event: ERR_DAQ_CONFIG"
+    );
+    assert_eq!(m.ask(&[0xFD])[1], 0, "GET_STATUS: no DAQ running");
     // An unimplemented command and a short one, then the slave still answers.
     assert_eq!(m.ask(&[0xC0, 0x01]), [0xFE, 0x20]);
     assert_eq!(m.ask(&[0xF6, 0x00]), [0xFE, 0x21]);
@@ -269,16 +293,12 @@ fn pyxcp_connects_reads_downloads_and_gets_the_standards_errors() {
     assert_eq!(v["a2l_text"].as_str(), Some(a2l.as_str()));
 }
 
-/// Seed and key with pyxcp's own unlock: a HIL config with `[xcp] secret` locks calibration;
-/// a download is refused until pyxcp's seed-and-key hook gives HMAC-SHA256(secret, seed) (in
-/// Python's `hmac`, not leafhil's), a wrong key is refused and ends the session.
+/// The shipped HIL config with an `[xcp]` table of `xcp` lines, written under `name`.
 #[cfg(feature = "pyxcp")]
-#[test]
-fn pyxcp_unlocks_calibration_with_the_key_and_a_wrong_key_is_refused() {
-    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("xcp_locked");
+fn hil_with(name: &str, xcp: &str) -> std::path::PathBuf {
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(name);
     std::fs::create_dir_all(&dir).unwrap();
     let root = std::env::current_dir().unwrap();
-    let secret = "a bench secret of 32 characters!";
     let text = std::fs::read_to_string("config/hil.toml")
         .unwrap()
         .replace(
@@ -289,13 +309,21 @@ fn pyxcp_unlocks_calibration_with_the_key_and_a_wrong_key_is_refused() {
             "dbc = \"../dbc/leafhil.dbc\"",
             &format!("dbc = {:?}", root.join("dbc/leafhil.dbc")),
         )
-        .replace(
-            "[watchdog]",
-            &format!("[xcp]\nsecret = {secret:?}\n\n[watchdog]"),
-        );
+        .replace("[watchdog]", &format!("[xcp]\n{xcp}\n\n[watchdog]"));
     assert!(text.contains("[xcp]"));
-    let hil = dir.join("hil_locked.toml");
+    let hil = dir.join("hil.toml");
     std::fs::write(&hil, text).unwrap();
+    hil
+}
+
+/// Seed and key with pyxcp's own unlock: a HIL config with `[xcp] secret` locks calibration;
+/// a download is refused until pyxcp's seed-and-key hook gives HMAC-SHA256(secret, seed) (in
+/// Python's `hmac`, not leafhil's), a wrong key is refused and ends the session.
+#[cfg(feature = "pyxcp")]
+#[test]
+fn pyxcp_unlocks_calibration_with_the_key_and_a_wrong_key_is_refused() {
+    let secret = "a bench secret of 32 characters!";
+    let hil = hil_with("xcp_locked", &format!("secret = {secret:?}"));
     let (_, built, _) = design_load();
     let new = built + 2_500.0;
     let v = xcp_check(
@@ -394,6 +422,34 @@ fn loop_rows(dir: &std::path::Path) -> Vec<(u64, u64, Vec<u64>)> {
         .collect()
 }
 
+/// `tools/xcp_daq.py` for 2 s against a run recording into `dir/rec` (with `args` and the
+/// key of `secret`); what it wrote.
+#[cfg(feature = "pyxcp")]
+fn pyxcp_daq(dir: &std::path::Path, args: &[&str], secret: Option<&str>) -> serde_json::Value {
+    let _ = std::fs::remove_dir_all(dir);
+    std::fs::create_dir_all(dir).unwrap();
+    let json = dir.join("daq.json");
+    let m = common::model();
+    let rec = dir.join("rec");
+    let mut run_args = vec!["--duration", "120", "--record", rec.to_str().unwrap()];
+    run_args.extend(args);
+    let run = start(&run_args);
+    let a = [
+        run.port.to_string(),
+        m.inputs().len().to_string(),
+        m.outputs().len().to_string(),
+        runtime_index("cycle").to_string(),
+        "2".to_string(),
+        json.to_str().unwrap().to_string(),
+    ];
+    let mut py = vec!["tools/xcp_daq.py"];
+    py.extend(a.iter().map(String::as_str));
+    py.extend(secret);
+    python_json(&py);
+    drop(run);
+    serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap()
+}
+
 /// pyxcp's DAQ: it allocates two lists itself — every port on the loop's cycle with
 /// timestamps, the cycle counter on the every-tenth event — and decodes 2 s of DTOs. No
 /// transport counter step is lost, no overload is reported, every cycle of the loop between
@@ -403,28 +459,7 @@ fn loop_rows(dir: &std::path::Path) -> Vec<(u64, u64, Vec<u64>)> {
 #[test]
 fn pyxcp_daq_measures_every_cycle_equal_to_the_record_bit_for_bit() {
     let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("xcp_daq");
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let json = dir.join("daq.json");
-    let m = common::model();
-    let (n_in, n_out) = (m.inputs().len(), m.outputs().len());
-    {
-        let rec = dir.join("rec");
-        let run = start(&["--duration", "120", "--record", rec.to_str().unwrap()]);
-        let args = [
-            run.port.to_string(),
-            n_in.to_string(),
-            n_out.to_string(),
-            runtime_index("cycle").to_string(),
-            "2".to_string(),
-            json.to_str().unwrap().to_string(),
-        ];
-        let mut a = vec!["tools/xcp_daq.py"];
-        a.extend(args.iter().map(String::as_str));
-        python_json(&a);
-    }
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let v = pyxcp_daq(&dir, &[], None);
     assert_eq!(v["daq"], true);
     assert_eq!(v["config_type"], "DYNAMIC");
     assert_eq!(v["max_event_channel"], 2);
@@ -486,4 +521,25 @@ fn pyxcp_daq_measures_every_cycle_equal_to_the_record_bit_for_bit() {
         dec.windows(2).all(|w| (w[1] + 65536 - w[0]) % 65536 == 10),
         "{dec:?}"
     );
+}
+
+/// `[xcp] protect_daq`: DAQ is locked with calibration; pyxcp's own `cond_unlock("DAQ")`
+/// with leafhil's key unlocks it, and the lists then measure.
+#[cfg(feature = "pyxcp")]
+#[test]
+fn pyxcp_unlocks_protected_daq_with_the_key() {
+    let secret = "another bench secret, 34 of them";
+    let hil = hil_with(
+        "xcp_daq_locked",
+        &format!("secret = {secret:?}\nprotect_daq = true"),
+    );
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("xcp_daq_locked_run");
+    let v = pyxcp_daq(&dir, &["--config", hil.to_str().unwrap()], Some(secret));
+    assert_eq!(
+        (v["daq_locked"].as_bool(), v["daq_unlocked"].as_bool()),
+        (Some(true), Some(true)),
+        "{v}"
+    );
+    assert!(v["ports"].as_array().unwrap().len() > 100);
+    assert_eq!(v["lost_counter_steps"], 0);
 }
