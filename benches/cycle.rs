@@ -132,6 +132,7 @@ fn daq_dtos(c: &mut Criterion) {
             secret: None,
             protect_daq: false,
             events: loop_events(1_000_000),
+            daq_budget_per_s: None,
         },
         Box::new(|_: &mut [u8]| true),
     );

@@ -178,3 +178,61 @@ fn a_short_xcp_secret_is_refused_with_its_file_line_and_key() {
         "the secret itself is never echoed: {e}"
     );
 }
+
+/// `[xcp.can]`: each refusal names the file, the line and the key, with the value.
+#[test]
+fn a_bad_xcp_can_table_is_refused_with_its_line_key_and_value() {
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("xcp_can_table");
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join("hil.toml");
+    let cases = [
+        (
+            "master_id = 0x800\nslave_id = 0x7F1",
+            "xcp.can.master_id",
+            "0x800",
+            "11-bit",
+        ),
+        (
+            "master_id = 0xA0000000\nslave_id = 0x7F1",
+            "xcp.can.master_id",
+            "0xA0000000",
+            "29-bit",
+        ),
+        (
+            "master_id = 0x7F1\nslave_id = 0x7F1",
+            "xcp.can.slave_id",
+            "0x7F1",
+            "xcp.can.master_id",
+        ),
+        (
+            "master_id = 0x7F0\nslave_id = 0x7F1\nmax_dlc = 64",
+            "xcp.can.max_dlc",
+            "64",
+            "fd = true",
+        ),
+        (
+            "master_id = 0x7F0\nslave_id = 0x7F1\nfd = true\nmax_dlc = 13",
+            "xcp.can.max_dlc",
+            "13",
+            "12, 16",
+        ),
+        (
+            "master_id = 0x7F0\nslave_id = 0x7F1\ndaq_frames_per_s = -1.0",
+            "xcp.can.daq_frames_per_s",
+            "-1",
+            "≥ 0",
+        ),
+    ];
+    for (table, key, value, why) in cases {
+        let text = format!("model = \"m.toml\"\ndbc = \"d.dbc\"\n\n[xcp.can]\n{table}\n");
+        std::fs::write(&p, &text).unwrap();
+        let e = config::hil::load(&p).unwrap_err().to_string();
+        let last = key.rsplit('.').next().unwrap();
+        let line = text.lines().position(|l| l.starts_with(last)).unwrap() + 1;
+        assert!(e.contains(&format!("hil.toml:{line}")), "{e}");
+        assert!(
+            e.contains(key) && e.contains(value) && e.contains(why),
+            "{e}"
+        );
+    }
+}

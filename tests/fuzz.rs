@@ -274,6 +274,7 @@ fn xcp(t: &str) {
             .then(|| b"sixteen chars ok".to_vec()),
         protect_daq: t.len().is_multiple_of(4),
         events: leafhil::xcp::daq::loop_events(1_000_000),
+        daq_budget_per_s: None,
     };
     let mut slave = Slave::new(
         info,

@@ -490,6 +490,7 @@ fn a_running_daq_list_allocates_nothing_in_the_loop_or_per_sample() {
             secret: None,
             protect_daq: false,
             events: loop_events(1_000_000),
+            daq_budget_per_s: None,
         },
         Box::new(|_: &mut [u8]| true),
     );

@@ -786,3 +786,120 @@ fn a_record_made_on_another_cpu_verifies_here() {
     .unwrap();
     assert_eq!((v.cycles, v.first_mismatch), (600, None));
 }
+
+/// XCP on CAN on a real vcan0 with pyxcp's own CAN transport (python-can on SocketCAN),
+/// someone else's master: CONNECT over classic frames (MAX_CTO 8), a float64 tunable written
+/// with pyxcp's `push` — two DOWNLOADs of 6 and 2 bytes — and read back with `fetch`, the
+/// change an `xcp` event in the record; then a DAQ list of two ports on the every-tenth event
+/// for 2 s (each float64 as two 32-bit entries: an 8-byte entry does not fit a classic
+/// frame's 7-byte ODT), every sample equal to `loop.csv` bit for bit at its row's `t_ns`,
+/// none missing.
+#[test]
+fn pyxcp_measures_and_calibrates_over_xcp_on_can_on_vcan0() {
+    xcp_on_can_with_pyxcp(false);
+}
+
+/// The same on CAN FD frames of up to 64 bytes (MAX_CTO and MAX_DTO 64): the float64s
+/// whole, the tunable in one DOWNLOAD.
+#[test]
+fn pyxcp_measures_and_calibrates_over_xcp_on_can_fd_on_vcan0() {
+    xcp_on_can_with_pyxcp(true);
+}
+
+fn xcp_on_can_with_pyxcp(fd: bool) {
+    let _vcan = vcan0();
+    let root = std::env::temp_dir().join(format!("leafhil-vcan-xcp-{}-{fd}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    std::fs::create_dir_all(&root).unwrap();
+    let hil = common::hil_config_with(
+        &root,
+        "hil_xcp_can.toml",
+        &format!(
+            "[xcp.can]\nmaster_id = 0x7F0\nslave_id = 0x7F1\nbroadcast_id = 0x7F2\n{}",
+            if fd { "fd = true\nmax_dlc = 64" } else { "" }
+        ),
+    );
+    let rec = root.join("rec");
+    let (mut child, line) = common::spawn_until_line(
+        Command::new(env!("CARGO_BIN_EXE_leafhil"))
+            .args([
+                "run",
+                "--iface",
+                "vcan0",
+                "--no-rt",
+                "--quiet",
+                "--duration",
+                "120",
+            ])
+            .args(["--xcp", "can", "--config"])
+            .arg(&hil)
+            .arg("--record")
+            .arg(&rec)
+            .stdout(Stdio::null()),
+        "leafhil xcp:",
+        5,
+    );
+    assert!(
+        line.starts_with("leafhil xcp: can://vcan0 (master 0x7F0, slave 0x7F1"),
+        "{line}"
+    );
+    let m = common::model();
+    let t = m.tunables();
+    let ti = t
+        .iter()
+        .position(|t| t.name.ends_with("design_load_n"))
+        .unwrap();
+    let new = t[ti].value + 777.25;
+    let (zi, fz) = (
+        m.input_index("z.z_mm").unwrap(),
+        m.output_index("z.fz_n").unwrap(),
+    );
+    let cycle = leafhil::rt::status::RUNTIME
+        .iter()
+        .position(|n| *n == "cycle")
+        .unwrap();
+    let json = root.join("daq.json");
+    let spec = serde_json::json!({
+        "target": if fd { "canfd:vcan0:0x7F0:0x7F1" } else { "can:vcan0:0x7F0:0x7F1" },
+        "event": 1, "seconds": 2, "out": json, "inputs": [zi], "outputs": [fz], "cycle": cycle,
+        "download": {"index": ti, "value": new}, "halves": !fd,
+    });
+    let out = Command::new("python3")
+        .args(["tools/xcp_daq.py", &spec.to_string()])
+        .output()
+        .expect("python3 with pyxcp (pip install pyxcp)");
+    assert!(
+        out.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    child.interrupt_or_kill(Duration::from_secs(30));
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let max = if fd { 64 } else { 8 };
+    assert_eq!(
+        (v["max_cto"].as_u64(), v["max_dto"].as_u64()),
+        (Some(max), Some(max)),
+        "MAX_CTO and MAX_DTO: a frame's payload"
+    );
+    assert_eq!(v["daq"], true);
+    assert_eq!(
+        v["tunable_after"].as_f64(),
+        Some(new),
+        "pushed in parts, fetched back"
+    );
+    assert_eq!(v["events"], serde_json::json!([]), "no EV_DAQ_OVERLOAD");
+    // The row's columns are the inputs, then the outputs.
+    v["columns"] = serde_json::json!([zi, m.inputs().len() + fz]);
+    let n = common::daq_matches_record(&v, &rec, 10);
+    assert!(n > 20, "{n} samples in 2 s at 100 Hz");
+    let events = std::fs::read_to_string(rec.join("events.csv")).unwrap();
+    assert!(
+        events
+            .lines()
+            .any(|l| l.ends_with(",xcp") && l.contains(&format!("{new:?}"))),
+        "{events}"
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}

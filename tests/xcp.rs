@@ -297,23 +297,7 @@ fn pyxcp_connects_reads_downloads_and_gets_the_standards_errors() {
 #[cfg(feature = "pyxcp")]
 fn hil_with(name: &str, xcp: &str) -> std::path::PathBuf {
     let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(name);
-    std::fs::create_dir_all(&dir).unwrap();
-    let root = std::env::current_dir().unwrap();
-    let text = std::fs::read_to_string("config/hil.toml")
-        .unwrap()
-        .replace(
-            "model = \"rig_spring.toml\"",
-            &format!("model = {:?}", root.join("config/rig_spring.toml")),
-        )
-        .replace(
-            "dbc = \"../dbc/leafhil.dbc\"",
-            &format!("dbc = {:?}", root.join("dbc/leafhil.dbc")),
-        )
-        .replace("[watchdog]", &format!("[xcp]\n{xcp}\n\n[watchdog]"));
-    assert!(text.contains("[xcp]"));
-    let hil = dir.join("hil.toml");
-    std::fs::write(&hil, text).unwrap();
-    hil
+    common::hil_config_with(&dir, "hil.toml", &format!("[xcp]\n{xcp}"))
 }
 
 /// Seed and key with pyxcp's own unlock: a HIL config with `[xcp] secret` locks calibration;
@@ -400,30 +384,8 @@ fn the_a2l_passes_a2ltool_and_pya2ldb_finds_every_value_at_the_slaves_address() 
     }
 }
 
-/// `loop.csv` of a record: each row's `t_ns`, `cycle` and its input and output columns as
-/// IEEE 754 bits, in port order.
-#[cfg(feature = "pyxcp")]
-fn loop_rows(dir: &std::path::Path) -> Vec<(u64, u64, Vec<u64>)> {
-    let text = std::fs::read_to_string(dir.join("loop.csv")).unwrap();
-    let mut lines = text.lines();
-    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let ports: Vec<usize> = (0..head.len())
-        .filter(|&i| head[i].starts_with("in:") || head[i].starts_with("out:"))
-        .collect();
-    lines
-        .map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            let bits = ports
-                .iter()
-                .map(|&i| f[i].parse::<f64>().unwrap().to_bits())
-                .collect();
-            (f[1].parse().unwrap(), f[0].parse().unwrap(), bits)
-        })
-        .collect()
-}
-
 /// `tools/xcp_daq.py` for 2 s against a run recording into `dir/rec` (with `args` and the
-/// key of `secret`); what it wrote.
+/// key of `secret`): every port on event 0; what it wrote.
 #[cfg(feature = "pyxcp")]
 fn pyxcp_daq(dir: &std::path::Path, args: &[&str], secret: Option<&str>) -> serde_json::Value {
     let _ = std::fs::remove_dir_all(dir);
@@ -434,18 +396,13 @@ fn pyxcp_daq(dir: &std::path::Path, args: &[&str], secret: Option<&str>) -> serd
     let mut run_args = vec!["--duration", "120", "--record", rec.to_str().unwrap()];
     run_args.extend(args);
     let run = start(&run_args);
-    let a = [
-        run.port.to_string(),
-        m.inputs().len().to_string(),
-        m.outputs().len().to_string(),
-        runtime_index("cycle").to_string(),
-        "2".to_string(),
-        json.to_str().unwrap().to_string(),
-    ];
-    let mut py = vec!["tools/xcp_daq.py"];
-    py.extend(a.iter().map(String::as_str));
-    py.extend(secret);
-    python_json(&py);
+    let spec = serde_json::json!({
+        "target": run.port, "event": 0, "seconds": 2, "out": json,
+        "inputs": (0..m.inputs().len()).collect::<Vec<_>>(),
+        "outputs": (0..m.outputs().len()).collect::<Vec<_>>(),
+        "cycle": runtime_index("cycle"), "secret": secret,
+    });
+    python_json(&["tools/xcp_daq.py", &spec.to_string()]);
     drop(run);
     serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap()
 }
@@ -476,51 +433,8 @@ fn pyxcp_daq_measures_every_cycle_equal_to_the_record_bit_for_bit() {
         "every DTO's counter one step on"
     );
     assert_eq!(v["events"], serde_json::json!([]), "no EV_DAQ_OVERLOAD");
-    let rows = loop_rows(&dir.join("rec"));
-    let by_t: std::collections::HashMap<u64, usize> =
-        rows.iter().enumerate().map(|(i, r)| (r.0, i)).collect();
-    let t0 = v["first_raw_us"].as_u64().unwrap() * 1000;
-    let samples = v["ports"].as_array().unwrap();
-    assert!(samples.len() > 100, "{} samples", samples.len());
-    let mut at = Vec::new();
-    for s in samples {
-        let t = t0 + s[0].as_u64().unwrap();
-        let i = *by_t
-            .get(&t)
-            .unwrap_or_else(|| panic!("no loop.csv row at t_ns {t}"));
-        let bits: Vec<u64> = s[1]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|b| b.as_u64().unwrap())
-            .collect();
-        assert_eq!(bits, rows[i].2, "the sample at t_ns {t}");
-        at.push(i);
-    }
-    let (first, last) = (at[0], *at.last().unwrap());
-    assert_eq!(
-        at,
-        (first..=last).collect::<Vec<_>>(),
-        "every cycle from the first sample to the last, once, in order"
-    );
-    // The decimated list: the loop's cycle counter (mod 65536) in steps of ten.
-    let dec: Vec<u64> = v["decimated"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|s| f64::from_bits(s[1].as_u64().unwrap()) as u64)
-        .collect();
-    assert!(
-        dec.len() >= samples.len() / 10 - 2,
-        "{} of {}",
-        dec.len(),
-        samples.len()
-    );
-    assert!(dec[0].is_multiple_of(10), "{dec:?}");
-    assert!(
-        dec.windows(2).all(|w| (w[1] + 65536 - w[0]) % 65536 == 10),
-        "{dec:?}"
-    );
+    let n = common::daq_matches_record(&v, &dir.join("rec"), 1);
+    assert!(n > 100, "{n} samples");
 }
 
 /// `[xcp] protect_daq`: DAQ is locked with calibration; pyxcp's own `cond_unlock("DAQ")`
@@ -542,4 +456,253 @@ fn pyxcp_unlocks_protected_daq_with_the_key() {
     );
     assert!(v["ports"].as_array().unwrap().len() > 100);
     assert_eq!(v["lost_counter_steps"], 0);
+}
+
+/// XCP on CAN over the in-process bus, a bare master on the other node: CONNECT reports
+/// MAX_CTO and MAX_DTO 8, `GET_SLAVE_ID` on the broadcast ID names the master's ID, a float64
+/// tunable is written in two DOWNLOADs of 6 and 2 bytes (what fits a classic frame) and
+/// reaches the loop whole, a DAQ list past the bus budget is refused, and one within it sends
+/// its DTO for every sample, each one frame on the slave's ID.
+#[test]
+fn xcp_on_can_speaks_in_frames_and_keeps_to_its_bus_budget() {
+    use leafhil::can::{Bus, Frame, sim};
+    use leafhil::rt::feed::{Layout, feed};
+    use leafhil::xcp::can::{CanServer, CanTransport};
+    use leafhil::xcp::memory::{LoopMemory, Region};
+    use leafhil::xcp::protocol::{Slave, SlaveInfo};
+    let m = common::model();
+    let layout = Layout {
+        inputs: m.inputs().len(),
+        outputs: m.outputs().len(),
+        runtime: 15,
+    };
+    let (_tw, tr) = leafhil::rt::tap::tap(layout.inputs, layout.outputs, layout.runtime, 20);
+    let (tx, tunes) = leafhil::rt::requests::tune_channel();
+    let tuner = leafhil::rt::requests::Tuner::new(tx, m.tunables());
+    let (mut fw, fr) = feed(layout, 64);
+    let mem = LoopMemory::new(
+        std::sync::Arc::new(std::sync::Mutex::new(tr)),
+        tuner,
+        Vec::new(),
+        false,
+    )
+    .with_daq(layout, fr.clock())
+    .with_max_write(6);
+    let slave = Slave::new(
+        SlaveInfo {
+            max_cto: 8,
+            max_dto: 8,
+            ascii_id: "can".into(),
+            a2l_name: "leafhil".into(),
+            a2l_at: None,
+            secret: None,
+            protect_daq: false,
+            events: leafhil::xcp::daq::loop_events(1_000_000),
+            daq_budget_per_s: Some(1000.0),
+        },
+        Box::new(|_: &mut [u8]| true),
+    );
+    let t = CanTransport {
+        master: (0x7F0, false),
+        slave: (0x1F00_0001, true),
+        broadcast: Some((0x7F2, false)),
+        fd: false,
+        max_dlc: 8,
+        pad: false,
+    };
+    let mut nodes = sim::bus(2, 4096);
+    let mut master = nodes.pop().unwrap();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let server = CanServer::start(
+        Box::new(nodes.pop().unwrap()),
+        t,
+        slave,
+        mem,
+        Some(fr),
+        None,
+        stop.clone(),
+    )
+    .unwrap();
+    // The next frame the slave sends (bounded by a count of polls).
+    let next = |master: &mut sim::SimNode| {
+        for _ in 0..200_000 {
+            if let Some(f) = master.try_recv().unwrap() {
+                assert_eq!((f.raw_id(), f.is_extended()), (0x1F00_0001, true));
+                return f.data().to_vec();
+            }
+            std::thread::sleep(Duration::from_micros(50));
+        }
+        panic!("no answer from the slave");
+    };
+    let ask = |master: &mut sim::SimNode, id: u32, p: &[u8]| {
+        master.send(&Frame::new(id, false, p).unwrap()).unwrap();
+        next(master)
+    };
+    assert_eq!(
+        ask(&mut master, 0x7F0, &[0xFF, 0]),
+        [0xFF, 0x05, 0x80, 8, 8, 0, 1, 1],
+        "CONNECT: MAX_CTO 8, MAX_DTO 8"
+    );
+    assert_eq!(
+        ask(&mut master, 0x7F2, &[0xF2, 0xFF, b'X', b'C', b'P', 0]),
+        [0xFF, b'X', b'C', b'P', 0xF0, 0x07, 0, 0],
+        "GET_SLAVE_ID names the master's ID"
+    );
+    // A tunable in two DOWNLOADs: 6 bytes, then 2.
+    let (ti, built, _) = design_load();
+    let new = built + 1234.5;
+    let a = tunable_addr(ti).to_le_bytes();
+    let v = new.to_le_bytes();
+    assert_eq!(
+        ask(&mut master, 0x7F0, &[0xF6, 0, 0, 0, a[0], a[1], a[2], a[3]]),
+        [0xFF]
+    );
+    let mut p = vec![0xF0, 6];
+    p.extend_from_slice(&v[..6]);
+    assert_eq!(ask(&mut master, 0x7F0, &p), [0xFF]);
+    assert!(tunes.try_recv().is_err(), "half a float64 is no value yet");
+    assert_eq!(ask(&mut master, 0x7F0, &[0xF0, 2, v[6], v[7]]), [0xFF]);
+    let r = tunes.try_recv().expect("the whole value reached the loop");
+    assert_eq!((r.index, r.value), (ti, new));
+    // DAQ: three ODTs on the 1 kHz event is 3000 frames/s, past the budget of 1000.
+    let out = Region::Outputs.address(0).unwrap().to_le_bytes();
+    for p in [
+        &[0xD5, 0, 1, 0][..],
+        &[0xD4, 0, 0, 0, 3],
+        &[0xD3, 0, 0, 0, 0, 1],
+        &[0xD3, 0, 0, 0, 1, 1],
+        &[0xD3, 0, 0, 0, 2, 1],
+        &[0xE2, 0, 0, 0, 0, 0],
+        &[0xE1, 0xFF, 3, 0, out[0], out[1], out[2], out[3]],
+        &[0xE0, 0x10, 0, 0, 0, 0, 1, 0],
+    ] {
+        assert_eq!(ask(&mut master, 0x7F0, p), [0xFF], "{p:02X?}");
+    }
+    assert_eq!(
+        ask(&mut master, 0x7F0, &[0xDE, 1, 0, 0]),
+        [0xFE, 0x2A],
+        "past the bus budget: ERR_DAQ_CONFIG"
+    );
+    // Prescaler 3: 1000 frames/s, within it.
+    assert_eq!(
+        ask(&mut master, 0x7F0, &[0xE0, 0x10, 0, 0, 0, 0, 3, 0]),
+        [0xFF]
+    );
+    assert_eq!(ask(&mut master, 0x7F0, &[0xDE, 1, 0, 0]), [0xFF, 0]);
+    // Samples as the loop writes them, until the slave has armed the feed and sent DTOs.
+    let mut outputs = vec![0.0; layout.outputs];
+    let mut dto = None;
+    for c in 0..200_000u64 {
+        outputs[0] = c as f64;
+        fw.push(c, c * 1_000_000, &[0.0; 64], &outputs, &[0.0; 15]);
+        if let Some(f) = master.try_recv().unwrap() {
+            dto = Some(f.data().to_vec());
+            break;
+        }
+        std::thread::sleep(Duration::from_micros(50));
+    }
+    let d = dto.expect("a DTO");
+    assert_eq!(
+        d.len(),
+        8,
+        "PID, a 4-byte timestamp and 3 bytes: one classic frame"
+    );
+    assert_eq!(d[0], 0, "ODT 0 of list 0");
+    let ts = u32::from_le_bytes([d[1], d[2], d[3], d[4]]);
+    // The timestamp is the sample's deadline in µs; the data its first output's first bytes.
+    assert_eq!(ts % 1000, 0, "{ts}");
+    let cycle = u64::from(ts) / 1000;
+    assert_eq!(d[5..8], (cycle as f64).to_le_bytes()[..3]);
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let (slave, stats) = server.join().unwrap();
+    assert!(slave.daq().load_refusals == 1 && stats.dropped == 0);
+}
+
+/// An XCP ID that is a DBC message's: refused where the map is built, naming both.
+#[test]
+fn an_xcp_can_id_of_a_dbc_message_is_refused() {
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("xcp_can_collide");
+    let p = common::hil_config_with(
+        &dir,
+        "hil.toml",
+        "[xcp.can]\nmaster_id = 0x7F0\nslave_id = 0x200",
+    );
+    let hil = leafhil::config::hil::load(&p).unwrap();
+    let model = leafhil::config::load(&hil.model_path).unwrap().into_model();
+    let Err(e) = hil.emulator_map(model.as_ref(), model.step_ns()) else {
+        panic!("the map bound an XCP ID of a DBC message");
+    };
+    let e = e.to_string();
+    let text = std::fs::read_to_string(&p).unwrap();
+    let line = text
+        .lines()
+        .position(|l| l.starts_with("slave_id"))
+        .unwrap()
+        + 1;
+    assert!(e.contains(&format!("hil.toml:{line}")), "{e}");
+    assert!(
+        e.contains("xcp.can.slave_id") && e.contains("0x200") && e.contains("EMU_FORCE"),
+        "{e}"
+    );
+}
+
+/// `dbc check` counts XCP on CAN's DAQ budget on the rig's bus, and a budget that would push
+/// the bus past its limit fails the check with the figure; on a bus of its own (`iface`) it
+/// is not counted. The loop's map takes XCP's frames as another protocol's, not as unknown
+/// IDs.
+#[test]
+fn dbc_check_counts_the_xcp_daq_budget_and_the_map_knows_xcps_ids() {
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("xcp_can_load");
+    // The shipped set-up takes 49.5 % of 500 kbit/s: at 1 Mbit/s there is room for XCP.
+    let with = |name: &str, xcp: &str| {
+        let p = common::hil_config_with(&dir, name, &format!("[xcp.can]\n{xcp}"));
+        let text = std::fs::read_to_string(&p).unwrap();
+        std::fs::write(&p, text.replace("bitrate = 500000", "bitrate = 1000000")).unwrap();
+        common::leafhil(&["dbc", "check", "--json", "--config", p.to_str().unwrap()])
+    };
+    let ids = "master_id = 0x7F0\nslave_id = 0x7F1";
+    let (ok, out, err) = with("own.toml", &format!("{ids}\niface = \"can1\""));
+    assert!(ok, "{err}");
+    let own: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(
+        own["xcp_daq"].is_null(),
+        "a bus of its own is not the rig's"
+    );
+    let base_load = own["bus_load_percent"].as_f64().unwrap();
+    let (ok, out, err) = with("hil_1000.toml", &format!("{ids}\ndaq_frames_per_s = 1000"));
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    // 1000 frames/s of 8 bytes on an 11-bit ID: 135 worst-case bits each, at 1 Mbit/s.
+    let xcp = v["xcp_daq"]["load_percent"].as_f64().unwrap();
+    assert!((xcp - 100.0 * 1000.0 * 135.0 / 1e6).abs() < 1e-9, "{xcp}");
+    let total = v["bus_load_percent"].as_f64().unwrap();
+    assert!(
+        (total - base_load - xcp).abs() < 1e-9,
+        "{total} {base_load} {xcp}"
+    );
+    let (ok, _, err) = with("hil_3000.toml", &format!("{ids}\ndaq_frames_per_s = 3000"));
+    assert!(
+        !ok,
+        "3000 DAQ frames/s beside the rig's frames must not fit 50 %"
+    );
+    assert!(
+        err.contains("bus load") && err.contains("exceeds 50 %"),
+        "{err}"
+    );
+    // The loop's map: XCP's frames are another protocol's.
+    let p = dir.join("hil_1000.toml");
+    let hil = leafhil::config::hil::load(&p).unwrap();
+    let model = leafhil::config::load(&hil.model_path).unwrap().into_model();
+    let mut map = hil.emulator_map(model.as_ref(), model.step_ns()).unwrap();
+    let mut inputs = model.default_inputs();
+    let f = leafhil::can::Frame::new(0x7F1, false, &[0; 8]).unwrap();
+    assert!(matches!(
+        map.on_frame(&f, 0, &mut inputs),
+        leafhil::can::map::RxOutcome::Foreign
+    ));
+    let f = leafhil::can::Frame::new(0x7F3, false, &[0; 8]).unwrap();
+    assert!(matches!(
+        map.on_frame(&f, 0, &mut inputs),
+        leafhil::can::map::RxOutcome::Unknown
+    ));
 }

@@ -22,18 +22,33 @@ def key_function(secret):
     return key_for
 
 
-def application(port, secret=None):
-    """A pyxcp application for 127.0.0.1:PORT over UDP, the key function of SECRET (bytes)
-    installed if given. pyxcp's error handler retries and then exits on some codes; without it
-    an error packet is an XcpResponseError carrying the slave's code, which the tools check."""
+def application(target, secret=None):
+    """A pyxcp application for TARGET: a UDP port on 127.0.0.1 (an int or its digits), or
+    `can:IFACE:MASTER_ID:SLAVE_ID` (SocketCAN; IDs as the HIL config's `[xcp.can]` writes
+    them, bit 31 for 29-bit), or `canfd:…` the same in CAN FD frames. SECRET (bytes) installs leafhil's key function. pyxcp's error
+    handler retries and then exits on some codes; without it an error packet is an
+    XcpResponseError carrying the slave's code, which the tools check."""
     general = {"disable_error_handling": True}
     if secret:
         general["seed_n_key_function"] = key_function(secret)
-    app = create_application_from_config(
-        {
-            "General": general,
-            "Transport": {"Eth": {"host": "127.0.0.1", "port": port, "protocol": "UDP", "ipv6": False}},
+    target = str(target)
+    if target.startswith(("can:", "canfd:")):
+        kind, iface, master, slave = target.split(":")
+        transport = {
+            "layer": "CAN",
+            "CAN": {
+                "interface": "socketcan",
+                "channel": iface,
+                "can_id_master": int(master, 0),
+                "can_id_slave": int(slave, 0),
+                "fd": kind == "canfd",
+                "max_dlc_required": False,
+            },
         }
-    )
+        layer = "can"
+    else:
+        transport = {"Eth": {"host": "127.0.0.1", "port": int(target), "protocol": "UDP", "ipv6": False}}
+        layer = "eth"
+    app = create_application_from_config({"General": general, "Transport": transport})
     set_application(app)
-    return app
+    return app, layer

@@ -20,7 +20,7 @@ from pyxcp.types import XcpResponseError
 
 port, ti, oi, new = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
 secret = sys.argv[5].encode() if len(sys.argv) > 5 else None
-app = application(port, secret)
+app, _ = application(port, secret)
 
 
 def code(f):

@@ -34,7 +34,18 @@ pub fn run(c: DbcCommand) -> anyhow::Result<()> {
     let map = hil.emulator_map(model.as_ref(), period)?;
     let nominal = hil.spec.bitrate as f64;
     let data = hil.spec.data_bitrate.map(f64::from);
-    let load = 100.0 * map.bus_load(period, nominal, data);
+    // XCP on CAN's DAQ budget, counted as if it shared the rig's bus (the worst case).
+    let xcp = hil
+        .spec
+        .xcp
+        .can
+        .as_ref()
+        .filter(|c| c.on_rig_bus())
+        .map(|c| {
+            let wire = c.dto_wire_time_s(nominal, data);
+            (c, wire, 100.0 * c.daq_frames_per_s * wire)
+        });
+    let load = 100.0 * map.bus_load(period, nominal, data) + xcp.map_or(0.0, |x| x.2);
     let mut rows: Vec<(String, &str, f64, usize)> = map
         .tx_table(period)
         .into_iter()
@@ -75,7 +86,11 @@ pub fn run(c: DbcCommand) -> anyhow::Result<()> {
                 "data_bitrate": hil.spec.data_bitrate,
                 "bus_load_percent": load, "max_bus_load_percent": hil.spec.max_bus_load_percent,
                 "ok": ok, "messages": msgs, "encoding": map.db.encoding,
-                "dbc_messages": messages, "warnings": warnings
+                "dbc_messages": messages, "warnings": warnings,
+                "xcp_daq": xcp.map(|(c, wire, pct)| serde_json::json!({
+                    "frames_per_s": c.daq_frames_per_s, "bytes": c.max_dlc, "wire_us": wire * 1e6,
+                    "load_percent": pct
+                }))
             }))?
         );
     } else {
@@ -102,6 +117,18 @@ pub fn run(c: DbcCommand) -> anyhow::Result<()> {
                 b,
                 wire * 1e6,
                 100.0 * wire * 1e3 / p
+            );
+        }
+        if let Some((c, wire, pct)) = xcp {
+            println!(
+                "  {:<12} {:>3} {:>10} {:>6} {:>10.1} {:>8.2}   ({} DAQ frames/s, [xcp.can])",
+                "XCP DAQ",
+                "tx",
+                "-",
+                c.max_dlc,
+                wire * 1e6,
+                pct,
+                c.daq_frames_per_s
             );
         }
         let rate = match data {

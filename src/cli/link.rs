@@ -27,14 +27,20 @@ pub struct LinkCheckArgs {
     pub json: bool,
 }
 
-/// What the emulator side of `hil` needs of its link.
+/// What the emulator side of `hil` needs of its link: the map's frames, and XCP's DAQ budget
+/// when `[xcp.can]` shares the rig's bus.
 pub fn need(hil: &config::hil::HilConfig, map: &CanMap, cycle_ns: u64) -> Need {
+    let xcp = hil.spec.xcp.can.as_ref().filter(|c| c.on_rig_bus());
+    let daq_per_s = xcp.map_or(0.0, |c| c.daq_frames_per_s);
+    // The DAQ frames of one cycle may go out together, as the map's do.
+    let daq_burst = (daq_per_s * cycle_ns as f64 / 1e9).ceil();
     Need {
         bitrate: hil.spec.bitrate,
         data_bitrate: hil.spec.data_bitrate,
-        fd: map.needs_fd(),
-        tx_frames_per_s: map.tx_frames_per_s(cycle_ns),
-        tx_burst: map.tx_count(),
+        fd: map.needs_fd() || xcp.is_some_and(|c| c.fd),
+        tx_frames_per_s: map.tx_frames_per_s(cycle_ns) + daq_per_s,
+        tx_burst: map.tx_count()
+            + usize::try_from(leafhil::num::saturating_u64(daq_burst)).unwrap_or(usize::MAX),
     }
 }
 

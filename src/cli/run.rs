@@ -73,7 +73,8 @@ pub struct RunArgs {
     /// With `--ui`: no control endpoints at all.
     #[arg(long, requires = "ui")]
     pub ui_readonly: bool,
-    /// Serve XCP (ASAM MCD-1, for CANape, INCA, pyxcp) on TRANSPORT: `udp:ADDR:PORT`
+    /// Serve XCP (ASAM MCD-1, for CANape, INCA, pyxcp) on TRANSPORT: `udp:ADDR:PORT`, or
+    /// `can` / `can:IFACE` (XCP on CAN with the IDs of the HIL config's `[xcp.can]`)
     /// (`udp:127.0.0.1:5555`; port 0 takes any free port; the address is printed at start-up).
     /// Every port a measurement, every tunable a characteristic (see docs/xcp.md).
     #[arg(long, value_name = "TRANSPORT")]
@@ -169,6 +170,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
                 a.xcp_readonly,
                 &hil,
                 model.as_ref(),
+                &a.iface,
                 t.reader.clone(),
                 tuner.clone(),
                 r,

@@ -397,3 +397,104 @@ pub fn spawn_until_line(
     });
     (child, line)
 }
+
+/// `loop.csv` of a record: each row's `t_ns`, `cycle` and its input and output columns as
+/// IEEE 754 bits, in port order.
+pub fn loop_rows(dir: &Path) -> Vec<(u64, u64, Vec<u64>)> {
+    let text = std::fs::read_to_string(dir.join("loop.csv")).unwrap();
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let ports: Vec<usize> = (0..head.len())
+        .filter(|&i| head[i].starts_with("in:") || head[i].starts_with("out:"))
+        .collect();
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            let bits = ports
+                .iter()
+                .map(|&i| f[i].parse::<f64>().unwrap().to_bits())
+                .collect();
+            (f[1].parse().unwrap(), f[0].parse().unwrap(), bits)
+        })
+        .collect()
+}
+
+/// What `tools/xcp_daq.py` measured (its JSON) against the record in `rec`: every sample at
+/// a row's `t_ns` (anchored by the first DTO's own timestamp), its values those of the row's
+/// ports bit for bit (`columns`: which of the row's input-then-output columns, if not all), and every row from the first sample to the last whose cycle
+/// is a multiple of `every` there once, in order; the decimated list's cycle counter in steps
+/// of ten. Returns the samples checked.
+pub fn daq_matches_record(v: &serde_json::Value, rec: &Path, every: u64) -> usize {
+    let rows = loop_rows(rec);
+    let by_t: std::collections::HashMap<u64, usize> =
+        rows.iter().enumerate().map(|(i, r)| (r.0, i)).collect();
+    let t0 = v["first_raw_us"].as_u64().expect("a first DTO") * 1000;
+    let picks: Vec<usize> = v["columns"]
+        .as_array()
+        .map(|c| c.iter().map(|x| x.as_u64().unwrap() as usize).collect())
+        .unwrap_or_default();
+    let samples = v["ports"].as_array().unwrap();
+    assert!(!samples.is_empty(), "no samples");
+    let mut at = Vec::new();
+    for s in samples {
+        let t = t0 + s[0].as_u64().unwrap();
+        let i = *by_t
+            .get(&t)
+            .unwrap_or_else(|| panic!("no loop.csv row at t_ns {t}"));
+        let bits: Vec<u64> = s[1]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|b| b.as_u64().unwrap())
+            .collect();
+        let want: Vec<u64> = if picks.is_empty() {
+            rows[i].2.clone()
+        } else {
+            picks.iter().map(|&c| rows[i].2[c]).collect()
+        };
+        assert_eq!(bits, want, "the sample at t_ns {t}");
+        at.push(i);
+    }
+    let (first, last) = (at[0], *at.last().unwrap());
+    let expected: Vec<usize> = (first..=last)
+        .filter(|&i| rows[i].1.is_multiple_of(every))
+        .collect();
+    assert_eq!(
+        at, expected,
+        "every cycle (every {every}th) from the first sample to the last, once, in order"
+    );
+    let dec: Vec<u64> = v["decimated"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| f64::from_bits(s[1].as_u64().unwrap()) as u64)
+        .collect();
+    assert!(!dec.is_empty() && dec[0].is_multiple_of(10), "{dec:?}");
+    assert!(
+        dec.windows(2).all(|w| (w[1] + 65536 - w[0]) % 65536 == 10),
+        "{dec:?}"
+    );
+    samples.len()
+}
+
+/// The shipped HIL config with its model and DBC as absolute paths and `tables` (TOML)
+/// inserted before its `[watchdog]`, written as `dir/name`; its path.
+pub fn hil_config_with(dir: &Path, name: &str, tables: &str) -> std::path::PathBuf {
+    std::fs::create_dir_all(dir).unwrap();
+    let root = std::env::current_dir().unwrap();
+    let text = std::fs::read_to_string("config/hil.toml")
+        .unwrap()
+        .replace(
+            "model = \"rig_spring.toml\"",
+            &format!("model = {:?}", root.join("config/rig_spring.toml")),
+        )
+        .replace(
+            "dbc = \"../dbc/leafhil.dbc\"",
+            &format!("dbc = {:?}", root.join("dbc/leafhil.dbc")),
+        )
+        .replace("[watchdog]", &format!("{tables}\n\n[watchdog]"));
+    assert!(text.contains(tables));
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}

@@ -79,6 +79,14 @@ impl Frame {
         })
     }
 
+    /// A CAN FD data frame, whatever its length (a short FD frame is still FD on the wire:
+    /// XCP on CAN FD answers in FD frames).
+    pub fn new_fd(id: u32, extended: bool, data: &[u8]) -> Result<Self, FrameError> {
+        let mut f = Self::new(id, extended, data)?;
+        f.fd = true;
+        Ok(f)
+    }
+
     /// The CAN ID: 11 bits, or 29 bits when [`Self::is_extended`].
     pub fn raw_id(&self) -> u32 {
         self.id

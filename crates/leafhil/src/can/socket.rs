@@ -214,8 +214,13 @@ fn recv_raw(fd: std::os::fd::RawFd) -> std::io::Result<RawRead> {
     Ok(out)
 }
 
-fn data_frame(raw: u32, ext: bool, data: &[u8], ts: u64) -> Option<Frame> {
-    let mut f = Frame::new(raw, ext, data).ok()?;
+fn data_frame(raw: u32, ext: bool, fd: bool, data: &[u8], ts: u64) -> Option<Frame> {
+    let mut f = if fd {
+        Frame::new_fd(raw, ext, data)
+    } else {
+        Frame::new(raw, ext, data)
+    }
+    .ok()?;
     f.timestamp_ns = ts;
     Some(f)
 }
@@ -298,7 +303,7 @@ impl Bus for SocketCanBus {
                     return Ok(Sent::Dropped);
                 }
             },
-            Sock::Fd(s) if frame.data().len() > 8 => match CanFdFrame::new(id, frame.data()) {
+            Sock::Fd(s) if frame.is_fd() => match CanFdFrame::new(id, frame.data()) {
                 Some(f) => s.write_frame(&f),
                 None => {
                     self.stats.tx_dropped += 1;
@@ -394,11 +399,11 @@ impl Bus for SocketCanBus {
             word & CAN_SFF_MASK
         };
         // can_frame: len at 4, data from 8 (≤ 8); canfd_frame: len at 4, data from 8 (≤ 64).
-        let max = if r.len == 72 { 64 } else { 8 };
-        let n = (r.buf[4] as usize).min(max);
+        let fd = r.len == 72;
+        let n = (r.buf[4] as usize).min(if fd { 64 } else { 8 });
         let ts = if self.timestamps { r.ts_ns } else { 0 };
         Ok(Some(
-            data_frame(id, ext, &r.buf[8..8 + n], ts).map_or(Received::Other, Received::Data),
+            data_frame(id, ext, fd, &r.buf[8..8 + n], ts).map_or(Received::Other, Received::Data),
         ))
     }
 

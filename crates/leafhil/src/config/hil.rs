@@ -69,6 +69,88 @@ pub struct XcpConfig {
     /// With `secret`: lock DAQ (measurement lists) as well, so a master without the key can
     /// only poll by upload. Default false.
     pub protect_daq: bool,
+    /// `[xcp.can]`: XCP on CAN (`run --xcp can[:IFACE]`). Default: none (no XCP on CAN).
+    pub can: Option<XcpCanConfig>,
+}
+
+/// The `[xcp.can]` table: XCP on CAN's identifiers and frames, and the share of the bus DAQ
+/// may take. IDs as ASAM writes them: bit 31 set is a 29-bit ID (`0x8000_0000 | id`).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct XcpCanConfig {
+    /// The interface of XCP on CAN when `--xcp can` names none: a measurement bus of its own
+    /// (`can1`). Default: the rig's (`--iface`), and then `dbc check` and `link check` count
+    /// its DAQ frames on the rig's bus.
+    #[serde(default)]
+    pub iface: Option<String>,
+    /// Master → slave (commands). Required.
+    pub master_id: u32,
+    /// Slave → master (responses, events, DAQ). Required.
+    pub slave_id: u32,
+    /// The broadcast ID a master finds slaves on (`GET_SLAVE_ID`). Default: none.
+    #[serde(default)]
+    pub broadcast_id: Option<u32>,
+    /// CAN FD frames. Default false.
+    #[serde(default)]
+    pub fd: bool,
+    /// A frame's payload, and so `MAX_CTO` and `MAX_DTO` \[bytes\]: 8 on classic CAN; on CAN
+    /// FD one of 8, 12, 16, 20, 24, 32, 48, 64. Default 8.
+    #[serde(default = "default_xcp_dlc")]
+    pub max_dlc: u8,
+    /// Pad every frame to `max_dlc` (the A2L's `MAX_DLC_REQUIRED`). Default false: a frame is
+    /// as long as its packet (on CAN FD, the next length the bus has).
+    #[serde(default)]
+    pub pad: bool,
+    /// DAQ frames a second the slave may put on the bus \[1/s\]: a DAQ configuration needing
+    /// more is refused with `ERR_DAQ_CONFIG` and the figure, and on the rig's bus (no `iface`)
+    /// `dbc check` and `link check` count them. Default 1000.
+    #[serde(default = "default_daq_frames")]
+    pub daq_frames_per_s: f64,
+}
+
+fn default_xcp_dlc() -> u8 {
+    8
+}
+fn default_daq_frames() -> f64 {
+    1000.0
+}
+
+/// The payload lengths a CAN FD frame has \[bytes\] past 8.
+pub const FD_LENGTHS: [u8; 7] = [12, 16, 20, 24, 32, 48, 64];
+
+impl XcpCanConfig {
+    /// Whether XCP on CAN shares the rig's bus (no interface of its own): its DAQ frames then
+    /// count in the rig bus's load and transmit queue.
+    pub fn on_rig_bus(&self) -> bool {
+        self.iface.is_none()
+    }
+
+    /// An ID as the frame carries it: (id, 29-bit).
+    pub fn split(id: u32) -> (u32, bool) {
+        (id & 0x7FFF_FFFF, id & 0x8000_0000 != 0)
+    }
+
+    /// (key, id, 29-bit) of every ID it uses.
+    pub fn ids(&self) -> Vec<(&'static str, u32, bool)> {
+        let mut v = vec![
+            ("xcp.can.master_id", self.master_id),
+            ("xcp.can.slave_id", self.slave_id),
+        ];
+        v.extend(self.broadcast_id.map(|b| ("xcp.can.broadcast_id", b)));
+        v.into_iter()
+            .map(|(k, id)| {
+                let (i, e) = Self::split(id);
+                (k, i, e)
+            })
+            .collect()
+    }
+
+    /// Worst-case time on the wire of one DAQ frame \[s\] at `nominal` (and a CAN FD data
+    /// phase at `data`) bit/s: a frame of `max_dlc` bytes on `slave_id`.
+    pub fn dto_wire_time_s(&self, nominal: f64, data: Option<f64>) -> f64 {
+        let (_, extended) = Self::split(self.slave_id);
+        crate::can::dbc::wire_time_s(self.max_dlc, extended, nominal, data)
+    }
 }
 
 /// The shortest XCP secret a HIL config may give \[characters\].
@@ -143,6 +225,9 @@ pub fn load(path: &Path) -> Result<HilConfig, ConfigError> {
             ));
         }
     }
+    if let Some(c) = &spec.xcp.can {
+        check_xcp_can(&src, c)?;
+    }
     if spec.xcp.protect_daq && spec.xcp.secret.is_none() {
         return Err(src.err(
             "xcp.protect_daq",
@@ -158,6 +243,52 @@ pub fn load(path: &Path) -> Result<HilConfig, ConfigError> {
         spec,
         text,
     })
+}
+
+/// The `[xcp.can]` table's values in range: IDs of their width, none twice, a frame length the
+/// bus has, a finite DAQ budget.
+fn check_xcp_can(src: &super::Source<'_>, c: &XcpCanConfig) -> Result<(), ConfigError> {
+    let ids = c.ids();
+    for (k, id, ext) in &ids {
+        let (max, bits) = if *ext { (0x1FFF_FFFF, 29) } else { (0x7FF, 11) };
+        if *id > max {
+            let raw = if *ext { id | 0x8000_0000 } else { *id };
+            return Err(src.err(
+                k,
+                format!("{raw:#X}"),
+                format!("is past the {bits}-bit range (bit 31 set makes an ID 29-bit)"),
+            ));
+        }
+    }
+    for (i, (k, id, ext)) in ids.iter().enumerate() {
+        if let Some((k2, ..)) = ids[..i].iter().find(|(_, j, e)| j == id && e == ext) {
+            return Err(src.err(k, format!("{id:#X}"), format!("is also `{k2}`")));
+        }
+    }
+    let lengths_ok = if c.fd {
+        c.max_dlc == 8 || FD_LENGTHS.contains(&c.max_dlc)
+    } else {
+        c.max_dlc == 8
+    };
+    if !lengths_ok {
+        return Err(src.err(
+            "xcp.can.max_dlc",
+            c.max_dlc,
+            if c.fd {
+                "must be 8, 12, 16, 20, 24, 32, 48 or 64 (a CAN FD frame's lengths)"
+            } else {
+                "must be 8 on classic CAN (set `fd = true` for longer frames)"
+            },
+        ));
+    }
+    if !(c.daq_frames_per_s.is_finite() && c.daq_frames_per_s >= 0.0) {
+        return Err(src.err(
+            "xcp.can.daq_frames_per_s",
+            c.daq_frames_per_s,
+            "must be a number ≥ 0",
+        ));
+    }
+    Ok(())
 }
 
 /// Errors building the CAN side of a HIL config.
@@ -200,7 +331,7 @@ impl HilConfig {
         let rx_names: Vec<String> = self.spec.rx.iter().map(|r| r.message.clone()).collect();
         let runtime = crate::rt::hil::runtime_names(&rx_names);
         let rt: Vec<&str> = runtime.iter().map(String::as_str).collect();
-        crate::can::map::CanMap::new(
+        let mut map = crate::can::map::CanMap::new(
             db,
             &self.spec.rx,
             &self.spec.tx,
@@ -210,7 +341,40 @@ impl HilConfig {
             period_ns,
             ("rx", "tx"),
         )
-        .map_err(|e| self.bind_error(e))
+        .map_err(|e| self.bind_error(e))?;
+        if let Some(c) = &self.spec.xcp.can {
+            self.check_xcp_against(c, &map.db)?;
+            let ids: Vec<(u32, bool)> = c.ids().into_iter().map(|(_, i, e)| (i, e)).collect();
+            map.share_bus_with(&ids);
+        }
+        Ok(map)
+    }
+
+    /// XCP on CAN's IDs are none of the DBC's: a shared ID would be two protocols' frames
+    /// under one name on the rig's bus.
+    fn check_xcp_against(
+        &self,
+        c: &XcpCanConfig,
+        db: &crate::can::dbc::Database,
+    ) -> Result<(), HilError> {
+        for (k, id, ext) in c.ids() {
+            if let Some(m) = db.messages.iter().find(|m| m.id == id && m.extended == ext) {
+                let src = super::source(&self.file, &self.text);
+                return Err(HilError::Map(Box::new(ConfigError {
+                    file: self.file.clone(),
+                    line: src.line_of(k),
+                    key: Some(k.to_string()),
+                    value: Some(format!("{id:#X}")),
+                    reason: format!(
+                        "is the ID of message {} in {}:{}: XCP needs IDs of its own",
+                        m.name,
+                        db.file.display(),
+                        m.line
+                    ),
+                })));
+            }
+        }
+        Ok(())
     }
 
     /// The loop's settings from the `[watchdog]` table, at the model's step `period_ns` \[ns\].

@@ -195,7 +195,7 @@ impl Watch {
         let (rx, ok, verdict) = match outcome {
             RxOutcome::Accepted { rx, .. } => (rx, true, None),
             RxOutcome::Rejected { rx, verdict } => (rx, false, Some(verdict)),
-            RxOutcome::Unknown => return,
+            RxOutcome::Unknown | RxOutcome::Foreign => return,
         };
         let Some(w) = self.messages.get_mut(rx) else {
             return;

@@ -391,6 +391,7 @@ impl Hil {
                     } => self.counters.unsequenced_frames += 1,
                     RxOutcome::Rejected { .. } => self.counters.bad_frames += 1,
                     RxOutcome::Unknown => self.counters.unknown_ids += 1,
+                    RxOutcome::Foreign => {}
                 },
                 Ok(None) => break,
                 Err(_) => {

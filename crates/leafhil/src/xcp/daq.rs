@@ -145,8 +145,9 @@ impl Odt {
     }
 }
 
+/// One DAQ list as the master configured it.
 #[derive(Debug, Default)]
-struct List {
+pub struct List {
     odts: Vec<Odt>,
     first_pid: u8,
     event: Option<u16>,
@@ -179,10 +180,16 @@ pub struct Daq {
     image: Vec<u8>,
     packet: Vec<u8>,
     last_cycle: Option<u64>,
+    /// The most data packets a second the lists may send (XCP on CAN's share of the bus).
+    budget_per_s: Option<f64>,
     /// Data packets sent.
     pub dtos: u64,
     /// Gaps in the feed reported by `EV_DAQ_OVERLOAD`.
     pub overloads: u64,
+    /// Starts refused because the lists would send more than the budget.
+    pub load_refusals: u64,
+    /// The last such refusal: (packets a second the lists would send, the budget).
+    pub last_load_refusal: Option<(f64, f64)>,
 }
 
 impl Daq {
@@ -197,9 +204,49 @@ impl Daq {
             image: Vec::new(),
             packet: Vec::with_capacity(usize::from(max_dto)),
             last_cycle: None,
+            budget_per_s: None,
             dtos: 0,
             overloads: 0,
+            load_refusals: 0,
+            last_load_refusal: None,
         }
+    }
+
+    /// Limits the lists to `per_s` data packets a second: a start that would send more is
+    /// refused with `ERR_DAQ_CONFIG` (XCP on CAN, where DTOs share the rig's bus).
+    pub fn with_budget(mut self, per_s: f64) -> Self {
+        self.budget_per_s = Some(per_s);
+        self
+    }
+
+    /// Data packets a second the lists running, and those `also` picks, send: each list's
+    /// ODTs at its event's rate over its prescaler.
+    pub fn packets_per_s(&self, also: impl Fn(usize, &List) -> bool) -> f64 {
+        self.lists
+            .iter()
+            .enumerate()
+            .filter(|(i, l)| l.running || also(*i, l))
+            .filter_map(|(_, l)| {
+                let ev = self.events.get(usize::from(l.event?))?;
+                let hz = 1e9 / ev.cycle_ns.max(1) as f64;
+                Some(l.odts.len() as f64 * hz / f64::from(l.prescaler.max(1)))
+            })
+            .sum()
+    }
+
+    /// `ERR_DAQ_CONFIG` if the lists running and those `also` picks would pass the budget.
+    fn within_budget(&mut self, also: impl Fn(usize, &List) -> bool) -> Result<(), ErrorCode> {
+        let Some(budget) = self.budget_per_s else {
+            return Ok(());
+        };
+        let need = self.packets_per_s(also);
+        // A hair of slack: rates are sums of quotients.
+        if need > budget * (1.0 + 1e-9) {
+            self.load_refusals += 1;
+            self.last_load_refusal = Some((need, budget));
+            return Err(ErrorCode::DaqConfig);
+        }
+        Ok(())
     }
 
     /// The event channels.
@@ -436,6 +483,10 @@ impl Daq {
                 need(4)?;
                 let mode = p[1];
                 let max_dto = self.max_dto;
+                let daq = usize::from(u16_at(p, 2));
+                if mode == 1 && self.lists.get(daq).is_some() {
+                    self.within_budget(|i, _| i == daq)?;
+                }
                 let l = self.list(p, 2)?;
                 match mode {
                     0 => l.running = false,
@@ -461,6 +512,9 @@ impl Daq {
                     0 => self.lists.iter_mut().for_each(|l| l.running = false),
                     1 | 2 => {
                         let start = p[1] == 1;
+                        if start {
+                            self.within_budget(|_, l| l.selected)?;
+                        }
                         for l in self.lists.iter_mut().filter(|l| l.selected) {
                             l.running = start;
                             l.count = 0;
@@ -597,6 +651,7 @@ mod tests {
                 secret: secret.map(<[u8]>::to_vec),
                 protect_daq,
                 events: loop_events(1_000_000),
+                daq_budget_per_s: None,
             },
             Box::new(|b: &mut [u8]| {
                 b.fill(3);

@@ -10,8 +10,13 @@
 //! | `0x0001_0000 + 8·i` | input port i | read |
 //! | `0x0002_0000 + 8·i` | output port i | read |
 //! | `0x0003_0000 + 8·i` | runtime value i ([`crate::rt::hil::runtime_names`]) | read |
-//! | `0x0004_0000 + 8·i` | tunable i | read, write (one whole value) |
+//! | `0x0004_0000 + 8·i` | tunable i | read, write (one whole value, or its parts in order) |
 //! | `0x0010_0000` | the A2L text | read |
+//!
+//! A value too long for one command (classic CAN: a DOWNLOAD carries 6 bytes) comes in
+//! parts: each the most a command carries ([`LoopMemory::with_max_write`]), in order from
+//! the value's first byte. The bytes wait until the last part lands; then the value is
+//! range-checked and applied whole, or refused whole. Any other partial write is refused.
 //!
 //! DAQ measures the inputs, outputs and runtime values, from the loop's feed (every cycle,
 //! [`crate::rt::feed`]); the tunables and the A2L are read by upload only.
@@ -93,6 +98,10 @@ pub struct LoopMemory {
     pub writes_applied: u64,
     values: Vec<f64>,
     daq: Option<(Layout, FeedClock)>,
+    /// The most bytes one write carries (a DOWNLOAD's `MAX_CTO` − 2).
+    max_write: usize,
+    /// A value coming in parts: its index, its bytes so far, the offset of the next part.
+    staged: Option<(usize, [u8; 8], usize)>,
 }
 
 impl LoopMemory {
@@ -108,7 +117,38 @@ impl LoopMemory {
             writes_applied: 0,
             values: Vec::new(),
             daq: None,
+            max_write: 8,
+            staged: None,
         }
+    }
+
+    /// The most bytes one write carries on this transport (`MAX_CTO` − 2); below 8 a value
+    /// comes in parts of this length. Default 8: whole values only.
+    pub fn with_max_write(mut self, n: usize) -> Self {
+        self.max_write = n.max(1);
+        self
+    }
+
+    /// Takes `data` at byte `at` of tunable `index` as a part of its value; the whole value
+    /// once its last byte is in.
+    fn part(&mut self, index: usize, at: usize, data: &[u8]) -> Result<Option<[u8; 8]>, ErrorCode> {
+        let end = at + data.len();
+        let staged = self.staged.take();
+        // Parts are the most a command carries, except the last, in order from byte 0.
+        if end > 8 || (end < 8 && data.len() != self.max_write) {
+            return Err(ErrorCode::OutOfRange);
+        }
+        let mut bytes = match staged {
+            _ if at == 0 => [0u8; 8],
+            Some((i, b, next)) if i == index && next == at => b,
+            _ => return Err(ErrorCode::OutOfRange),
+        };
+        bytes[at..end].copy_from_slice(data);
+        if end == 8 {
+            return Ok(Some(bytes));
+        }
+        self.staged = Some((index, bytes, end));
+        Ok(None)
     }
 
     /// DAQ over the loop's feed: samples laid out as `layout`, its clock `clock`.
@@ -205,13 +245,22 @@ impl Memory for LoopMemory {
         if index >= self.tuner.tunables().len() {
             return refuse(self, ErrorCode::AccessDenied);
         }
-        // One whole characteristic per write: a partial float is no value to range-check.
-        let Ok(bytes) = <[u8; 8]>::try_from(data) else {
-            return refuse(self, ErrorCode::OutOfRange);
+        // A whole value, or a part of one: a partial float is no value to range-check, so
+        // parts wait for the rest.
+        let Ok(at) = usize::try_from(off % VALUE_BYTES) else {
+            return refuse(self, ErrorCode::AccessDenied);
         };
-        if !off.is_multiple_of(VALUE_BYTES) {
-            return refuse(self, ErrorCode::OutOfRange);
-        }
+        let bytes = match <[u8; 8]>::try_from(data) {
+            Ok(b) if at == 0 => {
+                self.staged = None;
+                b
+            }
+            _ => match self.part(index, at, data) {
+                Ok(Some(b)) => b,
+                Ok(None) => return Ok(()),
+                Err(e) => return refuse(self, e),
+            },
+        };
         match self.tuner.set(index, f64::from_le_bytes(bytes), WHO_XCP) {
             Ok(_) => {
                 self.writes_applied += 1;
@@ -220,5 +269,85 @@ impl Memory for LoopMemory {
             Err(crate::rt::requests::TuneRefused::Busy) => refuse(self, ErrorCode::CmdBusy),
             Err(_) => refuse(self, ErrorCode::OutOfRange),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::Tunable;
+
+    /// A map of two tunables in 0 … 100, writes of at most 6 bytes (classic CAN); the
+    /// receiver sees what reaches the loop.
+    fn mem() -> (
+        LoopMemory,
+        crossbeam_channel::Receiver<crate::rt::requests::TuneRequest>,
+    ) {
+        let t = |name: &str| Tunable {
+            name: name.into(),
+            unit: "N",
+            min: 0.0,
+            max: 100.0,
+            value: 1.0,
+            doc: "",
+        };
+        let (tx, rx) = crate::rt::requests::tune_channel();
+        let tuner = Tuner::new(tx, vec![t("a"), t("b")]);
+        let (_w, r) = crate::rt::tap::tap(1, 1, 1, 1);
+        let m =
+            LoopMemory::new(Arc::new(Mutex::new(r)), tuner, Vec::new(), false).with_max_write(6);
+        (m, rx)
+    }
+
+    #[test]
+    fn a_value_in_parts_applies_whole_when_its_last_byte_lands() {
+        let (mut m, rx) = mem();
+        let b = TUNABLES + 8;
+        let v = 42.5f64.to_le_bytes();
+        assert_eq!(m.write(0, b, &v[..6]), Ok(()));
+        assert!(
+            rx.try_recv().is_err(),
+            "nothing reaches the loop before the last part"
+        );
+        assert_eq!(m.write(0, b + 6, &v[6..]), Ok(()));
+        let r = rx.try_recv().unwrap();
+        assert_eq!((r.index, r.value, r.who), (1, 42.5, WHO_XCP));
+        assert_eq!(m.writes_applied, 1);
+        // Whole values still go at once.
+        assert_eq!(m.write(0, TUNABLES, &7.0f64.to_le_bytes()), Ok(()));
+        assert_eq!(rx.try_recv().unwrap().value, 7.0);
+    }
+
+    #[test]
+    fn parts_out_of_order_short_or_out_of_limits_change_nothing() {
+        let (mut m, rx) = mem();
+        let v = 42.5f64.to_le_bytes();
+        // The second part first, a short first part, a part of another value in between.
+        assert_eq!(
+            m.write(0, TUNABLES + 6, &v[6..]),
+            Err(ErrorCode::OutOfRange)
+        );
+        assert_eq!(m.write(0, TUNABLES, &v[..4]), Err(ErrorCode::OutOfRange));
+        assert_eq!(m.write(0, TUNABLES, &v[..6]), Ok(()));
+        assert_eq!(m.write(0, TUNABLES + 8, &v[..6]), Ok(()));
+        assert_eq!(
+            m.write(0, TUNABLES + 6, &v[6..]),
+            Err(ErrorCode::OutOfRange),
+            "tunable 0's first part was dropped by tunable 1's"
+        );
+        // A whole value outside the limits, in parts: refused at the last.
+        let big = 1e6f64.to_le_bytes();
+        assert_eq!(m.write(0, TUNABLES, &big[..6]), Ok(()));
+        assert_eq!(
+            m.write(0, TUNABLES + 6, &big[6..]),
+            Err(ErrorCode::OutOfRange)
+        );
+        assert_eq!(
+            m.write(0, TUNABLES + 2, &v),
+            Err(ErrorCode::OutOfRange),
+            "unaligned"
+        );
+        assert!(rx.try_recv().is_err(), "nothing reached the loop");
+        assert_eq!((m.writes_applied, m.writes_refused), (0, 5));
     }
 }

@@ -4,15 +4,18 @@
 //! as the console.
 //!
 //! Rooms: [`protocol`] (the command processor: one command packet in, one response out, pure
-//! over a [`protocol::Memory`]), [`memory`] (the address map of a model's ports and tunables
-//! over the loop's snapshots and the [`crate::rt::requests::Tuner`]), [`udp`] (XCP on
-//! Ethernet over UDP: the transport's header and its thread). This module holds the protocol's
-//! vocabulary: command codes, error codes, packet identifiers.
+//! over a [`protocol::Memory`]), [`daq`] (the DAQ lists and the DTOs of a sample, pure),
+//! [`memory`] (the address map of a model's ports and tunables over the loop's snapshots and
+//! the [`crate::rt::requests::Tuner`]), [`a2l`] (that map as an A2L file), and the transports
+//! with their threads: [`udp`] (XCP on Ethernet over UDP) and [`can`] (XCP on CAN and CAN FD).
+//! This module holds the protocol's vocabulary: command codes, error codes, packet
+//! identifiers.
 //!
 //! Nothing here runs on the loop's thread: the loop publishes snapshots through its tap and
 //! takes tuning requests at a cycle boundary, as it does for the console.
 
 pub mod a2l;
+pub mod can;
 pub mod daq;
 pub mod memory;
 pub mod protocol;
@@ -154,6 +157,45 @@ pub(crate) fn u16_at(p: &[u8], i: usize) -> u16 {
 /// The Intel double word at `p[i..i + 4]` (checked by [`need`] first).
 pub(crate) fn u32_at(p: &[u8], i: usize) -> u32 {
     u32::from_le_bytes([p[i], p[i + 1], p[i + 2], p[i + 3]])
+}
+
+/// One turn of DAQ on a transport's thread: arms or disarms the loop's feed as the slave's
+/// lists start and stop, and hands each waiting sample's DTOs to `emit`. Whether there were
+/// samples.
+pub(crate) fn daq_turn(
+    slave: &mut protocol::Slave,
+    feed: Option<&mut crate::rt::feed::FeedReader>,
+    emit: &mut dyn FnMut(&[u8]),
+) -> bool {
+    let Some(f) = feed else {
+        return false;
+    };
+    let running = slave.daq_running();
+    if f.armed() != running {
+        f.arm(running);
+    }
+    let mut any = false;
+    while let Some(s) = f.pop() {
+        any = true;
+        slave.daq_sample(&s, emit);
+    }
+    any
+}
+
+/// Says, with its figure, each DAQ start the slave refused for XCP on CAN's frame budget
+/// since the count `seen` (a transport thread's line on standard error, as the run's other
+/// threads write theirs).
+pub(crate) fn say_load_refusals(slave: &protocol::Slave, seen: &mut u64) {
+    let d = slave.daq();
+    if d.load_refusals > *seen {
+        *seen = d.load_refusals;
+        if let Some((need, budget)) = d.last_load_refusal {
+            eprintln!(
+                "leafhil xcp: DAQ start refused (ERR_DAQ_CONFIG): the lists would send {need:.0} \
+                 frames/s, past the {budget:.0} of `[xcp.can] daq_frames_per_s`"
+            );
+        }
+    }
 }
 
 /// Seeds from the kernel's random bytes (`getrandom(2)`).

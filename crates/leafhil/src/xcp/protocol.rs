@@ -65,6 +65,8 @@ pub struct SlaveInfo {
     pub protect_daq: bool,
     /// DAQ's event channels; none: the slave has no DAQ (CONNECT says so).
     pub events: Vec<EventChannel>,
+    /// The most DTOs a second DAQ may send (XCP on CAN's share of the bus); `None`: no limit.
+    pub daq_budget_per_s: Option<f64>,
 }
 
 /// Bytes of a seed.
@@ -127,7 +129,10 @@ pub struct Slave {
 impl Slave {
     /// A disconnected slave that will report `info`, its seeds from `seeds`.
     pub fn new(info: SlaveInfo, seeds: SeedSource) -> Self {
-        let daq = Daq::new(info.events.clone(), info.max_dto);
+        let mut daq = Daq::new(info.events.clone(), info.max_dto);
+        if let Some(b) = info.daq_budget_per_s {
+            daq = daq.with_budget(b);
+        }
         Self {
             info,
             connected: false,
@@ -539,6 +544,7 @@ mod tests {
                 secret: secret.map(<[u8]>::to_vec),
                 protect_daq: false,
                 events: Vec::new(),
+                daq_budget_per_s: None,
             },
             Box::new(move |b: &mut [u8]| {
                 for x in b.iter_mut() {

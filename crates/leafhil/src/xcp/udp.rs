@@ -130,6 +130,7 @@ impl UdpServer {
                 };
                 let mut peer: Option<SocketAddr> = None;
                 let mut polling = false;
+                let mut refusals = 0;
                 while !stop.load(Ordering::Relaxed) {
                     if let Ok((n, from)) = sock.recv_from(&mut buf) {
                         stats.datagrams += 1;
@@ -146,18 +147,18 @@ impl UdpServer {
                         }
                         out.flush(&sock, from, &mut stats);
                     }
-                    let running = slave.daq_running();
-                    if let Some(f) = feed.as_mut() {
-                        if f.armed() != running {
-                            f.arm(running);
+                    super::say_load_refusals(&slave, &mut refusals);
+                    super::daq_turn(&mut slave, feed.as_mut(), &mut |p| {
+                        // DTOs go to the master that is talking to the slave (a list runs
+                        // only after its CONNECT, so there is one).
+                        if let Some(to) = peer {
+                            out.put(p, &sock, to, &mut stats);
                         }
-                        if let (true, Some(to)) = (running, peer) {
-                            while let Some(s) = f.pop() {
-                                slave.daq_sample(&s, &mut |p| out.put(p, &sock, to, &mut stats));
-                            }
-                            out.flush(&sock, to, &mut stats);
-                        }
+                    });
+                    if let Some(to) = peer {
+                        out.flush(&sock, to, &mut stats);
                     }
+                    let running = slave.daq_running();
                     if running != polling {
                         polling = running;
                         let t = if running { DAQ_POLL } else { IDLE_POLL };

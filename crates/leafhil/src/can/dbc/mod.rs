@@ -509,28 +509,40 @@ impl Message {
     /// stuff count (4), the CRC (17 bits up to 16 bytes, else 21) and its fixed stuff bits
     /// (one per 4 CRC bits and one before the stuff count: 5 or 6).
     pub fn wire_time_s(&self, nominal: f64, data: Option<f64>) -> f64 {
-        let n = self.dlc as u32;
-        if n <= 8 {
-            return self.worst_case_bits() as f64 / nominal;
-        }
-        let arb = if self.extended { 36 } else { 17 };
-        let nominal_bits = arb + (arb - 1) / 4 + 13;
-        let payload = 5 + 8 * n;
-        let crc = if n <= 16 { 17 } else { 21 };
-        let data_bits = payload + payload / 4 + 4 + crc + crc / 4 + 1;
-        nominal_bits as f64 / nominal + data_bits as f64 / data.unwrap_or(nominal)
+        wire_time_s(self.dlc, self.extended, nominal, data)
     }
 
     /// Worst-case frame length on the wire \[bits\] with bit stuffing and the interframe space:
     /// 47 + 8n (+ 18 for a 29-bit ID) plus ⌊(34 + 8n − 1)/4⌋ stuff bits (54 with a 29-bit ID).
     /// For a CAN FD frame this is the same formula at the nominal rate, an upper bound.
     pub fn worst_case_bits(&self) -> u32 {
-        let n = self.dlc as u32;
-        if self.extended {
-            67 + 8 * n + (54 + 8 * n - 1) / 4
-        } else {
-            47 + 8 * n + (34 + 8 * n - 1) / 4
-        }
+        worst_case_bits(self.dlc, self.extended)
+    }
+}
+
+/// Worst-case time on the wire \[s\] of a frame of `dlc` bytes: up to 8 bytes a classic
+/// frame at `nominal` bit/s ([`Message::worst_case_bits`]); longer, a CAN FD frame with its
+/// arbitration phase at `nominal` and its data phase at `data` (or `nominal`).
+pub fn wire_time_s(dlc: u8, extended: bool, nominal: f64, data: Option<f64>) -> f64 {
+    let n = u32::from(dlc);
+    if n <= 8 {
+        return worst_case_bits(dlc, extended) as f64 / nominal;
+    }
+    let arb = if extended { 36 } else { 17 };
+    let nominal_bits = arb + (arb - 1) / 4 + 13;
+    let payload = 5 + 8 * n;
+    let crc = if n <= 16 { 17 } else { 21 };
+    let data_bits = payload + payload / 4 + 4 + crc + crc / 4 + 1;
+    nominal_bits as f64 / nominal + data_bits as f64 / data.unwrap_or(nominal)
+}
+
+/// Worst-case frame length on the wire \[bits\] (see [`Message::worst_case_bits`]).
+pub fn worst_case_bits(dlc: u8, extended: bool) -> u32 {
+    let n = u32::from(dlc);
+    if extended {
+        67 + 8 * n + (54 + 8 * n - 1) / 4
+    } else {
+        47 + 8 * n + (34 + 8 * n - 1) / 4
     }
 }
 

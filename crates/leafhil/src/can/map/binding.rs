@@ -343,6 +343,7 @@ impl CanMap {
             rx_index,
             rx_names,
             trust_first: false,
+            foreign: Vec::new(),
         })
     }
 

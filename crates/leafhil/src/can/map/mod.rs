@@ -213,6 +213,8 @@ pub struct CanMap {
     rx_names: Vec<String>,
     /// Accept the first frame of a sequence (decoding a recorded log, not a live bus).
     trust_first: bool,
+    /// IDs another protocol on the bus uses ([`CanMap::share_bus_with`]).
+    foreign: Vec<(u32, bool)>,
 }
 
 /// Port lookup for binding: name → (index, unit).

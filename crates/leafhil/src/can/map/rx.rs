@@ -24,6 +24,9 @@ pub enum RxOutcome {
     },
     /// An ID the map does not receive.
     Unknown,
+    /// An ID another protocol on the same bus uses, as the config says (XCP on CAN): not the
+    /// map's, and not unknown.
+    Foreign,
 }
 
 impl CanMap {
@@ -31,6 +34,12 @@ impl CanMap {
     /// taken as the start of a sequence (every later rule stays).
     pub(crate) fn trust_first_frames(&mut self) {
         self.trust_first = true;
+    }
+
+    /// IDs (id, 29-bit) another protocol shares the bus with: their frames are
+    /// [`RxOutcome::Foreign`], not counted as unknown.
+    pub fn share_bus_with(&mut self, ids: &[(u32, bool)]) {
+        self.foreign = ids.to_vec();
     }
 
     /// The receive messages' names, in config order (the `rx` of [`RxOutcome`]).
@@ -50,6 +59,9 @@ impl CanMap {
             .rx_index
             .binary_search_by(|(id, ext, _)| (*id, *ext).cmp(&key))
         else {
+            if self.foreign.contains(&key) {
+                return RxOutcome::Foreign;
+            }
             return RxOutcome::Unknown;
         };
         let ri = self.rx_index[pos].2;
