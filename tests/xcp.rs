@@ -224,6 +224,44 @@ fn a_download_is_applied_recorded_and_replayed_by_verify() {
     assert!(!ok, "verify must fail without the download: {out}{err}");
 }
 
+/// `leafhil a2l` names only a transport a master can use: a port the slave will bind (0 is
+/// chosen at start-up, so it is refused and the upload named instead), XCP on CAN only with
+/// its IDs; the default is XCP's own port on this machine.
+#[test]
+fn leafhil_a2l_refuses_a_transport_it_cannot_name_and_defaults_to_port_5555() {
+    let (ok, _, err) = common::leafhil(&["a2l", "--xcp", "udp:127.0.0.1:0"]);
+    assert!(
+        !ok && err.contains("port 0") && err.contains("GET_ID"),
+        "{err}"
+    );
+    let (ok, _, err) = common::leafhil(&["a2l", "--xcp", "can"]);
+    assert!(
+        !ok && err.contains("[xcp.can]") && err.contains("hil.toml"),
+        "{err}"
+    );
+    let (ok, _, err) = common::leafhil(&["a2l", "--xcp", "tcp:127.0.0.1:5555"]);
+    assert!(!ok && err.contains("tcp:127.0.0.1:5555"), "{err}");
+    let (ok, a2l, err) = common::leafhil(&["a2l"]);
+    assert!(ok, "{err}");
+    let udp = a2l.find("/begin XCP_ON_UDP_IP").expect("XCP on UDP");
+    let fields: Vec<&str> = a2l[udp..].split_whitespace().take(6).collect();
+    assert_eq!(
+        fields,
+        [
+            "/begin",
+            "XCP_ON_UDP_IP",
+            "0x100",
+            "5555",
+            "ADDRESS",
+            "\"127.0.0.1\""
+        ]
+    );
+    assert!(
+        !a2l.contains("XCP_ON_CAN"),
+        "the shipped config has no [xcp.can]"
+    );
+}
+
 /// `python3 ARGS…`, which must succeed; its last line of stdout as JSON (pyxcp and pya2ldb
 /// log to stdout too).
 #[cfg(feature = "pyxcp")]
@@ -256,7 +294,9 @@ fn xcp_check(args: &[&str], new: f64, secret: Option<&str>) -> serde_json::Value
     );
     let mut a = vec!["tools/xcp_check.py", &port, &ti, &fz, &new];
     a.extend(secret);
-    python_json(&a)
+    let mut v = python_json(&a);
+    v["port"] = run.port.into();
+    v
 }
 
 /// pyxcp (PyPI), someone else's master, over UDP on this machine.
@@ -287,8 +327,10 @@ fn pyxcp_connects_reads_downloads_and_gets_the_standards_errors() {
         Some(new),
         "refusals changed nothing"
     );
-    // GET_ID type 4: the A2L itself by upload, the same text `leafhil a2l` writes.
-    let (ok, a2l, err) = common::leafhil(&["a2l"]);
+    // GET_ID type 4: the A2L itself by upload, the same text `leafhil a2l` writes for the
+    // transport the slave serves (its IF_DATA names the port it took).
+    let udp = format!("udp:127.0.0.1:{}", v["port"]);
+    let (ok, a2l, err) = common::leafhil(&["a2l", "--xcp", &udp]);
     assert!(ok, "{err}");
     assert_eq!(v["a2l_text"].as_str(), Some(a2l.as_str()));
 }
@@ -340,18 +382,11 @@ fn the_a2l_passes_a2ltool_and_pya2ldb_finds_every_value_at_the_slaves_address() 
     let file = dir.join("leafhil.a2l");
     let (ok, _, err) = common::leafhil(&["a2l", "-o", file.to_str().unwrap()]);
     assert!(ok, "{err}");
-    let out = Command::new("a2ltool")
-        .args(["--check", file.to_str().unwrap()])
-        .output()
-        .expect("a2ltool (pip install a2ltool)");
-    let said =
-        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
-    assert!(
-        out.status.success() && said.contains("No problems found"),
-        "{said}"
-    );
+    let said = a2ltool(&["--check", file.to_str().unwrap()]);
+    assert!(said.contains("No problems found"), "{said}");
     let v = python_json(&["tools/a2l_check.py", file.to_str().unwrap()]);
     let m = common::model();
+    // pya2ldb reads no IF_DATA: `a2l_ifdata_...` below checks it.
     let addr = |name: &str| v["measurements"][name]["address"].as_u64();
     for (i, p) in m.inputs().iter().enumerate() {
         let a = Region::Inputs.address(i).map(u64::from);
@@ -381,6 +416,82 @@ fn the_a2l_passes_a2ltool_and_pya2ldb_finds_every_value_at_the_slaves_address() 
             (Some(t.min), Some(t.max))
         );
         assert_eq!(c["type"], "VALUE");
+    }
+}
+
+/// `a2ltool ARGS…`, which must succeed; what it said.
+#[cfg(feature = "pyxcp")]
+fn a2ltool(args: &[&str]) -> String {
+    let out = Command::new("a2ltool")
+        .args(args)
+        .output()
+        .expect("a2ltool (pip install a2ltool)");
+    let said =
+        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "a2ltool {args:?}: {said}");
+    said
+}
+
+/// The A2L's IF_DATA XCP against the standard's AML, as a2ltool has it (not leafhil's
+/// writer): with the AML inserted, `--ifdata-cleanup` keeps the block (it drops any that
+/// does not match), the file still checks clean, and a2ltool reads back both transports —
+/// the UDP address and port, the CAN IDs (29-bit by bit 31), the bitrates and CAN FD's
+/// frame length from `[xcp.can]` and the HIL config.
+#[cfg(feature = "pyxcp")]
+#[test]
+fn the_a2ls_if_data_xcp_matches_the_standards_aml_and_names_both_transports() {
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("xcp_a2l_ifdata");
+    let hil = common::hil_config_with(
+        &dir,
+        "hil.toml",
+        "[xcp.can]\nmaster_id = 0x80000700\nslave_id = 0x701\nfd = true\nmax_dlc = 64",
+    );
+    let text = std::fs::read_to_string(&hil).unwrap();
+    std::fs::write(&hil, text.replace("bitrate = 500000", "bitrate = 1000000")).unwrap();
+    let (a, b) = (dir.join("leafhil.a2l"), dir.join("with_aml.a2l"));
+    let (ok, _, err) = common::leafhil(&[
+        "a2l",
+        "--config",
+        hil.to_str().unwrap(),
+        "--xcp",
+        "udp:127.0.0.1:5556",
+        "--xcp",
+        "can",
+        "-o",
+        a.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let (a, b) = (a.to_str().unwrap(), b.to_str().unwrap());
+    a2ltool(&[a, "--insert-a2ml", "--ifdata-cleanup", "--output", b]);
+    let kept = std::fs::read_to_string(b).unwrap();
+    assert_eq!(
+        kept.matches("/begin IF_DATA XCP").count(),
+        1,
+        "a2ltool's cleanup dropped the IF_DATA: it does not match the AML"
+    );
+    let said = a2ltool(&[b, "--check"]);
+    assert!(said.contains("No problems found"), "{said}");
+    let said = a2ltool(&[b, "--show-xcp"]);
+    for want in [
+        "XCP on UDP/IP",
+        "address: 127.0.0.1",
+        "port: 5556",
+        "XCP on CAN",
+        "CAN id master: 0x700",
+        "CAN id slave: 0x701",
+        "CAN baudrate: 1000 kbps",
+        "CAN-FD max DLC: 64",
+    ] {
+        assert!(said.contains(want), "{want:?} not in {said}");
+    }
+    assert!(!said.contains("not valid"), "{said}");
+    // What the slave answers, as the A2L says it.
+    for want in [
+        "OPTIONAL_CMD GET_DAQ_EVENT_INFO",
+        "UNIT_1US",
+        "ADDRESS_EXTENSION_DAQ",
+    ] {
+        assert!(kept.contains(want), "{want:?}");
     }
 }
 

@@ -2,27 +2,23 @@
 //! its tuner. Owns parsing the transport, printing the address, and the warning for an
 //! address beyond this machine; the protocol is [`leafhil::xcp`].
 
+use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
 
 use anyhow::Context;
-use leafhil::config::hil::HilConfig;
+use leafhil::config::hil::{HilConfig, XcpCanConfig};
 use leafhil::model::Model;
 use leafhil::rt::feed::FeedReader;
 use leafhil::rt::requests::Tuner;
 use leafhil::rt::tap::TapReader;
 use leafhil::xcp::XcpError;
+use leafhil::xcp::a2l::ifdata::{CanIf, UdpHost, UdpIf, XcpIfData};
 use leafhil::xcp::can::{CanServer, CanTransport};
 use leafhil::xcp::memory::{A2L, LoopMemory};
 use leafhil::xcp::protocol::{Slave, SlaveInfo};
-use leafhil::xcp::udp::UdpServer;
-
-/// Largest command and response packet on UDP \[bytes\].
-const UDP_MAX_CTO: u8 = 255;
-/// Largest data packet on UDP \[bytes\]: one Ethernet frame's payload with room for the IP,
-/// UDP and XCP headers.
-const UDP_MAX_DTO: u16 = 1400;
+use leafhil::xcp::udp::{self, UdpServer};
 
 /// A running slave, on one transport.
 pub enum Xcp {
@@ -82,13 +78,20 @@ pub struct A2lArgs {
     /// Where to write the A2L (default: standard output).
     #[arg(short, long)]
     pub output: Option<PathBuf>,
+    /// A transport the A2L's IF_DATA XCP names, as `run --xcp` takes it (`udp:ADDR:PORT`,
+    /// `can`, `can:IFACE`); repeat for both. Default: `udp:127.0.0.1:5555` (XCP's port), and
+    /// `can` where the HIL config has an `[xcp.can]` table.
+    #[arg(long = "xcp", value_name = "TRANSPORT")]
+    pub xcp: Vec<String>,
 }
 
 /// The MODULE's name, which `GET_ID` type 1 reports.
 const A2L_NAME: &str = "leafhil";
+/// `leafhil a2l`'s UDP transport when none is named: XCP's registered port on this machine.
+const DEFAULT_UDP: &str = "udp:127.0.0.1:5555";
 
-/// The A2L text of `hil`'s model as the slave maps it.
-fn a2l_text(hil: &HilConfig, model: &dyn Model) -> anyhow::Result<String> {
+/// The A2L text of `hil`'s model as the slave maps it, reached over `xcp`.
+fn a2l_text(hil: &HilConfig, model: &dyn Model, xcp: &XcpIfData) -> anyhow::Result<String> {
     let map = hil.emulator_map(model, model.step_ns())?;
     let runtime = leafhil::rt::hil::runtime_names(map.rx_names());
     Ok(leafhil::xcp::a2l::text(
@@ -96,19 +99,116 @@ fn a2l_text(hil: &HilConfig, model: &dyn Model) -> anyhow::Result<String> {
         &format!("leafhil XCP slave: {}", hil.model_path.display()),
         model,
         &runtime,
+        xcp,
     ))
+}
+
+/// The A2L's XCP on UDP for a slave bound to `addr`: a master elsewhere reaches one bound to
+/// every address by this machine's name.
+fn udp_if(addr: SocketAddr) -> UdpIf {
+    let host = if addr.ip().is_unspecified() {
+        let name = std::fs::read_to_string("/proc/sys/kernel/hostname")
+            .map(|n| n.trim().to_string())
+            .ok()
+            .filter(|n| !n.is_empty())
+            .unwrap_or_else(|| "localhost".into());
+        UdpHost::Name(name)
+    } else {
+        UdpHost::Ip(addr.ip())
+    };
+    UdpIf {
+        host,
+        port: addr.port(),
+    }
+}
+
+/// The A2L's XCP on CAN for `c`; the bitrates are the HIL config's where XCP rides on the
+/// rig's bus, unsaid on a bus of its own (leafhil does not know that bus's).
+fn can_if(c: &XcpCanConfig, hil: &HilConfig, on_rig_bus: bool) -> CanIf {
+    CanIf {
+        master_id: c.master_id,
+        slave_id: c.slave_id,
+        broadcast_id: c.broadcast_id,
+        bitrate: on_rig_bus.then_some(hil.spec.bitrate),
+        fd: c.fd,
+        data_bitrate: if on_rig_bus {
+            hil.spec.data_bitrate
+        } else {
+            None
+        },
+        max_dlc: c.max_dlc,
+        pad: c.pad,
+    }
+}
+
+/// `[xcp.can]`, which XCP on CAN needs.
+fn can_table<'h>(hil: &'h HilConfig, spec: &str) -> Result<&'h XcpCanConfig, XcpError> {
+    hil.spec.xcp.can.as_ref().ok_or_else(|| XcpError::Spec {
+        spec: spec.to_string(),
+        reason: format!(
+            "XCP on CAN needs its IDs: add an `[xcp.can]` table (master_id, slave_id) to {}",
+            hil.file.display()
+        ),
+    })
 }
 
 /// Writes the A2L of a HIL config's model.
 pub fn a2l(a: A2lArgs) -> anyhow::Result<()> {
     let hil = leafhil::config::hil::load(&a.config)?;
     let model = leafhil::config::load(&hil.model_path)?.into_model();
-    let text = a2l_text(&hil, model.as_ref())?;
+    let mut specs = a.xcp.clone();
+    if specs.is_empty() {
+        specs.push(DEFAULT_UDP.into());
+        if hil.spec.xcp.can.is_some() {
+            specs.push("can".into());
+        }
+    }
+    let mut x = XcpIfData {
+        events: leafhil::xcp::daq::loop_events(model.step_ns()),
+        udp: None,
+        can: None,
+    };
+    for spec in &specs {
+        match transport(spec)? {
+            Transport::Udp(addr) => {
+                let at = resolve(spec, addr)?;
+                if at.port() == 0 {
+                    return Err(XcpError::Spec {
+                        spec: spec.clone(),
+                        reason: "port 0 is chosen when the slave starts: name the port `run \
+                                 --xcp` binds, or upload the A2L from the running slave \
+                                 (GET_ID type 4 names the port it took)"
+                            .into(),
+                    }
+                    .into());
+                }
+                x.udp = Some(udp_if(at));
+            }
+            Transport::Can(iface) => {
+                let c = can_table(&hil, spec)?;
+                x.can = Some(can_if(c, &hil, iface.is_none() && c.on_rig_bus()));
+            }
+        }
+    }
+    let text = a2l_text(&hil, model.as_ref(), &x)?;
     match &a.output {
         Some(p) => std::fs::write(p, &text).with_context(|| format!("writing {}", p.display()))?,
         None => print!("{text}"),
     }
     Ok(())
+}
+
+/// `addr` of `spec` as one socket address (`127.0.0.1:5555`, `localhost:5555`).
+fn resolve(spec: &str, addr: &str) -> Result<SocketAddr, XcpError> {
+    use std::net::ToSocketAddrs;
+    let bad = |reason: String| XcpError::Spec {
+        spec: spec.to_string(),
+        reason,
+    };
+    addr.to_socket_addrs()
+        .map_err(|e| bad(format!("`{addr}` is not ADDR:PORT ({e})")))?
+        .next()
+        .ok_or_else(|| bad(format!("`{addr}` names no address")))
 }
 
 /// Where `--xcp` puts the slave.
@@ -154,20 +254,13 @@ pub fn start(
     loop_cpu: Option<usize>,
     stop: Arc<AtomicBool>,
 ) -> anyhow::Result<Xcp> {
-    let t = transport(spec)?;
     let x = &hil.spec.xcp;
-    // XCP on CAN: its table, and the interface (the rig's unless named).
-    let can = match t {
-        Transport::Udp(_) => None,
+    let events = leafhil::xcp::daq::loop_events(model.step_ns());
+    // The transport, ready before the A2L that names it is built (UDP's port 0 resolved).
+    let ready = match transport(spec)? {
+        Transport::Udp(addr) => Ready::Udp(udp::bind(addr)?),
         Transport::Can(iface) => {
-            let c = x.can.as_ref().ok_or_else(|| XcpError::Spec {
-                spec: spec.to_string(),
-                reason: format!(
-                    "XCP on CAN needs its IDs: add an `[xcp.can]` table (master_id, slave_id) \
-                     to {}",
-                    hil.file.display()
-                ),
-            })?;
+            let c = can_table(hil, spec)?;
             let iface = iface.or(c.iface.as_deref()).unwrap_or(rig_iface);
             if iface == "sim" {
                 return Err(XcpError::Spec {
@@ -178,14 +271,31 @@ pub fn start(
                 }
                 .into());
             }
-            Some((c, iface))
+            Ready::Can(c, iface)
         }
     };
-    let (max_cto, max_dto) = match can {
-        Some((c, _)) => (c.max_dlc, u16::from(c.max_dlc)),
-        None => (UDP_MAX_CTO, UDP_MAX_DTO),
+    // The A2L a master uploads describes the transport it came by, and only that one.
+    let (max_cto, max_dto, ifdata) = match &ready {
+        Ready::Udp(b) => (
+            udp::MAX_CTO,
+            udp::MAX_DTO,
+            XcpIfData {
+                events: events.clone(),
+                udp: Some(udp_if(b.addr)),
+                can: None,
+            },
+        ),
+        Ready::Can(c, iface) => (
+            c.max_dlc,
+            u16::from(c.max_dlc),
+            XcpIfData {
+                events: events.clone(),
+                udp: None,
+                can: Some(can_if(c, hil, *iface == rig_iface)),
+            },
+        ),
     };
-    let a2l = a2l_text(hil, model)?.into_bytes();
+    let a2l = a2l_text(hil, model, &ifdata)?.into_bytes();
     let info = SlaveInfo {
         max_cto,
         max_dto,
@@ -193,8 +303,11 @@ pub fn start(
         a2l_name: A2L_NAME.into(),
         secret: x.secret.as_ref().map(|s| s.as_bytes().to_vec()),
         protect_daq: x.protect_daq,
-        events: leafhil::xcp::daq::loop_events(model.step_ns()),
-        daq_budget_per_s: can.map(|(c, _)| c.daq_frames_per_s),
+        events,
+        daq_budget_per_s: match &ready {
+            Ready::Can(c, _) => Some(c.daq_frames_per_s),
+            Ready::Udp(_) => None,
+        },
         a2l_at: u32::try_from(a2l.len())
             .ok()
             .filter(|n| *n > 0)
@@ -212,10 +325,10 @@ pub fn start(
     } else {
         ""
     };
-    match (t, can) {
-        (_, Some((c, iface))) => {
+    match ready {
+        Ready::Can(c, iface) => {
             let bus = crate::cli::run::open_bus(iface, c.fd)?;
-            let split = leafhil::config::hil::XcpCanConfig::split;
+            let split = XcpCanConfig::split;
             let ct = CanTransport {
                 master: split(c.master_id),
                 slave: split(c.slave_id),
@@ -234,8 +347,8 @@ pub fn start(
             );
             Ok(Xcp::Can(server, iface.to_string()))
         }
-        (Transport::Udp(addr), None) => {
-            let server = UdpServer::start(addr, slave, mem, Some(feed), loop_cpu, stop)?;
+        Ready::Udp(bound) => {
+            let server = bound.serve(slave, mem, Some(feed), loop_cpu, stop)?;
             eprintln!("leafhil xcp: udp://{}{how}", server.addr);
             if !server.addr.ip().is_loopback() {
                 eprintln!(
@@ -253,6 +366,11 @@ pub fn start(
             }
             Ok(Xcp::Udp(server))
         }
-        (Transport::Can(_), None) => Err(bad_spec(spec).into()),
     }
+}
+
+/// A transport opened (UDP bound) or chosen (CAN: its table and interface), not served yet.
+enum Ready<'h> {
+    Udp(udp::Bound),
+    Can(&'h XcpCanConfig, &'h str),
 }

@@ -109,6 +109,12 @@ impl EventChannel {
     }
 }
 
+/// The largest ODT entry for DTOs of `max_dto` bytes \[bytes\]: a byte's range, within one
+/// DTO after its identifier (`GET_DAQ_RESOLUTION_INFO` and the A2L's DAQ say it).
+pub fn max_entry_size(max_dto: usize) -> u8 {
+    u8::try_from(max_dto.saturating_sub(1)).unwrap_or(u8::MAX)
+}
+
 /// The channels of a loop of step `step_ns`: every cycle, and every tenth.
 pub fn loop_events(step_ns: u64) -> Vec<EventChannel> {
     vec![
@@ -267,9 +273,8 @@ impl Daq {
         self.last_cycle = None;
     }
 
-    /// The largest ODT entry \[bytes\]: a byte's range, within one DTO after its identifier.
     fn max_entry(&self) -> usize {
-        self.max_dto.saturating_sub(1).min(255)
+        usize::from(max_entry_size(self.max_dto))
     }
 
     fn list(&mut self, p: &[u8], at: usize) -> Result<&mut List, ErrorCode> {

@@ -51,6 +51,40 @@ pub mod cmd {
     pub const DOWNLOAD: u8 = 0xF0;
     /// `SHORT_DOWNLOAD`.
     pub const SHORT_DOWNLOAD: u8 = 0xED;
+
+    /// Every command this slave answers beyond the four every slave has (`CONNECT`,
+    /// `DISCONNECT`, `GET_STATUS`, `SYNCH`), by its name in the A2L's `OPTIONAL_CMD`: the
+    /// A2L lists these and the processor answers exactly these (a test holds them equal).
+    pub const OPTIONAL: [(u8, &str); 26] = [
+        (GET_COMM_MODE_INFO, "GET_COMM_MODE_INFO"),
+        (GET_ID, "GET_ID"),
+        (GET_SEED, "GET_SEED"),
+        (UNLOCK, "UNLOCK"),
+        (SET_MTA, "SET_MTA"),
+        (UPLOAD, "UPLOAD"),
+        (SHORT_UPLOAD, "SHORT_UPLOAD"),
+        (BUILD_CHECKSUM, "BUILD_CHECKSUM"),
+        (DOWNLOAD, "DOWNLOAD"),
+        (SHORT_DOWNLOAD, "SHORT_DOWNLOAD"),
+        (daq::CLEAR_DAQ_LIST, "CLEAR_DAQ_LIST"),
+        (daq::SET_DAQ_PTR, "SET_DAQ_PTR"),
+        (daq::WRITE_DAQ, "WRITE_DAQ"),
+        (daq::SET_DAQ_LIST_MODE, "SET_DAQ_LIST_MODE"),
+        (daq::GET_DAQ_LIST_MODE, "GET_DAQ_LIST_MODE"),
+        (daq::START_STOP_DAQ_LIST, "START_STOP_DAQ_LIST"),
+        (daq::START_STOP_SYNCH, "START_STOP_SYNCH"),
+        (daq::GET_DAQ_CLOCK, "GET_DAQ_CLOCK"),
+        (daq::GET_DAQ_PROCESSOR_INFO, "GET_DAQ_PROCESSOR_INFO"),
+        (daq::GET_DAQ_RESOLUTION_INFO, "GET_DAQ_RESOLUTION_INFO"),
+        (daq::GET_DAQ_LIST_INFO, "GET_DAQ_LIST_INFO"),
+        (daq::GET_DAQ_EVENT_INFO, "GET_DAQ_EVENT_INFO"),
+        (daq::FREE_DAQ, "FREE_DAQ"),
+        (daq::ALLOC_DAQ, "ALLOC_DAQ"),
+        (daq::ALLOC_ODT, "ALLOC_ODT"),
+        (daq::ALLOC_ODT_ENTRY, "ALLOC_ODT_ENTRY"),
+    ];
+
+    use super::daq::cmd as daq;
 }
 
 /// Packet identifiers of slave → master packets.

@@ -625,6 +625,28 @@ mod tests {
         s.handle(p, m, &mut out).then_some(out)
     }
 
+    /// The A2L's `OPTIONAL_CMD` list is what the processor answers: each listed command gets
+    /// anything but `ERR_CMD_UNKNOWN` (a short packet is `ERR_CMD_SYNTAX`), every other code
+    /// past the four basic commands gets `ERR_CMD_UNKNOWN`.
+    #[test]
+    fn the_optional_commands_listed_are_exactly_those_answered() {
+        let (_, mut m) = setup();
+        let mut s = slave(None);
+        s.daq = Daq::new(daq::loop_events(1_000_000), 1024);
+        s.info.events = daq::loop_events(1_000_000);
+        ask(&mut s, &mut m, &[cmd::CONNECT, 0]).unwrap();
+        let basic = [cmd::CONNECT, cmd::DISCONNECT, cmd::GET_STATUS, cmd::SYNCH];
+        for code in 0..=u8::MAX {
+            if basic.contains(&code) {
+                continue;
+            }
+            let listed = cmd::OPTIONAL.iter().any(|(c, _)| *c == code);
+            let r = ask(&mut s, &mut m, &[code]).expect("connected: every packet is answered");
+            let unknown = r == [pid::ERR, ErrorCode::CmdUnknown as u8];
+            assert_eq!(unknown, !listed, "{code:#04X}: {r:02X?}");
+        }
+    }
+
     #[test]
     fn nothing_is_answered_before_connect_and_connect_reports_what_the_slave_does() {
         let (mut s, mut m) = setup();

@@ -18,6 +18,11 @@ use crate::rt::feed::FeedReader;
 
 /// The transport header's length \[bytes\].
 pub const HEADER: usize = 4;
+/// Largest command and response packet on UDP \[bytes\].
+pub const MAX_CTO: u8 = 255;
+/// Largest data packet on UDP \[bytes\]: one Ethernet frame's payload with room for the IP,
+/// UDP and XCP headers.
+pub const MAX_DTO: u16 = 1400;
 /// The largest datagram the slave sends \[bytes\]: one Ethernet frame's UDP payload.
 pub const DATAGRAM: usize = 1472;
 /// How often the thread takes the feed's samples while DAQ runs (the receive timeout).
@@ -97,24 +102,67 @@ pub struct UdpServer {
     handle: std::thread::JoinHandle<(Slave, UdpStats)>,
 }
 
+/// A bound socket, not served yet: its address is known (port 0 resolved) before the slave
+/// that names it in its A2L is built.
+pub struct Bound {
+    sock: UdpSocket,
+    /// The address it listens on.
+    pub addr: SocketAddr,
+    asked: String,
+}
+
+/// Binds `addr` (`127.0.0.1:5555`; port 0 takes any free port).
+pub fn bind(addr: &str) -> Result<Bound, XcpError> {
+    let err = |cause| XcpError::Bind {
+        addr: addr.to_string(),
+        cause,
+    };
+    let sock = UdpSocket::bind(addr).map_err(err)?;
+    sock.set_read_timeout(Some(IDLE_POLL)).map_err(err)?;
+    let local = sock.local_addr().map_err(err)?;
+    Ok(Bound {
+        sock,
+        addr: local,
+        asked: addr.to_string(),
+    })
+}
+
 impl UdpServer {
-    /// Binds `addr` (`127.0.0.1:5555`; port 0 takes any free port) and serves `slave` over
-    /// `mem` (and DAQ over `feed`) on its own thread, kept off `loop_cpu`, until `stop`.
+    /// Binds `addr` and serves `slave` at once (see [`bind`] and [`Bound::serve`]).
     pub fn start<M: Memory + Send + 'static>(
         addr: &str,
+        slave: Slave,
+        mem: M,
+        feed: Option<FeedReader>,
+        loop_cpu: Option<usize>,
+        stop: Arc<AtomicBool>,
+    ) -> Result<Self, XcpError> {
+        bind(addr)?.serve(slave, mem, feed, loop_cpu, stop)
+    }
+    /// Waits for the server's thread (it ends with the stop flag); the slave's and the
+    /// transport's counters.
+    pub fn join(self) -> Option<(Slave, UdpStats)> {
+        self.handle.join().ok()
+    }
+}
+
+impl Bound {
+    /// Serves `slave` over `mem` (and DAQ over `feed`) on its own thread, kept off
+    /// `loop_cpu`, until `stop`.
+    pub fn serve<M: Memory + Send + 'static>(
+        self,
         mut slave: Slave,
         mut mem: M,
         mut feed: Option<FeedReader>,
         loop_cpu: Option<usize>,
         stop: Arc<AtomicBool>,
-    ) -> Result<Self, XcpError> {
+    ) -> Result<UdpServer, XcpError> {
+        let Bound { sock, addr, asked } = self;
+        let local = addr;
         let bind = |cause| XcpError::Bind {
-            addr: addr.to_string(),
+            addr: asked.clone(),
             cause,
         };
-        let sock = UdpSocket::bind(addr).map_err(bind)?;
-        sock.set_read_timeout(Some(IDLE_POLL)).map_err(bind)?;
-        let local = sock.local_addr().map_err(bind)?;
         let handle = std::thread::Builder::new()
             .name("leafhil-xcp".into())
             .spawn(move || {
@@ -171,16 +219,10 @@ impl UdpServer {
                 (slave, stats)
             })
             .map_err(bind)?;
-        Ok(Self {
+        Ok(UdpServer {
             addr: local,
             handle,
         })
-    }
-
-    /// Waits for the server's thread (it ends with the stop flag); the slave's and the
-    /// transport's counters.
-    pub fn join(self) -> Option<(Slave, UdpStats)> {
-        self.handle.join().ok()
     }
 }
 

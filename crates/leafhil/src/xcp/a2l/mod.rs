@@ -2,7 +2,9 @@
 //! `a2lfile` crate: every port and runtime value a MEASUREMENT, every tunable a
 //! CHARACTERISTIC with its limits, each at the address [`super::memory`] gives it, with a
 //! COMPU_METHOD per unit. What a calibration tool needs to find the values; never built by
-//! string concatenation.
+//! string concatenation. Its `IF_DATA XCP` (transports, protocol layer, DAQ) is [`ifdata`]'s.
+
+pub mod ifdata;
 
 use a2lfile::{
     A2lFile, AddrType, ByteOrder, ByteOrderEnum, Characteristic, CharacteristicType, CompuMethod,
@@ -39,8 +41,14 @@ fn ascii_unit(unit: &str) -> String {
 
 /// The A2L of `model`'s memory map: `module` names the MODULE (and the file a master looks
 /// for by `GET_ID`), `runtime` the runtime values in order, `comment` the module's long
-/// identifier.
-pub fn build(module: &str, comment: &str, model: &dyn Model, runtime: &[String]) -> A2lFile {
+/// identifier, `xcp` how a master reaches the slave (the module's `IF_DATA XCP`).
+pub fn build(
+    module: &str,
+    comment: &str,
+    model: &dyn Model,
+    runtime: &[String],
+    xcp: &ifdata::XcpIfData,
+) -> A2lFile {
     let mut project = Project::new("leafhil".into(), "leafhil HIL emulator".into());
     let mut m = Module::new(module.into(), comment.into());
     let mut common = ModCommon::new("leafhil XCP memory: float64, Intel byte order".into());
@@ -122,6 +130,7 @@ pub fn build(module: &str, comment: &str, model: &dyn Model, runtime: &[String])
             t.max,
         ));
     }
+    m.if_data.extend(ifdata::build(xcp));
     project.module.push(m);
     let mut f = A2lFile::new(project);
     f.asap2_version = Some(a2lfile::Asap2Version::new(1, 71));
@@ -148,8 +157,14 @@ fn measurement(name: String, doc: String, unit: &str, addr: u32) -> Measurement 
 }
 
 /// [`build`] as A2L text.
-pub fn text(module: &str, comment: &str, model: &dyn Model, runtime: &[String]) -> String {
-    build(module, comment, model, runtime).write_to_string()
+pub fn text(
+    module: &str,
+    comment: &str,
+    model: &dyn Model,
+    runtime: &[String],
+    xcp: &ifdata::XcpIfData,
+) -> String {
+    build(module, comment, model, runtime, xcp).write_to_string()
 }
 
 #[cfg(test)]
@@ -160,7 +175,7 @@ mod tests {
     fn the_a2l_reads_back_and_holds_every_value_at_its_address() {
         let model = leafhil_model_for_tests();
         let rt = vec!["state".to_string(), "cycle".to_string()];
-        let text = text("leafhil", "test", model.as_ref(), &rt);
+        let text = text("leafhil", "test", model.as_ref(), &rt, &both_transports());
         let (f, log) = a2lfile::load_from_string(&text, None, true).unwrap();
         assert!(log.is_empty(), "{log:?}");
         assert!(f.check().is_empty(), "{:?}", f.check());
@@ -178,6 +193,40 @@ mod tests {
         let c = m.characteristic.get(&format!("par.{}", t[0].name)).unwrap();
         assert_eq!(c.address, Region::Tunables.address(0).unwrap());
         assert_eq!((c.lower_limit, c.upper_limit), (t[0].min, t[0].max));
+    }
+
+    fn both_transports() -> ifdata::XcpIfData {
+        ifdata::XcpIfData {
+            events: crate::xcp::daq::loop_events(1_000_000),
+            udp: Some(ifdata::UdpIf {
+                host: ifdata::UdpHost::Ip(std::net::Ipv4Addr::LOCALHOST.into()),
+                port: 5555,
+            }),
+            can: Some(ifdata::CanIf {
+                master_id: 0x8000_0700,
+                slave_id: 0x701,
+                broadcast_id: Some(0x7FF),
+                bitrate: Some(500_000),
+                fd: true,
+                data_bitrate: Some(2_000_000),
+                max_dlc: 64,
+                pad: false,
+            }),
+        }
+    }
+
+    /// The IF_DATA as written, for a look: `cargo test -p leafhil --lib print_if_data --
+    /// --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn print_if_data() {
+        let model = leafhil_model_for_tests();
+        let t = text("leafhil", "test", model.as_ref(), &[], &both_transports());
+        if let Ok(p) = std::env::var("LEAFHIL_A2L_OUT") {
+            std::fs::write(p, &t).unwrap();
+        }
+        let at = t.find("/begin IF_DATA").unwrap();
+        println!("{}", &t[at..]);
     }
 
     fn leafhil_model_for_tests() -> Box<dyn Model> {
