@@ -820,7 +820,7 @@ fn xcp_on_can_with_pyxcp(fd: bool) {
         ),
     );
     let rec = root.join("rec");
-    let (mut child, line) = common::spawn_until_line(
+    let (mut child, line, summary) = common::spawn_until_line_with_rest(
         Command::new(env!("CARGO_BIN_EXE_leafhil"))
             .args([
                 "run",
@@ -874,7 +874,12 @@ fn xcp_on_can_with_pyxcp(fd: bool) {
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
-    child.interrupt_or_kill(Duration::from_secs(30));
+    let ended = child.interrupt_or_kill(Duration::from_secs(30));
+    // What the slave sent and the bus did not take, for a failure below to say where a
+    // sample went missing (its stderr is closed once it has ended).
+    if ended.is_some() {
+        eprintln!("leafhil's summary:\n{}", summary.join().unwrap_or_default());
+    }
     let mut v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let max = if fd { 64 } else { 8 };

@@ -380,6 +380,16 @@ pub fn spawn_until_line(
     prefix: &str,
     lines: usize,
 ) -> (ChildGuard, String) {
+    let (child, line, _) = spawn_until_line_with_rest(cmd, prefix, lines);
+    (child, line)
+}
+
+/// [`spawn_until_line`], and the rest of the child's stderr once it ends (its summary).
+pub fn spawn_until_line_with_rest(
+    cmd: &mut std::process::Command,
+    prefix: &str,
+    lines: usize,
+) -> (ChildGuard, String, std::thread::JoinHandle<String>) {
     use std::io::{BufRead, Read};
     let mut child = ChildGuard::spawn(cmd.stderr(std::process::Stdio::piped()));
     let mut err = std::io::BufReader::new(child.child().stderr.take().unwrap());
@@ -391,11 +401,12 @@ pub fn spawn_until_line(
             break;
         }
     }
-    std::thread::spawn(move || {
+    let rest = std::thread::spawn(move || {
         let mut s = String::new();
         let _ = err.read_to_string(&mut s);
+        s
     });
-    (child, line)
+    (child, line, rest)
 }
 
 /// `loop.csv` of a record: each row's `t_ns`, `cycle` and its input and output columns as
