@@ -46,9 +46,31 @@ fn benches(c: &mut Criterion) {
     });
 }
 
+/// What determinism costs: e^x from the platform (glibc, which picks an FMA or SSE2 kernel
+/// at run time: not the same bits on every CPU), from the `libm` crate (portable, what the
+/// friction used before) and from the model's own table-and-polynomial `detmath::exp`, over
+/// 1024 arguments of the range the friction uses (−|s|/β from 0 to −3).
+fn exp_benches(c: &mut Criterion) {
+    let xs: Vec<f64> = (0..1024).map(|i| -(i as f64) * 0.003).collect();
+    c.bench_function("exp_platform_x1024", |b| {
+        b.iter(|| black_box(&xs).iter().map(|&x| x.exp()).sum::<f64>())
+    });
+    c.bench_function("exp_libm_x1024", |b| {
+        b.iter(|| black_box(&xs).iter().map(|&x| libm::exp(x)).sum::<f64>())
+    });
+    c.bench_function("exp_detmath_x1024", |b| {
+        b.iter(|| {
+            black_box(&xs)
+                .iter()
+                .map(|&x| leafhil::model::detmath::exp(x))
+                .sum::<f64>()
+        })
+    });
+}
+
 criterion_group! {
     name = g;
     config = Criterion::default().sample_size(50).measurement_time(std::time::Duration::from_secs(3));
-    targets = benches
+    targets = benches, exp_benches
 }
 criterion_main!(g);

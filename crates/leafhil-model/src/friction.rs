@@ -131,9 +131,9 @@ impl Umtri {
             (p.beta_c_unloading, p.beta_s_unloading)
         };
         let beta = (bc + d * bs).max(1e-9);
-        // libm, not the platform libm: glibc picks an FMA or SSE2 exp() at run time, and a
-        // record must verify bit for bit on any CPU.
-        let e = libm::exp(-s.abs() / beta);
+        // Not the platform's exp (glibc picks an FMA or SSE2 one at run time): a record must
+        // verify bit for bit on any CPU.
+        let e = super::detmath::exp(-s.abs() / beta);
         let de_dd = e * (-s.signum() / beta + s.abs() * bs / (beta * beta));
         let um = FrictionEval {
             force: env + (self.h_prev - env) * e,

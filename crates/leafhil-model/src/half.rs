@@ -122,6 +122,10 @@ pub struct HalfSpring {
     sbump_scale: f64,
     /// Reduced coordinates of the last converged solve, for [`Self::tangent`].
     last_p: VecR,
+    /// The pin displacement of the last converged solve and dw/de there: the next solve
+    /// starts from the unknowns moved with the pin, so a smooth rig motion converges in one
+    /// Newton step instead of two (state: a replay rebuilds it identically).
+    predictor: Option<(Pin, SMatrix<f64, 3, NE>)>,
     /// Full (unreduced) system kept for verification: stiffness, shortening, master indices.
     pub full: FullSystem,
     /// (x [m], main-leaf stress per unit bending moment [1/m³]) along the flexible part.
@@ -139,12 +143,28 @@ pub struct FullSystem {
     pub masters: Vec<usize>,
 }
 
-/// Result of one half solve.
+/// Result of one half solve, forces only ([`HalfSpring::solve_force`]): small, as the rig
+/// solve copies one per half per iteration.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct HalfForce {
+    /// Holding force on the pin (Fx, Fy, Fz \[N\], Mα, Mψ [N·m]) in the half frame.
+    pub force: Pin,
+    /// Force of the S-bump on the leaf \[N\], ≥ 0.
+    pub contact_force: f64,
+    /// Shortening Δ \[m\].
+    pub shortening: f64,
+    /// Newton iterations of the half solve.
+    pub iterations: u32,
+    /// The solve converged.
+    pub converged: bool,
+}
+
+/// Result of one half solve with its tangent ([`HalfSpring::solve`]).
 #[derive(Debug, Clone, Copy, Default)]
 pub struct HalfSolution {
     /// Holding force on the pin (Fx, Fy, Fz \[N\], Mα, Mψ [N·m]) in the half frame.
     pub force: Pin,
-    /// d force / d (x_pin, y, z, α, ψ).
+    /// d force / d (x_pin, y, z, α, ψ); zero if the solve did not converge.
     pub tangent: PinMat,
     /// Force of the S-bump on the leaf \[N\], ≥ 0.
     pub contact_force: f64,
@@ -306,6 +326,7 @@ impl HalfSpring {
             state: Vector3::zeros(),
             sbump_scale: 1.0,
             last_p: VecR::zeros(),
+            predictor: None,
             full: FullSystem { k, h, masters },
             stress_per_moment,
         })
@@ -324,6 +345,7 @@ impl HalfSpring {
     /// Back to the state right after construction.
     pub fn reset(&mut self) {
         self.state = Vector3::zeros();
+        self.predictor = None;
     }
 
     /// The S-bump's free gap \[m\], if there is one.
@@ -403,22 +425,37 @@ impl HalfSpring {
 
     /// Static solve with its tangent, for pin displacement `e = (x_pin, y, z, α, ψ)` [m, rad].
     pub fn solve(&mut self, e: &Pin) -> HalfSolution {
-        let mut sol = self.solve_force(e);
-        if sol.converged {
-            sol.tangent = self.tangent();
+        let f = self.solve_force(e);
+        HalfSolution {
+            force: f.force,
+            tangent: if f.converged {
+                self.tangent()
+            } else {
+                PinMat::zeros()
+            },
+            contact_force: f.contact_force,
+            shortening: f.shortening,
+            iterations: f.iterations,
+            converged: f.converged,
         }
-        sol
     }
 
     /// Static solve for pin displacement `e = (x_pin, y, z, α, ψ)` [m, rad] in the half frame,
     /// forces only; [`Self::tangent`] then gives the tangent at this solution. The rig solve
     /// asks for tangents only when it takes another Newton step.
-    pub fn solve_force(&mut self, e: &Pin) -> HalfSolution {
+    pub fn solve_force(&mut self, e: &Pin) -> HalfForce {
         let has_c = self.s_bump.is_some();
         let (k, d) = (&self.k, &self.d);
         let mut w = self.state;
+        if let Some((e0, sens)) = &self.predictor {
+            let moved = w + sens * (e - e0);
+            if moved.iter().all(|v| v.is_finite()) {
+                w = moved;
+            }
+        }
         let mut converged = false;
         let mut iterations = 0;
+        let mut last_inv = Matrix3::zeros();
         let p_of = |w: &Vector3<f64>| VecR::new(w[0], e[1], e[2], e[3], e[4], w[1]);
         // K p and D p split into the part the pin sets (y, z, α, ψ: fixed through the solve) and
         // the part the unknowns x_b and c move, so an iteration costs two columns, not 6 × 6.
@@ -449,6 +486,7 @@ impl HalfSpring {
                 break;
             };
             let dw = -(inv * r);
+            last_inv = inv;
             w += dw;
             if !w.iter().all(|v| v.is_finite()) {
                 break;
@@ -465,10 +503,10 @@ impl HalfSpring {
         }
         if !converged {
             // Keep the last good warm start; report, never hide.
-            return HalfSolution {
+            return HalfForce {
                 iterations,
                 converged: false,
-                ..HalfSolution::default()
+                ..HalfForce::default()
             };
         }
         self.state = w;
@@ -477,6 +515,18 @@ impl HalfSpring {
         let lam = w[2];
         let (_, _, fc) = self.contact(w[1]);
         self.last_p = p;
+        // dw/de = −A⁻¹ ∂R/∂e, with the last iteration's A⁻¹ (a step of under a micrometre
+        // away): the predictor's, not the tangent's, so it need not be exact.
+        let mut re = SMatrix::<f64, 3, NE>::zeros();
+        re[(2, 0)] = 1.0;
+        for j in 1..NE {
+            re[(0, j)] = k[(0, j)] + lam * d[(0, j)];
+            if has_c {
+                re[(1, j)] = k[(C, j)] + lam * d[(C, j)];
+            }
+            re[(2, j)] = dp[j];
+        }
+        self.predictor = Some((*e, -(last_inv * re)));
         let force = Pin::new(
             lam,
             kp[1] + lam * dp[1],
@@ -484,9 +534,8 @@ impl HalfSpring {
             kp[3] + lam * dp[3],
             kp[4] + lam * dp[4],
         );
-        HalfSolution {
+        HalfForce {
             force,
-            tangent: PinMat::zeros(),
             contact_force: fc,
             shortening: 0.5 * p.dot(&dp),
             iterations,

@@ -21,6 +21,7 @@ pub mod assembly;
 pub mod beam;
 pub mod bench;
 pub mod config;
+pub mod detmath;
 pub mod equalizer;
 pub mod friction;
 pub mod half;

@@ -16,7 +16,7 @@
 use nalgebra::{Matrix3, SMatrix, Vector6};
 
 use super::friction::{Damper, Umtri, UmtriParams};
-use super::half::{HalfDef, HalfSolution, HalfSpring, NE};
+use super::half::{HalfDef, HalfForce, HalfSpring, NE};
 use super::linalg::Lu;
 use super::ports::port_table;
 use super::table::Table;
@@ -240,6 +240,12 @@ const MAX_OUTER: u32 = 25;
 /// Outer iterations that may use the remembered Jacobian before Newton proper.
 const CHORD_STEPS: u32 = 2;
 const MAX_SUBSTEPS: u32 = 16;
+/// The largest residual [N, N·m] the predictor's curvature term may take off or learn from:
+/// ten times the force tolerance, what a smooth 1 kHz move leaves (a few tenths of a newton).
+const CURVATURE_MAX: f64 = 10.0 * FORCE_TOL;
+/// The smallest squared move [m², rad²] the curvature is learnt from (1 µm or 1 µrad): below,
+/// a residual over it is round-off, not curvature.
+const CURVATURE_MIN_MOVE: f64 = 1e-12;
 /// Residual tolerance for forces [N] and moments [N·m]: 4 ppm of a 50 kN design load, a
 /// fiftieth of the 5 N resolution the DBC carries and far below any rig load cell. Newton
 /// converges quadratically, so a tighter bound would buy one more evaluation per step for
@@ -279,6 +285,8 @@ pub struct LeafSpring {
     memo: Option<JacobianMemo>,
     /// The committed state's shackle balance residuals (see [`SpringState`]).
     shackle_residual: [f64; 2],
+    /// The residuals at the last solve's first evaluation: what its prediction missed.
+    first_res: [f64; 8],
     /// What [`Model::tunables`] lists, in its order.
     tune: Vec<Tune>,
 }
@@ -309,6 +317,9 @@ struct JacobianMemo {
     active: [usize; 8],
     n: usize,
     modes: [AxisMode; 6],
+    /// Per row: what a linear prediction misses per unit squared move (the curvature the
+    /// Jacobian cannot carry), learnt from each prediction's first residual.
+    curv: [f64; 8],
 }
 
 impl JacobianMemo {
@@ -399,6 +410,7 @@ impl LeafSpring {
             dt: def.dt,
             continuations: 0,
             memo: None,
+            first_res: [0.0; 8],
             shackle_residual: [0.0; 2],
             tune: Vec::new(),
         }
@@ -452,8 +464,9 @@ impl LeafSpring {
     /// step), the same targets are approached from the last committed state in 2, 4, … 16
     /// increments (continuation), so the worst case stays bounded.
     pub fn solve(&mut self, targets: &[(AxisMode, f64); 6], commit: bool) -> Option<SpringState> {
-        let (r0, s0) = self.predict(targets);
+        let (r0, s0, moved) = self.predict(targets);
         let mut found = self.newton(targets, r0, s0);
+        let predicted = moved.filter(|_| found.is_some());
         if found.is_none() && self.memo.is_some() {
             // A prediction that led astray (a contact closing, a mode change): from the last
             // state, as without one.
@@ -470,6 +483,10 @@ impl LeafSpring {
         }
         let st = found?;
         if commit {
+            if let Some(d2) = predicted {
+                self.learn_curvature(targets, d2);
+            }
+            self.secant_update(targets, &st);
             self.r = st.r;
             self.s = st.eye_swing;
             self.f = st.f_rig;
@@ -485,19 +502,81 @@ impl LeafSpring {
         Some(st)
     }
 
+    /// Broyden's update of the remembered Jacobian along the step from the committed state
+    /// to `st`: the rows of the free unknowns then give exactly the change of force the step
+    /// made. Without it the Jacobian is the one of the last Newton proper, and the prediction
+    /// drifts as the rig moves away from where it was taken — by a newton a step for the
+    /// shipped spring's shackle under a vertical ripple, five times the force tolerance — so
+    /// every step paid a chord correction and a second evaluation.
+    fn secant_update(&mut self, targets: &[(AxisMode, f64); 6], st: &SpringState) {
+        let Some(m) = self.memo.as_mut() else {
+            return;
+        };
+        if m.modes != targets.map(|t| t.0) {
+            return;
+        }
+        let mut dx = [0.0; 8];
+        for (k, d) in dx.iter_mut().take(6).enumerate() {
+            *d = st.r[k] - self.r[k];
+        }
+        for i in 0..2 {
+            dx[6 + i] = st.eye_swing[i] - self.s[i];
+        }
+        let nn: f64 = dx.iter().map(|v| v * v).sum();
+        if !(nn > 0.0 && nn.is_finite()) {
+            return;
+        }
+        let mut jm = m.jm;
+        for &ip in &m.active[..m.n] {
+            let df = if ip < 6 {
+                st.f_rig[ip] - self.f[ip]
+            } else {
+                st.shackle_residual[ip - 6] - self.shackle_residual[ip - 6]
+            };
+            let pred: f64 = jm[ip].iter().zip(&dx).map(|(j, d)| j * d).sum();
+            let c = (df - pred) / nn;
+            for (j, d) in jm[ip].iter_mut().zip(&dx) {
+                *j += c * d;
+            }
+        }
+        let mut a = [[0.0; 8]; 8];
+        for (p, &ip) in m.active[..m.n].iter().enumerate() {
+            for (q, &iq) in m.active[..m.n].iter().enumerate() {
+                a[p][q] = jm[ip][iq];
+            }
+        }
+        match Lu::new(a, m.n) {
+            Some(lu) => {
+                m.jm = jm;
+                m.lu = lu;
+            }
+            // An update that made it singular: Newton proper refreshes it next time.
+            None => self.memo = None,
+        }
+    }
+
     /// The start of the next Newton solve: the last state moved along the last Jacobian so
     /// that, to first order, the force-driven axes meet their new targets and the shackles
     /// stay balanced after the displacement-driven axes moved. A rig ripple of a fraction of
     /// a millimetre a cycle is then met within the force tolerance by the first evaluation,
     /// which needs neither the halves' tangents nor a second evaluation. Without a memo (the
     /// first step, after a reset, a mode change) the last state itself.
-    fn predict(&self, targets: &[(AxisMode, f64); 6]) -> (Vector6<f64>, [f64; 2]) {
+    ///
+    /// A linear prediction misses the curvature: by the memo's `curv` times the squared move,
+    /// which is taken off as well. Returns the squared move (`None`: no prediction).
+    fn predict(&self, targets: &[(AxisMode, f64); 6]) -> (Vector6<f64>, [f64; 2], Option<f64>) {
         let (mut r, mut s) = (self.r, self.s);
         let Some(m) = &self.memo else {
-            return (r, s);
+            return (r, s, None);
         };
         if targets.iter().zip(&m.modes).any(|((a, _), b)| a != b) {
-            return (r, s);
+            return (r, s, None);
+        }
+        let mut d2 = 0.0;
+        for (k, (mode, v)) in targets.iter().enumerate() {
+            if *mode == AxisMode::Displacement {
+                d2 += (v - self.r[k]) * (v - self.r[k]);
+            }
         }
         let mut b = [0.0; 8];
         for (p, &ip) in m.active[..m.n].iter().enumerate() {
@@ -515,10 +594,42 @@ impl LeafSpring {
             }
             b[p] = rhs;
         }
-        if m.lu.solve(&mut b) {
-            m.apply(&b, &mut r, &mut s);
+        if !m.lu.solve(&mut b) {
+            return (r, s, None);
         }
-        (r, s)
+        d2 += b[..m.n].iter().map(|v| v * v).sum::<f64>();
+        let mut c = [0.0; 8];
+        for (p, &ip) in m.active[..m.n].iter().enumerate() {
+            c[p] = -m.curv[ip] * d2;
+        }
+        // Only the small remainder of a smooth move: anything larger is not curvature.
+        if c.iter().all(|v| v.abs() <= CURVATURE_MAX) && m.lu.solve(&mut c) {
+            for (bp, cp) in b[..m.n].iter_mut().zip(&c) {
+                *bp += cp;
+            }
+        }
+        m.apply(&b, &mut r, &mut s);
+        (r, s, Some(d2))
+    }
+
+    /// Adds what the last prediction missed (its first residual, per unit squared move
+    /// `d2`) to the memo's curvature.
+    fn learn_curvature(&mut self, targets: &[(AxisMode, f64); 6], d2: f64) {
+        let Some(m) = self.memo.as_mut() else {
+            return;
+        };
+        if m.modes != targets.map(|t| t.0) || !(d2.is_finite() && d2 >= CURVATURE_MIN_MOVE) {
+            return;
+        }
+        // A first residual past the bound is a contact closing, friction turning, a jump in
+        // the input: nothing a smooth move's curvature predicts. Forget, rather than learn it.
+        let regular = m.active[..m.n]
+            .iter()
+            .all(|&ip| self.first_res[ip].abs() <= CURVATURE_MAX);
+        for &ip in &m.active[..m.n] {
+            let c = m.curv[ip] + self.first_res[ip] / d2;
+            m.curv[ip] = if regular && c.is_finite() { c } else { 0.0 };
+        }
     }
 
     fn continuation(&mut self, targets: &[(AxisMode, f64); 6], n: u32) -> Option<SpringState> {
@@ -572,7 +683,7 @@ impl LeafSpring {
         }
         for it in 1..=MAX_OUTER {
             // Forces first: the tangents are only needed if another Newton step follows.
-            let mut sols = [HalfSolution::default(); 2];
+            let mut sols = [HalfForce::default(); 2];
             let mut f_r = Vector6::zeros();
             for i in 0..2 {
                 let jt = &self.jac_t[i];
@@ -620,6 +731,9 @@ impl LeafSpring {
                 kap[i] = sg * (sols[i].force[2] + self.preload[i]) / length;
                 res[6 + i] = sols[i].force[0] + kap[i] * s[i];
             }
+            if it == 1 {
+                self.first_res = res;
+            }
             if active[..n].iter().all(|&k| res[k].abs() < FORCE_TOL) {
                 let mut st = self.state(r, s, &sols, f_r, fz_el, fd, it);
                 st.shackle_residual = [res[6], res[7]];
@@ -657,12 +771,18 @@ impl LeafSpring {
                 self.memo = None;
                 return None;
             };
+            let modes = targets.map(|t| t.0);
+            let curv = match &self.memo {
+                Some(old) if old.modes == modes => old.curv,
+                _ => [0.0; 8],
+            };
             let m = JacobianMemo {
                 jm,
                 lu,
                 active,
                 n,
-                modes: targets.map(|t| t.0),
+                modes,
+                curv,
             };
             if !lu.solve(&mut b) {
                 return None;
@@ -751,7 +871,7 @@ impl LeafSpring {
         &self,
         r: Vector6<f64>,
         s: [f64; 2],
-        sols: &[HalfSolution; 2],
+        sols: &[HalfForce; 2],
         f_r: Vector6<f64>,
         fz_el: f64,
         fd: f64,
