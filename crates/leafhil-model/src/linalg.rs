@@ -16,11 +16,30 @@ pub struct Lu<const N: usize> {
 
 impl<const N: usize> Lu<N> {
     /// Factorises the leading `n × n` block; `None` if it is singular or not finite.
+    pub fn new(a: [[f64; N]; N], n: usize) -> Option<Self> {
+        let mut lu = Self {
+            a: [[0.0; N]; N],
+            perm: [0; N],
+            n: 0,
+        };
+        lu.refactor(n, |i, j| a[i][j]).then_some(lu)
+    }
+
+    /// Factorises, in place, the `n × n` matrix whose entry (i, j) is `get(i, j)`: the rig
+    /// solve refreshes its factors every step, and a kilobyte copied in and out would cost
+    /// as much as the factorisation. `false` (the factors then unusable) if it is singular or
+    /// not finite.
     #[allow(clippy::needless_range_loop)] // index arithmetic is the algorithm here
-    pub fn new(mut a: [[f64; N]; N], n: usize) -> Option<Self> {
+    pub fn refactor(&mut self, n: usize, get: impl Fn(usize, usize) -> f64) -> bool {
         let n = n.min(N);
-        let mut perm = [0usize; N];
-        for (i, p) in perm.iter_mut().enumerate() {
+        self.n = n;
+        let a = &mut self.a;
+        for i in 0..n {
+            for j in 0..n {
+                a[i][j] = get(i, j);
+            }
+        }
+        for (i, p) in self.perm.iter_mut().enumerate() {
             *p = i;
         }
         for c in 0..n {
@@ -33,11 +52,11 @@ impl<const N: usize> Lu<N> {
                 }
             }
             if !(best > 0.0 && best.is_finite()) {
-                return None;
+                return false;
             }
             if p != c {
                 a.swap(p, c);
-                perm.swap(p, c);
+                self.perm.swap(p, c);
             }
             let inv = 1.0 / a[c][c];
             for r in c + 1..n {
@@ -50,13 +69,13 @@ impl<const N: usize> Lu<N> {
                 }
             }
         }
-        Some(Self { a, perm, n })
+        true
     }
 
     /// `x` with `A x = b` over the leading block; `false` if the result is not finite.
     #[allow(clippy::needless_range_loop)]
     pub fn solve(&self, b: &mut [f64; N]) -> bool {
-        let n = self.n;
+        let n = self.n.min(N);
         let mut y = [0.0; N];
         for i in 0..n {
             let mut s = b[self.perm[i]];

@@ -526,32 +526,23 @@ impl LeafSpring {
         if !(nn > 0.0 && nn.is_finite()) {
             return;
         }
-        let mut jm = m.jm;
         for &ip in &m.active[..m.n] {
             let df = if ip < 6 {
                 st.f_rig[ip] - self.f[ip]
             } else {
                 st.shackle_residual[ip - 6] - self.shackle_residual[ip - 6]
             };
-            let pred: f64 = jm[ip].iter().zip(&dx).map(|(j, d)| j * d).sum();
+            let row = &mut m.jm[ip];
+            let pred: f64 = row.iter().zip(&dx).map(|(j, d)| j * d).sum();
             let c = (df - pred) / nn;
-            for (j, d) in jm[ip].iter_mut().zip(&dx) {
+            for (j, d) in row.iter_mut().zip(&dx) {
                 *j += c * d;
             }
         }
-        let mut a = [[0.0; 8]; 8];
-        for (p, &ip) in m.active[..m.n].iter().enumerate() {
-            for (q, &iq) in m.active[..m.n].iter().enumerate() {
-                a[p][q] = jm[ip][iq];
-            }
-        }
-        match Lu::new(a, m.n) {
-            Some(lu) => {
-                m.jm = jm;
-                m.lu = lu;
-            }
+        let (jm, active) = (&m.jm, &m.active);
+        if !m.lu.refactor(m.n, |p, q| jm[active[p]][active[q]]) {
             // An update that made it singular: Newton proper refreshes it next time.
-            None => self.memo = None,
+            self.memo = None;
         }
     }
 
@@ -603,7 +594,8 @@ impl LeafSpring {
             c[p] = -m.curv[ip] * d2;
         }
         // Only the small remainder of a smooth move: anything larger is not curvature.
-        if c.iter().all(|v| v.abs() <= CURVATURE_MAX) && m.lu.solve(&mut c) {
+        let small = c.iter().all(|v| v.abs() <= CURVATURE_MAX);
+        if small && c.iter().any(|v| *v != 0.0) && m.lu.solve(&mut c) {
             for (bp, cp) in b[..m.n].iter_mut().zip(&c) {
                 *bp += cp;
             }
