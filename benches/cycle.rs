@@ -123,17 +123,7 @@ fn daq_dtos(c: &mut Criterion) {
     let reader = std::sync::Arc::new(std::sync::Mutex::new(tr));
     let mut mem = LoopMemory::new(reader, tuner, Vec::new(), true).with_daq(l, fr.clock());
     let mut slave = Slave::new(
-        SlaveInfo {
-            max_cto: 255,
-            max_dto: 1400,
-            ascii_id: String::new(),
-            a2l_name: String::new(),
-            a2l_at: None,
-            secret: None,
-            protect_daq: false,
-            events: loop_events(1_000_000),
-            daq_budget_per_s: None,
-        },
+        SlaveInfo::plain(255, 1400, loop_events(1_000_000)),
         Box::new(|_: &mut [u8]| true),
     );
     let n = u8::try_from(l.outputs).unwrap();

@@ -481,17 +481,7 @@ fn a_running_daq_list_allocates_nothing_in_the_loop_or_per_sample() {
     let reader = std::sync::Arc::new(std::sync::Mutex::new(tr));
     let mut mem = LoopMemory::new(reader, tuner, Vec::new(), true).with_daq(layout, fr.clock());
     let mut slave = Slave::new(
-        SlaveInfo {
-            max_cto: 255,
-            max_dto: 1400,
-            ascii_id: String::new(),
-            a2l_name: String::new(),
-            a2l_at: None,
-            secret: None,
-            protect_daq: false,
-            events: loop_events(1_000_000),
-            daq_budget_per_s: None,
-        },
+        SlaveInfo::plain(255, 1400, loop_events(1_000_000)),
         Box::new(|_: &mut [u8]| true),
     );
     let mut res = Vec::new();

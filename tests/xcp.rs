@@ -601,15 +601,9 @@ fn xcp_on_can_speaks_in_frames_and_keeps_to_its_bus_budget() {
     .with_max_write(6);
     let slave = Slave::new(
         SlaveInfo {
-            max_cto: 8,
-            max_dto: 8,
             ascii_id: "can".into(),
-            a2l_name: "leafhil".into(),
-            a2l_at: None,
-            secret: None,
-            protect_daq: false,
-            events: leafhil::xcp::daq::loop_events(1_000_000),
             daq_budget_per_s: Some(1000.0),
+            ..SlaveInfo::plain(8, 8, leafhil::xcp::daq::loop_events(1_000_000))
         },
         Box::new(|_: &mut [u8]| true),
     );

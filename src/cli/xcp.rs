@@ -131,11 +131,7 @@ fn can_if(c: &XcpCanConfig, hil: &HilConfig, on_rig_bus: bool) -> CanIf {
         broadcast_id: c.broadcast_id,
         bitrate: on_rig_bus.then_some(hil.spec.bitrate),
         fd: c.fd,
-        data_bitrate: if on_rig_bus {
-            hil.spec.data_bitrate
-        } else {
-            None
-        },
+        data_bitrate: hil.spec.data_bitrate.filter(|_| on_rig_bus),
         max_dlc: c.max_dlc,
         pad: c.pad,
     }

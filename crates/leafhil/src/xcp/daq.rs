@@ -648,15 +648,9 @@ mod tests {
     fn slave(max_dto: u16, secret: Option<&[u8]>, protect_daq: bool) -> Slave {
         Slave::new(
             SlaveInfo {
-                max_cto: 8,
-                max_dto,
-                ascii_id: "t".into(),
-                a2l_name: "t".into(),
-                a2l_at: None,
                 secret: secret.map(<[u8]>::to_vec),
                 protect_daq,
-                events: loop_events(1_000_000),
-                daq_budget_per_s: None,
+                ..SlaveInfo::plain(8, max_dto, loop_events(1_000_000))
             },
             Box::new(|b: &mut [u8]| {
                 b.fill(3);

@@ -69,6 +69,24 @@ pub struct SlaveInfo {
     pub daq_budget_per_s: Option<f64>,
 }
 
+impl SlaveInfo {
+    /// A slave of packets up to `max_cto` / `max_dto` bytes with DAQ on `events` (none: no
+    /// DAQ), named `leafhil`, carrying no A2L, no secret, no bus budget; set what differs.
+    pub fn plain(max_cto: u8, max_dto: u16, events: Vec<EventChannel>) -> Self {
+        Self {
+            max_cto,
+            max_dto,
+            ascii_id: "leafhil".into(),
+            a2l_name: "leafhil".into(),
+            a2l_at: None,
+            secret: None,
+            protect_daq: false,
+            events,
+            daq_budget_per_s: None,
+        }
+    }
+}
+
 /// Bytes of a seed.
 pub const SEED_LEN: usize = 16;
 /// Bytes of a key: the first of HMAC-SHA256(secret, seed).
@@ -536,15 +554,10 @@ mod tests {
         let mut n = 0u8;
         Slave::new(
             SlaveInfo {
-                max_cto: 255,
-                max_dto: 1024,
                 ascii_id: "leafhil test".into(),
-                a2l_name: "leafhil".into(),
                 a2l_at: Some((0, 0x1010, 20)),
                 secret: secret.map(<[u8]>::to_vec),
-                protect_daq: false,
-                events: Vec::new(),
-                daq_budget_per_s: None,
+                ..SlaveInfo::plain(255, 1024, Vec::new())
             },
             Box::new(move |b: &mut [u8]| {
                 for x in b.iter_mut() {

@@ -215,20 +215,6 @@ mod tests {
         }
     }
 
-    /// The IF_DATA as written, for a look: `cargo test -p leafhil --lib print_if_data --
-    /// --ignored --nocapture`.
-    #[test]
-    #[ignore]
-    fn print_if_data() {
-        let model = leafhil_model_for_tests();
-        let t = text("leafhil", "test", model.as_ref(), &[], &both_transports());
-        if let Ok(p) = std::env::var("LEAFHIL_A2L_OUT") {
-            std::fs::write(p, &t).unwrap();
-        }
-        let at = t.find("/begin IF_DATA").unwrap();
-        println!("{}", &t[at..]);
-    }
-
     fn leafhil_model_for_tests() -> Box<dyn Model> {
         crate::config::load(std::path::Path::new("../../config/rig_spring.toml"))
             .unwrap()
