@@ -15,7 +15,7 @@ use std::process::{Command, Stdio};
 use leafhil::can::dbc::{Database, Message, Mux, Signal, ValueType};
 use leafhil::can::e2e::DataId;
 use leafhil::config;
-use leafhil::replay::export::{Format, export};
+use leafhil::replay::export::Format;
 use leafhil::replay::record::Side;
 use leafhil::replay::session::{self, Case, RecordTo};
 use leafhil::replay::trace::parse_candump;
@@ -342,7 +342,7 @@ fn python_can_reads_records_and_exported_logs() {
     let log_path = dir.join("bus.log");
     let log = std::fs::read_to_string(&log_path).unwrap();
     let (ours, _) = parse_candump(&log_path, &log, |_, _| true).unwrap();
-    let (asc, n) = export(&dir, Side::Rig, Some("vcan0"), Format::Asc).unwrap();
+    let (asc, n) = common::export_text(&dir, Side::Rig, Some("vcan0"), Format::Asc);
     std::fs::write(dir.join("rig.asc"), asc).unwrap();
     let rig: Vec<_> = ours
         .iter()

@@ -12,7 +12,7 @@ use leafhil::can::dbc::{Cycle, Database, Mux, ValueType};
 use leafhil::can::e2e::{Crc, DataId};
 use leafhil::can::map::RxOutcome;
 use leafhil::config;
-use leafhil::replay::export::{Format, export};
+use leafhil::replay::export::Format;
 use leafhil::replay::record::Side;
 use leafhil::replay::session::{self, Case, RecordTo};
 use leafhil::replay::trace::{parse_asc, parse_candump};
@@ -724,8 +724,8 @@ fn exported_logs_play_as_they_are() {
         |_, _| {},
     )
     .unwrap();
-    let (rig, n) = export(&dir, Side::Rig, Some("vcan0"), Format::Log).unwrap();
-    let (emu, m) = export(&dir, Side::Emulator, None, Format::Log).unwrap();
+    let (rig, n) = common::export_text(&dir, Side::Rig, Some("vcan0"), Format::Log);
+    let (emu, m) = common::export_text(&dir, Side::Emulator, None, Format::Log);
     assert_eq!(n, 300 + 3, "RIG_CMD_A every tick, RIG_CMD_B every 100");
     assert!(m > 300);
     for l in rig.lines() {

@@ -397,7 +397,7 @@ fn can_fd_frames_cross_vcan0() {
 #[test]
 fn canplayer_plays_an_exported_rig_log_into_leafhil_run() {
     let _vcan = vcan0();
-    use leafhil::replay::export::{Format, export};
+    use leafhil::replay::export::Format;
     use leafhil::replay::record::Side;
     use leafhil::replay::session::{self, Case, RecordTo};
     let (hil, model, text, mut lc) = common::model_and_case("config/hil.toml", "K1");
@@ -421,7 +421,7 @@ fn canplayer_plays_an_exported_rig_log_into_leafhil_run() {
         |_, _| {},
     )
     .unwrap();
-    let (log, n) = export(&made, Side::Rig, None, Format::Log).unwrap();
+    let (log, n) = common::export_text(&made, Side::Rig, None, Format::Log);
     let log_path = root.join("rig.log");
     std::fs::write(&log_path, log).unwrap();
     let played = root.join("played");

@@ -19,8 +19,13 @@ use leafhil::rt::status::State;
 
 #[derive(Debug, Args)]
 pub struct ReplayArgs {
-    /// Load cases (`.toml`), CSV traces (`.csv`) or candump logs (`.log`).
+    /// Load cases (`.toml`), CSV traces (`.csv`), CAN logs (candump `.log`, Vector `.asc`
+    /// and `.blf`) or RPC-III time histories (`.rsp`, `.drv`, `.tim`, `.rpc`).
     pub cases: Vec<PathBuf>,
+    /// RPC-III: a channel map (TOML `[[channel]]` tables: `rpc` or `name`, `port`, `unit`,
+    /// `scale`, `offset`); without one, channels bind to the ports they are named after.
+    #[arg(long, value_name = "MAP.toml")]
+    pub rpc_map: Option<PathBuf>,
     /// All of K1–K8 (`config/loadcases/K*.toml`).
     #[arg(long)]
     pub all: bool,
@@ -60,6 +65,7 @@ fn stimulus(
     path: &Path,
     hil: &config::hil::HilConfig,
     model: &dyn leafhil::model::Model,
+    rpc_map: Option<&Path>,
 ) -> anyhow::Result<(Box<dyn Stimulus>, u64)> {
     let dt = model.step_ns() as f64 * 1e-9;
     let units = leafhil::can::map::PortTable::of(model.inputs()).names;
@@ -74,13 +80,56 @@ fn stimulus(
             let n = t.ticks();
             Ok((Box::new(t), n))
         }
-        Some("log") | Some("asc") => {
+        Some("log") | Some("asc") | Some("blf") => {
             let t = CandumpTrace::load(path, hil.emulator_map(model, model.step_ns())?, dt)?;
+            if t.skipped.other > 0 {
+                eprintln!(
+                    "{}: {} objects that are not CAN frames (markers, texts, other buses) skipped",
+                    path.display(),
+                    t.skipped.other
+                );
+            }
+            let n = t.ticks();
+            Ok((Box::new(t), n))
+        }
+        Some("rsp") | Some("drv") | Some("tim") | Some("rpc") => {
+            let (t, info) = leafhil::replay::rpc::load_rpc3(path, rpc_map, &units, dt)?;
+            let bound: Vec<String> = info
+                .bound
+                .iter()
+                .map(|b| {
+                    let mut s = format!("{} `{}` → {}", b.channel, b.name, b.port);
+                    if b.scale != 1.0 {
+                        s += &format!(" ×{}", b.scale);
+                    }
+                    if b.offset != 0.0 {
+                        s += &format!(" {:+}", b.offset);
+                    }
+                    s
+                })
+                .collect();
+            eprintln!(
+                "{}: RPC-III, {} channels × {} samples at {} s; {}",
+                path.display(),
+                info.channels,
+                info.samples,
+                info.delta_t,
+                bound.join(", ")
+            );
+            if !info.unbound.is_empty() {
+                let u: Vec<String> = info
+                    .unbound
+                    .iter()
+                    .map(|(n, name)| format!("{n} `{name}`"))
+                    .collect();
+                eprintln!("  not played (no port of that name): {}", u.join(", "));
+            }
             let n = t.ticks();
             Ok((Box::new(t), n))
         }
         _ => bail!(
-            "{}: a load case is .toml, a CSV trace .csv, a candump log .log, a Vector ASC log .asc",
+            "{}: a load case is .toml, a CSV trace .csv, a CAN log .log (candump), .asc or .blf \
+             (Vector), an RPC-III time history .rsp, .drv, .tim or .rpc",
             path.display()
         ),
     }
@@ -176,7 +225,7 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
             break;
         }
         let model = config::parse(&hil.model_path, &model_text)?.into_model();
-        let (mut stim, ticks) = stimulus(&path, &hil, model.as_ref())?;
+        let (mut stim, ticks) = stimulus(&path, &hil, model.as_ref(), a.rpc_map.as_deref())?;
         let name = session::unique_name(
             &mut used_names,
             &path

@@ -509,3 +509,20 @@ pub fn hil_config_with(dir: &Path, name: &str, tables: &str) -> std::path::PathB
     std::fs::write(&p, text).unwrap();
     p
 }
+
+/// One side of the rig record in `dir` exported as text (candump or ASC) through a file
+/// beside it: (the text, the frames).
+#[allow(dead_code)]
+pub fn export_text(
+    dir: &Path,
+    side: leafhil::replay::record::Side,
+    iface: Option<&str>,
+    format: leafhil::replay::export::Format,
+) -> (String, usize) {
+    let out = dir.join(format!("export-{}.txt", std::process::id()));
+    let n =
+        leafhil::replay::export::export(dir, side, iface, format, &out, &mut |_, _| {}).unwrap();
+    let text = std::fs::read_to_string(&out).unwrap();
+    std::fs::remove_file(&out).unwrap();
+    (text, n)
+}

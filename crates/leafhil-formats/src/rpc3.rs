@@ -605,16 +605,31 @@ impl<W: Write> Writer<W> {
         all.extend(p);
         let mut head = vec![0u8; blocks * BLOCK];
         for (i, (k, v)) in all.iter().enumerate() {
-            let ok = |s: &str, max: usize| {
-                s.len() <= max && s.bytes().all(|b| (0x20..0x7F).contains(&b))
+            // Latin-1, as readers decode the header: `N·m` and `°` fit, control characters do not.
+            let latin1 = |s: &str| -> Option<Vec<u8>> {
+                s.chars()
+                    .map(|c| {
+                        u8::try_from(u32::from(c))
+                            .ok()
+                            .filter(|&b| b >= 0x20 && b != 0x7F)
+                    })
+                    .collect()
             };
-            if !ok(k, KEY) || !ok(v, PARAM - KEY) {
+            let (Some(kb), Some(vb)) = (
+                latin1(k).filter(|b| b.len() <= KEY && b.is_ascii()),
+                latin1(v),
+            ) else {
                 return Err(Rpc3Error::Invalid(format!(
-                    "parameter `{k}` = `{v}`: keys are at most 32 and values 96 ASCII characters"
+                    "parameter `{k}` = `{v}`: keys are ASCII, values Latin-1 text"
+                )));
+            };
+            if vb.len() > PARAM - KEY {
+                return Err(Rpc3Error::Invalid(format!(
+                    "parameter `{k}` = `{v}`: a value is at most 96 characters"
                 )));
             }
-            head[i * PARAM..i * PARAM + k.len()].copy_from_slice(k.as_bytes());
-            head[i * PARAM + KEY..i * PARAM + KEY + v.len()].copy_from_slice(v.as_bytes());
+            head[i * PARAM..i * PARAM + kb.len()].copy_from_slice(&kb);
+            head[i * PARAM + KEY..i * PARAM + KEY + vb.len()].copy_from_slice(&vb);
         }
         w.write_all(&head)
             .map_err(|cause| Rpc3Error::Io { offset: 0, cause })?;
@@ -745,7 +760,7 @@ mod tests {
                 },
                 Channel {
                     name: "out:z.z_mm".into(),
-                    unit: "mm".into(),
+                    unit: "N·m".into(),
                     scale: int16_scale(5.0),
                     limits: (-5.0, 5.0),
                 },
@@ -788,7 +803,7 @@ mod tests {
             let (bytes, rows) = write(dt, n);
             let (h, back) = read_back(&bytes).unwrap();
             assert_eq!(h.samples, n);
-            assert_eq!(h.channels[1].unit, "mm");
+            assert_eq!(h.channels[1].unit, "N·m");
             assert_eq!(back.len(), rows.len());
             for (r, b) in rows.iter().zip(&back) {
                 for c in 0..2 {

@@ -7,8 +7,32 @@ use std::path::Path;
 
 /// Largest model or HIL config, DBC \[bytes\].
 pub const MAX_CONFIG_BYTES: u64 = 64 << 20;
-/// Largest trace (candump log, CSV) \[bytes\].
+/// Largest trace (candump, ASC or BLF log, CSV, RPC-III file) \[bytes\].
 pub const MAX_TRACE_BYTES: u64 = 4 << 30;
+
+/// `path` opened for reading, if it is a regular file of at most `limit` bytes (read it
+/// streaming: a file that grows past the limit is the reader's to stop).
+pub fn open_bounded(path: &Path, limit: u64) -> std::io::Result<std::fs::File> {
+    let f = std::fs::File::open(path)?;
+    let meta = f.metadata()?;
+    if !meta.is_file() {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            "not a regular file",
+        ));
+    }
+    if meta.len() > limit {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            format!(
+                "{} bytes, more than the {} MiB leafhil reads",
+                meta.len(),
+                limit >> 20
+            ),
+        ));
+    }
+    Ok(f)
+}
 
 /// The whole of `path`, if it is a regular file of at most `limit` bytes.
 pub fn read_bounded(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {

@@ -11,5 +11,6 @@ pub mod loadcase;
 pub mod record;
 pub mod rig;
 pub mod road;
+pub mod rpc;
 pub mod session;
 pub mod trace;

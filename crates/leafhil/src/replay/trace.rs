@@ -1,6 +1,6 @@
 //! Recorded traces: CSV time series (`time [s]`, then `port [unit]` columns of the model's
-//! command ports) and candump logs (`(sec.usec) iface id#data`, what `canplayer` plays),
-//! decoded through the DBC. Both become a [`Stimulus`] indexed by tick. Every error names the
+//! command ports) and CAN logs — candump (`(sec.usec) iface id#data`, what `canplayer`
+//! plays), Vector ASC and BLF — decoded through the DBC. Both become a [`Stimulus`] indexed by tick. Every error names the
 //! file and the line.
 
 #![deny(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
@@ -26,6 +26,18 @@ pub enum TraceError {
         /// The operating system's error.
         cause: std::io::Error,
     },
+    /// A binary file (BLF, RPC-III) that does not read: the reason names the byte offset or
+    /// the object.
+    #[error("{file}: {reason}")]
+    Binary {
+        /// The trace file.
+        file: PathBuf,
+        /// What is wrong and where.
+        reason: String,
+    },
+    /// A trace's side file (an RPC-III channel map) is wrong: file, line, key and value.
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
     /// A line that does not parse, or a trace that cannot be played (too short, time going back).
     #[error("{file}:{line}: {reason}")]
     Bad {
@@ -195,6 +207,18 @@ impl CsvTrace {
         })
     }
 
+    /// A trace of uniformly or irregularly spaced samples already bound to ports: `times`
+    /// \[s\] increasing, each column `(port index, values)` as long as `times`. Played like a
+    /// CSV trace (linear interpolation to the tick).
+    pub(crate) fn from_columns(times: Vec<f64>, cols: Vec<(usize, Vec<f64>)>, dt: f64) -> Self {
+        Self {
+            times,
+            cols,
+            dt,
+            cursor: 0,
+        }
+    }
+
     /// A CSV trace from `path`, its columns bound to the model's `(port, unit)` inputs, played at a
     /// tick of `dt` \[s\].
     pub fn load(path: &Path, ports: &[(&str, &str)], dt: f64) -> Result<Self, TraceError> {
@@ -242,12 +266,11 @@ fn push_frame(
     path: &Path,
     n: usize,
     t: f64,
-    (raw, ext, bytes): (u32, bool, &[u8]),
+    frame: Frame,
     id_text: &str,
     known: &impl Fn(u32, bool) -> bool,
 ) -> Result<(), TraceError> {
-    let frame = Frame::new(raw, ext, bytes).map_err(|e| bad(path, n, e.to_string()))?;
-    if !known(raw, ext) {
+    if !known(frame.raw_id(), frame.is_extended()) {
         return Err(bad(path, n, format!("CAN ID {id_text} is not in the DBC")));
     }
     if let Some(prev) = out.last().map(|x| x.t_s)
@@ -285,6 +308,8 @@ pub struct LogSkips {
     pub remote: u64,
     /// Error frames (the bus's, not the rig's).
     pub error: u64,
+    /// Other objects a binary log holds (BLF markers, texts, statistics, other buses).
+    pub other: u64,
 }
 
 /// The candump text of a frame field, cut short for a message.
@@ -295,72 +320,176 @@ fn shown(s: &str) -> String {
     }
 }
 
-/// Parses a candump log (`candump -L`: data, FD `##`, remote `#R` and error frames, with an
-/// optional `candump -x` direction) with the `socketcan` crate's reader, line by line so
-/// that an error names its line; data frames' IDs must be in `known`, remote and error frames
-/// are counted and skipped.
+/// One candump log line as the `socketcan` crate's reader reads it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum CandumpItem {
+    /// A data frame (classic or FD) at its time stamp \[µs\] as the log writes it.
+    Data {
+        /// The log's time stamp \[µs\].
+        t_us: u64,
+        /// The frame.
+        frame: Frame,
+    },
+    /// A remote (RTR) frame: it carries no signals.
+    Remote,
+    /// An error frame.
+    Error,
+}
+
+/// Parses one candump `-L` line (data, FD `##`, remote `#R` and error frames, with an
+/// optional `candump -x` direction) with the `socketcan` crate's reader; `n` is its 1-based
+/// line number for messages. `None` for a blank line.
+pub fn parse_candump_line(
+    path: &Path,
+    n: usize,
+    line: &str,
+) -> Result<Option<CandumpItem>, TraceError> {
+    use socketcan::{CanAnyFrame, EmbeddedFrame, Frame as _};
+    let l = line.trim();
+    if l.is_empty() {
+        return Ok(None);
+    }
+    let fields: Vec<&str> = l.split_whitespace().collect();
+    if fields.len() < 3 {
+        return Err(bad(
+            path,
+            n,
+            format!(
+                "truncated line `{}`: expected `(sec.usec) iface id#data`",
+                shown(l)
+            ),
+        ));
+    }
+    // One space between fields, as candump writes them: the reader splits on single spaces.
+    let canonical = fields.join(" ");
+    let rec = socketcan::dump::Reader::from_reader(canonical.as_bytes())
+        .next_record()
+        .map_err(|e| {
+            let what = match e {
+                socketcan::dump::ParseError::InvalidTimestamp => format!(
+                    "bad timestamp `{}`: candump writes (seconds.microseconds), six digits",
+                    shown(fields[0])
+                ),
+                socketcan::dump::ParseError::InvalidFrameDirection => format!(
+                    "bad direction `{}`: `R` or `T` (candump -x)",
+                    shown(fields.get(3).copied().unwrap_or(""))
+                ),
+                _ => format!(
+                    "bad frame `{}`: expected id#data, id##flags data, id#R or an error \
+                     frame, with a 3-digit (11-bit) or 8-digit (29-bit) ID",
+                    shown(fields[2])
+                ),
+            };
+            bad(path, n, what)
+        })?
+        .ok_or_else(|| bad(path, n, "empty line"))?;
+    let (id, ext, data): (u32, bool, &[u8]) = match &rec.frame {
+        CanAnyFrame::Remote(_) => return Ok(Some(CandumpItem::Remote)),
+        CanAnyFrame::Error(_) => return Ok(Some(CandumpItem::Error)),
+        CanAnyFrame::Normal(f) => (f.raw_id(), f.is_extended(), f.data()),
+        CanAnyFrame::Fd(f) => (f.raw_id(), f.is_extended(), f.data()),
+    };
+    let frame = Frame::new(id, ext, data).map_err(|e| bad(path, n, e.to_string()))?;
+    Ok(Some(CandumpItem::Data {
+        t_us: rec.t_us,
+        frame,
+    }))
+}
+
+/// Parses a candump log (`candump -L`) line by line ([`parse_candump_line`]), so that an
+/// error names its line; data frames' IDs must be in `known`, remote and error frames are
+/// counted and skipped.
 pub fn parse_candump(
     path: &Path,
     text: &str,
     known: impl Fn(u32, bool) -> bool,
 ) -> Result<(Vec<LogLine>, LogSkips), TraceError> {
-    use socketcan::{CanAnyFrame, EmbeddedFrame, Frame as _};
     let mut out = Vec::new();
     let mut skips = LogSkips::default();
     for (li, l) in text.lines().enumerate() {
-        let l = l.trim();
-        if l.is_empty() {
-            continue;
-        }
         let n = li + 1;
-        let fields: Vec<&str> = l.split_whitespace().collect();
-        if fields.len() < 3 {
-            return Err(bad(
-                path,
-                n,
-                format!(
-                    "truncated line `{}`: expected `(sec.usec) iface id#data`",
-                    shown(l)
-                ),
-            ));
+        match parse_candump_line(path, n, l)? {
+            None => {}
+            Some(CandumpItem::Remote) => skips.remote += 1,
+            Some(CandumpItem::Error) => skips.error += 1,
+            Some(CandumpItem::Data { t_us, frame }) => {
+                let t = t_us as f64 * 1e-6;
+                let id_text = l.split_whitespace().nth(2).unwrap_or("");
+                push_frame(&mut out, path, n, t, frame, id_text, &known)?;
+            }
         }
-        // One space between fields, as candump writes them: the reader splits on single spaces.
-        let canonical = fields.join(" ");
-        let rec = socketcan::dump::Reader::from_reader(canonical.as_bytes())
-            .next_record()
-            .map_err(|e| {
-                let what = match e {
-                    socketcan::dump::ParseError::InvalidTimestamp => format!(
-                        "bad timestamp `{}`: candump writes (seconds.microseconds), six digits",
-                        shown(fields[0])
-                    ),
-                    socketcan::dump::ParseError::InvalidFrameDirection => format!(
-                        "bad direction `{}`: `R` or `T` (candump -x)",
-                        shown(fields.get(3).copied().unwrap_or(""))
-                    ),
-                    _ => format!(
-                        "bad frame `{}`: expected id#data, id##flags data, id#R or an error \
-                         frame, with a 3-digit (11-bit) or 8-digit (29-bit) ID",
-                        shown(fields[2])
-                    ),
+    }
+    Ok((finish_log(path, out)?, skips))
+}
+
+/// Parses a Vector BLF log with [`leafhil_formats::blf`]: CAN and CAN FD messages of every
+/// channel as one bus, their time since the file's start; remote and error frames counted
+/// and skipped, other objects (markers, texts, other buses) counted in `other`. Every data
+/// frame's ID must be in `known`; an error names the byte offset, or the message's number and
+/// time.
+pub fn parse_blf(
+    path: &Path,
+    known: impl Fn(u32, bool) -> bool,
+) -> Result<(Vec<LogLine>, LogSkips), TraceError> {
+    use leafhil_formats::blf::{Object, Reader};
+    let file =
+        crate::files::open_bounded(path, crate::files::MAX_TRACE_BYTES).map_err(|cause| {
+            TraceError::Read {
+                file: path.to_path_buf(),
+                cause,
+            }
+        })?;
+    let len = file.metadata().map(|m| m.len()).unwrap_or(0);
+    let blf = |e: leafhil_formats::blf::BlfError| TraceError::Binary {
+        file: path.to_path_buf(),
+        reason: e.to_string(),
+    };
+    let r = Reader::new(std::io::BufReader::with_capacity(1 << 16, file)).map_err(blf)?;
+    if r.header.file_size > len {
+        return Err(TraceError::Binary {
+            file: path.to_path_buf(),
+            reason: format!(
+                "byte 16: truncated: the header says the file is {} bytes, it is {len}",
+                r.header.file_size
+            ),
+        });
+    }
+    let mut out = Vec::new();
+    let mut skips = LogSkips::default();
+    for (i, o) in r.enumerate() {
+        let n = i + 1;
+        match o.map_err(blf)? {
+            Object::Can(m) if m.remote => skips.remote += 1,
+            Object::Can(m) => {
+                let at = |reason: String| TraceError::Binary {
+                    file: path.to_path_buf(),
+                    reason: format!("object {n} (t = {:.6} s): {reason}", m.t_ns as f64 * 1e-9),
                 };
-                bad(path, n, what)
-            })?
-            .ok_or_else(|| bad(path, n, "empty line"))?;
-        let t = rec.t_us as f64 * 1e-6;
-        let (id, ext, data): (u32, bool, &[u8]) = match &rec.frame {
-            CanAnyFrame::Remote(_) => {
-                skips.remote += 1;
-                continue;
+                let frame = if m.fd {
+                    Frame::new_fd(m.id, m.extended, m.data())
+                } else {
+                    Frame::new(m.id, m.extended, m.data())
+                }
+                .map_err(|e| at(e.to_string()))?;
+                if !known(m.id, m.extended) {
+                    let id = if m.extended {
+                        format!("{:08X}", m.id)
+                    } else {
+                        format!("{:03X}", m.id)
+                    };
+                    return Err(at(format!("CAN ID {id} is not in the DBC")));
+                }
+                let t = m.t_ns as f64 * 1e-9;
+                if let Some(prev) = out.last().map(|x: &LogLine| x.t_s)
+                    && t < prev
+                {
+                    return Err(at(format!("time goes backwards: {t} s after {prev} s")));
+                }
+                out.push(LogLine { t_s: t, frame });
             }
-            CanAnyFrame::Error(_) => {
-                skips.error += 1;
-                continue;
-            }
-            CanAnyFrame::Normal(f) => (f.raw_id(), f.is_extended(), f.data()),
-            CanAnyFrame::Fd(f) => (f.raw_id(), f.is_extended(), f.data()),
-        };
-        push_frame(&mut out, path, n, t, (id, ext, data), fields[2], &known)?;
+            Object::Error { .. } => skips.error += 1,
+            Object::Other { .. } => skips.other += 1,
+        }
     }
     Ok((finish_log(path, out)?, skips))
 }
@@ -429,7 +558,8 @@ pub fn parse_asc(
                 format!("truncated data: {} of {dlc} bytes", bytes.len()),
             ));
         }
-        push_frame(&mut out, path, n, t, (raw, ext, &bytes), id_text, &known)?;
+        let frame = Frame::new(raw, ext, &bytes).map_err(|e| bad(path, n, e.to_string()))?;
+        push_frame(&mut out, path, n, t, frame, id_text, &known)?;
     }
     Ok((finish_log(path, out)?, skips))
 }
@@ -448,20 +578,19 @@ pub struct CandumpTrace {
 }
 
 impl CandumpTrace {
-    /// A candump (`-L`) or Vector ASC (by its `.asc` extension) log from `path`, decoded with the
+    /// A candump (`-L`), Vector ASC (`.asc`) or Vector BLF (`.blf`) log from `path`, decoded with the
     /// rig's-eye `decoder` (a map that receives the rig's messages), played at a tick of `dt`
     /// \[s\].
     pub fn load(path: &Path, mut decoder: CanMap, dt: f64) -> Result<Self, TraceError> {
         decoder.trust_first_frames();
-        let text = read(path)?;
         let known = |id, ext| decoder.db.by_id(id, ext).is_some();
-        let (lines, skipped) = if path
-            .extension()
-            .is_some_and(|e| e.eq_ignore_ascii_case("asc"))
-        {
-            parse_asc(path, &text, known)?
+        let ext = |x: &str| path.extension().is_some_and(|e| e.eq_ignore_ascii_case(x));
+        let (lines, skipped) = if ext("blf") {
+            parse_blf(path, known)?
+        } else if ext("asc") {
+            parse_asc(path, &read(path)?, known)?
         } else {
-            parse_candump(path, &text, known)?
+            parse_candump(path, &read(path)?, known)?
         };
         Ok(Self {
             lines,

@@ -1,0 +1,400 @@
+//! Exporting records in the formats other tools read. [`export`]: one side of a rig record
+//! (the frames the rig or the emulator sent, from `bus.log` and `rig.json`) as a candump log
+//! `canplayer -I` plays as it is, a Vector ASC log or a Vector BLF log. [`rpc3`]: a loop
+//! record's ports as an RPC-III time history.
+//!
+//! Every export streams: the record is read line by line and the output written as it goes
+//! (an hour of a 1 kHz record never sits in memory), into a temporary file beside the
+//! target that is renamed over it only when the export succeeded — a failed export leaves
+//! no half file behind.
+
+pub mod rpc3;
+
+use std::fs::File;
+use std::io::{BufRead, BufReader, BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use thiserror::Error;
+
+use super::record::{RIG_FORMAT, Side};
+use super::trace::{CandumpItem, TraceError, parse_candump_line};
+use crate::can::Frame;
+
+/// Why a record could not be exported.
+#[derive(Debug, Error)]
+pub enum ExportError {
+    /// A file of the record could not be read, or the output written.
+    #[error("{}: {cause}", file.display())]
+    Io {
+        /// The file.
+        file: PathBuf,
+        /// The operating system's error.
+        cause: std::io::Error,
+    },
+    /// `rig.json` or `meta.json` is missing what the export needs, or is not the record's.
+    #[error("{}: {reason}", file.display())]
+    Meta {
+        /// The file.
+        file: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+    /// `bus.log` does not read as a candump log.
+    #[error(transparent)]
+    Log(#[from] TraceError),
+    /// A line of the record the target format cannot carry, or that is not a record's.
+    #[error("{}:{line}: {reason}", file.display())]
+    Unsupported {
+        /// The record's file.
+        file: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// Why.
+        reason: String,
+    },
+    /// The output format's writer refused (a value it cannot hold).
+    #[error("{}: {reason}", file.display())]
+    Write {
+        /// The output file.
+        file: PathBuf,
+        /// What it refused.
+        reason: String,
+    },
+}
+
+/// The log formats a rig record exports to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    /// candump `-L` (`(sec.usec) iface id#data`).
+    Log,
+    /// Vector ASC, `timestamps absolute` from the record's start.
+    Asc,
+    /// Vector BLF: classic frames as CAN messages (type 1), FD frames as CAN FD messages
+    /// (type 100), Tx on channel 1, 1 ns time stamps from the record's start.
+    Blf,
+}
+
+/// Reports how far an export has come: (bytes of the record read, its total).
+pub type Progress<'a> = &'a mut dyn FnMut(u64, u64);
+
+/// The output, written to `<out>.part` and renamed over `out` by [`Output::commit`].
+pub(crate) struct Output {
+    out: PathBuf,
+    part: PathBuf,
+    done: bool,
+}
+
+impl Output {
+    pub(crate) fn create(out: &Path) -> Result<(Self, BufWriter<File>), ExportError> {
+        let mut name = out.file_name().unwrap_or_default().to_os_string();
+        name.push(".part");
+        let part = out.with_file_name(name);
+        let f = File::create(&part).map_err(|cause| ExportError::Io {
+            file: part.clone(),
+            cause,
+        })?;
+        Ok((
+            Self {
+                out: out.to_path_buf(),
+                part,
+                done: false,
+            },
+            BufWriter::with_capacity(1 << 20, f),
+        ))
+    }
+
+    pub(crate) fn io(&self) -> impl Fn(std::io::Error) -> ExportError + '_ {
+        |cause| ExportError::Io {
+            file: self.out.clone(),
+            cause,
+        }
+    }
+
+    pub(crate) fn commit(mut self, mut w: BufWriter<File>) -> Result<(), ExportError> {
+        w.flush().map_err(self.io())?;
+        let f = w.into_inner().map_err(|e| ExportError::Io {
+            file: self.out.clone(),
+            cause: e.into_error(),
+        })?;
+        f.sync_all().map_err(self.io())?;
+        std::fs::rename(&self.part, &self.out).map_err(self.io())?;
+        self.done = true;
+        Ok(())
+    }
+}
+
+impl Drop for Output {
+    fn drop(&mut self) {
+        if !self.done {
+            let _ = std::fs::remove_file(&self.part);
+        }
+    }
+}
+
+/// A rig record's `rig.json`: the IDs one side sent, the start, the interface.
+fn rig_meta(dir: &Path, side: Side) -> Result<(Vec<(u32, bool)>, u64, String), ExportError> {
+    let mp = dir.join("rig.json");
+    let meta_text =
+        crate::files::read_text_bounded(&mp, crate::files::MAX_CONFIG_BYTES).map_err(|cause| {
+            ExportError::Io {
+                file: mp.clone(),
+                cause,
+            }
+        })?;
+    let bad = |reason: String| ExportError::Meta {
+        file: mp.clone(),
+        reason,
+    };
+    let meta: serde_json::Value =
+        serde_json::from_str(&meta_text).map_err(|e| bad(format!("not JSON: {e}")))?;
+    if meta["format"] != RIG_FORMAT {
+        return Err(bad(format!(
+            "format {}: expected \"{RIG_FORMAT}\"",
+            meta["format"]
+        )));
+    }
+    let key = match side {
+        Side::Rig => "rig_tx_ids",
+        Side::Emulator => "emulator_tx_ids",
+    };
+    let ids: Vec<(u32, bool)> = meta[key]
+        .as_array()
+        .ok_or_else(|| bad(format!("no `{key}` list")))?
+        .iter()
+        .map(|v| {
+            let s = v.as_str().unwrap_or("");
+            u32::from_str_radix(s, 16)
+                .ok()
+                .filter(|_| s.len() == 3 || s.len() == 8)
+                .map(|id| (id, s.len() == 8))
+                .ok_or_else(|| bad(format!("`{key}`: `{v}` is not a candump ID")))
+        })
+        .collect::<Result<_, _>>()?;
+    let epoch_ns = meta["epoch_ns"]
+        .as_u64()
+        .ok_or_else(|| bad("no `epoch_ns`".into()))?;
+    let iface = meta["iface"]
+        .as_str()
+        .ok_or_else(|| bad("no `iface`".into()))?
+        .to_string();
+    Ok((ids, epoch_ns, iface))
+}
+
+/// One side of the rig record in `dir` written to `out` in `format`; `iface` renames the
+/// interface of a candump log (default: the one the record names). Returns the number of
+/// frames written.
+pub fn export(
+    dir: &Path,
+    side: Side,
+    iface: Option<&str>,
+    format: Format,
+    out: &Path,
+    progress: Progress,
+) -> Result<usize, ExportError> {
+    let (ids, epoch_ns, rec_iface) = rig_meta(dir, side)?;
+    let iface = iface.unwrap_or(&rec_iface);
+    let lp = dir.join("bus.log");
+    let log = crate::files::open_bounded(&lp, crate::files::MAX_TRACE_BYTES).map_err(|cause| {
+        ExportError::Io {
+            file: lp.clone(),
+            cause,
+        }
+    })?;
+    let total = log.metadata().map(|m| m.len()).unwrap_or(0);
+    let mut log = BufReader::with_capacity(1 << 20, log);
+    let (output, w) = Output::create(out)?;
+    let io = output.io();
+    let t0_us = epoch_ns / 1000;
+    let mut sink = match format {
+        Format::Log => Sink::Log(w),
+        Format::Asc => {
+            let mut w = w;
+            let date = asc_date(epoch_ns);
+            write!(
+                w,
+                "date {date}\nbase hex  timestamps absolute\ninternal events logged\n\
+                 // version 9.0.0\nBegin Triggerblock {date}\n   0.000000 Start of measurement\n"
+            )
+            .map_err(&io)?;
+            Sink::Asc(w)
+        }
+        Format::Blf => Sink::Blf(
+            leafhil_formats::blf::Writer::new(w, epoch_ns / 1_000_000).map_err(|e| {
+                ExportError::Write {
+                    file: out.to_path_buf(),
+                    reason: e.to_string(),
+                }
+            })?,
+        ),
+    };
+    let start_ms_ns = (epoch_ns / 1_000_000) * 1_000_000;
+    let mut n = 0;
+    let mut line = String::new();
+    let mut read = 0u64;
+    let mut li = 0;
+    loop {
+        line.clear();
+        let got = log.read_line(&mut line).map_err(|cause| ExportError::Io {
+            file: lp.clone(),
+            cause,
+        })?;
+        if got == 0 {
+            break;
+        }
+        li += 1;
+        read += got as u64;
+        if li % 65_536 == 0 {
+            progress(read, total);
+        }
+        let Some(CandumpItem::Data { t_us, frame: f }) = parse_candump_line(&lp, li, &line)? else {
+            continue;
+        };
+        if !ids.contains(&(f.raw_id(), f.is_extended())) {
+            continue;
+        }
+        n += 1;
+        sink.frame(&lp, li, iface, (t_us, t0_us, start_ms_ns), &f, out)?;
+    }
+    progress(read, total);
+    let w = match sink {
+        Sink::Log(w) => w,
+        Sink::Asc(mut w) => {
+            w.write_all(b"End TriggerBlock\n").map_err(&io)?;
+            w
+        }
+        Sink::Blf(b) => {
+            b.finish()
+                .map_err(|e| ExportError::Write {
+                    file: out.to_path_buf(),
+                    reason: e.to_string(),
+                })?
+                .0
+        }
+    };
+    drop(io);
+    output.commit(w)?;
+    Ok(n)
+}
+
+enum Sink {
+    Log(BufWriter<File>),
+    Asc(BufWriter<File>),
+    Blf(leafhil_formats::blf::Writer<BufWriter<File>>),
+}
+
+impl Sink {
+    /// Writes one frame; `t` is (its time, the record's start in µs, the start's whole ms in
+    /// ns).
+    fn frame(
+        &mut self,
+        lp: &Path,
+        li: usize,
+        iface: &str,
+        (t_us, t0_us, start_ms_ns): (u64, u64, u64),
+        f: &Frame,
+        out: &Path,
+    ) -> Result<(), ExportError> {
+        let io = |cause| ExportError::Io {
+            file: out.to_path_buf(),
+            cause,
+        };
+        match self {
+            Sink::Log(w) => writeln!(
+                w,
+                "({}.{:06}) {iface} {}",
+                t_us / 1_000_000,
+                t_us % 1_000_000,
+                crate::can::frame::candump_text(f)
+            )
+            .map_err(io),
+            Sink::Asc(w) => {
+                if f.is_fd() {
+                    return Err(ExportError::Unsupported {
+                        file: lp.to_path_buf(),
+                        line: li,
+                        reason: "CAN FD frames are not exported to ASC: use --format log or blf"
+                            .into(),
+                    });
+                }
+                let id = if f.is_extended() {
+                    format!("{:X}x", f.raw_id())
+                } else {
+                    format!("{:X}", f.raw_id())
+                };
+                let rel = t_us.saturating_sub(t0_us);
+                write!(
+                    w,
+                    "{:>4}.{:06} 1  {id:<15} Tx   d {}",
+                    rel / 1_000_000,
+                    rel % 1_000_000,
+                    f.data().len()
+                )
+                .map_err(io)?;
+                for b in f.data() {
+                    write!(w, " {b:02X}").map_err(io)?;
+                }
+                writeln!(w).map_err(io)
+            }
+            Sink::Blf(b) => {
+                let t_ns = t_us.saturating_mul(1000).saturating_sub(start_ms_ns);
+                let m = leafhil_formats::blf::CanMessage::new(
+                    t_ns,
+                    1,
+                    (f.raw_id(), f.is_extended()),
+                    f.is_fd(),
+                    f.data(),
+                )
+                .and_then(|m| b.push(&m));
+                m.map_err(|e| ExportError::Write {
+                    file: out.to_path_buf(),
+                    reason: format!("{}:{li}: {e}", lp.display()),
+                })
+            }
+        }
+    }
+}
+
+/// `Mon Dec 14 10:00:00.000 pm 2026` (UTC), the ASC header's date.
+fn asc_date(epoch_ns: u64) -> String {
+    let secs = epoch_ns / 1_000_000_000;
+    let ms = (epoch_ns / 1_000_000) % 1000;
+    let days = (secs / 86_400) as i64;
+    let sod = secs % 86_400;
+    // Civil date from days since 1970-01-01 (H. Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    const WD: [&str; 7] = ["Thu", "Fri", "Sat", "Sun", "Mon", "Tue", "Wed"];
+    const MON: [&str; 12] = [
+        "Jan", "Feb", "Mar", "Apr", "May", "Jun", "Jul", "Aug", "Sep", "Oct", "Nov", "Dec",
+    ];
+    let (h, mi, s) = (sod / 3600, (sod / 60) % 60, sod % 60);
+    let (h12, ampm) = match h {
+        0 => (12, "am"),
+        1..=11 => (h, "am"),
+        12 => (12, "pm"),
+        _ => (h - 12, "pm"),
+    };
+    format!(
+        "{} {} {d:02} {h12:02}:{mi:02}:{s:02}.{ms:03} {ampm} {y}",
+        WD[days.rem_euclid(7) as usize],
+        MON[(m - 1) as usize]
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn asc_date_is_the_calendar_date() {
+        // 2026-12-14 22:03:26.5 UTC, a Monday.
+        let ns = 1_797_285_806_500_000_000u64;
+        assert_eq!(super::asc_date(ns), "Mon Dec 14 10:03:26.500 pm 2026");
+        assert_eq!(super::asc_date(0), "Thu Jan 01 12:00:00.000 am 1970");
+    }
+}

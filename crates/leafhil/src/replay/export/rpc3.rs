@@ -1,0 +1,292 @@
+//! A loop record's ports as an MTS RPC-III time history (what RPC Pro, nCode and the
+//! `rpc3-file` package read): one channel per port, named as `loop.csv` names it
+//! (`out:z.fz_n`), with the model port's unit, `DELTA_T` the loop's step.
+//!
+//! RPC-III has no time channel: samples are uniform. A cycle an overrun skipped (a gap in
+//! `t_ns`) is filled by holding the last row — what the rig saw on the bus — and counted, so
+//! the caller says so. Two streaming passes over `loop.csv`: the first finds the length and
+//! each channel's range (the int16 scale must be in the header before the data), the second
+//! writes; one data group in memory.
+
+use std::io::{BufRead, BufReader, Seek, SeekFrom};
+use std::path::Path;
+
+use leafhil_formats::rpc3::{self, Channel, DataType, Spec};
+
+use super::{ExportError, Output, Progress};
+
+/// What an RPC-III export wrote.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rpc3Export {
+    /// Samples per channel written.
+    pub samples: u64,
+    /// Of those, cycles the record skipped (overruns) that hold the last row.
+    pub held: u64,
+    /// The channels, as `loop.csv` names them, with their units.
+    pub channels: Vec<(String, String)>,
+}
+
+/// The columns `wanted` names, as (column index, name, unit): a `loop.csv` column name
+/// (`out:z.fz_n`, `in:z.z_mm`) or a bare port name, an output before an input; none given
+/// means every output.
+fn columns(
+    header: &[&str],
+    wanted: &[String],
+    model: &dyn crate::model::Model,
+    file: &Path,
+) -> Result<Vec<(usize, String, String)>, ExportError> {
+    let unit_of = |col: &str| -> Option<String> {
+        let (side, name) = col.split_once(':')?;
+        let ports = match side {
+            "in" => model.inputs(),
+            "out" => model.outputs(),
+            _ => return None,
+        };
+        ports
+            .iter()
+            .find(|p| p.name == name)
+            .map(|p| p.unit.to_string())
+    };
+    let names: Vec<String> = if wanted.is_empty() {
+        header
+            .iter()
+            .filter(|h| h.starts_with("out:"))
+            .map(|h| (*h).to_string())
+            .collect()
+    } else {
+        wanted
+            .iter()
+            .map(|w| {
+                if w.contains(':') {
+                    w.clone()
+                } else if header.contains(&format!("out:{w}").as_str()) {
+                    format!("out:{w}")
+                } else {
+                    format!("in:{w}")
+                }
+            })
+            .collect()
+    };
+    names
+        .into_iter()
+        .map(|n| {
+            let i =
+                header
+                    .iter()
+                    .position(|h| *h == n)
+                    .ok_or_else(|| ExportError::Unsupported {
+                        file: file.to_path_buf(),
+                        line: 1,
+                        reason: format!(
+                            "no column `{n}` (the record's ports are {})",
+                            header[2..].join(", ")
+                        ),
+                    })?;
+            let unit = unit_of(&n).unwrap_or_default();
+            Ok((i, n, unit))
+        })
+        .collect()
+}
+
+/// Parses the fields `cols` (and `t_ns`, field 1) of one `loop.csv` row into `vals`.
+fn parse_row(
+    line: &str,
+    width: usize,
+    cols: &[(usize, String, String)],
+    vals: &mut [f64],
+    (file, li): (&Path, usize),
+) -> Result<u64, ExportError> {
+    let bad = |reason: String| ExportError::Unsupported {
+        file: file.to_path_buf(),
+        line: li,
+        reason,
+    };
+    let f: Vec<&str> = line.trim_end().split(',').collect();
+    if f.len() != width {
+        return Err(bad(format!("{} fields, the header has {width}", f.len())));
+    }
+    let t = f[1]
+        .parse::<u64>()
+        .map_err(|_| bad(format!("t_ns `{}` is not a whole number", f[1])))?;
+    for (v, (i, name, _)) in vals.iter_mut().zip(cols) {
+        *v = f[*i]
+            .parse::<f64>()
+            .map_err(|_| bad(format!("`{name}` = `{}` is not a number", f[*i])))?;
+    }
+    Ok(t)
+}
+
+/// The loop record in `dir` written to `out` as an RPC-III time history of the ports
+/// `ports` (every output when empty), stored as `data`.
+pub fn export_rpc3(
+    dir: &Path,
+    ports: &[String],
+    data: DataType,
+    out: &Path,
+    progress: Progress,
+) -> Result<Rpc3Export, ExportError> {
+    let mp = dir.join("meta.json");
+    let meta: serde_json::Value =
+        crate::files::read_text_bounded(&mp, crate::files::MAX_CONFIG_BYTES)
+            .map_err(|cause| ExportError::Io {
+                file: mp.clone(),
+                cause,
+            })
+            .and_then(|t| {
+                serde_json::from_str(&t).map_err(|e| ExportError::Meta {
+                    file: mp.clone(),
+                    reason: format!("not JSON: {e}"),
+                })
+            })?;
+    let step_ns = meta["step_ns"]
+        .as_u64()
+        .filter(|&s| s > 0)
+        .ok_or_else(|| ExportError::Meta {
+            file: mp.clone(),
+            reason: "no `step_ns` (a whole number of ns > 0): not a loop record".into(),
+        })?;
+    let model_path = dir.join("model.toml");
+    let model = crate::config::load(&model_path)
+        .map_err(|e| ExportError::Meta {
+            file: model_path.clone(),
+            reason: e.to_string(),
+        })?
+        .into_model();
+    let lp = dir.join("loop.csv");
+    let io = |cause| ExportError::Io {
+        file: lp.clone(),
+        cause,
+    };
+    let file = crate::files::open_bounded(&lp, crate::files::MAX_TRACE_BYTES).map_err(io)?;
+    let total = file.metadata().map(|m| m.len()).unwrap_or(0);
+    let mut r = BufReader::with_capacity(1 << 20, file);
+    let mut header = String::new();
+    r.read_line(&mut header).map_err(io)?;
+    let head: Vec<&str> = header.trim_end().split(',').collect();
+    if head.len() < 2 || head[0] != "cycle" || head[1] != "t_ns" {
+        return Err(ExportError::Unsupported {
+            file: lp.clone(),
+            line: 1,
+            reason: "not a loop record's header (`cycle,t_ns,…`)".into(),
+        });
+    }
+    let cols = columns(&head, ports, model.as_ref(), &lp)?;
+    let width = head.len();
+    let hlen = header.len() as u64;
+    // Pass 1: the span, the gaps, each channel's range.
+    let mut vals = vec![0.0; cols.len()];
+    let mut lo = vec![f64::INFINITY; cols.len()];
+    let mut hi = vec![f64::NEG_INFINITY; cols.len()];
+    let (mut first, mut last) = (None::<u64>, 0u64);
+    let mut line = String::new();
+    let (mut li, mut read) = (1usize, hlen);
+    let mut held = 0u64;
+    loop {
+        line.clear();
+        let got = r.read_line(&mut line).map_err(io)?;
+        if got == 0 {
+            break;
+        }
+        li += 1;
+        read += got as u64;
+        if li % 65_536 == 0 {
+            progress(read, 2 * total);
+        }
+        let t = parse_row(&line, width, &cols, &mut vals, (&lp, li))?;
+        if let Some(f) = first {
+            let bad = |reason: String| ExportError::Unsupported {
+                file: lp.clone(),
+                line: li,
+                reason,
+            };
+            if t <= last || (t - f) % step_ns != 0 {
+                return Err(bad(format!(
+                    "t_ns {t} after {last}: not a later cycle of the {step_ns} ns step"
+                )));
+            }
+            held += (t - last) / step_ns - 1;
+        } else {
+            first = Some(t);
+        }
+        last = t;
+        for ((v, l), h) in vals.iter().zip(&mut lo).zip(&mut hi) {
+            *l = l.min(*v);
+            *h = h.max(*v);
+        }
+    }
+    let Some(first) = first else {
+        return Err(ExportError::Unsupported {
+            file: lp.clone(),
+            line: li,
+            reason: "the record holds no cycles".into(),
+        });
+    };
+    let samples = (last - first) / step_ns + 1;
+    let channels: Vec<Channel> = cols
+        .iter()
+        .zip(lo.iter().zip(&hi))
+        .map(|((_, name, unit), (&l, &h))| Channel {
+            name: name.clone(),
+            unit: unit.clone(),
+            scale: rpc3::int16_scale(l.abs().max(h.abs())),
+            limits: (l, h),
+        })
+        .collect();
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let spec = Spec {
+        delta_t: step_ns as f64 * 1e-9,
+        data_type: data,
+        time_type: "RESPONSE",
+        channels,
+        samples,
+        extra: vec![
+            ("DATE".into(), rpc3::date_text(now)),
+            (
+                "OPERATION".into(),
+                format!("leafhil {} export", env!("CARGO_PKG_VERSION")),
+            ),
+        ],
+    };
+    // Pass 2: write, holding the last row over gaps.
+    r.seek(SeekFrom::Start(hlen)).map_err(io)?;
+    let (output, w) = Output::create(out)?;
+    let refused = |e: rpc3::Rpc3Error| ExportError::Write {
+        file: out.to_path_buf(),
+        reason: e.to_string(),
+    };
+    let mut wr = rpc3::Writer::new(w, spec).map_err(refused)?;
+    let (mut li, mut read) = (1usize, hlen);
+    let mut prev: Option<u64> = None;
+    let mut row = vec![0.0; cols.len()];
+    loop {
+        line.clear();
+        let got = r.read_line(&mut line).map_err(io)?;
+        if got == 0 {
+            break;
+        }
+        li += 1;
+        read += got as u64;
+        if li % 65_536 == 0 {
+            progress(total + read, 2 * total);
+        }
+        let t = parse_row(&line, width, &cols, &mut vals, (&lp, li))?;
+        if let Some(p) = prev {
+            for _ in 1..(t - p) / step_ns {
+                wr.push(&row).map_err(refused)?;
+            }
+        }
+        row.copy_from_slice(&vals);
+        wr.push(&row).map_err(refused)?;
+        prev = Some(t);
+    }
+    progress(2 * total, 2 * total);
+    let w = wr.finish().map_err(refused)?;
+    output.commit(w)?;
+    Ok(Rpc3Export {
+        samples,
+        held,
+        channels: cols.into_iter().map(|(_, n, u)| (n, u)).collect(),
+    })
+}
