@@ -383,13 +383,14 @@ pub fn parse_candump_line(
             bad(path, n, what)
         })?
         .ok_or_else(|| bad(path, n, "empty line"))?;
-    let (id, ext, data): (u32, bool, &[u8]) = match &rec.frame {
+    // A CAN FD frame stays FD however short: `##` says so, whatever its length.
+    let frame = match &rec.frame {
         CanAnyFrame::Remote(_) => return Ok(Some(CandumpItem::Remote)),
         CanAnyFrame::Error(_) => return Ok(Some(CandumpItem::Error)),
-        CanAnyFrame::Normal(f) => (f.raw_id(), f.is_extended(), f.data()),
-        CanAnyFrame::Fd(f) => (f.raw_id(), f.is_extended(), f.data()),
-    };
-    let frame = Frame::new(id, ext, data).map_err(|e| bad(path, n, e.to_string()))?;
+        CanAnyFrame::Normal(f) => Frame::new(f.raw_id(), f.is_extended(), f.data()),
+        CanAnyFrame::Fd(f) => Frame::new_fd(f.raw_id(), f.is_extended(), f.data()),
+    }
+    .map_err(|e| bad(path, n, e.to_string()))?;
     Ok(Some(CandumpItem::Data {
         t_us: rec.t_us,
         frame,
