@@ -9,32 +9,10 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
-struct Scratch(PathBuf);
-
-impl Scratch {
-    fn new(name: &str) -> Self {
-        let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
-            .join(format!("formats-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        Self(d)
-    }
-    fn p(&self, f: &str) -> PathBuf {
-        self.0.join(f)
-    }
-    fn s(&self, f: &str) -> String {
-        self.p(f).display().to_string()
-    }
-}
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
+use common::Scratch;
 
 fn py(args: &[&str]) -> String {
     let out = common::output_within(
@@ -77,7 +55,7 @@ fn same_file(a: &Path, b: &Path) {
 
 #[test]
 fn python_can_reads_our_blf_and_its_blf_replays_like_the_candump_log() {
-    let d = Scratch::new("blf");
+    let d = Scratch::new("formats-blf");
     leafhil_ok(&[
         "replay",
         "config/loadcases/K1.toml",
@@ -152,7 +130,7 @@ fn python_can_reads_our_blf_and_its_blf_replays_like_the_candump_log() {
 fn python_can_reads_fd_and_29_bit_frames_from_our_blf() {
     // A rig record made by hand: CAN FD frames of every length, 29-bit IDs, remote and error
     // frames (not exported: they are nobody's commands).
-    let d = Scratch::new("blf-fd");
+    let d = Scratch::new("formats-blf-fd");
     let rec = d.p("rec");
     std::fs::create_dir_all(&rec).unwrap();
     std::fs::write(
@@ -223,7 +201,7 @@ fn python_can_reads_fd_and_29_bit_frames_from_our_blf() {
 
 #[test]
 fn rpc3_file_reads_our_responses_and_its_drive_file_replays_like_the_csv_trace() {
-    let d = Scratch::new("rpc");
+    let d = Scratch::new("formats-rpc");
     leafhil_ok(&[
         "replay",
         "config/loadcases/K1.toml",

@@ -3,7 +3,9 @@
 //! and ASC logs, CSV traces, records, and XCP-on-UDP datagrams (as hex lines, one datagram
 //! each) into the XCP slave over a live memory map. Each input is mutated (bytes flipped, inserted,
 //! deleted; numbers swapped for extremes; lines dropped or doubled; multibyte text; cuts)
-//! and fed to its parser on a worker thread: a panic or a case that takes over 20 s fails
+//! and fed to its parser on a worker thread. BLF logs and RPC-III files (seeded with files
+//! python-can and rpc3-file wrote, and ours) go through their streaming readers, mutated at
+//! the byte level (32-bit fields set to extremes among the flips, cuts and copies): a panic or a case that takes over 20 s fails
 //! the test, and the input is kept under `tests/fixtures/fuzz/` as a regression fixture
 //! (every file there is replayed first, through the entry point its name starts with).
 //!
@@ -384,9 +386,14 @@ fn entries() -> Vec<(&'static str, Entry, Vec<String>, usize)> {
 
 /// Runs `f(input)` on a worker; `Err` with what happened if it panicked or hung.
 fn run_guarded(f: Entry, input: String) -> Result<(), String> {
+    run_job(move || f(&input))
+}
+
+/// Runs `job` on a worker thread: `Err` if it panicked (with its message) or took over 20 s.
+fn run_job(job: impl FnOnce() + Send + 'static) -> Result<(), String> {
     let (tx, rx) = mpsc::channel();
     std::thread::spawn(move || {
-        let r = std::panic::catch_unwind(|| f(&input));
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(job));
         let _ = tx.send(r.map_err(|p| {
             p.downcast_ref::<String>()
                 .cloned()
@@ -439,8 +446,16 @@ fn kept_crashes_stay_fixed() {
     );
 }
 
-#[test]
-fn mutated_inputs_never_panic_or_hang() {
+/// Runs a seeded campaign over `table` (name, entry, seeds, cases): each case a mutation of a
+/// seed through `run`; a failing input is kept under [`new_crashes`] as `<name>-<seed>-<i>.<ext>`.
+/// `LEAFHIL_FUZZ_CASES` overrides every budget, `LEAFHIL_FUZZ_SEED` the seed. Returns the
+/// cases run and the failures.
+fn campaign<E: Copy, T: Clone + AsRef<[u8]>>(
+    table: Vec<(&'static str, E, Vec<T>, usize)>,
+    mutate: impl Fn(&T, &mut Rng) -> T,
+    run: impl Fn(E, T) -> Result<(), String>,
+    ext: &str,
+) -> (usize, Vec<String>) {
     let scale: usize = std::env::var("LEAFHIL_FUZZ_CASES")
         .ok()
         .and_then(|v| v.parse().ok())
@@ -454,22 +469,167 @@ fn mutated_inputs_never_panic_or_hang() {
     let mut r = Rng(TestRng::from_seed(RngAlgorithm::ChaCha, &seed_bytes));
     let mut failures = Vec::new();
     let mut total = 0;
-    for (name, f, seeds, budget) in entries() {
+    for (name, f, seeds, budget) in table {
         let cases = if scale > 0 { scale } else { budget };
         for i in 0..cases {
-            let base = &seeds[i % seeds.len()];
-            let input = mutate(base, &mut r);
+            let input = mutate(&seeds[i % seeds.len()], &mut r);
             total += 1;
-            if let Err(e) = run_guarded(f, input.clone()) {
+            if let Err(e) = run(f, input.clone()) {
                 let _ = std::fs::create_dir_all(new_crashes());
-                let keep = new_crashes().join(format!("{name}-{seed}-{i}.txt"));
-                let _ = std::fs::write(&keep, &input);
+                let keep = new_crashes().join(format!("{name}-{seed}-{i}.{ext}"));
+                let _ = std::fs::write(&keep, input.as_ref());
                 failures.push(format!("{name} case {i}: {e} (kept as {})", keep.display()));
             }
         }
     }
+    (total, failures)
+}
+
+#[test]
+fn mutated_inputs_never_panic_or_hang() {
+    let (total, failures) = campaign(entries(), |s: &String, r| mutate(s, r), run_guarded, "txt");
     eprintln!(
         "fuzz: {total} mutated inputs through 9 entry points, {} failures",
+        failures.len()
+    );
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+type BinEntry = fn(&[u8]);
+
+/// A BLF from bytes through the streaming reader to its end.
+fn blf(b: &[u8]) {
+    if let Ok(r) = leafhil_formats::blf::Reader::new(std::io::Cursor::new(b)) {
+        for o in r {
+            if o.is_err() {
+                break;
+            }
+        }
+    }
+}
+
+/// An RPC-III file from bytes: header, length check, every channel's data.
+fn rpc3(b: &[u8]) {
+    let mut c = std::io::Cursor::new(b);
+    if let Ok(h) = leafhil_formats::rpc3::read_header(&mut c)
+        && h.check_len(b.len() as u64).is_ok()
+    {
+        let all: Vec<usize> = (0..h.channels.len()).collect();
+        let mut n = 0u64;
+        let _ = leafhil_formats::rpc3::read_data(&mut c, &h, &all, |_, v| {
+            assert_eq!(v.len(), all.len());
+            n += 1;
+        });
+        assert!(n <= h.samples);
+    }
+}
+
+/// One byte-level mutation: flips, 32-bit fields set to extremes (sizes, counts, offsets),
+/// cuts, insertions, deletions, duplicated spans.
+fn mutate_bytes(b: &[u8], r: &mut Rng) -> Vec<u8> {
+    let mut v = b.to_vec();
+    for _ in 0..1 + r.below(3) {
+        if v.is_empty() {
+            v.push(0);
+        }
+        let at = r.below(v.len());
+        match r.below(6) {
+            0 => v[at] ^= 1 << r.below(8),
+            1 => {
+                let x = [0u32, 1, 0x7FFF_FFFF, u32::MAX, 0x1_0000, 144, 512][r.below(7)];
+                let at = at & !3;
+                for (i, byte) in x.to_le_bytes().iter().enumerate() {
+                    if let Some(p) = v.get_mut(at + i) {
+                        *p = *byte;
+                    }
+                }
+            }
+            2 => v.truncate(at),
+            3 => {
+                let junk: Vec<u8> = (0..1 + r.below(16)).map(|_| r.below(256) as u8).collect();
+                v.splice(at..at, junk);
+            }
+            4 => {
+                let end = (at + 1 + r.below(64)).min(v.len());
+                v.drain(at..end);
+            }
+            _ => {
+                let end = (at + 1 + r.below(64)).min(v.len());
+                let span = v[at..end].to_vec();
+                v.splice(at..at, span);
+            }
+        }
+    }
+    v
+}
+
+/// The binary entry points, their seeds (files python-can and rpc3-file wrote, and ours)
+/// and their budgets.
+fn bin_entries() -> Vec<(&'static str, BinEntry, Vec<Vec<u8>>, usize)> {
+    let fix = |f: &str| std::fs::read(Path::new("tests/fixtures/formats").join(f)).unwrap();
+    // Ours: a compressed BLF of a few frames, classic and FD.
+    let mut w =
+        leafhil_formats::blf::Writer::new(std::io::Cursor::new(Vec::new()), 1_797_285_806_000)
+            .unwrap();
+    for i in 0..40u64 {
+        let data = vec![i as u8; if i % 2 == 0 { 8 } else { 24 }];
+        let m = leafhil_formats::blf::CanMessage::new(
+            i * 1_000_000,
+            1,
+            (0x100, false),
+            i % 2 == 1,
+            &data,
+        )
+        .unwrap();
+        w.push(&m).unwrap();
+    }
+    let ours_blf = w.finish().unwrap().0.into_inner();
+    vec![
+        (
+            "blf",
+            blf as BinEntry,
+            vec![fix("python_can_4.6.1.blf"), ours_blf],
+            1500,
+        ),
+        (
+            "rpc3",
+            rpc3 as BinEntry,
+            vec![
+                fix("rpc3_file_1.0.0rc6_int16.rsp"),
+                fix("rpc3_file_1.0.0rc6_float.rsp"),
+            ],
+            1500,
+        ),
+    ]
+}
+
+fn run_guarded_bin(f: BinEntry, input: Vec<u8>) -> Result<(), String> {
+    run_job(move || f(&input))
+}
+
+#[test]
+fn mutated_binary_files_never_panic_or_hang() {
+    let table = bin_entries();
+    // Kept crash inputs first (`blf-*.bin`, `rpc3-*.bin` under tests/fixtures/fuzz).
+    for e in std::fs::read_dir(fixtures()).unwrap() {
+        let p = e.unwrap().path();
+        let name = p.file_name().unwrap().to_string_lossy().to_string();
+        if let Some((_, f, _, _)) = table
+            .iter()
+            .find(|(k, ..)| name.starts_with(&format!("{k}-")))
+        {
+            run_guarded_bin(*f, std::fs::read(&p).unwrap())
+                .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        }
+    }
+    let (total, failures) = campaign(
+        table,
+        |b: &Vec<u8>, r| mutate_bytes(b, r),
+        run_guarded_bin,
+        "bin",
+    );
+    eprintln!(
+        "fuzz: {total} mutated binary files, {} failures",
         failures.len()
     );
     assert!(failures.is_empty(), "{}", failures.join("\n"));

@@ -526,3 +526,34 @@ pub fn export_text(
     std::fs::remove_file(&out).unwrap();
     (text, n)
 }
+
+/// A scratch folder under the build's temporary directory, removed with everything in it
+/// when the guard drops, however the test ends.
+#[allow(dead_code)]
+pub struct Scratch(pub std::path::PathBuf);
+
+#[allow(dead_code)]
+impl Scratch {
+    /// `CARGO_TARGET_TMPDIR/<name>-<pid>`, empty.
+    pub fn new(name: &str) -> Self {
+        let d = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+            .join(format!("{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        Self(d)
+    }
+    /// A path inside it.
+    pub fn p(&self, f: &str) -> std::path::PathBuf {
+        self.0.join(f)
+    }
+    /// A path inside it, as text for a command line.
+    pub fn s(&self, f: &str) -> String {
+        self.p(f).display().to_string()
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}

@@ -27,6 +27,9 @@ const KEY: usize = 32;
 pub const MAX_HEADER_BLOCKS: u64 = 1024;
 /// Channels a reader accepts at most.
 pub const MAX_CHANNELS: u64 = 4096;
+/// The largest data group (every channel's `PTS_PER_GROUP` points) a reader accepts
+/// \[bytes\]: what it holds in memory at once.
+pub const MAX_GROUP_BYTES: u64 = 256 << 20;
 /// The full scale of int16 data `rpc3-file` and MTS tools write (2^15 − 16).
 pub const INT_FULL_SCALE: f64 = 32_752.0;
 /// Points per frame (and per group) this writer uses.
@@ -356,6 +359,17 @@ pub fn read_header(r: &mut impl Read) -> Result<Header, Rpc3Error> {
                 ),
             )
         })?;
+    // A reader holds one group of every channel: bound it before anyone allocates it.
+    let group_bytes = ppg * nch * data_type.size();
+    if group_bytes > MAX_GROUP_BYTES {
+        return Err(bad(
+            at,
+            format!(
+                "a data group of {nch} channels × {ppg} points is {group_bytes} bytes: at most \
+                 {MAX_GROUP_BYTES}"
+            ),
+        ));
+    }
     let samples = match find("SAMPLES") {
         Some((at, v)) => int(at, "SAMPLES", v, 1, total)?,
         None => total,

@@ -87,6 +87,9 @@ fn port_of_name<'a>(name: &str, ports: &[(&'a str, &'a str)]) -> Option<usize> {
     ports.iter().position(|(p, _)| *p == n)
 }
 
+/// The bindings (port index, binding) and the channels nothing took (number, name).
+type Bindings = (Vec<(usize, Bound)>, Vec<(usize, String)>);
+
 /// Binds the header's channels to ports: by the map at `map` (its errors name line, key and
 /// value), else by name.
 fn bind(
@@ -94,7 +97,7 @@ fn bind(
     h: &rpc3::Header,
     map: Option<&Path>,
     ports: &[(&str, &str)],
-) -> Result<(Vec<(usize, Bound)>, Vec<(usize, String)>), TraceError> {
+) -> Result<Bindings, TraceError> {
     let mut bound: Vec<(usize, Bound)> = Vec::new();
     let mut unbound = Vec::new();
     let Some(map) = map else {

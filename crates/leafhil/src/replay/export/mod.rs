@@ -131,8 +131,12 @@ impl Drop for Output {
     }
 }
 
-/// A rig record's `rig.json`: the IDs one side sent, the start, the interface.
-fn rig_meta(dir: &Path, side: Side) -> Result<(Vec<(u32, bool)>, u64, String), ExportError> {
+/// What `rig.json` says: the IDs (and 29-bit flags) one side sent, the start \[ns since the
+/// Unix epoch\], the interface.
+type RigMeta = (Vec<(u32, bool)>, u64, String);
+
+/// A rig record's `rig.json`, read for one side.
+fn rig_meta(dir: &Path, side: Side) -> Result<RigMeta, ExportError> {
     let mp = dir.join("rig.json");
     let meta_text =
         crate::files::read_text_bounded(&mp, crate::files::MAX_CONFIG_BYTES).map_err(|cause| {
