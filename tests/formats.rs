@@ -278,6 +278,35 @@ fn an_rpc3_export_holds_over_a_gap_and_a_failed_export_leaves_nothing() {
     ]);
     assert!(!ok && err.contains("no column `in:z.nope`"), "{err}");
     assert!(!bad.exists() && !s.p("bad.rsp.part").exists());
+    // MF4 of the record (with the gap: the master has its hole), then a row that is not
+    // numbers: refused by line, nothing left behind.
+    let m = s.p("k1.mf4");
+    let (ok, out, err) = common::leafhil(&[
+        "export",
+        &k,
+        "--format",
+        "mf4",
+        "-o",
+        &m.display().to_string(),
+        "--quiet",
+    ]);
+    assert!(
+        ok && out.contains("6999 cycles, 0 events, 14915 frames"),
+        "{out}{err}"
+    );
+    assert_eq!(&std::fs::read(&m).unwrap()[..16], b"MDF     4.10    ");
+    let text = std::fs::read_to_string(k1.join("loop.csv")).unwrap();
+    std::fs::write(k1.join("loop.csv"), text.replacen("\n5,", "\n5,x", 1)).unwrap();
+    let (ok, _, err) = common::leafhil(&[
+        "export",
+        &k,
+        "--format",
+        "mf4",
+        "-o",
+        &bad.display().to_string(),
+    ]);
+    assert!(!ok && err.contains("loop.csv:7: "), "{err}");
+    assert!(!bad.exists() && !s.p("bad.rsp.part").exists());
     // A log format without a side says what to give.
     let (ok, _, err) = common::leafhil(&["export", &k, "--format", "blf"]);
     assert!(

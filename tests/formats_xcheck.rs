@@ -2,8 +2,9 @@
 //! `BLFReader` reads leafhil's BLF frame for frame, and a BLF python-can's `BLFWriter` made of
 //! K1's rig frames replays bit-identically to the candump route; `rpc3-file` reads leafhil's
 //! RPC-III responses (float32 exactly, int16 within a step), and a drive file it wrote
-//! replays into the same loop as the equivalent CSV trace. Needs `pip install python-can
-//! rpc3-file`; runs with `--features formats` (as `.ci/run` does) and fails — never skips —
+//! replays into the same loop as the equivalent CSV trace; asammdf and mdfreader read
+//! leafhil's MF4 bit for bit, and asammdf's bus-logging extraction with the DBC gives the
+//! values the rig decoded. Needs `pip install python-can rpc3-file asammdf mdfreader`; runs with `--features formats` (as `.ci/run` does) and fails — never skips —
 //! if they are missing.
 #![cfg(feature = "formats")]
 
@@ -22,7 +23,7 @@ fn py(args: &[&str]) -> String {
     );
     assert!(
         out.status.success(),
-        "formats_xcheck.py {args:?} failed (pip install python-can rpc3-file):\n{}{}",
+        "formats_xcheck.py {args:?} failed (pip install python-can rpc3-file asammdf mdfreader):\n{}{}",
         out.stdout,
         out.stderr
     );
@@ -33,6 +34,17 @@ fn leafhil_ok(args: &[&str]) -> String {
     let (ok, out, err) = common::leafhil(args);
     assert!(ok, "leafhil {args:?} failed:\n{out}{err}");
     out + &err
+}
+
+/// K1 replayed in process and recorded into `d/rec/K1`.
+fn record_k1(d: &Scratch) {
+    leafhil_ok(&[
+        "replay",
+        "config/loadcases/K1.toml",
+        "--record",
+        &d.s("rec"),
+        "--quiet",
+    ]);
 }
 
 fn same_file(a: &Path, b: &Path) {
@@ -56,13 +68,7 @@ fn same_file(a: &Path, b: &Path) {
 #[test]
 fn python_can_reads_our_blf_and_its_blf_replays_like_the_candump_log() {
     let d = Scratch::new("formats-blf");
-    leafhil_ok(&[
-        "replay",
-        "config/loadcases/K1.toml",
-        "--record",
-        &d.s("rec"),
-        "--quiet",
-    ]);
+    record_k1(&d);
     let rec = d.s("rec/K1");
     leafhil_ok(&[
         "export",
@@ -202,13 +208,7 @@ fn python_can_reads_fd_and_29_bit_frames_from_our_blf() {
 #[test]
 fn rpc3_file_reads_our_responses_and_its_drive_file_replays_like_the_csv_trace() {
     let d = Scratch::new("formats-rpc");
-    leafhil_ok(&[
-        "replay",
-        "config/loadcases/K1.toml",
-        "--record",
-        &d.s("rec"),
-        "--quiet",
-    ]);
+    record_k1(&d);
     let rec = d.s("rec/K1");
     let lc = d.s("rec/K1/loop.csv");
     let out = leafhil_ok(&["export", &rec, "--format", "rpc3", "-o", &d.s("f.rsp")]);
@@ -284,4 +284,85 @@ fn rpc3_file_reads_our_responses_and_its_drive_file_replays_like_the_csv_trace()
             &d.p(&format!("o-{kind}/{kind}_2/loop.csv")),
         );
     }
+}
+
+#[test]
+fn asammdf_and_mdfreader_read_our_mf4_and_its_bus_log_decodes_to_what_the_rig_saw() {
+    let d = Scratch::new("formats-mf4");
+    record_k1(&d);
+    let rec = d.p("rec/K1");
+    // Two events, as a live-tuned run and a fault injection would have left them.
+    std::fs::write(
+        rec.join("events.csv"),
+        "cycle,name,old,new,who\n1500,friction.mu,0.1,0.2,console\n3000,fault.drop_rx,0,1,cli\n",
+    )
+    .unwrap();
+    let r = rec.display().to_string();
+    let out = leafhil_ok(&["export", &r, "--format", "mf4", "-o", &d.s("k1.mf4")]);
+    assert!(
+        out.contains("7000 cycles, 2 events, 14915 frames of the bus log"),
+        "{out}"
+    );
+    // Every signal the emulator sends for a port, with the column signals.csv holds it in.
+    let model = leafhil::config::load(Path::new("config/rig_spring.toml"))
+        .unwrap()
+        .into_model();
+    let hil: toml::Value =
+        toml::from_str(&std::fs::read_to_string("config/hil.toml").unwrap()).unwrap();
+    let n_in = model.inputs().len();
+    let mut binds = Vec::new();
+    for tx in hil["tx"].as_array().unwrap() {
+        let msg = tx["message"].as_str().unwrap();
+        for (sig, port) in tx["bind"].as_table().unwrap() {
+            let port = port.as_str().unwrap();
+            if let Some(i) = model.outputs().iter().position(|p| p.name == port) {
+                binds.push(serde_json::json!([msg, sig, 1 + n_in + i]));
+            }
+        }
+    }
+    assert!(binds.len() >= 14, "{binds:?}");
+    std::fs::write(d.p("binds.json"), serde_json::to_string(&binds).unwrap()).unwrap();
+    let got: serde_json::Value = serde_json::from_str(&py(&[
+        "mf4-read",
+        &d.s("k1.mf4"),
+        &d.s("rec/K1/loop.csv"),
+        &d.s("rec/K1/signals.csv"),
+        &d.s("binds.json"),
+        "dbc/leafhil.dbc",
+    ]))
+    .unwrap();
+    assert_eq!(got["signals"], binds.len());
+    let units: Vec<(String, String)> = got["channels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| (c[0].as_str().unwrap().into(), c[1].as_str().unwrap().into()))
+        .collect();
+    let mut want = vec![
+        ("cycle".to_string(), String::new()),
+        ("t_ns".into(), "ns".into()),
+    ];
+    for (side, ports) in [("in", model.inputs()), ("out", model.outputs())] {
+        want.extend(
+            ports
+                .iter()
+                .map(|p| (format!("{side}:{}", p.name), p.unit.to_string())),
+        );
+    }
+    assert_eq!(units, want);
+    assert_eq!(
+        got["events"],
+        serde_json::json!([
+            [
+                1.501,
+                "friction.mu",
+                "cycle 1500: friction.mu 0.1 → 0.2 by console"
+            ],
+            [
+                3.001,
+                "fault.drop_rx",
+                "cycle 3000: fault.drop_rx 0 → 1 by cli"
+            ]
+        ])
+    );
 }

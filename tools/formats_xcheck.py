@@ -10,6 +10,13 @@
                                       rpc3-file reads leafhil's RPC-III; every channel equals
                                       its loop.csv column (float32 exactly; int16 within one
                                       step); prints the channels' names and units as JSON.
+  mf4-read FILE.mf4 LOOP.csv SIGNALS.csv BINDS.json DBC
+                                      asammdf and mdfreader read leafhil's MF4: every loop.csv
+                                      column bit for bit in both; asammdf's bus-logging
+                                      extraction with the DBC gives, signal by signal (BINDS:
+                                      [message, signal, signals.csv column]), the values the
+                                      rig decoded in signals.csv, each within 2 ms of when the
+                                      rig saw it; prints channels, units, events as JSON.
   rpc-write OUT.drv OUT.csv float|int16
                                       rpc3-file writes a 2 kHz drive file (VERT_DISP in m,
                                       LAT_FORCE in kN); OUT.csv is the same drive as a leafhil
@@ -140,8 +147,86 @@ def rpc_write(drv, csv_path, kind):
             f.write(f"{k * dt!r},{held[0][k] * 1000.0!r},{held[1][k] * 1000.0!r}\n")
 
 
+def mf4_read(path, loop_csv, signals_csv, binds_json, dbc):
+    import asammdf
+    import mdfreader
+    import numpy as np
+
+    with open(loop_csv) as f:
+        header = f.readline().strip().split(",")
+        rows = np.loadtxt(f, delimiter=",", dtype=np.float64, ndmin=2)
+    m = asammdf.MDF(path)
+    y = mdfreader.Mdf(path)
+    channels = []
+    for i, name in enumerate(header):
+        want = rows[:, i]
+        for who, got in (
+            ("asammdf", m.get(name).samples),
+            ("mdfreader", np.asarray(y.get_channel_data(name))),
+        ):
+            got = got.astype(np.float64) if name in ("cycle", "t_ns") else got
+            if len(got) != len(want) or not np.array_equal(got.view(np.uint64), want.view(np.uint64)):
+                sys.exit(f"{who}: channel {name} differs from loop.csv")
+        unit = m.get(name).unit
+        if y.get_channel_unit(name) != unit:
+            sys.exit(f"{name}: asammdf reads unit {unit!r}, mdfreader {y.get_channel_unit(name)!r}")
+        channels.append([name, unit])
+    t = m.get("t")
+    if not np.array_equal(t.samples, rows[:, 1] * 1e-9):
+        sys.exit("the time master is not t_ns in s")
+    events = []
+    for ev in m._mdf.events:
+        events.append([round(ev.value, 9), ev.name, ev.comment])
+    # The bus log, decoded by asammdf with the DBC, against what the rig decoded.
+    ex = m.extract_bus_logging({"CAN": [(dbc, 0)]})
+    where = {}
+    for gi, g in enumerate(ex.groups):
+        for ci, c in enumerate(g.channels):
+            where.setdefault(c.name, []).append((gi, ci))
+    with open(signals_csv) as f:
+        f.readline()
+        sig_rows = np.loadtxt(f, delimiter=",", dtype=np.float64, ndmin=2)
+    tick_t = sig_rows[:, 0]
+
+    def changes(t, v):
+        keep = ~np.isnan(v)
+        t, v = t[keep], v[keep]
+        if len(v) == 0:
+            return t, v
+        first = np.concatenate(([True], v[1:] != v[:-1]))
+        return t[first], v[first]
+
+    checked = 0
+    for message, signal, col in json.load(open(binds_json)):
+        places = where.get(signal, [])
+        if len(places) != 1:
+            sys.exit(f"{message}.{signal}: {len(places)} extracted channels of that name")
+        gi, ci = places[0]
+        s = ex.get(signal, group=gi, index=ci)
+        at, av = changes(s.timestamps, s.samples.astype(np.float64))
+        rt, rv = changes(tick_t, sig_rows[:, col])
+        if len(av) != len(rv) or not np.allclose(av, rv, rtol=1e-12, atol=0.0):
+            n = min(len(av), len(rv))
+            k = next((i for i in range(n) if not np.isclose(av[i], rv[i], rtol=1e-12, atol=0.0)), n)
+            sys.exit(
+                f"{message}.{signal}: asammdf decodes {len(av)} changes, the rig {len(rv)}; "
+                f"first difference at change {k}"
+            )
+        # The first value may appear a period late: a receiver of an alive-countered message
+        # takes its second frame as the first one it trusts.
+        lag = np.abs(at - rt)[1:]
+        if len(lag) and lag.max() > 0.002:
+            sys.exit(f"{message}.{signal}: a change {lag.max()} s from when the rig saw it")
+        checked += 1
+    print(json.dumps({"channels": channels, "events": events, "signals": checked}))
+
+
 if __name__ == "__main__":
     cmd, args = sys.argv[1], sys.argv[2:]
-    {"blf-read": blf_read, "blf-write": blf_write, "rpc-read": rpc_read, "rpc-write": rpc_write}[
-        cmd
-    ](*args)
+    {
+        "blf-read": blf_read,
+        "blf-write": blf_write,
+        "mf4-read": mf4_read,
+        "rpc-read": rpc_read,
+        "rpc-write": rpc_write,
+    }[cmd](*args)

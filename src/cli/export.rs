@@ -1,7 +1,8 @@
 //! `leafhil export RECORD --format log|asc|blf --side rig|emulator [--iface NAME] [--out FILE]`:
 //! one side of a rig record as a log `canplayer -I` (or a Vector tool) plays as it is;
 //! `leafhil export RECORD --format rpc3 [--ports P,…] [--rpc-data float|int16]`: a loop
-//! record's ports as an RPC-III time history. Both stream, with a progress bar.
+//! record's ports as an RPC-III time history; `leafhil export RECORD --format mf4`: the
+//! record as ASAM MDF 4. All stream, with a progress bar.
 
 use std::path::PathBuf;
 
@@ -32,6 +33,8 @@ pub enum FormatArg {
     Blf,
     /// MTS RPC-III time history of a loop record's ports.
     Rpc3,
+    /// ASAM MDF 4 of a record: the loop, its events, the rig's bus log (bus logging).
+    Mf4,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -45,7 +48,8 @@ pub enum RpcData {
 #[derive(Debug, Args)]
 pub struct ExportArgs {
     /// A record folder: a rig record's (bus.log, rig.json) for log, asc and blf; a loop
-    /// record's (loop.csv, meta.json, model.toml) for rpc3.
+    /// record's (loop.csv, meta.json, model.toml) for rpc3 and mf4 (with the bus log where
+    /// it has one).
     pub record: PathBuf,
     /// Whose frames (log, asc, blf).
     #[arg(long, value_enum)]
@@ -62,7 +66,8 @@ pub struct ExportArgs {
     /// rpc3: how the samples are stored.
     #[arg(long, value_enum, default_value = "float")]
     pub rpc_data: RpcData,
-    /// Output file (default: RECORD/<side>.log, .asc or .blf; RECORD/responses.rsp).
+    /// Output file (default: RECORD/<side>.log, .asc or .blf; RECORD/responses.rsp;
+    /// RECORD/record.mf4).
     #[arg(long, short = 'o')]
     pub out: Option<PathBuf>,
     /// No progress bar.
@@ -91,6 +96,24 @@ pub fn run(a: ExportArgs) -> anyhow::Result<()> {
         FormatArg::Asc => (Some(Format::Asc), "asc"),
         FormatArg::Blf => (Some(Format::Blf), "blf"),
         FormatArg::Rpc3 => (None, "rsp"),
+        FormatArg::Mf4 => {
+            let out = a.out.unwrap_or_else(|| a.record.join("record.mf4"));
+            let b = bar(a.quiet, "mf4");
+            let mut progress = |done: u64, total: u64| {
+                b.set_length(total);
+                b.set_position(done);
+            };
+            let e = leafhil::replay::export::mf4::export_mf4(&a.record, &out, &mut progress)?;
+            b.finish_and_clear();
+            println!(
+                "{}: {} cycles, {} events, {} frames of the bus log (MDF 4.10)",
+                out.display(),
+                e.cycles,
+                e.events,
+                e.frames
+            );
+            return Ok(());
+        }
     };
     let Some(format) = format else {
         let data = match a.rpc_data {

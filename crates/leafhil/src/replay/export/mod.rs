@@ -1,13 +1,15 @@
 //! Exporting records in the formats other tools read. [`export`]: one side of a rig record
 //! (the frames the rig or the emulator sent, from `bus.log` and `rig.json`) as a candump log
 //! `canplayer -I` plays as it is, a Vector ASC log or a Vector BLF log. [`rpc3`]: a loop
-//! record's ports as an RPC-III time history.
+//! record's ports as an RPC-III time history. [`mod@mf4`]: a whole record (loop, events, the
+//! rig's bus log) as ASAM MDF 4.
 //!
 //! Every export streams: the record is read line by line and the output written as it goes
 //! (an hour of a 1 kHz record never sits in memory), into a temporary file beside the
 //! target that is renamed over it only when the export succeeded — a failed export leaves
 //! no half file behind.
 
+pub mod mf4;
 pub mod rpc3;
 
 use std::fs::File;
@@ -131,26 +133,85 @@ impl Drop for Output {
     }
 }
 
+/// Reads `r` to its end line by line, numbering from `first` + 1: `f(n, line)` for each;
+/// `report(bytes read)` every 65 536 lines and at the end. Returns the bytes read.
+pub(crate) fn each_line(
+    r: &mut impl BufRead,
+    file: &Path,
+    first: usize,
+    mut report: impl FnMut(u64),
+    mut f: impl FnMut(usize, &str) -> Result<(), ExportError>,
+) -> Result<u64, ExportError> {
+    let mut line = String::new();
+    let (mut n, mut read) = (first, 0u64);
+    loop {
+        line.clear();
+        let got = r.read_line(&mut line).map_err(|cause| ExportError::Io {
+            file: file.to_path_buf(),
+            cause,
+        })?;
+        if got == 0 {
+            break;
+        }
+        n += 1;
+        read += got as u64;
+        if n % 65_536 == 0 {
+            report(read);
+        }
+        f(n, &line)?;
+    }
+    report(read);
+    Ok(read)
+}
+
+/// A JSON file of a record (`meta.json`, `rig.json`), size-bounded.
+pub(crate) fn read_json(p: &Path) -> Result<serde_json::Value, ExportError> {
+    let t =
+        crate::files::read_text_bounded(p, crate::files::MAX_CONFIG_BYTES).map_err(|cause| {
+            ExportError::Io {
+                file: p.to_path_buf(),
+                cause,
+            }
+        })?;
+    serde_json::from_str(&t).map_err(|e| ExportError::Meta {
+        file: p.to_path_buf(),
+        reason: format!("not JSON: {e}"),
+    })
+}
+
+/// A loop record's step \[ns\] (`meta.json`) and its model (`model.toml`), whose ports name
+/// the units.
+pub(crate) fn loop_meta(dir: &Path) -> Result<(u64, Box<dyn crate::model::Model>), ExportError> {
+    let mp = dir.join("meta.json");
+    let step_ns = read_json(&mp)?["step_ns"]
+        .as_u64()
+        .filter(|&s| s > 0)
+        .ok_or_else(|| ExportError::Meta {
+            file: mp.clone(),
+            reason: "no `step_ns` (a whole number of ns > 0): not a loop record".into(),
+        })?;
+    let model_path = dir.join("model.toml");
+    let model = crate::config::load(&model_path)
+        .map_err(|e| ExportError::Meta {
+            file: model_path.clone(),
+            reason: e.to_string(),
+        })?
+        .into_model();
+    Ok((step_ns, model))
+}
+
 /// What `rig.json` says: the IDs (and 29-bit flags) one side sent, the start \[ns since the
 /// Unix epoch\], the interface.
 type RigMeta = (Vec<(u32, bool)>, u64, String);
 
 /// A rig record's `rig.json`, read for one side.
-fn rig_meta(dir: &Path, side: Side) -> Result<RigMeta, ExportError> {
+pub(crate) fn rig_meta(dir: &Path, side: Side) -> Result<RigMeta, ExportError> {
     let mp = dir.join("rig.json");
-    let meta_text =
-        crate::files::read_text_bounded(&mp, crate::files::MAX_CONFIG_BYTES).map_err(|cause| {
-            ExportError::Io {
-                file: mp.clone(),
-                cause,
-            }
-        })?;
+    let meta = read_json(&mp)?;
     let bad = |reason: String| ExportError::Meta {
         file: mp.clone(),
         reason,
     };
-    let meta: serde_json::Value =
-        serde_json::from_str(&meta_text).map_err(|e| bad(format!("not JSON: {e}")))?;
     if meta["format"] != RIG_FORMAT {
         return Err(bad(format!(
             "format {}: expected \"{RIG_FORMAT}\"",
@@ -233,33 +294,23 @@ pub fn export(
     };
     let start_ms_ns = (epoch_ns / 1_000_000) * 1_000_000;
     let mut n = 0;
-    let mut line = String::new();
-    let mut read = 0u64;
-    let mut li = 0;
-    loop {
-        line.clear();
-        let got = log.read_line(&mut line).map_err(|cause| ExportError::Io {
-            file: lp.clone(),
-            cause,
-        })?;
-        if got == 0 {
-            break;
-        }
-        li += 1;
-        read += got as u64;
-        if li % 65_536 == 0 {
-            progress(read, total);
-        }
-        let Some(CandumpItem::Data { t_us, frame: f }) = parse_candump_line(&lp, li, &line)? else {
-            continue;
-        };
-        if !ids.contains(&(f.raw_id(), f.is_extended())) {
-            continue;
-        }
-        n += 1;
-        sink.frame(&lp, li, iface, (t_us, t0_us, start_ms_ns), &f, out)?;
-    }
-    progress(read, total);
+    each_line(
+        &mut log,
+        &lp,
+        0,
+        |read| progress(read, total),
+        |li, line| {
+            let Some(CandumpItem::Data { t_us, frame: f }) = parse_candump_line(&lp, li, line)?
+            else {
+                return Ok(());
+            };
+            if !ids.contains(&(f.raw_id(), f.is_extended())) {
+                return Ok(());
+            }
+            n += 1;
+            sink.frame(&lp, li, iface, (t_us, t0_us, start_ms_ns), &f, out)
+        },
+    )?;
     let w = match sink {
         Sink::Log(w) => w,
         Sink::Asc(mut w) => {

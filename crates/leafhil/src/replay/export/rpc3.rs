@@ -13,7 +13,7 @@ use std::path::Path;
 
 use leafhil_formats::rpc3::{self, Channel, DataType, Spec};
 
-use super::{ExportError, Output, Progress};
+use super::{ExportError, Output, Progress, each_line, loop_meta};
 
 /// What an RPC-III export wrote.
 #[derive(Debug, Clone, PartialEq)]
@@ -125,33 +125,7 @@ pub fn export_rpc3(
     out: &Path,
     progress: Progress,
 ) -> Result<Rpc3Export, ExportError> {
-    let mp = dir.join("meta.json");
-    let meta: serde_json::Value =
-        crate::files::read_text_bounded(&mp, crate::files::MAX_CONFIG_BYTES)
-            .map_err(|cause| ExportError::Io {
-                file: mp.clone(),
-                cause,
-            })
-            .and_then(|t| {
-                serde_json::from_str(&t).map_err(|e| ExportError::Meta {
-                    file: mp.clone(),
-                    reason: format!("not JSON: {e}"),
-                })
-            })?;
-    let step_ns = meta["step_ns"]
-        .as_u64()
-        .filter(|&s| s > 0)
-        .ok_or_else(|| ExportError::Meta {
-            file: mp.clone(),
-            reason: "no `step_ns` (a whole number of ns > 0): not a loop record".into(),
-        })?;
-    let model_path = dir.join("model.toml");
-    let model = crate::config::load(&model_path)
-        .map_err(|e| ExportError::Meta {
-            file: model_path.clone(),
-            reason: e.to_string(),
-        })?
-        .into_model();
+    let (step_ns, model) = loop_meta(dir)?;
     let lp = dir.join("loop.csv");
     let io = |cause| ExportError::Io {
         file: lp.clone(),
@@ -178,46 +152,42 @@ pub fn export_rpc3(
     let mut lo = vec![f64::INFINITY; cols.len()];
     let mut hi = vec![f64::NEG_INFINITY; cols.len()];
     let (mut first, mut last) = (None::<u64>, 0u64);
-    let mut line = String::new();
-    let (mut li, mut read) = (1usize, hlen);
     let mut held = 0u64;
-    loop {
-        line.clear();
-        let got = r.read_line(&mut line).map_err(io)?;
-        if got == 0 {
-            break;
-        }
-        li += 1;
-        read += got as u64;
-        if li % 65_536 == 0 {
-            progress(read, 2 * total);
-        }
-        let t = parse_row(&line, width, &cols, &mut vals, (&lp, li))?;
-        if let Some(f) = first {
-            let bad = |reason: String| ExportError::Unsupported {
-                file: lp.clone(),
-                line: li,
-                reason,
-            };
-            if t <= last || (t - f) % step_ns != 0 {
-                return Err(bad(format!(
-                    "t_ns {t} after {last}: not a later cycle of the {step_ns} ns step"
-                )));
+    let mut rows = 0usize;
+    each_line(
+        &mut r,
+        &lp,
+        1,
+        |read| progress(hlen + read, 2 * total),
+        |li, line| {
+            rows = li;
+            let t = parse_row(line, width, &cols, &mut vals, (&lp, li))?;
+            if let Some(f) = first {
+                if t <= last || (t - f) % step_ns != 0 {
+                    return Err(ExportError::Unsupported {
+                        file: lp.clone(),
+                        line: li,
+                        reason: format!(
+                            "t_ns {t} after {last}: not a later cycle of the {step_ns} ns step"
+                        ),
+                    });
+                }
+                held += (t - last) / step_ns - 1;
+            } else {
+                first = Some(t);
             }
-            held += (t - last) / step_ns - 1;
-        } else {
-            first = Some(t);
-        }
-        last = t;
-        for ((v, l), h) in vals.iter().zip(&mut lo).zip(&mut hi) {
-            *l = l.min(*v);
-            *h = h.max(*v);
-        }
-    }
+            last = t;
+            for ((v, l), h) in vals.iter().zip(&mut lo).zip(&mut hi) {
+                *l = l.min(*v);
+                *h = h.max(*v);
+            }
+            Ok(())
+        },
+    )?;
     let Some(first) = first else {
         return Err(ExportError::Unsupported {
             file: lp.clone(),
-            line: li,
+            line: rows.max(1),
             reason: "the record holds no cycles".into(),
         });
     };
@@ -257,31 +227,26 @@ pub fn export_rpc3(
         reason: e.to_string(),
     };
     let mut wr = rpc3::Writer::new(w, spec).map_err(refused)?;
-    let (mut li, mut read) = (1usize, hlen);
     let mut prev: Option<u64> = None;
     let mut row = vec![0.0; cols.len()];
-    loop {
-        line.clear();
-        let got = r.read_line(&mut line).map_err(io)?;
-        if got == 0 {
-            break;
-        }
-        li += 1;
-        read += got as u64;
-        if li % 65_536 == 0 {
-            progress(total + read, 2 * total);
-        }
-        let t = parse_row(&line, width, &cols, &mut vals, (&lp, li))?;
-        if let Some(p) = prev {
-            for _ in 1..(t - p) / step_ns {
-                wr.push(&row).map_err(refused)?;
+    each_line(
+        &mut r,
+        &lp,
+        1,
+        |read| progress(total + hlen + read, 2 * total),
+        |li, line| {
+            let t = parse_row(line, width, &cols, &mut vals, (&lp, li))?;
+            if let Some(p) = prev {
+                for _ in 1..(t - p) / step_ns {
+                    wr.push(&row).map_err(refused)?;
+                }
             }
-        }
-        row.copy_from_slice(&vals);
-        wr.push(&row).map_err(refused)?;
-        prev = Some(t);
-    }
-    progress(2 * total, 2 * total);
+            row.copy_from_slice(&vals);
+            wr.push(&row).map_err(refused)?;
+            prev = Some(t);
+            Ok(())
+        },
+    )?;
     let w = wr.finish().map_err(refused)?;
     output.commit(w)?;
     Ok(Rpc3Export {

@@ -1,0 +1,300 @@
+//! A record as an ASAM MDF 4.10 file (what asammdf, CANape, INCA and DIAdem open):
+//!
+//! - group `loop`: the time master `t` \[s\] (the loop's `t_ns`), `cycle` and `t_ns` as
+//!   integers, then every `loop.csv` column — `in:z.z_mm`, `out:z.fz_n`, … — as float64 with
+//!   the model port's unit and a comment; the values are `loop.csv`'s, bit for bit;
+//! - each line of `events.csv` (live tuning, faults, model swaps) as an MDF marker event at its
+//!   cycle's time;
+//! - where the record has the rig's bus log (`bus.log`, `rig.json`), group `CAN1` as ASAM MDF
+//!   bus logging: `Timestamp` \[s\] from the rig record's start and a `CAN_DataFrame` of
+//!   `.BusChannel`, `.ID`, `.IDE`, `.DLC`, `.DataLength`, `.DataBytes` (8 bytes, or 64 when the
+//!   log holds CAN FD), `.Dir` (1 = sent by the rig, 0 = the emulator's), `.EDL`, `.BRS`,
+//!   which a reader decodes with the DBC.
+//!
+//! Streams both files (one pass over `loop.csv`, two over `bus.log`: the first finds whether
+//! it holds CAN FD), written to a `.part` file renamed at the end.
+
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+
+use leafhil_formats::mf4::{BusSource, Channel, Group, Kind, Writer};
+
+use super::{ExportError, Output, Progress, each_line, loop_meta, rig_meta};
+use crate::replay::record::Side;
+use crate::replay::trace::{CandumpItem, parse_candump_line};
+
+/// What an MF4 export wrote.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mf4Export {
+    /// Cycles in the loop group.
+    pub cycles: u64,
+    /// Frames in the bus-logging group (none without a bus log).
+    pub frames: u64,
+    /// Events written as markers.
+    pub events: usize,
+}
+
+/// `events.csv` as (cycle, marker name, comment), in the file's order.
+fn events(dir: &Path) -> Result<Vec<(u64, String, String)>, ExportError> {
+    let ep = dir.join("events.csv");
+    if !ep.exists() {
+        return Ok(Vec::new());
+    }
+    let text =
+        crate::files::read_text_bounded(&ep, crate::files::MAX_TRACE_BYTES).map_err(|cause| {
+            ExportError::Io {
+                file: ep.clone(),
+                cause,
+            }
+        })?;
+    let mut out = Vec::new();
+    for (li, line) in text.lines().enumerate().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let cycle = (f.len() == 5).then(|| f[0].parse::<u64>().ok()).flatten();
+        let Some(cycle) = cycle else {
+            return Err(ExportError::Unsupported {
+                file: ep.clone(),
+                line: li + 1,
+                reason: "expected `cycle,name,old,new,who`".into(),
+            });
+        };
+        out.push((
+            cycle,
+            f[1].to_string(),
+            format!("cycle {cycle}: {} {} → {} by {}", f[1], f[2], f[3], f[4]),
+        ));
+    }
+    Ok(out)
+}
+
+/// The record in `dir` written to `out` as MF4.
+pub fn export_mf4(dir: &Path, out: &Path, progress: Progress) -> Result<Mf4Export, ExportError> {
+    let (step_ns, model) = loop_meta(dir)?;
+    let rig = if dir.join("rig.json").exists() && dir.join("bus.log").exists() {
+        let (rig_ids, epoch_ns, iface) = rig_meta(dir, Side::Rig)?;
+        Some((rig_ids, epoch_ns, iface))
+    } else {
+        None
+    };
+    let epoch_ns = rig.as_ref().map_or(0, |r| r.1);
+    let lp = dir.join("loop.csv");
+    let io = |file: &Path| {
+        let file = file.to_path_buf();
+        move |cause| ExportError::Io {
+            file: file.clone(),
+            cause,
+        }
+    };
+    let file = crate::files::open_bounded(&lp, crate::files::MAX_TRACE_BYTES).map_err(io(&lp))?;
+    let loop_len = file.metadata().map(|m| m.len()).unwrap_or(0);
+    let log_len = rig
+        .as_ref()
+        .and_then(|_| std::fs::metadata(dir.join("bus.log")).ok())
+        .map_or(0, |m| m.len());
+    let total = loop_len + 2 * log_len;
+    let mut r = BufReader::with_capacity(1 << 20, file);
+    let mut header = String::new();
+    r.read_line(&mut header).map_err(io(&lp))?;
+    let head: Vec<String> = header.trim_end().split(',').map(String::from).collect();
+    if head.len() < 2 || head[0] != "cycle" || head[1] != "t_ns" {
+        return Err(ExportError::Unsupported {
+            file: lp.clone(),
+            line: 1,
+            reason: "not a loop record's header (`cycle,t_ns,…`)".into(),
+        });
+    }
+    let mut chans = vec![
+        Channel::new("cycle", "", "the loop's cycle number", Kind::Uint(8)),
+        Channel::new(
+            "t_ns",
+            "ns",
+            "the cycle's deadline since the start",
+            Kind::Uint(8),
+        ),
+    ];
+    for h in &head[2..] {
+        let (side, name) = h.split_once(':').unwrap_or(("", h));
+        let (ports, what) = match side {
+            "in" => (model.inputs(), "input: the command the loop used"),
+            "out" => (model.outputs(), "output: what the model produced"),
+            _ => {
+                return Err(ExportError::Unsupported {
+                    file: lp.clone(),
+                    line: 1,
+                    reason: format!("column `{h}` is neither `in:` nor `out:`"),
+                });
+            }
+        };
+        let unit = ports.iter().find(|p| p.name == name).map_or("", |p| p.unit);
+        chans.push(Channel::new(
+            h,
+            unit,
+            &format!("{what}, port {name}"),
+            Kind::F64,
+        ));
+    }
+    let (output, w) = Output::create(out)?;
+    let refused = |e: leafhil_formats::mf4::Mf4Error| ExportError::Write {
+        file: out.to_path_buf(),
+        reason: e.to_string(),
+    };
+    let mut mw =
+        Writer::new(w, epoch_ns, &format!("leafhil record {}", dir.display())).map_err(refused)?;
+    mw.begin(Group {
+        name: "loop".into(),
+        comment: format!("the loop's record: one row per cycle, step {step_ns} ns"),
+        master: "t".into(),
+        channels: chans,
+        bus: None,
+    })
+    .map_err(refused)?;
+    let mut evs = events(dir)?;
+    evs.sort_by_key(|e| e.0);
+    let mut ev_t: Vec<Option<u64>> = vec![None; evs.len()];
+    let mut next_ev = 0;
+    let width = head.len();
+    let mut rec = Vec::with_capacity(8 * (width + 1));
+    let hlen = header.len() as u64;
+    let mut cycles = 0u64;
+    each_line(
+        &mut r,
+        &lp,
+        1,
+        |read| progress(hlen + read, total),
+        |li, line| {
+            let bad = |reason: String| ExportError::Unsupported {
+                file: lp.clone(),
+                line: li,
+                reason,
+            };
+            let f: Vec<&str> = line.trim_end().split(',').collect();
+            if f.len() != width {
+                return Err(bad(format!("{} fields, the header has {width}", f.len())));
+            }
+            let cycle: u64 = f[0].parse().map_err(|_| bad(format!("cycle `{}`", f[0])))?;
+            let t_ns: u64 = f[1].parse().map_err(|_| bad(format!("t_ns `{}`", f[1])))?;
+            rec.clear();
+            rec.extend_from_slice(&(t_ns as f64 * 1e-9).to_le_bytes());
+            rec.extend_from_slice(&cycle.to_le_bytes());
+            rec.extend_from_slice(&t_ns.to_le_bytes());
+            for (h, v) in head[2..].iter().zip(&f[2..]) {
+                let x: f64 = v
+                    .parse()
+                    .map_err(|_| bad(format!("`{h}` = `{v}` is not a number")))?;
+                rec.extend_from_slice(&x.to_le_bytes());
+            }
+            mw.record(&rec).map_err(refused)?;
+            cycles += 1;
+            while next_ev < evs.len() && evs[next_ev].0 <= cycle {
+                // An event of a cycle the record lost takes the next recorded cycle's time.
+                ev_t[next_ev] = Some(t_ns);
+                next_ev += 1;
+            }
+            Ok(())
+        },
+    )?;
+    mw.end().map_err(refused)?;
+    for (e, t) in evs.iter().zip(&ev_t) {
+        let t_ns = t.unwrap_or(e.0 * step_ns);
+        mw.event(t_ns as f64 * 1e-9, &e.1, &e.2);
+    }
+    let mut frames = 0u64;
+    if let Some((rig_ids, epoch_ns, iface)) = rig {
+        let bp = dir.join("bus.log");
+        // Pass 1: does the log hold CAN FD (the data field's width)?
+        let mut fd = false;
+        let open = || std::fs::File::open(&bp).map(|f| BufReader::with_capacity(1 << 20, f));
+        each_line(
+            &mut open().map_err(io(&bp))?,
+            &bp,
+            0,
+            |read| progress(loop_len + read, total),
+            |li, line| {
+                if let Some(CandumpItem::Data { frame, .. }) = parse_candump_line(&bp, li, line)? {
+                    fd |= frame.is_fd();
+                }
+                Ok(())
+            },
+        )?;
+        let nbytes = if fd { 64 } else { 8 };
+        let m = |n: &str, k: Kind, c: &str| Channel::new(&format!("CAN_DataFrame.{n}"), "", c, k);
+        let members = vec![
+            m("BusChannel", Kind::Uint(1), "the bus: 1"),
+            m("ID", Kind::Uint(4), "the CAN identifier"),
+            m("IDE", Kind::Uint(1), "1: a 29-bit identifier"),
+            m("DLC", Kind::Uint(1), "the data length code"),
+            m("DataLength", Kind::Uint(1), "data bytes"),
+            m("DataBytes", Kind::Bytes(nbytes), "the data, zero-padded"),
+            m(
+                "Dir",
+                Kind::Uint(1),
+                "1: sent by the rig (Tx), 0: by the emulator (Rx)",
+            ),
+            m("EDL", Kind::Uint(1), "1: a CAN FD frame"),
+            m("BRS", Kind::Uint(1), "1: CAN FD bit-rate switch"),
+        ];
+        let frame_bytes: u32 = members.iter().map(|c| c.kind.size()).sum();
+        mw.begin(Group {
+            name: "CAN1".into(),
+            comment: format!("the rig's bus log ({iface}), as ASAM MDF bus logging"),
+            master: "Timestamp".into(),
+            channels: vec![Channel {
+                members,
+                ..Channel::new(
+                    "CAN_DataFrame",
+                    "",
+                    "a CAN data frame",
+                    Kind::Bytes(frame_bytes),
+                )
+            }],
+            bus: Some(BusSource {
+                name: "CAN1".into(),
+                path: iface.clone(),
+            }),
+        })
+        .map_err(refused)?;
+        each_line(
+            &mut open().map_err(io(&bp))?,
+            &bp,
+            0,
+            |read| progress(loop_len + log_len + read, total),
+            |li, line| {
+                let Some(CandumpItem::Data { t_us, frame: f }) = parse_candump_line(&bp, li, line)?
+                else {
+                    return Ok(());
+                };
+                let t = (i128::from(t_us) * 1000 - i128::from(epoch_ns)) as f64 * 1e-9;
+                let len = f.data().len();
+                let dlc = [0usize, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64]
+                    .iter()
+                    .position(|&l| l == len)
+                    .unwrap_or(15);
+                rec.clear();
+                rec.extend_from_slice(&t.to_le_bytes());
+                rec.push(1);
+                rec.extend_from_slice(&f.raw_id().to_le_bytes());
+                rec.push(u8::from(f.is_extended()));
+                rec.push(u8::try_from(dlc).unwrap_or(15));
+                rec.push(u8::try_from(len).unwrap_or(64));
+                let at = rec.len();
+                rec.extend_from_slice(f.data());
+                rec.resize(at + nbytes as usize, 0);
+                rec.push(u8::from(rig_ids.contains(&(f.raw_id(), f.is_extended()))));
+                rec.push(u8::from(f.is_fd()));
+                rec.push(u8::from(f.is_fd()));
+                mw.record(&rec).map_err(refused)?;
+                frames += 1;
+                Ok(())
+            },
+        )?;
+        mw.end().map_err(refused)?;
+    }
+    progress(total, total);
+    let w = mw.finish().map_err(refused)?;
+    output.commit(w)?;
+    Ok(Mf4Export {
+        cycles,
+        frames,
+        events: evs.len(),
+    })
+}
