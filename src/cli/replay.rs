@@ -39,6 +39,10 @@ pub struct ReplayArgs {
     /// loop record is verified at once.
     #[arg(long)]
     pub record: Option<PathBuf>,
+    /// With `--record` (and `sim`): also write each case's record as `record.mf4` (ASAM MDF
+    /// 4: the loop, its events, the rig's bus log), as `leafhil export --format mf4` would.
+    #[arg(long, requires = "record")]
+    pub mf4: bool,
     /// The interface name recorded `bus.log`s carry, so `canplayer -I` plays them as they
     /// are (default: the `--iface` name; `vcan0` for `sim`).
     #[arg(long)]
@@ -285,6 +289,21 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
             })?
         };
         bar.finish_and_clear();
+        // A sim case's loop record is there now; a real-time one's is the emulator's.
+        if let Some(d) = dir
+            .as_deref()
+            .filter(|d| a.mf4 && d.join("loop.csv").exists())
+        {
+            let e =
+                leafhil::replay::export::mf4::export_mf4(d, &d.join("record.mf4"), &mut |_, _| {})?;
+            eprintln!(
+                "{}: {} cycles, {} events, {} frames (MDF 4.10)",
+                d.join("record.mf4").display(),
+                e.cycles,
+                e.events,
+                e.frames
+            );
+        }
         results.push(s);
     }
     print_table(&results);
