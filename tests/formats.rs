@@ -232,8 +232,14 @@ fn an_rpc3_export_holds_over_a_gap_and_a_failed_export_leaves_nothing() {
     assert!(ok, "{out}{err}");
     let k1 = rec.join("K1");
     // `--mf4` wrote the record as MF4 beside it.
-    assert!(err.contains("record.mf4: 7000 cycles, 0 events, 14915 frames"), "{err}");
-    assert_eq!(&std::fs::read(k1.join("record.mf4")).unwrap()[..8], b"MDF     ");
+    assert!(
+        err.contains("record.mf4: 7000 cycles, 0 events, 14915 frames"),
+        "{err}"
+    );
+    assert_eq!(
+        &std::fs::read(k1.join("record.mf4")).unwrap()[..8],
+        b"MDF     "
+    );
     // Cycle 1000 (in the sine) lost, as an overrun would skip it.
     let text = std::fs::read_to_string(k1.join("loop.csv")).unwrap();
     let kept: Vec<&str> = text
