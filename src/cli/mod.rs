@@ -6,6 +6,7 @@
 mod bench;
 pub mod dbc;
 pub mod export;
+pub mod fmu;
 pub mod link;
 pub mod replay;
 mod report;
@@ -40,8 +41,10 @@ pub enum Command {
     Verify(replay::VerifyArgs),
     /// Plots and tables of a recorded run.
     Report(replay::ReportArgs),
-    /// One side of a rig record as a log `canplayer -I` or a Vector tool plays.
+    /// A record in the formats other tools read: candump, ASC, BLF, RPC-III, MF4.
     Export(export::ExportArgs),
+    /// A co-simulation FMU (FMI 3.0 or 2.0) of a model config, for a vehicle simulator.
+    Fmu(fmu::FmuArgs),
     /// DBC tools.
     #[command(subcommand)]
     Dbc(dbc::DbcCommand),
@@ -67,6 +70,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Verify(a) => replay::verify(a),
         Command::Report(a) => replay::report(a),
         Command::Export(a) => export::run(a),
+        Command::Fmu(a) => fmu::run(a),
         Command::Link(c) => link::run(c),
         Command::Road(a) => road::run(a),
         Command::Tune(a) => tune::run(a),

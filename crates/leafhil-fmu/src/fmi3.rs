@@ -1,0 +1,474 @@
+//! The FMI 3.0 co-simulation C functions, shells over [`Instance`] as in [`crate::fmi2`]:
+//! pointers checked, panics caught (`fmi3Fatal`, logged), refusals logged with `fmi3Error`;
+//! a failed step leaves the instance in error until `fmi3Reset`. Float64 and Int32 variables
+//! only; model exchange, scheduled execution, event mode, clocks, FMU state and derivatives
+//! are not offered: those functions answer `fmi3Error` and say so.
+
+#![allow(non_snake_case, clippy::missing_safety_doc)]
+
+use std::ffi::{CStr, CString, c_char, c_int, c_void};
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::path::PathBuf;
+
+use crate::instance::{Instance, Refusal, load_model, refusal};
+
+/// `fmi3OK`.
+pub const OK: c_int = 0;
+/// `fmi3Error`.
+pub const ERROR: c_int = 3;
+/// `fmi3Fatal`.
+pub const FATAL: c_int = 4;
+
+/// `fmi3LogMessageCallback`.
+pub type LogMessage = unsafe extern "C" fn(*mut c_void, c_int, *const c_char, *const c_char);
+
+/// One FMI 3.0 instance.
+pub struct Component {
+    inst: Instance,
+    logger: Option<LogMessage>,
+    env: *mut c_void,
+    logging: bool,
+}
+
+impl Component {
+    fn log(&self, status: c_int, category: &str, message: &str) {
+        if let Some(l) = self.logger
+            && (self.logging || status >= ERROR)
+        {
+            log_with(l, self.env, status, category, message);
+        }
+    }
+
+    fn refused(&self, r: Refusal) -> c_int {
+        self.log(ERROR, "logStatusError", &r.message);
+        ERROR
+    }
+}
+
+fn log_with(l: LogMessage, env: *mut c_void, status: c_int, category: &str, message: &str) {
+    let cat = CString::new(category).unwrap_or_default();
+    let msg = CString::new(message.replace('\0', " ")).unwrap_or_default();
+    // SAFETY: the importer gave this callback for this environment.
+    unsafe { l(env, status, cat.as_ptr(), msg.as_ptr()) };
+}
+
+unsafe fn with(c: *mut c_void, f: impl FnOnce(&mut Component) -> c_int) -> c_int {
+    if c.is_null() {
+        return FATAL;
+    }
+    // SAFETY: a non-null instance is one `fmi3InstantiateCoSimulation` returned and not yet
+    // freed (the standard's contract with the importer).
+    let comp = unsafe { &mut *c.cast::<Component>() };
+    match catch_unwind(AssertUnwindSafe(|| f(comp))) {
+        Ok(s) => s,
+        Err(_) => {
+            comp.log(
+                FATAL,
+                "logStatusFatal",
+                "internal error (a panic, caught at the FMU's edge)",
+            );
+            FATAL
+        }
+    }
+}
+
+unsafe fn slice<'a, T>(p: *const T, n: usize) -> Option<&'a [T]> {
+    if n == 0 {
+        return Some(&[]);
+    }
+    if p.is_null() {
+        return None;
+    }
+    // SAFETY: the importer passes `n` elements at `p`.
+    Some(unsafe { std::slice::from_raw_parts(p, n) })
+}
+
+unsafe fn slice_mut<'a, T>(p: *mut T, n: usize) -> Option<&'a mut [T]> {
+    if n == 0 {
+        return Some(&mut []);
+    }
+    if p.is_null() {
+        return None;
+    }
+    // SAFETY: as `slice`, writable.
+    Some(unsafe { std::slice::from_raw_parts_mut(p, n) })
+}
+
+fn cstr(p: *const c_char) -> String {
+    if p.is_null() {
+        return String::new();
+    }
+    // SAFETY: the importer passes NUL-terminated strings.
+    unsafe { CStr::from_ptr(p) }.to_string_lossy().into_owned()
+}
+
+#[unsafe(no_mangle)]
+pub extern "C" fn fmi3GetVersion() -> *const c_char {
+    c"3.0".as_ptr()
+}
+
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn fmi3InstantiateCoSimulation(
+    _instance_name: *const c_char,
+    token: *const c_char,
+    resource_path: *const c_char,
+    _visible: bool,
+    logging_on: bool,
+    event_mode_used: bool,
+    _early_return_allowed: bool,
+    _required_intermediate: *const u32,
+    _n_required: usize,
+    env: *mut c_void,
+    log_message: Option<LogMessage>,
+    _intermediate_update: *const c_void,
+) -> *mut c_void {
+    let r = catch_unwind(AssertUnwindSafe(|| {
+        let fail = |msg: String| {
+            if let Some(l) = log_message {
+                log_with(l, env, ERROR, "logStatusError", &msg);
+            }
+            std::ptr::null_mut()
+        };
+        if event_mode_used {
+            return fail("event mode is not offered (hasEventMode=false)".into());
+        }
+        let dir = cstr(resource_path);
+        if dir.is_empty() {
+            return fail("no resource path: the FMU's model is under resources/".into());
+        }
+        let model = match load_model(&PathBuf::from(dir), &cstr(token)) {
+            Ok(m) => m,
+            Err(e) => return fail(e),
+        };
+        let comp = Box::new(Component {
+            inst: Instance::new(model),
+            logger: log_message,
+            env,
+            logging: logging_on,
+        });
+        Box::into_raw(comp).cast::<c_void>()
+    }));
+    r.unwrap_or(std::ptr::null_mut())
+}
+
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn fmi3FreeInstance(c: *mut c_void) {
+    if c.is_null() {
+        return;
+    }
+    // SAFETY: `c` came from `fmi3InstantiateCoSimulation` and is freed once.
+    let b = unsafe { Box::from_raw(c.cast::<Component>()) };
+    let _ = catch_unwind(AssertUnwindSafe(|| drop(b)));
+}
+
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn fmi3SetDebugLogging(
+    c: *mut c_void,
+    logging_on: bool,
+    _n: usize,
+    _categories: *const *const c_char,
+) -> c_int {
+    unsafe {
+        with(c, |comp| {
+            comp.logging = logging_on;
+            OK
+        })
+    }
+}
+
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn fmi3EnterInitializationMode(
+    c: *mut c_void,
+    _tolerance_defined: bool,
+    _tolerance: f64,
+    start: f64,
+    _stop_defined: bool,
+    _stop: f64,
+) -> c_int {
+    unsafe {
+        with(c, |comp| match comp.inst.enter_init(Some(start)) {
+            Ok(()) => OK,
+            Err(r) => comp.refused(r),
+        })
+    }
+}
+
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn fmi3ExitInitializationMode(c: *mut c_void) -> c_int {
+    unsafe {
+        with(c, |comp| match comp.inst.exit_init() {
+            Ok(()) => OK,
+            Err(r) => comp.refused(r),
+        })
+    }
+}
+
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn fmi3EnterStepMode(c: *mut c_void) -> c_int {
+    // Without event mode the instance steps right after initialisation.
+    unsafe {
+        with(c, |comp| {
+            comp.inst
+                .usable("enter step mode")
+                .map_or_else(|r| comp.refused(r), |()| OK)
+        })
+    }
+}
+
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn fmi3Terminate(c: *mut c_void) -> c_int {
+    unsafe {
+        with(c, |comp| {
+            comp.inst.terminate();
+            OK
+        })
+    }
+}
+
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn fmi3Reset(c: *mut c_void) -> c_int {
+    unsafe {
+        with(c, |comp| match comp.inst.reset() {
+            Ok(()) => OK,
+            Err(r) => comp.refused(r),
+        })
+    }
+}
+
+unsafe fn get_values<T: Copy>(
+    c: *mut c_void,
+    vr: *const u32,
+    n: usize,
+    out: *mut T,
+    n_values: usize,
+    integer: bool,
+    conv: impl Fn(f64) -> T,
+) -> c_int {
+    unsafe {
+        with(c, |comp| {
+            let (Some(vrs), Some(vals)) = (slice(vr, n), slice_mut(out, n_values)) else {
+                return comp.refused(refusal("a null value array"));
+            };
+            if n_values != n {
+                return comp.refused(refusal(format!(
+                    "{n_values} values for {n} scalar variables: this FMU has no arrays"
+                )));
+            }
+            for (r, v) in vrs.iter().zip(vals.iter_mut()) {
+                if comp.inst.is_integer(*r) != Some(integer) {
+                    return comp.refused(refusal(format!(
+                        "value reference {r} is not {}",
+                        if integer { "an Int32" } else { "a Float64" }
+                    )));
+                }
+                match comp.inst.get(*r) {
+                    Ok(x) => *v = conv(x),
+                    Err(e) => return comp.refused(e),
+                }
+            }
+            OK
+        })
+    }
+}
+
+unsafe fn set_values<T: Copy>(
+    c: *mut c_void,
+    vr: *const u32,
+    n: usize,
+    values: *const T,
+    n_values: usize,
+    integer: bool,
+    conv: impl Fn(T) -> f64,
+) -> c_int {
+    unsafe {
+        with(c, |comp| {
+            let (Some(vrs), Some(vals)) = (slice(vr, n), slice(values, n_values)) else {
+                return comp.refused(refusal("a null value array"));
+            };
+            if n_values != n {
+                return comp.refused(refusal(format!(
+                    "{n_values} values for {n} scalar variables: this FMU has no arrays"
+                )));
+            }
+            for (r, v) in vrs.iter().zip(vals) {
+                if comp.inst.is_integer(*r) != Some(integer) {
+                    return comp.refused(refusal(format!(
+                        "value reference {r} is not {}",
+                        if integer { "an Int32" } else { "a Float64" }
+                    )));
+                }
+                if let Err(e) = comp.inst.set(*r, conv(*v)) {
+                    return comp.refused(e);
+                }
+            }
+            OK
+        })
+    }
+}
+
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn fmi3GetFloat64(
+    c: *mut c_void,
+    vr: *const u32,
+    n: usize,
+    v: *mut f64,
+    nv: usize,
+) -> c_int {
+    unsafe { get_values(c, vr, n, v, nv, false, |x| x) }
+}
+
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn fmi3SetFloat64(
+    c: *mut c_void,
+    vr: *const u32,
+    n: usize,
+    v: *const f64,
+    nv: usize,
+) -> c_int {
+    unsafe { set_values(c, vr, n, v, nv, false, |x| x) }
+}
+
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn fmi3GetInt32(
+    c: *mut c_void,
+    vr: *const u32,
+    n: usize,
+    v: *mut i32,
+    nv: usize,
+) -> c_int {
+    unsafe { get_values(c, vr, n, v, nv, true, |x| if x == 1.0 { 1 } else { 0 }) }
+}
+
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn fmi3SetInt32(
+    c: *mut c_void,
+    vr: *const u32,
+    n: usize,
+    v: *const i32,
+    nv: usize,
+) -> c_int {
+    unsafe { set_values(c, vr, n, v, nv, true, f64::from) }
+}
+
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn fmi3DoStep(
+    c: *mut c_void,
+    t: f64,
+    h: f64,
+    _no_set_prior: bool,
+    event_handling_needed: *mut bool,
+    terminate_simulation: *mut bool,
+    early_return: *mut bool,
+    last_successful_time: *mut f64,
+) -> c_int {
+    unsafe {
+        with(c, |comp| {
+            let status = match comp.inst.do_step(t, h) {
+                Ok(()) => OK,
+                Err(r) => comp.refused(r),
+            };
+            // SAFETY: each is null or the importer's flag to fill.
+            if let Some(p) = event_handling_needed.as_mut() {
+                *p = false;
+            }
+            if let Some(p) = terminate_simulation.as_mut() {
+                *p = status != OK;
+            }
+            if let Some(p) = early_return.as_mut() {
+                *p = false;
+            }
+            if let Some(p) = last_successful_time.as_mut() {
+                *p = comp.inst.time();
+            }
+            status
+        })
+    }
+}
+
+/// A function this FMU does not offer: logs why and answers `fmi3Error` (or, without an
+/// instance, returns null or `fmi3Error` as its signature asks).
+macro_rules! not_offered {
+    ($($name:ident: $what:literal),* $(,)?) => {$(
+        #[unsafe(no_mangle)]
+        pub unsafe extern "C" fn $name(c: *mut c_void) -> c_int {
+            unsafe {
+                with(c, |comp| {
+                    comp.log(ERROR, "logStatusError", concat!(stringify!($name), ": ", $what));
+                    ERROR
+                })
+            }
+        }
+    )*};
+}
+
+#[unsafe(no_mangle)]
+pub extern "C" fn fmi3InstantiateModelExchange() -> *mut c_void {
+    std::ptr::null_mut()
+}
+
+#[unsafe(no_mangle)]
+pub extern "C" fn fmi3InstantiateScheduledExecution() -> *mut c_void {
+    std::ptr::null_mut()
+}
+
+not_offered! {
+    fmi3EnterEventMode: "event mode is not offered (hasEventMode=false)",
+    fmi3EnterConfigurationMode: "the FMU has no structural parameters",
+    fmi3ExitConfigurationMode: "the FMU has no structural parameters",
+    fmi3GetFloat32: "the FMU has no Float32 variables",
+    fmi3SetFloat32: "the FMU has no Float32 variables",
+    fmi3GetInt8: "the FMU has no Int8 variables",
+    fmi3SetInt8: "the FMU has no Int8 variables",
+    fmi3GetUInt8: "the FMU has no UInt8 variables",
+    fmi3SetUInt8: "the FMU has no UInt8 variables",
+    fmi3GetInt16: "the FMU has no Int16 variables",
+    fmi3SetInt16: "the FMU has no Int16 variables",
+    fmi3GetUInt16: "the FMU has no UInt16 variables",
+    fmi3SetUInt16: "the FMU has no UInt16 variables",
+    fmi3GetUInt32: "the FMU has no UInt32 variables",
+    fmi3SetUInt32: "the FMU has no UInt32 variables",
+    fmi3GetInt64: "the FMU has no Int64 variables",
+    fmi3SetInt64: "the FMU has no Int64 variables",
+    fmi3GetUInt64: "the FMU has no UInt64 variables",
+    fmi3SetUInt64: "the FMU has no UInt64 variables",
+    fmi3GetBoolean: "the FMU has no Boolean variables",
+    fmi3SetBoolean: "the FMU has no Boolean variables",
+    fmi3GetString: "the FMU has no String variables",
+    fmi3SetString: "the FMU has no String variables",
+    fmi3GetBinary: "the FMU has no Binary variables",
+    fmi3SetBinary: "the FMU has no Binary variables",
+    fmi3GetClock: "the FMU has no clocks",
+    fmi3SetClock: "the FMU has no clocks",
+    fmi3GetIntervalDecimal: "the FMU has no clocks",
+    fmi3GetIntervalFraction: "the FMU has no clocks",
+    fmi3GetShiftDecimal: "the FMU has no clocks",
+    fmi3GetShiftFraction: "the FMU has no clocks",
+    fmi3SetIntervalDecimal: "the FMU has no clocks",
+    fmi3SetIntervalFraction: "the FMU has no clocks",
+    fmi3SetShiftDecimal: "the FMU has no clocks",
+    fmi3SetShiftFraction: "the FMU has no clocks",
+    fmi3EvaluateDiscreteStates: "event mode is not offered",
+    fmi3UpdateDiscreteStates: "event mode is not offered",
+    fmi3GetNumberOfVariableDependencies: "variable dependencies are not offered",
+    fmi3GetVariableDependencies: "variable dependencies are not offered",
+    fmi3GetFMUState: "FMU state is not offered (canGetAndSetFMUState=false)",
+    fmi3SetFMUState: "FMU state is not offered (canGetAndSetFMUState=false)",
+    fmi3FreeFMUState: "FMU state is not offered (canGetAndSetFMUState=false)",
+    fmi3SerializedFMUStateSize: "FMU state is not offered (canSerializeFMUState=false)",
+    fmi3SerializeFMUState: "FMU state is not offered (canSerializeFMUState=false)",
+    fmi3DeserializeFMUState: "FMU state is not offered (canSerializeFMUState=false)",
+    fmi3GetDirectionalDerivative: "derivatives are not offered",
+    fmi3GetAdjointDerivative: "derivatives are not offered",
+    fmi3GetOutputDerivatives: "output derivatives are not offered",
+    fmi3ActivateModelPartition: "scheduled execution is not offered",
+    fmi3EnterContinuousTimeMode: "model exchange is not offered",
+    fmi3CompletedIntegratorStep: "model exchange is not offered",
+    fmi3SetTime: "model exchange is not offered",
+    fmi3SetContinuousStates: "model exchange is not offered",
+    fmi3GetContinuousStateDerivatives: "model exchange is not offered",
+    fmi3GetEventIndicators: "model exchange is not offered",
+    fmi3GetContinuousStates: "model exchange is not offered",
+    fmi3GetNominalsOfContinuousStates: "model exchange is not offered",
+    fmi3GetNumberOfEventIndicators: "model exchange is not offered",
+    fmi3GetNumberOfContinuousStates: "model exchange is not offered",
+}
