@@ -7,6 +7,8 @@ fmpy`). Every check prints one JSON line and exits non-zero with a message on a 
                          axis modes Int32/Integer) and compares every output (`out:` columns)
                          with the record's, bit for bit; then resets and replays the first
                          rows again; then simulate_fmu runs 0.2 s on its own.
+  sim FMU                fmpy's simulate_fmu on its own for 0.1 s at the default step: every
+                         output finite.
   two FMU                two instances in one process, driven apart: each equals a lone run.
   errors FMU             a parameter out of range is refused (fmiError, logged); a step the
                          model cannot make fails with fmiError, logged, and every step after it
@@ -148,6 +150,16 @@ def replay(path, loop_csv):
     print(json.dumps({"rows": len(rows), "outputs": len(outs), "simulated": len(res)}))
 
 
+def sim(path):
+    md = read_model_description(path)
+    dt = float(md.defaultExperiment.stepSize)
+    res = simulate_fmu(path, stop_time=0.1, output_interval=dt, step_size=dt)
+    bad = [n for n in res.dtype.names[1:] if not all(math.isfinite(x) for x in res[n])]
+    if len(res) < 100 or bad:
+        sys.exit(f"simulate_fmu: {len(res)} rows; not finite: {bad}")
+    print(json.dumps({"rows": len(res), "outputs": len(res.dtype.names) - 1}))
+
+
 def drive(md, fmu, z_mm, n):
     by = vars_of(md)
     set_, get = setter(md, fmu)
@@ -250,4 +262,4 @@ if __name__ == "__main__":
             sys.exit("\n".join(problems))
         print(json.dumps({"problems": 0}))
     else:
-        {"replay": replay, "two": two, "errors": errors}[cmd](*args)
+        {"replay": replay, "sim": sim, "two": two, "errors": errors}[cmd](*args)

@@ -6,10 +6,11 @@
 
 #![allow(non_snake_case, clippy::missing_safety_doc)]
 
-use std::ffi::{CStr, CString, c_char, c_int, c_void};
+use std::ffi::{CString, c_char, c_int, c_void};
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::PathBuf;
 
+use crate::ffi::{cstr, slice, slice_mut};
 use crate::instance::{Instance, Refusal, load_model, refusal};
 
 /// `fmi3OK`.
@@ -70,36 +71,6 @@ unsafe fn with(c: *mut c_void, f: impl FnOnce(&mut Component) -> c_int) -> c_int
             FATAL
         }
     }
-}
-
-unsafe fn slice<'a, T>(p: *const T, n: usize) -> Option<&'a [T]> {
-    if n == 0 {
-        return Some(&[]);
-    }
-    if p.is_null() {
-        return None;
-    }
-    // SAFETY: the importer passes `n` elements at `p`.
-    Some(unsafe { std::slice::from_raw_parts(p, n) })
-}
-
-unsafe fn slice_mut<'a, T>(p: *mut T, n: usize) -> Option<&'a mut [T]> {
-    if n == 0 {
-        return Some(&mut []);
-    }
-    if p.is_null() {
-        return None;
-    }
-    // SAFETY: as `slice`, writable.
-    Some(unsafe { std::slice::from_raw_parts_mut(p, n) })
-}
-
-fn cstr(p: *const c_char) -> String {
-    if p.is_null() {
-        return String::new();
-    }
-    // SAFETY: the importer passes NUL-terminated strings.
-    unsafe { CStr::from_ptr(p) }.to_string_lossy().into_owned()
 }
 
 #[unsafe(no_mangle)]

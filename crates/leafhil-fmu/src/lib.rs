@@ -21,6 +21,52 @@ use std::fmt::Write as _;
 
 use leafhil_model::Model;
 
+mod ffi {
+    //! What both standards' shells share at the C boundary: the importer's arrays and strings.
+
+    use std::ffi::{CStr, c_char};
+
+    /// The slice behind an importer's (pointer, length); empty for length 0, `None` for a
+    /// null pointer with a length.
+    ///
+    /// # Safety
+    /// A non-null `p` points at `n` elements (the standards' contract with the importer).
+    pub(crate) unsafe fn slice<'a, T>(p: *const T, n: usize) -> Option<&'a [T]> {
+        if n == 0 {
+            return Some(&[]);
+        }
+        if p.is_null() {
+            return None;
+        }
+        // SAFETY: the importer passes `n` elements at `p`.
+        Some(unsafe { std::slice::from_raw_parts(p, n) })
+    }
+
+    /// As [`slice`], writable.
+    ///
+    /// # Safety
+    /// As [`slice`], and nothing else refers to them during the call.
+    pub(crate) unsafe fn slice_mut<'a, T>(p: *mut T, n: usize) -> Option<&'a mut [T]> {
+        if n == 0 {
+            return Some(&mut []);
+        }
+        if p.is_null() {
+            return None;
+        }
+        // SAFETY: as `slice`, writable.
+        Some(unsafe { std::slice::from_raw_parts_mut(p, n) })
+    }
+
+    /// An importer's NUL-terminated string (empty for null), lossily UTF-8.
+    pub(crate) fn cstr(p: *const c_char) -> String {
+        if p.is_null() {
+            return String::new();
+        }
+        // SAFETY: the importer passes NUL-terminated strings.
+        unsafe { CStr::from_ptr(p) }.to_string_lossy().into_owned()
+    }
+}
+
 pub mod fmi2;
 pub mod fmi3;
 pub mod instance;
