@@ -253,15 +253,22 @@ fn base_unit(u: &str) -> Option<(&'static str, f64)> {
     })
 }
 
-fn unit_definitions(layout: &Layout, out: &mut String) {
+/// The units the float variables use, each once, sorted.
+fn used_units(layout: &Layout) -> Vec<&str> {
     let mut units: Vec<&str> = layout
         .vars
         .iter()
+        .filter(|v| !v.integer)
         .map(|v| v.unit.as_str())
         .filter(|u| !u.is_empty())
         .collect();
     units.sort_unstable();
     units.dedup();
+    units
+}
+
+fn unit_definitions(layout: &Layout, out: &mut String) {
+    let units = used_units(layout);
     out.push_str("  <UnitDefinitions>\n");
     for u in units {
         match base_unit(u) {
@@ -404,6 +411,18 @@ pub fn describe(
                  providesIntermediateUpdate=\"false\" canReturnEarlyAfterIntermediateUpdate=\"false\"/>"
             );
             unit_definitions(&layout, &mut x);
+            // Units through declared types, one per unit: the standard's other way, and the
+            // one the `fmi` crate's reader takes (it refuses a `unit` on the variable).
+            x.push_str("  <TypeDefinitions>\n");
+            for u in used_units(&layout) {
+                let _ = writeln!(
+                    x,
+                    "    <Float64Type name=\"{}\" unit=\"{}\"/>",
+                    esc(u),
+                    esc(u)
+                );
+            }
+            x.push_str("  </TypeDefinitions>\n");
             let _ = writeln!(
                 x,
                 "  <DefaultExperiment startTime=\"0.0\" stepSize=\"{step}\"/>"
@@ -451,7 +470,7 @@ pub fn describe(
                 let unit = if v.unit.is_empty() || v.integer {
                     String::new()
                 } else {
-                    format!(" unit=\"{}\"", esc(&v.unit))
+                    format!(" declaredType=\"{}\"", esc(&v.unit))
                 };
                 let range = if v.integer {
                     " min=\"0\" max=\"1\""
