@@ -6,13 +6,16 @@
 //!   18 inputs (`fmi3SetFloat64`/`fmi3SetInt32`), `fmi3DoStep` of one model step, get 35
 //!   outputs (`fmi3GetFloat64`).
 
-use std::ffi::{CString, c_void};
+use std::ffi::c_void;
 use std::hint::black_box;
 use std::path::Path;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use leafhil_fmu::{Layout, Role, fmi3};
 use leafhil_model::config::{self, Files};
+
+#[path = "../crates/leafhil-fmu/tests/support/mod.rs"]
+mod support;
 
 struct Disk;
 impl Files for Disk {
@@ -41,24 +44,8 @@ fn bench(c: &mut Criterion) {
     let dir = std::env::temp_dir().join(format!("leafhil-fmu-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     std::fs::write(dir.join("model.toml"), &text).unwrap();
-    let tok = CString::new(leafhil_fmu::token(&text)).unwrap();
-    let res = CString::new(format!("{}/", dir.display())).unwrap();
-    let inst: *mut c_void = unsafe {
-        fmi3::fmi3InstantiateCoSimulation(
-            c"bench".as_ptr(),
-            tok.as_ptr(),
-            res.as_ptr(),
-            false,
-            false,
-            false,
-            false,
-            std::ptr::null(),
-            0,
-            std::ptr::null_mut(),
-            None,
-            std::ptr::null(),
-        )
-    };
+    let inst: *mut c_void =
+        support::fmi3_instance(&dir.display().to_string(), &leafhil_fmu::token(&text), None);
     assert!(!inst.is_null());
     unsafe {
         assert_eq!(

@@ -10,6 +10,8 @@ fmpy`). Every check prints one JSON line and exits non-zero with a message on a 
   sim FMU                fmpy's simulate_fmu on its own for 0.1 s at the default step: every
                          output finite.
   two FMU                two instances in one process, driven apart: each equals a lone run.
+  time FMU N             N steps under fmpy (set z, doStep, get every output), timed: the cost
+                         of a step as a Python importer pays it (a figure, not a test).
   errors FMU             a parameter out of range is refused (fmiError, logged); a step the
                          model cannot make fails with fmiError, logged, and every step after it
                          answers fmiError until a reset, after which it steps again.
@@ -208,6 +210,28 @@ def two(path):
     print(json.dumps({"a": ra[-1], "b": rb[-1]}))
 
 
+def timed(path, n):
+    import time
+
+    md, fmu = open_fmu(path)
+    by = vars_of(md)
+    set_, get = setter(md, fmu)
+    start(md, fmu)
+    dt = float(md.defaultExperiment.stepSize)
+    outs = [v.valueReference for v in md.modelVariables if v.causality == "output"]
+    z = by["in:z.z_mm"]
+    n = int(n)
+    t0 = time.perf_counter()
+    for k in range(n):
+        set_(z, 20.0 * math.sin(k * dt))
+        fmu.doStep(currentCommunicationPoint=k * dt, communicationStepSize=dt)
+        get(outs)
+    wall = time.perf_counter() - t0
+    fmu.terminate()
+    fmu.freeInstance()
+    print(json.dumps({"steps": n, "us_per_step": wall / n * 1e6}))
+
+
 def errors(path):
     md, fmu = open_fmu(path)
     by = vars_of(md)
@@ -262,4 +286,4 @@ if __name__ == "__main__":
             sys.exit("\n".join(problems))
         print(json.dumps({"problems": 0}))
     else:
-        {"replay": replay, "sim": sim, "two": two, "errors": errors}[cmd](*args)
+        {"replay": replay, "sim": sim, "two": two, "time": timed, "errors": errors}[cmd](*args)

@@ -10,6 +10,8 @@ use std::sync::Mutex;
 use leafhil_fmu::{Layout, Role, fmi2, fmi3};
 use leafhil_model::config::{self, Files};
 
+mod support;
+
 struct Disk;
 impl Files for Disk {
     fn read(&self, p: &Path) -> std::io::Result<String> {
@@ -58,25 +60,7 @@ fn logged(what: &str) -> bool {
 }
 
 fn fmi3_new(r: &Resources, token: &str) -> *mut c_void {
-    let name = CString::new("t").unwrap();
-    let tok = CString::new(token).unwrap();
-    let dir = CString::new(format!("{}/", r.0.display())).unwrap();
-    unsafe {
-        fmi3::fmi3InstantiateCoSimulation(
-            name.as_ptr(),
-            tok.as_ptr(),
-            dir.as_ptr(),
-            false,
-            true,
-            false,
-            false,
-            std::ptr::null(),
-            0,
-            std::ptr::null_mut(),
-            Some(log3),
-            std::ptr::null(),
-        )
-    }
+    support::fmi3_instance(&r.0.display().to_string(), token, Some(log3))
 }
 
 fn fmi3_start(c: *mut c_void) {

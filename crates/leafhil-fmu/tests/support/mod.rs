@@ -1,0 +1,29 @@
+//! What the tests and the bench share as an importer written in Rust: an FMI 3.0
+//! co-simulation instance of a resources folder.
+
+use std::ffi::{CString, c_void};
+
+use leafhil_fmu::fmi3;
+
+/// `fmi3InstantiateCoSimulation` of the model under `dir` (a resources folder), checked
+/// against `token`, logging to `log` (if any), logging on.
+pub fn fmi3_instance(dir: &str, token: &str, log: Option<fmi3::LogMessage>) -> *mut c_void {
+    let tok = CString::new(token).unwrap_or_default();
+    let res = CString::new(format!("{dir}/")).unwrap_or_default();
+    unsafe {
+        fmi3::fmi3InstantiateCoSimulation(
+            c"test".as_ptr(),
+            tok.as_ptr(),
+            res.as_ptr(),
+            false,
+            true,
+            false,
+            false,
+            std::ptr::null(),
+            0,
+            std::ptr::null_mut(),
+            log,
+            std::ptr::null(),
+        )
+    }
+}
