@@ -380,6 +380,10 @@ pub unsafe extern "C" fn fmi2DoStep(c: *mut c_void, t: f64, h: f64, _no_set_prio
 }
 
 /// Functions this FMU does not offer: each answers `fmi2Error` and logs why.
+///
+/// Each is declared with its first argument only, the instance: the importer passes the rest
+/// of the standard's arguments, which the System V x86-64 calling convention lets a callee
+/// that never reads them ignore (the caller owns its stack and registers).
 macro_rules! not_offered {
     ($($name:ident: $what:literal),* $(,)?) => {$(
         #[unsafe(no_mangle)]

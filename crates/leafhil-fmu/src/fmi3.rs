@@ -358,6 +358,10 @@ pub unsafe extern "C" fn fmi3DoStep(
 
 /// A function this FMU does not offer: logs why and answers `fmi3Error` (or, without an
 /// instance, returns null or `fmi3Error` as its signature asks).
+///
+/// Each is declared with its first argument only, the instance: the importer passes the rest
+/// of the standard's arguments, which the System V x86-64 calling convention lets a callee
+/// that never reads them ignore (the caller owns its stack and registers).
 macro_rules! not_offered {
     ($($name:ident: $what:literal),* $(,)?) => {$(
         #[unsafe(no_mangle)]
