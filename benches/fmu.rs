@@ -91,17 +91,7 @@ fn bench(c: &mut Criterion) {
             rv[zi] = 20.0 * (n as f64 * 1e-3).sin();
             fmi3::fmi3SetFloat64(inst, reals.as_ptr(), reals.len(), rv.as_ptr(), rv.len());
             fmi3::fmi3SetInt32(inst, ints.as_ptr(), ints.len(), iv.as_ptr(), iv.len());
-            let (mut e, mut t, mut er, mut l) = (false, false, false, 0.0);
-            let s = fmi3::fmi3DoStep(
-                inst,
-                n as f64 * 1e-3,
-                1e-3,
-                true,
-                &mut e,
-                &mut t,
-                &mut er,
-                &mut l,
-            );
+            let (s, _, _) = support::step3(inst, n as f64 * 1e-3, 1e-3);
             n += 1;
             fmi3::fmi3GetFloat64(inst, outs.as_ptr(), outs.len(), ov.as_mut_ptr(), ov.len());
             black_box((s, &ov));

@@ -11,8 +11,8 @@ use std::ffi::{CStr, CString, c_char, c_int, c_void};
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::PathBuf;
 
-use crate::ffi::{cstr, slice, slice_mut};
-use crate::instance::{Instance, Refusal, load_model};
+use crate::ffi::{Shell, cstr, slice, slice_mut, with};
+use crate::instance::{Instance, load_model};
 
 /// `fmi2OK`.
 pub const OK: c_int = 0;
@@ -51,19 +51,13 @@ pub struct Component {
     logging: bool,
 }
 
-impl Component {
+impl crate::ffi::Shell for Component {
     fn log(&self, status: c_int, category: &str, message: &str) {
         if let Some(l) = self.logger
             && (self.logging || status >= ERROR)
         {
             log_with(l, self.env, &self.name, status, category, message);
         }
-    }
-
-    /// A refusal's status, logged.
-    fn refused(&self, r: Refusal) -> c_int {
-        self.log(ERROR, "logStatusError", &r.message);
-        ERROR
     }
 }
 
@@ -81,27 +75,6 @@ fn log_with(
     let msg = CString::new(message.replace('\0', " ").replace('%', "%%")).unwrap_or_default();
     // SAFETY: the importer gave this logger; a format without directives reads no varargs.
     unsafe { l(env, name.as_ptr(), status, cat.as_ptr(), msg.as_ptr()) };
-}
-
-/// Runs `f` on the component behind `c`; a null pointer or a panic is `fmi2Fatal`.
-unsafe fn with(c: *mut c_void, f: impl FnOnce(&mut Component) -> c_int) -> c_int {
-    if c.is_null() {
-        return FATAL;
-    }
-    // SAFETY: a non-null component is one `fmi2Instantiate` returned and not yet freed (the
-    // standard's contract with the importer).
-    let comp = unsafe { &mut *c.cast::<Component>() };
-    match catch_unwind(AssertUnwindSafe(|| f(comp))) {
-        Ok(s) => s,
-        Err(_) => {
-            comp.log(
-                FATAL,
-                "logStatusFatal",
-                "internal error (a panic, caught at the FMU's edge)",
-            );
-            FATAL
-        }
-    }
 }
 
 /// The folder a `file:` URI names (`file:///a/b`, `file:/a/b`, `file://localhost/a/b`),
@@ -204,7 +177,7 @@ pub unsafe extern "C" fn fmi2SetDebugLogging(
     _categories: *const *const c_char,
 ) -> c_int {
     unsafe {
-        with(c, |comp| {
+        with::<Component>(c, |comp| {
             comp.logging = logging_on != 0;
             OK
         })
@@ -221,9 +194,9 @@ pub unsafe extern "C" fn fmi2SetupExperiment(
     _stop: f64,
 ) -> c_int {
     unsafe {
-        with(c, |comp| match comp.inst.set_start(start) {
-            Ok(()) => OK,
-            Err(r) => comp.refused(r),
+        with::<Component>(c, |comp| {
+            let r = comp.inst.set_start(start);
+            comp.status(r)
         })
     }
 }
@@ -231,9 +204,9 @@ pub unsafe extern "C" fn fmi2SetupExperiment(
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi2EnterInitializationMode(c: *mut c_void) -> c_int {
     unsafe {
-        with(c, |comp| match comp.inst.enter_init(None) {
-            Ok(()) => OK,
-            Err(r) => comp.refused(r),
+        with::<Component>(c, |comp| {
+            let r = comp.inst.enter_init(None);
+            comp.status(r)
         })
     }
 }
@@ -241,9 +214,9 @@ pub unsafe extern "C" fn fmi2EnterInitializationMode(c: *mut c_void) -> c_int {
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi2ExitInitializationMode(c: *mut c_void) -> c_int {
     unsafe {
-        with(c, |comp| match comp.inst.exit_init() {
-            Ok(()) => OK,
-            Err(r) => comp.refused(r),
+        with::<Component>(c, |comp| {
+            let r = comp.inst.exit_init();
+            comp.status(r)
         })
     }
 }
@@ -251,7 +224,7 @@ pub unsafe extern "C" fn fmi2ExitInitializationMode(c: *mut c_void) -> c_int {
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi2Terminate(c: *mut c_void) -> c_int {
     unsafe {
-        with(c, |comp| {
+        with::<Component>(c, |comp| {
             comp.inst.terminate();
             OK
         })
@@ -261,14 +234,19 @@ pub unsafe extern "C" fn fmi2Terminate(c: *mut c_void) -> c_int {
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi2Reset(c: *mut c_void) -> c_int {
     unsafe {
-        with(c, |comp| match comp.inst.reset() {
-            Ok(()) => OK,
-            Err(r) => comp.refused(r),
+        with::<Component>(c, |comp| {
+            comp.inst.reset();
+            OK
         })
     }
 }
 
-/// Gets or sets values of one base type through `get`/`set` on each (vr, value) pair.
+/// The type name a refusal gives: `an Integer` or `a Real`.
+fn kind(integer: bool) -> (bool, &'static str) {
+    (integer, if integer { "an Integer" } else { "a Real" })
+}
+
+/// Gets values of one base type into the importer's array.
 unsafe fn get_values<T: Copy>(
     c: *mut c_void,
     vr: *const u32,
@@ -278,27 +256,19 @@ unsafe fn get_values<T: Copy>(
     conv: impl Fn(f64) -> T,
 ) -> c_int {
     unsafe {
-        with(c, |comp| {
+        with::<Component>(c, |comp| {
             let (Some(vrs), Some(vals)) = (slice(vr, n), slice_mut(out, n)) else {
                 return comp.refused(crate::instance::refusal("a null value array"));
             };
-            for (r, v) in vrs.iter().zip(vals.iter_mut()) {
-                if comp.inst.is_integer(*r) != Some(integer) && *r != 0 {
-                    return comp.refused(crate::instance::refusal(format!(
-                        "value reference {r} is not {}",
-                        if integer { "an Integer" } else { "a Real" }
-                    )));
-                }
-                match comp.inst.get(*r) {
-                    Ok(x) => *v = conv(x),
-                    Err(e) => return comp.refused(e),
-                }
+            {
+                let r = comp.inst.get_many(vrs, vals, kind(integer), conv);
+                comp.status(r)
             }
-            OK
         })
     }
 }
 
+/// Sets values of one base type from the importer's array.
 unsafe fn set_values<T: Copy>(
     c: *mut c_void,
     vr: *const u32,
@@ -308,22 +278,14 @@ unsafe fn set_values<T: Copy>(
     conv: impl Fn(T) -> f64,
 ) -> c_int {
     unsafe {
-        with(c, |comp| {
+        with::<Component>(c, |comp| {
             let (Some(vrs), Some(vals)) = (slice(vr, n), slice(values, n)) else {
                 return comp.refused(crate::instance::refusal("a null value array"));
             };
-            for (r, v) in vrs.iter().zip(vals) {
-                if comp.inst.is_integer(*r) != Some(integer) {
-                    return comp.refused(crate::instance::refusal(format!(
-                        "value reference {r} is not {}",
-                        if integer { "an Integer" } else { "a Real" }
-                    )));
-                }
-                if let Err(e) = comp.inst.set(*r, conv(*v)) {
-                    return comp.refused(e);
-                }
+            {
+                let r = comp.inst.set_many(vrs, vals, kind(integer), conv);
+                comp.status(r)
             }
-            OK
         })
     }
 }
@@ -372,9 +334,9 @@ pub unsafe extern "C" fn fmi2SetInteger(
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi2DoStep(c: *mut c_void, t: f64, h: f64, _no_set_prior: c_int) -> c_int {
     unsafe {
-        with(c, |comp| match comp.inst.do_step(t, h) {
-            Ok(()) => OK,
-            Err(r) => comp.refused(r),
+        with::<Component>(c, |comp| {
+            let r = comp.inst.do_step(t, h);
+            comp.status(r)
         })
     }
 }
@@ -389,7 +351,7 @@ macro_rules! not_offered {
         #[unsafe(no_mangle)]
         pub unsafe extern "C" fn $name(c: *mut c_void) -> c_int {
             unsafe {
-                with(c, |comp| {
+                with::<Component>(c, |comp| {
                     comp.log(ERROR, "logStatusError", concat!(stringify!($name), ": ", $what));
                     ERROR
                 })

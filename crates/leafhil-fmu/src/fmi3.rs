@@ -10,7 +10,7 @@ use std::ffi::{CString, c_char, c_int, c_void};
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::PathBuf;
 
-use crate::ffi::{cstr, slice, slice_mut};
+use crate::ffi::{Shell, cstr, slice, slice_mut, with};
 use crate::instance::{Instance, Refusal, load_model, refusal};
 
 /// `fmi3OK`.
@@ -31,18 +31,13 @@ pub struct Component {
     logging: bool,
 }
 
-impl Component {
+impl crate::ffi::Shell for Component {
     fn log(&self, status: c_int, category: &str, message: &str) {
         if let Some(l) = self.logger
             && (self.logging || status >= ERROR)
         {
             log_with(l, self.env, status, category, message);
         }
-    }
-
-    fn refused(&self, r: Refusal) -> c_int {
-        self.log(ERROR, "logStatusError", &r.message);
-        ERROR
     }
 }
 
@@ -51,26 +46,6 @@ fn log_with(l: LogMessage, env: *mut c_void, status: c_int, category: &str, mess
     let msg = CString::new(message.replace('\0', " ")).unwrap_or_default();
     // SAFETY: the importer gave this callback for this environment.
     unsafe { l(env, status, cat.as_ptr(), msg.as_ptr()) };
-}
-
-unsafe fn with(c: *mut c_void, f: impl FnOnce(&mut Component) -> c_int) -> c_int {
-    if c.is_null() {
-        return FATAL;
-    }
-    // SAFETY: a non-null instance is one `fmi3InstantiateCoSimulation` returned and not yet
-    // freed (the standard's contract with the importer).
-    let comp = unsafe { &mut *c.cast::<Component>() };
-    match catch_unwind(AssertUnwindSafe(|| f(comp))) {
-        Ok(s) => s,
-        Err(_) => {
-            comp.log(
-                FATAL,
-                "logStatusFatal",
-                "internal error (a panic, caught at the FMU's edge)",
-            );
-            FATAL
-        }
-    }
 }
 
 #[unsafe(no_mangle)]
@@ -140,7 +115,7 @@ pub unsafe extern "C" fn fmi3SetDebugLogging(
     _categories: *const *const c_char,
 ) -> c_int {
     unsafe {
-        with(c, |comp| {
+        with::<Component>(c, |comp| {
             comp.logging = logging_on;
             OK
         })
@@ -157,9 +132,9 @@ pub unsafe extern "C" fn fmi3EnterInitializationMode(
     _stop: f64,
 ) -> c_int {
     unsafe {
-        with(c, |comp| match comp.inst.enter_init(Some(start)) {
-            Ok(()) => OK,
-            Err(r) => comp.refused(r),
+        with::<Component>(c, |comp| {
+            let r = comp.inst.enter_init(Some(start));
+            comp.status(r)
         })
     }
 }
@@ -167,9 +142,9 @@ pub unsafe extern "C" fn fmi3EnterInitializationMode(
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi3ExitInitializationMode(c: *mut c_void) -> c_int {
     unsafe {
-        with(c, |comp| match comp.inst.exit_init() {
-            Ok(()) => OK,
-            Err(r) => comp.refused(r),
+        with::<Component>(c, |comp| {
+            let r = comp.inst.exit_init();
+            comp.status(r)
         })
     }
 }
@@ -178,10 +153,9 @@ pub unsafe extern "C" fn fmi3ExitInitializationMode(c: *mut c_void) -> c_int {
 pub unsafe extern "C" fn fmi3EnterStepMode(c: *mut c_void) -> c_int {
     // Without event mode the instance steps right after initialisation.
     unsafe {
-        with(c, |comp| {
-            comp.inst
-                .usable("enter step mode")
-                .map_or_else(|r| comp.refused(r), |()| OK)
+        with::<Component>(c, |comp| {
+            let r = comp.inst.usable("enter step mode");
+            comp.status(r)
         })
     }
 }
@@ -189,7 +163,7 @@ pub unsafe extern "C" fn fmi3EnterStepMode(c: *mut c_void) -> c_int {
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi3Terminate(c: *mut c_void) -> c_int {
     unsafe {
-        with(c, |comp| {
+        with::<Component>(c, |comp| {
             comp.inst.terminate();
             OK
         })
@@ -199,13 +173,30 @@ pub unsafe extern "C" fn fmi3Terminate(c: *mut c_void) -> c_int {
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi3Reset(c: *mut c_void) -> c_int {
     unsafe {
-        with(c, |comp| match comp.inst.reset() {
-            Ok(()) => OK,
-            Err(r) => comp.refused(r),
+        with::<Component>(c, |comp| {
+            comp.inst.reset();
+            OK
         })
     }
 }
 
+/// The type name a refusal gives: `an Int32` or `a Float64`.
+fn kind(integer: bool) -> (bool, &'static str) {
+    (integer, if integer { "an Int32" } else { "a Float64" })
+}
+
+/// A refusal unless there is one value per variable: this FMU has no arrays.
+fn scalars(n: usize, n_values: usize) -> Result<(), Refusal> {
+    if n_values == n {
+        Ok(())
+    } else {
+        Err(refusal(format!(
+            "{n_values} values for {n} scalar variables: this FMU has no arrays"
+        )))
+    }
+}
+
+/// Gets values of one type into the importer's array.
 unsafe fn get_values<T: Copy>(
     c: *mut c_void,
     vr: *const u32,
@@ -216,32 +207,18 @@ unsafe fn get_values<T: Copy>(
     conv: impl Fn(f64) -> T,
 ) -> c_int {
     unsafe {
-        with(c, |comp| {
+        with::<Component>(c, |comp| {
             let (Some(vrs), Some(vals)) = (slice(vr, n), slice_mut(out, n_values)) else {
                 return comp.refused(refusal("a null value array"));
             };
-            if n_values != n {
-                return comp.refused(refusal(format!(
-                    "{n_values} values for {n} scalar variables: this FMU has no arrays"
-                )));
-            }
-            for (r, v) in vrs.iter().zip(vals.iter_mut()) {
-                if comp.inst.is_integer(*r) != Some(integer) {
-                    return comp.refused(refusal(format!(
-                        "value reference {r} is not {}",
-                        if integer { "an Int32" } else { "a Float64" }
-                    )));
-                }
-                match comp.inst.get(*r) {
-                    Ok(x) => *v = conv(x),
-                    Err(e) => return comp.refused(e),
-                }
-            }
-            OK
+            let r = scalars(n, n_values)
+                .and_then(|()| comp.inst.get_many(vrs, vals, kind(integer), conv));
+            comp.status(r)
         })
     }
 }
 
+/// Sets values of one type from the importer's array.
 unsafe fn set_values<T: Copy>(
     c: *mut c_void,
     vr: *const u32,
@@ -252,27 +229,13 @@ unsafe fn set_values<T: Copy>(
     conv: impl Fn(T) -> f64,
 ) -> c_int {
     unsafe {
-        with(c, |comp| {
+        with::<Component>(c, |comp| {
             let (Some(vrs), Some(vals)) = (slice(vr, n), slice(values, n_values)) else {
                 return comp.refused(refusal("a null value array"));
             };
-            if n_values != n {
-                return comp.refused(refusal(format!(
-                    "{n_values} values for {n} scalar variables: this FMU has no arrays"
-                )));
-            }
-            for (r, v) in vrs.iter().zip(vals) {
-                if comp.inst.is_integer(*r) != Some(integer) {
-                    return comp.refused(refusal(format!(
-                        "value reference {r} is not {}",
-                        if integer { "an Int32" } else { "a Float64" }
-                    )));
-                }
-                if let Err(e) = comp.inst.set(*r, conv(*v)) {
-                    return comp.refused(e);
-                }
-            }
-            OK
+            let r = scalars(n, n_values)
+                .and_then(|()| comp.inst.set_many(vrs, vals, kind(integer), conv));
+            comp.status(r)
         })
     }
 }
@@ -333,11 +296,9 @@ pub unsafe extern "C" fn fmi3DoStep(
     last_successful_time: *mut f64,
 ) -> c_int {
     unsafe {
-        with(c, |comp| {
-            let status = match comp.inst.do_step(t, h) {
-                Ok(()) => OK,
-                Err(r) => comp.refused(r),
-            };
+        with::<Component>(c, |comp| {
+            let r = comp.inst.do_step(t, h);
+            let status = comp.status(r);
             // SAFETY: each is null or the importer's flag to fill.
             if let Some(p) = event_handling_needed.as_mut() {
                 *p = false;
@@ -367,7 +328,7 @@ macro_rules! not_offered {
         #[unsafe(no_mangle)]
         pub unsafe extern "C" fn $name(c: *mut c_void) -> c_int {
             unsafe {
-                with(c, |comp| {
+                with::<Component>(c, |comp| {
                     comp.log(ERROR, "logStatusError", concat!(stringify!($name), ": ", $what));
                     ERROR
                 })

@@ -98,25 +98,20 @@ impl Instance {
     }
 
     /// Back to the state right after instantiation: the model reset, every value at its start.
-    pub fn reset(&mut self) -> Result<(), Refusal> {
+    pub fn reset(&mut self) {
         self.model.reset();
         self.input = self.model.default_inputs();
         self.output = self.model.outputs().iter().map(|p| p.default).collect();
-        for (i, v) in self.tunables.iter_mut().enumerate() {
-            let start = self
-                .layout
-                .vars
-                .iter()
-                .find(|x| x.role == Role::Parameter(i))
-                .map_or(*v, |x| x.start);
-            *v = start;
-            // The model's own reset may keep a tuned value: set every one back.
-            let _ = self.model.set_tunable(i, start);
+        for v in &self.layout.vars {
+            if let Role::Parameter(i) = v.role {
+                self.tunables[i] = v.start;
+                // The model's own reset may keep a tuned value: set every one back.
+                let _ = self.model.set_tunable(i, v.start);
+            }
         }
         self.steps = 0;
         self.start_s = 0.0;
         self.phase = Phase::Instantiated;
-        Ok(())
     }
 
     /// Refuses every call but reset, terminate and free once failed or terminated.
@@ -194,6 +189,46 @@ impl Instance {
             Role::Output(i) => self.output[i],
             Role::Parameter(i) => self.tunables[i],
         })
+    }
+
+    /// Reads each of `vrs` into `out` through `conv`; every one must be of the type `integer`
+    /// says (`type_name` names it in the refusal: `an Int32`, `a Real`).
+    pub fn get_many<T>(
+        &self,
+        vrs: &[u32],
+        out: &mut [T],
+        (integer, type_name): (bool, &str),
+        conv: impl Fn(f64) -> T,
+    ) -> Result<(), Refusal> {
+        for (r, v) in vrs.iter().zip(out.iter_mut()) {
+            self.check_type(*r, integer, type_name)?;
+            *v = conv(self.get(*r)?);
+        }
+        Ok(())
+    }
+
+    /// Sets each of `vrs` from `values` through `conv`, as [`Self::set`]; the first refusal
+    /// stops it.
+    pub fn set_many<T: Copy>(
+        &mut self,
+        vrs: &[u32],
+        values: &[T],
+        (integer, type_name): (bool, &str),
+        conv: impl Fn(T) -> f64,
+    ) -> Result<(), Refusal> {
+        for (r, v) in vrs.iter().zip(values) {
+            self.check_type(*r, integer, type_name)?;
+            self.set(*r, conv(*v))?;
+        }
+        Ok(())
+    }
+
+    fn check_type(&self, vr: u32, integer: bool, type_name: &str) -> Result<(), Refusal> {
+        if self.is_integer(vr) == Some(integer) {
+            Ok(())
+        } else {
+            Err(refusal(format!("value reference {vr} is not {type_name}")))
+        }
     }
 
     /// Whether `vr` is an integer variable (`Some(true)`), a float (`Some(false)`) or none.

@@ -24,7 +24,62 @@ use leafhil_model::Model;
 mod ffi {
     //! What both standards' shells share at the C boundary: the importer's arrays and strings.
 
-    use std::ffi::{CStr, c_char};
+    use std::ffi::{CStr, c_char, c_int, c_void};
+    use std::panic::{AssertUnwindSafe, catch_unwind};
+
+    use crate::instance::Refusal;
+
+    /// `fmi2OK`, `fmi3OK`: both standards number their statuses alike.
+    pub(crate) const OK: c_int = 0;
+    /// `fmi2Error`, `fmi3Error`.
+    pub(crate) const ERROR: c_int = 3;
+    /// `fmi2Fatal`, `fmi3Fatal`.
+    pub(crate) const FATAL: c_int = 4;
+
+    /// One standard's instance as its shells see it: a way to the importer's logger.
+    pub(crate) trait Shell {
+        /// Logs `message` with `status` under `category`, as this standard's logger takes it.
+        fn log(&self, status: c_int, category: &str, message: &str);
+
+        /// A refusal's status (`fmiError`), logged.
+        fn refused(&self, r: Refusal) -> c_int {
+            self.log(ERROR, "logStatusError", &r.message);
+            ERROR
+        }
+
+        /// `fmiOK`, or the refusal's status, logged.
+        fn status(&self, r: Result<(), Refusal>) -> c_int {
+            match r {
+                Ok(()) => OK,
+                Err(e) => self.refused(e),
+            }
+        }
+    }
+
+    /// Runs `f` on the instance behind `c`; a null pointer or a panic is `fmiFatal` (the
+    /// panic logged), so no panic unwinds into the importer.
+    ///
+    /// # Safety
+    /// A non-null `c` is an instance of type `C` this library returned and has not freed (the
+    /// standards' contract with the importer).
+    pub(crate) unsafe fn with<C: Shell>(c: *mut c_void, f: impl FnOnce(&mut C) -> c_int) -> c_int {
+        if c.is_null() {
+            return FATAL;
+        }
+        // SAFETY: see the function's contract.
+        let comp = unsafe { &mut *c.cast::<C>() };
+        match catch_unwind(AssertUnwindSafe(|| f(comp))) {
+            Ok(s) => s,
+            Err(_) => {
+                comp.log(
+                    FATAL,
+                    "logStatusFatal",
+                    "internal error (a panic, caught at the FMU's edge)",
+                );
+                FATAL
+            }
+        }
+    }
 
     /// The slice behind an importer's (pointer, length); empty for length 0, `None` for a
     /// null pointer with a length.
@@ -133,45 +188,36 @@ impl Layout {
             range: None,
             doc: "simulation time".into(),
         }];
-        let mut vr = 1u32;
-        for (i, p) in model.inputs().iter().enumerate() {
-            vars.push(Var {
-                vr,
-                name: format!("in:{}", p.name),
-                role: Role::Input(i),
-                integer: is_mode(p),
+        let sides = [
+            (model.inputs(), "in", Role::Input as fn(usize) -> Role),
+            (model.outputs(), "out", Role::Output),
+        ];
+        for (ports, side, role) in sides {
+            vars.extend(ports.iter().enumerate().map(|(i, p)| Var {
+                vr: 0,
+                name: format!("{side}:{}", p.name),
+                role: role(i),
+                // Axis modes are inputs: an output is a float whatever its name.
+                integer: side == "in" && is_mode(p),
                 unit: p.unit.into(),
                 start: p.default,
                 range: None,
                 doc: p.doc.into(),
-            });
-            vr += 1;
+            }));
         }
-        for (i, p) in model.outputs().iter().enumerate() {
-            vars.push(Var {
-                vr,
-                name: format!("out:{}", p.name),
-                role: Role::Output(i),
-                integer: false,
-                unit: p.unit.into(),
-                start: p.default,
-                range: None,
-                doc: p.doc.into(),
-            });
-            vr += 1;
-        }
-        for (i, t) in model.tunables().into_iter().enumerate() {
-            vars.push(Var {
-                vr,
-                name: t.name,
-                role: Role::Parameter(i),
-                integer: false,
-                unit: t.unit.into(),
-                start: t.value,
-                range: Some((t.min, t.max)),
-                doc: t.doc.into(),
-            });
-            vr += 1;
+        vars.extend(model.tunables().into_iter().enumerate().map(|(i, t)| Var {
+            vr: 0,
+            name: t.name,
+            role: Role::Parameter(i),
+            integer: false,
+            unit: t.unit.into(),
+            start: t.value,
+            range: Some((t.min, t.max)),
+            doc: t.doc.into(),
+        }));
+        // A variable's value reference is its place in the list: what `var` looks it up by.
+        for (i, v) in vars.iter_mut().enumerate() {
+            v.vr = u32::try_from(i).unwrap_or(u32::MAX);
         }
         Self {
             vars,

@@ -11,6 +11,7 @@ use leafhil_fmu::{Layout, Role, fmi2, fmi3};
 use leafhil_model::config::{self, Files};
 
 mod support;
+use support::step3;
 
 struct Disk;
 impl Files for Disk {
@@ -71,13 +72,6 @@ fn fmi3_start(c: *mut c_void) {
         );
         assert_eq!(fmi3::fmi3ExitInitializationMode(c), fmi3::OK);
     }
-}
-
-/// One `fmi3DoStep` from `t` by `h`: (status, terminateSimulation, lastSuccessfulTime).
-fn step3(c: *mut c_void, t: f64, h: f64) -> (c_int, bool, f64) {
-    let (mut e, mut term, mut early, mut last) = (false, false, false, 0.0);
-    let s = unsafe { fmi3::fmi3DoStep(c, t, h, true, &mut e, &mut term, &mut early, &mut last) };
-    (s, term, last)
 }
 
 /// The record's rows: (inputs, outputs) as `loop.csv` holds them.

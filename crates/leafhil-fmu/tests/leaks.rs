@@ -46,21 +46,8 @@ fn lifetimes(dir: &str, uri: &CString, token: &str) {
             0
         );
         assert_eq!(fmi3::fmi3ExitInitializationMode(c), 0);
-        let (mut e, mut t, mut er, mut l) = (false, false, false, 0.0);
         for k in 0..20 {
-            assert_eq!(
-                fmi3::fmi3DoStep(
-                    c,
-                    f64::from(k) * 1e-3,
-                    1e-3,
-                    true,
-                    &mut e,
-                    &mut t,
-                    &mut er,
-                    &mut l
-                ),
-                0
-            );
+            assert_eq!(support::step3(c, f64::from(k) * 1e-3, 1e-3).0, 0);
         }
         // A refused value (the message is built and dropped) and an unknown reference.
         assert_eq!(fmi3::fmi3SetFloat64(c, &99_999, 1, &1.0, 1), fmi3::ERROR);
@@ -68,17 +55,7 @@ fn lifetimes(dir: &str, uri: &CString, token: &str) {
         let z = 8; // in:z.z_mm: time, then brake (3), y (3), z.mode
         assert_eq!(fmi3::fmi3SetFloat64(c, &z, 1, &5000.0, 1), 0);
         let mut k = 20;
-        while fmi3::fmi3DoStep(
-            c,
-            f64::from(k) * 1e-3,
-            1e-3,
-            true,
-            &mut e,
-            &mut t,
-            &mut er,
-            &mut l,
-        ) == 0
-        {
+        while support::step3(c, f64::from(k) * 1e-3, 1e-3).0 == 0 {
             k += 1;
             assert!(k < 200);
         }

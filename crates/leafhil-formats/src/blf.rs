@@ -709,32 +709,18 @@ impl<R: BufRead> Iterator for Reader<R> {
     }
 }
 
-fn read_exact_at(r: &mut impl Read, buf: &mut [u8], at: u64, what: &str) -> Result<(), BlfError> {
-    let mut got = 0;
-    while got < buf.len() {
-        match r.read(&mut buf[got..]) {
-            Ok(0) => {
-                return Err(BlfError::Bad {
-                    offset: at + got as u64,
-                    reason: format!(
-                        "truncated: the file ends {got} bytes into {what} of {} bytes",
-                        buf.len()
-                    ),
-                });
-            }
-            Ok(n) => got += n,
-            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
-            Err(cause) => {
-                return Err(BlfError::Io {
-                    offset: at + got as u64,
-                    cause,
-                });
-            }
+impl From<crate::Short> for BlfError {
+    fn from(s: crate::Short) -> Self {
+        match s {
+            crate::Short::Eof { offset, reason } => Self::Bad { offset, reason },
+            crate::Short::Io { offset, cause } => Self::Io { offset, cause },
         }
     }
-    Ok(())
 }
 
+fn read_exact_at(r: &mut impl Read, buf: &mut [u8], at: u64, what: &str) -> Result<(), BlfError> {
+    Ok(crate::read_exact_at(r, buf, at, what)?)
+}
 /// A streaming BLF writer: CAN messages as object types 1 and 100 (what python-can writes
 /// and every Vector tool reads), 1 ns time stamps, zlib containers of about 128 KiB; the
 /// header's sizes, counts and stop time are patched in by [`Writer::finish`].

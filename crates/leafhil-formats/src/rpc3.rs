@@ -468,32 +468,18 @@ pub fn read_data(
     Ok(())
 }
 
-fn read_exact_at(r: &mut impl Read, buf: &mut [u8], at: u64, what: &str) -> Result<(), Rpc3Error> {
-    let mut got = 0;
-    while got < buf.len() {
-        match r.read(&mut buf[got..]) {
-            Ok(0) => {
-                return Err(bad(
-                    at + got as u64,
-                    format!(
-                        "truncated: the file ends {got} bytes into {what} of {} bytes",
-                        buf.len()
-                    ),
-                ));
-            }
-            Ok(n) => got += n,
-            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
-            Err(cause) => {
-                return Err(Rpc3Error::Io {
-                    offset: at + got as u64,
-                    cause,
-                });
-            }
+impl From<crate::Short> for Rpc3Error {
+    fn from(s: crate::Short) -> Self {
+        match s {
+            crate::Short::Eof { offset, reason } => Self::Bad { offset, reason },
+            crate::Short::Io { offset, cause } => Self::Io { offset, cause },
         }
     }
-    Ok(())
 }
 
+fn read_exact_at(r: &mut impl Read, buf: &mut [u8], at: u64, what: &str) -> Result<(), Rpc3Error> {
+    Ok(crate::read_exact_at(r, buf, at, what)?)
+}
 /// The int16 scale that puts the largest magnitude `max_abs` at [`INT_FULL_SCALE`] (as
 /// `rpc3-file` and MTS tools choose it); 1 for an all-zero channel.
 pub fn int16_scale(max_abs: f64) -> f64 {
@@ -747,11 +733,6 @@ impl<W: Write> Writer<W> {
         })?;
         Ok(self.w)
     }
-}
-
-/// `YYYY-MM-DDTHH:MM:SS` of Unix time `secs`, for a `DATE` parameter.
-pub fn date_text(secs: u64) -> String {
-    crate::time::iso8601(secs)
 }
 
 #[cfg(test)]

@@ -1,9 +1,9 @@
 //! Civil (UTC) dates from and to days since 1970-01-01, for the headers that carry a
-//! Windows `SYSTEMTIME` (BLF) or an ISO 8601 date (RPC-III). H. Hinnant's algorithms, exact
+//! Windows `SYSTEMTIME` (BLF), an ISO 8601 date (RPC-III) or a Vector ASC date. H. Hinnant's algorithms, exact
 //! over the whole proleptic Gregorian calendar.
 
 /// (year, month 1–12, day 1–31) of `days` since 1970-01-01.
-pub(crate) fn civil_of_days(days: i64) -> (i64, u32, u32) {
+pub fn civil_of_days(days: i64) -> (i64, u32, u32) {
     let z = days + 719_468;
     let era = z.div_euclid(146_097);
     let doe = z - era * 146_097;
@@ -22,7 +22,7 @@ pub(crate) fn civil_of_days(days: i64) -> (i64, u32, u32) {
 }
 
 /// Days since 1970-01-01 of a civil date (month 1–12, day 1–31; not checked here).
-pub(crate) fn days_of_civil(y: i64, m: u32, d: u32) -> i64 {
+pub fn days_of_civil(y: i64, m: u32, d: u32) -> i64 {
     let y = if m <= 2 { y - 1 } else { y };
     let era = y.div_euclid(400);
     let yoe = y - era * 400;
@@ -33,7 +33,7 @@ pub(crate) fn days_of_civil(y: i64, m: u32, d: u32) -> i64 {
 }
 
 /// `YYYY-MM-DDTHH:MM:SS` (UTC) of Unix time `secs`.
-pub(crate) fn iso8601(secs: u64) -> String {
+pub fn iso8601(secs: u64) -> String {
     let days = i64::try_from(secs / 86_400).unwrap_or(0);
     let sod = secs % 86_400;
     let (y, m, d) = civil_of_days(days);

@@ -36,24 +36,8 @@ pub fn open_bounded(path: &Path, limit: u64) -> std::io::Result<std::fs::File> {
 
 /// The whole of `path`, if it is a regular file of at most `limit` bytes.
 pub fn read_bounded(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {
-    let f = std::fs::File::open(path)?;
+    let f = open_bounded(path, limit)?;
     let meta = f.metadata()?;
-    if !meta.is_file() {
-        return Err(std::io::Error::new(
-            std::io::ErrorKind::InvalidInput,
-            "not a regular file",
-        ));
-    }
-    if meta.len() > limit {
-        return Err(std::io::Error::new(
-            std::io::ErrorKind::InvalidInput,
-            format!(
-                "{} bytes, more than the {} MiB leafhil reads",
-                meta.len(),
-                limit >> 20
-            ),
-        ));
-    }
     let mut bytes = Vec::with_capacity(meta.len() as usize);
     // `take`: a file that grows while it is read still stops at the limit.
     f.take(limit + 1).read_to_end(&mut bytes)?;

@@ -27,3 +27,11 @@ pub fn fmi3_instance(dir: &str, token: &str, log: Option<fmi3::LogMessage>) -> *
         )
     }
 }
+
+/// One `fmi3DoStep` from `t` by `h`: (status, terminateSimulation, lastSuccessfulTime).
+#[allow(dead_code)]
+pub fn step3(c: *mut c_void, t: f64, h: f64) -> (std::ffi::c_int, bool, f64) {
+    let (mut e, mut term, mut early, mut last) = (false, false, false, 0.0);
+    let s = unsafe { fmi3::fmi3DoStep(c, t, h, true, &mut e, &mut term, &mut early, &mut last) };
+    (s, term, last)
+}

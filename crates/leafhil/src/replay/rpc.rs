@@ -293,14 +293,7 @@ pub fn load_rpc3(
     ports: &[(&str, &str)],
     dt: f64,
 ) -> Result<(CsvTrace, Rpc3Info), TraceError> {
-    let file =
-        crate::files::open_bounded(path, crate::files::MAX_TRACE_BYTES).map_err(|cause| {
-            TraceError::Read {
-                file: path.to_path_buf(),
-                cause,
-            }
-        })?;
-    let len = file.metadata().map(|m| m.len()).unwrap_or(0);
+    let (file, len) = super::trace::open_binary(path)?;
     let mut r = BufReader::with_capacity(1 << 16, file);
     let h = rpc3::read_header(&mut r).map_err(|e| binary(path, e))?;
     h.check_len(len).map_err(|e| binary(path, e))?;

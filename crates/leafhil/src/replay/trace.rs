@@ -58,6 +58,20 @@ fn bad(file: &Path, line: usize, reason: impl Into<String>) -> TraceError {
     }
 }
 
+/// A binary trace opened for streaming (size-bounded, regular files only), and its length
+/// \[bytes\].
+pub(crate) fn open_binary(path: &Path) -> Result<(std::fs::File, u64), TraceError> {
+    let file =
+        crate::files::open_bounded(path, crate::files::MAX_TRACE_BYTES).map_err(|cause| {
+            TraceError::Read {
+                file: path.to_path_buf(),
+                cause,
+            }
+        })?;
+    let len = file.metadata().map(|m| m.len()).unwrap_or(0);
+    Ok((file, len))
+}
+
 fn read(path: &Path) -> Result<String, TraceError> {
     crate::files::read_text_bounded(path, crate::files::MAX_TRACE_BYTES).map_err(|source| {
         TraceError::Read {
@@ -433,14 +447,7 @@ pub fn parse_blf(
     known: impl Fn(u32, bool) -> bool,
 ) -> Result<(Vec<LogLine>, LogSkips), TraceError> {
     use leafhil_formats::blf::{Object, Reader};
-    let file =
-        crate::files::open_bounded(path, crate::files::MAX_TRACE_BYTES).map_err(|cause| {
-            TraceError::Read {
-                file: path.to_path_buf(),
-                cause,
-            }
-        })?;
-    let len = file.metadata().map(|m| m.len()).unwrap_or(0);
+    let (file, len) = open_binary(path)?;
     let blf = |e: leafhil_formats::blf::BlfError| TraceError::Binary {
         file: path.to_path_buf(),
         reason: e.to_string(),

@@ -14,12 +14,14 @@
 //! Streams both files (one pass over `loop.csv`, two over `bus.log`: the first finds whether
 //! it holds CAN FD), written to a `.part` file renamed at the end.
 
-use std::io::{BufRead, BufReader};
+use std::io::BufReader;
 use std::path::Path;
 
 use leafhil_formats::mf4::{BusSource, Channel, Group, Kind, Writer};
 
-use super::{ExportError, Output, Progress, each_line, loop_meta, rig_meta};
+use super::{
+    ExportError, LoopCsv, Output, Progress, each_line, loop_meta, open_loop_csv, rig_meta,
+};
 use crate::replay::record::Side;
 use crate::replay::trace::{CandumpItem, parse_candump_line};
 
@@ -77,7 +79,13 @@ pub fn export_mf4(dir: &Path, out: &Path, progress: Progress) -> Result<Mf4Expor
         None
     };
     let epoch_ns = rig.as_ref().map_or(0, |r| r.1);
-    let lp = dir.join("loop.csv");
+    let LoopCsv {
+        path: lp,
+        mut r,
+        head,
+        head_bytes: hlen,
+        size: loop_len,
+    } = open_loop_csv(dir)?;
     let io = |file: &Path| {
         let file = file.to_path_buf();
         move |cause| ExportError::Io {
@@ -85,24 +93,11 @@ pub fn export_mf4(dir: &Path, out: &Path, progress: Progress) -> Result<Mf4Expor
             cause,
         }
     };
-    let file = crate::files::open_bounded(&lp, crate::files::MAX_TRACE_BYTES).map_err(io(&lp))?;
-    let loop_len = file.metadata().map(|m| m.len()).unwrap_or(0);
     let log_len = rig
         .as_ref()
         .and_then(|_| std::fs::metadata(dir.join("bus.log")).ok())
         .map_or(0, |m| m.len());
     let total = loop_len + 2 * log_len;
-    let mut r = BufReader::with_capacity(1 << 20, file);
-    let mut header = String::new();
-    r.read_line(&mut header).map_err(io(&lp))?;
-    let head: Vec<String> = header.trim_end().split(',').map(String::from).collect();
-    if head.len() < 2 || head[0] != "cycle" || head[1] != "t_ns" {
-        return Err(ExportError::Unsupported {
-            file: lp.clone(),
-            line: 1,
-            reason: "not a loop record's header (`cycle,t_ns,…`)".into(),
-        });
-    }
     let mut chans = vec![
         Channel::new("cycle", "", "the loop's cycle number", Kind::Uint(8)),
         Channel::new(
@@ -154,7 +149,6 @@ pub fn export_mf4(dir: &Path, out: &Path, progress: Progress) -> Result<Mf4Expor
     let mut next_ev = 0;
     let width = head.len();
     let mut rec = Vec::with_capacity(8 * (width + 1));
-    let hlen = header.len() as u64;
     let mut cycles = 0u64;
     each_line(
         &mut r,

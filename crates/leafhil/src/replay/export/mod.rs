@@ -164,6 +164,49 @@ pub(crate) fn each_line(
     Ok(read)
 }
 
+/// A loop record's `loop.csv`, open after its header.
+pub(crate) struct LoopCsv {
+    /// The file.
+    pub path: PathBuf,
+    /// Reading on from the first row.
+    pub r: BufReader<File>,
+    /// The header's column names (`cycle`, `t_ns`, `in:…`, `out:…`).
+    pub head: Vec<String>,
+    /// The header line's length \[bytes\]: where the rows start.
+    pub head_bytes: u64,
+    /// The file's size \[bytes\].
+    pub size: u64,
+}
+
+/// Opens `dir/loop.csv` (size-bounded) and reads its header, which must be a loop record's.
+pub(crate) fn open_loop_csv(dir: &Path) -> Result<LoopCsv, ExportError> {
+    let path = dir.join("loop.csv");
+    let io = |cause| ExportError::Io {
+        file: path.clone(),
+        cause,
+    };
+    let file = crate::files::open_bounded(&path, crate::files::MAX_TRACE_BYTES).map_err(io)?;
+    let size = file.metadata().map(|m| m.len()).unwrap_or(0);
+    let mut r = BufReader::with_capacity(1 << 20, file);
+    let mut header = String::new();
+    r.read_line(&mut header).map_err(io)?;
+    let head: Vec<String> = header.trim_end().split(',').map(String::from).collect();
+    if head.len() < 2 || head[0] != "cycle" || head[1] != "t_ns" {
+        return Err(ExportError::Unsupported {
+            file: path,
+            line: 1,
+            reason: "not a loop record's header (`cycle,t_ns,…`)".into(),
+        });
+    }
+    Ok(LoopCsv {
+        path,
+        r,
+        head,
+        head_bytes: header.len() as u64,
+        size,
+    })
+}
+
 /// A JSON file of a record (`meta.json`, `rig.json`), size-bounded.
 pub(crate) fn read_json(p: &Path) -> Result<serde_json::Value, ExportError> {
     let t =
@@ -415,16 +458,7 @@ fn asc_date(epoch_ns: u64) -> String {
     let ms = (epoch_ns / 1_000_000) % 1000;
     let days = (secs / 86_400) as i64;
     let sod = secs % 86_400;
-    // Civil date from days since 1970-01-01 (H. Hinnant's algorithm).
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + i64::from(m <= 2);
+    let (y, m, d) = leafhil_formats::time::civil_of_days(days);
     const WD: [&str; 7] = ["Thu", "Fri", "Sat", "Sun", "Mon", "Tue", "Wed"];
     const MON: [&str; 12] = [
         "Jan", "Feb", "Mar", "Apr", "May", "Jun", "Jul", "Aug", "Sep", "Oct", "Nov", "Dec",
@@ -439,7 +473,7 @@ fn asc_date(epoch_ns: u64) -> String {
     format!(
         "{} {} {d:02} {h12:02}:{mi:02}:{s:02}.{ms:03} {ampm} {y}",
         WD[days.rem_euclid(7) as usize],
-        MON[(m - 1) as usize]
+        MON[(m as usize).clamp(1, 12) - 1]
     )
 }
 

@@ -8,12 +8,12 @@
 //! each channel's range (the int16 scale must be in the header before the data), the second
 //! writes; one data group in memory.
 
-use std::io::{BufRead, BufReader, Seek, SeekFrom};
+use std::io::{Seek, SeekFrom};
 use std::path::Path;
 
 use leafhil_formats::rpc3::{self, Channel, DataType, Spec};
 
-use super::{ExportError, Output, Progress, each_line, loop_meta};
+use super::{ExportError, LoopCsv, Output, Progress, each_line, loop_meta, open_loop_csv};
 
 /// What an RPC-III export wrote.
 #[derive(Debug, Clone, PartialEq)]
@@ -30,7 +30,7 @@ pub struct Rpc3Export {
 /// (`out:z.fz_n`, `in:z.z_mm`) or a bare port name, an output before an input; none given
 /// means every output.
 fn columns(
-    header: &[&str],
+    header: &[String],
     wanted: &[String],
     model: &dyn crate::model::Model,
     file: &Path,
@@ -51,7 +51,7 @@ fn columns(
         header
             .iter()
             .filter(|h| h.starts_with("out:"))
-            .map(|h| (*h).to_string())
+            .cloned()
             .collect()
     } else {
         wanted
@@ -59,7 +59,7 @@ fn columns(
             .map(|w| {
                 if w.contains(':') {
                     w.clone()
-                } else if header.contains(&format!("out:{w}").as_str()) {
+                } else if header.contains(&format!("out:{w}")) {
                     format!("out:{w}")
                 } else {
                     format!("in:{w}")
@@ -126,27 +126,19 @@ pub fn export_rpc3(
     progress: Progress,
 ) -> Result<Rpc3Export, ExportError> {
     let (step_ns, model) = loop_meta(dir)?;
-    let lp = dir.join("loop.csv");
+    let LoopCsv {
+        path: lp,
+        mut r,
+        head,
+        head_bytes: hlen,
+        size: total,
+    } = open_loop_csv(dir)?;
     let io = |cause| ExportError::Io {
         file: lp.clone(),
         cause,
     };
-    let file = crate::files::open_bounded(&lp, crate::files::MAX_TRACE_BYTES).map_err(io)?;
-    let total = file.metadata().map(|m| m.len()).unwrap_or(0);
-    let mut r = BufReader::with_capacity(1 << 20, file);
-    let mut header = String::new();
-    r.read_line(&mut header).map_err(io)?;
-    let head: Vec<&str> = header.trim_end().split(',').collect();
-    if head.len() < 2 || head[0] != "cycle" || head[1] != "t_ns" {
-        return Err(ExportError::Unsupported {
-            file: lp.clone(),
-            line: 1,
-            reason: "not a loop record's header (`cycle,t_ns,…`)".into(),
-        });
-    }
     let cols = columns(&head, ports, model.as_ref(), &lp)?;
     let width = head.len();
-    let hlen = header.len() as u64;
     // Pass 1: the span, the gaps, each channel's range.
     let mut vals = vec![0.0; cols.len()];
     let mut lo = vec![f64::INFINITY; cols.len()];
@@ -212,7 +204,7 @@ pub fn export_rpc3(
         channels,
         samples,
         extra: vec![
-            ("DATE".into(), rpc3::date_text(now)),
+            ("DATE".into(), leafhil_formats::time::iso8601(now)),
             (
                 "OPERATION".into(),
                 format!("leafhil {} export", env!("CARGO_PKG_VERSION")),
