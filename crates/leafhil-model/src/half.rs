@@ -177,6 +177,8 @@ pub struct HalfSolution {
 }
 
 const MAX_ITER: u32 = 30;
+/// A Newton step in x_b and c below this [m] ends the half solve (see `solve_force`).
+const CONVERGED_STEP: f64 = 1e-6;
 
 fn place_nodes(def: &HalfDef) -> Result<(Vec<f64>, Option<usize>), ModelError> {
     let (x0, x1) = (def.clamp, def.length);
@@ -389,38 +391,37 @@ impl HalfSpring {
         }
     }
 
-    /// Jacobian of the stationarity conditions in w = (x_b, c, λ) at `p` (a symmetric saddle
-    /// system; without S-bump the c row is the identity).
+    /// Inverse of the Jacobian of the stationarity conditions in w = (x_b, c, λ), given
+    /// D p's x_b and c entries at the point: a symmetric saddle system
+    /// [[a, b, g], [b, cc, h], [g, h, 0]] (without S-bump the c row is the identity), inverted
+    /// by its cofactors. `None` if it is singular or not finite.
     #[inline]
-    fn jacobian(&self, dp: &VecR, lam: f64, phi2: f64) -> Matrix3<f64> {
+    fn jacobian_inv(&self, dp0: f64, dpc: f64, lam: f64, phi2: f64) -> Option<[[f64; 3]; 3]> {
         let (k, d) = (&self.k, &self.d);
-        let g = -(1.0 - dp[0]);
-        if self.s_bump.is_some() {
-            let c0 = k[(0, C)] + lam * d[(0, C)];
-            Matrix3::new(
-                k[(0, 0)] + lam * d[(0, 0)],
-                c0,
-                g,
-                c0,
+        let a = k[(0, 0)] + lam * d[(0, 0)];
+        let g = -(1.0 - dp0);
+        let (b, cc, h) = if self.s_bump.is_some() {
+            (
+                k[(0, C)] + lam * d[(0, C)],
                 k[(C, C)] + phi2 + lam * d[(C, C)],
-                dp[C],
-                g,
-                dp[C],
-                0.0,
+                dpc,
             )
         } else {
-            Matrix3::new(
-                k[(0, 0)] + lam * d[(0, 0)],
-                0.0,
-                g,
-                0.0,
-                1.0,
-                0.0,
-                g,
-                0.0,
-                0.0,
-            )
+            (0.0, 1.0, 0.0)
+        };
+        let (i00, i01, i02) = (-h * h, g * h, b * h - cc * g);
+        let (i11, i12, i22) = (-g * g, b * g - a * h, a * cc - b * b);
+        let det = a * i00 + b * i01 + g * i02;
+        if !(det != 0.0 && det.is_finite()) {
+            return None;
         }
+        let r = 1.0 / det;
+        let inv = [
+            [i00 * r, i01 * r, i02 * r],
+            [i01 * r, i11 * r, i12 * r],
+            [i02 * r, i12 * r, i22 * r],
+        ];
+        inv.iter().flatten().all(|v| v.is_finite()).then_some(inv)
     }
 
     /// Static solve with its tangent, for pin displacement `e = (x_pin, y, z, α, ψ)` [m, rad].
@@ -446,48 +447,65 @@ impl HalfSpring {
     pub fn solve_force(&mut self, e: &Pin) -> HalfForce {
         let has_c = self.s_bump.is_some();
         let (k, d) = (&self.k, &self.d);
-        let mut w = self.state;
+        let mut w = [self.state[0], self.state[1], self.state[2]];
         if let Some((e0, sens)) = &self.predictor {
-            let moved = w + sens * (e - e0);
+            let mut moved = w;
+            for (i, m) in moved.iter_mut().enumerate() {
+                for j in 0..NE {
+                    *m += sens[(i, j)] * (e[j] - e0[j]);
+                }
+            }
             if moved.iter().all(|v| v.is_finite()) {
                 w = moved;
             }
         }
+        // K p and D p split into the part the pin sets (y, z, α, ψ: fixed through the solve)
+        // and the part the unknowns x_b and c move, so an iteration costs a few scalars: the
+        // shortening ½ pᵀ D p is the pin's share q_e plus terms in x_b and c.
+        let (mut kp_e, mut dp_e) = ([0.0; NR], [0.0; NR]);
+        for j in 1..NE {
+            for i in 0..NR {
+                kp_e[i] += k[(i, j)] * e[j];
+                dp_e[i] += d[(i, j)] * e[j];
+            }
+        }
+        let q_e: f64 = (1..NE).map(|j| e[j] * dp_e[j]).sum();
+        // (D p)_i and (K p)_i at the unknowns (x_b, c).
+        let dp_at = |i: usize, w: &[f64; 3]| dp_e[i] + d[(i, 0)] * w[0] + d[(i, C)] * w[1];
+        let kp_at = |i: usize, w: &[f64; 3]| kp_e[i] + k[(i, 0)] * w[0] + k[(i, C)] * w[1];
+        let short_at = |w: &[f64; 3], dp0: f64, dpc: f64| {
+            0.5 * (q_e + w[0] * (dp_e[0] + dp0) + w[1] * (dp_e[C] + dpc))
+        };
         let mut converged = false;
         let mut iterations = 0;
-        let mut last_inv = Matrix3::zeros();
-        let p_of = |w: &Vector3<f64>| VecR::new(w[0], e[1], e[2], e[3], e[4], w[1]);
-        // K p and D p split into the part the pin sets (y, z, α, ψ: fixed through the solve) and
-        // the part the unknowns x_b and c move, so an iteration costs two columns, not 6 × 6.
-        let (mut kp_e, mut dp_e) = (VecR::zeros(), VecR::zeros());
-        for j in 1..NE {
-            kp_e += k.column(j) * e[j];
-            dp_e += d.column(j) * e[j];
-        }
-        let kp_of = |w: &Vector3<f64>| kp_e + k.column(0) * w[0] + k.column(C) * w[1];
-        let dp_of = |w: &Vector3<f64>| dp_e + d.column(0) * w[0] + d.column(C) * w[1];
+        let mut last_inv = [[0.0; 3]; 3];
+        let mut last_dw = 0.0f64;
         for it in 1..=MAX_ITER {
             iterations = it;
-            let p = p_of(&w);
-            let (kp, dp) = (kp_of(&w), dp_of(&w));
-            let short = 0.5 * p.dot(&dp);
+            let (dp0, dpc) = (dp_at(0, &w), dp_at(C, &w));
             let lam = w[2];
             let (phi1, phi2, _) = self.contact(w[1]);
-            let r = Vector3::new(
-                kp[0] - lam * (1.0 - dp[0]),
+            let r = [
+                kp_at(0, &w) - lam * (1.0 - dp0),
                 if has_c {
-                    kp[C] + phi1 + lam * dp[C]
+                    kp_at(C, &w) + phi1 + lam * dpc
                 } else {
                     w[1]
                 },
-                -(w[0] - short - e[0]),
-            );
-            let Some(inv) = self.jacobian(&dp, lam, phi2).try_inverse() else {
+                -(w[0] - short_at(&w, dp0, dpc) - e[0]),
+            ];
+            let Some(inv) = self.jacobian_inv(dp0, dpc, lam, phi2) else {
                 break;
             };
-            let dw = -(inv * r);
+            let mut dw = [0.0; 3];
+            for (i, v) in dw.iter_mut().enumerate() {
+                *v = -(inv[i][0] * r[0] + inv[i][1] * r[1] + inv[i][2] * r[2]);
+            }
             last_inv = inv;
-            w += dw;
+            last_dw = dw[0].abs().max(dw[1].abs());
+            for (wi, di) in w.iter_mut().zip(&dw) {
+                *wi += di;
+            }
             if !w.iter().all(|v| v.is_finite()) {
                 break;
             }
@@ -496,7 +514,7 @@ impl HalfSpring {
             // segment, what is left is of order D·|dw|² < 1e-11 m — far below anything a rig
             // resolves — so one step from a warm start is enough.
             let same_segment = self.contact(w[1]).1 == phi2;
-            if same_segment && dw[0].abs() < 1e-6 && dw[1].abs() < 1e-6 {
+            if same_segment && last_dw < CONVERGED_STEP {
                 converged = true;
                 break;
             }
@@ -509,35 +527,56 @@ impl HalfSpring {
                 ..HalfForce::default()
             };
         }
-        self.state = w;
-        let p = p_of(&w);
-        let (kp, dp) = (kp_of(&w), dp_of(&w));
+        self.state = Vector3::new(w[0], w[1], w[2]);
         let lam = w[2];
         let (_, _, fc) = self.contact(w[1]);
-        self.last_p = p;
-        // dw/de = −A⁻¹ ∂R/∂e, with the last iteration's A⁻¹ (a step of under a micrometre
-        // away): the predictor's, not the tangent's, so it need not be exact.
-        let mut re = SMatrix::<f64, 3, NE>::zeros();
-        re[(2, 0)] = 1.0;
+        let dp: [f64; NR] = std::array::from_fn(|j| dp_at(j, &w));
+        let mut force = Pin::zeros();
+        force[0] = lam;
         for j in 1..NE {
-            re[(0, j)] = k[(0, j)] + lam * d[(0, j)];
-            if has_c {
-                re[(1, j)] = k[(C, j)] + lam * d[(C, j)];
-            }
-            re[(2, j)] = dp[j];
+            force[j] = kp_at(j, &w) + lam * dp[j];
         }
-        self.predictor = Some((*e, -(last_inv * re)));
-        let force = Pin::new(
-            lam,
-            kp[1] + lam * dp[1],
-            kp[2] + lam * dp[2],
-            kp[3] + lam * dp[3],
-            kp[4] + lam * dp[4],
-        );
+        self.last_p = VecR::new(w[0], e[1], e[2], e[3], e[4], w[1]);
+        // The predictor moves on from here. A prediction that was off by less than a tenth of
+        // the convergence bound keeps its sensitivity: it changes with the axial force only,
+        // and a drift shows as a larger correction, which refreshes it.
+        if let Some((e0, _)) = &mut self.predictor
+            && iterations == 1
+            && last_dw < 0.1 * CONVERGED_STEP
+        {
+            *e0 = *e;
+            return HalfForce {
+                force,
+                contact_force: fc,
+                shortening: short_at(&w, dp[0], dp[C]),
+                iterations,
+                converged: true,
+            };
+        }
+        // dw/de = −A⁻¹ ∂R/∂e, with the last iteration's A⁻¹ (a step of under a micrometre
+        // away): the predictor's, not the tangent's, so it need not be exact. ∂R/∂e's first
+        // column is (0, 0, 1).
+        let mut sens = SMatrix::<f64, 3, NE>::zeros();
+        for i in 0..3 {
+            sens[(i, 0)] = -last_inv[i][2];
+        }
+        for j in 1..NE {
+            let r0 = k[(0, j)] + lam * d[(0, j)];
+            let r1 = if has_c {
+                k[(C, j)] + lam * d[(C, j)]
+            } else {
+                0.0
+            };
+            for i in 0..3 {
+                sens[(i, j)] =
+                    -(last_inv[i][0] * r0 + last_inv[i][1] * r1 + last_inv[i][2] * dp[j]);
+            }
+        }
+        self.predictor = Some((*e, sens));
         HalfForce {
             force,
             contact_force: fc,
-            shortening: 0.5 * p.dot(&dp),
+            shortening: short_at(&w, dp[0], dp[C]),
             iterations,
             converged: true,
         }
@@ -554,9 +593,8 @@ impl HalfSpring {
         // A at the converged point, not at the last iterate: with the contact closed the
         // difference costs the outer Newton an iteration.
         let a_inv = self
-            .jacobian(&dp, lam, phi2)
-            .try_inverse()
-            .unwrap_or_else(Matrix3::zeros);
+            .jacobian_inv(dp[0], dp[C], lam, phi2)
+            .map_or_else(Matrix3::zeros, |i| Matrix3::from_fn(|r, c| i[r][c]));
         // Implicit tangent: dF/de = ∂F/∂e − ∂F/∂w · A⁻¹ · ∂R/∂e.
         let mut re = SMatrix::<f64, 3, NE>::zeros();
         let mut fw = SMatrix::<f64, NE, 3>::zeros();

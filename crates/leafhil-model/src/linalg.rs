@@ -1,46 +1,101 @@
-//! Small dense solves on the stack for the step: LU factors with partial pivoting of the
-//! leading `n × n` block of a fixed array, so a rig with four free axes pays for a 4 × 4
-//! system, not the 8 × 8 it could have, and one factorisation serves several right-hand
-//! sides. No allocation, no panic.
+//! Small dense and sparse products and solves on the stack for the step: the inverse of the
+//! leading `n × n` block of a fixed array, kept and updated by rank one (Sherman–Morrison) as
+//! the rig solve's secant update changes its Jacobian, and fixed-size matrices kept as their
+//! non-zero entries for the rig's kinematic maps. Plain IEEE loops in a fixed order: the same
+//! bits on every CPU. No allocation, no panic.
 
-/// An LU factorisation with partial pivoting of the leading `n × n` block, kept so that one
-/// Jacobian serves several right-hand sides (the rig solve's predictor and chord steps).
+/// A fixed-size `R × C` matrix kept in both orders, so that A x and Aᵀ y each run down
+/// contiguous memory with every bound known at compile time: the rig's kinematic maps are
+/// applied four times an iteration, and these loops unroll and vectorise where a general
+/// product's do not.
 #[derive(Debug, Clone, Copy)]
-pub struct Lu<const N: usize> {
-    /// U on and above the diagonal, L's multipliers below (unit diagonal implied).
-    a: [[f64; N]; N],
-    /// Row `i` of the factors is row `perm[i]` of the matrix.
-    perm: [usize; N],
+pub struct Dense<const R: usize, const C: usize> {
+    /// Column c is `cols[c]`.
+    cols: [[f64; R]; C],
+    /// Row r is `rows[r]`.
+    rows: [[f64; C]; R],
+}
+
+impl<const R: usize, const C: usize> Dense<R, C> {
+    /// The matrix of `entry(row, column)`.
+    pub fn from_fn(entry: impl Fn(usize, usize) -> f64) -> Self {
+        let mut m = Self {
+            cols: [[0.0; R]; C],
+            rows: [[0.0; C]; R],
+        };
+        for r in 0..R {
+            for c in 0..C {
+                m.cols[c][r] = entry(r, c);
+                m.rows[r][c] = m.cols[c][r];
+            }
+        }
+        m
+    }
+
+    /// A x.
+    #[inline]
+    pub fn mul(&self, x: &[f64; C]) -> [f64; R] {
+        let mut y = [0.0; R];
+        for (col, xc) in self.cols.iter().zip(x) {
+            for (yr, a) in y.iter_mut().zip(col) {
+                *yr += a * xc;
+            }
+        }
+        y
+    }
+
+    /// out += Aᵀ y.
+    #[inline]
+    pub fn tr_mul_add(&self, y: &[f64; R], out: &mut [f64; C]) {
+        for (row, yr) in self.rows.iter().zip(y) {
+            for (oc, a) in out.iter_mut().zip(row) {
+                *oc += a * yr;
+            }
+        }
+    }
+}
+
+/// Calls `$f::<M>($args)` for the block size `$n` in 1 ..= 8 (else `$else`): each size gets
+/// its own fully unrolled loops, where a loop over a size known only at run time does not
+/// unroll.
+macro_rules! by_size {
+    ($n:expr, $else:expr, $f:ident($($arg:expr),*)) => {
+        match $n {
+            1 => $f::<N, 1>($($arg),*),
+            2 => $f::<N, 2>($($arg),*),
+            3 => $f::<N, 3>($($arg),*),
+            4 => $f::<N, 4>($($arg),*),
+            5 => $f::<N, 5>($($arg),*),
+            6 => $f::<N, 6>($($arg),*),
+            7 => $f::<N, 7>($($arg),*),
+            8 => $f::<N, 8>($($arg),*),
+            _ => $else,
+        }
+    };
+}
+
+/// The inverse of the leading `n × n` block of an `N × N` array, kept so that one Jacobian
+/// serves several right-hand sides (the rig solve's predictor and chord steps) at n² each,
+/// and follows a rank-one change of the matrix at 3 n² instead of a new factorisation.
+#[derive(Debug, Clone, Copy)]
+pub struct Inverse<const N: usize> {
+    h: [[f64; N]; N],
     n: usize,
 }
 
-impl<const N: usize> Lu<N> {
-    /// Factorises the leading `n × n` block; `None` if it is singular or not finite.
-    pub fn new(a: [[f64; N]; N], n: usize) -> Option<Self> {
-        let mut lu = Self {
-            a: [[0.0; N]; N],
-            perm: [0; N],
-            n: 0,
-        };
-        lu.refactor(n, |i, j| a[i][j]).then_some(lu)
-    }
-
-    /// Factorises, in place, the `n × n` matrix whose entry (i, j) is `get(i, j)`: the rig
-    /// solve refreshes its factors every step, and a kilobyte copied in and out would cost
-    /// as much as the factorisation. `false` (the factors then unusable) if it is singular or
-    /// not finite.
+impl<const N: usize> Inverse<N> {
+    /// Inverts the `n × n` matrix whose entry (i, j) is `get(i, j)` by Gauss–Jordan
+    /// elimination with partial pivoting; `None` if it is singular or not finite.
     #[allow(clippy::needless_range_loop)] // index arithmetic is the algorithm here
-    pub fn refactor(&mut self, n: usize, get: impl Fn(usize, usize) -> f64) -> bool {
+    pub fn new(n: usize, get: impl Fn(usize, usize) -> f64) -> Option<Self> {
         let n = n.min(N);
-        self.n = n;
-        let a = &mut self.a;
+        let mut a = [[0.0; N]; N];
+        let mut h = [[0.0; N]; N];
         for i in 0..n {
             for j in 0..n {
                 a[i][j] = get(i, j);
             }
-        }
-        for (i, p) in self.perm.iter_mut().enumerate() {
-            *p = i;
+            h[i][i] = 1.0;
         }
         for c in 0..n {
             let mut p = c;
@@ -52,93 +107,184 @@ impl<const N: usize> Lu<N> {
                 }
             }
             if !(best > 0.0 && best.is_finite()) {
-                return false;
+                return None;
             }
-            if p != c {
-                a.swap(p, c);
-                self.perm.swap(p, c);
-            }
+            a.swap(p, c);
+            h.swap(p, c);
             let inv = 1.0 / a[c][c];
-            for r in c + 1..n {
-                let f = a[r][c] * inv;
-                a[r][c] = f;
-                if f != 0.0 {
-                    for k in c + 1..n {
+            for k in 0..n {
+                a[c][k] *= inv;
+                h[c][k] *= inv;
+            }
+            for r in 0..n {
+                let f = a[r][c];
+                if r != c && f != 0.0 {
+                    for k in 0..n {
                         a[r][k] -= f * a[c][k];
+                        h[r][k] -= f * h[c][k];
                     }
                 }
             }
         }
-        true
+        let out = Self { h, n };
+        out.is_finite().then_some(out)
     }
 
-    /// `x` with `A x = b` over the leading block; `false` if the result is not finite.
-    #[allow(clippy::needless_range_loop)]
-    pub fn solve(&self, b: &mut [f64; N]) -> bool {
-        let n = self.n.min(N);
-        let mut y = [0.0; N];
-        for i in 0..n {
-            let mut s = b[self.perm[i]];
-            for k in 0..i {
-                s -= self.a[i][k] * y[k];
-            }
-            y[i] = s;
-        }
-        for i in (0..n).rev() {
-            let mut s = y[i];
-            for k in i + 1..n {
-                s -= self.a[i][k] * y[k];
-            }
-            y[i] = s / self.a[i][i];
-        }
-        b[..n].copy_from_slice(&y[..n]);
-        b[..n].iter().all(|v| v.is_finite())
+    fn is_finite(&self) -> bool {
+        self.h[..self.n]
+            .iter()
+            .all(|row| row[..self.n].iter().all(|v| v.is_finite()))
     }
+
+    /// `x = A⁻¹ b` over the leading block, in place; `false` if the result is not finite.
+    #[inline]
+    pub fn solve(&self, b: &mut [f64; N]) -> bool {
+        by_size!(self.n, false, solve_m(&self.h, b))
+    }
+
+    /// Follows the change A ← A + u vᵀ (Sherman–Morrison). `false` (the inverse then
+    /// unusable) if the changed matrix is singular to working precision: 1 + vᵀ A⁻¹ u within
+    /// 1e-8 of zero, or anything not finite.
+    pub fn rank_one_update(&mut self, u: &[f64; N], v: &[f64; N]) -> bool {
+        by_size!(self.n, false, rank_one_m(&mut self.h, u, v))
+    }
+}
+
+/// [`Inverse::solve`] for a block of size M ≤ N.
+#[inline]
+fn solve_m<const N: usize, const M: usize>(h: &[[f64; N]; N], b: &mut [f64; N]) -> bool {
+    if M > N {
+        return false;
+    }
+    let mut x = [0.0; M];
+    for (xi, row) in x.iter_mut().zip(h) {
+        for (hk, bk) in row[..M].iter().zip(&b[..M]) {
+            *xi += hk * bk;
+        }
+    }
+    b[..M].copy_from_slice(&x);
+    x.iter().all(|v| v.is_finite())
+}
+
+/// [`Inverse::rank_one_update`] for a block of size M ≤ N.
+fn rank_one_m<const N: usize, const M: usize>(
+    h: &mut [[f64; N]; N],
+    u: &[f64; N],
+    v: &[f64; N],
+) -> bool {
+    if M > N {
+        return false;
+    }
+    let (mut hu, mut vh) = ([0.0; M], [0.0; M]);
+    for (i, row) in h[..M].iter().enumerate() {
+        for k in 0..M {
+            hu[i] += row[k] * u[k];
+            vh[k] += v[i] * row[k];
+        }
+    }
+    let mut den = 1.0;
+    for k in 0..M {
+        den += v[k] * hu[k];
+    }
+    if !(den.abs() > 1e-8 && den.is_finite()) {
+        return false;
+    }
+    let s = 1.0 / den;
+    let mut finite = true;
+    for (row, hui) in h[..M].iter_mut().zip(&hu) {
+        let f = hui * s;
+        for (hk, vk) in row[..M].iter_mut().zip(&vh) {
+            *hk -= f * vk;
+            finite &= hk.is_finite();
+        }
+    }
+    finite
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    #[test]
-    fn solves_the_leading_block_and_ignores_the_rest() {
-        let lu = Lu::new([[0.0, 2.0, 9.0], [1.0, 1.0, 9.0], [9.0, 9.0, 9.0]], 2).unwrap();
-        let mut b = [4.0, 3.0, 7.0];
-        assert!(lu.solve(&mut b));
-        assert_eq!(&b[..2], &[1.0, 2.0]);
+    fn times<const N: usize>(a: &[[f64; N]; N], x: &[f64; N], n: usize) -> Vec<f64> {
+        (0..n)
+            .map(|i| (0..n).map(|j| a[i][j] * x[j]).sum())
+            .collect()
     }
 
     #[test]
-    fn one_factorisation_serves_several_right_hand_sides() {
+    fn solves_the_leading_block_and_ignores_the_rest() {
+        let a = [[0.0, 2.0, 9.0], [1.0, 1.0, 9.0], [9.0, 9.0, 9.0]];
+        let inv = Inverse::<3>::new(2, |i, j| a[i][j]).unwrap();
+        let mut b = [4.0, 3.0, 7.0];
+        assert!(inv.solve(&mut b));
+        assert_eq!(&b[..2], &[1.0, 2.0]);
+        assert_eq!(b[2], 7.0);
+    }
+
+    #[test]
+    fn one_inverse_serves_several_right_hand_sides() {
         let a = [
             [4.0, -2.0, 1.0, 9.0],
             [-2.0, 4.0, -2.0, 9.0],
             [1.0, -2.0, 4.0, 9.0],
             [9.0, 9.0, 9.0, 9.0],
         ];
-        let lu = Lu::new(a, 3).unwrap();
+        let inv = Inverse::<4>::new(3, |i, j| a[i][j]).unwrap();
         for b0 in [
             [11.0, -16.0, 17.0, 5.0],
             [1.0, 0.0, 0.0, 0.0],
             [0.0, 2.0, -1.0, 0.0],
         ] {
             let mut y = b0;
-            assert!(lu.solve(&mut y));
-            for i in 0..3 {
-                let r: f64 = (0..3).map(|j| a[i][j] * y[j]).sum();
-                assert!((r - b0[i]).abs() < 1e-12, "{y:?}");
+            assert!(inv.solve(&mut y));
+            for (r, b) in times(&a, &y, 3).iter().zip(b0) {
+                assert!((r - b).abs() < 1e-12, "{y:?}");
             }
         }
         // Pivoting: a zero on the diagonal.
-        let lu = Lu::new([[0.0, 1.0], [1.0, 0.0]], 2).unwrap();
+        let p = [[0.0, 1.0], [1.0, 0.0]];
+        let inv = Inverse::<2>::new(2, |i, j| p[i][j]).unwrap();
         let mut b = [2.0, 3.0];
-        assert!(lu.solve(&mut b));
+        assert!(inv.solve(&mut b));
         assert_eq!(b, [3.0, 2.0]);
     }
 
     #[test]
     fn reports_singular() {
-        assert!(Lu::new([[1.0, 2.0], [2.0, 4.0]], 2).is_none());
-        assert!(Lu::new([[f64::NAN, 0.0], [0.0, 1.0]], 2).is_none());
+        let s = [[1.0, 2.0], [2.0, 4.0]];
+        assert!(Inverse::<2>::new(2, |i, j| s[i][j]).is_none());
+        assert!(Inverse::<2>::new(2, |i, j| if i + j == 0 { f64::NAN } else { 1.0 }).is_none());
+    }
+
+    #[test]
+    fn a_rank_one_update_gives_the_inverse_of_the_changed_matrix() {
+        let mut a = [[5.0, 1.0, 0.5], [1.0, 4.0, -1.0], [0.5, -1.0, 3.0]];
+        let mut inv = Inverse::<3>::new(3, |i, j| a[i][j]).unwrap();
+        let (u, v) = ([0.3, -0.2, 0.7], [1.0, 0.5, -0.4]);
+        assert!(inv.rank_one_update(&u, &v));
+        for i in 0..3 {
+            for j in 0..3 {
+                a[i][j] += u[i] * v[j];
+            }
+        }
+        let b0 = [1.0, -2.0, 0.5];
+        let mut x = b0;
+        assert!(inv.solve(&mut x));
+        for (r, b) in times(&a, &x, 3).iter().zip(b0) {
+            assert!((r - b).abs() < 1e-12, "{x:?}");
+        }
+        // A change that makes it singular is refused: u vᵀ = −A for a rank-one A.
+        let mut one = Inverse::<1>::new(1, |_, _| 2.0).unwrap();
+        assert!(!one.rank_one_update(&[-2.0], &[1.0]));
+    }
+
+    #[test]
+    fn products_and_transposed_products() {
+        let a = [[0.0, 2.0, 0.0], [-1.0, 0.0, 3.0]];
+        let s = Dense::<2, 3>::from_fn(|r, c| a[r][c]);
+        assert_eq!(s.mul(&[1.0, 2.0, 3.0]), [4.0, 8.0]);
+        let mut out = [1.0, 1.0, 1.0];
+        s.tr_mul_add(&[1.0, 2.0], &mut out);
+        assert_eq!(out, [-1.0, 3.0, 7.0]);
     }
 }

@@ -17,7 +17,7 @@ use nalgebra::{Matrix3, SMatrix, Vector6};
 
 use super::friction::{Damper, Umtri, UmtriParams};
 use super::half::{HalfDef, HalfForce, HalfSpring, NE};
-use super::linalg::Lu;
+use super::linalg::{Dense, Inverse};
 use super::ports::port_table;
 use super::table::Table;
 use super::units::{MM, MRAD};
@@ -256,14 +256,17 @@ const FORCE_TOL: f64 = 0.2;
 pub struct LeafSpring {
     halves: [HalfSpring; 2],
     ends: [EndKind; 2],
-    /// e_i = J_i u + s_i e_x.
-    jac: [J56; 2],
-    /// J_i T: pin motion straight from the rig coordinates.
+    /// e_i = J_i u + s_i e_x, for the step's products.
+    jac: [Dense<NE, 6>; 2],
+    /// J_i T: pin motion straight from the rig coordinates (for the rig Jacobian).
     jac_t: [J56; 2],
+    /// J_i T for the step's products, for the step's products.
+    jac_t_d: [Dense<NE, 6>; 2],
     rot: [Matrix3<f64>; 2],
     /// Design-load holding force on each pin, z, [N].
     preload: [f64; 2],
-    t: SMatrix<f64, 6, 6>,
+    /// Seat motion from the rig coordinates, u = T r, for the step's products.
+    t: Dense<6, 6>,
     friction: Option<Umtri>,
     damper: Option<Damper>,
     /// Warm start.
@@ -307,13 +310,13 @@ const TUNE_SCALE_MAX: f64 = 10.0;
 /// The largest S-bump gap a change may set [m].
 const TUNE_GAP_MAX: f64 = 0.2;
 
-/// A rig Jacobian over the eight possible unknowns (six axes, two shackle swings), the LU
-/// factors of its block over the unknowns it was solved for, those unknowns, and the targets'
+/// A rig Jacobian over the eight possible unknowns (six axes, two shackle swings), the
+/// inverse of its block over the unknowns it was solved for, those unknowns, and the targets'
 /// modes then.
 #[derive(Debug, Clone, Copy)]
 struct JacobianMemo {
     jm: [[f64; 8]; 8],
-    lu: Lu<8>,
+    inv: Inverse<8>,
     active: [usize; 8],
     n: usize,
     modes: [AxisMode; 6],
@@ -390,14 +393,17 @@ impl LeafSpring {
             inputs[a.mode].default = mode.code();
         }
         let outputs = Port::from_table(&out::TABLE, Direction::Output);
+        let jac_t = [jac[0] * t, jac[1] * t];
+        let dense = |m: &J56| Dense::from_fn(|r, c| m[(r, c)]);
         Ok(Self {
             halves: [front, rear],
             ends: [def.front_end, def.rear_end],
-            jac,
-            jac_t: [jac[0] * t, jac[1] * t],
+            jac: [dense(&jac[0]), dense(&jac[1])],
+            jac_t,
+            jac_t_d: [dense(&jac_t[0]), dense(&jac_t[1])],
             rot,
             preload,
-            t,
+            t: Dense::from_fn(|r, c| t[(r, c)]),
             friction: def.friction.map(|p| Umtri::new(p, def.dt)),
             damper: def.damper.map(|t| Damper::new(t, def.dt)),
             r: Vector6::zeros(),
@@ -526,7 +532,10 @@ impl LeafSpring {
         if !(nn > 0.0 && nn.is_finite()) {
             return;
         }
-        for &ip in &m.active[..m.n] {
+        // Each free row changes by c_p dxᵀ: over the solved block a rank-one change
+        // c vᵀ (v the unknowns' part of dx), which the inverse follows.
+        let (mut c, mut v) = ([0.0; 8], [0.0; 8]);
+        for (p, &ip) in m.active[..m.n].iter().enumerate() {
             let df = if ip < 6 {
                 st.f_rig[ip] - self.f[ip]
             } else {
@@ -534,13 +543,13 @@ impl LeafSpring {
             };
             let row = &mut m.jm[ip];
             let pred: f64 = row.iter().zip(&dx).map(|(j, d)| j * d).sum();
-            let c = (df - pred) / nn;
+            c[p] = (df - pred) / nn;
             for (j, d) in row.iter_mut().zip(&dx) {
-                *j += c * d;
+                *j += c[p] * d;
             }
+            v[p] = dx[ip];
         }
-        let (jm, active) = (&m.jm, &m.active);
-        if !m.lu.refactor(m.n, |p, q| jm[active[p]][active[q]]) {
+        if !m.inv.rank_one_update(&c, &v) {
             // An update that made it singular: Newton proper refreshes it next time.
             self.memo = None;
         }
@@ -585,7 +594,7 @@ impl LeafSpring {
             }
             b[p] = rhs;
         }
-        if !m.lu.solve(&mut b) {
+        if !m.inv.solve(&mut b) {
             return (r, s, None);
         }
         d2 += b[..m.n].iter().map(|v| v * v).sum::<f64>();
@@ -595,7 +604,7 @@ impl LeafSpring {
         }
         // Only the small remainder of a smooth move: anything larger is not curvature.
         let small = c.iter().all(|v| v.abs() <= CURVATURE_MAX);
-        if small && c.iter().any(|v| *v != 0.0) && m.lu.solve(&mut c) {
+        if small && c.iter().any(|v| *v != 0.0) && m.inv.solve(&mut c) {
             for (bp, cp) in b[..m.n].iter_mut().zip(&c) {
                 *bp += cp;
             }
@@ -614,13 +623,18 @@ impl LeafSpring {
             return;
         }
         // A first residual past the bound is a contact closing, friction turning, a jump in
-        // the input: nothing a smooth move's curvature predicts. Forget, rather than learn it.
+        // the input: nothing a smooth move's curvature predicts. Keep what the smooth move
+        // before it taught, rather than learn from it: the motion after a jump in the rig's
+        // command is most often the smooth one again.
         let regular = m.active[..m.n]
             .iter()
             .all(|&ip| self.first_res[ip].abs() <= CURVATURE_MAX);
+        if !regular {
+            return;
+        }
         for &ip in &m.active[..m.n] {
             let c = m.curv[ip] + self.first_res[ip] / d2;
-            m.curv[ip] = if regular && c.is_finite() { c } else { 0.0 };
+            m.curv[ip] = if c.is_finite() { c } else { 0.0 };
         }
     }
 
@@ -676,20 +690,22 @@ impl LeafSpring {
         for it in 1..=MAX_OUTER {
             // Forces first: the tangents are only needed if another Newton step follows.
             let mut sols = [HalfForce::default(); 2];
-            let mut f_r = Vector6::zeros();
+            let mut f_ra = [0.0; 6];
+            let ra: [f64; 6] = r.into();
             for i in 0..2 {
-                let jt = &self.jac_t[i];
-                let mut e = jt * r;
+                let jt = &self.jac_t_d[i];
+                let mut e = jt.mul(&ra);
                 e[0] += s[i];
-                let sol = self.halves[i].solve_force(&e);
+                let sol = self.halves[i].solve_force(&e.into());
                 if !sol.converged {
                     return None;
                 }
-                let mut f = sol.force;
+                let mut f: [f64; NE] = sol.force.into();
                 f[2] += self.preload[i];
-                f_r += jt.transpose() * f;
+                jt.tr_mul_add(&f, &mut f_ra);
                 sols[i] = sol;
             }
+            let mut f_r = Vector6::from(f_ra);
             let fz_el = f_r[AX_Z];
             let z = r[AX_Z];
             // Friction and damper on the vertical axis; their slopes are kept for the Jacobian.
@@ -745,21 +761,17 @@ impl LeafSpring {
                 for (p, &ip) in m.active[..m.n].iter().enumerate() {
                     b[p] = -res[ip];
                 }
-                if m.lu.solve(&mut b) {
+                if m.inv.solve(&mut b) {
                     m.apply(&b, &mut r, &mut s);
                     continue;
                 }
             }
             let jm = self.rig_jacobian(&s, &kap, kz_extra);
-            let mut a = [[0.0; 8]; 8];
             let mut b = [0.0; 8];
             for (p, &ip) in active[..n].iter().enumerate() {
                 b[p] = -res[ip];
-                for (q, &iq) in active[..n].iter().enumerate() {
-                    a[p][q] = jm[ip][iq];
-                }
             }
-            let Some(lu) = Lu::new(a, n) else {
+            let Some(inv) = Inverse::new(n, |p, q| jm[active[p]][active[q]]) else {
                 self.memo = None;
                 return None;
             };
@@ -770,13 +782,13 @@ impl LeafSpring {
             };
             let m = JacobianMemo {
                 jm,
-                lu,
+                inv,
                 active,
                 n,
                 modes,
                 curv,
             };
-            if !lu.solve(&mut b) {
+            if !m.inv.solve(&mut b) {
                 return None;
             }
             m.apply(&b, &mut r, &mut s);
@@ -869,7 +881,7 @@ impl LeafSpring {
         fd: f64,
         iterations: u32,
     ) -> SpringState {
-        let u = self.t * r;
+        let u = Vector6::from(self.t.mul(&r.into()));
         let mut st = SpringState {
             r,
             u,
@@ -880,16 +892,18 @@ impl LeafSpring {
             iterations,
             ..SpringState::default()
         };
+        let mut f_seat = [0.0; 6];
         for i in 0..2 {
-            let mut f = sols[i].force;
+            let mut f: [f64; NE] = sols[i].force.into();
             f[2] += self.preload[i];
-            st.f_seat += self.jac[i].transpose() * f;
+            self.jac[i].tr_mul_add(&f, &mut f_seat);
             let g = self.rot[i] * nalgebra::Vector3::new(f[0], f[1], f[2]);
             st.eye_force[i] = [g.x, g.y, g.z];
             st.eye_swing[i] = s[i];
             st.contact[i] = sols[i].contact_force;
             st.shortening[i] = sols[i].shortening;
         }
+        st.f_seat = Vector6::from(f_seat);
         st.f_seat[2] += f_r[AX_Z] - fz_el;
         st
     }

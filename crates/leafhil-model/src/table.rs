@@ -11,6 +11,9 @@ use super::ModelError;
 pub struct Table {
     x: Vec<f64>,
     y: Vec<f64>,
+    /// Each segment's slope, divided once here rather than in every lookup (the same
+    /// division, so the same bits).
+    k: Vec<f64>,
 }
 
 impl Table {
@@ -50,37 +53,46 @@ impl Table {
                 });
             }
         }
-        Ok(Self { x, y })
+        Ok(Self::with_slopes(x, y))
+    }
+
+    fn with_slopes(x: Vec<f64>, y: Vec<f64>) -> Self {
+        let k = x
+            .windows(2)
+            .zip(y.windows(2))
+            .map(|(x, y)| (y[1] - y[0]) / (x[1] - x[0]))
+            .collect();
+        Self { x, y, k }
     }
 
     /// A straight line through the origin with slope `k`, for a constant characteristic.
     pub fn linear(k: f64) -> Self {
-        Self {
-            x: vec![0.0, 1.0],
-            y: vec![0.0, k],
-        }
+        Self::with_slopes(vec![0.0, 1.0], vec![0.0, k])
     }
 
     /// A constant characteristic.
     pub fn constant(c: f64) -> Self {
-        Self {
-            x: vec![0.0, 1.0],
-            y: vec![c, c],
-        }
+        Self::with_slopes(vec![0.0, 1.0], vec![c, c])
     }
 
     /// Value and slope at `x`.
     #[inline]
     pub fn eval(&self, x: f64) -> (f64, f64) {
         let n = self.x.len();
-        // Segment index by binary search: tables are short, but this keeps the cost flat.
-        let i = match self.x.binary_search_by(|p| p.total_cmp(&x)) {
-            Ok(i) => i.min(n - 2),
-            Err(0) => 0,
-            Err(i) => (i - 1).min(n - 2),
+        // Segment index by binary search: tables are short, but this keeps the cost flat. A
+        // straight line (a constant rate, the common case) has one segment to look in.
+        let i = if n == 2 {
+            0
+        } else {
+            match self.x.binary_search_by(|p| p.total_cmp(&x)) {
+                Ok(i) => i.min(n - 2),
+                Err(0) => 0,
+                Err(i) => (i - 1).min(n - 2),
+            }
         };
-        let (x0, x1, y0, y1) = (self.x[i], self.x[i + 1], self.y[i], self.y[i + 1]);
-        let k = (y1 - y0) / (x1 - x0);
+        let (Some(&x0), Some(&y0), Some(&k)) = (self.x.get(i), self.y.get(i), self.k.get(i)) else {
+            return (0.0, 0.0); // unreachable: construction keeps n ≥ 2
+        };
         (y0 + k * (x - x0), k)
     }
 
