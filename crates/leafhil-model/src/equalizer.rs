@@ -305,12 +305,14 @@ impl Model for Bogie {
         // h[axle][side]
         let h = END_IN.map(|axle| axle.map(|i| input[i] * MM));
         let mut end_force = [0.0; 2];
+        // One division for the arm; the rest multiplies.
+        let per_arm = 1.0 / self.arm;
+        // dF/dh̄ with h̄ the mean arm deflection: F = C_M·2h̄/a².
+        let k_el = 2.0 * self.c_m * per_arm * per_arm;
         for j in 0..2 {
-            let dphi = (h[0][j] + h[1][j]) / self.arm;
+            let dphi = (h[0][j] + h[1][j]) * per_arm;
             let moment = self.c_m * dphi;
-            let f_el = self.preload_end + moment / self.arm;
-            // dF/dh̄ with h̄ the mean arm deflection: F = C_M·2h̄/a².
-            let k_el = 2.0 * self.c_m / (self.arm * self.arm);
+            let f_el = self.preload_end + moment * per_arm;
             let mean = 0.5 * (h[0][j] + h[1][j]);
             let f = match &self.friction[j] {
                 Some(fr) => fr.eval(mean, f_el, k_el).force,

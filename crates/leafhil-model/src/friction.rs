@@ -31,38 +31,49 @@ pub struct UmtriParams {
     pub v_viscous: f64,
 }
 
-/// ADAMS STEP5 from (x0, h0) to (x1, h1), with its derivative.
+/// ADAMS STEP5 from (x0, h0) to (x1, h1), with its derivative; `inv_w` is 1 / (x1 − x0),
+/// divided once where the bounds are set rather than in every step.
 #[inline]
-fn step5(x: f64, x0: f64, h0: f64, x1: f64, h1: f64) -> (f64, f64) {
+fn step5(x: f64, x0: f64, h0: f64, x1: f64, h1: f64, inv_w: f64) -> (f64, f64) {
     if x <= x0 {
         return (h0, 0.0);
     }
     if x >= x1 {
         return (h1, 0.0);
     }
-    let w = x1 - x0;
-    let d = (x - x0) / w;
+    let d = (x - x0) * inv_w;
     let s = d * d * d * (10.0 - 15.0 * d + 6.0 * d * d);
-    let ds = 30.0 * d * d * (1.0 - d) * (1.0 - d) / w;
+    let ds = 30.0 * d * d * (1.0 - d) * (1.0 - d) * inv_w;
     (h0 + (h1 - h0) * s, (h1 - h0) * ds)
+}
+
+/// The half-width 1.85·V_limit [m/s] of the smooth sign.
+fn sign_width(v_limit: f64) -> f64 {
+    1.85 * v_limit.max(1e-12)
 }
 
 /// Smooth sign of the velocity: −1 … +1 over ±1.85·V_limit.
 #[inline]
 pub fn smooth_sign(v: f64, v_limit: f64) -> (f64, f64) {
-    let a = 1.85 * v_limit.max(1e-12);
-    step5(v, -a, -1.0, a, 1.0)
+    let a = sign_width(v_limit);
+    step5(v, -a, -1.0, a, 1.0, 1.0 / (2.0 * a))
 }
 
 /// Friction state per spring: the previous step's friction force and deflection.
 #[derive(Debug, Clone)]
 pub struct Umtri {
-    /// The parameters (seed 004 eq. 1.1 and its table).
-    pub p: UmtriParams,
+    /// The parameters (seed 004 eq. 1.1 and its table); private, as the reciprocals below
+    /// are taken from them once.
+    p: UmtriParams,
     /// Multiplies the Coulomb force (a live-tuning parameter; 1 as configured). A parameter,
     /// not state: `reset` keeps it.
     pub coulomb_scale: f64,
-    dt: f64,
+    /// 1 / dt [1/s], and the reciprocal widths of the smooth sign and the viscous blend:
+    /// the step multiplies where it would divide.
+    inv_dt: f64,
+    sign_a: f64,
+    inv_sign_w: f64,
+    inv_visc_w: f64,
     h_prev: f64,
     d_prev: f64,
     started: bool,
@@ -80,14 +91,23 @@ pub struct FrictionEval {
 impl Umtri {
     /// Friction with `p` at step `dt` \[s\], at rest.
     pub fn new(p: UmtriParams, dt: f64) -> Self {
+        let a = sign_width(p.v_limit);
         Self {
+            inv_dt: 1.0 / dt,
+            sign_a: a,
+            inv_sign_w: 1.0 / (2.0 * a),
+            inv_visc_w: 1.0 / (0.9 * p.v_viscous),
             p,
             coulomb_scale: 1.0,
-            dt,
             h_prev: 0.0,
             d_prev: 0.0,
             started: false,
         }
+    }
+
+    /// The parameters it was built with.
+    pub fn params(&self) -> &UmtriParams {
+        &self.p
     }
 
     /// Back to rest (the scale, a parameter, is kept).
@@ -114,12 +134,13 @@ impl Umtri {
         }
         let p = &self.p;
         let s = d - self.d_prev;
-        let v = s / self.dt;
-        let (a, da_dv) = smooth_sign(v, p.v_limit);
+        let v = s * self.inv_dt;
+        let sa = self.sign_a;
+        let (a, da_dv) = step5(v, -sa, -1.0, sa, 1.0, self.inv_sign_w);
         let (c, dc) = p.coulomb.eval(d);
         let (c, dc) = (c * self.coulomb_scale, dc * self.coulomb_scale);
         let env = a * c;
-        let denv = da_dv / self.dt * c + a * dc;
+        let denv = da_dv * self.inv_dt * c + a * dc;
         // Viscous model: the envelope itself, no memory.
         let visc = FrictionEval {
             force: env,
@@ -130,11 +151,11 @@ impl Umtri {
         } else {
             (p.beta_c_unloading, p.beta_s_unloading)
         };
-        let beta = (bc + d * bs).max(1e-9);
+        let inv_beta = 1.0 / (bc + d * bs).max(1e-9);
         // Not the platform's exp (glibc picks an FMA or SSE2 one at run time): a record must
         // verify bit for bit on any CPU.
-        let e = super::detmath::exp(-s.abs() / beta);
-        let de_dd = e * (-s.signum() / beta + s.abs() * bs / (beta * beta));
+        let e = super::detmath::exp(-s.abs() * inv_beta);
+        let de_dd = e * inv_beta * (-s.signum() + s.abs() * bs * inv_beta);
         let um = FrictionEval {
             force: env + (self.h_prev - env) * e,
             slope: denv * (1.0 - e) + (self.h_prev - env) * de_dd,
@@ -142,8 +163,9 @@ impl Umtri {
         let h = if p.v_viscous <= 0.0 {
             um
         } else {
-            let (w, dw_dv) = step5(v.abs(), 0.1 * p.v_viscous, 0.0, p.v_viscous, 1.0);
-            let dw = dw_dv * v.signum() / self.dt;
+            let vv = p.v_viscous;
+            let (w, dw_dv) = step5(v.abs(), 0.1 * vv, 0.0, vv, 1.0, self.inv_visc_w);
+            let dw = dw_dv * v.signum() * self.inv_dt;
             FrictionEval {
                 force: w * um.force + (1.0 - w) * visc.force,
                 slope: w * um.slope + (1.0 - w) * visc.slope + dw * (um.force - visc.force),
@@ -169,7 +191,8 @@ pub struct Damper {
     table: Table,
     /// Multiplies the table's force (a live-tuning parameter; 1 as configured).
     pub scale: f64,
-    dt: f64,
+    /// 1 / dt [1/s].
+    inv_dt: f64,
     z_prev: f64,
     started: bool,
 }
@@ -180,7 +203,7 @@ impl Damper {
         Self {
             table,
             scale: 1.0,
-            dt,
+            inv_dt: 1.0 / dt,
             z_prev: 0.0,
             started: false,
         }
@@ -195,8 +218,8 @@ impl Damper {
         if !self.started {
             return (0.0, 0.0);
         }
-        let (f, k) = self.table.eval((z - self.z_prev) / self.dt);
-        (f * self.scale, k * self.scale / self.dt)
+        let (f, k) = self.table.eval((z - self.z_prev) * self.inv_dt);
+        (f * self.scale, k * self.scale * self.inv_dt)
     }
     /// Takes `z` \[m\] as the last deflection, after a step is accepted.
     pub fn commit(&mut self, z: f64) {

@@ -262,7 +262,8 @@ pub struct LeafSpring {
     jac_t: [J56; 2],
     /// J_i T for the step's products, for the step's products.
     jac_t_d: [Dense<NE, 6>; 2],
-    rot: [Matrix3<f64>; 2],
+    /// Each half's frame in the global one.
+    rot: [Dense<3, 3>; 2],
     /// Design-load holding force on each pin, z, [N].
     preload: [f64; 2],
     /// Seat motion from the rig coordinates, u = T r, for the step's products.
@@ -401,7 +402,7 @@ impl LeafSpring {
             jac: [dense(&jac[0]), dense(&jac[1])],
             jac_t,
             jac_t_d: [dense(&jac_t[0]), dense(&jac_t[1])],
-            rot,
+            rot: rot.map(|m| Dense::from_fn(|r, c| m[(r, c)])),
             preload,
             t: Dense::from_fn(|r, c| t[(r, c)]),
             friction: def.friction.map(|p| Umtri::new(p, def.dt)),
@@ -572,12 +573,13 @@ impl LeafSpring {
         if targets.iter().zip(&m.modes).any(|((a, _), b)| a != b) {
             return (r, s, None);
         }
-        let mut d2 = 0.0;
-        for (k, (mode, v)) in targets.iter().enumerate() {
-            if *mode == AxisMode::Displacement {
-                d2 += (v - self.r[k]) * (v - self.r[k]);
-            }
-        }
+        // How far each displacement-driven axis moves (zero for the others), so that every
+        // loop below runs over all six without a branch.
+        let dr: [f64; 6] = std::array::from_fn(|k| match targets[k] {
+            (AxisMode::Displacement, v) => v - self.r[k],
+            (AxisMode::Force, _) => 0.0,
+        });
+        let mut d2: f64 = dr.iter().map(|v| v * v).sum();
         let mut b = [0.0; 8];
         for (p, &ip) in m.active[..m.n].iter().enumerate() {
             // Residual change to cancel: the new target less the last force (force rows; a
@@ -587,10 +589,8 @@ impl LeafSpring {
             } else {
                 -self.shackle_residual[ip - 6]
             };
-            for (k, (mode, v)) in targets.iter().enumerate() {
-                if *mode == AxisMode::Displacement {
-                    rhs -= m.jm[ip][k] * (v - self.r[k]);
-                }
+            for (j, d) in m.jm[ip][..6].iter().zip(&dr) {
+                rhs -= j * d;
             }
             b[p] = rhs;
         }
@@ -897,8 +897,7 @@ impl LeafSpring {
             let mut f: [f64; NE] = sols[i].force.into();
             f[2] += self.preload[i];
             self.jac[i].tr_mul_add(&f, &mut f_seat);
-            let g = self.rot[i] * nalgebra::Vector3::new(f[0], f[1], f[2]);
-            st.eye_force[i] = [g.x, g.y, g.z];
+            st.eye_force[i] = self.rot[i].mul(&[f[0], f[1], f[2]]);
             st.eye_swing[i] = s[i];
             st.contact[i] = sols[i].contact_force;
             st.shortening[i] = sols[i].shortening;
@@ -926,6 +925,8 @@ impl LeafSpring {
 
     fn write_outputs(st: &SpringState, o: &mut [f64]) {
         for (k, a) in AXES.iter().enumerate() {
+            // Divided, not multiplied by 1000: a command of 20.26 mm then echoes as 20.26, not
+            // 20.260000000000005.
             o[a.pos_out] = st.r[k] / a.pos_scale;
             o[a.force_out] = st.f_rig[k];
         }
