@@ -17,12 +17,19 @@ const N: usize = 64;
 const LN2_N_HI: f64 = f64::from_bits(0x3FE6_2E42_FEE0_0000) / N as f64;
 const LN2_N_LO: f64 = f64::from_bits(0x3DEA_39EF_3579_3C76) / N as f64;
 
-/// Rounds to the nearest integer (ties to even) by the 1.5 · 2^52 shift: exact for |x| < 2^51
-/// under the default rounding mode.
+/// The 1.5 · 2^52 shift: x + SHIFT rounds x to an integer (ties to even) under the default
+/// rounding mode, exactly for |x| < 2^51, and that integer is then the low bits of the sum.
+const SHIFT: f64 = 6_755_399_441_055_744.0;
+
+/// Rounds to the nearest integer (ties to even), as a float and as an integer: the integer is
+/// read off the shifted sum's bits rather than converted (a saturating float-to-int
+/// conversion costs a compare and a select on top of the conversion itself).
 #[inline(always)]
-fn round_even(x: f64) -> f64 {
-    const SHIFT: f64 = 6_755_399_441_055_744.0;
-    (x + SHIFT) - SHIFT
+fn round_even(x: f64) -> (f64, i64) {
+    let shifted = x + SHIFT;
+    // Both bit patterns are below 2^63: the difference is the integer, exactly.
+    let k = shifted.to_bits() as i64 - SHIFT.to_bits() as i64;
+    (shifted - SHIFT, k)
 }
 
 /// e^x by its Taylor series, for |x| ≤ 1: twenty-five terms leave less than 1e-25.
@@ -64,12 +71,12 @@ pub fn exp(x: f64) -> f64 {
         return f64::INFINITY;
     }
     // x = k · ln2/64 + r with |r| ≤ ln2/128; then e^x = 2^(k/64) · e^r.
-    let k = round_even(x * (N as f64 / LN_2));
+    // |k| < 65 600.
+    let (k, ki) = round_even(x * (N as f64 / LN_2));
     let r = (x - k * LN2_N_HI) - k * LN2_N_LO;
-    // |k| < 65 600: exact as an integer.
-    let ki = k as i64;
-    let j = ki.rem_euclid(N as i64);
-    let m = (ki - j) / N as i64;
+    // N is a power of two: the remainder is the low bits, the quotient a shift.
+    let j = ki & (N as i64 - 1);
+    let m = (ki - j) >> N.trailing_zeros();
     // e^r − 1 to degree 5: the rest is below r⁶/720 < 4e-17.
     let p = r + r * r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0))));
     let t = TABLE[j as usize];

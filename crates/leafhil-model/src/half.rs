@@ -122,9 +122,10 @@ pub struct HalfSpring {
     sbump_scale: f64,
     /// Reduced coordinates of the last converged solve, for [`Self::tangent`].
     last_p: VecR,
-    /// The pin displacement of the last converged solve and dw/de there: the next solve
-    /// starts from the unknowns moved with the pin, so a smooth rig motion converges in one
-    /// Newton step instead of two (state: a replay rebuilds it identically).
+    /// The pin displacement of the last converged solve and dw/de (taken there, or at an
+    /// earlier solve whose prediction was as good): the next solve starts from the unknowns
+    /// moved with the pin, so a smooth rig motion converges in one Newton step instead of two
+    /// (state: a replay rebuilds it identically).
     predictor: Option<(Pin, SMatrix<f64, 3, NE>)>,
     /// Full (unreduced) system kept for verification: stiffness, shortening, master indices.
     pub full: FullSystem,
@@ -538,8 +539,9 @@ impl HalfSpring {
         }
         self.last_p = VecR::new(w[0], e[1], e[2], e[3], e[4], w[1]);
         // The predictor moves on from here. A prediction that was off by less than a tenth of
-        // the convergence bound keeps its sensitivity: it changes with the axial force only,
-        // and a drift shows as a larger correction, which refreshes it.
+        // the convergence bound keeps its sensitivity, which changes only as slowly as the
+        // axial force and the geometry do: a drift shows as a larger correction, a contact
+        // changing segment as a second iteration, and either refreshes it.
         if let Some((e0, _)) = &mut self.predictor
             && iterations == 1
             && last_dw < 0.1 * CONVERGED_STEP

@@ -279,6 +279,46 @@ mod tests {
     }
 
     #[test]
+    fn a_thousand_rank_one_updates_keep_the_inverse_of_their_matrix() {
+        // What the rig solve's secant update does between two fresh inversions: small
+        // changes of every row, followed by Sherman–Morrison alone.
+        let mut a = [
+            [4.0e8, 1.0e7, -2.0e6, 5.0e5],
+            [1.0e7, 3.0e8, 4.0e6, -1.0e6],
+            [-2.0e6, 4.0e6, 2.0e5, 1.0e3],
+            [5.0e5, -1.0e6, 1.0e3, 1.0e5],
+        ];
+        let mut inv = Inverse::<4>::new(4, |i, j| a[i][j]).unwrap();
+        let mut seed = 1u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for _ in 0..1024 {
+            let u: [f64; 4] = std::array::from_fn(|i| next() * 1e-3 * a[i][i]);
+            let v: [f64; 4] = std::array::from_fn(|_| next());
+            assert!(inv.rank_one_update(&u, &v));
+            for i in 0..4 {
+                for j in 0..4 {
+                    a[i][j] += u[i] * v[j];
+                }
+            }
+        }
+        let fresh = Inverse::<4>::new(4, |i, j| a[i][j]).unwrap();
+        for i in 0..4 {
+            for j in 0..4 {
+                let (x, y) = (inv.h[i][j], fresh.h[i][j]);
+                assert!(
+                    (x - y).abs() <= 1e-9 * y.abs().max(1e-12),
+                    "{i},{j}: {x} vs {y}"
+                );
+            }
+        }
+    }
+
+    #[test]
     fn products_and_transposed_products() {
         let a = [[0.0, 2.0, 0.0], [-1.0, 0.0, 3.0]];
         let s = Dense::<2, 3>::from_fn(|r, c| a[r][c]);

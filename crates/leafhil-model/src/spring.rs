@@ -240,12 +240,16 @@ const MAX_OUTER: u32 = 25;
 /// Outer iterations that may use the remembered Jacobian before Newton proper.
 const CHORD_STEPS: u32 = 2;
 const MAX_SUBSTEPS: u32 = 16;
+/// Secant updates the remembered inverse follows by Sherman–Morrison before it is inverted
+/// afresh from the Jacobian (about once a second at 1 kHz).
+const RESYNC_UPDATES: u32 = 1024;
 /// The largest residual [N, N·m] the predictor's curvature term may take off or learn from:
 /// ten times the force tolerance, what a smooth 1 kHz move leaves (a few tenths of a newton).
 const CURVATURE_MAX: f64 = 10.0 * FORCE_TOL;
-/// The smallest squared move [m², rad²] the curvature is learnt from (1 µm or 1 µrad): below,
-/// a residual over it is round-off, not curvature.
-const CURVATURE_MIN_MOVE: f64 = 1e-12;
+/// The smallest squared move [m², rad²] the predictor learns from, its secant and its
+/// curvature (1 µm or 1 µrad): below, a change of force over it is the solve's tolerance
+/// and round-off, not the spring.
+const LEARN_MIN_MOVE: f64 = 1e-12;
 /// Residual tolerance for forces [N] and moments [N·m]: 4 ppm of a 50 kN design load, a
 /// fiftieth of the 5 N resolution the DBC carries and far below any rig load cell. Newton
 /// converges quadratically, so a tighter bound would buy one more evaluation per step for
@@ -324,6 +328,8 @@ struct JacobianMemo {
     /// Per row: what a linear prediction misses per unit squared move (the curvature the
     /// Jacobian cannot carry), learnt from each prediction's first residual.
     curv: [f64; 8],
+    /// Secant updates since the inverse was last taken from `jm` itself.
+    updates: u32,
 }
 
 impl JacobianMemo {
@@ -530,12 +536,17 @@ impl LeafSpring {
             dx[6 + i] = st.eye_swing[i] - self.s[i];
         }
         let nn: f64 = dx.iter().map(|v| v * v).sum();
-        if !(nn > 0.0 && nn.is_finite()) {
+        // A move below a micrometre (or microradian) changes the forces by less than the
+        // solve's own tolerance band: the secant of such a step is that noise over a tiny
+        // move, and it would wreck the Jacobian (a held input at 10 kHz is nine such steps
+        // in ten, and one of them once predicted a brake axis 360 mm away).
+        if !(nn >= LEARN_MIN_MOVE && nn.is_finite()) {
             return;
         }
         // Each free row changes by c_p dxᵀ: over the solved block a rank-one change
         // c vᵀ (v the unknowns' part of dx), which the inverse follows.
         let (mut c, mut v) = ([0.0; 8], [0.0; 8]);
+        let per_nn = 1.0 / nn;
         for (p, &ip) in m.active[..m.n].iter().enumerate() {
             let df = if ip < 6 {
                 st.f_rig[ip] - self.f[ip]
@@ -544,13 +555,25 @@ impl LeafSpring {
             };
             let row = &mut m.jm[ip];
             let pred: f64 = row.iter().zip(&dx).map(|(j, d)| j * d).sum();
-            c[p] = (df - pred) / nn;
+            c[p] = (df - pred) * per_nn;
             for (j, d) in row.iter_mut().zip(&dx) {
                 *j += c[p] * d;
             }
             v[p] = dx[ip];
         }
-        if !m.inv.rank_one_update(&c, &v) {
+        m.updates += 1;
+        let ok = if m.updates >= RESYNC_UPDATES {
+            // Each update rounds: an hour at 1 kHz would pile 3.6 million of them onto the
+            // inverse. Now and then it is taken from the Jacobian it follows instead.
+            m.updates = 0;
+            let (jm, active) = (&m.jm, &m.active);
+            Inverse::new(m.n, |p, q| jm[active[p]][active[q]])
+                .map(|inv| m.inv = inv)
+                .is_some()
+        } else {
+            m.inv.rank_one_update(&c, &v)
+        };
+        if !ok {
             // An update that made it singular: Newton proper refreshes it next time.
             self.memo = None;
         }
@@ -619,7 +642,7 @@ impl LeafSpring {
         let Some(m) = self.memo.as_mut() else {
             return;
         };
-        if m.modes != targets.map(|t| t.0) || !(d2.is_finite() && d2 >= CURVATURE_MIN_MOVE) {
+        if m.modes != targets.map(|t| t.0) || !(d2.is_finite() && d2 >= LEARN_MIN_MOVE) {
             return;
         }
         // A first residual past the bound is a contact closing, friction turning, a jump in
@@ -632,8 +655,9 @@ impl LeafSpring {
         if !regular {
             return;
         }
+        let per_d2 = 1.0 / d2;
         for &ip in &m.active[..m.n] {
-            let c = m.curv[ip] + self.first_res[ip] / d2;
+            let c = m.curv[ip] + self.first_res[ip] * per_d2;
             m.curv[ip] = if c.is_finite() { c } else { 0.0 };
         }
     }
@@ -787,6 +811,7 @@ impl LeafSpring {
                 n,
                 modes,
                 curv,
+                updates: 0,
             };
             if !m.inv.solve(&mut b) {
                 return None;
