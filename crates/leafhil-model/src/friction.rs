@@ -68,11 +68,13 @@ pub struct Umtri {
     /// Multiplies the Coulomb force (a live-tuning parameter; 1 as configured). A parameter,
     /// not state: `reset` keeps it.
     pub coulomb_scale: f64,
-    /// 1 / dt [1/s], and the reciprocal widths of the smooth sign and the viscous blend:
-    /// the step multiplies where it would divide.
+    /// 1 / dt [1/s]: the step multiplies where it would divide.
     inv_dt: f64,
+    /// The smooth sign's half-width 1.85·V_limit [m/s] and 1 / its full width [s/m].
     sign_a: f64,
     inv_sign_w: f64,
+    /// 1 / the viscous blend's width 0.9·V_viscous [s/m] (not finite, and unused, without
+    /// a viscous model).
     inv_visc_w: f64,
     h_prev: f64,
     d_prev: f64,
