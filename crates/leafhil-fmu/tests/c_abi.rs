@@ -165,13 +165,7 @@ fn the_checked_in_record_replays_bit_for_bit_through_fmi3_and_fmi2() {
     // FMI 2.0, without a logger (a Rust importer cannot write C's variadic one).
     let uri = CString::new(format!("file://{}", r.0.display())).unwrap();
     let guid = CString::new(r.1.clone()).unwrap();
-    let cb = fmi2::Callbacks {
-        logger: None,
-        allocate: std::ptr::null(),
-        free: std::ptr::null(),
-        step_finished: std::ptr::null(),
-        environment: std::ptr::null_mut(),
-    };
+    let cb = support::fmi2_no_callbacks();
     unsafe {
         let c = fmi2::fmi2Instantiate(c"t2".as_ptr(), 1, guid.as_ptr(), uri.as_ptr(), &cb, 0, 0);
         assert!(!c.is_null());

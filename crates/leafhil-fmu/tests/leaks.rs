@@ -63,13 +63,7 @@ fn lifetimes(dir: &str, uri: &CString, token: &str) {
         assert_eq!(fmi3::fmi3Terminate(c), 0);
         fmi3::fmi3FreeInstance(c);
 
-        let cb = fmi2::Callbacks {
-            logger: None,
-            allocate: std::ptr::null(),
-            free: std::ptr::null(),
-            step_finished: std::ptr::null(),
-            environment: std::ptr::null_mut(),
-        };
+        let cb = support::fmi2_no_callbacks();
         let guid = CString::new(token).unwrap();
         let c: *mut c_void =
             fmi2::fmi2Instantiate(c"leak2".as_ptr(), 1, guid.as_ptr(), uri.as_ptr(), &cb, 0, 0);

@@ -280,7 +280,7 @@ impl<R: BufRead> Reader<R> {
     /// Reads and checks the file header.
     pub fn new(mut r: R) -> Result<Self, BlfError> {
         let mut h = [0u8; FILE_HEADER_MIN];
-        read_exact_at(&mut r, &mut h, 0, "the file header")?;
+        crate::read_exact_at(&mut r, &mut h, 0, "the file header")?;
         if &h[0..4] != b"LOGG" {
             return Err(BlfError::Bad {
                 offset: 0,
@@ -364,7 +364,7 @@ impl<R: BufRead> Reader<R> {
         }
         let at = self.off;
         let mut base = [0u8; BASE];
-        read_exact_at(&mut self.r, &mut base, at, "an object header")?;
+        crate::read_exact_at(&mut self.r, &mut base, at, "an object header")?;
         if &base[0..4] != b"LOBJ" {
             return Err(BlfError::Bad {
                 offset: at,
@@ -387,7 +387,7 @@ impl<R: BufRead> Reader<R> {
             });
         }
         let mut body = vec![0u8; size as usize - BASE];
-        read_exact_at(
+        crate::read_exact_at(
             &mut self.r,
             &mut body,
             at + BASE as u64,
@@ -718,9 +718,6 @@ impl From<crate::Short> for BlfError {
     }
 }
 
-fn read_exact_at(r: &mut impl Read, buf: &mut [u8], at: u64, what: &str) -> Result<(), BlfError> {
-    Ok(crate::read_exact_at(r, buf, at, what)?)
-}
 /// A streaming BLF writer: CAN messages as object types 1 and 100 (what python-can writes
 /// and every Vector tool reads), 1 ns time stamps, zlib containers of about 128 KiB; the
 /// header's sizes, counts and stop time are patched in by [`Writer::finish`].

@@ -194,7 +194,7 @@ fn field_text(b: &[u8]) -> String {
 /// Reads and checks the header, leaving `r` at the start of the data.
 pub fn read_header(r: &mut impl Read) -> Result<Header, Rpc3Error> {
     let mut first = vec![0u8; BLOCK];
-    read_exact_at(r, &mut first, 0, "the first header block")?;
+    crate::read_exact_at(r, &mut first, 0, "the first header block")?;
     let param = |b: &[u8], i: usize| {
         (
             field_text(&b[i * PARAM..i * PARAM + KEY]),
@@ -260,7 +260,7 @@ pub fn read_header(r: &mut impl Read) -> Result<Header, Rpc3Error> {
     // At most MAX_HEADER_BLOCKS (1024) by the check above.
     let blocks = usize::try_from(blocks).unwrap_or(1);
     head.resize(blocks * BLOCK, 0);
-    read_exact_at(r, &mut head[BLOCK..], BLOCK as u64, "the header blocks")?;
+    crate::read_exact_at(r, &mut head[BLOCK..], BLOCK as u64, "the header blocks")?;
     let mut params: Vec<(String, String)> = Vec::new();
     for i in 0..usize::try_from(nparams).unwrap_or(0) {
         let at = (i * PARAM) as u64;
@@ -440,7 +440,7 @@ pub fn read_data(
     let mut at = h.header_bytes;
     let mut k = 0u64;
     for _ in 0..h.groups() {
-        read_exact_at(r, &mut group, at, "a data group")?;
+        crate::read_exact_at(r, &mut group, at, "a data group")?;
         at += group.len() as u64;
         for p in 0..ppg {
             if k >= h.samples {
@@ -477,9 +477,6 @@ impl From<crate::Short> for Rpc3Error {
     }
 }
 
-fn read_exact_at(r: &mut impl Read, buf: &mut [u8], at: u64, what: &str) -> Result<(), Rpc3Error> {
-    Ok(crate::read_exact_at(r, buf, at, what)?)
-}
 /// The int16 scale that puts the largest magnitude `max_abs` at [`INT_FULL_SCALE`] (as
 /// `rpc3-file` and MTS tools choose it); 1 for an all-zero channel.
 pub fn int16_scale(max_abs: f64) -> f64 {

@@ -107,11 +107,6 @@ impl Umtri {
         }
     }
 
-    /// The parameters it was built with.
-    pub fn params(&self) -> &UmtriParams {
-        &self.p
-    }
-
     /// Back to rest (the scale, a parameter, is kept).
     pub fn reset(&mut self) {
         self.started = false;

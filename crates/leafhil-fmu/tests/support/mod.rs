@@ -3,7 +3,7 @@
 
 use std::ffi::{CString, c_void};
 
-use leafhil_fmu::fmi3;
+use leafhil_fmu::{fmi2, fmi3};
 
 /// `fmi3InstantiateCoSimulation` of the model under `dir` (a resources folder), checked
 /// against `token`, logging to `log` (if any), logging on.
@@ -34,4 +34,17 @@ pub fn step3(c: *mut c_void, t: f64, h: f64) -> (std::ffi::c_int, bool, f64) {
     let (mut e, mut term, mut early, mut last) = (false, false, false, 0.0);
     let s = unsafe { fmi3::fmi3DoStep(c, t, h, true, &mut e, &mut term, &mut early, &mut last) };
     (s, term, last)
+}
+
+/// FMI 2.0 callbacks with nothing in them: no logger (a Rust importer cannot write C's
+/// variadic one), no allocator, no step-finished notice.
+#[allow(dead_code)] // the bench uses FMI 3.0 only
+pub fn fmi2_no_callbacks() -> fmi2::Callbacks {
+    fmi2::Callbacks {
+        logger: None,
+        allocate: std::ptr::null(),
+        free: std::ptr::null(),
+        step_finished: std::ptr::null(),
+        environment: std::ptr::null_mut(),
+    }
 }
