@@ -33,6 +33,13 @@ pub const NR: usize = 6;
 const C: usize = 5;
 /// Pin coordinates handed to a solve: x_pin, y, z, α, ψ.
 pub const NE: usize = 5;
+/// The reduced coordinates in the half's x–z plane (x_b, z, c) and out of it (y, α, ψ). A
+/// straight half bends in the two planes apart and its eye offset couples x with the slope and
+/// y with the twist, so K and D have no entry between the two sets: they meet only through the
+/// axial force λ and the shortening. [`HalfSpring::new`] checks it.
+const IN_PLANE: [usize; 3] = [0, 2, C];
+/// See [`IN_PLANE`].
+const OUT_OF_PLANE: [usize; 3] = [1, 3, 4];
 /// A matrix over the reduced coordinates.
 pub type MatR = SMatrix<f64, NR, NR>;
 /// A vector over the reduced coordinates.
@@ -320,6 +327,16 @@ impl HalfSpring {
                 dd[(i, j)] = dr[(i, j)];
             }
         }
+        // The solve leaves the entries between the planes out: they must be exact zeros.
+        for i in IN_PLANE {
+            for j in OUT_OF_PLANE {
+                if [kk[(i, j)], kk[(j, i)], dd[(i, j)], dd[(j, i)]] != [0.0; 4] {
+                    return Err(ModelError::Geometry(format!(
+                        "internal: the reduced half couples coordinates {i} and {j} across its planes"
+                    )));
+                }
+            }
+        }
         Ok(Self {
             k: kk,
             d: dd,
@@ -463,9 +480,16 @@ impl HalfSpring {
         // K p and D p split into the part the pin sets (y, z, α, ψ: fixed through the solve)
         // and the part the unknowns x_b and c move, so an iteration costs a few scalars: the
         // shortening ½ pᵀ D p is the pin's share q_e plus terms in x_b and c.
+        // K and D are planar (see `IN_PLANE`): the in-plane rows feel only the pin's z, the
+        // out-of-plane rows only its y, α and ψ. The terms left out are exact zeros, so the
+        // sums are a dense product's, bit for bit.
         let (mut kp_e, mut dp_e) = ([0.0; NR], [0.0; NR]);
-        for j in 1..NE {
-            for i in 0..NR {
+        for i in IN_PLANE {
+            kp_e[i] += k[(i, 2)] * e[2];
+            dp_e[i] += d[(i, 2)] * e[2];
+        }
+        for i in OUT_OF_PLANE {
+            for j in OUT_OF_PLANE {
                 kp_e[i] += k[(i, j)] * e[j];
                 dp_e[i] += d[(i, j)] * e[j];
             }
@@ -531,11 +555,16 @@ impl HalfSpring {
         self.state = Vector3::new(w[0], w[1], w[2]);
         let lam = w[2];
         let (_, _, fc) = self.contact(w[1]);
-        let dp: [f64; NR] = std::array::from_fn(|j| dp_at(j, &w));
+        // The out-of-plane rows do not feel x_b and c: their K p and D p are the pin's share.
+        let mut dp = dp_e;
+        for j in IN_PLANE {
+            dp[j] = dp_at(j, &w);
+        }
         let mut force = Pin::zeros();
         force[0] = lam;
-        for j in 1..NE {
-            force[j] = kp_at(j, &w) + lam * dp[j];
+        force[2] = kp_at(2, &w) + lam * dp[2];
+        for j in OUT_OF_PLANE {
+            force[j] = kp_e[j] + lam * dp[j];
         }
         self.last_p = VecR::new(w[0], e[1], e[2], e[3], e[4], w[1]);
         // The predictor moves on from here. A prediction that was off by less than a tenth of

@@ -1,56 +1,74 @@
-//! Small dense and sparse products and solves on the stack for the step: the inverse of the
-//! leading `n × n` block of a fixed array, kept and updated by rank one (Sherman–Morrison) as
-//! the rig solve's secant update changes its Jacobian, and fixed-size matrices kept as their
-//! non-zero entries for the rig's kinematic maps. Plain IEEE loops in a fixed order: the same
-//! bits on every CPU. No allocation, no panic.
+//! Small sparse products and solves on the stack for the step: the inverse of the leading
+//! `n × n` block of a fixed array, kept and updated by rank one (Sherman–Morrison) as the rig
+//! solve's secant update changes its Jacobian, and fixed-size matrices kept as their entries on
+//! a pattern known at compile time, for the rig's kinematic maps. Plain IEEE loops in a fixed
+//! order: the same bits on every CPU. No allocation, no panic.
 
-/// A fixed-size `R × C` matrix kept in both orders, so that A x and Aᵀ y each run down
-/// contiguous memory with every bound known at compile time: the rig's kinematic maps are
-/// applied four times an iteration, and these loops unroll and vectorise where a general
-/// product's do not.
-#[derive(Debug, Clone, Copy)]
-pub struct Dense<const R: usize, const C: usize> {
-    /// Column c is `cols[c]`.
-    cols: [[f64; R]; C],
-    /// Row r is `rows[r]`.
-    rows: [[f64; C]; R],
+/// Where a fixed-size `R × C` matrix's entries may be non-zero: `NZ` places, row-major, each
+/// once. A constant, so that a product over them unrolls into `NZ` multiplications with every
+/// index an immediate: no index loads, no bounds checks, no multiplications by zero.
+pub trait Pattern<const R: usize, const C: usize, const NZ: usize> {
+    /// The (row, column) places, in row-major order.
+    const AT: [(usize, usize); NZ];
 }
 
-impl<const R: usize, const C: usize> Dense<R, C> {
-    /// The matrix of `entry(row, column)`.
-    pub fn from_fn(entry: impl Fn(usize, usize) -> f64) -> Self {
-        let mut m = Self {
-            cols: [[0.0; R]; C],
-            rows: [[0.0; C]; R],
-        };
-        for r in 0..R {
-            for c in 0..C {
-                m.cols[c][r] = entry(r, c);
-                m.rows[r][c] = m.cols[c][r];
+/// A fixed-size `R × C` matrix kept as its entries on the pattern `P`, all others zero.
+///
+/// Its products give the same bits as a dense product summed in the same order (for finite
+/// operands): a sum that starts at +0.0 never becomes −0.0, so the dense product's terms that
+/// are a zero times a finite number change none of its partial sums.
+#[derive(Debug, Clone, Copy)]
+pub struct Sparse<P, const R: usize, const C: usize, const NZ: usize> {
+    vals: [f64; NZ],
+    pattern: std::marker::PhantomData<P>,
+}
+
+impl<P: Pattern<R, C, NZ>, const R: usize, const C: usize, const NZ: usize> Sparse<P, R, C, NZ> {
+    /// The matrix of `entry(row, column)`; `Err((row, column))` names an entry off the
+    /// pattern that is not zero (or a pattern not row-major and in range).
+    pub fn from_fn(entry: impl Fn(usize, usize) -> f64) -> Result<Self, (usize, usize)> {
+        for (k, &(r, c)) in P::AT.iter().enumerate() {
+            let ordered = k == 0 || P::AT[k - 1] < (r, c);
+            if !(ordered && r < R && c < C) {
+                return Err((r, c));
             }
         }
-        m
+        for r in 0..R {
+            for c in 0..C {
+                if !P::AT.contains(&(r, c)) && entry(r, c) != 0.0 {
+                    return Err((r, c));
+                }
+            }
+        }
+        Ok(Self {
+            vals: P::AT.map(|(r, c)| entry(r, c)),
+            pattern: std::marker::PhantomData,
+        })
+    }
+
+    /// Entry (row, column).
+    pub fn get(&self, row: usize, col: usize) -> f64 {
+        P::AT
+            .iter()
+            .position(|&at| at == (row, col))
+            .map_or(0.0, |k| self.vals[k])
     }
 
     /// A x.
-    #[inline]
+    #[inline(always)]
     pub fn mul(&self, x: &[f64; C]) -> [f64; R] {
         let mut y = [0.0; R];
-        for (col, xc) in self.cols.iter().zip(x) {
-            for (yr, a) in y.iter_mut().zip(col) {
-                *yr += a * xc;
-            }
+        for (v, &(r, c)) in self.vals.iter().zip(&P::AT) {
+            y[r] += v * x[c];
         }
         y
     }
 
     /// out += Aᵀ y.
-    #[inline]
+    #[inline(always)]
     pub fn tr_mul_add(&self, y: &[f64; R], out: &mut [f64; C]) {
-        for (row, yr) in self.rows.iter().zip(y) {
-            for (oc, a) in out.iter_mut().zip(row) {
-                *oc += a * yr;
-            }
+        for (v, &(r, c)) in self.vals.iter().zip(&P::AT) {
+            out[c] += v * y[r];
         }
     }
 }
@@ -318,13 +336,86 @@ mod tests {
         }
     }
 
+    #[derive(Debug, Clone, Copy)]
+    struct Corners;
+    impl Pattern<2, 3, 3> for Corners {
+        const AT: [(usize, usize); 3] = [(0, 1), (1, 0), (1, 2)];
+    }
+    #[derive(Debug, Clone, Copy)]
+    struct Unordered;
+    impl Pattern<2, 3, 2> for Unordered {
+        const AT: [(usize, usize); 2] = [(1, 0), (0, 1)];
+    }
+
     #[test]
     fn products_and_transposed_products() {
         let a = [[0.0, 2.0, 0.0], [-1.0, 0.0, 3.0]];
-        let s = Dense::<2, 3>::from_fn(|r, c| a[r][c]);
+        let s = Sparse::<Corners, 2, 3, 3>::from_fn(|r, c| a[r][c]).unwrap();
         assert_eq!(s.mul(&[1.0, 2.0, 3.0]), [4.0, 8.0]);
         let mut out = [1.0, 1.0, 1.0];
         s.tr_mul_add(&[1.0, 2.0], &mut out);
         assert_eq!(out, [-1.0, 3.0, 7.0]);
+        assert_eq!((s.get(1, 2), s.get(0, 0)), (3.0, 0.0));
+    }
+
+    #[test]
+    fn an_entry_off_the_pattern_or_a_pattern_out_of_order_is_refused() {
+        let a = [[0.0, 2.0, 5.0], [-1.0, 0.0, 3.0]];
+        let s = Sparse::<Corners, 2, 3, 3>::from_fn(|r, c| a[r][c]);
+        assert_eq!(s.err(), Some((0, 2)));
+        // A negative zero is a zero.
+        assert!(
+            Sparse::<Corners, 2, 3, 3>::from_fn(|r, c| if r == c { -0.0 } else { 1.0 }).is_err()
+        );
+        assert!(
+            Sparse::<Corners, 2, 3, 3>::from_fn(|r, c| if (r, c) == (0, 0) { -0.0 } else { 0.0 })
+                .is_ok()
+        );
+        assert_eq!(
+            Sparse::<Unordered, 2, 3, 2>::from_fn(|_, _| 0.0).err(),
+            Some((0, 1))
+        );
+    }
+
+    #[test]
+    fn sparse_products_give_the_dense_products_bits() {
+        // Summed in the dense order with the zero terms left out: the same bits, signed zeros
+        // included, for operands of every sign and size.
+        let mut seed = 7u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let m = (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+            if (seed >> 40).is_multiple_of(7) {
+                0.0
+            } else if (seed >> 40).is_multiple_of(11) {
+                -0.0
+            } else {
+                m * 1e3
+            }
+        };
+        for _ in 0..10_000 {
+            let a = [[0.0, next(), 0.0], [next(), -0.0, next()]];
+            let x = [next(), next(), next()];
+            let y = [next(), next()];
+            let s = Sparse::<Corners, 2, 3, 3>::from_fn(|r, c| a[r][c]).unwrap();
+            let mut dense = [0.0; 2];
+            for c in 0..3 {
+                for r in 0..2 {
+                    dense[r] += a[r][c] * x[c];
+                }
+            }
+            let mut dense_t = [0.0; 3];
+            let mut sparse_t = [0.0; 3];
+            for r in 0..2 {
+                for c in 0..3 {
+                    dense_t[c] += a[r][c] * y[r];
+                }
+            }
+            s.tr_mul_add(&y, &mut sparse_t);
+            assert_eq!(s.mul(&x).map(f64::to_bits), dense.map(f64::to_bits));
+            assert_eq!(sparse_t.map(f64::to_bits), dense_t.map(f64::to_bits));
+        }
     }
 }

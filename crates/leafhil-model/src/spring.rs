@@ -17,7 +17,7 @@ use nalgebra::{Matrix3, SMatrix, Vector6};
 
 use super::friction::{Damper, Umtri, UmtriParams};
 use super::half::{HalfDef, HalfForce, HalfSpring, NE};
-use super::linalg::{Dense, Inverse};
+use super::linalg::{Inverse, Pattern, Sparse};
 use super::ports::port_table;
 use super::table::Table;
 use super::units::{MM, MRAD};
@@ -236,6 +236,51 @@ pub struct SpringState {
 /// Pin motion (x, y, z, α, ψ) of one half from the six seat or rig coordinates.
 type J56 = SMatrix<f64, NE, 6>;
 
+/// Where a half's kinematic map can be non-zero. Each half's frame is the seat's turned about
+/// z (by 0 or π) and its pin lies in the x–z plane, so the map is planar: the pin's in-plane
+/// motion (x, z) follows x, z and the wind-up β, its out-of-plane motion (y, twist α, yaw ψ)
+/// follows y, roll and yaw. Nine entries of thirty.
+#[derive(Debug, Clone, Copy)]
+struct PinPattern;
+impl Pattern<NE, 6, 9> for PinPattern {
+    const AT: [(usize, usize); 9] = [
+        (0, 0),
+        (0, AX_WINDUP),
+        (1, AX_Y),
+        (1, AX_ROLL),
+        (1, AX_YAW),
+        (2, AX_Z),
+        (2, AX_WINDUP),
+        (3, AX_ROLL),
+        (4, AX_YAW),
+    ];
+}
+/// A half's kinematic map from the seat or rig coordinates to its pin.
+type PinMap = Sparse<PinPattern, NE, 6, 9>;
+
+/// Where the seat motion from the rig coordinates can be non-zero: the identity, and the
+/// brake lever carrying the wind-up into the seat's x.
+#[derive(Debug, Clone, Copy)]
+struct SeatPattern;
+impl Pattern<6, 6, 7> for SeatPattern {
+    const AT: [(usize, usize); 7] = [
+        (0, AX_BRAKE),
+        (0, AX_WINDUP),
+        (1, 1),
+        (2, 2),
+        (3, 3),
+        (4, 4),
+        (5, 5),
+    ];
+}
+
+/// A half's frame in the global one: a turn about z by 0 or π, diagonal.
+#[derive(Debug, Clone, Copy)]
+struct DiagonalPattern;
+impl Pattern<3, 3, 3> for DiagonalPattern {
+    const AT: [(usize, usize); 3] = [(0, 0), (1, 1), (2, 2)];
+}
+
 const MAX_OUTER: u32 = 25;
 /// Outer iterations that may use the remembered Jacobian before Newton proper.
 const CHORD_STEPS: u32 = 2;
@@ -261,17 +306,17 @@ pub struct LeafSpring {
     halves: [HalfSpring; 2],
     ends: [EndKind; 2],
     /// e_i = J_i u + s_i e_x, for the step's products.
-    jac: [Dense<NE, 6>; 2],
+    jac: [PinMap; 2],
     /// J_i T: pin motion straight from the rig coordinates (for the rig Jacobian).
     jac_t: [J56; 2],
-    /// J_i T for the step's products, for the step's products.
-    jac_t_d: [Dense<NE, 6>; 2],
+    /// J_i T for the step's products.
+    jac_t_d: [PinMap; 2],
     /// Each half's frame in the global one.
-    rot: [Dense<3, 3>; 2],
+    rot: [Sparse<DiagonalPattern, 3, 3, 3>; 2],
     /// Design-load holding force on each pin, z, [N].
     preload: [f64; 2],
     /// Seat motion from the rig coordinates, u = T r, for the step's products.
-    t: Dense<6, 6>,
+    t: Sparse<SeatPattern, 6, 6, 7>,
     friction: Option<Umtri>,
     damper: Option<Damper>,
     /// Warm start.
@@ -401,16 +446,28 @@ impl LeafSpring {
         }
         let outputs = Port::from_table(&out::TABLE, Direction::Output);
         let jac_t = [jac[0] * t, jac[1] * t];
-        let dense = |m: &J56| Dense::from_fn(|r, c| m[(r, c)]);
+        // The maps are planar by construction; a map that were not would be a bug here, and
+        // is refused rather than stepped with entries left out.
+        let off_plane = |what: &str, (r, c): (usize, usize)| {
+            ModelError::Geometry(format!(
+                "internal: the {what} has a non-zero entry ({r}, {c}) off its pattern"
+            ))
+        };
+        let pin_map = |m: &J56| {
+            PinMap::from_fn(|r, c| m[(r, c)]).map_err(|at| off_plane("kinematic map", at))
+        };
+        let frame = |m: &Matrix3<f64>| {
+            Sparse::from_fn(|r, c| m[(r, c)]).map_err(|at| off_plane("half's frame", at))
+        };
         Ok(Self {
             halves: [front, rear],
             ends: [def.front_end, def.rear_end],
-            jac: [dense(&jac[0]), dense(&jac[1])],
+            jac: [pin_map(&jac[0])?, pin_map(&jac[1])?],
+            jac_t_d: [pin_map(&jac_t[0])?, pin_map(&jac_t[1])?],
             jac_t,
-            jac_t_d: [dense(&jac_t[0]), dense(&jac_t[1])],
-            rot: rot.map(|m| Dense::from_fn(|r, c| m[(r, c)])),
+            rot: [frame(&rot[0])?, frame(&rot[1])?],
             preload,
-            t: Dense::from_fn(|r, c| t[(r, c)]),
+            t: Sparse::from_fn(|r, c| t[(r, c)]).map_err(|at| off_plane("seat map", at))?,
             friction: def.friction.map(|p| Umtri::new(p, def.dt)),
             damper: def.damper.map(|t| Damper::new(t, def.dt)),
             r: Vector6::zeros(),
@@ -477,6 +534,17 @@ impl LeafSpring {
     /// step), the same targets are approached from the last committed state in 2, 4, … 16
     /// increments (continuation), so the worst case stays bounded.
     pub fn solve(&mut self, targets: &[(AxisMode, f64); 6], commit: bool) -> Option<SpringState> {
+        self.solve_then(targets, commit, |st| *st)
+    }
+
+    /// [`Self::solve`], handing the state to `then` where it lies: the state is a third of a
+    /// kilobyte, and the step's copy of it out of an `Option` cost a tenth of its bookkeeping.
+    fn solve_then<T>(
+        &mut self,
+        targets: &[(AxisMode, f64); 6],
+        commit: bool,
+        then: impl FnOnce(&SpringState) -> T,
+    ) -> Option<T> {
         let (r0, s0, moved) = self.predict(targets);
         let mut found = self.newton(targets, r0, s0);
         let predicted = moved.filter(|_| found.is_some());
@@ -494,12 +562,12 @@ impl LeafSpring {
             found = self.continuation(targets, n);
             n *= 2;
         }
-        let st = found?;
+        let st = found.as_ref()?;
         if commit {
             if let Some(d2) = predicted {
                 self.learn_curvature(targets, d2);
             }
-            self.secant_update(targets, &st);
+            self.secant_update(targets, st);
             self.r = st.r;
             self.s = st.eye_swing;
             self.f = st.f_rig;
@@ -512,7 +580,7 @@ impl LeafSpring {
                 d.commit(z);
             }
         }
-        Some(st)
+        Some(then(st))
     }
 
     /// Broyden's update of the remembered Jacobian along the step from the committed state
@@ -997,15 +1065,16 @@ impl Model for LeafSpring {
                 ..StepStatus::default()
             };
         };
-        match self.solve(&targets, true) {
-            Some(st) => {
-                Self::write_outputs(&st, output);
-                StepStatus {
-                    converged: true,
-                    iterations: st.iterations,
-                    invalid_input: false,
-                }
-            }
+        let written = self.solve_then(&targets, true, |st| {
+            Self::write_outputs(st, output);
+            st.iterations
+        });
+        match written {
+            Some(iterations) => StepStatus {
+                converged: true,
+                iterations,
+                invalid_input: false,
+            },
             None => {
                 output[out::CONVERGED] = 0.0;
                 StepStatus {
