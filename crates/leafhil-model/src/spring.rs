@@ -288,9 +288,16 @@ const MAX_SUBSTEPS: u32 = 16;
 /// Secant updates the remembered inverse follows by Sherman–Morrison before it is inverted
 /// afresh from the Jacobian (about once a second at 1 kHz).
 const RESYNC_UPDATES: u32 = 1024;
-/// The largest residual [N, N·m] the predictor's curvature term may take off or learn from:
-/// ten times the force tolerance, what a smooth 1 kHz move leaves (a few tenths of a newton).
+/// The largest residual [N, N·m] the predictor's curvature term may take off or learn from,
+/// whatever the move: ten times the force tolerance, what a small smooth 1 kHz move leaves (a
+/// few tenths of a newton).
 const CURVATURE_MAX: f64 = 10.0 * FORCE_TOL;
+/// And beyond it, the share of the largest residual change a prediction cancels: a fast
+/// smooth move (±30 mm at 2 Hz) misses by a few newtons, a few per cent of what it changes.
+/// One bound for every row: a shackle's balance hardly changes to first order, so its own
+/// change says nothing about how large its curvature may be.
+const CURVATURE_SHARE: f64 = 0.1;
+
 /// The smallest squared move [m², rad²] the predictor learns from, its secant and its
 /// curvature (1 µm or 1 µrad): below, a change of force over it is the solve's tolerance
 /// and round-off, not the spring.
@@ -300,6 +307,16 @@ const LEARN_MIN_MOVE: f64 = 1e-12;
 /// converges quadratically, so a tighter bound would buy one more evaluation per step for
 /// digits nobody can measure.
 const FORCE_TOL: f64 = 0.2;
+
+/// What a prediction learns from: its q = d·(d + p) (see [`LeafSpring::predict`]) and the
+/// largest curvature term or first residual [N, N·m] it may take off or learn from.
+#[derive(Debug, Clone, Copy)]
+struct Predicted {
+    q: f64,
+    bound: f64,
+    /// Whether the curvature term was taken off (else the first residual is all of the miss).
+    curved: bool,
+}
 
 /// The massless leaf spring of seed 001 on its test rig: two reduced halves, the eyes (fixed or shackled), six rig axes each displacement- or force-driven, friction and damper on the vertical axis.
 pub struct LeafSpring {
@@ -375,6 +392,8 @@ struct JacobianMemo {
     curv: [f64; 8],
     /// Secant updates since the inverse was last taken from `jm` itself.
     updates: u32,
+    /// The move [m, rad] along which `jm` was last made a secant (zero for a tangent).
+    last_move: [f64; 8],
 }
 
 impl JacobianMemo {
@@ -564,8 +583,8 @@ impl LeafSpring {
         }
         let st = found.as_ref()?;
         if commit {
-            if let Some(d2) = predicted {
-                self.learn_curvature(targets, d2);
+            if let Some(pred) = &predicted {
+                self.learn_curvature(targets, pred);
             }
             self.secant_update(targets, st);
             self.r = st.r;
@@ -630,6 +649,7 @@ impl LeafSpring {
             v[p] = dx[ip];
         }
         m.updates += 1;
+        m.last_move = dx;
         let ok = if m.updates >= RESYNC_UPDATES {
             // Each update rounds: an hour at 1 kHz would pile 3.6 million of them onto the
             // inverse. Now and then it is taken from the Jacobian it follows instead.
@@ -654,9 +674,16 @@ impl LeafSpring {
     /// which needs neither the halves' tangents nor a second evaluation. Without a memo (the
     /// first step, after a reset, a mode change) the last state itself.
     ///
-    /// A linear prediction misses the curvature: by the memo's `curv` times the squared move,
-    /// which is taken off as well. Returns the squared move (`None`: no prediction).
-    fn predict(&self, targets: &[(AxisMode, f64); 6]) -> (Vector6<f64>, [f64; 2], Option<f64>) {
+    /// A linear prediction misses the curvature. With the Jacobian a secant along the last
+    /// move p, a quadratic residual misses by ½ H(d, d + p) for the move d (not ½ H(d, d): the
+    /// secant's slope is the one halfway along p), which the memo's `curv` carries per row
+    /// as a multiple of q = d·(d + p): learnt at constant speed, it then predicts a turn
+    /// (d = −p, no miss) as well. That is taken off too. Returns what the curvature learns
+    /// from once the step is solved (`None`: no prediction).
+    fn predict(
+        &self,
+        targets: &[(AxisMode, f64); 6],
+    ) -> (Vector6<f64>, [f64; 2], Option<Predicted>) {
         let (mut r, mut s) = (self.r, self.s);
         let Some(m) = &self.memo else {
             return (r, s, None);
@@ -670,8 +697,8 @@ impl LeafSpring {
             (AxisMode::Displacement, v) => v - self.r[k],
             (AxisMode::Force, _) => 0.0,
         });
-        let mut d2: f64 = dr.iter().map(|v| v * v).sum();
         let mut b = [0.0; 8];
+        let mut scale = 0.0f64;
         for (p, &ip) in m.active[..m.n].iter().enumerate() {
             // Residual change to cancel: the new target less the last force (force rows; a
             // shackle's balance target is zero), less what the moved displacement axes add.
@@ -684,33 +711,42 @@ impl LeafSpring {
                 rhs -= j * d;
             }
             b[p] = rhs;
+            scale = scale.max(rhs.abs());
         }
         if !m.inv.solve(&mut b) {
             return (r, s, None);
         }
-        d2 += b[..m.n].iter().map(|v| v * v).sum::<f64>();
+        let mut d = [0.0; 8];
+        d[..6].copy_from_slice(&dr);
+        for (p, &ip) in m.active[..m.n].iter().enumerate() {
+            d[ip] = b[p];
+        }
+        let q: f64 = d.iter().zip(&m.last_move).map(|(a, p)| a * (a + p)).sum();
+        let bound = CURVATURE_MAX.max(CURVATURE_SHARE * scale);
         let mut c = [0.0; 8];
         for (p, &ip) in m.active[..m.n].iter().enumerate() {
-            c[p] = -m.curv[ip] * d2;
+            c[p] = -m.curv[ip] * q;
         }
         // Only the small remainder of a smooth move: anything larger is not curvature.
-        let small = c.iter().all(|v| v.abs() <= CURVATURE_MAX);
-        if small && c.iter().any(|v| *v != 0.0) && m.inv.solve(&mut c) {
+        let small = c.iter().all(|v| v.abs() <= bound);
+        let curved = small && m.inv.solve(&mut c);
+        if curved {
             for (bp, cp) in b[..m.n].iter_mut().zip(&c) {
                 *bp += cp;
             }
         }
         m.apply(&b, &mut r, &mut s);
-        (r, s, Some(d2))
+        (r, s, Some(Predicted { q, bound, curved }))
     }
 
-    /// Adds what the last prediction missed (its first residual, per unit squared move
-    /// `d2`) to the memo's curvature.
-    fn learn_curvature(&mut self, targets: &[(AxisMode, f64); 6], d2: f64) {
+    /// Adds what the last prediction missed (its first residual, per unit of its `q`) to the
+    /// memo's curvature.
+    fn learn_curvature(&mut self, targets: &[(AxisMode, f64); 6], pred: &Predicted) {
         let Some(m) = self.memo.as_mut() else {
             return;
         };
-        if m.modes != targets.map(|t| t.0) || !(d2.is_finite() && d2 >= LEARN_MIN_MOVE) {
+        let q = pred.q;
+        if m.modes != targets.map(|t| t.0) || !(q.is_finite() && q.abs() >= LEARN_MIN_MOVE) {
             return;
         }
         // A first residual past the bound is a contact closing, friction turning, a jump in
@@ -719,13 +755,16 @@ impl LeafSpring {
         // command is most often the smooth one again.
         let regular = m.active[..m.n]
             .iter()
-            .all(|&ip| self.first_res[ip].abs() <= CURVATURE_MAX);
+            .all(|&ip| self.first_res[ip].abs() <= pred.bound);
         if !regular {
             return;
         }
-        let per_d2 = 1.0 / d2;
+        // What the prediction took off, plus what it still missed. A curvature too large to
+        // take off is replaced by what this move shows.
+        let per_q = 1.0 / q;
         for &ip in &m.active[..m.n] {
-            let c = m.curv[ip] + self.first_res[ip] * per_d2;
+            let took = if pred.curved { m.curv[ip] } else { 0.0 };
+            let c = took + self.first_res[ip] * per_q;
             m.curv[ip] = if c.is_finite() { c } else { 0.0 };
         }
     }
@@ -880,6 +919,7 @@ impl LeafSpring {
                 modes,
                 curv,
                 updates: 0,
+                last_move: [0.0; 8],
             };
             if !m.inv.solve(&mut b) {
                 return None;
