@@ -79,17 +79,12 @@ impl Table {
     #[inline]
     pub fn eval(&self, x: f64) -> (f64, f64) {
         let n = self.x.len();
-        // Segment index by binary search: tables are short, but this keeps the cost flat. A
-        // straight line (a constant rate, the common case) has one segment to look in.
-        let i = if n == 2 {
-            0
-        } else {
-            match self.x.binary_search_by(|p| p.total_cmp(&x)) {
-                Ok(i) => i.min(n - 2),
-                Err(0) => 0,
-                Err(i) => (i - 1).min(n - 2),
-            }
-        };
+        // The segment is the number of inner breakpoints at or below x, found by bisection
+        // (`partition_point`: no equal-or-not branch), in the total order so that −0.0 sits
+        // left of a breakpoint at +0.0. A straight line (a constant rate, the common case)
+        // has one segment to look in.
+        let inner = self.x.get(1..n.saturating_sub(1)).unwrap_or(&[]);
+        let i = inner.partition_point(|p| p.total_cmp(&x).is_le());
         let (Some(&x0), Some(&y0), Some(&k)) = (self.x.get(i), self.y.get(i), self.k.get(i)) else {
             return (0.0, 0.0); // unreachable: construction keeps n ≥ 2
         };
