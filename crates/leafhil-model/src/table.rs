@@ -112,6 +112,51 @@ mod tests {
     use super::*;
 
     #[test]
+    fn picks_the_segment_a_binary_search_over_every_point_picks() {
+        // The lookup as it was written first: a segment's value and slope at its left
+        // breakpoint, the last segment at the last point, −0.0 left of +0.0.
+        fn by_search(t: &Table, x: f64) -> (f64, f64) {
+            let n = t.x.len();
+            let i = match t.x.binary_search_by(|p| p.total_cmp(&x)) {
+                Ok(i) => i.min(n - 2),
+                Err(0) => 0,
+                Err(i) => (i - 1).min(n - 2),
+            };
+            (t.y[i] + t.k[i] * (x - t.x[i]), t.k[i])
+        }
+        let tables = [
+            Table::new("t", vec![-0.5, 0.0, 0.5], vec![-6000.0, 0.0, 9000.0]).unwrap(),
+            Table::new(
+                "t",
+                vec![0.0, 1.0, 3.0, 4.0, 7.0],
+                vec![0.0, 2.0, 3.0, 8.0, 8.5],
+            )
+            .unwrap(),
+            Table::linear(3.0),
+        ];
+        for t in &tables {
+            let mut xs = vec![-0.0, 0.0, -100.0, 100.0, f64::MIN, f64::MAX];
+            for w in t.x.windows(2) {
+                xs.extend([
+                    w[0],
+                    w[1],
+                    0.5 * (w[0] + w[1]),
+                    w[0].next_up(),
+                    w[1].next_down(),
+                ]);
+            }
+            for x in xs {
+                let (a, b) = (t.eval(x), by_search(t, x));
+                assert_eq!(
+                    (a.0.to_bits(), a.1.to_bits()),
+                    (b.0.to_bits(), b.1.to_bits()),
+                    "{x}"
+                );
+            }
+        }
+    }
+
+    #[test]
     fn interpolates_and_extrapolates_linearly() {
         let t = Table::new("t", vec![0.0, 1.0, 3.0], vec![0.0, 2.0, 3.0]).unwrap();
         assert_eq!(t.eval(0.5), (1.0, 2.0));
