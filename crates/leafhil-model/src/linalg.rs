@@ -46,14 +46,6 @@ impl<P: Pattern<R, C, NZ>, const R: usize, const C: usize, const NZ: usize> Spar
         })
     }
 
-    /// Entry (row, column).
-    pub fn get(&self, row: usize, col: usize) -> f64 {
-        P::AT
-            .iter()
-            .position(|&at| at == (row, col))
-            .map_or(0.0, |k| self.vals[k])
-    }
-
     /// A x.
     #[inline(always)]
     pub fn mul(&self, x: &[f64; C]) -> [f64; R] {
@@ -355,7 +347,6 @@ mod tests {
         let mut out = [1.0, 1.0, 1.0];
         s.tr_mul_add(&[1.0, 2.0], &mut out);
         assert_eq!(out, [-1.0, 3.0, 7.0]);
-        assert_eq!((s.get(1, 2), s.get(0, 0)), (3.0, 0.0));
     }
 
     #[test]
