@@ -3,7 +3,7 @@
 # tools/bench-vs-ref uses.
 
 # The workloads, in the order every figure is printed.
-WORKLOADS="spring_open spring_closed spring_mixed bogie"
+WORKLOADS="spring_open spring_closed spring_mixed spring_mixed_dbc bogie"
 
 # build_workload DIR: builds the workload in DIR (its own target directory) and prints the
 # binary's path. The example file never outlives the build, even an interrupted one.

@@ -3,7 +3,7 @@
 //! both have the `leafhil::config::load(path)?.into_model()` entry point since 7f78a6a).
 //!
 //! usage: zz_step_workload WORKLOAD STEPS, WORKLOAD one of spring_open, spring_closed,
-//! spring_mixed, bogie. The setup and warm-up are the same for any STEPS, so a run with 0
+//! spring_mixed, spring_mixed_dbc, bogie. The setup and warm-up are the same for any STEPS, so a run with 0
 //! steps measures what to take off.
 use std::path::Path;
 fn main() {
@@ -30,10 +30,13 @@ fn main() {
     let mut o = vec![0.0; m.outputs().len()];
     let zi = m.input_index("z.z_mm").unwrap();
     let bi = m.input_index("brake.fx_n").unwrap();
-    if a[1] == "spring_mixed" {
+    if a[1] == "spring_mixed" || a[1] == "spring_mixed_dbc" {
         // The checked-in mixed case, made periodic: z ±30 mm at 2 Hz, the brake force and the
         // lateral force (y force-driven) swinging slowly to -20 kN and 5 kN and back. The
         // sines come from a rotation recurrence, so the workload costs a few instructions.
+        // `_dbc`: the commands as the DBC carries them, z in 0.01 mm and forces in 5 N.
+        let dbc = a[1] == "spring_mixed_dbc";
+        let q = |v: f64, res: f64| if dbc { (v / res).round() * res } else { v };
         let (yi, ymode) = (
             m.input_index("y.fy_n").unwrap(),
             m.input_index("y.mode").unwrap(),
@@ -46,9 +49,9 @@ fn main() {
         let (cf, sf, cs, ss) = (fast.cos(), fast.sin(), slow.cos(), slow.sin());
         let (mut s1, mut c1, mut s2, mut c2) = (0.0f64, 1.0f64, 0.0f64, 1.0f64);
         for k in 0..50 + n {
-            i[zi] = 30.0 * s1;
-            i[bi] = -10000.0 * (1.0 - c2);
-            i[yi] = 2500.0 * (1.0 - c2);
+            i[zi] = q(30.0 * s1, 0.01);
+            i[bi] = q(-10000.0 * (1.0 - c2), 5.0);
+            i[yi] = q(2500.0 * (1.0 - c2), 5.0);
             (s1, c1) = (s1 * cf + c1 * sf, c1 * cf - s1 * sf);
             (s2, c2) = (s2 * cs + c2 * ss, c2 * cs - s2 * ss);
             if k < 50 {
