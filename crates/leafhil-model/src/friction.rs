@@ -47,16 +47,30 @@ fn step5(x: f64, x0: f64, h0: f64, x1: f64, h1: f64, inv_w: f64) -> (f64, f64) {
     (h0 + (h1 - h0) * s, (h1 - h0) * ds)
 }
 
-/// The half-width 1.85·V_limit [m/s] of the smooth sign.
-fn sign_width(v_limit: f64) -> f64 {
-    1.85 * v_limit.max(1e-12)
+/// Smooth sign of the velocity: −1 … +1 over ±1.85·V_limit, its widths taken once.
+#[derive(Debug, Clone, Copy)]
+pub struct SmoothSign {
+    /// The half-width 1.85·V_limit [m/s].
+    a: f64,
+    /// 1 / the full width [s/m].
+    inv_w: f64,
 }
 
-/// Smooth sign of the velocity: −1 … +1 over ±1.85·V_limit.
-#[inline]
-pub fn smooth_sign(v: f64, v_limit: f64) -> (f64, f64) {
-    let a = sign_width(v_limit);
-    step5(v, -a, -1.0, a, 1.0, 1.0 / (2.0 * a))
+impl SmoothSign {
+    /// The smooth sign for `v_limit` [m/s].
+    pub fn new(v_limit: f64) -> Self {
+        let a = 1.85 * v_limit.max(1e-12);
+        Self {
+            a,
+            inv_w: 1.0 / (2.0 * a),
+        }
+    }
+
+    /// The sign of `v` [m/s] and its slope [s/m].
+    #[inline]
+    pub fn eval(&self, v: f64) -> (f64, f64) {
+        step5(v, -self.a, -1.0, self.a, 1.0, self.inv_w)
+    }
 }
 
 /// Friction state per spring: the previous step's friction force and deflection.
@@ -70,9 +84,8 @@ pub struct Umtri {
     pub coulomb_scale: f64,
     /// 1 / dt [1/s]: the step multiplies where it would divide.
     inv_dt: f64,
-    /// The smooth sign's half-width 1.85·V_limit [m/s] and 1 / its full width [s/m].
-    sign_a: f64,
-    inv_sign_w: f64,
+    /// A(δ̇).
+    sign: SmoothSign,
     /// 1 / the viscous blend's width 0.9·V_viscous [s/m] (not finite, and unused, without
     /// a viscous model).
     inv_visc_w: f64,
@@ -93,11 +106,9 @@ pub struct FrictionEval {
 impl Umtri {
     /// Friction with `p` at step `dt` \[s\], at rest.
     pub fn new(p: UmtriParams, dt: f64) -> Self {
-        let a = sign_width(p.v_limit);
         Self {
             inv_dt: 1.0 / dt,
-            sign_a: a,
-            inv_sign_w: 1.0 / (2.0 * a),
+            sign: SmoothSign::new(p.v_limit),
             inv_visc_w: 1.0 / (0.9 * p.v_viscous),
             p,
             coulomb_scale: 1.0,
@@ -132,8 +143,7 @@ impl Umtri {
         let p = &self.p;
         let s = d - self.d_prev;
         let v = s * self.inv_dt;
-        let sa = self.sign_a;
-        let (a, da_dv) = step5(v, -sa, -1.0, sa, 1.0, self.inv_sign_w);
+        let (a, da_dv) = self.sign.eval(v);
         let (c, dc) = p.coulomb.eval(d);
         let (c, dc) = (c * self.coulomb_scale, dc * self.coulomb_scale);
         let env = a * c;
@@ -232,11 +242,12 @@ mod tests {
     #[test]
     fn smooth_sign_has_unit_slope_over_v_limit_at_rest() {
         let vl = 0.1;
-        let (a, da) = smooth_sign(0.0, vl);
+        let sign = SmoothSign::new(vl);
+        let (a, da) = sign.eval(0.0);
         assert_eq!(a, 0.0);
         // 1.875 / 1.85 — the seed's "scaled over 1.85 to obtain a unit slope".
         assert!((da * vl - 1.875 / 1.85).abs() < 1e-12);
-        assert_eq!(smooth_sign(1.0, vl).0, 1.0);
-        assert_eq!(smooth_sign(-1.0, vl).0, -1.0);
+        assert_eq!(sign.eval(1.0).0, 1.0);
+        assert_eq!(sign.eval(-1.0).0, -1.0);
     }
 }

@@ -46,6 +46,15 @@ impl<P: Pattern<R, C, NZ>, const R: usize, const C: usize, const NZ: usize> Spar
         })
     }
 
+    /// The matrix written out, row by row.
+    pub fn to_dense(&self) -> [[f64; C]; R] {
+        let mut a = [[0.0; C]; R];
+        for (v, &(r, c)) in self.vals.iter().zip(&P::AT) {
+            a[r][c] = *v;
+        }
+        a
+    }
+
     /// A x.
     #[inline(always)]
     pub fn mul(&self, x: &[f64; C]) -> [f64; R] {
@@ -347,6 +356,7 @@ mod tests {
         let mut out = [1.0, 1.0, 1.0];
         s.tr_mul_add(&[1.0, 2.0], &mut out);
         assert_eq!(out, [-1.0, 3.0, 7.0]);
+        assert_eq!(s.to_dense(), a);
     }
 
     #[test]

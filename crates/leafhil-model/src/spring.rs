@@ -324,10 +324,8 @@ pub struct LeafSpring {
     ends: [EndKind; 2],
     /// e_i = J_i u + s_i e_x, for the step's products.
     jac: [PinMap; 2],
-    /// J_i T: pin motion straight from the rig coordinates (for the rig Jacobian).
-    jac_t: [J56; 2],
-    /// J_i T for the step's products.
-    jac_t_d: [PinMap; 2],
+    /// J_i T: pin motion straight from the rig coordinates.
+    jac_t: [PinMap; 2],
     /// Each half's frame in the global one.
     rot: [Sparse<DiagonalPattern, 3, 3, 3>; 2],
     /// Design-load holding force on each pin, z, [N].
@@ -482,8 +480,7 @@ impl LeafSpring {
             halves: [front, rear],
             ends: [def.front_end, def.rear_end],
             jac: [pin_map(&jac[0])?, pin_map(&jac[1])?],
-            jac_t_d: [pin_map(&jac_t[0])?, pin_map(&jac_t[1])?],
-            jac_t,
+            jac_t: [pin_map(&jac_t[0])?, pin_map(&jac_t[1])?],
             rot: [frame(&rot[0])?, frame(&rot[1])?],
             preload,
             t: Sparse::from_fn(|r, c| t[(r, c)]).map_err(|at| off_plane("seat map", at))?,
@@ -824,7 +821,7 @@ impl LeafSpring {
             let mut f_ra = [0.0; 6];
             let ra: [f64; 6] = r.into();
             for i in 0..2 {
-                let jt = &self.jac_t_d[i];
+                let jt = &self.jac_t[i];
                 let mut e = jt.mul(&ra);
                 e[0] += s[i];
                 let sol = self.halves[i].solve_force(&e.into());
@@ -936,8 +933,13 @@ impl LeafSpring {
     /// and damper add on the vertical axis.
     fn rig_jacobian(&self, s: &[f64; 2], kap: &[f64; 2], kz_extra: f64) -> [[f64; 8]; 8] {
         let tangents = [self.halves[0].tangent(), self.halves[1].tangent()];
+        // Dense here: matrix products, at a Newton step proper only.
+        let jac_t = self.jac_t.map(|m| {
+            let a = m.to_dense();
+            J56::from_fn(|r, c| a[r][c])
+        });
         let mut k_r = SMatrix::<f64, 6, 6>::zeros();
-        for (jt, t) in self.jac_t.iter().zip(&tangents) {
+        for (jt, t) in jac_t.iter().zip(&tangents) {
             k_r += jt.transpose() * (t * jt);
         }
         k_r[(AX_Z, AX_Z)] += kz_extra;
@@ -955,11 +957,11 @@ impl LeafSpring {
             let sg = if hanging { 1.0 } else { -1.0 };
             let g: SMatrix<f64, 1, NE> =
                 tangents[i].row(0) + tangents[i].row(2) * (sg * s[i] / length);
-            let gr = g * self.jac_t[i];
+            let gr = g * jac_t[i];
             jm[row][..6].copy_from_slice(gr.as_slice());
             jm[row][row] = g[0] + kap[i];
             // The rig rows feel the swing through the pin's x force.
-            let col = self.jac_t[i].transpose() * tangents[i].column(0);
+            let col = jac_t[i].transpose() * tangents[i].column(0);
             for (k, r) in jm.iter_mut().enumerate().take(6) {
                 r[row] = col[k];
             }
