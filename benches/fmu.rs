@@ -47,6 +47,7 @@ fn bench(c: &mut Criterion) {
     let inst: *mut c_void =
         support::fmi3_instance(&dir.display().to_string(), &leafhil_fmu::token(&text), None);
     assert!(!inst.is_null());
+    // SAFETY: as an importer must: the instance comes from this test's instantiate and is freed once; every array is a live local of the length passed.
     unsafe {
         assert_eq!(
             fmi3::fmi3EnterInitializationMode(inst, false, 0.0, 0.0, false, 0.0),
@@ -87,6 +88,7 @@ fn bench(c: &mut Criterion) {
     let mut ov = vec![0.0; outs.len()];
     let mut n = 0u64;
     g.bench_function("fmu_step_fmi3", |b| {
+        // SAFETY: as an importer must: the instance comes from this test's instantiate and is freed once; every array is a live local of the length passed.
         b.iter(|| unsafe {
             rv[zi] = 20.0 * (n as f64 * 1e-3).sin();
             fmi3::fmi3SetFloat64(inst, reals.as_ptr(), reals.len(), rv.as_ptr(), rv.len());
@@ -98,6 +100,7 @@ fn bench(c: &mut Criterion) {
         })
     });
     g.finish();
+    // SAFETY: as an importer must: the instance comes from this test's instantiate and is freed once; every array is a live local of the length passed.
     unsafe { fmi3::fmi3FreeInstance(inst) };
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -18,18 +18,22 @@ thread_local! {
     static COUNT: Cell<usize> = const { Cell::new(0) };
 }
 
+// SAFETY: every call goes to the system allocator unchanged; it is only counted.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
         let _ = BYTES.try_with(|b| b.set(b.get() + l.size()));
         let _ = COUNT.try_with(|c| c.set(c.get() + 1));
+        // SAFETY: forwarded as given: the caller keeps `GlobalAlloc`'s contract.
         unsafe { System.alloc(l) }
     }
     unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        // SAFETY: forwarded as given: the caller keeps `GlobalAlloc`'s contract.
         unsafe { System.dealloc(p, l) }
     }
     unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
         let _ = BYTES.try_with(|b| b.set(b.get() + n));
         let _ = COUNT.try_with(|c| c.set(c.get() + 1));
+        // SAFETY: forwarded as given: the caller keeps `GlobalAlloc`'s contract.
         unsafe { System.realloc(p, l, n) }
     }
 }

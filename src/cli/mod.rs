@@ -6,10 +6,11 @@
 mod bench;
 pub mod dbc;
 pub mod export;
+pub mod fit;
 pub mod fmu;
 pub mod link;
 pub mod replay;
-mod report;
+pub(crate) mod report;
 mod road;
 pub mod run;
 mod tune;
@@ -43,6 +44,8 @@ pub enum Command {
     Report(replay::ReportArgs),
     /// A record in the formats other tools read: candump, ASC, BLF, RPC-III, MF4.
     Export(export::ExportArgs),
+    /// Fit a model config's keys to measured rig runs (least squares, bounded).
+    Fit(fit::FitArgs),
     /// A co-simulation FMU (FMI 3.0 or 2.0) of a model config, for a vehicle simulator.
     Fmu(fmu::FmuArgs),
     /// DBC tools.
@@ -70,6 +73,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Verify(a) => replay::verify(a),
         Command::Report(a) => replay::report(a),
         Command::Export(a) => export::run(a),
+        Command::Fit(a) => fit::run(a),
         Command::Fmu(a) => fmu::run(a),
         Command::Link(c) => link::run(c),
         Command::Road(a) => road::run(a),

@@ -183,7 +183,13 @@ fn rig_console(
     };
     let tuner = leafhil::rt::requests::Tuner::new(ttx, Vec::new());
     let reader = std::sync::Arc::new(std::sync::Mutex::new(r));
-    let c = crate::cli::ui::start(addr, reader, tuner, ftx, swaps, meta, true, None, stop)?;
+    let clients = leafhil::rt::LoopClients {
+        reader,
+        tuner,
+        loop_cpu: None,
+        stop,
+    };
+    let c = crate::cli::ui::start((addr, true), clients, ftx, swaps, meta)?;
     eprintln!("leafhil ui: http://{}/ (read-only: the rig side)", c.addr);
     Ok((w, c))
 }
@@ -268,7 +274,7 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
             session::run_sim_until(&hil, model, &model_text, case, &stop, |k, _| tick(k))?
         } else {
             let fd = hil.rig_map(model.as_ref(), model.step_ns())?.needs_fd();
-            let bus = crate::cli::run::open_bus(&a.iface, fd)?;
+            let bus = leafhil::can::open_bus(&a.iface, fd)?;
             let tap = &mut console;
             session::run_rig_realtime(&hil, model.as_ref(), case, bus, &stop, |k, rig| {
                 tick(k);

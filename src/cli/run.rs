@@ -17,6 +17,7 @@ use leafhil::config::hil::HilConfig;
 use leafhil::model::Model;
 use leafhil::replay::record::{LoopRecordWriter, LoopRecorder};
 use leafhil::replay::rig::{RigPlayer, Sine};
+use leafhil::rt::LoopClients;
 use leafhil::rt::fault::FaultCommand;
 use leafhil::rt::hil::{Hil, LoopSettings, RunSummary};
 use leafhil::rt::requests::{RetiredSender, SwapReceiver, TuneRequest, Tuner};
@@ -92,20 +93,6 @@ const UI_SNAPSHOT_HZ: u64 = 50;
 /// only a thread stalled that long loses any (and says so with `EV_DAQ_OVERLOAD`).
 const FEED_SAMPLES: usize = 1000;
 
-/// The bus named on the command line; a CAN FD socket where the map needs one.
-pub fn open_bus(iface: &str, fd: bool) -> anyhow::Result<Box<dyn Bus>> {
-    if iface == "sim" {
-        let mut nodes = leafhil::can::sim::bus(1, 1024);
-        Ok(Box::new(nodes.remove(0)))
-    } else if fd {
-        Ok(Box::new(leafhil::can::socket::SocketCanBus::open_fd(
-            iface,
-        )?))
-    } else {
-        Ok(Box::new(leafhil::can::socket::SocketCanBus::open(iface)?))
-    }
-}
-
 pub fn run(a: RunArgs) -> anyhow::Result<()> {
     let hil = config::hil::load(&a.config)?;
     let model = config::load(&hil.model_path)?.into_model();
@@ -123,18 +110,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     }
     let duration_ns = duration_ns(a.duration)?;
     let rt = realtime_setup(&a, &hil, period)?;
-    eprintln!(
-        "leafhil run: {} on {} at {:.0} Hz, rx {} ({})",
-        hil.model_path.display(),
-        a.iface,
-        1e9 / period as f64,
-        rx_names.join(", "),
-        if a.iface == "sim" {
-            "in-process bus: waiting for a rig node"
-        } else {
-            "waiting for the rig"
-        }
-    );
+    announce(&a, &hil, period, &rx_names);
     let schedule = match &a.faults {
         Some(p) => Some(config::faults::load_scenario(
             p,
@@ -148,35 +124,22 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     let taps = clients.then(|| Taps::new(model.as_ref(), &map));
     let (tune_tx, tune_rx) = leafhil::rt::requests::tune_channel();
     let tuner = Tuner::new(tune_tx, model.tunables());
-    let (links, console) = match (&a.ui, &taps) {
-        (Some(addr), Some(t)) => {
-            let (l, c) =
-                start_console(&a, addr, &hil, model.as_ref(), &map, &rt, &stop, t, &tuner)?;
+    let handles = taps.as_ref().map(|t| LoopClients {
+        reader: t.reader.clone(),
+        tuner: tuner.clone(),
+        loop_cpu: sched::loop_cpu(&rt),
+        stop: stop.clone(),
+    });
+    let (links, console) = match (&a.ui, &taps, &handles) {
+        (Some(addr), Some(t), Some(h)) => {
+            let (l, c) = start_console(&a, addr, &hil, model.as_ref(), &map, t.every, h.clone())?;
             (Some(l), Some(c))
         }
         _ => (None, None),
     };
-    let (xcp, feed) = match (&a.xcp, &taps) {
-        (Some(spec), Some(t)) => {
-            // Every cycle for DAQ, while a list runs.
-            let layout = leafhil::rt::feed::Layout {
-                inputs: model.inputs().len(),
-                outputs: model.outputs().len(),
-                runtime: leafhil::rt::hil::runtime_names(map.rx_names()).len(),
-            };
-            let (w, r) = leafhil::rt::feed::feed(layout, FEED_SAMPLES);
-            let x = crate::cli::xcp::start(
-                spec,
-                a.xcp_readonly,
-                &hil,
-                model.as_ref(),
-                &a.iface,
-                t.reader.clone(),
-                tuner.clone(),
-                r,
-                sched::loop_cpu(&rt),
-                stop.clone(),
-            )?;
+    let (xcp, feed) = match (&a.xcp, handles) {
+        (Some(spec), Some(h)) => {
+            let (x, w) = start_xcp(&a, spec, &hil, model.as_ref(), &map, h)?;
             (Some(x), Some(w))
         }
         _ => (None, None),
@@ -224,6 +187,55 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     // The summary reaches the screen first, whatever the disk does afterwards.
     print_summary(&summary);
     print_cpu(&cpu);
+    finish(&a, &summary, hist, &cpu, logger, writer)
+}
+
+/// The first line on stderr: what runs where, and what it waits for.
+fn announce(a: &RunArgs, hil: &HilConfig, period: u64, rx_names: &[String]) {
+    eprintln!(
+        "leafhil run: {} on {} at {:.0} Hz, rx {} ({})",
+        hil.model_path.display(),
+        a.iface,
+        1e9 / period as f64,
+        rx_names.join(", "),
+        if a.iface == "sim" {
+            "in-process bus: waiting for a rig node"
+        } else {
+            "waiting for the rig"
+        }
+    );
+}
+
+/// `--xcp SPEC`: the slave started, and the loop's end of its DAQ feed (every cycle, while a
+/// list runs).
+fn start_xcp(
+    a: &RunArgs,
+    spec: &str,
+    hil: &HilConfig,
+    model: &dyn Model,
+    map: &CanMap,
+    clients: LoopClients,
+) -> anyhow::Result<(crate::cli::xcp::Xcp, leafhil::rt::feed::FeedWriter)> {
+    let layout = leafhil::rt::feed::Layout {
+        inputs: model.inputs().len(),
+        outputs: model.outputs().len(),
+        runtime: leafhil::rt::hil::runtime_names(map.rx_names()).len(),
+    };
+    let (w, r) = leafhil::rt::feed::feed(layout, FEED_SAMPLES);
+    let x = crate::cli::xcp::start((spec, a.xcp_readonly), hil, model, &a.iface, clients, r)?;
+    Ok((x, w))
+}
+
+/// After the loop: the jitter log and the record finished, `timing.json` written; every
+/// problem reported together.
+fn finish(
+    a: &RunArgs,
+    summary: &RunSummary,
+    hist: Vec<(String, Vec<(u32, u32)>)>,
+    cpu: &LoopCpu,
+    logger: jitter::Logger,
+    writer: Option<LoopRecordWriter>,
+) -> anyhow::Result<()> {
     let mut problems = Vec::new();
     if let Err(e) = logger.finish() {
         problems.push(format!("jitter log: {e:#}"));
@@ -262,11 +274,11 @@ fn open_emulator_bus(
 ) -> anyhow::Result<EmulatorBus> {
     let period = model.step_ns();
     match (&a.rig, a.iface.as_str()) {
-        (None, "sim") => Ok((open_bus("sim", map.needs_fd())?, None)),
+        (None, "sim") => Ok((leafhil::can::open_bus("sim", map.needs_fd())?, None)),
         (None, iface) => {
             let need = crate::cli::link::need(hil, map, period);
             crate::cli::link::preflight(iface, &need, a.link)?;
-            Ok((open_bus(iface, map.needs_fd())?, None))
+            Ok((leafhil::can::open_bus(iface, map.needs_fd())?, None))
         }
         (Some(_), "sim") => {
             let mut nodes = leafhil::can::sim::bus(2, 1024);
@@ -382,20 +394,16 @@ struct ConsoleLinks {
 
 /// `--ui ADDR`: the console's server started, its address and token printed (with a warning
 /// for an address beyond this machine); the loop's ends of its channels returned.
-#[allow(clippy::too_many_arguments)]
 fn start_console(
     a: &RunArgs,
     addr: &str,
     hil: &HilConfig,
     model: &dyn Model,
     map: &CanMap,
-    rt: &RtSetup,
-    stop: &Arc<AtomicBool>,
-    taps: &Taps,
-    tuner: &Tuner,
+    every: u64,
+    clients: LoopClients,
 ) -> anyhow::Result<(ConsoleLinks, Console)> {
     let rx_names = map.rx_names().to_vec();
-    let every = taps.every;
     let runtime = leafhil::rt::hil::runtime_names(&rx_names);
     let meta = UiMeta {
         iface: a.iface.clone(),
@@ -408,18 +416,14 @@ fn start_console(
     let (ftx, frx) = leafhil::rt::fault::fault_channel();
     let ((stx, srx), (rtx, rrx)) = leafhil::rt::requests::swap_channels();
     let c = crate::cli::ui::start(
-        addr,
-        taps.reader.clone(),
-        tuner.clone(),
+        (addr, a.ui_readonly),
+        clients,
         ftx,
         Swaps {
             tx: stx,
             retired: rrx,
         },
         meta,
-        a.ui_readonly,
-        sched::loop_cpu(rt),
-        stop.clone(),
     )?;
     eprintln!(
         "leafhil ui: http://{}/ {}",

@@ -4,16 +4,12 @@
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::sync::atomic::AtomicBool;
-use std::sync::{Arc, Mutex};
 
 use anyhow::Context;
 use leafhil::config::hil::{HilConfig, XcpCanConfig};
 use leafhil::model::Model;
+use leafhil::rt::LoopClients;
 use leafhil::rt::feed::FeedReader;
-use leafhil::rt::requests::Tuner;
-use leafhil::rt::tap::TapReader;
-use leafhil::xcp::XcpError;
 use leafhil::xcp::a2l::ifdata::{CanIf, UdpHost, UdpIf, XcpIfData};
 use leafhil::xcp::can::{CanServer, CanTransport};
 use leafhil::xcp::memory::{A2L, LoopMemory};
@@ -138,13 +134,15 @@ fn can_if(c: &XcpCanConfig, hil: &HilConfig, on_rig_bus: bool) -> CanIf {
 }
 
 /// `[xcp.can]`, which XCP on CAN needs.
-fn can_table<'h>(hil: &'h HilConfig, spec: &str) -> Result<&'h XcpCanConfig, XcpError> {
-    hil.spec.xcp.can.as_ref().ok_or_else(|| XcpError::Spec {
-        spec: spec.to_string(),
-        reason: format!(
-            "XCP on CAN needs its IDs: add an `[xcp.can]` table (master_id, slave_id) to {}",
-            hil.file.display()
-        ),
+fn can_table<'h>(hil: &'h HilConfig, spec: &str) -> anyhow::Result<&'h XcpCanConfig> {
+    hil.spec.xcp.can.as_ref().ok_or_else(|| {
+        bad_spec(
+            spec,
+            &format!(
+                "XCP on CAN needs its IDs: add an `[xcp.can]` table (master_id, slave_id) to {}",
+                hil.file.display()
+            ),
+        )
     })
 }
 
@@ -169,14 +167,12 @@ pub fn a2l(a: A2lArgs) -> anyhow::Result<()> {
             Transport::Udp(addr) => {
                 let at = resolve(spec, addr)?;
                 if at.port() == 0 {
-                    return Err(XcpError::Spec {
-                        spec: spec.clone(),
-                        reason: "port 0 is chosen when the slave starts: name the port `run \
-                                 --xcp` binds, or upload the A2L from the running slave \
-                                 (GET_ID type 4 names the port it took)"
-                            .into(),
-                    }
-                    .into());
+                    return Err(bad_spec(
+                        spec,
+                        "port 0 is chosen when the slave starts: name the port `run --xcp` \
+                         binds, or upload the A2L from the running slave (GET_ID type 4 names \
+                         the port it took)",
+                    ));
                 }
                 x.udp = Some(udp_if(at));
             }
@@ -195,12 +191,9 @@ pub fn a2l(a: A2lArgs) -> anyhow::Result<()> {
 }
 
 /// `addr` of `spec` as one socket address (`127.0.0.1:5555`, `localhost:5555`).
-fn resolve(spec: &str, addr: &str) -> Result<SocketAddr, XcpError> {
+fn resolve(spec: &str, addr: &str) -> anyhow::Result<SocketAddr> {
     use std::net::ToSocketAddrs;
-    let bad = |reason: String| XcpError::Spec {
-        spec: spec.to_string(),
-        reason,
-    };
+    let bad = |reason: String| bad_spec(spec, &reason);
     addr.to_socket_addrs()
         .map_err(|e| bad(format!("`{addr}` is not ADDR:PORT ({e})")))?
         .next()
@@ -213,7 +206,7 @@ enum Transport<'a> {
     Can(Option<&'a str>),
 }
 
-fn transport(spec: &str) -> Result<Transport<'_>, XcpError> {
+fn transport(spec: &str) -> anyhow::Result<Transport<'_>> {
     if let Some(addr) = spec.strip_prefix("udp:") {
         return Ok(Transport::Udp(addr));
     }
@@ -221,35 +214,37 @@ fn transport(spec: &str) -> Result<Transport<'_>, XcpError> {
         Some("") => Ok(Transport::Can(None)),
         Some(rest) => match rest.strip_prefix(':') {
             Some(iface) if !iface.is_empty() => Ok(Transport::Can(Some(iface))),
-            _ => Err(bad_spec(spec)),
+            _ => Err(bad_spec(spec, TRANSPORTS)),
         },
-        None => Err(bad_spec(spec)),
+        None => Err(bad_spec(spec, TRANSPORTS)),
     }
 }
 
-fn bad_spec(spec: &str) -> XcpError {
-    XcpError::Spec {
-        spec: spec.to_string(),
-        reason: "the transport is `udp:ADDR:PORT`, `can` (the rig's interface) or `can:IFACE`"
-            .into(),
-    }
+/// What `--xcp` takes.
+const TRANSPORTS: &str =
+    "the transport is `udp:ADDR:PORT`, `can` (the rig's interface) or `can:IFACE`";
+
+/// A `--xcp SPEC` the command line cannot take, and why.
+fn bad_spec(spec: &str, reason: &str) -> anyhow::Error {
+    anyhow::anyhow!("--xcp {spec}: {reason}")
 }
 
 /// Starts the slave on `spec` (`udp:ADDR:PORT`, `can`, `can:IFACE`) for `model`, the loop's,
-/// whose bus is `rig_iface`; DAQ over `feed`.
-#[allow(clippy::too_many_arguments)]
+/// whose bus is `rig_iface`; DAQ over `feed`; the loop's `clients` handles.
 pub fn start(
-    spec: &str,
-    readonly: bool,
+    (spec, readonly): (&str, bool),
     hil: &HilConfig,
     model: &dyn Model,
     rig_iface: &str,
-    reader: Arc<Mutex<TapReader>>,
-    tuner: Tuner,
+    clients: LoopClients,
     feed: FeedReader,
-    loop_cpu: Option<usize>,
-    stop: Arc<AtomicBool>,
 ) -> anyhow::Result<Xcp> {
+    let LoopClients {
+        reader,
+        tuner,
+        loop_cpu,
+        stop,
+    } = clients;
     let x = &hil.spec.xcp;
     let events = leafhil::xcp::daq::loop_events(model.step_ns());
     // The transport, ready before the A2L that names it is built (UDP's port 0 resolved).
@@ -259,13 +254,11 @@ pub fn start(
             let c = can_table(hil, spec)?;
             let iface = iface.or(c.iface.as_deref()).unwrap_or(rig_iface);
             if iface == "sim" {
-                return Err(XcpError::Spec {
-                    spec: spec.to_string(),
-                    reason: "XCP on CAN needs a kernel CAN interface (`--iface vcan0`, or \
-                             `--xcp can:IFACE`): no master can reach the in-process bus"
-                        .into(),
-                }
-                .into());
+                return Err(bad_spec(
+                    spec,
+                    "XCP on CAN needs a kernel CAN interface (`--iface vcan0`, or `--xcp \
+                     can:IFACE`): no master can reach the in-process bus",
+                ));
             }
             Ready::Can(c, iface)
         }
@@ -323,7 +316,7 @@ pub fn start(
     };
     match ready {
         Ready::Can(c, iface) => {
-            let bus = crate::cli::run::open_bus(iface, c.fd)?;
+            let bus = leafhil::can::open_bus(iface, c.fd)?;
             let split = XcpCanConfig::split;
             let ct = CanTransport {
                 master: split(c.master_id),

@@ -104,16 +104,23 @@ pub fn path_of_uri(uri: &str) -> Option<PathBuf> {
     Some(PathBuf::from(String::from_utf8(out).ok()?))
 }
 
+/// FMI 2.0 `fmi2GetTypesPlatform`: The platform of the FMU's types: `default`.
 #[unsafe(no_mangle)]
 pub extern "C" fn fmi2GetTypesPlatform() -> *const c_char {
     c"default".as_ptr()
 }
 
+/// FMI 2.0 `fmi2GetVersion`: The FMI version this library implements.
 #[unsafe(no_mangle)]
 pub extern "C" fn fmi2GetVersion() -> *const c_char {
     c"2.0".as_ptr()
 }
 
+/// FMI 2.0 `fmi2Instantiate`: A new co-simulation instance of the packed model (its config from the FMU's resources); null when it cannot be made (the reason logged).
+///
+/// # Safety
+/// The importer's pointers are valid as the standard requires; an instance pointer is
+/// null or one this library made and has not freed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi2Instantiate(
     instance_name: *const c_char,
@@ -159,6 +166,11 @@ pub unsafe extern "C" fn fmi2Instantiate(
     r.unwrap_or(std::ptr::null_mut())
 }
 
+/// FMI 2.0 `fmi2FreeInstance`: Frees an instance made by this library (null is ignored).
+///
+/// # Safety
+/// The importer's pointers are valid as the standard requires; an instance pointer is
+/// null or one this library made and has not freed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi2FreeInstance(c: *mut c_void) {
     if c.is_null() {
@@ -169,6 +181,11 @@ pub unsafe extern "C" fn fmi2FreeInstance(c: *mut c_void) {
     let _ = catch_unwind(AssertUnwindSafe(|| drop(b)));
 }
 
+/// FMI 2.0 `fmi2SetDebugLogging`: Turns the instance's log messages on or off.
+///
+/// # Safety
+/// The importer's pointers are valid as the standard requires; an instance pointer is
+/// null or one this library made and has not freed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi2SetDebugLogging(
     c: *mut c_void,
@@ -176,6 +193,7 @@ pub unsafe extern "C" fn fmi2SetDebugLogging(
     _n: usize,
     _categories: *const *const c_char,
 ) -> c_int {
+    // SAFETY: `c` is null or an instance this library made and has not freed (the standard's contract); `with` refuses null.
     unsafe {
         with::<Component>(c, |comp| {
             comp.logging = logging_on != 0;
@@ -184,6 +202,11 @@ pub unsafe extern "C" fn fmi2SetDebugLogging(
     }
 }
 
+/// FMI 2.0 `fmi2SetupExperiment`: The experiment's start time \[s\]; tolerance and stop time are not used (fixed steps).
+///
+/// # Safety
+/// The importer's pointers are valid as the standard requires; an instance pointer is
+/// null or one this library made and has not freed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi2SetupExperiment(
     c: *mut c_void,
@@ -193,6 +216,7 @@ pub unsafe extern "C" fn fmi2SetupExperiment(
     _stop_defined: c_int,
     _stop: f64,
 ) -> c_int {
+    // SAFETY: `c` is null or an instance this library made and has not freed (the standard's contract); `with` refuses null.
     unsafe {
         with::<Component>(c, |comp| {
             let r = comp.inst.set_start(start);
@@ -201,8 +225,14 @@ pub unsafe extern "C" fn fmi2SetupExperiment(
     }
 }
 
+/// FMI 2.0 `fmi2EnterInitializationMode`: Enters initialization: parameters and inputs may be set.
+///
+/// # Safety
+/// The importer's pointers are valid as the standard requires; an instance pointer is
+/// null or one this library made and has not freed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi2EnterInitializationMode(c: *mut c_void) -> c_int {
+    // SAFETY: `c` is null or an instance this library made and has not freed (the standard's contract); `with` refuses null.
     unsafe {
         with::<Component>(c, |comp| {
             let r = comp.inst.enter_init(None);
@@ -211,8 +241,14 @@ pub unsafe extern "C" fn fmi2EnterInitializationMode(c: *mut c_void) -> c_int {
     }
 }
 
+/// FMI 2.0 `fmi2ExitInitializationMode`: Leaves initialization: the instance is ready to step.
+///
+/// # Safety
+/// The importer's pointers are valid as the standard requires; an instance pointer is
+/// null or one this library made and has not freed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi2ExitInitializationMode(c: *mut c_void) -> c_int {
+    // SAFETY: `c` is null or an instance this library made and has not freed (the standard's contract); `with` refuses null.
     unsafe {
         with::<Component>(c, |comp| {
             let r = comp.inst.exit_init();
@@ -221,8 +257,14 @@ pub unsafe extern "C" fn fmi2ExitInitializationMode(c: *mut c_void) -> c_int {
     }
 }
 
+/// FMI 2.0 `fmi2Terminate`: Ends the simulation: no more steps until a reset.
+///
+/// # Safety
+/// The importer's pointers are valid as the standard requires; an instance pointer is
+/// null or one this library made and has not freed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi2Terminate(c: *mut c_void) -> c_int {
+    // SAFETY: `c` is null or an instance this library made and has not freed (the standard's contract); `with` refuses null.
     unsafe {
         with::<Component>(c, |comp| {
             comp.inst.terminate();
@@ -231,8 +273,14 @@ pub unsafe extern "C" fn fmi2Terminate(c: *mut c_void) -> c_int {
     }
 }
 
+/// FMI 2.0 `fmi2Reset`: Back to the state right after instantiation.
+///
+/// # Safety
+/// The importer's pointers are valid as the standard requires; an instance pointer is
+/// null or one this library made and has not freed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi2Reset(c: *mut c_void) -> c_int {
+    // SAFETY: `c` is null or an instance this library made and has not freed (the standard's contract); `with` refuses null.
     unsafe {
         with::<Component>(c, |comp| {
             comp.inst.reset();
@@ -255,6 +303,7 @@ unsafe fn get_values<T: Copy>(
     integer: bool,
     conv: impl Fn(f64) -> T,
 ) -> c_int {
+    // SAFETY: `c` is null or an instance this library made and has not freed (the standard's contract); `with` refuses null.
     unsafe {
         with::<Component>(c, |comp| {
             let (Some(vrs), Some(vals)) = (slice(vr, n), slice_mut(out, n)) else {
@@ -277,6 +326,7 @@ unsafe fn set_values<T: Copy>(
     integer: bool,
     conv: impl Fn(T) -> f64,
 ) -> c_int {
+    // SAFETY: `c` is null or an instance this library made and has not freed (the standard's contract); `with` refuses null.
     unsafe {
         with::<Component>(c, |comp| {
             let (Some(vrs), Some(vals)) = (slice(vr, n), slice(values, n)) else {
@@ -290,6 +340,11 @@ unsafe fn set_values<T: Copy>(
     }
 }
 
+/// FMI 2.0 `fmi2GetReal`: Reads `n` Real variables (outputs, inputs, parameters) by value reference.
+///
+/// # Safety
+/// The importer's pointers are valid as the standard requires; an instance pointer is
+/// null or one this library made and has not freed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi2GetReal(
     c: *mut c_void,
@@ -297,9 +352,15 @@ pub unsafe extern "C" fn fmi2GetReal(
     n: usize,
     v: *mut f64,
 ) -> c_int {
+    // SAFETY: the importer passes `n` value references at `vr` and `n` values at `v`, and `c` as for `with` (the standard's contract).
     unsafe { get_values(c, vr, n, v, false, |x| x) }
 }
 
+/// FMI 2.0 `fmi2GetInteger`: Reads `n` Integer variables (the axis modes) by value reference.
+///
+/// # Safety
+/// The importer's pointers are valid as the standard requires; an instance pointer is
+/// null or one this library made and has not freed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi2GetInteger(
     c: *mut c_void,
@@ -308,9 +369,15 @@ pub unsafe extern "C" fn fmi2GetInteger(
     v: *mut c_int,
 ) -> c_int {
     // An integer variable holds 0 or 1 (an axis mode).
+    // SAFETY: the importer passes `n` value references at `vr` and `n` values at `v`, and `c` as for `with` (the standard's contract).
     unsafe { get_values(c, vr, n, v, true, |x| if x == 1.0 { 1 } else { 0 }) }
 }
 
+/// FMI 2.0 `fmi2SetReal`: Writes `n` Real variables (inputs, tunable parameters) by value reference; a value out of range is refused, logged.
+///
+/// # Safety
+/// The importer's pointers are valid as the standard requires; an instance pointer is
+/// null or one this library made and has not freed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi2SetReal(
     c: *mut c_void,
@@ -318,9 +385,15 @@ pub unsafe extern "C" fn fmi2SetReal(
     n: usize,
     v: *const f64,
 ) -> c_int {
+    // SAFETY: the importer passes `n` value references at `vr` and `n` values at `v`, and `c` as for `with` (the standard's contract).
     unsafe { set_values(c, vr, n, v, false, |x| x) }
 }
 
+/// FMI 2.0 `fmi2SetInteger`: Writes `n` Integer variables (the axis modes: 0 displacement, 1 force) by value reference.
+///
+/// # Safety
+/// The importer's pointers are valid as the standard requires; an instance pointer is
+/// null or one this library made and has not freed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi2SetInteger(
     c: *mut c_void,
@@ -328,11 +401,18 @@ pub unsafe extern "C" fn fmi2SetInteger(
     n: usize,
     v: *const c_int,
 ) -> c_int {
+    // SAFETY: the importer passes `n` value references at `vr` and `n` values at `v`, and `c` as for `with` (the standard's contract).
     unsafe { set_values(c, vr, n, v, true, f64::from) }
 }
 
+/// FMI 2.0 `fmi2DoStep`: Advances the model by the communication step (whole model steps); a step the model cannot make fails the instance until a reset.
+///
+/// # Safety
+/// The importer's pointers are valid as the standard requires; an instance pointer is
+/// null or one this library made and has not freed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi2DoStep(c: *mut c_void, t: f64, h: f64, _no_set_prior: c_int) -> c_int {
+    // SAFETY: `c` is null or an instance this library made and has not freed (the standard's contract); `with` refuses null.
     unsafe {
         with::<Component>(c, |comp| {
             let r = comp.inst.do_step(t, h);
@@ -348,8 +428,13 @@ pub unsafe extern "C" fn fmi2DoStep(c: *mut c_void, t: f64, h: f64, _no_set_prio
 /// that never reads them ignore (the caller owns its stack and registers).
 macro_rules! not_offered {
     ($($name:ident: $what:literal),* $(,)?) => {$(
+        #[doc = concat!("Not offered (", $what, "): answers an error and logs why.")]
+        ///
+        /// # Safety
+        /// `c` is null or an instance this library made and has not freed.
         #[unsafe(no_mangle)]
         pub unsafe extern "C" fn $name(c: *mut c_void) -> c_int {
+            // SAFETY: `c` is null or an instance this library made and has not freed (the standard's contract); `with` refuses null.
             unsafe {
                 with::<Component>(c, |comp| {
                     comp.log(ERROR, "logStatusError", concat!(stringify!($name), ": ", $what));

@@ -48,11 +48,17 @@ fn log_with(l: LogMessage, env: *mut c_void, status: c_int, category: &str, mess
     unsafe { l(env, status, cat.as_ptr(), msg.as_ptr()) };
 }
 
+/// FMI 3.0 `fmi3GetVersion`: The FMI version this library implements.
 #[unsafe(no_mangle)]
 pub extern "C" fn fmi3GetVersion() -> *const c_char {
     c"3.0".as_ptr()
 }
 
+/// FMI 3.0 `fmi3InstantiateCoSimulation`: A new co-simulation instance of the packed model (its config from the FMU's resources); null when it cannot be made (the reason logged).
+///
+/// # Safety
+/// The importer's pointers are valid as the standard requires; an instance pointer is
+/// null or one this library made and has not freed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi3InstantiateCoSimulation(
     _instance_name: *const c_char,
@@ -97,6 +103,11 @@ pub unsafe extern "C" fn fmi3InstantiateCoSimulation(
     r.unwrap_or(std::ptr::null_mut())
 }
 
+/// FMI 3.0 `fmi3FreeInstance`: Frees an instance made by this library (null is ignored).
+///
+/// # Safety
+/// The importer's pointers are valid as the standard requires; an instance pointer is
+/// null or one this library made and has not freed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi3FreeInstance(c: *mut c_void) {
     if c.is_null() {
@@ -107,6 +118,11 @@ pub unsafe extern "C" fn fmi3FreeInstance(c: *mut c_void) {
     let _ = catch_unwind(AssertUnwindSafe(|| drop(b)));
 }
 
+/// FMI 3.0 `fmi3SetDebugLogging`: Turns the instance's log messages on or off.
+///
+/// # Safety
+/// The importer's pointers are valid as the standard requires; an instance pointer is
+/// null or one this library made and has not freed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi3SetDebugLogging(
     c: *mut c_void,
@@ -114,6 +130,7 @@ pub unsafe extern "C" fn fmi3SetDebugLogging(
     _n: usize,
     _categories: *const *const c_char,
 ) -> c_int {
+    // SAFETY: `c` is null or an instance this library made and has not freed (the standard's contract); `with` refuses null.
     unsafe {
         with::<Component>(c, |comp| {
             comp.logging = logging_on;
@@ -122,6 +139,11 @@ pub unsafe extern "C" fn fmi3SetDebugLogging(
     }
 }
 
+/// FMI 3.0 `fmi3EnterInitializationMode`: Enters initialization: parameters and inputs may be set.
+///
+/// # Safety
+/// The importer's pointers are valid as the standard requires; an instance pointer is
+/// null or one this library made and has not freed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi3EnterInitializationMode(
     c: *mut c_void,
@@ -131,6 +153,7 @@ pub unsafe extern "C" fn fmi3EnterInitializationMode(
     _stop_defined: bool,
     _stop: f64,
 ) -> c_int {
+    // SAFETY: `c` is null or an instance this library made and has not freed (the standard's contract); `with` refuses null.
     unsafe {
         with::<Component>(c, |comp| {
             let r = comp.inst.enter_init(Some(start));
@@ -139,8 +162,14 @@ pub unsafe extern "C" fn fmi3EnterInitializationMode(
     }
 }
 
+/// FMI 3.0 `fmi3ExitInitializationMode`: Leaves initialization: the instance is ready to step.
+///
+/// # Safety
+/// The importer's pointers are valid as the standard requires; an instance pointer is
+/// null or one this library made and has not freed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi3ExitInitializationMode(c: *mut c_void) -> c_int {
+    // SAFETY: `c` is null or an instance this library made and has not freed (the standard's contract); `with` refuses null.
     unsafe {
         with::<Component>(c, |comp| {
             let r = comp.inst.exit_init();
@@ -149,9 +178,15 @@ pub unsafe extern "C" fn fmi3ExitInitializationMode(c: *mut c_void) -> c_int {
     }
 }
 
+/// FMI 3.0 `fmi3EnterStepMode`: Enters step mode (after initialization, as FMI 3.0 orders it).
+///
+/// # Safety
+/// The importer's pointers are valid as the standard requires; an instance pointer is
+/// null or one this library made and has not freed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi3EnterStepMode(c: *mut c_void) -> c_int {
     // Without event mode the instance steps right after initialisation.
+    // SAFETY: `c` is null or an instance this library made and has not freed (the standard's contract); `with` refuses null.
     unsafe {
         with::<Component>(c, |comp| {
             let r = comp.inst.usable("enter step mode");
@@ -160,8 +195,14 @@ pub unsafe extern "C" fn fmi3EnterStepMode(c: *mut c_void) -> c_int {
     }
 }
 
+/// FMI 3.0 `fmi3Terminate`: Ends the simulation: no more steps until a reset.
+///
+/// # Safety
+/// The importer's pointers are valid as the standard requires; an instance pointer is
+/// null or one this library made and has not freed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi3Terminate(c: *mut c_void) -> c_int {
+    // SAFETY: `c` is null or an instance this library made and has not freed (the standard's contract); `with` refuses null.
     unsafe {
         with::<Component>(c, |comp| {
             comp.inst.terminate();
@@ -170,8 +211,14 @@ pub unsafe extern "C" fn fmi3Terminate(c: *mut c_void) -> c_int {
     }
 }
 
+/// FMI 3.0 `fmi3Reset`: Back to the state right after instantiation.
+///
+/// # Safety
+/// The importer's pointers are valid as the standard requires; an instance pointer is
+/// null or one this library made and has not freed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi3Reset(c: *mut c_void) -> c_int {
+    // SAFETY: `c` is null or an instance this library made and has not freed (the standard's contract); `with` refuses null.
     unsafe {
         with::<Component>(c, |comp| {
             comp.inst.reset();
@@ -206,6 +253,7 @@ unsafe fn get_values<T: Copy>(
     integer: bool,
     conv: impl Fn(f64) -> T,
 ) -> c_int {
+    // SAFETY: `c` is null or an instance this library made and has not freed (the standard's contract); `with` refuses null.
     unsafe {
         with::<Component>(c, |comp| {
             let (Some(vrs), Some(vals)) = (slice(vr, n), slice_mut(out, n_values)) else {
@@ -228,6 +276,7 @@ unsafe fn set_values<T: Copy>(
     integer: bool,
     conv: impl Fn(T) -> f64,
 ) -> c_int {
+    // SAFETY: `c` is null or an instance this library made and has not freed (the standard's contract); `with` refuses null.
     unsafe {
         with::<Component>(c, |comp| {
             let (Some(vrs), Some(vals)) = (slice(vr, n), slice(values, n_values)) else {
@@ -240,6 +289,11 @@ unsafe fn set_values<T: Copy>(
     }
 }
 
+/// FMI 3.0 `fmi3GetFloat64`: Reads `n` Float64 variables (outputs, inputs, parameters) by value reference.
+///
+/// # Safety
+/// The importer's pointers are valid as the standard requires; an instance pointer is
+/// null or one this library made and has not freed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi3GetFloat64(
     c: *mut c_void,
@@ -248,9 +302,15 @@ pub unsafe extern "C" fn fmi3GetFloat64(
     v: *mut f64,
     nv: usize,
 ) -> c_int {
+    // SAFETY: the importer passes `n` value references at `vr` and `n` values at `v`, and `c` as for `with` (the standard's contract).
     unsafe { get_values(c, vr, n, v, nv, false, |x| x) }
 }
 
+/// FMI 3.0 `fmi3SetFloat64`: Writes `n` Float64 variables (inputs, tunable parameters) by value reference; a value out of range is refused, logged.
+///
+/// # Safety
+/// The importer's pointers are valid as the standard requires; an instance pointer is
+/// null or one this library made and has not freed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi3SetFloat64(
     c: *mut c_void,
@@ -259,9 +319,15 @@ pub unsafe extern "C" fn fmi3SetFloat64(
     v: *const f64,
     nv: usize,
 ) -> c_int {
+    // SAFETY: the importer passes `n` value references at `vr` and `n` values at `v`, and `c` as for `with` (the standard's contract).
     unsafe { set_values(c, vr, n, v, nv, false, |x| x) }
 }
 
+/// FMI 3.0 `fmi3GetInt32`: Reads `n` Int32 variables (the axis modes) by value reference.
+///
+/// # Safety
+/// The importer's pointers are valid as the standard requires; an instance pointer is
+/// null or one this library made and has not freed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi3GetInt32(
     c: *mut c_void,
@@ -270,9 +336,15 @@ pub unsafe extern "C" fn fmi3GetInt32(
     v: *mut i32,
     nv: usize,
 ) -> c_int {
+    // SAFETY: the importer passes `n` value references at `vr` and `n` values at `v`, and `c` as for `with` (the standard's contract).
     unsafe { get_values(c, vr, n, v, nv, true, |x| if x == 1.0 { 1 } else { 0 }) }
 }
 
+/// FMI 3.0 `fmi3SetInt32`: Writes `n` Int32 variables (the axis modes: 0 displacement, 1 force) by value reference.
+///
+/// # Safety
+/// The importer's pointers are valid as the standard requires; an instance pointer is
+/// null or one this library made and has not freed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi3SetInt32(
     c: *mut c_void,
@@ -281,9 +353,15 @@ pub unsafe extern "C" fn fmi3SetInt32(
     v: *const i32,
     nv: usize,
 ) -> c_int {
+    // SAFETY: the importer passes `n` value references at `vr` and `n` values at `v`, and `c` as for `with` (the standard's contract).
     unsafe { set_values(c, vr, n, v, nv, true, f64::from) }
 }
 
+/// FMI 3.0 `fmi3DoStep`: Advances the model by the communication step (whole model steps); a step the model cannot make fails the instance until a reset.
+///
+/// # Safety
+/// The importer's pointers are valid as the standard requires; an instance pointer is
+/// null or one this library made and has not freed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi3DoStep(
     c: *mut c_void,
@@ -295,6 +373,7 @@ pub unsafe extern "C" fn fmi3DoStep(
     early_return: *mut bool,
     last_successful_time: *mut f64,
 ) -> c_int {
+    // SAFETY: `c` is null or an instance this library made and has not freed (the standard's contract); `with` refuses null.
     unsafe {
         with::<Component>(c, |comp| {
             let r = comp.inst.do_step(t, h);
@@ -325,8 +404,13 @@ pub unsafe extern "C" fn fmi3DoStep(
 /// that never reads them ignore (the caller owns its stack and registers).
 macro_rules! not_offered {
     ($($name:ident: $what:literal),* $(,)?) => {$(
+        #[doc = concat!("Not offered (", $what, "): answers an error and logs why.")]
+        ///
+        /// # Safety
+        /// `c` is null or an instance this library made and has not freed.
         #[unsafe(no_mangle)]
         pub unsafe extern "C" fn $name(c: *mut c_void) -> c_int {
+            // SAFETY: `c` is null or an instance this library made and has not freed (the standard's contract); `with` refuses null.
             unsafe {
                 with::<Component>(c, |comp| {
                     comp.log(ERROR, "logStatusError", concat!(stringify!($name), ": ", $what));
@@ -337,11 +421,13 @@ macro_rules! not_offered {
     )*};
 }
 
+/// FMI 3.0 `fmi3InstantiateModelExchange`: Not offered: this FMU is co-simulation only; always null.
 #[unsafe(no_mangle)]
 pub extern "C" fn fmi3InstantiateModelExchange() -> *mut c_void {
     std::ptr::null_mut()
 }
 
+/// FMI 3.0 `fmi3InstantiateScheduledExecution`: Not offered: this FMU is co-simulation only; always null.
 #[unsafe(no_mangle)]
 pub extern "C" fn fmi3InstantiateScheduledExecution() -> *mut c_void {
     std::ptr::null_mut()

@@ -47,6 +47,7 @@ unsafe extern "C" fn log3(
     _cat: *const c_char,
     msg: *const c_char,
 ) {
+    // SAFETY: the library logs NUL-terminated messages that live for the call.
     let m = unsafe { CStr::from_ptr(msg) }
         .to_string_lossy()
         .into_owned();
@@ -65,6 +66,7 @@ fn fmi3_new(r: &Resources, token: &str) -> *mut c_void {
 }
 
 fn fmi3_start(c: *mut c_void) {
+    // SAFETY: as an importer must: the instance comes from this test's instantiate and is freed once; every array is a live local of the length passed.
     unsafe {
         assert_eq!(
             fmi3::fmi3EnterInitializationMode(c, false, 0.0, 0.0, false, 0.0),
@@ -143,6 +145,7 @@ fn the_checked_in_record_replays_bit_for_bit_through_fmi3_and_fmi2() {
     let c = fmi3_new(&r, &r.1);
     assert!(!c.is_null());
     fmi3_start(c);
+    // SAFETY: as an importer must: the instance comes from this test's instantiate and is freed once; every array is a live local of the length passed.
     unsafe {
         replay(
             &layout,
@@ -166,6 +169,7 @@ fn the_checked_in_record_replays_bit_for_bit_through_fmi3_and_fmi2() {
     let uri = CString::new(format!("file://{}", r.0.display())).unwrap();
     let guid = CString::new(r.1.clone()).unwrap();
     let cb = support::fmi2_no_callbacks();
+    // SAFETY: as an importer must: the instance comes from this test's instantiate and is freed once; every array is a live local of the length passed.
     unsafe {
         let c = fmi2::fmi2Instantiate(c"t2".as_ptr(), 1, guid.as_ptr(), uri.as_ptr(), &cb, 0, 0);
         assert!(!c.is_null());
@@ -204,11 +208,13 @@ fn two_instances_keep_apart_and_reset_starts_over() {
     fmi3_start(a);
     fmi3_start(b);
     let step = |c: *mut c_void, k: u32| step3(c, f64::from(k) * 1e-3, 1e-3).0;
+    // SAFETY: as an importer must: the instance comes from this test's instantiate and is freed once; every array is a live local of the length passed.
     let get = |c: *mut c_void| unsafe {
         let mut x = 0.0;
         assert_eq!(fmi3::fmi3GetFloat64(c, &fz, 1, &mut x, 1), fmi3::OK);
         x
     };
+    // SAFETY: as an importer must: the instance comes from this test's instantiate and is freed once; every array is a live local of the length passed.
     unsafe {
         assert_eq!(fmi3::fmi3SetFloat64(a, &z, 1, &20.0, 1), fmi3::OK);
         assert_eq!(fmi3::fmi3SetFloat64(b, &z, 1, &-20.0, 1), fmi3::OK);
@@ -220,10 +226,12 @@ fn two_instances_keep_apart_and_reset_starts_over() {
         first.push(get(a));
     }
     assert!(get(a) > get(b) + 1000.0, "{} vs {}", get(a), get(b));
+    // SAFETY: as an importer must: the instance comes from this test's instantiate and is freed once; every array is a live local of the length passed.
     unsafe {
         assert_eq!(fmi3::fmi3Reset(a), fmi3::OK);
     }
     fmi3_start(a);
+    // SAFETY: as an importer must: the instance comes from this test's instantiate and is freed once; every array is a live local of the length passed.
     unsafe {
         assert_eq!(fmi3::fmi3SetFloat64(a, &z, 1, &20.0, 1), fmi3::OK);
     }
@@ -231,6 +239,7 @@ fn two_instances_keep_apart_and_reset_starts_over() {
         assert_eq!(step(a, k as u32), fmi3::OK);
         assert_eq!(get(a).to_bits(), want.to_bits(), "step {k} after reset");
     }
+    // SAFETY: as an importer must: the instance comes from this test's instantiate and is freed once; every array is a live local of the length passed.
     unsafe {
         fmi3::fmi3FreeInstance(a);
         fmi3::fmi3FreeInstance(b);
@@ -257,6 +266,7 @@ fn misuse_gets_the_standards_status_and_a_logged_reason() {
         .unwrap();
     let (_, hi) = p.range.unwrap();
     let vr = |name: &str| layout.vars.iter().find(|v| v.name == name).unwrap().vr;
+    // SAFETY: as an importer must: the instance comes from this test's instantiate and is freed once; every array is a live local of the length passed.
     unsafe {
         assert_eq!(
             fmi3::fmi3SetFloat64(c, &p.vr, 1, &(hi * 2.0 + 1.0), 1),
@@ -296,6 +306,7 @@ fn misuse_gets_the_standards_status_and_a_logged_reason() {
     // A step the model cannot make fails the instance until a reset.
     let z = vr("in:z.z_mm");
     assert_eq!(
+        // SAFETY: as an importer must: the instance comes from this test's instantiate and is freed once; every array is a live local of the length passed.
         unsafe { fmi3::fmi3SetFloat64(c, &z, 1, &5000.0, 1) },
         fmi3::OK
     );
@@ -312,9 +323,11 @@ fn misuse_gets_the_standards_status_and_a_logged_reason() {
     assert!(logged("did not converge") || logged("refused its inputs"));
     assert_eq!(step3(c, last, 1e-3).0, fmi3::ERROR);
     assert!(logged("reset the instance first"));
+    // SAFETY: as an importer must: the instance comes from this test's instantiate and is freed once; every array is a live local of the length passed.
     assert_eq!(unsafe { fmi3::fmi3Reset(c) }, fmi3::OK);
     fmi3_start(c);
     assert_eq!(step3(c, 0.0, 1e-3).0, fmi3::OK);
+    // SAFETY: as an importer must: the instance comes from this test's instantiate and is freed once; every array is a live local of the length passed.
     unsafe {
         fmi3::fmi3FreeInstance(c);
     }

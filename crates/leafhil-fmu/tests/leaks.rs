@@ -15,13 +15,16 @@ mod support;
 struct Counting;
 static LIVE: AtomicIsize = AtomicIsize::new(0);
 
+// SAFETY: every call goes to the system allocator unchanged; it is only counted.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
         LIVE.fetch_add(l.size() as isize, Ordering::SeqCst);
+        // SAFETY: forwarded as given: the caller keeps `GlobalAlloc`'s contract.
         unsafe { System.alloc(l) }
     }
     unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
         LIVE.fetch_sub(l.size() as isize, Ordering::SeqCst);
+        // SAFETY: forwarded as given: the caller keeps `GlobalAlloc`'s contract.
         unsafe { System.dealloc(p, l) }
     }
 }
@@ -38,6 +41,7 @@ impl Files for Disk {
 
 /// One lifetime of each standard's instance: steps, a refused parameter, a failed step, reset.
 fn lifetimes(dir: &str, uri: &CString, token: &str) {
+    // SAFETY: as an importer must: the instance comes from this test's instantiate and is freed once; every array is a live local of the length passed.
     unsafe {
         let c = support::fmi3_instance(dir, token, None);
         assert!(!c.is_null());

@@ -10,6 +10,7 @@
 //! the fuzz harness feeds them garbage.
 
 #![deny(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+#![forbid(unsafe_code)]
 
 pub mod blf;
 pub mod mf4;

@@ -15,7 +15,7 @@
 //! and output slices whose meaning is given by named, unit-carrying [`Port`]s, so a DBC map
 //! can bind signals to ports from config without code changes.
 
-#![deny(missing_docs)]
+#![forbid(unsafe_code)]
 
 pub mod assembly;
 pub mod beam;
@@ -291,4 +291,16 @@ pub mod units {
     pub const N_PER_MM: f64 = 1e3;
     /// MPa to Pa.
     pub const MPA: f64 = 1e6;
+
+    /// Whether two unit spellings name the same unit: `N·m`, `N.m`, `N*m`, `Nm` and `n m`
+    /// are one (case, spaces and the product dot do not count).
+    pub fn same_unit(a: &str, b: &str) -> bool {
+        let norm = |s: &str| -> String {
+            s.chars()
+                .filter(|c| !matches!(c, '·' | '.' | ' ' | '*'))
+                .flat_map(char::to_lowercase)
+                .collect()
+        };
+        norm(a) == norm(b)
+    }
 }

@@ -331,14 +331,15 @@ pub struct LeafSpring {
     /// Design-load holding force on each pin, z, [N].
     preload: [f64; 2],
     /// Seat motion from the rig coordinates, u = T r, for the step's products.
-    t: Sparse<SeatPattern, 6, 6, 7>,
+    seat_map: Sparse<SeatPattern, 6, 6, 7>,
     friction: Option<Umtri>,
     damper: Option<Damper>,
-    /// Warm start.
-    r: Vector6<f64>,
-    s: [f64; 2],
-    /// Rig forces of the last committed state, the start of a continuation.
-    f: Vector6<f64>,
+    /// Warm start: the rig coordinates r \[m, rad\] of the last committed state…
+    warm_pose: Vector6<f64>,
+    /// …and each half's eye swing s_i along its x \[m\].
+    warm_swing: [f64; 2],
+    /// Rig forces of the last committed state \[N, N·m\], the start of a continuation.
+    last_force: Vector6<f64>,
     /// The state at rest (design position), for `reset`.
     f_rest: Vector6<f64>,
     inputs: Vec<Port>,
@@ -483,12 +484,12 @@ impl LeafSpring {
             jac_t: [pin_map(&jac_t[0])?, pin_map(&jac_t[1])?],
             rot: [frame(&rot[0])?, frame(&rot[1])?],
             preload,
-            t: Sparse::from_fn(|r, c| t[(r, c)]).map_err(|at| off_plane("seat map", at))?,
+            seat_map: Sparse::from_fn(|r, c| t[(r, c)]).map_err(|at| off_plane("seat map", at))?,
             friction: def.friction.map(|p| Umtri::new(p, def.dt)),
             damper: def.damper.map(|t| Damper::new(t, def.dt)),
-            r: Vector6::zeros(),
-            s: [0.0; 2],
-            f: Vector6::new(0.0, 0.0, def.design_load, 0.0, 0.0, 0.0),
+            warm_pose: Vector6::zeros(),
+            warm_swing: [0.0; 2],
+            last_force: Vector6::new(0.0, 0.0, def.design_load, 0.0, 0.0, 0.0),
             f_rest: Vector6::new(0.0, 0.0, def.design_load, 0.0, 0.0, 0.0),
             inputs,
             outputs,
@@ -568,7 +569,7 @@ impl LeafSpring {
             // A prediction that led astray (a contact closing, a mode change): from the last
             // state, as without one.
             self.memo = None;
-            found = self.newton(targets, self.r, self.s);
+            found = self.newton(targets, self.warm_pose, self.warm_swing);
         }
         let mut n = 2;
         if found.is_none() {
@@ -584,9 +585,9 @@ impl LeafSpring {
                 self.learn_curvature(targets, pred);
             }
             self.secant_update(targets, st);
-            self.r = st.r;
-            self.s = st.eye_swing;
-            self.f = st.f_rig;
+            self.warm_pose = st.r;
+            self.warm_swing = st.eye_swing;
+            self.last_force = st.f_rig;
             self.shackle_residual = st.shackle_residual;
             let z = st.r[AX_Z];
             if let Some(fr) = &mut self.friction {
@@ -614,10 +615,10 @@ impl LeafSpring {
         }
         let mut dx = [0.0; 8];
         for (k, d) in dx.iter_mut().take(6).enumerate() {
-            *d = st.r[k] - self.r[k];
+            *d = st.r[k] - self.warm_pose[k];
         }
         for i in 0..2 {
-            dx[6 + i] = st.eye_swing[i] - self.s[i];
+            dx[6 + i] = st.eye_swing[i] - self.warm_swing[i];
         }
         let nn: f64 = dx.iter().map(|v| v * v).sum();
         // A move below a micrometre (or microradian) changes the forces by less than the
@@ -633,7 +634,7 @@ impl LeafSpring {
         let per_nn = 1.0 / nn;
         for (p, &ip) in m.active[..m.n].iter().enumerate() {
             let df = if ip < 6 {
-                st.f_rig[ip] - self.f[ip]
+                st.f_rig[ip] - self.last_force[ip]
             } else {
                 st.shackle_residual[ip - 6] - self.shackle_residual[ip - 6]
             };
@@ -681,7 +682,7 @@ impl LeafSpring {
         &self,
         targets: &[(AxisMode, f64); 6],
     ) -> (Vector6<f64>, [f64; 2], Option<Predicted>) {
-        let (mut r, mut s) = (self.r, self.s);
+        let (mut r, mut s) = (self.warm_pose, self.warm_swing);
         let Some(m) = &self.memo else {
             return (r, s, None);
         };
@@ -691,7 +692,7 @@ impl LeafSpring {
         // How far each displacement-driven axis moves (zero for the others), so that every
         // loop below runs over all six without a branch.
         let dr: [f64; 6] = std::array::from_fn(|k| match targets[k] {
-            (AxisMode::Displacement, v) => v - self.r[k],
+            (AxisMode::Displacement, v) => v - self.warm_pose[k],
             (AxisMode::Force, _) => 0.0,
         });
         let mut b = [0.0; 8];
@@ -700,7 +701,7 @@ impl LeafSpring {
             // Residual change to cancel: the new target less the last force (force rows; a
             // shackle's balance target is zero), less what the moved displacement axes add.
             let mut rhs = if ip < 6 {
-                targets[ip].1 - self.f[ip]
+                targets[ip].1 - self.last_force[ip]
             } else {
                 -self.shackle_residual[ip - 6]
             };
@@ -767,15 +768,15 @@ impl LeafSpring {
     }
 
     fn continuation(&mut self, targets: &[(AxisMode, f64); 6], n: u32) -> Option<SpringState> {
-        let (mut r, mut s) = (self.r, self.s);
+        let (mut r, mut s) = (self.warm_pose, self.warm_swing);
         let mut last = None;
         for k in 1..=n {
             let w = k as f64 / n as f64;
             let mut t = *targets;
             for (j, (m, v)) in t.iter_mut().enumerate() {
                 let from = match m {
-                    AxisMode::Displacement => self.r[j],
-                    AxisMode::Force => self.f[j],
+                    AxisMode::Displacement => self.warm_pose[j],
+                    AxisMode::Force => self.last_force[j],
                 };
                 *v = from + w * (*v - from);
             }
@@ -1016,7 +1017,7 @@ impl LeafSpring {
         fd: f64,
         iterations: u32,
     ) -> SpringState {
-        let u = Vector6::from(self.t.mul(&r.into()));
+        let u = Vector6::from(self.seat_map.mul(&r.into()));
         let mut st = SpringState {
             r,
             u,
@@ -1224,9 +1225,9 @@ impl Model for LeafSpring {
     }
 
     fn reset(&mut self) {
-        self.r = Vector6::zeros();
-        self.s = [0.0; 2];
-        self.f = self.f_rest;
+        self.warm_pose = Vector6::zeros();
+        self.warm_swing = [0.0; 2];
+        self.last_force = self.f_rest;
         self.memo = None;
         self.shackle_residual = [0.0; 2];
         for h in &mut self.halves {

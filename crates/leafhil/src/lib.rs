@@ -7,8 +7,7 @@
 //! server, progress bars and the report's plots live in the `leafhil` binary (the workspace's
 //! root package), with `anyhow`: this library has none of them.
 
-#![deny(missing_docs)]
-
+pub use leafhil_fit as fit;
 pub use leafhil_model as model;
 
 pub mod can;

@@ -79,7 +79,7 @@ fn draw<DB: DrawingBackend>(
 }
 
 /// One plot as SVG text.
-pub fn plot(title: &str, xl: &str, yl: &str, series: &[Series]) -> Result<String, String> {
+pub(crate) fn plot(title: &str, xl: &str, yl: &str, series: &[Series]) -> Result<String, String> {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (900, 520)).into_drawing_area();
@@ -177,7 +177,7 @@ pub fn save(
     })
 }
 
-pub(super) fn series(name: &str, x: &[f64], y: &[f64], c: RGBColor) -> Series {
+pub(crate) fn series(name: &str, x: &[f64], y: &[f64], c: RGBColor) -> Series {
     (
         name.to_string(),
         x.iter().copied().zip(y.iter().copied()).collect(),

@@ -8,7 +8,7 @@
 //! the system's fonts where it finds them), and here the assembling of one case and of the
 //! whole report. It lives in the binary so that the library does not pull in a plotting stack.
 
-mod draw;
+pub(crate) mod draw;
 
 pub use leafhil::replay::columns::LoopData;
 
@@ -319,21 +319,7 @@ fn equalizer_plots(
 /// histogram if the record has timing, `index.html` and `summary.md`.
 pub fn write(record: &Path, out: &Path) -> Result<Vec<CaseStats>, ReportError> {
     std::fs::create_dir_all(out).map_err(io(out))?;
-    let mut fonts = resvg::usvg::fontdb::Database::new();
-    fonts.load_system_fonts();
-    // The plots ask for "sans-serif": map it to a face this machine has.
-    let families: Vec<String> = fonts
-        .faces()
-        .flat_map(|f| f.families.iter().map(|(n, _)| n.clone()))
-        .collect();
-    if let Some(f) = ["DejaVu Sans", "Liberation Sans", "Noto Sans", "FreeSans"]
-        .iter()
-        .find(|f| families.iter().any(|g| g == *f))
-    {
-        fonts.set_sans_serif_family(*f);
-    } else if let Some(f) = families.first() {
-        fonts.set_sans_serif_family(f.clone());
-    }
+    let fonts = fonts();
     let mut dirs: Vec<PathBuf> = if record.join("loop.csv").exists() {
         vec![record.to_path_buf()]
     } else {
@@ -420,6 +406,26 @@ pub fn write(record: &Path, out: &Path) -> Result<Vec<CaseStats>, ReportError> {
     let mp = out.join("summary.md");
     std::fs::write(&mp, md).map_err(io(&mp))?;
     Ok(stats)
+}
+
+/// The system's fonts, with "sans-serif" (what the plots ask for) mapped to a face this
+/// machine has.
+pub(crate) fn fonts() -> resvg::usvg::fontdb::Database {
+    let mut fonts = resvg::usvg::fontdb::Database::new();
+    fonts.load_system_fonts();
+    let families: Vec<String> = fonts
+        .faces()
+        .flat_map(|f| f.families.iter().map(|(n, _)| n.clone()))
+        .collect();
+    if let Some(f) = ["DejaVu Sans", "Liberation Sans", "Noto Sans", "FreeSans"]
+        .iter()
+        .find(|f| families.iter().any(|g| g == *f))
+    {
+        fonts.set_sans_serif_family(*f);
+    } else if let Some(f) = families.first() {
+        fonts.set_sans_serif_family(f.clone());
+    }
+    fonts
 }
 
 /// The Markdown summary's tables as HTML (only what `write` produces).

@@ -25,6 +25,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use anyhow::Context;
+use leafhil::rt::LoopClients;
 use leafhil::rt::fault::FaultCommand;
 use leafhil::rt::requests::Tuner;
 use leafhil::rt::tap::TapReader;
@@ -143,18 +144,19 @@ pub fn is_loopback(addr: &SocketAddr) -> bool {
 }
 
 /// Starts the server on `addr` (`127.0.0.1:8080`, `0.0.0.0:9000`, port 0 for any).
-#[allow(clippy::too_many_arguments)]
 pub fn start(
-    addr: &str,
-    reader: Arc<Mutex<TapReader>>,
-    tuner: Tuner,
+    (addr, readonly): (&str, bool),
+    clients: LoopClients,
     faults: crossbeam_channel::Sender<FaultCommand>,
     swaps: Swaps,
     meta: UiMeta,
-    readonly: bool,
-    loop_cpu: Option<usize>,
-    stop: Arc<AtomicBool>,
 ) -> anyhow::Result<Console> {
+    let LoopClients {
+        reader,
+        tuner,
+        loop_cpu,
+        stop,
+    } = clients;
     let server = tiny_http::Server::http(addr)
         .map_err(|e| anyhow::anyhow!("--ui {addr}: cannot listen: {e}"))?;
     let addr = server

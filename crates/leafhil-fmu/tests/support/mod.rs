@@ -10,6 +10,7 @@ use leafhil_fmu::{fmi2, fmi3};
 pub fn fmi3_instance(dir: &str, token: &str, log: Option<fmi3::LogMessage>) -> *mut c_void {
     let tok = CString::new(token).unwrap_or_default();
     let res = CString::new(format!("{dir}/")).unwrap_or_default();
+    // SAFETY: as an importer must: the instance comes from this test's instantiate and is freed once; every array is a live local of the length passed.
     unsafe {
         fmi3::fmi3InstantiateCoSimulation(
             c"test".as_ptr(),
@@ -32,6 +33,7 @@ pub fn fmi3_instance(dir: &str, token: &str, log: Option<fmi3::LogMessage>) -> *
 #[allow(dead_code)]
 pub fn step3(c: *mut c_void, t: f64, h: f64) -> (std::ffi::c_int, bool, f64) {
     let (mut e, mut term, mut early, mut last) = (false, false, false, 0.0);
+    // SAFETY: as an importer must: the instance comes from this test's instantiate and is freed once; every array is a live local of the length passed.
     let s = unsafe { fmi3::fmi3DoStep(c, t, h, true, &mut e, &mut term, &mut early, &mut last) };
     (s, term, last)
 }

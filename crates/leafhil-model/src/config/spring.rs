@@ -410,90 +410,124 @@ pub(super) fn build_spring(
     let (model, fit) = match &s.stiffness {
         None => (build([None, None])?, None),
         Some(st) => {
-            let k = "spring.stiffness";
-            let target = src.positive(
-                &format!("{k}.vertical_rate_n_per_mm"),
-                st.vertical_rate_n_per_mm,
-            )? * N_PER_MM;
-            let width = src.positive(&format!("{k}.width_mm"), st.width_mm)? * MM;
-            let sigma_b = src.positive(&format!("{k}.sigma_b_mpa"), st.sigma_b_mpa)? * MPA;
-            let ratio = src.positive(&format!("{k}.thickness_ratio"), st.thickness_ratio)?;
-            if ratio < 1.0 {
-                return Err(src.err(
-                    &format!("{k}.thickness_ratio"),
-                    ratio,
-                    "h_max/h_min must be ≥ 1",
-                ));
-            }
-            let tol = src.positive(&format!("{k}.tolerance"), st.tolerance)?;
-            if !(1..=MAX_LEAVES).contains(&st.leaf_count) {
-                return Err(src.err(
-                    &format!("{k}.leaf_count"),
-                    st.leaf_count,
-                    format!("must be 1…{MAX_LEAVES} leaves"),
-                ));
-            }
-            if !(1..=st.leaf_count).contains(&st.eye_leaves) {
-                return Err(src.err(
-                    &format!("{k}.eye_leaves"),
-                    st.eye_leaves,
-                    format!("must be 1…leaf_count ({})", st.leaf_count),
-                ));
-            }
-            if design_load <= 0.0 {
-                return Err(src.err(
-                    "spring.design_load_n",
-                    design_load,
-                    "the stiffness-based parameterization needs F_N > 0",
-                ));
-            }
-            let total = lengths[0] + lengths[1];
-            let para = |sigma: f64, i: usize| Parabolic {
-                length: lengths[i],
-                clamp: common.clamp,
-                eye_load: design_load * lengths[1 - i] / total,
-                width,
-                count: st.leaf_count,
-                eye_leaves: st.eye_leaves,
-                sigma,
-                ratio,
-                e: common.e,
-                g: common.g,
-            };
-            let mut last_err = None;
-            let fit = param::fit_stiffness(target, sigma_b, tol, |sigma| {
-                let mut m = build([
-                    Some(Box::new(para(sigma, 0))),
-                    Some(Box::new(para(sigma, 1))),
-                ])
-                .map_err(|e| {
-                    let msg = e.to_string();
-                    last_err = Some(e);
-                    ModelError::Geometry(msg)
-                })?;
-                bench::vertical_rate(&mut m).map_err(ModelError::Geometry)
-            });
-            let fit = match (fit, last_err) {
-                (Ok(f), _) => f,
-                (Err(_), Some(e)) => return Err(e),
-                (Err(e), None) => {
-                    return Err(src.err(
-                        &format!("{k}.vertical_rate_n_per_mm"),
-                        st.vertical_rate_n_per_mm,
-                        e.to_string(),
-                    ));
-                }
-            };
-            (
-                build([
-                    Some(Box::new(para(fit.sigma, 0))),
-                    Some(Box::new(para(fit.sigma, 1))),
-                ])?,
-                Some(fit),
-            )
+            let (m, f) = stiffness_based(src, st, &build, lengths, &common, design_load)?;
+            (m, Some(f))
         }
     };
-    // These size the bench's memory and its run time: bounded, never wrapped or looped on.
+    let bench = bench_settings(src, bench_cfg, dt)?;
+    let mut model = model;
+    bench::sanity(&mut model).map_err(|e| src.err("spring", "(as configured)", e))?;
+    Ok(Built::Spring {
+        model: Box::new(model),
+        design_load,
+        bench,
+        fit,
+    })
+}
+
+/// A spring built from its halves' section laws (`None`: from the config's leaves).
+type Build<'a> = dyn Fn([Option<Box<dyn SectionLaw>>; 2]) -> Result<LeafSpring, ConfigError> + 'a;
+
+/// The stiffness-based parameterization (seed 001 Fig. 2): parabolic halves whose bending
+/// stress is iterated until the spring's vertical rate meets `[spring.stiffness]`'s target.
+fn stiffness_based(
+    src: &Source,
+    st: &StiffnessConfig,
+    build: &Build<'_>,
+    lengths: [f64; 2],
+    common: &HalfCommon,
+    design_load: f64,
+) -> Result<(LeafSpring, param::Fit), ConfigError> {
+    let k = "spring.stiffness";
+    let target = src.positive(
+        &format!("{k}.vertical_rate_n_per_mm"),
+        st.vertical_rate_n_per_mm,
+    )? * N_PER_MM;
+    let width = src.positive(&format!("{k}.width_mm"), st.width_mm)? * MM;
+    let sigma_b = src.positive(&format!("{k}.sigma_b_mpa"), st.sigma_b_mpa)? * MPA;
+    let ratio = src.positive(&format!("{k}.thickness_ratio"), st.thickness_ratio)?;
+    if ratio < 1.0 {
+        return Err(src.err(
+            &format!("{k}.thickness_ratio"),
+            ratio,
+            "h_max/h_min must be ≥ 1",
+        ));
+    }
+    let tol = src.positive(&format!("{k}.tolerance"), st.tolerance)?;
+    if !(1..=MAX_LEAVES).contains(&st.leaf_count) {
+        return Err(src.err(
+            &format!("{k}.leaf_count"),
+            st.leaf_count,
+            format!("must be 1…{MAX_LEAVES} leaves"),
+        ));
+    }
+    if !(1..=st.leaf_count).contains(&st.eye_leaves) {
+        return Err(src.err(
+            &format!("{k}.eye_leaves"),
+            st.eye_leaves,
+            format!("must be 1…leaf_count ({})", st.leaf_count),
+        ));
+    }
+    if design_load <= 0.0 {
+        return Err(src.err(
+            "spring.design_load_n",
+            design_load,
+            "the stiffness-based parameterization needs F_N > 0",
+        ));
+    }
+    let total = lengths[0] + lengths[1];
+    let para = |sigma: f64, i: usize| Parabolic {
+        length: lengths[i],
+        clamp: common.clamp,
+        eye_load: design_load * lengths[1 - i] / total,
+        width,
+        count: st.leaf_count,
+        eye_leaves: st.eye_leaves,
+        sigma,
+        ratio,
+        e: common.e,
+        g: common.g,
+    };
+    let mut last_err = None;
+    let fit = param::fit_stiffness(target, sigma_b, tol, |sigma| {
+        let mut m = build([
+            Some(Box::new(para(sigma, 0))),
+            Some(Box::new(para(sigma, 1))),
+        ])
+        .map_err(|e| {
+            let msg = e.to_string();
+            last_err = Some(e);
+            ModelError::Geometry(msg)
+        })?;
+        bench::vertical_rate(&mut m).map_err(ModelError::Geometry)
+    });
+    let fit = match (fit, last_err) {
+        (Ok(f), _) => f,
+        (Err(_), Some(e)) => return Err(e),
+        (Err(e), None) => {
+            return Err(src.err(
+                &format!("{k}.vertical_rate_n_per_mm"),
+                st.vertical_rate_n_per_mm,
+                e.to_string(),
+            ));
+        }
+    };
+    Ok((
+        build([
+            Some(Box::new(para(fit.sigma, 0))),
+            Some(Box::new(para(fit.sigma, 1))),
+        ])?,
+        fit,
+    ))
+}
+
+/// The `[bench]` settings, each bounded: they size the bench's memory and its run time, never
+/// wrapped or looped on.
+fn bench_settings(
+    src: &Source,
+    bench_cfg: &BenchConfig,
+    dt: f64,
+) -> Result<BenchSettings, ConfigError> {
     let within = |key: &str, v: f64, lo: f64, hi: f64| -> Result<f64, ConfigError> {
         if v.is_finite() && v > lo && v <= hi {
             Ok(v)
@@ -508,7 +542,7 @@ pub(super) fn build_spring(
             "must be 2…10000",
         ));
     }
-    let bench = BenchSettings {
+    Ok(BenchSettings {
         travel: within("bench.travel_mm", bench_cfg.travel_mm, 0.0, 500.0)? * MM,
         sweep_points: bench_cfg.sweep_points,
         amplitude: within("bench.amplitude_mm", bench_cfg.amplitude_mm, 0.0, 500.0)? * MM,
@@ -519,13 +553,5 @@ pub(super) fn build_spring(
             (100.0f64).min(0.5 / dt),
         )?,
         dt,
-    };
-    let mut model = model;
-    bench::sanity(&mut model).map_err(|e| src.err("spring", "(as configured)", e))?;
-    Ok(Built::Spring {
-        model: Box::new(model),
-        design_load,
-        bench,
-        fit,
     })
 }

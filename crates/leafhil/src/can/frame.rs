@@ -9,6 +9,21 @@ use thiserror::Error;
 /// Largest payload (CAN FD).
 pub const MAX_DATA: usize = 64;
 
+/// The payload length \[bytes\] of each DLC code 0…15 (ISO 11898-1): 0…8, then CAN FD's 12…64.
+/// The one table of these lengths in this crate.
+pub const DLC_LENGTHS: [u8; 16] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64];
+
+/// The CAN FD payload lengths above 8 bytes (DLC codes 9…15).
+pub const FD_LENGTHS: &[u8] = DLC_LENGTHS.split_at(9).1;
+
+/// The DLC code of a payload of `len` bytes, if a frame can carry exactly that many.
+pub fn dlc_of_len(len: usize) -> Option<u8> {
+    DLC_LENGTHS
+        .iter()
+        .position(|&l| usize::from(l) == len)
+        .and_then(|c| u8::try_from(c).ok())
+}
+
 /// Why a frame cannot be made.
 #[derive(Debug, Error, Clone, Copy, PartialEq, Eq)]
 pub enum FrameError {

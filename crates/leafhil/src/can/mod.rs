@@ -15,3 +15,16 @@ pub mod socket;
 
 pub use bus::{Bus, BusError, BusStats, Received, Sent};
 pub use frame::{Frame, FrameError};
+
+/// The bus an interface name names: `sim`, a node of a fresh in-process bus (1024 frames of
+/// queue); any other name, a SocketCAN socket on that interface — CAN FD where `fd`.
+pub fn open_bus(iface: &str, fd: bool) -> Result<Box<dyn Bus>, BusError> {
+    if iface == "sim" {
+        let mut nodes = sim::bus(1, 1024);
+        Ok(Box::new(nodes.remove(0)))
+    } else if fd {
+        Ok(Box::new(socket::SocketCanBus::open_fd(iface)?))
+    } else {
+        Ok(Box::new(socket::SocketCanBus::open(iface)?))
+    }
+}

@@ -115,8 +115,7 @@ fn default_daq_frames() -> f64 {
     1000.0
 }
 
-/// The payload lengths a CAN FD frame has \[bytes\] past 8.
-pub const FD_LENGTHS: [u8; 7] = [12, 16, 20, 24, 32, 48, 64];
+pub use crate::can::frame::FD_LENGTHS;
 
 impl XcpCanConfig {
     /// Whether XCP on CAN shares the rig's bus (no interface of its own): its DAQ frames then
@@ -331,17 +330,15 @@ impl HilConfig {
         let rx_names: Vec<String> = self.spec.rx.iter().map(|r| r.message.clone()).collect();
         let runtime = crate::rt::hil::runtime_names(&rx_names);
         let rt: Vec<&str> = runtime.iter().map(String::as_str).collect();
-        let mut map = crate::can::map::CanMap::new(
-            db,
-            &self.spec.rx,
-            &self.spec.tx,
-            &inputs,
-            &outputs,
-            &rt,
-            period_ns,
-            ("rx", "tx"),
-        )
-        .map_err(|e| self.bind_error(e))?;
+        let ports = crate::can::map::MapPorts {
+            inputs: &inputs,
+            outputs: &outputs,
+            runtime: &rt,
+            cycle_ns: period_ns,
+        };
+        let mut map =
+            crate::can::map::CanMap::new(db, &self.spec.rx, &self.spec.tx, &ports, ("rx", "tx"))
+                .map_err(|e| self.bind_error(e))?;
         if let Some(c) = &self.spec.xcp.can {
             self.check_xcp_against(c, &map.db)?;
             let ids: Vec<(u32, bool)> = c.ids().into_iter().map(|(_, i, e)| (i, e)).collect();
@@ -450,7 +447,13 @@ impl HilConfig {
             .collect();
         let outs = PortTable::of(model.inputs());
         let ins = PortTable::of(model.outputs());
-        crate::can::map::CanMap::new(db, &rx, &tx, &ins, &outs, &[], period_ns, ("tx", "rx"))
+        let ports = crate::can::map::MapPorts {
+            inputs: &ins,
+            outputs: &outs,
+            runtime: &[],
+            cycle_ns: period_ns,
+        };
+        crate::can::map::CanMap::new(db, &rx, &tx, &ports, ("tx", "rx"))
             .map_err(|e| self.bind_error(e))
     }
 }

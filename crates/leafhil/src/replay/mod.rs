@@ -8,6 +8,7 @@
 pub mod columns;
 pub mod export;
 pub mod loadcase;
+pub mod measured;
 pub mod record;
 pub mod rig;
 pub mod road;

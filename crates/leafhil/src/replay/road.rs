@@ -81,8 +81,9 @@ pub struct RoadProfile {
     pub terms: Vec<(f64, f64, f64)>,
 }
 
-/// SplitMix64: a small, well-mixed generator, so that the trace depends on the seed alone.
-struct SplitMix(u64);
+/// SplitMix64: a small, well-mixed generator, so that the trace depends on the seed alone
+/// (the road's phases here, a synthetic measurement's noise in [`super::measured`]).
+pub(crate) struct SplitMix(pub(crate) u64);
 impl SplitMix {
     fn next(&mut self) -> u64 {
         self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
@@ -91,7 +92,8 @@ impl SplitMix {
         z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
         z ^ (z >> 31)
     }
-    fn unit(&mut self) -> f64 {
+    /// Uniform in [0, 1), on a grid of 2⁻⁵³.
+    pub(crate) fn unit(&mut self) -> f64 {
         (self.next() >> 11) as f64 / (1u64 << 53) as f64
     }
 }

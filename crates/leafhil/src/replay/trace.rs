@@ -239,6 +239,11 @@ impl CsvTrace {
         Self::parse(path, &read(path)?, ports, dt)
     }
 
+    /// Its sample times \[s\] and its columns (port index, values), as read.
+    pub(crate) fn into_columns(self) -> (Vec<f64>, Vec<(usize, Vec<f64>)>) {
+        (self.times, self.cols)
+    }
+
     /// Its length in loop ticks, first sample to last.
     pub fn ticks(&self) -> u64 {
         let span = self.times.last().copied().unwrap_or(0.0) - self.times[0];

@@ -18,3 +18,21 @@ pub mod status;
 pub mod tap;
 
 pub use clock::{Clock, MockClock, MonotonicClock, SpinClock};
+
+use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, Mutex};
+
+/// What a client of a running loop (the operator's console, an XCP slave) holds: the loop's
+/// snapshots, its tuner, the core it runs on (a client's threads keep off it) and the run's
+/// stop flag. Cheap to clone: one for each client.
+#[derive(Clone)]
+pub struct LoopClients {
+    /// The loop's snapshots, shared by every reader.
+    pub reader: Arc<Mutex<tap::TapReader>>,
+    /// Tuning requests into the loop, validated.
+    pub tuner: requests::Tuner,
+    /// The core the loop is pinned to, if it is.
+    pub loop_cpu: Option<usize>,
+    /// Set when the run ends; every client's thread ends with it.
+    pub stop: Arc<AtomicBool>,
+}

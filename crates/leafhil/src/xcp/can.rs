@@ -13,8 +13,8 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use super::XcpError;
-use super::protocol::{Memory, Slave};
+use super::protocol::Slave;
+use super::{Memory, XcpError};
 use crate::can::{Bus, Frame, Sent};
 use crate::rt::feed::FeedReader;
 
@@ -25,8 +25,6 @@ const READS_PER_TURN: usize = 64;
 /// `TRANSPORT_LAYER_CMD` and its `GET_SLAVE_ID` sub-command.
 const TRANSPORT_LAYER_CMD: u8 = 0xF2;
 const GET_SLAVE_ID: u8 = 0xFF;
-/// CAN FD payload lengths \[bytes\].
-const FD_LENGTHS: [usize; 16] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64];
 
 /// XCP on CAN's frames as the HIL config's `[xcp.can]` gives them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -56,8 +54,9 @@ impl CanTransport {
         let len = if self.pad {
             max
         } else if self.fd {
-            FD_LENGTHS
+            crate::can::frame::DLC_LENGTHS
                 .into_iter()
+                .map(usize::from)
                 .find(|n| *n >= packet.len())
                 .unwrap_or(max)
         } else {
@@ -182,8 +181,8 @@ impl CanServer {
                 }
                 (slave, stats)
             })
-            .map_err(|cause| XcpError::Bind {
-                addr: "can".into(),
+            .map_err(|cause| XcpError::Spawn {
+                transport: "CAN",
                 cause,
             })?;
         Ok(Self { handle })

@@ -14,8 +14,7 @@
 //! A running list sends each of its ODTs once per firing of its event channel (divided by
 //! its prescaler): ODT 0 carries the timestamp when the list's mode asks for it.
 
-use super::protocol::Memory;
-use super::{ErrorCode, u16_at, u32_at};
+use super::{ErrorCode, Memory, u16_at, u32_at};
 use crate::rt::feed::Sample;
 
 /// DAQ command codes.
@@ -283,7 +282,7 @@ impl Daq {
     }
 
     /// Processes DAQ command `code` (its packet `p`) into `out` (which holds the `RES`
-    /// already); `now_ns` is the loop's clock for `GET_DAQ_CLOCK`.
+    /// already); `now_ns` is the loop's clock for `GET_DAQ_CLOCK`. One method a command.
     pub fn command(
         &mut self,
         code: u8,
@@ -292,247 +291,309 @@ impl Daq {
         now_ns: u64,
         out: &mut Vec<u8>,
     ) -> Result<(), ErrorCode> {
-        let need = |n: usize| super::need(p, n);
         match code {
-            cmd::GET_DAQ_PROCESSOR_INFO => {
-                // DYNAMIC | PRESCALER_SUPPORTED | TIMESTAMP_SUPPORTED | OVERLOAD_EVENT.
-                let props = 0x01 | 0x02 | 0x10 | 0x80;
-                let [a, b] = MAX_DAQ.to_le_bytes();
-                let [c, d] = u16::try_from(self.events.len())
-                    .unwrap_or(u16::MAX)
-                    .to_le_bytes();
-                // MIN_DAQ 0 (no predefined lists); key byte: absolute ODT number, one address
-                // extension for all DAQ (0b11 << 4), default optimisation.
-                out.extend_from_slice(&[props, a, b, c, d, 0x00, 0x30]);
+            cmd::GET_DAQ_PROCESSOR_INFO => self.get_daq_processor_info(out),
+            cmd::GET_DAQ_RESOLUTION_INFO => self.get_daq_resolution_info(out),
+            cmd::GET_DAQ_EVENT_INFO => self.get_daq_event_info(p, out),
+            cmd::GET_DAQ_CLOCK => self.get_daq_clock(now_ns, out),
+            cmd::FREE_DAQ => self.free_daq(),
+            cmd::ALLOC_DAQ => self.alloc_daq(p),
+            cmd::ALLOC_ODT => self.alloc_odt(p),
+            cmd::ALLOC_ODT_ENTRY => self.alloc_odt_entry(p),
+            cmd::SET_DAQ_PTR => self.set_daq_ptr(p),
+            cmd::WRITE_DAQ => self.write_daq(p, mem),
+            cmd::CLEAR_DAQ_LIST => self.clear_daq_list(p),
+            cmd::SET_DAQ_LIST_MODE => self.set_daq_list_mode(p),
+            cmd::GET_DAQ_LIST_MODE => self.get_daq_list_mode(p, out),
+            cmd::GET_DAQ_LIST_INFO => self.get_daq_list_info(p, out),
+            cmd::START_STOP_DAQ_LIST => self.start_stop_daq_list(p, out),
+            cmd::START_STOP_SYNCH => self.start_stop_synch(p),
+            _ => Err(ErrorCode::CmdUnknown),
+        }
+    }
+
+    /// `GET_DAQ_PROCESSOR_INFO`.
+    fn get_daq_processor_info(&mut self, out: &mut Vec<u8>) -> Result<(), ErrorCode> {
+        // DYNAMIC | PRESCALER_SUPPORTED | TIMESTAMP_SUPPORTED | OVERLOAD_EVENT.
+        let props = 0x01 | 0x02 | 0x10 | 0x80;
+        let [a, b] = MAX_DAQ.to_le_bytes();
+        let [c, d] = u16::try_from(self.events.len())
+            .unwrap_or(u16::MAX)
+            .to_le_bytes();
+        // MIN_DAQ 0 (no predefined lists); key byte: absolute ODT number, one address
+        // extension for all DAQ (0b11 << 4), default optimisation.
+        out.extend_from_slice(&[props, a, b, c, d, 0x00, 0x30]);
+        Ok(())
+    }
+
+    /// `GET_DAQ_RESOLUTION_INFO`.
+    fn get_daq_resolution_info(&mut self, out: &mut Vec<u8>) -> Result<(), ErrorCode> {
+        let e = u8::try_from(self.max_entry()).unwrap_or(u8::MAX);
+        // Timestamp mode: unit 1 µs (3 << 4), not fixed, four bytes (0b100); one tick.
+        out.extend_from_slice(&[1, e, 1, 0, 0x34, 1, 0]);
+        Ok(())
+    }
+
+    /// `GET_DAQ_EVENT_INFO`.
+    fn get_daq_event_info(&mut self, p: &[u8], out: &mut Vec<u8>) -> Result<(), ErrorCode> {
+        super::need(p, 4)?;
+        let ev = self
+            .events
+            .get(usize::from(u16_at(p, 2)))
+            .ok_or(ErrorCode::OutOfRange)?;
+        let (cycle, unit) = ev.time_cycle();
+        let name_len = u8::try_from(ev.name.len()).unwrap_or(0);
+        // DAQ direction, consistency per DAQ list (one sample fills all its ODTs);
+        // any number of lists; priority 0.
+        out.extend_from_slice(&[0x04 | 0x40, 0xFF, name_len, cycle, unit, 0]);
+        Ok(())
+    }
+
+    /// `GET_DAQ_CLOCK`.
+    fn get_daq_clock(&mut self, now_ns: u64, out: &mut Vec<u8>) -> Result<(), ErrorCode> {
+        out.extend_from_slice(&[0, 0, 0]);
+        out.extend_from_slice(&ticks(now_ns).to_le_bytes());
+        Ok(())
+    }
+
+    /// `FREE_DAQ`.
+    fn free_daq(&mut self) -> Result<(), ErrorCode> {
+        self.stop_all()?;
+        self.reset();
+        Ok(())
+    }
+
+    /// `ALLOC_DAQ`.
+    fn alloc_daq(&mut self, p: &[u8]) -> Result<(), ErrorCode> {
+        super::need(p, 4)?;
+        self.stop_all()?;
+        if self.stage != Stage::Freed {
+            return Err(ErrorCode::Sequence);
+        }
+        let n = u16_at(p, 2);
+        if n > MAX_DAQ {
+            return Err(ErrorCode::MemoryOverflow);
+        }
+        self.lists = (0..n).map(|_| List::default()).collect();
+        self.stage = Stage::Lists;
+        Ok(())
+    }
+
+    /// `ALLOC_ODT`.
+    fn alloc_odt(&mut self, p: &[u8]) -> Result<(), ErrorCode> {
+        super::need(p, 5)?;
+        self.stop_all()?;
+        if !matches!(self.stage, Stage::Lists | Stage::Odts) {
+            return Err(ErrorCode::Sequence);
+        }
+        let n = usize::from(p[4]);
+        let used: usize = self.lists.iter().map(|l| l.odts.len()).sum();
+        let l = self.list(p, 2)?;
+        if !l.odts.is_empty() {
+            return Err(ErrorCode::Sequence);
+        }
+        if used + n > MAX_ODTS {
+            return Err(ErrorCode::MemoryOverflow);
+        }
+        l.odts = (0..n).map(|_| Odt::default()).collect();
+        // Absolute ODT numbers: the lists' ODTs numbered one after the other.
+        let mut pid = 0usize;
+        for l in &mut self.lists {
+            l.first_pid = u8::try_from(pid).unwrap_or(0);
+            pid += l.odts.len();
+        }
+        self.stage = Stage::Odts;
+        Ok(())
+    }
+
+    /// `ALLOC_ODT_ENTRY`.
+    fn alloc_odt_entry(&mut self, p: &[u8]) -> Result<(), ErrorCode> {
+        super::need(p, 6)?;
+        self.stop_all()?;
+        if !matches!(self.stage, Stage::Odts | Stage::Entries) {
+            return Err(ErrorCode::Sequence);
+        }
+        let n = usize::from(p[5]);
+        let used: usize = self
+            .lists
+            .iter()
+            .flat_map(|l| &l.odts)
+            .map(|o| o.entries.len())
+            .sum();
+        let odt = usize::from(p[4]);
+        let o = self
+            .list(p, 2)?
+            .odts
+            .get_mut(odt)
+            .ok_or(ErrorCode::OutOfRange)?;
+        if o.allocated {
+            return Err(ErrorCode::Sequence);
+        }
+        if used + n > MAX_ENTRIES {
+            return Err(ErrorCode::MemoryOverflow);
+        }
+        o.entries = vec![Entry::default(); n];
+        o.allocated = true;
+        self.stage = Stage::Entries;
+        Ok(())
+    }
+
+    /// `SET_DAQ_PTR`.
+    fn set_daq_ptr(&mut self, p: &[u8]) -> Result<(), ErrorCode> {
+        super::need(p, 6)?;
+        let (odt, entry) = (usize::from(p[4]), usize::from(p[5]));
+        let daq = usize::from(u16_at(p, 2));
+        let l = self.list(p, 2)?;
+        if l.running {
+            return Err(ErrorCode::DaqActive);
+        }
+        let o = l.odts.get(odt).ok_or(ErrorCode::OutOfRange)?;
+        if entry >= o.entries.len() {
+            return Err(ErrorCode::OutOfRange);
+        }
+        self.ptr = Some((daq, odt, entry));
+        Ok(())
+    }
+
+    /// `WRITE_DAQ`.
+    fn write_daq(&mut self, p: &[u8], mem: &mut dyn Memory) -> Result<(), ErrorCode> {
+        super::need(p, 8)?;
+        let (bit, size, ext, addr) = (p[1], usize::from(p[2]), p[3], u32_at(p, 4));
+        let (daq, odt, entry) = self.ptr.ok_or(ErrorCode::Sequence)?;
+        // Bitwise entries (a bit offset other than 0xFF) are not supported.
+        if bit != 0xFF || size == 0 || size > self.max_entry() {
+            return Err(ErrorCode::OutOfRange);
+        }
+        let max_dto = self.max_dto;
+        let o = self
+            .lists
+            .get_mut(daq)
+            .and_then(|l| l.odts.get_mut(odt))
+            .ok_or(ErrorCode::OutOfRange)?;
+        if entry >= o.entries.len() {
+            return Err(ErrorCode::OutOfRange);
+        }
+        // The ODT must still fit one DTO behind its identifier.
+        if 1 + o.bytes() - o.entries[entry].len + size > max_dto {
+            return Err(ErrorCode::OutOfRange);
+        }
+        let offset = mem
+            .daq_offset(ext, addr, size)
+            .ok_or(ErrorCode::AccessDenied)?;
+        o.entries[entry] = Entry { offset, len: size };
+        self.ptr = Some((daq, odt, entry + 1));
+        Ok(())
+    }
+
+    /// `CLEAR_DAQ_LIST`.
+    fn clear_daq_list(&mut self, p: &[u8]) -> Result<(), ErrorCode> {
+        super::need(p, 4)?;
+        let l = self.list(p, 2)?;
+        if l.running {
+            return Err(ErrorCode::DaqActive);
+        }
+        for o in &mut l.odts {
+            o.entries.iter_mut().for_each(|e| *e = Entry::default());
+        }
+        Ok(())
+    }
+
+    /// `SET_DAQ_LIST_MODE`.
+    fn set_daq_list_mode(&mut self, p: &[u8]) -> Result<(), ErrorCode> {
+        super::need(p, 8)?;
+        let (mode, event, prescaler, priority) = (p[1], u16_at(p, 4), p[6], p[7]);
+        if mode & (MODE_DIRECTION_STIM | MODE_PID_OFF | MODE_ALTERNATING) != 0 {
+            return Err(ErrorCode::ModeNotValid);
+        }
+        if usize::from(event) >= self.events.len() || prescaler == 0 {
+            return Err(ErrorCode::OutOfRange);
+        }
+        let l = self.list(p, 2)?;
+        if l.running {
+            return Err(ErrorCode::DaqActive);
+        }
+        l.event = Some(event);
+        l.prescaler = prescaler;
+        l.priority = priority;
+        l.timestamp = mode & MODE_TIMESTAMP != 0;
+        Ok(())
+    }
+
+    /// `GET_DAQ_LIST_MODE`.
+    fn get_daq_list_mode(&mut self, p: &[u8], out: &mut Vec<u8>) -> Result<(), ErrorCode> {
+        super::need(p, 4)?;
+        let l = self.list(p, 2)?;
+        let bit = |on: bool, b: u8| if on { b } else { 0 };
+        let mode = bit(l.selected, MODE_SELECTED)
+            | bit(l.timestamp, MODE_TIMESTAMP)
+            | bit(l.running, MODE_RUNNING);
+        let [e0, e1] = l.event.unwrap_or(0).to_le_bytes();
+        out.extend_from_slice(&[mode, 0, 0, e0, e1, l.prescaler, l.priority]);
+        Ok(())
+    }
+
+    /// `GET_DAQ_LIST_INFO`.
+    fn get_daq_list_info(&mut self, p: &[u8], out: &mut Vec<u8>) -> Result<(), ErrorCode> {
+        super::need(p, 4)?;
+        let l = self.list(p, 2)?;
+        let odts = u8::try_from(l.odts.len()).unwrap_or(u8::MAX);
+        let entries = l.odts.iter().map(|o| o.entries.len()).max().unwrap_or(0);
+        let entries = u8::try_from(entries).unwrap_or(u8::MAX);
+        // A DAQ-only list, its event free to choose.
+        out.extend_from_slice(&[0x04, odts, entries, 0, 0]);
+        Ok(())
+    }
+
+    /// `START_STOP_DAQ_LIST`.
+    fn start_stop_daq_list(&mut self, p: &[u8], out: &mut Vec<u8>) -> Result<(), ErrorCode> {
+        super::need(p, 4)?;
+        let mode = p[1];
+        let max_dto = self.max_dto;
+        let daq = usize::from(u16_at(p, 2));
+        if mode == 1 && self.lists.get(daq).is_some() {
+            self.within_budget(|i, _| i == daq)?;
+        }
+        let l = self.list(p, 2)?;
+        match mode {
+            0 => l.running = false,
+            1 | 2 => {
+                check(l, max_dto)?;
+                if mode == 1 {
+                    l.running = true;
+                    l.count = 0;
+                } else {
+                    l.selected = true;
+                }
             }
-            cmd::GET_DAQ_RESOLUTION_INFO => {
-                let e = u8::try_from(self.max_entry()).unwrap_or(u8::MAX);
-                // Timestamp mode: unit 1 µs (3 << 4), not fixed, four bytes (0b100); one tick.
-                out.extend_from_slice(&[1, e, 1, 0, 0x34, 1, 0]);
-            }
-            cmd::GET_DAQ_EVENT_INFO => {
-                need(4)?;
-                let ev = self
-                    .events
-                    .get(usize::from(u16_at(p, 2)))
-                    .ok_or(ErrorCode::OutOfRange)?;
-                let (cycle, unit) = ev.time_cycle();
-                let name_len = u8::try_from(ev.name.len()).unwrap_or(0);
-                // DAQ direction, consistency per DAQ list (one sample fills all its ODTs);
-                // any number of lists; priority 0.
-                out.extend_from_slice(&[0x04 | 0x40, 0xFF, name_len, cycle, unit, 0]);
-            }
-            cmd::GET_DAQ_CLOCK => {
-                out.extend_from_slice(&[0, 0, 0]);
-                out.extend_from_slice(&ticks(now_ns).to_le_bytes());
-            }
-            cmd::FREE_DAQ => {
-                self.stop_all()?;
-                self.reset();
-            }
-            cmd::ALLOC_DAQ => {
-                need(4)?;
-                self.stop_all()?;
-                if self.stage != Stage::Freed {
-                    return Err(ErrorCode::Sequence);
+            _ => return Err(ErrorCode::ModeNotValid),
+        }
+        out.push(l.first_pid);
+        if !self.running() {
+            self.last_cycle = None;
+        }
+        Ok(())
+    }
+
+    /// `START_STOP_SYNCH`.
+    fn start_stop_synch(&mut self, p: &[u8]) -> Result<(), ErrorCode> {
+        super::need(p, 2)?;
+        match p[1] {
+            0 => self.lists.iter_mut().for_each(|l| l.running = false),
+            1 | 2 => {
+                let start = p[1] == 1;
+                if start {
+                    self.within_budget(|_, l| l.selected)?;
                 }
-                let n = u16_at(p, 2);
-                if n > MAX_DAQ {
-                    return Err(ErrorCode::MemoryOverflow);
-                }
-                self.lists = (0..n).map(|_| List::default()).collect();
-                self.stage = Stage::Lists;
-            }
-            cmd::ALLOC_ODT => {
-                need(5)?;
-                self.stop_all()?;
-                if !matches!(self.stage, Stage::Lists | Stage::Odts) {
-                    return Err(ErrorCode::Sequence);
-                }
-                let n = usize::from(p[4]);
-                let used: usize = self.lists.iter().map(|l| l.odts.len()).sum();
-                let l = self.list(p, 2)?;
-                if !l.odts.is_empty() {
-                    return Err(ErrorCode::Sequence);
-                }
-                if used + n > MAX_ODTS {
-                    return Err(ErrorCode::MemoryOverflow);
-                }
-                l.odts = (0..n).map(|_| Odt::default()).collect();
-                // Absolute ODT numbers: the lists' ODTs numbered one after the other.
-                let mut pid = 0usize;
-                for l in &mut self.lists {
-                    l.first_pid = u8::try_from(pid).unwrap_or(0);
-                    pid += l.odts.len();
-                }
-                self.stage = Stage::Odts;
-            }
-            cmd::ALLOC_ODT_ENTRY => {
-                need(6)?;
-                self.stop_all()?;
-                if !matches!(self.stage, Stage::Odts | Stage::Entries) {
-                    return Err(ErrorCode::Sequence);
-                }
-                let n = usize::from(p[5]);
-                let used: usize = self
-                    .lists
-                    .iter()
-                    .flat_map(|l| &l.odts)
-                    .map(|o| o.entries.len())
-                    .sum();
-                let odt = usize::from(p[4]);
-                let o = self
-                    .list(p, 2)?
-                    .odts
-                    .get_mut(odt)
-                    .ok_or(ErrorCode::OutOfRange)?;
-                if o.allocated {
-                    return Err(ErrorCode::Sequence);
-                }
-                if used + n > MAX_ENTRIES {
-                    return Err(ErrorCode::MemoryOverflow);
-                }
-                o.entries = vec![Entry::default(); n];
-                o.allocated = true;
-                self.stage = Stage::Entries;
-            }
-            cmd::SET_DAQ_PTR => {
-                need(6)?;
-                let (odt, entry) = (usize::from(p[4]), usize::from(p[5]));
-                let daq = usize::from(u16_at(p, 2));
-                let l = self.list(p, 2)?;
-                if l.running {
-                    return Err(ErrorCode::DaqActive);
-                }
-                let o = l.odts.get(odt).ok_or(ErrorCode::OutOfRange)?;
-                if entry >= o.entries.len() {
-                    return Err(ErrorCode::OutOfRange);
-                }
-                self.ptr = Some((daq, odt, entry));
-            }
-            cmd::WRITE_DAQ => {
-                need(8)?;
-                let (bit, size, ext, addr) = (p[1], usize::from(p[2]), p[3], u32_at(p, 4));
-                let (daq, odt, entry) = self.ptr.ok_or(ErrorCode::Sequence)?;
-                // Bitwise entries (a bit offset other than 0xFF) are not supported.
-                if bit != 0xFF || size == 0 || size > self.max_entry() {
-                    return Err(ErrorCode::OutOfRange);
-                }
-                let max_dto = self.max_dto;
-                let o = self
-                    .lists
-                    .get_mut(daq)
-                    .and_then(|l| l.odts.get_mut(odt))
-                    .ok_or(ErrorCode::OutOfRange)?;
-                if entry >= o.entries.len() {
-                    return Err(ErrorCode::OutOfRange);
-                }
-                // The ODT must still fit one DTO behind its identifier.
-                if 1 + o.bytes() - o.entries[entry].len + size > max_dto {
-                    return Err(ErrorCode::OutOfRange);
-                }
-                let offset = mem
-                    .daq_offset(ext, addr, size)
-                    .ok_or(ErrorCode::AccessDenied)?;
-                o.entries[entry] = Entry { offset, len: size };
-                self.ptr = Some((daq, odt, entry + 1));
-            }
-            cmd::CLEAR_DAQ_LIST => {
-                need(4)?;
-                let l = self.list(p, 2)?;
-                if l.running {
-                    return Err(ErrorCode::DaqActive);
-                }
-                for o in &mut l.odts {
-                    o.entries.iter_mut().for_each(|e| *e = Entry::default());
+                for l in self.lists.iter_mut().filter(|l| l.selected) {
+                    l.running = start;
+                    l.count = 0;
+                    l.selected = false;
                 }
             }
-            cmd::SET_DAQ_LIST_MODE => {
-                need(8)?;
-                let (mode, event, prescaler, priority) = (p[1], u16_at(p, 4), p[6], p[7]);
-                if mode & (MODE_DIRECTION_STIM | MODE_PID_OFF | MODE_ALTERNATING) != 0 {
-                    return Err(ErrorCode::ModeNotValid);
-                }
-                if usize::from(event) >= self.events.len() || prescaler == 0 {
-                    return Err(ErrorCode::OutOfRange);
-                }
-                let l = self.list(p, 2)?;
-                if l.running {
-                    return Err(ErrorCode::DaqActive);
-                }
-                l.event = Some(event);
-                l.prescaler = prescaler;
-                l.priority = priority;
-                l.timestamp = mode & MODE_TIMESTAMP != 0;
-            }
-            cmd::GET_DAQ_LIST_MODE => {
-                need(4)?;
-                let l = self.list(p, 2)?;
-                let bit = |on: bool, b: u8| if on { b } else { 0 };
-                let mode = bit(l.selected, MODE_SELECTED)
-                    | bit(l.timestamp, MODE_TIMESTAMP)
-                    | bit(l.running, MODE_RUNNING);
-                let [e0, e1] = l.event.unwrap_or(0).to_le_bytes();
-                out.extend_from_slice(&[mode, 0, 0, e0, e1, l.prescaler, l.priority]);
-            }
-            cmd::GET_DAQ_LIST_INFO => {
-                need(4)?;
-                let l = self.list(p, 2)?;
-                let odts = u8::try_from(l.odts.len()).unwrap_or(u8::MAX);
-                let entries = l.odts.iter().map(|o| o.entries.len()).max().unwrap_or(0);
-                let entries = u8::try_from(entries).unwrap_or(u8::MAX);
-                // A DAQ-only list, its event free to choose.
-                out.extend_from_slice(&[0x04, odts, entries, 0, 0]);
-            }
-            cmd::START_STOP_DAQ_LIST => {
-                need(4)?;
-                let mode = p[1];
-                let max_dto = self.max_dto;
-                let daq = usize::from(u16_at(p, 2));
-                if mode == 1 && self.lists.get(daq).is_some() {
-                    self.within_budget(|i, _| i == daq)?;
-                }
-                let l = self.list(p, 2)?;
-                match mode {
-                    0 => l.running = false,
-                    1 | 2 => {
-                        check(l, max_dto)?;
-                        if mode == 1 {
-                            l.running = true;
-                            l.count = 0;
-                        } else {
-                            l.selected = true;
-                        }
-                    }
-                    _ => return Err(ErrorCode::ModeNotValid),
-                }
-                out.push(l.first_pid);
-                if !self.running() {
-                    self.last_cycle = None;
-                }
-            }
-            cmd::START_STOP_SYNCH => {
-                need(2)?;
-                match p[1] {
-                    0 => self.lists.iter_mut().for_each(|l| l.running = false),
-                    1 | 2 => {
-                        let start = p[1] == 1;
-                        if start {
-                            self.within_budget(|_, l| l.selected)?;
-                        }
-                        for l in self.lists.iter_mut().filter(|l| l.selected) {
-                            l.running = start;
-                            l.count = 0;
-                            l.selected = false;
-                        }
-                    }
-                    _ => return Err(ErrorCode::ModeNotValid),
-                }
-                if !self.running() {
-                    self.last_cycle = None;
-                }
-            }
-            _ => return Err(ErrorCode::CmdUnknown),
+            _ => return Err(ErrorCode::ModeNotValid),
+        }
+        if !self.running() {
+            self.last_cycle = None;
         }
         Ok(())
     }

@@ -23,8 +23,7 @@
 
 use std::sync::{Arc, Mutex};
 
-use super::ErrorCode;
-use super::protocol::Memory;
+use super::{ErrorCode, Memory};
 use crate::rt::feed::{FeedClock, Layout};
 use crate::rt::requests::{Tuner, WHO_XCP};
 use crate::rt::tap::TapReader;

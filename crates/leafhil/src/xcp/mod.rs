@@ -4,7 +4,7 @@
 //! as the console.
 //!
 //! Rooms: [`protocol`] (the command processor: one command packet in, one response out, pure
-//! over a [`protocol::Memory`]), [`daq`] (the DAQ lists and the DTOs of a sample, pure),
+//! over a [`Memory`]), [`daq`] (the DAQ lists and the DTOs of a sample, pure),
 //! [`memory`] (the address map of a model's ports and tunables over the loop's snapshots and
 //! the [`crate::rt::requests::Tuner`]), [`a2l`] (that map as an A2L file), and the transports
 //! with their threads: [`udp`] (XCP on Ethernet over UDP) and [`can`] (XCP on CAN and CAN FD).
@@ -20,6 +20,24 @@ pub mod daq;
 pub mod memory;
 pub mod protocol;
 pub mod udp;
+
+/// Memory a master may read and write, by (address extension, address).
+pub trait Memory {
+    /// Fills `out` with the bytes at `addr`; an address with no memory is refused whole.
+    fn read(&mut self, ext: u8, addr: u32, out: &mut [u8]) -> Result<(), ErrorCode>;
+    /// Writes `data` at `addr`; a refused write changes nothing.
+    fn write(&mut self, ext: u8, addr: u32, data: &[u8]) -> Result<(), ErrorCode>;
+    /// Where `len` bytes at `addr` lie in a DAQ sample's image (its values as little-endian
+    /// float64s, [`crate::rt::feed::Sample::values`]); `None`: not measurable by DAQ.
+    fn daq_offset(&self, ext: u8, addr: u32, len: usize) -> Option<usize> {
+        let _ = (ext, addr, len);
+        None
+    }
+    /// The loop's clock for `GET_DAQ_CLOCK` \[ns\] (the newest cycle's deadline).
+    fn daq_clock_ns(&self) -> u64 {
+        0
+    }
+}
 
 /// Command codes (the first byte of a command packet) this slave answers.
 pub mod cmd {
@@ -253,19 +271,19 @@ pub fn kernel_seeds() -> protocol::SeedSource {
 /// Why the XCP slave could not start.
 #[derive(Debug, thiserror::Error)]
 pub enum XcpError {
-    /// `--xcp` does not name a transport this slave has.
-    #[error("--xcp {spec}: {reason}")]
-    Spec {
-        /// What was given.
-        spec: String,
-        /// What it should look like.
-        reason: String,
-    },
-    /// The socket could not be bound.
-    #[error("--xcp {addr}: {cause}")]
+    /// The UDP socket could not be bound.
+    #[error("XCP on UDP: cannot bind {addr}: {cause}")]
     Bind {
         /// The address asked for.
         addr: String,
+        /// The operating system's error.
+        cause: std::io::Error,
+    },
+    /// The transport's server thread could not be started.
+    #[error("XCP on {transport}: cannot start the server's thread: {cause}")]
+    Spawn {
+        /// `UDP` or `CAN`.
+        transport: &'static str,
         /// The operating system's error.
         cause: std::io::Error,
     },

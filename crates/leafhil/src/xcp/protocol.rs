@@ -21,26 +21,8 @@ use hmac::{Hmac, Mac};
 use sha2::Sha256;
 
 use super::daq::{self, Daq, EventChannel};
-use super::{ErrorCode, cmd, pid, u32_at};
+use super::{ErrorCode, Memory, cmd, pid, u32_at};
 use crate::rt::feed::Sample;
-
-/// Memory a master may read and write, by (address extension, address).
-pub trait Memory {
-    /// Fills `out` with the bytes at `addr`; an address with no memory is refused whole.
-    fn read(&mut self, ext: u8, addr: u32, out: &mut [u8]) -> Result<(), ErrorCode>;
-    /// Writes `data` at `addr`; a refused write changes nothing.
-    fn write(&mut self, ext: u8, addr: u32, data: &[u8]) -> Result<(), ErrorCode>;
-    /// Where `len` bytes at `addr` lie in a DAQ sample's image (its values as little-endian
-    /// float64s, [`Sample::values`]); `None`: not measurable by DAQ.
-    fn daq_offset(&self, ext: u8, addr: u32, len: usize) -> Option<usize> {
-        let _ = (ext, addr, len);
-        None
-    }
-    /// The loop's clock for `GET_DAQ_CLOCK` \[ns\] (the newest cycle's deadline).
-    fn daq_clock_ns(&self) -> u64 {
-        0
-    }
-}
 
 /// The address extension of the slave's own texts (event channel names), 256 bytes each.
 pub const EXT_SLAVE_TEXT: u8 = 0xFF;
@@ -231,6 +213,8 @@ impl Slave {
         true
     }
 
+    /// One command into `out` (which starts with `RES`): a dispatcher, each command its own
+    /// method or a line.
     fn command(
         &mut self,
         code: u8,
@@ -239,30 +223,13 @@ impl Slave {
         out: &mut Vec<u8>,
     ) -> Result<(), ErrorCode> {
         let need = |n: usize| super::need(p, n);
-        let max_cto = usize::from(self.info.max_cto);
         out.push(pid::RES);
         match code {
-            cmd::CONNECT => {
-                need(2)?;
-                self.connected = true;
-                self.mta = (0, 0);
-                self.daq.reset();
-                self.locked = match &self.info.secret {
-                    None => 0,
-                    Some(_) if self.info.protect_daq => self.resources(),
-                    Some(_) => RESOURCE_CALPAG,
-                };
-                self.seed = None;
-                // RESOURCE: calibration (CAL/PAG), DAQ if it has events; COMM_MODE_BASIC:
-                // Intel, byte granularity, no slave block mode, GET_COMM_MODE_INFO available
-                // (OPTIONAL).
-                let [dlo, dhi] = self.info.max_dto.to_le_bytes();
-                let r = self.resources();
-                out.extend_from_slice(&[r, 0x80, self.info.max_cto, dlo, dhi, 0x01, 0x01]);
-            }
+            cmd::CONNECT => self.connect(p, out),
             cmd::DISCONNECT => {
                 self.connected = false;
                 self.daq.reset();
+                Ok(())
             }
             cmd::GET_STATUS => {
                 // Session status: DAQ running; the resources locked; state 0; configuration
@@ -273,95 +240,138 @@ impl Slave {
                     0
                 };
                 out.extend_from_slice(&[status, self.locked, 0x00, 0x00, 0x00]);
+                Ok(())
             }
-            cmd::GET_SEED => {
-                need(3)?;
-                self.get_seed(p[1], p[2], out)?;
-            }
+            cmd::GET_SEED => need(3).and_then(|()| self.get_seed(p[1], p[2], out)),
             cmd::UNLOCK => {
                 need(2)?;
                 let n = usize::from(p[1]);
                 need(2 + n)?;
-                self.unlock(&p[2..2 + n], out)?;
+                self.unlock(&p[2..2 + n], out)
             }
-            cmd::SYNCH => return Err(ErrorCode::CmdSynch),
+            cmd::SYNCH => Err(ErrorCode::CmdSynch),
             cmd::GET_COMM_MODE_INFO => {
                 // No master block mode, no interleaving; driver version 1.0.
                 out.extend_from_slice(&[0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x10]);
+                Ok(())
             }
-            cmd::GET_ID => {
-                need(2)?;
-                self.get_id(p[1], out)?;
-            }
+            cmd::GET_ID => need(2).and_then(|()| self.get_id(p[1], out)),
             cmd::SET_MTA => {
                 need(8)?;
                 self.mta = (p[3], u32_at(p, 4));
+                Ok(())
             }
-            cmd::UPLOAD => {
-                need(2)?;
-                let n = usize::from(p[1]);
-                if n == 0 || n > max_cto.saturating_sub(1) {
-                    return Err(ErrorCode::OutOfRange);
-                }
-                self.upload(n, mem, out)?;
-            }
-            cmd::SHORT_UPLOAD => {
-                need(8)?;
-                let n = usize::from(p[1]);
-                if n == 0 || n > max_cto.saturating_sub(1) {
-                    return Err(ErrorCode::OutOfRange);
-                }
-                self.mta = (p[3], u32_at(p, 4));
-                self.upload(n, mem, out)?;
-            }
-            cmd::BUILD_CHECKSUM => {
-                need(8)?;
-                let size = u32_at(p, 4);
-                if size == 0 || size > MAX_CHECKSUM_BLOCK {
-                    return Err(ErrorCode::OutOfRange);
-                }
-                let crc = self.checksum(size, mem)?;
-                out.extend_from_slice(&[CHECKSUM_CRC32, 0x00, 0x00]);
-                out.extend_from_slice(&crc.to_le_bytes());
-            }
+            cmd::UPLOAD => self.upload_cmd(p, false, mem, out),
+            cmd::SHORT_UPLOAD => self.upload_cmd(p, true, mem, out),
+            cmd::BUILD_CHECKSUM => self.build_checksum(p, mem, out),
             cmd::DOWNLOAD | cmd::SHORT_DOWNLOAD if self.locked & RESOURCE_CALPAG != 0 => {
-                return Err(ErrorCode::AccessLocked);
+                Err(ErrorCode::AccessLocked)
             }
-            cmd::DOWNLOAD => {
-                need(2)?;
-                let n = usize::from(p[1]);
-                if n == 0 || n > max_cto.saturating_sub(2) {
-                    return Err(ErrorCode::OutOfRange);
-                }
-                need(2 + n)?;
-                self.download(&p[2..2 + n], mem)?;
-            }
-            cmd::SHORT_DOWNLOAD => {
-                need(8)?;
-                let n = usize::from(p[1]);
-                if n == 0 || n > max_cto.saturating_sub(8) {
-                    return Err(ErrorCode::OutOfRange);
-                }
-                need(8 + n)?;
-                self.mta = (p[3], u32_at(p, 4));
-                self.download(&p[8..8 + n], mem)?;
-            }
-            c if daq::cmd::is_daq(c) && self.info.events.is_empty() => {
-                return Err(ErrorCode::CmdUnknown);
-            }
-            c if daq::cmd::is_daq(c) && self.locked & RESOURCE_DAQ != 0 => {
-                return Err(ErrorCode::AccessLocked);
-            }
-            c if daq::cmd::is_daq(c) => {
-                let now = mem.daq_clock_ns();
-                self.daq.command(c, p, mem, now, out)?;
-                if c == daq::cmd::GET_DAQ_EVENT_INFO {
-                    // The name is uploaded from here (the command checked the event exists).
-                    let ev = u32::from(super::u16_at(p, 2));
-                    self.mta = (EXT_SLAVE_TEXT, ev << 8);
-                }
-            }
-            _ => return Err(ErrorCode::CmdUnknown),
+            cmd::DOWNLOAD => self.download_cmd(p, false, mem),
+            cmd::SHORT_DOWNLOAD => self.download_cmd(p, true, mem),
+            c if daq::cmd::is_daq(c) => self.daq_cmd(c, p, mem, out),
+            _ => Err(ErrorCode::CmdUnknown),
+        }
+    }
+
+    /// `CONNECT`: a fresh session (locks as configured, DAQ freed).
+    fn connect(&mut self, p: &[u8], out: &mut Vec<u8>) -> Result<(), ErrorCode> {
+        super::need(p, 2)?;
+        self.connected = true;
+        self.mta = (0, 0);
+        self.daq.reset();
+        self.locked = match &self.info.secret {
+            None => 0,
+            Some(_) if self.info.protect_daq => self.resources(),
+            Some(_) => RESOURCE_CALPAG,
+        };
+        self.seed = None;
+        // RESOURCE: calibration (CAL/PAG), DAQ if it has events; COMM_MODE_BASIC: Intel, byte
+        // granularity, no slave block mode, GET_COMM_MODE_INFO available (OPTIONAL).
+        let [dlo, dhi] = self.info.max_dto.to_le_bytes();
+        let r = self.resources();
+        out.extend_from_slice(&[r, 0x80, self.info.max_cto, dlo, dhi, 0x01, 0x01]);
+        Ok(())
+    }
+
+    /// `UPLOAD` (from the MTA) or `SHORT_UPLOAD` (from the address it carries).
+    fn upload_cmd(
+        &mut self,
+        p: &[u8],
+        short: bool,
+        mem: &mut dyn Memory,
+        out: &mut Vec<u8>,
+    ) -> Result<(), ErrorCode> {
+        super::need(p, if short { 8 } else { 2 })?;
+        let n = usize::from(p[1]);
+        if n == 0 || n > usize::from(self.info.max_cto).saturating_sub(1) {
+            return Err(ErrorCode::OutOfRange);
+        }
+        if short {
+            self.mta = (p[3], u32_at(p, 4));
+        }
+        self.upload(n, mem, out)
+    }
+
+    /// `DOWNLOAD` (to the MTA) or `SHORT_DOWNLOAD` (to the address it carries).
+    fn download_cmd(
+        &mut self,
+        p: &[u8],
+        short: bool,
+        mem: &mut dyn Memory,
+    ) -> Result<(), ErrorCode> {
+        let head = if short { 8 } else { 2 };
+        super::need(p, head)?;
+        let n = usize::from(p[1]);
+        if n == 0 || n > usize::from(self.info.max_cto).saturating_sub(head) {
+            return Err(ErrorCode::OutOfRange);
+        }
+        super::need(p, head + n)?;
+        if short {
+            self.mta = (p[3], u32_at(p, 4));
+        }
+        self.download(&p[head..head + n], mem)
+    }
+
+    /// `BUILD_CHECKSUM` over a block from the MTA: CRC-32.
+    fn build_checksum(
+        &mut self,
+        p: &[u8],
+        mem: &mut dyn Memory,
+        out: &mut Vec<u8>,
+    ) -> Result<(), ErrorCode> {
+        super::need(p, 8)?;
+        let size = u32_at(p, 4);
+        if size == 0 || size > MAX_CHECKSUM_BLOCK {
+            return Err(ErrorCode::OutOfRange);
+        }
+        let crc = self.checksum(size, mem)?;
+        out.extend_from_slice(&[CHECKSUM_CRC32, 0x00, 0x00]);
+        out.extend_from_slice(&crc.to_le_bytes());
+        Ok(())
+    }
+
+    /// A DAQ command: unknown without events, refused while DAQ is locked, else the DAQ
+    /// lists'.
+    fn daq_cmd(
+        &mut self,
+        c: u8,
+        p: &[u8],
+        mem: &mut dyn Memory,
+        out: &mut Vec<u8>,
+    ) -> Result<(), ErrorCode> {
+        if self.info.events.is_empty() {
+            return Err(ErrorCode::CmdUnknown);
+        }
+        if self.locked & RESOURCE_DAQ != 0 {
+            return Err(ErrorCode::AccessLocked);
+        }
+        let now = mem.daq_clock_ns();
+        self.daq.command(c, p, mem, now, out)?;
+        if c == daq::cmd::GET_DAQ_EVENT_INFO {
+            // The name is uploaded from here (the command checked the event exists).
+            let ev = u32::from(super::u16_at(p, 2));
+            self.mta = (EXT_SLAVE_TEXT, ev << 8);
         }
         Ok(())
     }

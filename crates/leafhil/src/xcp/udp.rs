@@ -12,8 +12,8 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use super::XcpError;
-use super::protocol::{Memory, Slave};
+use super::protocol::Slave;
+use super::{Memory, XcpError};
 use crate::rt::feed::FeedReader;
 
 /// The transport header's length \[bytes\].
@@ -108,7 +108,6 @@ pub struct Bound {
     sock: UdpSocket,
     /// The address it listens on.
     pub addr: SocketAddr,
-    asked: String,
 }
 
 /// Binds `addr` (`127.0.0.1:5555`; port 0 takes any free port).
@@ -120,11 +119,7 @@ pub fn bind(addr: &str) -> Result<Bound, XcpError> {
     let sock = UdpSocket::bind(addr).map_err(err)?;
     sock.set_read_timeout(Some(IDLE_POLL)).map_err(err)?;
     let local = sock.local_addr().map_err(err)?;
-    Ok(Bound {
-        sock,
-        addr: local,
-        asked: addr.to_string(),
-    })
+    Ok(Bound { sock, addr: local })
 }
 
 impl UdpServer {
@@ -157,12 +152,8 @@ impl Bound {
         loop_cpu: Option<usize>,
         stop: Arc<AtomicBool>,
     ) -> Result<UdpServer, XcpError> {
-        let Bound { sock, addr, asked } = self;
+        let Bound { sock, addr } = self;
         let local = addr;
-        let bind = |cause| XcpError::Bind {
-            addr: asked.clone(),
-            cause,
-        };
         let handle = std::thread::Builder::new()
             .name("leafhil-xcp".into())
             .spawn(move || {
@@ -218,7 +209,10 @@ impl Bound {
                 }
                 (slave, stats)
             })
-            .map_err(bind)?;
+            .map_err(|cause| XcpError::Spawn {
+                transport: "UDP",
+                cause,
+            })?;
         Ok(UdpServer {
             addr: local,
             handle,

@@ -149,8 +149,7 @@ pub struct Database {
     pub messages: Vec<Message>,
 }
 
-/// CAN FD payload lengths above 8 bytes.
-pub const FD_LENGTHS: [u8; 7] = [12, 16, 20, 24, 32, 48, 64];
+pub use super::frame::FD_LENGTHS;
 
 impl Signal {
     /// A plain signal with unit factor, no range and no comment (for code-built layouts).

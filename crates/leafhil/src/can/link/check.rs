@@ -6,7 +6,7 @@ use std::fmt::Write as _;
 
 use serde::Serialize;
 
-use super::{CAN_CTRLMODE_FD, CAN_CTRLMODE_LISTENONLY, CANFD_MTU, CanState, LinkInfo};
+use super::{CAN_CTRLMODE_FD, CAN_CTRLMODE_LISTENONLY, CANFD_MTU, CanParams, CanState, LinkInfo};
 
 /// What a HIL set-up needs of its link.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -102,27 +102,87 @@ fn ip_link_set(iface: &str, args: &[&str]) -> Vec<String> {
         .collect()
 }
 
-/// Compares the link with what the set-up needs.
+/// Compares the link with what the set-up needs: one finding a fact, and the `ip link`
+/// commands that fix what can be fixed.
 pub fn check(info: &LinkInfo, need: &Need) -> LinkVerdict {
-    let mut f = Vec::new();
-    let mut say = |severity, what: String| f.push(Finding { severity, what });
-    let iface = info.name.clone();
-    let mut fix: Vec<Vec<String>> = Vec::new();
-    let kind = info.kind.as_deref().unwrap_or("?");
-    let mut bring_up = !info.up;
-    if !info.up {
-        say(Severity::Error, format!("{iface} is down"));
-    } else if !info.lower_up && !info.is_virtual() {
-        say(
-            Severity::Warning,
-            format!(
-                "{iface} is up but has no carrier (the controller is not on the bus: \
-                 bus-off, stopped, or the adapter lost its USB link)"
-            ),
-        );
-    }
+    let mut v = Checking {
+        iface: info.name.clone(),
+        findings: Vec::new(),
+        fix: Vec::new(),
+        type_can: Vec::new(),
+        bring_up: !info.up,
+        queue_len: None,
+    };
+    v.carrier(info);
     if info.is_virtual() {
-        say(
+        v.virtual_link(info, need);
+        return v.done();
+    }
+    let Some(can) = &info.can else {
+        let what = format!(
+            "{} is not a CAN interface (link kind {})",
+            v.iface,
+            info.kind.as_deref().unwrap_or("none")
+        );
+        v.say(Severity::Error, what);
+        return v.done();
+    };
+    v.bitrate(can, need);
+    v.fd(can, need);
+    v.listen_only(can);
+    v.restart(can);
+    v.controller(info, can);
+    v.queue(info, need);
+    v.fix_commands(info);
+    v.done()
+}
+
+/// A check under way: what was found, and what `ip link set … type can …` must set (the
+/// controller has to be down for it).
+struct Checking {
+    iface: String,
+    findings: Vec<Finding>,
+    fix: Vec<Vec<String>>,
+    type_can: Vec<String>,
+    /// Bring the link up (it is down, or its controller stopped).
+    bring_up: bool,
+    /// The transmit queue to set, where it is short.
+    queue_len: Option<u32>,
+}
+
+impl Checking {
+    fn say(&mut self, severity: Severity, what: String) {
+        self.findings.push(Finding { severity, what });
+    }
+
+    fn done(self) -> LinkVerdict {
+        LinkVerdict {
+            findings: self.findings,
+            fix: self.fix,
+        }
+    }
+
+    /// Up, and with a carrier.
+    fn carrier(&mut self, info: &LinkInfo) {
+        let iface = self.iface.clone();
+        if !info.up {
+            self.say(Severity::Error, format!("{iface} is down"));
+        } else if !info.lower_up && !info.is_virtual() {
+            self.say(
+                Severity::Warning,
+                format!(
+                    "{iface} is up but has no carrier (the controller is not on the bus: \
+                     bus-off, stopped, or the adapter lost its USB link)"
+                ),
+            );
+        }
+    }
+
+    /// A virtual link: no controller; only its MTU matters (CAN FD), and being up.
+    fn virtual_link(&mut self, info: &LinkInfo, need: &Need) {
+        let iface = self.iface.clone();
+        let kind = info.kind.as_deref().unwrap_or("?");
+        self.say(
             Severity::Ok,
             format!(
                 "{iface} is a virtual CAN link ({kind}): no bitrate, no controller state, \
@@ -130,7 +190,7 @@ pub fn check(info: &LinkInfo, need: &Need) -> LinkVerdict {
             ),
         );
         if need.fd && info.mtu != Some(CANFD_MTU) {
-            say(
+            self.say(
                 Severity::Error,
                 format!(
                     "the DBC has messages longer than 8 bytes, but {iface} has MTU {} (CAN FD \
@@ -140,85 +200,78 @@ pub fn check(info: &LinkInfo, need: &Need) -> LinkVerdict {
             );
             // The MTU changes only while the link is down.
             if info.up {
-                fix.push(ip_link_set(&iface, &["down"]));
+                self.fix.push(ip_link_set(&iface, &["down"]));
             }
             let mtu = CANFD_MTU.to_string();
-            fix.push(ip_link_set(&iface, &["mtu", &mtu, "up"]));
-        } else if bring_up {
-            fix.push(ip_link_set(&iface, &["up"]));
+            self.fix.push(ip_link_set(&iface, &["mtu", &mtu, "up"]));
+        } else if self.bring_up {
+            self.fix.push(ip_link_set(&iface, &["up"]));
         }
-        return LinkVerdict { findings: f, fix };
     }
-    let Some(can) = &info.can else {
-        say(
-            Severity::Error,
-            format!(
-                "{iface} is not a CAN interface (link kind {})",
-                info.kind.as_deref().unwrap_or("none")
-            ),
-        );
-        return LinkVerdict { findings: f, fix };
-    };
-    // What `ip link set … type can …` must set; the controller has to be down for it.
-    let mut type_can: Vec<String> = Vec::new();
-    match can.bittiming {
-        Some(bt) if bt.bitrate == need.bitrate => {
-            let sp = bt.sample_point_permille as f64 / 10.0;
-            say(
-                Severity::Ok,
-                format!("bitrate {} bit/s, sample point {sp:.1} %", bt.bitrate),
-            );
-            if !(75.0..=90.0).contains(&sp) {
-                say(
-                    Severity::Warning,
-                    format!(
-                        "sample point {sp:.1} % is outside 75…90 % (CiA 301 recommends \
-                         87.5 %): every node should sample alike"
-                    ),
+
+    /// The nominal bitrate and sample point.
+    fn bitrate(&mut self, can: &CanParams, need: &Need) {
+        let iface = self.iface.clone();
+        match can.bittiming {
+            Some(bt) if bt.bitrate == need.bitrate => {
+                let sp = bt.sample_point_permille as f64 / 10.0;
+                self.say(
+                    Severity::Ok,
+                    format!("bitrate {} bit/s, sample point {sp:.1} %", bt.bitrate),
                 );
+                if !(75.0..=90.0).contains(&sp) {
+                    self.say(
+                        Severity::Warning,
+                        format!(
+                            "sample point {sp:.1} % is outside 75…90 % (CiA 301 recommends \
+                             87.5 %): every node should sample alike"
+                        ),
+                    );
+                }
+                return;
             }
-        }
-        Some(bt) if bt.bitrate != 0 => {
-            say(
+            Some(bt) if bt.bitrate != 0 => self.say(
                 Severity::Error,
                 format!(
                     "{iface} runs at {} bit/s but the config says {} bit/s: a dead bus or \
                      error frames",
                     bt.bitrate, need.bitrate
                 ),
-            );
-            type_can.extend(["bitrate".into(), need.bitrate.to_string()]);
-            type_can.extend(["sample-point".into(), "0.875".into()]);
-        }
-        _ => {
-            say(
+            ),
+            _ => self.say(
                 Severity::Error,
                 format!(
                     "{iface} has no bitrate set (the config says {})",
                     need.bitrate
                 ),
-            );
-            type_can.extend(["bitrate".into(), need.bitrate.to_string()]);
-            type_can.extend(["sample-point".into(), "0.875".into()]);
+            ),
         }
+        self.type_can
+            .extend(["bitrate".into(), need.bitrate.to_string()]);
+        self.type_can
+            .extend(["sample-point".into(), "0.875".into()]);
     }
-    let fd_on = can.ctrlmode.is_some_and(|m| m & CAN_CTRLMODE_FD != 0);
-    if need.fd {
+
+    /// CAN FD on, at the data bitrate, where the DBC has long messages.
+    fn fd(&mut self, can: &CanParams, need: &Need) {
+        if !need.fd {
+            return;
+        }
+        let fd_on = can.ctrlmode.is_some_and(|m| m & CAN_CTRLMODE_FD != 0);
         let want = need.data_bitrate.unwrap_or(DEFAULT_DATA_BITRATE);
         let have = can.data_bittiming.map_or(0, |b| b.bitrate);
         if !fd_on || have == 0 || need.data_bitrate.is_some_and(|d| d != have) {
-            say(
-                Severity::Error,
-                format!(
-                    "the DBC has messages longer than 8 bytes: {iface} needs CAN FD {}",
-                    if fd_on {
-                        format!("at a data bitrate of {want} bit/s (it has {have})")
-                    } else {
-                        "switched on".into()
-                    }
-                ),
+            let what = format!(
+                "the DBC has messages longer than 8 bytes: {} needs CAN FD {}",
+                self.iface,
+                if fd_on {
+                    format!("at a data bitrate of {want} bit/s (it has {have})")
+                } else {
+                    "switched on".into()
+                }
             );
-            type_can.extend([
+            self.say(Severity::Error, what);
+            self.type_can.extend([
                 "dbitrate".into(),
                 want.to_string(),
                 "fd".into(),
@@ -226,115 +279,139 @@ pub fn check(info: &LinkInfo, need: &Need) -> LinkVerdict {
             ]);
         }
     }
-    if can
-        .ctrlmode
-        .is_some_and(|m| m & CAN_CTRLMODE_LISTENONLY != 0)
-    {
-        say(
-            Severity::Error,
-            format!("{iface} is listen-only: nothing leafhil sends reaches the rig"),
-        );
-        type_can.extend(["listen-only".into(), "off".into()]);
-    }
-    match can.restart_ms {
-        Some(0) | None => {
-            say(
-                Severity::Error,
-                format!(
-                    "{iface} has restart-ms 0: after a bus-off the controller stays off the \
-                     bus for good"
-                ),
+
+    /// Not listen-only.
+    fn listen_only(&mut self, can: &CanParams) {
+        if can
+            .ctrlmode
+            .is_some_and(|m| m & CAN_CTRLMODE_LISTENONLY != 0)
+        {
+            let what = format!(
+                "{} is listen-only: nothing leafhil sends reaches the rig",
+                self.iface
             );
-            type_can.extend(["restart-ms".into(), DEFAULT_RESTART_MS.to_string()]);
+            self.say(Severity::Error, what);
+            self.type_can.extend(["listen-only".into(), "off".into()]);
         }
-        Some(ms) => say(Severity::Ok, format!("restart-ms {ms}")),
     }
-    // A link that is down reports its controller stopped: that is the "down" above.
-    let state = if info.up { can.state } else { None };
-    match state {
-        Some(CanState::ErrorActive) => say(Severity::Ok, "controller error-active".into()),
-        Some(s @ (CanState::ErrorWarning | CanState::ErrorPassive)) => say(
-            Severity::Warning,
-            format!(
-                "controller {} (tx errors {}, rx errors {}): the bus has trouble — \
-                 termination (120 Ω at each end), bitrate, wiring",
-                s.name(),
-                can.tx_errors.unwrap_or(0),
-                can.rx_errors.unwrap_or(0)
-            ),
-        ),
-        Some(s) => {
-            say(
-                Severity::Error,
-                format!("controller {}: not on the bus", s.name()),
-            );
-            bring_up = true;
-        }
-        None => {}
-    }
-    if let Some(st) = &can.stats
-        && (st.bus_off > 0 || st.error_passive > 0)
-    {
-        say(
-            Severity::Ok,
-            format!(
-                "since the driver loaded: {} bus-off, {} error-passive, {} restarts, \
-                     {} bus errors",
-                st.bus_off, st.error_passive, st.restarts, st.bus_error
-            ),
-        );
-    }
-    let qneed = queue_needed(need);
-    let mut set_queue = false;
-    match info.txqueuelen {
-        Some(q) if q as usize >= need.tx_burst && q >= qneed => {
-            say(Severity::Ok, format!("txqueuelen {q}"))
-        }
-        Some(q) => {
-            let sev = if (q as usize) < need.tx_burst {
-                Severity::Error
-            } else {
-                Severity::Warning
-            };
-            say(
-                sev,
-                format!(
-                    "txqueuelen {q} is short: leafhil sends {:.0} frames/s, up to {} in one \
-                     cycle; {qneed} bridge {QUEUE_BRIDGE_MS} ms of a stalled bus without a \
-                     drop",
-                    need.tx_frames_per_s, need.tx_burst
-                ),
-            );
-            set_queue = true;
-        }
-        None => {}
-    }
-    if !type_can.is_empty() {
-        if info.up {
-            fix.push(ip_link_set(&iface, &["down"]));
-        }
-        let mut c = ip_link_set(&iface, &["up"]);
-        if set_queue {
-            c.extend(["txqueuelen".into(), qneed.to_string()]);
-        }
-        c.extend(["type".into(), "can".into()]);
-        c.extend(type_can);
-        fix.push(c);
-    } else if bring_up || set_queue {
-        let mut c = ip_link_set(&iface, &[]);
-        if set_queue {
-            c.extend(["txqueuelen".into(), qneed.to_string()]);
-        }
-        if bring_up {
-            if info.up {
-                // Stopped or bus-off with restart-ms 0: down and up restarts the controller.
-                fix.push(ip_link_set(&iface, &["down"]));
+
+    /// A bus-off restarts by itself.
+    fn restart(&mut self, can: &CanParams) {
+        match can.restart_ms {
+            Some(0) | None => {
+                let what = format!(
+                    "{} has restart-ms 0: after a bus-off the controller stays off the bus \
+                     for good",
+                    self.iface
+                );
+                self.say(Severity::Error, what);
+                self.type_can
+                    .extend(["restart-ms".into(), DEFAULT_RESTART_MS.to_string()]);
             }
-            c.push("up".into());
+            Some(ms) => self.say(Severity::Ok, format!("restart-ms {ms}")),
         }
-        fix.push(c);
     }
-    LinkVerdict { findings: f, fix }
+
+    /// The controller's state and its history since the driver loaded.
+    fn controller(&mut self, info: &LinkInfo, can: &CanParams) {
+        // A link that is down reports its controller stopped: that is the "down" above.
+        let state = if info.up { can.state } else { None };
+        match state {
+            Some(CanState::ErrorActive) => {
+                self.say(Severity::Ok, "controller error-active".into());
+            }
+            Some(s @ (CanState::ErrorWarning | CanState::ErrorPassive)) => self.say(
+                Severity::Warning,
+                format!(
+                    "controller {} (tx errors {}, rx errors {}): the bus has trouble — \
+                     termination (120 Ω at each end), bitrate, wiring",
+                    s.name(),
+                    can.tx_errors.unwrap_or(0),
+                    can.rx_errors.unwrap_or(0)
+                ),
+            ),
+            Some(s) => {
+                self.say(
+                    Severity::Error,
+                    format!("controller {}: not on the bus", s.name()),
+                );
+                self.bring_up = true;
+            }
+            None => {}
+        }
+        if let Some(st) = &can.stats
+            && (st.bus_off > 0 || st.error_passive > 0)
+        {
+            self.say(
+                Severity::Ok,
+                format!(
+                    "since the driver loaded: {} bus-off, {} error-passive, {} restarts, \
+                         {} bus errors",
+                    st.bus_off, st.error_passive, st.restarts, st.bus_error
+                ),
+            );
+        }
+    }
+
+    /// A transmit queue long enough for a cycle's burst and a stalled bus.
+    fn queue(&mut self, info: &LinkInfo, need: &Need) {
+        let qneed = queue_needed(need);
+        match info.txqueuelen {
+            Some(q) if q as usize >= need.tx_burst && q >= qneed => {
+                self.say(Severity::Ok, format!("txqueuelen {q}"));
+            }
+            Some(q) => {
+                let sev = if (q as usize) < need.tx_burst {
+                    Severity::Error
+                } else {
+                    Severity::Warning
+                };
+                self.say(
+                    sev,
+                    format!(
+                        "txqueuelen {q} is short: leafhil sends {:.0} frames/s, up to {} in \
+                         one cycle; {qneed} bridge {QUEUE_BRIDGE_MS} ms of a stalled bus \
+                         without a drop",
+                        need.tx_frames_per_s, need.tx_burst
+                    ),
+                );
+                self.queue_len = Some(qneed);
+            }
+            None => {}
+        }
+    }
+
+    /// The `ip link` commands for what was found: one `type can` set (the link down first),
+    /// or the queue and bringing it up.
+    fn fix_commands(&mut self, info: &LinkInfo) {
+        let iface = self.iface.clone();
+        if !self.type_can.is_empty() {
+            if info.up {
+                self.fix.push(ip_link_set(&iface, &["down"]));
+            }
+            let mut c = ip_link_set(&iface, &["up"]);
+            if let Some(q) = self.queue_len {
+                c.extend(["txqueuelen".into(), q.to_string()]);
+            }
+            c.extend(["type".into(), "can".into()]);
+            c.append(&mut self.type_can);
+            self.fix.push(c);
+        } else if self.bring_up || self.queue_len.is_some() {
+            let mut c = ip_link_set(&iface, &[]);
+            if let Some(q) = self.queue_len {
+                c.extend(["txqueuelen".into(), q.to_string()]);
+            }
+            if self.bring_up {
+                if info.up {
+                    // Stopped or bus-off with restart-ms 0: down and up restarts the
+                    // controller.
+                    self.fix.push(ip_link_set(&iface, &["down"]));
+                }
+                c.push("up".into());
+            }
+            self.fix.push(c);
+        }
+    }
 }
 
 /// The verdict as the text `leafhil link check` prints.

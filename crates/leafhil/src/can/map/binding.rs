@@ -149,28 +149,213 @@ fn bind_port(
     Ok((si, pi))
 }
 
+/// A map error at config key `key`.
+fn at(key: String) -> impl FnOnce(MapError) -> BindError {
+    move |error| BindError {
+        key,
+        error: Box::new(error),
+    }
+}
+
+/// What a map binds to: the model's ports, the loop's runtime fields, its cycle.
+pub struct MapPorts<'a> {
+    /// The ports received signals write (the model's inputs).
+    pub inputs: &'a PortTable<'a>,
+    /// The ports sent signals read (the model's outputs).
+    pub outputs: &'a PortTable<'a>,
+    /// The `@fields` a sent signal may carry.
+    pub runtime: &'a [&'a str],
+    /// The loop's cycle \[ns\]: every sent period is a whole number of them.
+    pub cycle_ns: u64,
+}
+
+/// One received message's spec compiled (`rx[i]`, the config key `key[i]`): the message, its
+/// E2E check, its bindings, period and timeout; and its name.
+fn compile_rx(
+    db: &Database,
+    (key, i): (&str, usize),
+    spec: &RxSpec,
+    ports: &MapPorts<'_>,
+    seen: &mut Vec<(u32, bool)>,
+) -> Result<(Rx, String), BindError> {
+    let k = |field: &str| format!("{key}[{i}].{field}");
+    let (mi, m) = find_message(db, &spec.message).map_err(at(k("message")))?;
+    if seen.contains(&(m.id, m.extended)) {
+        return Err(BindError {
+            key: k("message"),
+            error: Box::new(MapError::Invalid {
+                message: m.name.clone(),
+                reason: "received twice: each message may appear once".into(),
+            }),
+        });
+    }
+    seen.push((m.id, m.extended));
+    let e2e = e2e_spec(m, &spec.crc, &spec.alive).map_err(at(k("crc")))?;
+    let binds = spec
+        .bind
+        .iter()
+        .map(|(sig, port)| {
+            bind_port(m, sig, port, ports.inputs).map_err(at(k(&format!("bind.{sig}"))))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let period_ms = period_of(m, spec.period_ms).map_err(at(k("period_ms")))?;
+    let timeout_ms = spec.timeout_ms.unwrap_or(20.0 * period_ms);
+    if !(timeout_ms.is_finite()
+        && timeout_ms > 0.0
+        && timeout_ms <= 20.0 * crate::can::dbc::MAX_PERIOD_MS as f64)
+    {
+        return Err(BindError {
+            key: k("timeout_ms"),
+            error: Box::new(MapError::Invalid {
+                message: m.name.clone(),
+                reason: format!("timeout_ms = {timeout_ms}: must be > 0 and finite"),
+            }),
+        });
+    }
+    if !(1..=14).contains(&spec.max_counter_jump) {
+        return Err(BindError {
+            key: k("max_counter_jump"),
+            error: Box::new(MapError::Invalid {
+                message: m.name.clone(),
+                reason: format!(
+                    "max_counter_jump = {}: must be 1…14 (the counter counts 0…14)",
+                    spec.max_counter_jump
+                ),
+            }),
+        });
+    }
+    let crc = e2e.as_ref().and_then(|e| e.crc).map(|(_, _, kind)| kind);
+    Ok((
+        Rx {
+            msg: mi,
+            period_ms,
+            e2e,
+            checker: Checker::new(spec.max_counter_jump, crc),
+            binds,
+            timeout_ns: (timeout_ms * 1e6) as u64,
+            last_ok_ns: None,
+        },
+        m.name.clone(),
+    ))
+}
+
+/// One sent message's spec compiled (`tx[i]`, the config key `key[i]`).
+fn compile_tx(
+    db: &Database,
+    (key, i): (&str, usize),
+    spec: &TxSpec,
+    ports: &MapPorts<'_>,
+) -> Result<Tx, BindError> {
+    let k = |field: &str| format!("{key}[{i}].{field}");
+    let (mi, m) = find_message(db, &spec.message).map_err(at(k("message")))?;
+    let e2e = e2e_spec(m, &spec.crc, &spec.alive).map_err(at(k("crc")))?;
+    let mut binds = Vec::new();
+    let mut mux_values = Vec::new();
+    for (sig, port) in &spec.bind {
+        let key = k(&format!("bind.{sig}"));
+        let (si, src) = tx_bind(m, sig, port, ports, key)?;
+        if let Some(v) = m.signals[si].tx_mux_value()
+            && !mux_values.contains(&v)
+        {
+            mux_values.push(v);
+        }
+        binds.push((si, src));
+    }
+    mux_values.sort_unstable();
+    let period_ms = period_of(m, spec.period_ms).map_err(at(k("period_ms")))?;
+    let period = (period_ms * 1e6 / ports.cycle_ns as f64).round();
+    if !(period >= 1.0 && (period * ports.cycle_ns as f64 - period_ms * 1e6).abs() < 1.0) {
+        return Err(BindError {
+            key: k("period_ms"),
+            error: Box::new(MapError::Invalid {
+                message: m.name.clone(),
+                reason: format!(
+                    "period {period_ms} ms is not a whole number of {} µs cycles",
+                    ports.cycle_ns / 1000
+                ),
+            }),
+        });
+    }
+    Ok(Tx {
+        msg: mi,
+        dropped: 0,
+        period: period as u64,
+        e2e,
+        counter: Counter::default(),
+        binds,
+        mux_values,
+        mux_pos: 0,
+        fault: TxFault::default(),
+        ring: vec![None; MAX_DELAY + 1],
+        ring_pos: 0,
+        ring_filled: 0,
+    })
+}
+
+/// What a sent signal `sig` of `m` carries: an output port, or a runtime `@field`.
+fn tx_bind(
+    m: &Message,
+    sig: &str,
+    port: &str,
+    ports: &MapPorts<'_>,
+    key: String,
+) -> Result<(usize, ValueSource), BindError> {
+    Ok(match port.strip_prefix('@') {
+        Some(field) => {
+            let (si, s) = m.signal(sig).ok_or_else(|| BindError {
+                key: key.clone(),
+                error: Box::new(MapError::NoSignal {
+                    message: m.name.clone(),
+                    signal: sig.to_string(),
+                }),
+            })?;
+            if s.mux == Mux::Multiplexor {
+                return Err(BindError {
+                    key,
+                    error: Box::new(MapError::BoundMultiplexor {
+                        message: m.name.clone(),
+                        signal: sig.to_string(),
+                    }),
+                });
+            }
+            let ri = ports
+                .runtime
+                .iter()
+                .position(|f| *f == field)
+                .ok_or_else(|| BindError {
+                    key: key.clone(),
+                    error: Box::new(MapError::NoPort {
+                        message: m.name.clone(),
+                        signal: sig.to_string(),
+                        port: port.to_string(),
+                        known: ports
+                            .runtime
+                            .iter()
+                            .map(|f| format!("@{f}"))
+                            .collect::<Vec<_>>()
+                            .join(", "),
+                    }),
+                })?;
+            (si, ValueSource::Runtime(ri))
+        }
+        None => {
+            let (si, pi) = bind_port(m, sig, port, ports.outputs).map_err(at(key))?;
+            (si, ValueSource::Port(pi))
+        }
+    })
+}
+
 impl CanMap {
-    /// Compiles the map. `inputs` are the ports received signals write, `outputs` those sent
-    /// signals read; `runtime` names the `@fields` a sent signal may carry. `keys` names the
-    /// config arrays the specs came from (`("rx", "tx")`, mirrored for the rig's side), so an
-    /// error points at `rx[2].bind.SIGNAL`.
-    #[allow(clippy::too_many_arguments)]
+    /// Compiles the map: `rx` writes `ports.inputs`, `tx` reads `ports.outputs` (and the
+    /// runtime fields). `keys` names the config arrays the specs came from (`("rx", "tx")`,
+    /// mirrored for the rig's side), so an error points at `rx[2].bind.SIGNAL`.
     pub fn new(
         db: Database,
         rx: &[RxSpec],
         tx: &[TxSpec],
-        inputs: &PortTable,
-        outputs: &PortTable,
-        runtime: &[&str],
-        cycle_ns: u64,
+        ports: &MapPorts<'_>,
         keys: (&str, &str),
     ) -> Result<Self, BindError> {
-        let at = |key: String| {
-            move |error: MapError| BindError {
-                key,
-                error: Box::new(error),
-            }
-        };
         if rx.len() > MAX_RX {
             return Err(BindError {
                 key: keys.0.to_string(),
@@ -184,151 +369,15 @@ impl CanMap {
         let mut rx_names = Vec::new();
         let mut seen: Vec<(u32, bool)> = Vec::new();
         for (i, spec) in rx.iter().enumerate() {
-            let k = |field: &str| format!("{}[{i}].{field}", keys.0);
-            let (mi, m) = find_message(&db, &spec.message).map_err(at(k("message")))?;
-            if seen.contains(&(m.id, m.extended)) {
-                return Err(BindError {
-                    key: k("message"),
-                    error: Box::new(MapError::Invalid {
-                        message: m.name.clone(),
-                        reason: "received twice: each message may appear once".into(),
-                    }),
-                });
-            }
-            seen.push((m.id, m.extended));
-            let e2e = e2e_spec(m, &spec.crc, &spec.alive).map_err(at(k("crc")))?;
-            let binds = spec
-                .bind
-                .iter()
-                .map(|(sig, port)| {
-                    bind_port(m, sig, port, inputs).map_err(at(k(&format!("bind.{sig}"))))
-                })
-                .collect::<Result<Vec<_>, _>>()?;
-            let period_ms = period_of(m, spec.period_ms).map_err(at(k("period_ms")))?;
-            let timeout_ms = spec.timeout_ms.unwrap_or(20.0 * period_ms);
-            if !(timeout_ms.is_finite()
-                && timeout_ms > 0.0
-                && timeout_ms <= 20.0 * crate::can::dbc::MAX_PERIOD_MS as f64)
-            {
-                return Err(BindError {
-                    key: k("timeout_ms"),
-                    error: Box::new(MapError::Invalid {
-                        message: m.name.clone(),
-                        reason: format!("timeout_ms = {timeout_ms}: must be > 0 and finite"),
-                    }),
-                });
-            }
-            if !(1..=14).contains(&spec.max_counter_jump) {
-                return Err(BindError {
-                    key: k("max_counter_jump"),
-                    error: Box::new(MapError::Invalid {
-                        message: m.name.clone(),
-                        reason: format!(
-                            "max_counter_jump = {}: must be 1…14 (the counter counts 0…14)",
-                            spec.max_counter_jump
-                        ),
-                    }),
-                });
-            }
-            rx_names.push(m.name.clone());
-            let crc = e2e.as_ref().and_then(|e| e.crc).map(|(_, _, kind)| kind);
-            rxs.push(Rx {
-                msg: mi,
-                period_ms,
-                e2e,
-                checker: Checker::new(spec.max_counter_jump, crc),
-                binds,
-                timeout_ns: (timeout_ms * 1e6) as u64,
-                last_ok_ns: None,
-            });
+            let (r, name) = compile_rx(&db, (keys.0, i), spec, ports, &mut seen)?;
+            rxs.push(r);
+            rx_names.push(name);
         }
-        let mut txs = Vec::new();
-        for (i, spec) in tx.iter().enumerate() {
-            let k = |field: &str| format!("{}[{i}].{field}", keys.1);
-            let (mi, m) = find_message(&db, &spec.message).map_err(at(k("message")))?;
-            let e2e = e2e_spec(m, &spec.crc, &spec.alive).map_err(at(k("crc")))?;
-            let mut binds = Vec::new();
-            let mut mux_values = Vec::new();
-            for (sig, port) in &spec.bind {
-                let key = k(&format!("bind.{sig}"));
-                let (si, src) =
-                    match port.strip_prefix('@') {
-                        Some(field) => {
-                            let (si, s) = m.signal(sig).ok_or_else(|| BindError {
-                                key: key.clone(),
-                                error: Box::new(MapError::NoSignal {
-                                    message: m.name.clone(),
-                                    signal: sig.clone(),
-                                }),
-                            })?;
-                            if s.mux == Mux::Multiplexor {
-                                return Err(BindError {
-                                    key,
-                                    error: Box::new(MapError::BoundMultiplexor {
-                                        message: m.name.clone(),
-                                        signal: sig.clone(),
-                                    }),
-                                });
-                            }
-                            let ri = runtime.iter().position(|f| *f == field).ok_or_else(|| {
-                                BindError {
-                                    key: key.clone(),
-                                    error: Box::new(MapError::NoPort {
-                                        message: m.name.clone(),
-                                        signal: sig.clone(),
-                                        port: port.clone(),
-                                        known: runtime
-                                            .iter()
-                                            .map(|f| format!("@{f}"))
-                                            .collect::<Vec<_>>()
-                                            .join(", "),
-                                    }),
-                                }
-                            })?;
-                            (si, ValueSource::Runtime(ri))
-                        }
-                        None => {
-                            let (si, pi) = bind_port(m, sig, port, outputs).map_err(at(key))?;
-                            (si, ValueSource::Port(pi))
-                        }
-                    };
-                if let Some(v) = m.signals[si].tx_mux_value()
-                    && !mux_values.contains(&v)
-                {
-                    mux_values.push(v);
-                }
-                binds.push((si, src));
-            }
-            mux_values.sort_unstable();
-            let period_ms = period_of(m, spec.period_ms).map_err(at(k("period_ms")))?;
-            let period = (period_ms * 1e6 / cycle_ns as f64).round();
-            if !(period >= 1.0 && (period * cycle_ns as f64 - period_ms * 1e6).abs() < 1.0) {
-                return Err(BindError {
-                    key: k("period_ms"),
-                    error: Box::new(MapError::Invalid {
-                        message: m.name.clone(),
-                        reason: format!(
-                            "period {period_ms} ms is not a whole number of {} µs cycles",
-                            cycle_ns / 1000
-                        ),
-                    }),
-                });
-            }
-            txs.push(Tx {
-                msg: mi,
-                dropped: 0,
-                period: period as u64,
-                e2e,
-                counter: Counter::default(),
-                binds,
-                mux_values,
-                mux_pos: 0,
-                fault: TxFault::default(),
-                ring: vec![None; MAX_DELAY + 1],
-                ring_pos: 0,
-                ring_filled: 0,
-            });
-        }
+        let mut txs = tx
+            .iter()
+            .enumerate()
+            .map(|(i, spec)| compile_tx(&db, (keys.1, i), spec, ports))
+            .collect::<Result<Vec<_>, _>>()?;
         txs.sort_by_key(|t| arbitration_key(db.messages[t.msg].id, db.messages[t.msg].extended));
         let mut rx_index: Vec<(u32, bool, usize)> = rxs
             .iter()

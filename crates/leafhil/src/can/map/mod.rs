@@ -16,6 +16,7 @@ pub mod rx;
 pub mod spec;
 pub mod tx;
 
+pub use binding::MapPorts;
 pub use load::arbitration_key;
 pub use rx::RxOutcome;
 pub use spec::{RxSpec, TxSpec};
@@ -119,16 +120,7 @@ pub enum MapError {
     },
 }
 
-/// Compares units loosely: `N·m` = `Nm` = `N.m`, case-insensitive.
-pub fn same_unit(a: &str, b: &str) -> bool {
-    let norm = |s: &str| -> String {
-        s.chars()
-            .filter(|c| !matches!(c, '·' | '.' | ' ' | '*'))
-            .flat_map(char::to_lowercase)
-            .collect()
-    };
-    norm(a) == norm(b)
-}
+pub use leafhil_model::units::same_unit;
 
 /// A refused binding and the config key it came from (`rx[0].bind.VERT_Z_MM_SP`).
 #[derive(Debug, Error, PartialEq)]

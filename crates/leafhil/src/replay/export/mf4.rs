@@ -259,16 +259,13 @@ pub fn export_mf4(dir: &Path, out: &Path, progress: Progress) -> Result<Mf4Expor
                 };
                 let t = (i128::from(t_us) * 1000 - i128::from(epoch_ns)) as f64 * 1e-9;
                 let len = f.data().len();
-                let dlc = [0usize, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64]
-                    .iter()
-                    .position(|&l| l == len)
-                    .unwrap_or(15);
+                let dlc = crate::can::frame::dlc_of_len(len).unwrap_or(15);
                 rec.clear();
                 rec.extend_from_slice(&t.to_le_bytes());
                 rec.push(1);
                 rec.extend_from_slice(&f.raw_id().to_le_bytes());
                 rec.push(u8::from(f.is_extended()));
-                rec.push(u8::try_from(dlc).unwrap_or(15));
+                rec.push(dlc);
                 rec.push(u8::try_from(len).unwrap_or(64));
                 let at = rec.len();
                 rec.extend_from_slice(f.data());

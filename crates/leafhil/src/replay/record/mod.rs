@@ -88,7 +88,8 @@ fn io(file: &Path) -> impl Fn(std::io::Error) -> RecordError + '_ {
     }
 }
 
-fn hex(b: &[u8]) -> String {
+/// Bytes as lowercase hex (a digest as `meta.json` and a fitted config's header write it).
+pub(crate) fn hex(b: &[u8]) -> String {
     b.iter().map(|x| format!("{x:02x}")).collect()
 }
 

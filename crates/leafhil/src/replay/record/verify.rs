@@ -35,52 +35,9 @@ pub struct Verified {
 /// complete (no drops, no write error), `loop.csv`'s SHA-256, row count and cycle range as
 /// `meta.json` says, every row's cycle one after the last and its width the header's.
 pub fn verify(dir: &Path) -> Result<Verified, RecordError> {
-    let metap = dir.join("meta.json");
-    let meta_text = std::fs::read_to_string(&metap).map_err(io(&metap))?;
-    let meta: serde_json::Value =
-        serde_json::from_str(&meta_text).map_err(|e| RecordError::Format {
-            file: metap.clone(),
-            line: e.line(),
-            reason: e.to_string(),
-        })?;
-    let meta_err = |reason: String| RecordError::Format {
-        file: metap.clone(),
-        line: 1,
-        reason,
-    };
-    if meta["format"] != LOOP_FORMAT {
-        return Err(meta_err(format!(
-            "format {}: this leafhil reads \"{LOOP_FORMAT}\"",
-            meta["format"]
-        )));
-    }
+    let meta = Meta::read(dir)?;
+    meta.check_complete()?;
     let lp = dir.join("loop.csv");
-    let uint = |k: &str| -> Result<u64, RecordError> {
-        meta[k]
-            .as_u64()
-            .ok_or_else(|| meta_err(format!("`{k}` = {}: must be a whole number ≥ 0", meta[k])))
-    };
-    let finalised = meta.get("rows").is_some();
-    if finalised {
-        let dropped = uint("dropped")?;
-        if dropped > 0 {
-            return Err(meta_err(format!(
-                "incomplete: {dropped} rows were dropped while recording (the real-time \
-                 recorder could not keep up); this record cannot be verified"
-            )));
-        }
-        if let Some(e) = meta["write_error"].as_str() {
-            return Err(meta_err(format!(
-                "incomplete: a write failed while recording: {e}"
-            )));
-        }
-        if meta["complete"] != true {
-            return Err(meta_err(format!(
-                "`complete` = {}: the record is incomplete",
-                meta["complete"]
-            )));
-        }
-    }
     // Only a regular file is read whole (a loop.csv that is a device would never end).
     if !std::fs::metadata(&lp).map_err(io(&lp))?.is_file() {
         return Err(RecordError::Format {
@@ -91,192 +48,346 @@ pub fn verify(dir: &Path) -> Result<Verified, RecordError> {
     }
     let bytes = std::fs::read(&lp).map_err(io(&lp))?;
     let text = String::from_utf8_lossy(&bytes);
-    let counted = text.lines().count().saturating_sub(1);
-    let last_in_file = text
-        .lines()
-        .skip(1)
-        .filter_map(|l| l.split(',').next()?.parse::<u64>().ok())
-        .last();
-    if !finalised {
-        return Err(meta_err(format!(
-            "the record was never finalised (a killed run): truncated at cycle {} after {counted} rows",
-            last_in_file.map_or("-".to_string(), |c| c.to_string())
-        )));
-    }
-    let rows = uint("rows")?;
-    if meta["sha256"].as_str() != Some(hex(&Sha256::digest(&bytes)).as_str()) {
-        return Err(RecordError::Format {
-            file: lp.clone(),
-            line: 1,
-            reason: format!(
-                "SHA-256 differs from meta.json: loop.csv was changed or cut after recording \
-                 ({counted} rows on disk, {rows} recorded{})",
-                last_in_file.map_or(String::new(), |c| format!(", the last at cycle {c}"))
-            ),
-        });
-    }
-    if counted as u64 != rows {
-        return Err(meta_err(format!(
-            "{rows} rows recorded, {counted} in loop.csv"
-        )));
-    }
-    if rows == 0 {
-        return Err(meta_err(
-            "the record holds no cycles: there is nothing to verify".into(),
-        ));
-    }
-    let first = uint("first_cycle")?;
-    let mp = dir.join("model.toml");
-    let mut model = crate::config::load(&mp)
-        .map_err(|e| RecordError::Model(e.to_string()))?
-        .into_model();
-    let events = read_events(dir, model.as_ref(), &meta)?;
-    let mut next_event = 0;
-    let (ni, no) = (model.inputs().len(), model.outputs().len());
-    let mut out = vec![0.0; no];
-    let mut inp = vec![0.0; ni];
-    let mut rec = vec![0.0; no];
-    let mut cycles = 0u64;
-    let mut expect_cycle = first;
-    let mut last_t: Option<u64> = None;
+    meta.check_rows(&lp, &bytes, &text)?;
+    let model = load_model(&dir.join("model.toml"))?;
+    let events = read_events(dir, model.as_ref(), &meta.value)?;
+    let mut replay = Replay::new(model, events, meta.uint("first_cycle")?);
     for (li, line) in text.lines().enumerate() {
         if li == 0 {
-            let cols: Vec<&str> = line.split(',').collect();
-            let expect = 2 + ni + no;
-            let same = cols.len() == expect
-                && cols[..2] == ["cycle", "t_ns"]
-                && cols[2..2 + ni]
-                    .iter()
-                    .zip(model.inputs())
-                    .all(|(c, p)| c.strip_prefix("in:") == Some(&p.name))
-                && cols[2 + ni..]
-                    .iter()
-                    .zip(model.outputs())
-                    .all(|(c, p)| c.strip_prefix("out:") == Some(&p.name));
-            if !same {
-                return Err(RecordError::Format {
-                    file: lp,
-                    line: 1,
-                    reason: "columns do not match the recorded model's ports".into(),
-                });
-            }
-            continue;
+            check_header(&lp, line, replay.model.as_ref())?;
+        } else if let Some(m) = replay.row(dir, &lp, li + 1, line)? {
+            return Ok(Verified {
+                cycles: replay.cycles,
+                first_mismatch: Some(m),
+            });
         }
+    }
+    if meta.value["last_cycle"].as_u64() != Some(replay.expect_cycle - 1) {
+        return Err(meta.err(format!(
+            "`last_cycle` = {}, loop.csv ends at cycle {}",
+            meta.value["last_cycle"],
+            replay.expect_cycle - 1
+        )));
+    }
+    Ok(Verified {
+        cycles: replay.cycles,
+        first_mismatch: None,
+    })
+}
+
+/// A record's `meta.json`.
+struct Meta {
+    path: std::path::PathBuf,
+    value: serde_json::Value,
+}
+
+impl Meta {
+    fn read(dir: &Path) -> Result<Self, RecordError> {
+        let path = dir.join("meta.json");
+        let text = std::fs::read_to_string(&path).map_err(io(&path))?;
+        let value: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| RecordError::Format {
+                file: path.clone(),
+                line: e.line(),
+                reason: e.to_string(),
+            })?;
+        let meta = Self { path, value };
+        if meta.value["format"] != LOOP_FORMAT {
+            return Err(meta.err(format!(
+                "format {}: this leafhil reads \"{LOOP_FORMAT}\"",
+                meta.value["format"]
+            )));
+        }
+        Ok(meta)
+    }
+
+    fn err(&self, reason: String) -> RecordError {
+        RecordError::Format {
+            file: self.path.clone(),
+            line: 1,
+            reason,
+        }
+    }
+
+    fn uint(&self, k: &str) -> Result<u64, RecordError> {
+        self.value[k].as_u64().ok_or_else(|| {
+            self.err(format!(
+                "`{k}` = {}: must be a whole number ≥ 0",
+                self.value[k]
+            ))
+        })
+    }
+
+    /// Finalised: `rows` is written at the end of a run.
+    fn finalised(&self) -> bool {
+        self.value.get("rows").is_some()
+    }
+
+    /// A finalised record that dropped rows, failed a write or is not complete is refused.
+    fn check_complete(&self) -> Result<(), RecordError> {
+        if !self.finalised() {
+            return Ok(());
+        }
+        let dropped = self.uint("dropped")?;
+        if dropped > 0 {
+            return Err(self.err(format!(
+                "incomplete: {dropped} rows were dropped while recording (the real-time \
+                 recorder could not keep up); this record cannot be verified"
+            )));
+        }
+        if let Some(e) = self.value["write_error"].as_str() {
+            return Err(self.err(format!("incomplete: a write failed while recording: {e}")));
+        }
+        if self.value["complete"] != true {
+            return Err(self.err(format!(
+                "`complete` = {}: the record is incomplete",
+                self.value["complete"]
+            )));
+        }
+        Ok(())
+    }
+
+    /// `loop.csv` (its bytes and text) is what `meta.json` says was written: finalised, the
+    /// digest, the row count, not empty.
+    fn check_rows(&self, lp: &Path, bytes: &[u8], text: &str) -> Result<(), RecordError> {
+        let counted = text.lines().count().saturating_sub(1);
+        let last_in_file = text
+            .lines()
+            .skip(1)
+            .filter_map(|l| l.split(',').next()?.parse::<u64>().ok())
+            .last();
+        if !self.finalised() {
+            return Err(self.err(format!(
+                "the record was never finalised (a killed run): truncated at cycle {} after \
+                 {counted} rows",
+                last_in_file.map_or("-".to_string(), |c| c.to_string())
+            )));
+        }
+        let rows = self.uint("rows")?;
+        if self.value["sha256"].as_str() != Some(hex(&Sha256::digest(bytes)).as_str()) {
+            return Err(RecordError::Format {
+                file: lp.to_path_buf(),
+                line: 1,
+                reason: format!(
+                    "SHA-256 differs from meta.json: loop.csv was changed or cut after \
+                     recording ({counted} rows on disk, {rows} recorded{})",
+                    last_in_file.map_or(String::new(), |c| format!(", the last at cycle {c}"))
+                ),
+            });
+        }
+        if counted as u64 != rows {
+            return Err(self.err(format!("{rows} rows recorded, {counted} in loop.csv")));
+        }
+        if rows == 0 {
+            return Err(self.err("the record holds no cycles: there is nothing to verify".into()));
+        }
+        Ok(())
+    }
+}
+
+fn load_model(path: &Path) -> Result<Box<dyn Model>, RecordError> {
+    Ok(crate::config::load(path)
+        .map_err(|e| RecordError::Model(e.to_string()))?
+        .into_model())
+}
+
+/// `loop.csv`'s header names the model's ports: `cycle,t_ns,in:…,out:…`.
+fn check_header(lp: &Path, line: &str, model: &dyn Model) -> Result<(), RecordError> {
+    let (ni, no) = (model.inputs().len(), model.outputs().len());
+    let cols: Vec<&str> = line.split(',').collect();
+    let same = cols.len() == 2 + ni + no
+        && cols[..2] == ["cycle", "t_ns"]
+        && cols[2..2 + ni]
+            .iter()
+            .zip(model.inputs())
+            .all(|(c, p)| c.strip_prefix("in:") == Some(&p.name))
+        && cols[2 + ni..]
+            .iter()
+            .zip(model.outputs())
+            .all(|(c, p)| c.strip_prefix("out:") == Some(&p.name));
+    if same {
+        Ok(())
+    } else {
+        Err(RecordError::Format {
+            file: lp.to_path_buf(),
+            line: 1,
+            reason: "columns do not match the recorded model's ports".into(),
+        })
+    }
+}
+
+/// The replay of a record's rows: the model, its events, the row buffers, where it is.
+struct Replay {
+    model: Box<dyn Model>,
+    events: Vec<Event>,
+    next_event: usize,
+    inp: Vec<f64>,
+    rec: Vec<f64>,
+    out: Vec<f64>,
+    cycles: u64,
+    expect_cycle: u64,
+    last_t: Option<u64>,
+}
+
+impl Replay {
+    fn new(model: Box<dyn Model>, events: Vec<Event>, first: u64) -> Self {
+        let (ni, no) = (model.inputs().len(), model.outputs().len());
+        Self {
+            model,
+            events,
+            next_event: 0,
+            inp: vec![0.0; ni],
+            rec: vec![0.0; no],
+            out: vec![0.0; no],
+            cycles: 0,
+            expect_cycle: first,
+            last_t: None,
+        }
+    }
+
+    /// One row (`line` of `loop.csv`, 1-based `n`): parsed and checked, its cycle's events
+    /// applied, the model stepped; the first output that differs, if one does.
+    fn row(
+        &mut self,
+        dir: &Path,
+        lp: &Path,
+        n: usize,
+        line: &str,
+    ) -> Result<Option<Mismatch>, RecordError> {
+        let cycle = self.parse(lp, n, line)?;
+        self.apply_events(dir, cycle)?;
+        self.model.step(&self.inp, &mut self.out);
+        for (j, (a, b)) in self.rec.iter().zip(&self.out).enumerate() {
+            if a.to_bits() != b.to_bits() {
+                return Ok(Some(Mismatch {
+                    cycle,
+                    output: self.model.outputs()[j].name.clone(),
+                    recorded: *a,
+                    recomputed: *b,
+                }));
+            }
+        }
+        self.cycles += 1;
+        Ok(None)
+    }
+
+    /// Reads a row into the input and recorded-output buffers; its cycle.
+    fn parse(&mut self, lp: &Path, n: usize, line: &str) -> Result<u64, RecordError> {
         let bad = |reason: String| RecordError::Format {
-            file: lp.clone(),
-            line: li + 1,
+            file: lp.to_path_buf(),
+            line: n,
             reason,
         };
+        let width = 2 + self.inp.len() + self.rec.len();
         let fields: Vec<&str> = line.split(',').collect();
-        if fields.len() != 2 + ni + no {
+        if fields.len() != width {
             return Err(bad(format!(
-                "{} values, the header has {}",
-                fields.len(),
-                2 + ni + no
+                "{} values, the header has {width}",
+                fields.len()
             )));
         }
         let cycle: u64 = fields[0]
             .parse()
             .map_err(|_| bad(format!("bad cycle number `{}`", fields[0])))?;
-        if cycle != expect_cycle {
+        if cycle != self.expect_cycle {
             return Err(bad(format!(
-                "cycle {cycle} where cycle {expect_cycle} follows"
+                "cycle {cycle} where cycle {} follows",
+                self.expect_cycle
             )));
         }
-        expect_cycle += 1;
+        self.expect_cycle += 1;
         let t_ns: u64 = fields[1]
             .parse()
             .map_err(|_| bad(format!("bad deadline time `{}`", fields[1])))?;
-        if last_t.is_some_and(|p| t_ns <= p) {
-            return Err(bad(format!(
-                "deadline {t_ns} ns does not follow {} ns",
-                last_t.unwrap_or(0)
-            )));
+        if let Some(p) = self.last_t.filter(|p| t_ns <= *p) {
+            return Err(bad(format!("deadline {t_ns} ns does not follow {p} ns")));
         }
-        last_t = Some(t_ns);
-        for (slot, t) in inp.iter_mut().chain(rec.iter_mut()).zip(&fields[2..]) {
+        self.last_t = Some(t_ns);
+        for (slot, t) in self
+            .inp
+            .iter_mut()
+            .chain(self.rec.iter_mut())
+            .zip(&fields[2..])
+        {
             *slot = t
                 .parse()
                 .map_err(|_| bad(format!("`{t}` is not a number")))?;
         }
-        // The live-tuning changes this cycle's step first saw, as the loop applied them.
-        while let Some(e) = events.get(next_event).filter(|e| e.cycle == cycle) {
-            if e.index == usize::MAX {
-                // A rebuilt model took over at this cycle: the record keeps its config.
-                let mp = dir.join(format!("model_{}.toml", e.old as u32));
-                let next = crate::config::load(&mp)
-                    .map_err(|e| RecordError::Model(e.to_string()))?
-                    .into_model();
-                let same = |a: &[Port], b: &[Port]| {
-                    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.name == y.name)
-                };
-                if !same(next.inputs(), model.inputs()) || !same(next.outputs(), model.outputs()) {
-                    return Err(RecordError::Format {
-                        file: mp,
-                        line: 1,
-                        reason: "its ports are not the recorded model's".into(),
-                    });
+        Ok(cycle)
+    }
+
+    /// The live-tuning changes and model swaps this cycle's step first saw, as the loop
+    /// applied them.
+    fn apply_events(&mut self, dir: &Path, cycle: u64) -> Result<(), RecordError> {
+        while let Some(e) = self
+            .events
+            .get(self.next_event)
+            .filter(|e| e.cycle == cycle)
+        {
+            let bad = |reason: String| RecordError::Format {
+                file: dir.join("events.csv"),
+                line: e.line,
+                reason,
+            };
+            match e.change {
+                Change::Swap { model } => {
+                    // A rebuilt model took over at this cycle: the record keeps its config.
+                    let mp = dir.join(format!("model_{model}.toml"));
+                    let next = load_model(&mp)?;
+                    let same = |a: &[Port], b: &[Port]| {
+                        a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.name == y.name)
+                    };
+                    if !same(next.inputs(), self.model.inputs())
+                        || !same(next.outputs(), self.model.outputs())
+                    {
+                        return Err(RecordError::Format {
+                            file: mp,
+                            line: 1,
+                            reason: "its ports are not the recorded model's".into(),
+                        });
+                    }
+                    self.model = next;
                 }
-                model = next;
-                next_event += 1;
-                continue;
+                Change::Tune { index, old, new } => {
+                    let was = self.model.set_tunable(index, new).map_err(|why| {
+                        bad(format!(
+                            "`{}` = {new}: the model refuses it ({why:?})",
+                            e.name
+                        ))
+                    })?;
+                    if was.to_bits() != old.to_bits() {
+                        return Err(bad(format!(
+                            "`{}` was {was} before cycle {cycle} when replayed, {old} when \
+                             recorded",
+                            e.name
+                        )));
+                    }
+                }
             }
-            let old = model
-                .set_tunable(e.index, e.new)
-                .map_err(|why| RecordError::Format {
-                    file: dir.join("events.csv"),
-                    line: e.line,
-                    reason: format!("`{}` = {}: the model refuses it ({why:?})", e.name, e.new),
-                })?;
-            if old.to_bits() != e.old.to_bits() {
-                return Err(RecordError::Format {
-                    file: dir.join("events.csv"),
-                    line: e.line,
-                    reason: format!(
-                        "`{}` was {old} before cycle {cycle} when replayed, {} when recorded",
-                        e.name, e.old
-                    ),
-                });
-            }
-            next_event += 1;
+            self.next_event += 1;
         }
-        model.step(&inp, &mut out);
-        for (j, (a, b)) in rec.iter().zip(&out).enumerate() {
-            if a.to_bits() != b.to_bits() {
-                return Ok(Verified {
-                    cycles,
-                    first_mismatch: Some(Mismatch {
-                        cycle,
-                        output: model.outputs()[j].name.clone(),
-                        recorded: *a,
-                        recomputed: *b,
-                    }),
-                });
-            }
-        }
-        cycles += 1;
+        Ok(())
     }
-    if rows > 0 && meta["last_cycle"].as_u64() != Some(expect_cycle - 1) {
-        return Err(meta_err(format!(
-            "`last_cycle` = {}, loop.csv ends at cycle {}",
-            meta["last_cycle"],
-            expect_cycle - 1
-        )));
-    }
-    Ok(Verified {
-        cycles,
-        first_mismatch: None,
-    })
 }
 
-/// One live-tuning event of a record.
+/// One event of a record that the model saw: a live-tuning change or a model swap.
 struct Event {
+    /// Its line of `events.csv`.
     line: usize,
+    /// The cycle whose step first saw it.
     cycle: u64,
+    /// The tunable's name (`model.swap` for a swap).
     name: String,
-    index: usize,
-    old: f64,
-    new: f64,
+    change: Change,
+}
+
+/// What an event changed.
+#[derive(Clone, Copy)]
+enum Change {
+    /// Tunable `index` from `old` to `new`.
+    Tune { index: usize, old: f64, new: f64 },
+    /// A rebuilt model (its config `model_<id>.toml`) took over.
+    Swap { model: u32 },
 }
 
 /// `events.csv` (absent in records made before live tuning: no events), in cycle order, each
@@ -331,9 +442,7 @@ fn read_events(
                 line: li + 1,
                 cycle,
                 name: f[1].to_string(),
-                index: usize::MAX,
-                old: f64::from(id),
-                new: 0.0,
+                change: Change::Swap { model: id },
             });
             continue;
         }
@@ -353,9 +462,7 @@ fn read_events(
             line: li + 1,
             cycle,
             name: f[1].to_string(),
-            index,
-            old,
-            new,
+            change: Change::Tune { index, old, new },
         });
     }
     let faults = text
