@@ -83,7 +83,16 @@ fn bench(c: &mut Criterion) {
     let mut rv = vec![0.0; reals.len()];
     let iv: Vec<i32> = ints
         .iter()
-        .map(|&vr| layout.var(vr).unwrap().start as i32)
+        .map(|&vr| {
+            let start = layout.var(vr).unwrap().start;
+            assert!(start.fract() == 0.0 && start.abs() <= f64::from(i32::MAX));
+            #[expect(
+                clippy::cast_possible_truncation,
+                reason = "whole and in range: checked"
+            )]
+            let i = start as i32;
+            i
+        })
         .collect();
     let mut ov = vec![0.0; outs.len()];
     let mut n = 0u64;

@@ -22,13 +22,16 @@ const CHANNELS: usize = 36;
 fn blf_file() -> Vec<u8> {
     let mut w = blf::Writer::new(Cursor::new(Vec::new()), 1_797_285_806_000).unwrap();
     for i in 0..FRAMES {
-        let d = (i as u32).wrapping_mul(2_654_435_761).to_le_bytes();
+        let d = u32::try_from(i)
+            .unwrap()
+            .wrapping_mul(2_654_435_761)
+            .to_le_bytes();
         let m = blf::CanMessage::new(
             i * 500_000,
             1,
             (0x100 + (i % 4) as u32, false),
             false,
-            &[d[0], d[1], d[2], d[3], 0, 0, 0, i as u8],
+            &[d[0], d[1], d[2], d[3], 0, 0, 0, i.to_le_bytes()[0]],
         )
         .unwrap();
         w.push(&m).unwrap();

@@ -17,7 +17,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // Allocated once, before the loop; the step itself never allocates.
     let mut input = model.default_inputs();
     let mut output = vec![0.0; model.outputs().len()];
-    let steps = (2.0 / dt).round() as u64;
+    let steps = leafhil::num::ticks(2.0, dt);
     for k in 0..steps {
         let t = k as f64 * dt;
         input[z] = 20.0 * (std::f64::consts::TAU * t).sin();

@@ -38,7 +38,9 @@ fn random_value(s: &Signal, rng: &mut TestRng) -> f64 {
             };
             let raw = (lo + (hi - lo) * unit(rng) - s.offset) / s.factor;
             let raw = if s.value_type == ValueType::Float32 {
-                raw as f32 as f64
+                #[expect(clippy::cast_possible_truncation, reason = "a float32 signal's value")]
+                let single = raw as f32;
+                f64::from(single)
             } else {
                 raw
             };
@@ -50,8 +52,12 @@ fn random_value(s: &Signal, rng: &mut TestRng) -> f64 {
             let (rlo, rhi) = (rlo.max(-(1 << 52)), rhi.min(1 << 52));
             let (mut lo, mut hi) = (rlo, rhi);
             if s.min < s.max {
-                let a = ((s.min - s.offset) / s.factor).ceil() as i128;
-                let b = ((s.max - s.offset) / s.factor).floor() as i128;
+                // Saturating float-to-int, as Rust's `as` is: clamped to ±2⁵² below.
+                #[expect(clippy::cast_possible_truncation, reason = "saturating, clamped after")]
+                let (a, b) = (
+                    ((s.min - s.offset) / s.factor).ceil() as i128,
+                    ((s.max - s.offset) / s.factor).floor() as i128,
+                );
                 let (a, b) = (a.min(b), a.max(b));
                 lo = lo.max(a);
                 hi = hi.min(b);
@@ -59,8 +65,8 @@ fn random_value(s: &Signal, rng: &mut TestRng) -> f64 {
             if lo > hi {
                 return s.offset;
             }
-            let span = (hi - lo) as u128 + 1;
-            let raw = lo + ((rng.next_u64() as u128) % span) as i128;
+            let span = u128::try_from(hi - lo).unwrap() + 1;
+            let raw = lo + i128::try_from(u128::from(rng.next_u64()) % span).unwrap();
             raw as f64 * s.factor + s.offset
         }
     }

@@ -91,10 +91,9 @@ fn rpc3_files_files_read_by_name_and_through_a_map() {
     let (mut t, _) = load_rpc3(&f, None, &PORTS, 2e-3).unwrap();
     t.at(75, &mut cmd);
     let t75 = 75.0 * 2e-3;
-    assert_eq!(
-        cmd[0],
-        f64::from((10.0 * (2.0 * std::f64::consts::PI * t75).sin()) as f32)
-    );
+    #[expect(clippy::cast_possible_truncation, reason = "a float32 channel's value")]
+    let single = (10.0 * (2.0 * std::f64::consts::PI * t75).sin()) as f32;
+    assert_eq!(cmd[0], f64::from(single));
 }
 
 #[test]

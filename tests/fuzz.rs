@@ -48,7 +48,7 @@ struct Rng(TestRng);
 
 impl Rng {
     fn below(&mut self, n: usize) -> usize {
-        (self.0.next_u64() % n.max(1) as u64) as usize
+        usize::try_from(self.0.next_u64() % n.max(1) as u64).unwrap()
     }
 }
 
@@ -125,7 +125,7 @@ fn mutate(text: &str, r: &mut Rng) -> String {
             6 => {
                 // Flip an ASCII byte to another printable one.
                 if s.as_bytes()[at].is_ascii() {
-                    let c = (b' ' + r.below(95) as u8) as char;
+                    let c = char::from(b' ' + u8::try_from(r.below(95)).unwrap());
                     s.replace_range(at..at + 1, &c.to_string());
                 }
             }
@@ -546,7 +546,9 @@ fn mutate_bytes(b: &[u8], r: &mut Rng) -> Vec<u8> {
             }
             2 => v.truncate(at),
             3 => {
-                let junk: Vec<u8> = (0..1 + r.below(16)).map(|_| r.below(256) as u8).collect();
+                let junk: Vec<u8> = (0..1 + r.below(16))
+                    .map(|_| u8::try_from(r.below(256)).unwrap())
+                    .collect();
                 v.splice(at..at, junk);
             }
             4 => {
@@ -572,7 +574,7 @@ fn bin_entries() -> Vec<(&'static str, BinEntry, Vec<Vec<u8>>, usize)> {
         leafhil_formats::blf::Writer::new(std::io::Cursor::new(Vec::new()), 1_797_285_806_000)
             .unwrap();
     for i in 0..40u64 {
-        let data = vec![i as u8; if i % 2 == 0 { 8 } else { 24 }];
+        let data = vec![u8::try_from(i).unwrap(); if i % 2 == 0 { 8 } else { 24 }];
         let m = leafhil_formats::blf::CanMessage::new(
             i * 1_000_000,
             1,

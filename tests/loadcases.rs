@@ -105,7 +105,7 @@ fn k3_winds_the_spring_up_with_a_bounded_vertical_force_change() {
         assert!((row[0] - 50_000.0).abs() <= 6_000.0, "Fz {}", row[0]);
     }
     // Braking (negative force) and drive torque (positive) wind up in opposite directions.
-    let at = |t: f64| &seen[(t * 1000.0) as usize];
+    let at = |t: f64| &seen[leafhil::num::saturating_usize(t * 1000.0)];
     assert!(
         at(2.5)[1].signum() != at(5.0)[1].signum(),
         "{} vs {}",
@@ -118,7 +118,7 @@ fn k3_winds_the_spring_up_with_a_bounded_vertical_force_change() {
 #[test]
 fn k8_moves_the_axle_laterally_with_symmetric_forces() {
     let (s, seen) = run_case(8, None, &["y.y_mm", "y.fy_n", "z.fz_n"]);
-    let at = |t: f64| &seen[(t * 1000.0) as usize];
+    let at = |t: f64| &seen[leafhil::num::saturating_usize(t * 1000.0)];
     let (plus, minus) = (at(1.5), at(4.5));
     assert!((plus[1] - 15_000.0).abs() < 1.0 && (minus[1] + 15_000.0).abs() < 1.0);
     assert!(plus[0] > 0.5, "moves laterally: {} mm", plus[0]);
@@ -175,7 +175,7 @@ fn recorded_traces_read_back_identically() {
     let again: String = lines
         .iter()
         .map(|l| {
-            let us = (l.t_s * 1e6).round() as u64;
+            let us = leafhil::num::saturating_u64((l.t_s * 1e6).round());
             format!(
                 "({}.{:06}) vcan0 {}\n",
                 us / 1_000_000,

@@ -189,7 +189,7 @@ fn a_tapped_tuned_and_faulted_loop_allocates_nothing() {
             seen = r.latest().seq;
         }
         if k % 600 == 100 {
-            let kind = kinds[(k / 600) as usize % kinds.len()];
+            let kind = kinds[usize::try_from(k / 600).unwrap() % kinds.len()];
             let _ = fault_tx.try_send(FaultCommand::Inject(FaultRequest {
                 kind,
                 tx: 1,

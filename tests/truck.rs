@@ -159,7 +159,7 @@ fn the_road_profile_is_iso_8608_class_d() {
     let gd0 = road::class_gd0('D').unwrap();
     let p = RoadProfile::new(gd0, 2000, 7);
     let (len, dx) = (1000.0, 0.1);
-    let n = (len / dx) as usize;
+    let n = leafhil::num::saturating_usize(len / dx);
     let z: Vec<f64> = (0..n).map(|i| p.height(i as f64 * dx, 1.0, 0.0)).collect();
     let mut checked = 0;
     for (lo, hi) in [
@@ -170,7 +170,10 @@ fn the_road_profile_is_iso_8608_class_d() {
         (0.5, 1.0),
         (1.0, 2.0),
     ] {
-        let (k0, k1) = ((lo * len) as usize, (hi * len) as usize);
+        let (k0, k1) = (
+            leafhil::num::saturating_usize(lo * len),
+            leafhil::num::saturating_usize(hi * len),
+        );
         let mut power = 0.0;
         for k in k0..k1 {
             // One-sided PSD estimate at n_k = k/L: 2·|X_k|²·dx/N.

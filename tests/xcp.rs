@@ -61,7 +61,7 @@ impl Master {
     }
 
     fn ask(&mut self, p: &[u8]) -> Vec<u8> {
-        let mut d = (p.len() as u16).to_le_bytes().to_vec();
+        let mut d = u16::try_from(p.len()).unwrap().to_le_bytes().to_vec();
         d.extend_from_slice(&self.ctr.to_le_bytes());
         d.extend_from_slice(p);
         self.ctr += 1;

@@ -281,7 +281,7 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
                 if let Some((w, _)) = tap.as_mut().filter(|(w, _)| w.due(k)) {
                     w.publish(|s| {
                         s.cycle = k;
-                        s.t_ns = (k as f64 * rig.dt * 1e9) as u64;
+                        s.t_ns = leafhil::num::saturating_u64(k as f64 * rig.dt * 1e9);
                         // A code no state has reads as FAULT, never as a benign state.
                         s.state = rig
                             .watch

@@ -333,7 +333,9 @@ fn spawn_sine_rig(
 fn duration_ns(duration_s: Option<f64>) -> anyhow::Result<Option<u64>> {
     match duration_s {
         None => Ok(None),
-        Some(d) if d.is_finite() && d > 0.0 && d <= 1e8 => Ok(Some((d * 1e9).round() as u64)),
+        Some(d) if d.is_finite() && d > 0.0 && d <= 1e8 => {
+            Ok(Some(leafhil::num::saturating_u64((d * 1e9).round())))
+        }
         Some(d) => anyhow::bail!("--duration {d}: must be a number of seconds > 0 and ≤ 1e8"),
     }
 }

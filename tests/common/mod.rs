@@ -442,7 +442,11 @@ pub fn daq_matches_record(v: &serde_json::Value, rec: &Path, every: u64) -> usiz
     let t0 = v["first_raw_us"].as_u64().expect("a first DTO") * 1000;
     let picks: Vec<usize> = v["columns"]
         .as_array()
-        .map(|c| c.iter().map(|x| x.as_u64().unwrap() as usize).collect())
+        .map(|c| {
+            c.iter()
+                .map(|x| usize::try_from(x.as_u64().unwrap()).unwrap())
+                .collect()
+        })
         .unwrap_or_default();
     let samples = v["ports"].as_array().unwrap();
     assert!(!samples.is_empty(), "no samples");
@@ -478,7 +482,7 @@ pub fn daq_matches_record(v: &serde_json::Value, rec: &Path, every: u64) -> usiz
         .as_array()
         .unwrap()
         .iter()
-        .map(|s| f64::from_bits(s[1].as_u64().unwrap()) as u64)
+        .map(|s| leafhil::num::saturating_u64(f64::from_bits(s[1].as_u64().unwrap())))
         .collect();
     assert!(!dec.is_empty() && dec[0].is_multiple_of(10), "{dec:?}");
     assert!(

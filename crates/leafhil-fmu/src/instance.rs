@@ -301,11 +301,7 @@ impl Instance {
             )));
         }
         // At most 2^32 steps per call: a bound on one call's work, far past any real step.
-        let n = if n < 4_294_967_296.0 {
-            n as u64
-        } else {
-            u64::from(u32::MAX)
-        };
+        let n = u64::from(leafhil_model::num::saturating_u32(n));
         for _ in 0..n {
             let st = self.model.step(&self.input, &mut self.output);
             self.steps += 1;

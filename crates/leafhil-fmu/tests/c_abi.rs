@@ -153,7 +153,7 @@ fn the_checked_in_record_replays_bit_for_bit_through_fmi3_and_fmi2() {
             &rows,
             |vr, int, x| {
                 if int {
-                    fmi3::fmi3SetInt32(c, &vr, 1, &(x as i32), 1)
+                    fmi3::fmi3SetInt32(c, &vr, 1, &as_int(x), 1)
                 } else {
                     fmi3::fmi3SetFloat64(c, &vr, 1, &x, 1)
                 }
@@ -182,7 +182,7 @@ fn the_checked_in_record_replays_bit_for_bit_through_fmi3_and_fmi2() {
             &rows,
             |vr, int, x| {
                 if int {
-                    fmi2::fmi2SetInteger(c, &vr, 1, &(x as c_int))
+                    fmi2::fmi2SetInteger(c, &vr, 1, &as_int(x))
                 } else {
                     fmi2::fmi2SetReal(c, &vr, 1, &x)
                 }
@@ -236,7 +236,7 @@ fn two_instances_keep_apart_and_reset_starts_over() {
         assert_eq!(fmi3::fmi3SetFloat64(a, &z, 1, &20.0, 1), fmi3::OK);
     }
     for (k, want) in first.iter().enumerate() {
-        assert_eq!(step(a, k as u32), fmi3::OK);
+        assert_eq!(step(a, u32::try_from(k).unwrap()), fmi3::OK);
         assert_eq!(get(a).to_bits(), want.to_bits(), "step {k} after reset");
     }
     // SAFETY: as an importer must: the instance comes from this test's instantiate and is freed once; every array is a live local of the length passed.
@@ -331,4 +331,15 @@ fn misuse_gets_the_standards_status_and_a_logged_reason() {
     unsafe {
         fmi3::fmi3FreeInstance(c);
     }
+}
+
+/// An integer variable's value as the record holds it (a whole f64), exactly.
+fn as_int(x: f64) -> i32 {
+    assert!(x.fract() == 0.0 && x.abs() <= f64::from(i32::MAX), "{x}");
+    #[expect(
+        clippy::cast_possible_truncation,
+        reason = "whole and in range: checked above"
+    )]
+    let i = x as i32;
+    i
 }

@@ -9,7 +9,6 @@
 //! streams too and patches its header's counts at the end. Readers never panic on input:
 //! the fuzz harness feeds them garbage.
 
-#![deny(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
 #![forbid(unsafe_code)]
 
 pub mod blf;

@@ -267,7 +267,7 @@ pub fn friction_loop(
     dt: f64,
 ) -> Result<Hysteresis, String> {
     s.reset();
-    let per = (1.0 / (freq * dt)).round().max(8.0) as usize;
+    let per = crate::num::saturating_usize((1.0 / (freq * dt)).round().max(8.0));
     let mut input = s.default_inputs();
     let mut output = vec![0.0; s.outputs().len()];
     let zi = s.input_index("z.z_mm").ok_or("no z.z_mm port")?;

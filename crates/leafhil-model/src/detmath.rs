@@ -79,9 +79,18 @@ pub fn exp(x: f64) -> f64 {
     let m = (ki - j) >> N.trailing_zeros();
     // e^r − 1 to degree 5: the rest is below r⁶/720 < 4e-17.
     let p = r + r * r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0))));
+    #[expect(
+        clippy::cast_possible_truncation,
+        clippy::cast_sign_loss,
+        reason = "j = ki & 63 is in 0 … 63"
+    )]
     let t = TABLE[j as usize];
     let y = t + t * p;
     // 2^m for m in −1022 … 1023: x > −708 and x ≤ 709.7 keep it there.
+    #[expect(
+        clippy::cast_sign_loss,
+        reason = "m + 1023 is in 1 … 2046 by the bounds on x"
+    )]
     let scale = f64::from_bits(((m + 1023) as u64) << 52);
     y * scale
 }

@@ -355,7 +355,7 @@ impl Model for Bogie {
         }
     }
     fn step_ns(&self) -> u64 {
-        (self.dt * 1e9).round() as u64
+        crate::num::saturating_u64((self.dt * 1e9).round())
     }
     fn reset(&mut self) {
         for f in self.friction.iter_mut().flatten() {

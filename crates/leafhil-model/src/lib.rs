@@ -26,6 +26,7 @@ pub mod equalizer;
 pub mod friction;
 pub mod half;
 pub mod linalg;
+pub mod num;
 pub mod param;
 pub mod ports;
 pub mod spring;

@@ -1129,7 +1129,7 @@ impl Model for LeafSpring {
         }
     }
     fn step_ns(&self) -> u64 {
-        (self.dt * 1e9).round() as u64
+        crate::num::saturating_u64((self.dt * 1e9).round())
     }
     fn tunables(&self) -> Vec<super::Tunable> {
         self.tune

@@ -38,7 +38,7 @@ pub fn open_bounded(path: &Path, limit: u64) -> std::io::Result<std::fs::File> {
 pub fn read_bounded(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {
     let f = open_bounded(path, limit)?;
     let meta = f.metadata()?;
-    let mut bytes = Vec::with_capacity(meta.len() as usize);
+    let mut bytes = Vec::with_capacity(usize::try_from(meta.len().min(limit)).unwrap_or(0));
     // `take`: a file that grows while it is read still stops at the limit.
     f.take(limit + 1).read_to_end(&mut bytes)?;
     if bytes.len() as u64 > limit {

@@ -13,7 +13,7 @@ pub use leafhil_model as model;
 pub mod can;
 pub mod config;
 pub(crate) mod files;
-pub mod num;
+pub use leafhil_model::num;
 pub mod replay;
 pub mod rt;
 pub mod xcp;

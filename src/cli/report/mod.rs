@@ -370,7 +370,10 @@ pub fn write(record: &Path, out: &Path) -> Result<Vec<CaseStats>, ReportError> {
                 .as_array()
                 .map(|a| {
                     a.iter()
-                        .filter_map(|p| Some((p[0].as_u64()? as u32, p[1].as_u64()? as u32)))
+                        .filter_map(|p| {
+                            let at = |i: usize| u32::try_from(p[i].as_u64()?).ok();
+                            Some((at(0)?, at(1)?))
+                        })
                         .collect()
                 })
                 .unwrap_or_default();

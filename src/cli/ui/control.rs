@@ -39,7 +39,8 @@ pub(super) fn control(sh: &Shared, mut req: tiny_http::Request, path: &str) {
         .iter()
         .find(|h| h.field.equiv("X-Leafhil-Who"))
         .and_then(|h| WHO.iter().position(|w| *w == h.value.as_str()))
-        .unwrap_or(0) as u8;
+        .and_then(|i| u8::try_from(i).ok())
+        .unwrap_or(0);
     let mut body = String::new();
     let limit = if path == "/api/model" { 1 << 20 } else { 4096 };
     if std::io::Read::read_to_string(&mut std::io::Read::take(req.as_reader(), limit), &mut body)
@@ -117,7 +118,7 @@ pub(super) fn swap(sh: &Shared, req: tiny_http::Request, text: &str, who: u8) {
             ),
         );
     }
-    let id = sh.next_model.fetch_add(1, Ordering::SeqCst) as u32;
+    let id = u32::try_from(sh.next_model.fetch_add(1, Ordering::SeqCst)).unwrap_or(u32::MAX);
     if let Some(dir) = &sh.meta.record_dir {
         let p = dir.join(format!("model_{id}.toml"));
         if let Err(e) = std::fs::write(&p, text) {
@@ -199,9 +200,9 @@ pub(super) fn inject(
         }
         let cycles = match b["duration_s"].as_f64() {
             None => None,
-            Some(d) if d.is_finite() && d > 0.0 && d <= 1e6 => {
-                Some(((d * 1e9 / sh.meta.period_ns as f64).round() as u64).max(1))
-            }
+            Some(d) if d.is_finite() && d > 0.0 && d <= 1e6 => Some(
+                leafhil::num::saturating_u64((d * 1e9 / sh.meta.period_ns as f64).round()).max(1),
+            ),
             Some(d) => {
                 return error(
                     req,

@@ -50,7 +50,7 @@ pub(super) fn build_parts(
     parts: &[PartConfig],
     dt: f64,
 ) -> Result<Vec<(String, Built)>, ConfigError> {
-    let step_ns = (dt * 1e9).round() as u64;
+    let step_ns = crate::num::saturating_u64((dt * 1e9).round());
     let mut built = Vec::with_capacity(parts.len());
     for (i, p) in parts.iter().enumerate() {
         let (path, text) = part_text(src, i, p)?;

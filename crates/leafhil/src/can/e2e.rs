@@ -109,7 +109,7 @@ impl DataId {
                 len: 4,
             }
         } else {
-            let b = (id as u16).to_le_bytes();
+            let b = id.to_le_bytes();
             Self {
                 bytes: [b[0], b[1], 0, 0],
                 len: 2,
@@ -125,8 +125,8 @@ impl DataId {
 
 /// CRC-8 over the data ID bytes and the payload without the CRC byte.
 pub fn crc8(data_id: &DataId, payload: &[u8], crc_byte: usize) -> u8 {
-    // An 8-bit CRC fits its type; the cast only drops the u16 carrier's zero high byte.
-    Crc::Crc8.compute(data_id, payload, crc_byte) as u8
+    // An 8-bit CRC fits its type; only the u16 carrier's zero high byte is dropped.
+    Crc::Crc8.compute(data_id, payload, crc_byte).to_le_bytes()[0]
 }
 
 /// What the E2E check says of a received frame.

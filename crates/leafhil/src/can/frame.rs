@@ -1,8 +1,6 @@
 //! A small `Copy` CAN frame (classic or FD), like socketcan-rs's, with `embedded-can` and
 //! `TryFrom` conversions that say what was wrong.
 
-#![deny(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-
 use embedded_can::{ExtendedId, Id, StandardId};
 use thiserror::Error;
 

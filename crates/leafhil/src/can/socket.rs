@@ -188,7 +188,7 @@ fn recv_raw(fd: std::os::fd::RawFd) -> std::io::Result<RawRead> {
     if n < 0 {
         return Err(std::io::Error::last_os_error());
     }
-    out.len = n as usize;
+    out.len = usize::try_from(n).unwrap_or(0);
     // SAFETY: walking the control messages the kernel wrote into `ctrl`, each bounds-checked
     // by its own length before its payload is read.
     unsafe {
@@ -198,13 +198,11 @@ fn recv_raw(fd: std::os::fd::RawFd) -> std::io::Result<RawRead> {
             let data = libc::CMSG_DATA(c);
             if level == libc::SOL_SOCKET {
                 if typ == libc::SO_TIMESTAMPNS
-                    && len >= libc::CMSG_LEN(std::mem::size_of::<libc::timespec>() as u32) as usize
+                    && len >= cmsg_len(std::mem::size_of::<libc::timespec>())
                 {
                     let t = std::ptr::read_unaligned(data.cast::<libc::timespec>());
-                    out.ts_ns = (t.tv_sec.max(0) as u64)
-                        .saturating_mul(1_000_000_000)
-                        .saturating_add(t.tv_nsec.max(0) as u64);
-                } else if typ == SO_RXQ_OVFL && len >= libc::CMSG_LEN(4) as usize {
+                    out.ts_ns = crate::num::ns_of_timespec(t.tv_sec, t.tv_nsec);
+                } else if typ == SO_RXQ_OVFL && len >= cmsg_len(4) {
                     out.drops = Some(std::ptr::read_unaligned(data.cast::<u32>()));
                 }
             }
@@ -291,7 +289,9 @@ impl Bus for SocketCanBus {
             )
         } else {
             socketcan::Id::Standard(
-                socketcan::StandardId::new(frame.raw_id() as u16)
+                u16::try_from(frame.raw_id())
+                    .ok()
+                    .and_then(socketcan::StandardId::new)
                     .unwrap_or(socketcan::StandardId::ZERO),
             )
         };
@@ -436,4 +436,12 @@ impl Bus for SocketCanBus {
     fn name(&self) -> &str {
         &self.iface
     }
+}
+
+/// `CMSG_LEN` of a `payload`-byte control message, as the header's `usize` length.
+fn cmsg_len(payload: usize) -> usize {
+    // SAFETY: `CMSG_LEN` only does arithmetic on its argument (libc marks it
+    // `unsafe` because it is a C macro); it reads and writes no memory.
+    let len = unsafe { libc::CMSG_LEN(crate::num::clamp_u32(payload)) };
+    usize::try_from(len).unwrap_or(usize::MAX)
 }

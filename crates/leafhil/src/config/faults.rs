@@ -11,8 +11,6 @@
 //! # value = 5              # delay: periods (1…64); add_exec: µs (1…100000); stick: the value
 //! ```
 
-#![deny(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-
 use std::path::Path;
 
 use serde::Deserialize;

@@ -1,8 +1,6 @@
 //! The HIL config: which model, which DBC, how signals bind to ports, the watchdog and the
 //! real-time set-up. Paths are relative to the config file.
 
-#![deny(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;

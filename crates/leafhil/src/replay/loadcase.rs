@@ -2,8 +2,6 @@
 //! segments — hold, ramp, sine — on the rig's command ports, with the axis modes they need.
 //! Evaluated per tick, so a case is exact at any cycle and costs nothing to seek.
 
-#![deny(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-
 use std::path::Path;
 
 use serde::Deserialize;

@@ -167,7 +167,7 @@ impl Watch {
                     });
                 MessageWatch {
                     name,
-                    period: ((period_ms * 1e-3 / dt).round() as u64).max(1),
+                    period: crate::num::saturating_u64((period_ms * 1e-3 / dt).round()).max(1),
                     signals: vec![(0, 0, false); signal_names.len()],
                     signal_names,
                     ..MessageWatch::default()

@@ -148,7 +148,7 @@ pub const COLUMNS: [(&str, &str); 8] = [
 pub fn trace(spec: &RoadSpec) -> Vec<(f64, [f64; 8])> {
     let left = RoadProfile::new(spec.gd0, spec.harmonics, spec.seed);
     let right = RoadProfile::new(spec.gd0, spec.harmonics, spec.seed ^ 0xA5A5_5A5A_0F0F_F0F0);
-    let samples = (spec.duration / spec.dt).round() as usize;
+    let samples = crate::num::saturating_usize((spec.duration / spec.dt).round());
     let h = |p: &RoadProfile, x: f64| p.height(x, spec.speed, spec.body_hz) * 1e3;
     (0..=samples)
         .map(|k| {

@@ -3,8 +3,6 @@
 //! plays), Vector ASC and BLF — decoded through the DBC. Both become a [`Stimulus`] indexed by tick. Every error names the
 //! file and the line.
 
-#![deny(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-
 use std::path::{Path, PathBuf};
 
 use thiserror::Error;

@@ -61,7 +61,7 @@ impl Clock for MonotonicClock {
         };
         // SAFETY: a valid pointer to a timespec; CLOCK_MONOTONIC always exists on Linux.
         unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-        ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+        crate::num::ns_of_timespec(ts.tv_sec, ts.tv_nsec)
     }
 
     fn sleep_until(&self, deadline_ns: u64) {

@@ -93,7 +93,7 @@ impl Histogram {
         if self.n == 0 {
             return 0.0;
         }
-        let rank = ((q * self.n as f64).ceil() as u64).clamp(1, self.n);
+        let rank = crate::num::saturating_u64((q * self.n as f64).ceil()).clamp(1, self.n);
         let mut acc = 0u64;
         for (i, c) in self.counts.iter().enumerate() {
             acc += *c as u64;
@@ -128,7 +128,7 @@ impl Histogram {
             .iter()
             .enumerate()
             .filter(|(_, c)| **c > 0)
-            .map(|(i, c)| ((i + 1) as u32, *c))
+            .map(|(i, c)| (crate::num::clamp_u32(i + 1), *c))
             .collect()
     }
 }

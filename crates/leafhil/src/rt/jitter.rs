@@ -60,7 +60,7 @@ fn run(
     let every = (1_000_000_000 / period_ns.max(1)).max(1);
     let (mut max_lat, mut max_exec, mut overruns) = (0u64, 0u64, 0u64);
     // Wake latencies of the last second, for the progress line's percentiles.
-    let mut window: Vec<u64> = Vec::with_capacity(every as usize + 1);
+    let mut window: Vec<u64> = Vec::with_capacity(usize::try_from(every).unwrap_or(1000) + 1);
     // Poll rather than block: a blocked receiver would make the loop's every send a futex
     // wake-up (a syscall and an IPI from the real-time thread); polling costs the loop nothing.
     let mut batch = Vec::with_capacity(8192);
@@ -114,7 +114,7 @@ fn run(
                 let q = |p: f64| {
                     window
                         .get(
-                            ((window.len() as f64 * p) as usize)
+                            crate::num::saturating_usize(window.len() as f64 * p)
                                 .min(window.len().saturating_sub(1)),
                         )
                         .map_or(0.0, |v| *v as f64 / 1e3)

@@ -83,8 +83,7 @@ pub fn apply(s: &RtSetup) -> Vec<String> {
         }
         Err(e) => warn.push(format!("priority {} invalid: {e:?}", s.priority)),
     }
-    // SAFETY: sysconf with a constant name.
-    let ncpu = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) }.max(1) as usize;
+    let ncpu = online_cpus();
     let cpu = s.cpu.unwrap_or(ncpu - 1);
     if cpu >= ncpu {
         warn.push(format!(
@@ -107,10 +106,17 @@ pub fn apply(s: &RtSetup) -> Vec<String> {
     warn
 }
 
+/// The CPUs online (at least 1), as `sysconf` counts them: the whole machine, not this
+/// thread's affinity, so that a CPU named in the config is checked against what exists.
+fn online_cpus() -> usize {
+    // SAFETY: sysconf with a constant name.
+    let n = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) };
+    usize::try_from(n).unwrap_or(1).max(1)
+}
+
 /// The CPU the loop is pinned to under `s` (the last one unless configured), if it exists.
 pub fn loop_cpu(s: &RtSetup) -> Option<usize> {
-    // SAFETY: sysconf with a constant name.
-    let ncpu = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) }.max(1) as usize;
+    let ncpu = online_cpus();
     let cpu = s.cpu.unwrap_or(ncpu - 1);
     (cpu < ncpu && !s.disabled).then_some(cpu)
 }
@@ -119,15 +125,15 @@ pub fn loop_cpu(s: &RtSetup) -> Option<usize> {
 /// server). With one CPU there is nowhere else to go and nothing changes; returns whether
 /// the affinity was set.
 pub fn keep_off(cpu: usize) -> bool {
-    // SAFETY: sysconf with a constant name.
-    let ncpu = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) }.max(1) as usize;
+    let ncpu = online_cpus();
     if ncpu < 2 {
         return false;
     }
     // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET indexes inside it.
     unsafe {
         let mut set: libc::cpu_set_t = std::mem::zeroed();
-        for c in (0..ncpu.min(libc::CPU_SETSIZE as usize)).filter(|&c| c != cpu) {
+        let setsize = usize::try_from(libc::CPU_SETSIZE).unwrap_or(0);
+        for c in (0..ncpu.min(setsize)).filter(|&c| c != cpu) {
             libc::CPU_SET(c, &mut set);
         }
         libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0
@@ -143,5 +149,5 @@ pub fn thread_cpu_ns() -> u64 {
     };
     // SAFETY: a valid pointer to a timespec; the clock exists on every Linux.
     unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    (ts.tv_sec.max(0) as u64) * 1_000_000_000 + ts.tv_nsec.max(0) as u64
+    crate::num::ns_of_timespec(ts.tv_sec, ts.tv_nsec)
 }

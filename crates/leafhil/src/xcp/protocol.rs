@@ -411,7 +411,7 @@ impl Slave {
             return Err(ErrorCode::Generic);
         }
         self.seed = Some((resource, seed));
-        out.push(SEED_LEN as u8);
+        out.push(u8::try_from(SEED_LEN).unwrap_or(u8::MAX));
         out.extend_from_slice(&seed);
         Ok(())
     }
@@ -555,7 +555,7 @@ mod tests {
     fn setup() -> (Slave, Ram) {
         let mut ram = [0u8; 64];
         for (i, b) in ram.iter_mut().enumerate() {
-            *b = i as u8;
+            *b = u8::try_from(i).unwrap();
         }
         (slave(None), Ram(ram))
     }
@@ -605,8 +605,8 @@ mod tests {
         );
         // A wrong key: ERR_ACCESS_LOCKED, counted, and the session is over.
         let r = ask(&mut s, &mut m, &[cmd::GET_SEED, 0, RESOURCE_CALPAG]).unwrap();
-        assert_eq!(r[..2], [0xFF, SEED_LEN as u8]);
-        let mut bad = vec![cmd::UNLOCK, KEY_LEN as u8];
+        assert_eq!(r[..2], [0xFF, u8::try_from(SEED_LEN).unwrap()]);
+        let mut bad = vec![cmd::UNLOCK, u8::try_from(KEY_LEN).unwrap()];
         bad.extend_from_slice(&[0u8; KEY_LEN]);
         assert_eq!(ask(&mut s, &mut m, &bad).unwrap(), [0xFE, 0x25]);
         assert_eq!(s.unlock_refused, 1);
@@ -616,7 +616,7 @@ mod tests {
         let r = ask(&mut s, &mut m, &[cmd::GET_SEED, 0, RESOURCE_CALPAG]).unwrap();
         let seed = &r[2..];
         assert_eq!(seed.len(), SEED_LEN);
-        let mut good = vec![cmd::UNLOCK, KEY_LEN as u8];
+        let mut good = vec![cmd::UNLOCK, u8::try_from(KEY_LEN).unwrap()];
         good.extend_from_slice(&key_for(secret, seed));
         assert_eq!(ask(&mut s, &mut m, &good).unwrap(), [0xFF, 0x00]);
         assert_eq!(ask(&mut s, &mut m, &write).unwrap(), [0xFF]);
@@ -810,7 +810,7 @@ mod tests {
             x ^= x >> 7;
             x ^= x << 17;
             let n = (x % 12) as usize;
-            let mut p: Vec<u8> = (0..n).map(|i| (x >> (i * 5)) as u8).collect();
+            let mut p: Vec<u8> = (0..n).map(|i| (x >> (i * 5)).to_le_bytes()[0]).collect();
             if x.is_multiple_of(3) && !p.is_empty() {
                 p[0] = 0xF0 | (p[0] & 0x0F);
             }

@@ -3,8 +3,6 @@
 //! attribute, and the message ID exactly as written (`can-dbc` keeps 16 bits of an 11-bit ID,
 //! so `BO_ 65792` would read as 0x100). Every number is range-checked before it is narrowed.
 
-#![deny(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 

@@ -8,8 +8,6 @@
 //! with the file line, never a refusal of the whole file: only a message the config binds must
 //! be clean (the map refuses it by name). Per-frame packing never allocates and never panics.
 
-#![deny(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-
 mod load;
 
 use std::path::PathBuf;

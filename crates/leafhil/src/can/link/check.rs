@@ -89,7 +89,8 @@ impl LinkVerdict {
 /// cycles' bursts, rounded up to a power of two.
 pub fn queue_needed(need: &Need) -> u32 {
     let bridge = (need.tx_frames_per_s * QUEUE_BRIDGE_MS / 1000.0).ceil();
-    let frames = bridge.max(2.0 * need.tx_burst as f64).clamp(1.0, 65536.0) as u32;
+    let frames =
+        crate::num::saturating_u32(bridge.max(2.0 * need.tx_burst as f64).clamp(1.0, 65536.0));
     frames.next_power_of_two()
 }
 

@@ -190,19 +190,27 @@ pub fn parse_answer(iface: &str, buf: &[u8]) -> Result<LinkInfo, LinkError> {
     Err(bad("no RTM_NEWLINK in the answer"))
 }
 
+/// `libc::NLM_F_REQUEST` (1) in the header's 16-bit flags field.
+pub(super) const NLM_F_REQUEST: u16 = 0x01;
+/// `libc::AF_NETLINK` (16) as a socket address's family.
+pub(super) const AF_NETLINK: libc::sa_family_t = 16;
+
 /// The `RTM_GETLINK` request for `iface` by name.
 pub fn request(iface: &str, seq: u32) -> Vec<u8> {
     let name = iface.as_bytes();
     let attr_len = 4 + name.len() + 1;
     let len = 16 + 16 + ((attr_len + 3) & !3);
+    // `query` refuses a name of IFNAMSIZ or more, so both lengths are far inside their fields;
+    // a longer name would saturate them and the kernel refuse the message, never misread it.
+    let field16 = |n: usize| u16::try_from(n).unwrap_or(u16::MAX);
     let mut m = Vec::with_capacity(len);
-    m.extend_from_slice(&(len as u32).to_ne_bytes());
+    m.extend_from_slice(&crate::num::clamp_u32(len).to_ne_bytes());
     m.extend_from_slice(&RTM_GETLINK.to_ne_bytes());
-    m.extend_from_slice(&(libc::NLM_F_REQUEST as u16).to_ne_bytes());
+    m.extend_from_slice(&NLM_F_REQUEST.to_ne_bytes());
     m.extend_from_slice(&seq.to_ne_bytes());
     m.extend_from_slice(&0u32.to_ne_bytes());
     m.extend_from_slice(&[0u8; 16]); // ifinfomsg: AF_UNSPEC, any index
-    m.extend_from_slice(&(attr_len as u16).to_ne_bytes());
+    m.extend_from_slice(&field16(attr_len).to_ne_bytes());
     m.extend_from_slice(&IFLA_IFNAME.to_ne_bytes());
     m.extend_from_slice(name);
     m.push(0);
@@ -243,10 +251,10 @@ pub fn query(iface: &str) -> Result<LinkInfo, LinkError> {
             libc::SOL_SOCKET,
             libc::SO_RCVTIMEO,
             (&tv as *const libc::timeval).cast(),
-            std::mem::size_of::<libc::timeval>() as libc::socklen_t,
+            crate::num::clamp_u32(std::mem::size_of::<libc::timeval>()),
         );
         let mut kernel: libc::sockaddr_nl = std::mem::zeroed();
-        kernel.nl_family = libc::AF_NETLINK as libc::sa_family_t;
+        kernel.nl_family = AF_NETLINK;
         let req = request(iface, 1);
         let n = libc::sendto(
             fd.as_raw_fd(),
@@ -254,7 +262,7 @@ pub fn query(iface: &str) -> Result<LinkInfo, LinkError> {
             req.len(),
             0,
             (&kernel as *const libc::sockaddr_nl).cast(),
-            std::mem::size_of::<libc::sockaddr_nl>() as libc::socklen_t,
+            crate::num::clamp_u32(std::mem::size_of::<libc::sockaddr_nl>()),
         );
         if n < 0 {
             return Err(io(std::io::Error::last_os_error()));
@@ -264,7 +272,7 @@ pub fn query(iface: &str) -> Result<LinkInfo, LinkError> {
         if n < 0 {
             return Err(io(std::io::Error::last_os_error()));
         }
-        buf.truncate(n as usize);
+        buf.truncate(usize::try_from(n).unwrap_or(0));
         buf
     };
     let mut info = parse_answer(iface, &answer)?;

@@ -7,7 +7,7 @@ use super::*;
 /// A netlink attribute as the kernel's `nla_put` writes it: header, payload, padding.
 fn nla(typ: u16, payload: &[u8]) -> Vec<u8> {
     let mut v = Vec::new();
-    v.extend_from_slice(&((4 + payload.len()) as u16).to_ne_bytes());
+    v.extend_from_slice(&u16::try_from(4 + payload.len()).unwrap().to_ne_bytes());
     v.extend_from_slice(&typ.to_ne_bytes());
     v.extend_from_slice(payload);
     while v.len() % 4 != 0 {
@@ -52,7 +52,7 @@ fn newlink_can(flags: u32, bitrate: u32, state: u32, restart_ms: u32, txq: u32) 
     body.extend(nla(IFLA_MTU, &u32s(&[16])));
     body.extend(nla(IFLA_LINKINFO | NLA_F_NESTED, &li));
     let mut m = Vec::new();
-    m.extend(((16 + body.len()) as u32).to_ne_bytes());
+    m.extend(u32::try_from(16 + body.len()).unwrap().to_ne_bytes());
     m.extend(RTM_NEWLINK.to_ne_bytes());
     m.extend(0u16.to_ne_bytes());
     m.extend(1u32.to_ne_bytes());
@@ -158,7 +158,7 @@ fn error_frames_report_the_controller_state() {
 fn the_request_asks_by_name() {
     let r = request("can0", 9);
     assert_eq!(r.len(), 16 + 16 + 12);
-    assert_eq!(u32_at(&r, 0), Some(r.len() as u32));
+    assert_eq!(u32_at(&r, 0), Some(u32::try_from(r.len()).unwrap()));
     assert_eq!(u16::from_ne_bytes([r[4], r[5]]), RTM_GETLINK);
     assert_eq!(&r[36..41], b"can0\0");
 }
@@ -265,4 +265,15 @@ mod host {
             Err(LinkError::NoSuchDevice { .. })
         ));
     }
+}
+
+#[test]
+fn the_netlink_constants_are_the_kernels() {
+    assert_eq!(i32::from(NLM_F_REQUEST), libc::NLM_F_REQUEST);
+    assert_eq!(i32::from(AF_NETLINK), libc::AF_NETLINK);
+    let r = request("vcan0", 7);
+    assert_eq!(
+        u32::from_ne_bytes(r[..4].try_into().unwrap()) as usize,
+        r.len()
+    );
 }

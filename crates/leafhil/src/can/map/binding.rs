@@ -232,7 +232,7 @@ fn compile_rx(
             e2e,
             checker: Checker::new(spec.max_counter_jump, crc),
             binds,
-            timeout_ns: (timeout_ms * 1e6) as u64,
+            timeout_ns: crate::num::saturating_u64(timeout_ms * 1e6),
             last_ok_ns: None,
         },
         m.name.clone(),
@@ -279,7 +279,7 @@ fn compile_tx(
     Ok(Tx {
         msg: mi,
         dropped: 0,
-        period: period as u64,
+        period: crate::num::saturating_u64(period),
         e2e,
         counter: Counter::default(),
         binds,

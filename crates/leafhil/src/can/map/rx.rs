@@ -75,7 +75,8 @@ impl CanMap {
             };
         }
         if let Some(e) = &rx.e2e {
-            let counter = m.signals[e.alive].get_raw(data) as u8;
+            // A 4-bit signal (the map refuses another width): always in range.
+            let counter = u8::try_from(m.signals[e.alive].get_raw(data)).unwrap_or(u8::MAX);
             let v = match e.crc {
                 Some((ci, byte, kind)) => {
                     let sent = m.signals[ci].get_raw(data);

@@ -472,7 +472,7 @@ fn asc_date(epoch_ns: u64) -> String {
     };
     format!(
         "{} {} {d:02} {h12:02}:{mi:02}:{s:02}.{ms:03} {ampm} {y}",
-        WD[days.rem_euclid(7) as usize],
+        WD[usize::try_from(days.rem_euclid(7)).unwrap_or(0)],
         MON[(m as usize).clamp(1, 12) - 1]
     )
 }

@@ -55,7 +55,7 @@ impl LoopRecorder {
             cycle,
             t_ns: 0,
             first,
-            n: vals.len() as u32,
+            n: crate::num::clamp_u32(vals.len()),
             v: [0.0; CHUNK],
         };
         row.v[..vals.len()].copy_from_slice(vals);
@@ -102,8 +102,8 @@ impl CycleObserver for LoopRecorder {
             let mut row = Row {
                 cycle,
                 t_ns,
-                first: first as u32,
-                n: n as u32,
+                first: crate::num::clamp_u32(first),
+                n: crate::num::clamp_u32(n),
                 v: [0.0; CHUNK],
             };
             for (j, slot) in row.v[..n].iter_mut().enumerate() {
@@ -251,7 +251,7 @@ pub fn start_loop(
                             SWAP_EVENT => Some(format!(
                                 "{},model.swap,{},0,{}\n",
                                 r.cycle,
-                                r.v[0] as u32,
+                                crate::num::saturating_u32(r.v[0]),
                                 who_name(r.v[1])
                             )),
                             // For the reader: the model never sees a fault, `verify` skips it.
@@ -259,10 +259,10 @@ pub fn start_loop(
                                 "{},fault.{}.tx{},{:?},{:?},{}\n",
                                 r.cycle,
                                 crate::rt::fault::KIND_NAMES
-                                    .get(r.v[0] as usize)
+                                    .get(crate::num::saturating_usize(r.v[0]))
                                     .copied()
                                     .unwrap_or("clear_all"),
-                                r.v[1] as usize,
+                                crate::num::saturating_usize(r.v[1]),
                                 r.v[4],
                                 r.v[2],
                                 who_name(r.v[3])
@@ -270,7 +270,9 @@ pub fn start_loop(
                             EVENT => Some(format!(
                                 "{},{},{:?},{:?},{}\n",
                                 r.cycle,
-                                tunables.get(r.v[0] as usize).map_or("?", String::as_str),
+                                tunables
+                                    .get(crate::num::saturating_usize(r.v[0]))
+                                    .map_or("?", String::as_str),
                                 r.v[1],
                                 r.v[2],
                                 who_name(r.v[3])

@@ -45,7 +45,7 @@ const CLEAR_ALL: usize = crate::rt::fault::KIND_NAMES.len();
 /// The name of a [`crate::rt::requests::WHO`] code carried in a row.
 fn who_name(code: f64) -> &'static str {
     crate::rt::requests::WHO
-        .get(code as usize)
+        .get(crate::num::saturating_usize(code))
         .copied()
         .unwrap_or("?")
 }

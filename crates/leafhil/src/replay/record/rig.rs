@@ -92,7 +92,8 @@ impl RigRecorder {
             self.ids[k].push(key);
         }
         self.frames[k] += 1;
-        let us = (self.epoch_ns / 1000).saturating_add((t_s * 1e6).round() as u64);
+        let us =
+            (self.epoch_ns / 1000).saturating_add(crate::num::saturating_u64((t_s * 1e6).round()));
         let r = writeln!(
             self.bus,
             "({}.{:06}) {} {}",
