@@ -188,6 +188,192 @@ const MAX_ITER: u32 = 30;
 /// A Newton step in x_b and c below this [m] ends the half solve (see `solve_force`).
 const CONVERGED_STEP: f64 = 1e-6;
 
+/// K p and D p split into the part the pin sets (y, z, α, ψ: fixed through a half's solve)
+/// and the part its unknowns x_b and c move, so an iteration costs a few scalars: the
+/// shortening ½ pᵀ D p is the pin's share `q_e` plus terms in x_b and c.
+///
+/// K and D are planar (see `IN_PLANE`): the in-plane rows feel only the pin's z, the
+/// out-of-plane rows only its y, α and ψ. The terms left out are exact zeros, so the sums
+/// are a dense product's, bit for bit.
+#[derive(Debug, Clone, Copy)]
+struct PinShare {
+    /// The pin's share of K p [N, N·m].
+    kp_e: [f64; NR],
+    /// The pin's share of D p [m].
+    dp_e: [f64; NR],
+    /// The pin's share of pᵀ D p [m²].
+    q_e: f64,
+}
+
+impl PinShare {
+    fn new(k: &MatR, d: &MatR, e: &Pin) -> Self {
+        let (mut kp_e, mut dp_e) = ([0.0; NR], [0.0; NR]);
+        for i in IN_PLANE {
+            kp_e[i] += k[(i, 2)] * e[2];
+            dp_e[i] += d[(i, 2)] * e[2];
+        }
+        for i in OUT_OF_PLANE {
+            for j in OUT_OF_PLANE {
+                kp_e[i] += k[(i, j)] * e[j];
+                dp_e[i] += d[(i, j)] * e[j];
+            }
+        }
+        let q_e: f64 = (1..NE).map(|j| e[j] * dp_e[j]).sum();
+        Self { kp_e, dp_e, q_e }
+    }
+
+    /// (D p)_i at the unknowns w = (x_b, c, ·).
+    fn dp_at(&self, d: &MatR, i: usize, w: &[f64; 3]) -> f64 {
+        self.dp_e[i] + d[(i, 0)] * w[0] + d[(i, C)] * w[1]
+    }
+
+    /// (K p)_i at the unknowns w = (x_b, c, ·).
+    fn kp_at(&self, k: &MatR, i: usize, w: &[f64; 3]) -> f64 {
+        self.kp_e[i] + k[(i, 0)] * w[0] + k[(i, C)] * w[1]
+    }
+
+    /// The shortening ½ pᵀ D p at the unknowns, with (D p)_0 = `dp0` and (D p)_c = `dpc`.
+    fn short_at(&self, w: &[f64; 3], dp0: f64, dpc: f64) -> f64 {
+        0.5 * (self.q_e + w[0] * (self.dp_e[0] + dp0) + w[1] * (self.dp_e[C] + dpc))
+    }
+}
+
+/// Where a half's Newton iteration ended.
+#[derive(Debug, Clone, Copy)]
+struct Iterated {
+    /// The unknowns (x_b, c, λ).
+    w: [f64; 3],
+    iterations: u32,
+    converged: bool,
+    /// The last iteration's inverse Jacobian, for the predictor's sensitivity.
+    last_inv: [[f64; 3]; 3],
+    /// The last step's size in x_b and c [m].
+    last_dw: f64,
+}
+
+/// The main leaf's outer fibre over E·I along the half, `(x [m], fibre / E·I [1/(N·m)])`:
+/// sampled just inside each end and on a fine grid, so that a leaf end's step in E·I is seen
+/// from both sides within a 400th of the half.
+fn stress_samples(def: &HalfDef) -> Vec<(f64, f64)> {
+    (0..=STRESS_SAMPLES)
+        .map(|i| {
+            let f = i as f64 / STRESS_SAMPLES as f64;
+            let x = def.clamp + (def.length - def.clamp) * f.clamp(1e-6, 1.0 - 1e-6);
+            let ei = def.sections.section(x).ei_y;
+            (x, def.sections.main_leaf_fibre(x) / ei)
+        })
+        .collect()
+}
+
+/// The cantilever's stiffness and shortening matrices over the half's `nodes` [m] (node 0
+/// clamped), the end's translations moved to the eye's offset point; and the end node's
+/// first DOF.
+fn beam_system(
+    def: &HalfDef,
+    nodes: &[f64],
+) -> Result<(DMatrix<f64>, DMatrix<f64>, usize), ModelError> {
+    let n = nodes.len() - 1; // free nodes 1..=n
+    let nd = 6 * n;
+    let mut kb = DMatrix::<f64>::zeros(nd, nd);
+    let mut hb = DMatrix::<f64>::zeros(nd, nd);
+    for e in 0..n {
+        let (xa, xb) = (nodes[e], nodes[e + 1]);
+        let len = xb - xa;
+        let ke = beam::element_stiffness(len, &|xi| def.sections.section(xa + xi));
+        for i in 0..12 {
+            if !ke[(i, i)].is_finite() || ke[(i, i)] < 0.0 {
+                return Err(ModelError::Geometry(format!(
+                    "element {} ({:.1}..{:.1} mm) has a non-physical section",
+                    e + 1,
+                    xa * 1e3,
+                    xb * 1e3
+                )));
+            }
+        }
+        beam::assemble_cantilever(&mut kb, &ke, e);
+        beam::assemble_cantilever(&mut hb, &beam::element_shortening(len), e);
+    }
+    // T(r): replace the end translations by those of the offset point P = end + θ × (0,0,r).
+    let end = 6 * (n - 1);
+    let r = def.eye_radius;
+    let mut t = DMatrix::<f64>::identity(nd, nd);
+    t[(end, end + 4)] = -r; // u_end = P_x − r θy
+    t[(end + 1, end + 3)] = r; // v_end = P_y + r θx
+    let k = t.transpose() * &kb * &t;
+    let h = t.transpose() * &hb * &t;
+    Ok((k, h, end))
+}
+
+/// The eye's pin DOFs appended to the beam's stiffness `k` and shortening `h` after its end
+/// DOF `end`: the bushing's translations, then its twist and yaw where it has rates for them.
+/// Returns the grown matrices and the pin's five master DOFs.
+fn attach_pin(
+    k: DMatrix<f64>,
+    h: DMatrix<f64>,
+    def: &HalfDef,
+    end: usize,
+) -> (DMatrix<f64>, DMatrix<f64>, Vec<usize>) {
+    // A rate of zero leaves the pin's DOF disconnected
+    // (a zero row the reduction keeps as a master): the end is free in that direction.
+    let mut pin = [end, end + 1, end + 2];
+    let mut twist = end + 3;
+    let mut m = k.nrows();
+    let mut springs: Vec<(usize, usize, f64)> = Vec::new();
+    if let Some(b) = def.bushing {
+        for (i, kk) in [b.radial, b.axial, b.radial].into_iter().enumerate() {
+            springs.push((end + i, m + i, kk));
+        }
+        pin = [m, m + 1, m + 2];
+        m += 3;
+        if let Some(kt) = b.twist {
+            springs.push((end + 3, m, kt));
+            twist = m;
+            m += 1;
+        }
+    }
+    springs.push((end + 5, m, def.bushing.and_then(|b| b.yaw).unwrap_or(0.0)));
+    let yaw = m;
+    m += 1;
+    let mut k = k.resize(m, m, 0.0);
+    let h = h.resize(m, m, 0.0);
+    for (p, q, kk) in springs {
+        k[(p, p)] += kk;
+        k[(q, q)] += kk;
+        k[(p, q)] -= kk;
+        k[(q, p)] -= kk;
+    }
+    (k, h, vec![pin[0], pin[1], pin[2], twist, yaw])
+}
+
+/// The half's stiffness K and shortening D reduced to its `masters` (Guyan), refused where
+/// they couple the planes the solve keeps apart.
+fn reduced(
+    k: &DMatrix<f64>,
+    h: &DMatrix<f64>,
+    masters: &[usize],
+) -> Result<(MatR, MatR), ModelError> {
+    let (kr, dr) = reduce(k, h, masters)?;
+    let mut kk = MatR::zeros();
+    let mut dd = MatR::zeros();
+    for i in 0..masters.len() {
+        for j in 0..masters.len() {
+            kk[(i, j)] = kr[(i, j)];
+            dd[(i, j)] = dr[(i, j)];
+        }
+    }
+    // The solve leaves the entries between the planes out: they must be exact zeros.
+    for i in IN_PLANE {
+        for j in OUT_OF_PLANE {
+            if [kk[(i, j)], kk[(j, i)], dd[(i, j)], dd[(j, i)]] != [0.0; 4] {
+                return Err(ModelError::Geometry(format!(
+                    "internal: the reduced half couples coordinates {i} and {j} across its planes"
+                )));
+            }
+        }
+    }
+    Ok((kk, dd))
+}
+
 fn place_nodes(def: &HalfDef) -> Result<(Vec<f64>, Option<usize>), ModelError> {
     let (x0, x1) = (def.clamp, def.length);
     let mut pts: Vec<f64> = def
@@ -245,98 +431,13 @@ impl HalfSpring {
             )));
         }
         let (nodes, contact_node) = place_nodes(&def)?;
-        // Sampled just inside each end and on a fine grid: a leaf end's step in E·I is then
-        // seen from both sides within a 400th of the half.
-        let stress_per_moment = (0..=STRESS_SAMPLES)
-            .map(|i| {
-                let f = i as f64 / STRESS_SAMPLES as f64;
-                let x = def.clamp + (def.length - def.clamp) * f.clamp(1e-6, 1.0 - 1e-6);
-                let ei = def.sections.section(x).ei_y;
-                (x, def.sections.main_leaf_fibre(x) / ei)
-            })
-            .collect();
-        let n = nodes.len() - 1; // free nodes 1..=n
-        let nd = 6 * n;
-        let mut kb = DMatrix::<f64>::zeros(nd, nd);
-        let mut hb = DMatrix::<f64>::zeros(nd, nd);
-        for e in 0..n {
-            let (xa, xb) = (nodes[e], nodes[e + 1]);
-            let len = xb - xa;
-            let ke = beam::element_stiffness(len, &|xi| def.sections.section(xa + xi));
-            for i in 0..12 {
-                if !ke[(i, i)].is_finite() || ke[(i, i)] < 0.0 {
-                    return Err(ModelError::Geometry(format!(
-                        "element {} ({:.1}..{:.1} mm) has a non-physical section",
-                        e + 1,
-                        xa * 1e3,
-                        xb * 1e3
-                    )));
-                }
-            }
-            beam::assemble_cantilever(&mut kb, &ke, e);
-            beam::assemble_cantilever(&mut hb, &beam::element_shortening(len), e);
-        }
-        // T(r): replace the end translations by those of the offset point P = end + θ × (0,0,r).
-        let end = 6 * (n - 1);
-        let r = def.eye_radius;
-        let mut t = DMatrix::<f64>::identity(nd, nd);
-        t[(end, end + 4)] = -r; // u_end = P_x − r θy
-        t[(end + 1, end + 3)] = r; // v_end = P_y + r θx
-        let mut k = t.transpose() * &kb * &t;
-        let mut h = t.transpose() * &hb * &t;
-        // Pin DOFs appended after the beam's: the bushing's translations, then its twist and
-        // yaw where it has rates for them. A rate of zero leaves the pin's DOF disconnected
-        // (a zero row the reduction keeps as a master): the end is free in that direction.
-        let mut pin = [end, end + 1, end + 2];
-        let mut twist = end + 3;
-        let mut m = nd;
-        let mut springs: Vec<(usize, usize, f64)> = Vec::new();
-        if let Some(b) = def.bushing {
-            for (i, kk) in [b.radial, b.axial, b.radial].into_iter().enumerate() {
-                springs.push((end + i, m + i, kk));
-            }
-            pin = [m, m + 1, m + 2];
-            m += 3;
-            if let Some(kt) = b.twist {
-                springs.push((end + 3, m, kt));
-                twist = m;
-                m += 1;
-            }
-        }
-        springs.push((end + 5, m, def.bushing.and_then(|b| b.yaw).unwrap_or(0.0)));
-        let yaw = m;
-        m += 1;
-        k = k.resize(m, m, 0.0);
-        h = h.resize(m, m, 0.0);
-        for (p, q, kk) in springs {
-            k[(p, p)] += kk;
-            k[(q, q)] += kk;
-            k[(p, q)] -= kk;
-            k[(q, p)] -= kk;
-        }
-        let mut masters = vec![pin[0], pin[1], pin[2], twist, yaw];
+        let stress_per_moment = stress_samples(&def);
+        let (k, h, end) = beam_system(&def, &nodes)?;
+        let (k, h, mut masters) = attach_pin(k, h, &def, end);
         if let Some(cn) = contact_node {
             masters.push(6 * (cn - 1) + 2);
         }
-        let (kr, dr) = reduce(&k, &h, &masters)?;
-        let mut kk = MatR::zeros();
-        let mut dd = MatR::zeros();
-        for i in 0..masters.len() {
-            for j in 0..masters.len() {
-                kk[(i, j)] = kr[(i, j)];
-                dd[(i, j)] = dr[(i, j)];
-            }
-        }
-        // The solve leaves the entries between the planes out: they must be exact zeros.
-        for i in IN_PLANE {
-            for j in OUT_OF_PLANE {
-                if [kk[(i, j)], kk[(j, i)], dd[(i, j)], dd[(j, i)]] != [0.0; 4] {
-                    return Err(ModelError::Geometry(format!(
-                        "internal: the reduced half couples coordinates {i} and {j} across its planes"
-                    )));
-                }
-            }
-        }
+        let (kk, dd) = reduced(&k, &h, &masters)?;
         Ok(Self {
             k: kk,
             d: dd,
@@ -463,8 +564,59 @@ impl HalfSpring {
     /// forces only; [`Self::tangent`] then gives the tangent at this solution. The rig solve
     /// asks for tangents only when it takes another Newton step.
     pub fn solve_force(&mut self, e: &Pin) -> HalfForce {
-        let has_c = self.s_bump.is_some();
-        let (k, d) = (&self.k, &self.d);
+        let share = PinShare::new(&self.k, &self.d, e);
+        let start = self.predicted_start(e);
+        let it = self.iterate(e, &share, start);
+        if !it.converged {
+            // Keep the last good warm start; report, never hide.
+            return HalfForce {
+                iterations: it.iterations,
+                converged: false,
+                ..HalfForce::default()
+            };
+        }
+        let w = it.w;
+        self.state = Vector3::new(w[0], w[1], w[2]);
+        let lam = w[2];
+        let (_, _, fc) = self.contact(w[1]);
+        // The out-of-plane rows do not feel x_b and c: their K p and D p are the pin's share.
+        let mut dp = share.dp_e;
+        for j in IN_PLANE {
+            dp[j] = share.dp_at(&self.d, j, &w);
+        }
+        let mut force = Pin::zeros();
+        force[0] = lam;
+        force[2] = share.kp_at(&self.k, 2, &w) + lam * dp[2];
+        for j in OUT_OF_PLANE {
+            force[j] = share.kp_e[j] + lam * dp[j];
+        }
+        self.last_p = VecR::new(w[0], e[1], e[2], e[3], e[4], w[1]);
+        let solved = HalfForce {
+            force,
+            contact_force: fc,
+            shortening: share.short_at(&w, dp[0], dp[C]),
+            iterations: it.iterations,
+            converged: true,
+        };
+        // The predictor moves on from here. A prediction that was off by less than a tenth of
+        // the convergence bound keeps its sensitivity, which changes only as slowly as the
+        // axial force and the geometry do: a drift shows as a larger correction, a contact
+        // changing segment as a second iteration, and either refreshes it.
+        if let Some((e0, _)) = &mut self.predictor
+            && it.iterations == 1
+            && it.last_dw < 0.1 * CONVERGED_STEP
+        {
+            *e0 = *e;
+            return solved;
+        }
+        self.predictor = Some((*e, self.sensitivity(lam, &dp, &it.last_inv)));
+        solved
+    }
+
+    /// The unknowns (x_b, c, λ) a solve at pin displacement `e` starts from: the last
+    /// solution moved along the predictor's sensitivity, where it has one and the move is
+    /// finite.
+    fn predicted_start(&self, e: &Pin) -> [f64; 3] {
         let mut w = [self.state[0], self.state[1], self.state[2]];
         if let Some((e0, sens)) = &self.predictor {
             let mut moved = w;
@@ -477,47 +629,32 @@ impl HalfSpring {
                 w = moved;
             }
         }
-        // K p and D p split into the part the pin sets (y, z, α, ψ: fixed through the solve)
-        // and the part the unknowns x_b and c move, so an iteration costs a few scalars: the
-        // shortening ½ pᵀ D p is the pin's share q_e plus terms in x_b and c.
-        // K and D are planar (see `IN_PLANE`): the in-plane rows feel only the pin's z, the
-        // out-of-plane rows only its y, α and ψ. The terms left out are exact zeros, so the
-        // sums are a dense product's, bit for bit.
-        let (mut kp_e, mut dp_e) = ([0.0; NR], [0.0; NR]);
-        for i in IN_PLANE {
-            kp_e[i] += k[(i, 2)] * e[2];
-            dp_e[i] += d[(i, 2)] * e[2];
-        }
-        for i in OUT_OF_PLANE {
-            for j in OUT_OF_PLANE {
-                kp_e[i] += k[(i, j)] * e[j];
-                dp_e[i] += d[(i, j)] * e[j];
-            }
-        }
-        let q_e: f64 = (1..NE).map(|j| e[j] * dp_e[j]).sum();
-        // (D p)_i and (K p)_i at the unknowns (x_b, c).
-        let dp_at = |i: usize, w: &[f64; 3]| dp_e[i] + d[(i, 0)] * w[0] + d[(i, C)] * w[1];
-        let kp_at = |i: usize, w: &[f64; 3]| kp_e[i] + k[(i, 0)] * w[0] + k[(i, C)] * w[1];
-        let short_at = |w: &[f64; 3], dp0: f64, dpc: f64| {
-            0.5 * (q_e + w[0] * (dp_e[0] + dp0) + w[1] * (dp_e[C] + dpc))
-        };
+        w
+    }
+
+    /// Newton's iteration on the unknowns w = (x_b, c, λ) from `w`: the axial balance, the
+    /// contact's and the shortening's conditions at pin displacement `e`, at most
+    /// [`MAX_ITER`] steps.
+    fn iterate(&self, e: &Pin, share: &PinShare, mut w: [f64; 3]) -> Iterated {
+        let has_c = self.s_bump.is_some();
+        let (k, d) = (&self.k, &self.d);
         let mut converged = false;
         let mut iterations = 0;
         let mut last_inv = [[0.0; 3]; 3];
         let mut last_dw = 0.0f64;
         for it in 1..=MAX_ITER {
             iterations = it;
-            let (dp0, dpc) = (dp_at(0, &w), dp_at(C, &w));
+            let (dp0, dpc) = (share.dp_at(d, 0, &w), share.dp_at(d, C, &w));
             let lam = w[2];
             let (phi1, phi2, _) = self.contact(w[1]);
             let r = [
-                kp_at(0, &w) - lam * (1.0 - dp0),
+                share.kp_at(k, 0, &w) - lam * (1.0 - dp0),
                 if has_c {
-                    kp_at(C, &w) + phi1 + lam * dpc
+                    share.kp_at(k, C, &w) + phi1 + lam * dpc
                 } else {
                     w[1]
                 },
-                -(w[0] - short_at(&w, dp0, dpc) - e[0]),
+                -(w[0] - share.short_at(&w, dp0, dpc) - e[0]),
             ];
             let Some(inv) = self.jacobian_inv(dp0, dpc, lam, phi2) else {
                 break;
@@ -544,49 +681,27 @@ impl HalfSpring {
                 break;
             }
         }
-        if !converged {
-            // Keep the last good warm start; report, never hide.
-            return HalfForce {
-                iterations,
-                converged: false,
-                ..HalfForce::default()
-            };
+        Iterated {
+            w,
+            iterations,
+            converged,
+            last_inv,
+            last_dw,
         }
-        self.state = Vector3::new(w[0], w[1], w[2]);
-        let lam = w[2];
-        let (_, _, fc) = self.contact(w[1]);
-        // The out-of-plane rows do not feel x_b and c: their K p and D p are the pin's share.
-        let mut dp = dp_e;
-        for j in IN_PLANE {
-            dp[j] = dp_at(j, &w);
-        }
-        let mut force = Pin::zeros();
-        force[0] = lam;
-        force[2] = kp_at(2, &w) + lam * dp[2];
-        for j in OUT_OF_PLANE {
-            force[j] = kp_e[j] + lam * dp[j];
-        }
-        self.last_p = VecR::new(w[0], e[1], e[2], e[3], e[4], w[1]);
-        // The predictor moves on from here. A prediction that was off by less than a tenth of
-        // the convergence bound keeps its sensitivity, which changes only as slowly as the
-        // axial force and the geometry do: a drift shows as a larger correction, a contact
-        // changing segment as a second iteration, and either refreshes it.
-        if let Some((e0, _)) = &mut self.predictor
-            && iterations == 1
-            && last_dw < 0.1 * CONVERGED_STEP
-        {
-            *e0 = *e;
-            return HalfForce {
-                force,
-                contact_force: fc,
-                shortening: short_at(&w, dp[0], dp[C]),
-                iterations,
-                converged: true,
-            };
-        }
-        // dw/de = −A⁻¹ ∂R/∂e, with the last iteration's A⁻¹ (a step of under a micrometre
-        // away): the predictor's, not the tangent's, so it need not be exact. ∂R/∂e's first
-        // column is (0, 0, 1).
+    }
+
+    /// The predictor's sensitivity dw/de = −A⁻¹ ∂R/∂e at axial force `lam` and D p `dp`, with
+    /// the last iteration's A⁻¹ `last_inv` (a step of under a micrometre away): the
+    /// predictor's, not the tangent's, so it need not be exact. ∂R/∂e's first column is
+    /// (0, 0, 1).
+    fn sensitivity(
+        &self,
+        lam: f64,
+        dp: &[f64; NR],
+        last_inv: &[[f64; 3]; 3],
+    ) -> SMatrix<f64, 3, NE> {
+        let has_c = self.s_bump.is_some();
+        let (k, d) = (&self.k, &self.d);
         let mut sens = SMatrix::<f64, 3, NE>::zeros();
         for i in 0..3 {
             sens[(i, 0)] = -last_inv[i][2];
@@ -603,14 +718,7 @@ impl HalfSpring {
                     -(last_inv[i][0] * r0 + last_inv[i][1] * r1 + last_inv[i][2] * dp[j]);
             }
         }
-        self.predictor = Some((*e, sens));
-        HalfForce {
-            force,
-            contact_force: fc,
-            shortening: short_at(&w, dp[0], dp[C]),
-            iterations,
-            converged: true,
-        }
+        sens
     }
 
     /// Tangent d force / d (x_pin, y, z, α, ψ) at the last converged solve.
