@@ -23,6 +23,124 @@ pub struct DbcCheckArgs {
     pub json: bool,
 }
 
+/// What `dbc check` found, to print.
+struct Check<'a> {
+    hil: &'a config::hil::HilConfig,
+    map: &'a leafhil::can::map::CanMap,
+    /// (message, direction, period \[ms\], bytes), tx first.
+    rows: Vec<(String, &'static str, f64, usize)>,
+    /// Defects of messages the config does not bind.
+    warnings: Vec<String>,
+    /// Worst-case bus load \[%\].
+    load: f64,
+    /// Within the config's limit.
+    ok: bool,
+    /// XCP on CAN's DAQ on the rig's bus: its table, a DTO's wire time \[s\], its load \[%\].
+    xcp: Option<(&'a config::hil::XcpCanConfig, f64, f64)>,
+    /// The nominal and CAN FD data bitrates \[bit/s\].
+    nominal: f64,
+    data: Option<f64>,
+}
+
+impl Check<'_> {
+    /// The check as JSON on standard output.
+    fn print_json(&self) -> anyhow::Result<()> {
+        let msgs: Vec<_> = self
+            .rows
+            .iter()
+            .map(|(n, d, p, b)| {
+                let wire = self
+                    .map
+                    .wire_time_s(n, self.nominal, self.data)
+                    .unwrap_or(0.0);
+                serde_json::json!({"message": n, "direction": d, "period_ms": p, "bytes": b,
+                "wire_us": wire * 1e6, "worst_case_bits": (wire * self.nominal).round()})
+            })
+            .collect();
+        let messages = self.map.db.messages.len();
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::json!({
+                "dbc": self.hil.dbc_path, "bound": true, "bitrate": self.hil.spec.bitrate,
+                "data_bitrate": self.hil.spec.data_bitrate,
+                "bus_load_percent": self.load, "max_bus_load_percent": self.hil.spec.max_bus_load_percent,
+                "ok": self.ok, "messages": msgs, "encoding": self.map.db.encoding,
+                "dbc_messages": messages, "warnings": self.warnings,
+                "xcp_daq": self.xcp.map(|(c, wire, pct)| serde_json::json!({
+                    "frames_per_s": c.daq_frames_per_s, "bytes": c.max_dlc, "wire_us": wire * 1e6,
+                    "load_percent": pct
+                }))
+            }))?
+        );
+        Ok(())
+    }
+
+    /// The check as a table on standard output, `config` named.
+    fn print_text(&self, config: &std::path::Path) {
+        println!(
+            "{}: binds to {} ({} rx, {} tx of its {} messages; read as {})",
+            config.display(),
+            self.hil.dbc_path.display(),
+            self.hil.spec.rx.len(),
+            self.hil.spec.tx.len(),
+            self.map.db.messages.len(),
+            self.map.db.encoding
+        );
+        println!(
+            "  {:<12} {:>3} {:>10} {:>6} {:>10} {:>8}",
+            "message", "dir", "period ms", "bytes", "wire µs", "load %"
+        );
+        for (n, d, p, b) in &self.rows {
+            let wire = self
+                .map
+                .wire_time_s(n, self.nominal, self.data)
+                .unwrap_or(0.0);
+            println!(
+                "  {:<12} {:>3} {:>10.1} {:>6} {:>10.1} {:>8.2}",
+                n,
+                d,
+                p,
+                b,
+                wire * 1e6,
+                100.0 * wire * 1e3 / p
+            );
+        }
+        if let Some((c, wire, pct)) = self.xcp {
+            println!(
+                "  {:<12} {:>3} {:>10} {:>6} {:>10.1} {:>8.2}   ({} DAQ frames/s, [xcp.can])",
+                "XCP DAQ",
+                "tx",
+                "-",
+                c.max_dlc,
+                wire * 1e6,
+                pct,
+                c.daq_frames_per_s
+            );
+        }
+        let rate = match self.data {
+            Some(d) => format!(
+                "{} kbit/s, CAN FD data phase at {} kbit/s",
+                self.hil.spec.bitrate / 1000,
+                d / 1e3
+            ),
+            None => format!("{} kbit/s", self.hil.spec.bitrate / 1000),
+        };
+        println!(
+            "  bus load {:.1} % of {rate} (worst-case bit stuffing; limit {} %)",
+            self.load, self.hil.spec.max_bus_load_percent
+        );
+        for w in &self.warnings {
+            println!("  warning: {w}");
+        }
+        if !self.warnings.is_empty() {
+            println!(
+                "  {} warning(s) in messages the config does not bind",
+                self.warnings.len()
+            );
+        }
+    }
+}
+
 pub fn run(c: DbcCommand) -> anyhow::Result<()> {
     let DbcCommand::Check(a) = c;
     let mut hil = config::hil::load(&a.config)?;
@@ -69,89 +187,21 @@ pub fn run(c: DbcCommand) -> anyhow::Result<()> {
         })
         .collect();
     let ok = load <= hil.spec.max_bus_load_percent;
+    let check = Check {
+        hil: &hil,
+        map: &map,
+        rows,
+        warnings,
+        load,
+        ok,
+        xcp,
+        nominal,
+        data,
+    };
     if a.json {
-        let msgs: Vec<_> = rows
-            .iter()
-            .map(|(n, d, p, b)| {
-                let wire = map.wire_time_s(n, nominal, data).unwrap_or(0.0);
-                serde_json::json!({"message": n, "direction": d, "period_ms": p, "bytes": b,
-                    "wire_us": wire * 1e6, "worst_case_bits": (wire * nominal).round()})
-            })
-            .collect();
-        let messages = map.db.messages.len();
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&serde_json::json!({
-                "dbc": hil.dbc_path, "bound": true, "bitrate": hil.spec.bitrate,
-                "data_bitrate": hil.spec.data_bitrate,
-                "bus_load_percent": load, "max_bus_load_percent": hil.spec.max_bus_load_percent,
-                "ok": ok, "messages": msgs, "encoding": map.db.encoding,
-                "dbc_messages": messages, "warnings": warnings,
-                "xcp_daq": xcp.map(|(c, wire, pct)| serde_json::json!({
-                    "frames_per_s": c.daq_frames_per_s, "bytes": c.max_dlc, "wire_us": wire * 1e6,
-                    "load_percent": pct
-                }))
-            }))?
-        );
+        check.print_json()?;
     } else {
-        println!(
-            "{}: binds to {} ({} rx, {} tx of its {} messages; read as {})",
-            a.config.display(),
-            hil.dbc_path.display(),
-            hil.spec.rx.len(),
-            hil.spec.tx.len(),
-            map.db.messages.len(),
-            map.db.encoding
-        );
-        println!(
-            "  {:<12} {:>3} {:>10} {:>6} {:>10} {:>8}",
-            "message", "dir", "period ms", "bytes", "wire µs", "load %"
-        );
-        for (n, d, p, b) in &rows {
-            let wire = map.wire_time_s(n, nominal, data).unwrap_or(0.0);
-            println!(
-                "  {:<12} {:>3} {:>10.1} {:>6} {:>10.1} {:>8.2}",
-                n,
-                d,
-                p,
-                b,
-                wire * 1e6,
-                100.0 * wire * 1e3 / p
-            );
-        }
-        if let Some((c, wire, pct)) = xcp {
-            println!(
-                "  {:<12} {:>3} {:>10} {:>6} {:>10.1} {:>8.2}   ({} DAQ frames/s, [xcp.can])",
-                "XCP DAQ",
-                "tx",
-                "-",
-                c.max_dlc,
-                wire * 1e6,
-                pct,
-                c.daq_frames_per_s
-            );
-        }
-        let rate = match data {
-            Some(d) => format!(
-                "{} kbit/s, CAN FD data phase at {} kbit/s",
-                hil.spec.bitrate / 1000,
-                d / 1e3
-            ),
-            None => format!("{} kbit/s", hil.spec.bitrate / 1000),
-        };
-        println!(
-            "  bus load {load:.1} % of {rate} (worst-case bit stuffing; limit {} %)",
-            hil.spec.max_bus_load_percent
-        );
-        for w in &warnings {
-            println!("  warning: {w}");
-        }
-        if !warnings.is_empty() {
-            println!(
-                "  {} warning(s) in messages the config does not bind",
-                warnings.len()
-            );
-        }
+        check.print_text(&a.config);
     }
     if !ok {
         bail!(

@@ -194,6 +194,51 @@ fn rig_console(
     Ok((w, c))
 }
 
+/// A case's progress bar (hidden when `quiet`), `ticks` long.
+fn progress_bar(name: &str, ticks: u64, quiet: bool) -> ProgressBar {
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(ticks)
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{prefix:>4} [{bar:40}] {msg} {pos}/{len} ms")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    bar.set_prefix(name.to_string());
+    bar
+}
+
+/// The rig player's tick `k` on the rig side's console.
+fn publish_rig(w: &mut leafhil::rt::tap::TapWriter, k: u64, rig: &leafhil::replay::rig::RigPlayer) {
+    w.publish(|s| {
+        s.cycle = k;
+        s.t_ns = leafhil::num::saturating_u64(k as f64 * rig.dt * 1e9);
+        // A code no state has reads as FAULT, never as a benign state.
+        s.state = rig
+            .watch
+            .state
+            .map_or(State::Init, |c| State::from_code(c).unwrap_or(State::Fault));
+        s.fault_reason = rig.watch.fault_reason().unwrap_or_default();
+        leafhil::rt::tap::copy_into(&mut s.inputs, &rig.cmd);
+        leafhil::rt::tap::copy_into(&mut s.outputs, &rig.fb);
+    });
+}
+
+/// A case's record in `d` exported as `record.mf4` beside it.
+fn write_mf4(d: &Path) -> anyhow::Result<()> {
+    let e = leafhil::replay::export::mf4::export_mf4(d, &d.join("record.mf4"), &mut |_, _| {})?;
+    eprintln!(
+        "{}: {} cycles, {} events, {} frames (MDF 4.10)",
+        d.join("record.mf4").display(),
+        e.cycles,
+        e.events,
+        e.frames
+    );
+    Ok(())
+}
+
 pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
     let hil = config::hil::load(&a.config)?;
     // What records store: an assembly with its parts inlined, so a record verifies alone.
@@ -222,13 +267,14 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
         console = Some(rig_console(addr, &hil, model.as_ref(), stop.clone())?);
     }
     let mut results: Vec<CaseStats> = Vec::new();
-    let log_iface = a.log_iface.clone().unwrap_or_else(|| {
-        if a.iface == "sim" {
-            "vcan0".into()
-        } else {
-            a.iface.clone()
-        }
-    });
+    // A sim replay's bus log names the interface a candump of it would replay on.
+    let log_iface = a
+        .log_iface
+        .clone()
+        .unwrap_or_else(|| match a.iface.as_str() {
+            "sim" => "vcan0".into(),
+            other => other.to_string(),
+        });
     let mut used_names: Vec<String> = Vec::new();
     for path in case_list(&a)? {
         if stop.load(std::sync::atomic::Ordering::Relaxed) {
@@ -243,17 +289,7 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
                 .map_or("case".into(), |s| s.to_string_lossy().to_string()),
         );
         let dir = a.record.as_ref().map(|d| d.join(&name));
-        let bar = if a.quiet {
-            ProgressBar::hidden()
-        } else {
-            ProgressBar::new(ticks)
-        };
-        bar.set_style(
-            ProgressStyle::with_template("{prefix:>4} [{bar:40}] {msg} {pos}/{len} ms")
-                .unwrap_or_else(|_| ProgressStyle::default_bar())
-                .progress_chars("=> "),
-        );
-        bar.set_prefix(name.clone());
+        let bar = progress_bar(&name, ticks, a.quiet);
         let tick = |k: u64| {
             if k.is_multiple_of(100) {
                 bar.set_position(k);
@@ -279,18 +315,7 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
             session::run_rig_realtime(&hil, model.as_ref(), case, bus, &stop, |k, rig| {
                 tick(k);
                 if let Some((w, _)) = tap.as_mut().filter(|(w, _)| w.due(k)) {
-                    w.publish(|s| {
-                        s.cycle = k;
-                        s.t_ns = leafhil::num::saturating_u64(k as f64 * rig.dt * 1e9);
-                        // A code no state has reads as FAULT, never as a benign state.
-                        s.state = rig
-                            .watch
-                            .state
-                            .map_or(State::Init, |c| State::from_code(c).unwrap_or(State::Fault));
-                        s.fault_reason = rig.watch.fault_reason().unwrap_or_default();
-                        leafhil::rt::tap::copy_into(&mut s.inputs, &rig.cmd);
-                        leafhil::rt::tap::copy_into(&mut s.outputs, &rig.fb);
-                    });
+                    publish_rig(w, k, rig);
                 }
             })?
         };
@@ -300,15 +325,7 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
             .as_deref()
             .filter(|d| a.mf4 && d.join("loop.csv").exists())
         {
-            let e =
-                leafhil::replay::export::mf4::export_mf4(d, &d.join("record.mf4"), &mut |_, _| {})?;
-            eprintln!(
-                "{}: {} cycles, {} events, {} frames (MDF 4.10)",
-                d.join("record.mf4").display(),
-                e.cycles,
-                e.events,
-                e.frames
-            );
+            write_mf4(d)?;
         }
         results.push(s);
     }
@@ -317,7 +334,13 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
         stop.store(true, std::sync::atomic::Ordering::SeqCst);
         c.join();
     }
-    if let Some(d) = &a.record {
+    conclude(a.record.as_deref(), &results)
+}
+
+/// The run's end: `summary.json` beside the records in `record`, and an error naming every
+/// case that failed.
+fn conclude(record: Option<&Path>, results: &[CaseStats]) -> anyhow::Result<()> {
+    if let Some(d) = record {
         std::fs::write(
             d.join("summary.json"),
             serde_json::to_string_pretty(&results)?,

@@ -350,197 +350,235 @@ pub fn describe(
     let layout = Layout::of(model);
     let mut x = String::new();
     x.push_str("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
-    let name = esc(model_identifier);
-    let desc = esc(description);
-    let id = esc(model_identifier);
-    let step = num(layout.step_s);
+    let head = Head {
+        name: esc(model_identifier),
+        desc: esc(description),
+        id: esc(model_identifier),
+        step: num(layout.step_s),
+        token,
+    };
     match version {
-        Version::Fmi2 => {
-            let _ = writeln!(
-                x,
-                "<fmiModelDescription fmiVersion=\"2.0\" modelName=\"{name}\" guid=\"{token}\" \
-                 description=\"{desc}\" generationTool=\"leafhil {}\" \
-                 variableNamingConvention=\"flat\" numberOfEventIndicators=\"0\">",
-                env!("CARGO_PKG_VERSION")
-            );
-            let _ = writeln!(
-                x,
-                "  <CoSimulation modelIdentifier=\"{id}\" \
-                 canHandleVariableCommunicationStepSize=\"true\" \
-                 canInterpolateInputs=\"false\" canBeInstantiatedOnlyOncePerProcess=\"false\" \
-                 canNotUseMemoryManagementFunctions=\"true\" canGetAndSetFMUstate=\"false\" \
-                 canSerializeFMUstate=\"false\"/>"
-            );
-            unit_definitions(&layout, &mut x);
-            let _ = writeln!(
-                x,
-                "  <DefaultExperiment startTime=\"0.0\" stepSize=\"{step}\"/>"
-            );
-            x.push_str("  <ModelVariables>\n");
-            let mut index = 0;
-            let mut outputs = Vec::new();
-            for v in layout.vars.iter().filter(|v| v.role != Role::Time) {
-                index += 1;
-                let (causality, variability, initial, start) = match v.role {
-                    Role::Input(_) => (
-                        "input",
-                        if v.integer { "discrete" } else { "continuous" },
-                        "",
-                        true,
-                    ),
-                    Role::Output(_) => {
-                        outputs.push(index);
-                        ("output", "continuous", " initial=\"calculated\"", false)
-                    }
-                    Role::Parameter(_) => ("parameter", "tunable", " initial=\"exact\"", true),
-                    Role::Time => continue,
-                };
-                let _ = writeln!(
-                    x,
-                    "    <ScalarVariable name=\"{}\" valueReference=\"{}\" description=\"{}\" \
-                     causality=\"{causality}\" variability=\"{variability}\"{initial}>",
-                    esc(&v.name),
-                    v.vr,
-                    esc(&v.doc)
-                );
-                let start = if start {
-                    format!(
-                        " start=\"{}\"",
-                        if v.integer {
-                            format!("{}", v.start.round())
-                        } else {
-                            num(v.start)
-                        }
-                    )
-                } else {
-                    String::new()
-                };
-                if v.integer {
-                    let _ = writeln!(x, "      <Integer min=\"0\" max=\"1\"{start}/>");
-                } else {
-                    let unit = if v.unit.is_empty() {
-                        String::new()
-                    } else {
-                        format!(" unit=\"{}\"", esc(&v.unit))
-                    };
-                    let range = v.range.map_or(String::new(), |(lo, hi)| {
-                        format!(" min=\"{}\" max=\"{}\"", num(lo), num(hi))
-                    });
-                    let _ = writeln!(x, "      <Real{unit}{range}{start}/>");
-                }
-                x.push_str("    </ScalarVariable>\n");
-            }
-            x.push_str("  </ModelVariables>\n  <ModelStructure>\n    <Outputs>\n");
-            for i in &outputs {
-                let _ = writeln!(x, "      <Unknown index=\"{i}\"/>");
-            }
-            x.push_str("    </Outputs>\n    <InitialUnknowns>\n");
-            for i in &outputs {
-                let _ = writeln!(x, "      <Unknown index=\"{i}\"/>");
-            }
-            x.push_str("    </InitialUnknowns>\n  </ModelStructure>\n</fmiModelDescription>\n");
-        }
-        Version::Fmi3 => {
-            let _ = writeln!(
-                x,
-                "<fmiModelDescription fmiVersion=\"3.0\" modelName=\"{name}\" \
-                 instantiationToken=\"{token}\" description=\"{desc}\" \
-                 generationTool=\"leafhil {}\" variableNamingConvention=\"flat\">",
-                env!("CARGO_PKG_VERSION")
-            );
-            let _ = writeln!(
-                x,
-                "  <CoSimulation modelIdentifier=\"{id}\" \
-                 canHandleVariableCommunicationStepSize=\"true\" fixedInternalStepSize=\"{step}\" \
-                 canBeInstantiatedOnlyOncePerProcess=\"false\" canGetAndSetFMUState=\"false\" \
-                 canSerializeFMUState=\"false\" hasEventMode=\"false\" \
-                 providesIntermediateUpdate=\"false\" canReturnEarlyAfterIntermediateUpdate=\"false\"/>"
-            );
-            unit_definitions(&layout, &mut x);
-            // Units through declared types, one per unit: the standard's other way, and the
-            // one the `fmi` crate's reader takes (it refuses a `unit` on the variable).
-            x.push_str("  <TypeDefinitions>\n");
-            for u in used_units(&layout) {
-                let _ = writeln!(
-                    x,
-                    "    <Float64Type name=\"{}\" unit=\"{}\"/>",
-                    esc(u),
-                    esc(u)
-                );
-            }
-            x.push_str("  </TypeDefinitions>\n");
-            let _ = writeln!(
-                x,
-                "  <DefaultExperiment startTime=\"0.0\" stepSize=\"{step}\"/>"
-            );
-            x.push_str("  <ModelVariables>\n");
-            let mut outputs = Vec::new();
-            for v in &layout.vars {
-                let (causality, variability, extra) = match v.role {
-                    Role::Time => ("independent", "continuous", String::new()),
-                    Role::Input(_) => (
-                        "input",
-                        if v.integer { "discrete" } else { "continuous" },
-                        format!(
-                            " start=\"{}\"",
-                            if v.integer {
-                                format!("{}", v.start.round())
-                            } else {
-                                num(v.start)
-                            }
-                        ),
-                    ),
-                    Role::Output(_) => {
-                        outputs.push(v.vr);
-                        (
-                            "output",
-                            "continuous",
-                            " initial=\"calculated\"".to_string(),
-                        )
-                    }
-                    Role::Parameter(_) => {
-                        let (lo, hi) = v.range.unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
-                        (
-                            "parameter",
-                            "tunable",
-                            format!(
-                                " initial=\"exact\" start=\"{}\" min=\"{}\" max=\"{}\"",
-                                num(v.start),
-                                num(lo),
-                                num(hi)
-                            ),
-                        )
-                    }
-                };
-                let ty = if v.integer { "Int32" } else { "Float64" };
-                let unit = if v.unit.is_empty() || v.integer {
-                    String::new()
-                } else {
-                    format!(" declaredType=\"{}\"", esc(&v.unit))
-                };
-                let range = if v.integer {
-                    " min=\"0\" max=\"1\""
-                } else {
-                    ""
-                };
-                let _ = writeln!(
-                    x,
-                    "    <{ty} name=\"{}\" valueReference=\"{}\" description=\"{}\" \
-                     causality=\"{causality}\" variability=\"{variability}\"{unit}{range}{extra}/>",
-                    esc(&v.name),
-                    v.vr,
-                    esc(&v.doc)
-                );
-            }
-            x.push_str("  </ModelVariables>\n  <ModelStructure>\n");
-            for vr in &outputs {
-                let _ = writeln!(x, "    <Output valueReference=\"{vr}\"/>");
-            }
-            for vr in &outputs {
-                let _ = writeln!(x, "    <InitialUnknown valueReference=\"{vr}\"/>");
-            }
-            x.push_str("  </ModelStructure>\n</fmiModelDescription>\n");
-        }
+        Version::Fmi2 => describe_fmi2(&layout, &head, &mut x),
+        Version::Fmi3 => describe_fmi3(&layout, &head, &mut x),
     }
     x
+}
+
+/// What a model description's head says: names escaped, the step as the XML gives it.
+struct Head<'a> {
+    name: String,
+    desc: String,
+    id: String,
+    step: String,
+    token: &'a str,
+}
+
+/// An FMI 2.0 model description of `layout` after the XML declaration in `x`.
+fn describe_fmi2(layout: &Layout, head: &Head, x: &mut String) {
+    let Head {
+        name,
+        desc,
+        id,
+        step,
+        token,
+    } = head;
+    let _ = writeln!(
+        x,
+        "<fmiModelDescription fmiVersion=\"2.0\" modelName=\"{name}\" guid=\"{token}\" \
+         description=\"{desc}\" generationTool=\"leafhil {}\" \
+         variableNamingConvention=\"flat\" numberOfEventIndicators=\"0\">",
+        env!("CARGO_PKG_VERSION")
+    );
+    let _ = writeln!(
+        x,
+        "  <CoSimulation modelIdentifier=\"{id}\" \
+         canHandleVariableCommunicationStepSize=\"true\" \
+         canInterpolateInputs=\"false\" canBeInstantiatedOnlyOncePerProcess=\"false\" \
+         canNotUseMemoryManagementFunctions=\"true\" canGetAndSetFMUstate=\"false\" \
+         canSerializeFMUstate=\"false\"/>"
+    );
+    unit_definitions(layout, x);
+    let _ = writeln!(
+        x,
+        "  <DefaultExperiment startTime=\"0.0\" stepSize=\"{step}\"/>"
+    );
+    x.push_str("  <ModelVariables>\n");
+    let mut index = 0;
+    let mut outputs = Vec::new();
+    for v in layout.vars.iter().filter(|v| v.role != Role::Time) {
+        index += 1;
+        let (causality, variability, initial, start) = match v.role {
+            Role::Input(_) => (
+                "input",
+                if v.integer { "discrete" } else { "continuous" },
+                "",
+                true,
+            ),
+            Role::Output(_) => {
+                outputs.push(index);
+                ("output", "continuous", " initial=\"calculated\"", false)
+            }
+            Role::Parameter(_) => ("parameter", "tunable", " initial=\"exact\"", true),
+            Role::Time => continue,
+        };
+        let _ = writeln!(
+            x,
+            "    <ScalarVariable name=\"{}\" valueReference=\"{}\" description=\"{}\" \
+             causality=\"{causality}\" variability=\"{variability}\"{initial}>",
+            esc(&v.name),
+            v.vr,
+            esc(&v.doc)
+        );
+        let start = if start {
+            format!(
+                " start=\"{}\"",
+                if v.integer {
+                    format!("{}", v.start.round())
+                } else {
+                    num(v.start)
+                }
+            )
+        } else {
+            String::new()
+        };
+        if v.integer {
+            let _ = writeln!(x, "      <Integer min=\"0\" max=\"1\"{start}/>");
+        } else {
+            let unit = if v.unit.is_empty() {
+                String::new()
+            } else {
+                format!(" unit=\"{}\"", esc(&v.unit))
+            };
+            let range = v.range.map_or(String::new(), |(lo, hi)| {
+                format!(" min=\"{}\" max=\"{}\"", num(lo), num(hi))
+            });
+            let _ = writeln!(x, "      <Real{unit}{range}{start}/>");
+        }
+        x.push_str("    </ScalarVariable>\n");
+    }
+    x.push_str("  </ModelVariables>\n  <ModelStructure>\n    <Outputs>\n");
+    for i in &outputs {
+        let _ = writeln!(x, "      <Unknown index=\"{i}\"/>");
+    }
+    x.push_str("    </Outputs>\n    <InitialUnknowns>\n");
+    for i in &outputs {
+        let _ = writeln!(x, "      <Unknown index=\"{i}\"/>");
+    }
+    x.push_str("    </InitialUnknowns>\n  </ModelStructure>\n</fmiModelDescription>\n");
+}
+
+/// FMI 3.0's `<Float64>` or `<Int32>` of variable `v` in `x`; an output's value reference
+/// joins `outputs`.
+fn fmi3_variable(v: &Var, outputs: &mut Vec<u32>, x: &mut String) {
+    let (causality, variability, extra) = match v.role {
+        Role::Time => ("independent", "continuous", String::new()),
+        Role::Input(_) => (
+            "input",
+            if v.integer { "discrete" } else { "continuous" },
+            format!(
+                " start=\"{}\"",
+                if v.integer {
+                    format!("{}", v.start.round())
+                } else {
+                    num(v.start)
+                }
+            ),
+        ),
+        Role::Output(_) => {
+            outputs.push(v.vr);
+            (
+                "output",
+                "continuous",
+                " initial=\"calculated\"".to_string(),
+            )
+        }
+        Role::Parameter(_) => {
+            let (lo, hi) = v.range.unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
+            (
+                "parameter",
+                "tunable",
+                format!(
+                    " initial=\"exact\" start=\"{}\" min=\"{}\" max=\"{}\"",
+                    num(v.start),
+                    num(lo),
+                    num(hi)
+                ),
+            )
+        }
+    };
+    let ty = if v.integer { "Int32" } else { "Float64" };
+    let unit = if v.unit.is_empty() || v.integer {
+        String::new()
+    } else {
+        format!(" declaredType=\"{}\"", esc(&v.unit))
+    };
+    let range = if v.integer {
+        " min=\"0\" max=\"1\""
+    } else {
+        ""
+    };
+    let _ = writeln!(
+        x,
+        "    <{ty} name=\"{}\" valueReference=\"{}\" description=\"{}\" \
+         causality=\"{causality}\" variability=\"{variability}\"{unit}{range}{extra}/>",
+        esc(&v.name),
+        v.vr,
+        esc(&v.doc)
+    );
+}
+
+/// An FMI 3.0 model description of `layout` after the XML declaration in `x`.
+fn describe_fmi3(layout: &Layout, head: &Head, x: &mut String) {
+    let Head {
+        name,
+        desc,
+        id,
+        step,
+        token,
+    } = head;
+    let _ = writeln!(
+        x,
+        "<fmiModelDescription fmiVersion=\"3.0\" modelName=\"{name}\" \
+         instantiationToken=\"{token}\" description=\"{desc}\" \
+         generationTool=\"leafhil {}\" variableNamingConvention=\"flat\">",
+        env!("CARGO_PKG_VERSION")
+    );
+    let _ = writeln!(
+        x,
+        "  <CoSimulation modelIdentifier=\"{id}\" \
+         canHandleVariableCommunicationStepSize=\"true\" fixedInternalStepSize=\"{step}\" \
+         canBeInstantiatedOnlyOncePerProcess=\"false\" canGetAndSetFMUState=\"false\" \
+         canSerializeFMUState=\"false\" hasEventMode=\"false\" \
+         providesIntermediateUpdate=\"false\" canReturnEarlyAfterIntermediateUpdate=\"false\"/>"
+    );
+    unit_definitions(layout, x);
+    // Units through declared types, one per unit: the standard's other way, and the
+    // one the `fmi` crate's reader takes (it refuses a `unit` on the variable).
+    x.push_str("  <TypeDefinitions>\n");
+    for u in used_units(layout) {
+        let _ = writeln!(
+            x,
+            "    <Float64Type name=\"{}\" unit=\"{}\"/>",
+            esc(u),
+            esc(u)
+        );
+    }
+    x.push_str("  </TypeDefinitions>\n");
+    let _ = writeln!(
+        x,
+        "  <DefaultExperiment startTime=\"0.0\" stepSize=\"{step}\"/>"
+    );
+    x.push_str("  <ModelVariables>\n");
+    let mut outputs = Vec::new();
+    for v in &layout.vars {
+        fmi3_variable(v, &mut outputs, x);
+    }
+    x.push_str("  </ModelVariables>\n  <ModelStructure>\n");
+    for vr in &outputs {
+        let _ = writeln!(x, "    <Output valueReference=\"{vr}\"/>");
+    }
+    for vr in &outputs {
+        let _ = writeln!(x, "    <InitialUnknown valueReference=\"{vr}\"/>");
+    }
+    x.push_str("  </ModelStructure>\n</fmiModelDescription>\n");
 }

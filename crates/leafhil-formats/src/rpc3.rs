@@ -193,28 +193,99 @@ fn field_text(b: &[u8]) -> String {
 
 /// Reads and checks the header, leaving `r` at the start of the data.
 pub fn read_header(r: &mut impl Read) -> Result<Header, Rpc3Error> {
-    let mut first = vec![0u8; BLOCK];
-    crate::read_exact_at(r, &mut first, 0, "the first header block")?;
-    let param = |b: &[u8], i: usize| {
-        (
-            field_text(&b[i * PARAM..i * PARAM + KEY]),
-            field_text(&b[i * PARAM + KEY..(i + 1) * PARAM]),
-        )
-    };
-    let expect = |i: usize, key: &str, b: &[u8]| -> Result<String, Rpc3Error> {
-        let (k, v) = param(b, i);
-        if k != key {
+    let (params, blocks) = read_params(r)?;
+    let p = Params(&params);
+    if let Some((at, v)) = p.find("FILE_TYPE")
+        && v != "TIME_HISTORY"
+    {
+        return Err(bad(
+            at,
+            format!("FILE_TYPE `{v}`: only TIME_HISTORY files are time series"),
+        ));
+    }
+    let data_type = match p.find("DATA_TYPE") {
+        None | Some((_, "SHORT_INTEGER")) => DataType::Int16,
+        Some((_, "FLOATING_POINT")) => DataType::Float32,
+        Some((at, v)) => {
             return Err(bad(
-                (i * PARAM) as u64,
-                format!(
-                    "not an RPC-III file: parameter {} must be `{key}`, not `{}`",
-                    i + 1,
-                    k.chars().take(32).collect::<String>()
-                ),
+                at,
+                format!("DATA_TYPE `{v}`: SHORT_INTEGER or FLOATING_POINT"),
             ));
         }
-        Ok(v)
     };
+    let dt_at = p.need("DELTA_T")?;
+    let delta_t = real("DELTA_T", dt_at)?;
+    if !(delta_t > 0.0 && delta_t <= 3600.0) {
+        return Err(bad(
+            dt_at.0,
+            format!("DELTA_T {delta_t} s: expected more than 0, at most 3600"),
+        ));
+    }
+    let shape = p.shape(data_type)?;
+    let channels = p.channels(shape.nch, data_type)?;
+    Ok(Header {
+        data_type,
+        delta_t,
+        frames: shape.frames,
+        pts_per_frame: shape.ppf,
+        pts_per_group: shape.ppg,
+        samples: shape.samples,
+        channels,
+        header_bytes: (blocks * BLOCK) as u64,
+        params,
+    })
+}
+
+/// Parameter `i` of header block(s) `b` as (key, value) text.
+fn param(b: &[u8], i: usize) -> (String, String) {
+    (
+        field_text(&b[i * PARAM..i * PARAM + KEY]),
+        field_text(&b[i * PARAM + KEY..(i + 1) * PARAM]),
+    )
+}
+
+/// The value of parameter `i` of block `b`, which must be `key` (the file's first three).
+fn expect(i: usize, key: &str, b: &[u8]) -> Result<String, Rpc3Error> {
+    let (k, v) = param(b, i);
+    if k != key {
+        return Err(bad(
+            (i * PARAM) as u64,
+            format!(
+                "not an RPC-III file: parameter {} must be `{key}`, not `{}`",
+                i + 1,
+                k.chars().take(32).collect::<String>()
+            ),
+        ));
+    }
+    Ok(v)
+}
+
+/// Parameter `key`'s value `v` (at byte `at`) as a whole number in `lo..=hi`.
+fn int(at: u64, key: &str, v: &str, lo: u64, hi: u64) -> Result<u64, Rpc3Error> {
+    v.parse::<u64>()
+        .ok()
+        .filter(|n| (lo..=hi).contains(n))
+        .ok_or_else(|| {
+            bad(
+                at,
+                format!("{key} `{v}`: expected a whole number {lo}–{hi}"),
+            )
+        })
+}
+
+/// Parameter `key`'s value `v` (at byte `at`) as a finite number.
+fn real(key: &str, (at, v): (u64, &str)) -> Result<f64, Rpc3Error> {
+    v.parse::<f64>()
+        .ok()
+        .filter(|x| x.is_finite())
+        .ok_or_else(|| bad(at, format!("{key} `{v}` is not a finite number")))
+}
+
+/// The header's parameters, in file order, and its block count: the first block's FORMAT,
+/// NUM_HEADER_BLOCKS and NUM_PARAMS checked, every key ASCII, none empty or twice.
+fn read_params(r: &mut impl Read) -> Result<(Vec<(String, String)>, usize), Rpc3Error> {
+    let mut first = vec![0u8; BLOCK];
+    crate::read_exact_at(r, &mut first, 0, "the first header block")?;
     let format = expect(0, "FORMAT", &first)?;
     match format.as_str() {
         "BINARY" | "BINARY_IEEE_LITTLE_END" => {}
@@ -231,17 +302,6 @@ pub fn read_header(r: &mut impl Read) -> Result<Header, Rpc3Error> {
             ));
         }
     }
-    let int = |at: u64, key: &str, v: &str, lo: u64, hi: u64| -> Result<u64, Rpc3Error> {
-        v.parse::<u64>()
-            .ok()
-            .filter(|n| (lo..=hi).contains(n))
-            .ok_or_else(|| {
-                bad(
-                    at,
-                    format!("{key} `{v}`: expected a whole number {lo}–{hi}"),
-                )
-            })
-    };
     let blocks = int(
         (PARAM + KEY) as u64,
         "NUM_HEADER_BLOCKS",
@@ -290,131 +350,127 @@ pub fn read_header(r: &mut impl Read) -> Result<Header, Rpc3Error> {
         }
         params.push((k, v));
     }
-    let find = |key: &str| -> Option<(u64, &str)> {
-        params
+    Ok((params, blocks))
+}
+
+/// The header's parameters, looked up by key.
+struct Params<'a>(&'a [(String, String)]);
+
+/// How the data is laid out: channels, points per frame and group, frames and samples.
+struct Shape {
+    nch: u64,
+    ppf: u64,
+    ppg: u64,
+    frames: u64,
+    samples: u64,
+}
+
+impl Params<'_> {
+    /// Parameter `key`'s (byte of its value, value), if the header has it.
+    fn find(&self, key: &str) -> Option<(u64, &str)> {
+        self.0
             .iter()
             .position(|(k, _)| k == key)
-            .map(|i| ((i * PARAM + KEY) as u64, params[i].1.as_str()))
-    };
-    let need = |key: &str| -> Result<(u64, &str), Rpc3Error> {
-        find(key).ok_or_else(|| bad(0, format!("the header has no `{key}`")))
-    };
-    let real = |key: &str, (at, v): (u64, &str)| -> Result<f64, Rpc3Error> {
-        v.parse::<f64>()
-            .ok()
-            .filter(|x| x.is_finite())
-            .ok_or_else(|| bad(at, format!("{key} `{v}` is not a finite number")))
-    };
-    if let Some((at, v)) = find("FILE_TYPE")
-        && v != "TIME_HISTORY"
-    {
-        return Err(bad(
-            at,
-            format!("FILE_TYPE `{v}`: only TIME_HISTORY files are time series"),
-        ));
+            .map(|i| ((i * PARAM + KEY) as u64, self.0[i].1.as_str()))
     }
-    let data_type = match find("DATA_TYPE") {
-        None | Some((_, "SHORT_INTEGER")) => DataType::Int16,
-        Some((_, "FLOATING_POINT")) => DataType::Float32,
-        Some((at, v)) => {
+
+    /// [`Self::find`], an error where the header has no `key`.
+    fn need(&self, key: &str) -> Result<(u64, &str), Rpc3Error> {
+        self.find(key)
+            .ok_or_else(|| bad(0, format!("the header has no `{key}`")))
+    }
+
+    /// The data's shape, bounded so that no file makes a reader allocate beyond a group.
+    fn shape(&self, data_type: DataType) -> Result<Shape, Rpc3Error> {
+        let (at, v) = self.need("CHANNELS")?;
+        let nch = int(at, "CHANNELS", v, 1, MAX_CHANNELS)?;
+        let (at, v) = self.need("PTS_PER_FRAME")?;
+        let ppf = int(at, "PTS_PER_FRAME", v, 1, 1 << 20)?;
+        let (at, v) = self.need("PTS_PER_GROUP")?;
+        let ppg = int(at, "PTS_PER_GROUP", v, 1, 1 << 24)?;
+        if ppg % ppf != 0 {
             return Err(bad(
                 at,
-                format!("DATA_TYPE `{v}`: SHORT_INTEGER or FLOATING_POINT"),
+                format!("PTS_PER_GROUP {ppg} is not a multiple of PTS_PER_FRAME {ppf}"),
             ));
         }
-    };
-    let dt_at = need("DELTA_T")?;
-    let delta_t = real("DELTA_T", dt_at)?;
-    if !(delta_t > 0.0 && delta_t <= 3600.0) {
-        return Err(bad(
-            dt_at.0,
-            format!("DELTA_T {delta_t} s: expected more than 0, at most 3600"),
-        ));
-    }
-    let (at, v) = need("CHANNELS")?;
-    let nch = int(at, "CHANNELS", v, 1, MAX_CHANNELS)?;
-    let (at, v) = need("PTS_PER_FRAME")?;
-    let ppf = int(at, "PTS_PER_FRAME", v, 1, 1 << 20)?;
-    let (at, v) = need("PTS_PER_GROUP")?;
-    let ppg = int(at, "PTS_PER_GROUP", v, 1, 1 << 24)?;
-    if ppg % ppf != 0 {
-        return Err(bad(
-            at,
-            format!("PTS_PER_GROUP {ppg} is not a multiple of PTS_PER_FRAME {ppf}"),
-        ));
-    }
-    let (at, v) = need("FRAMES")?;
-    let frames = int(at, "FRAMES", v, 1, u64::from(u32::MAX))?;
-    let total = frames
-        .checked_mul(ppf)
-        .filter(|t| {
-            t.checked_mul(nch * data_type.size())
-                .is_some_and(|b| b < 1 << 44)
-        })
-        .ok_or_else(|| {
-            bad(
+        let (at, v) = self.need("FRAMES")?;
+        let frames = int(at, "FRAMES", v, 1, u64::from(u32::MAX))?;
+        let total = frames
+            .checked_mul(ppf)
+            .filter(|t| {
+                t.checked_mul(nch * data_type.size())
+                    .is_some_and(|b| b < 1 << 44)
+            })
+            .ok_or_else(|| {
+                bad(
+                    at,
+                    format!(
+                        "FRAMES {frames} × PTS_PER_FRAME {ppf} × {nch} channels is beyond any file"
+                    ),
+                )
+            })?;
+        // A reader holds one group of every channel: bound it before anyone allocates it.
+        let group_bytes = ppg * nch * data_type.size();
+        if group_bytes > MAX_GROUP_BYTES {
+            return Err(bad(
                 at,
                 format!(
-                    "FRAMES {frames} × PTS_PER_FRAME {ppf} × {nch} channels is beyond any file"
-                ),
-            )
-        })?;
-    // A reader holds one group of every channel: bound it before anyone allocates it.
-    let group_bytes = ppg * nch * data_type.size();
-    if group_bytes > MAX_GROUP_BYTES {
-        return Err(bad(
-            at,
-            format!(
-                "a data group of {nch} channels × {ppg} points is {group_bytes} bytes: at most \
+                    "a data group of {nch} channels × {ppg} points is {group_bytes} bytes: at most \
                  {MAX_GROUP_BYTES}"
-            ),
-        ));
+                ),
+            ));
+        }
+        let samples = match self.find("SAMPLES") {
+            Some((at, v)) => int(at, "SAMPLES", v, 1, total)?,
+            None => total,
+        };
+        Ok(Shape {
+            nch,
+            ppf,
+            ppg,
+            frames,
+            samples,
+        })
     }
-    let samples = match find("SAMPLES") {
-        Some((at, v)) => int(at, "SAMPLES", v, 1, total)?,
-        None => total,
-    };
-    let mut channels = Vec::new();
-    for n in 1..=nch {
-        let (_, name) = need(&format!("DESC.CHAN_{n}"))?;
-        let unit = find(&format!("UNITS.CHAN_{n}")).map_or("", |(_, v)| v);
-        let key = format!("SCALE.CHAN_{n}");
-        let scale = match (find(&key), data_type) {
-            (Some(p), _) => real(&key, p)?,
-            (None, DataType::Float32) => 1.0,
-            (None, DataType::Int16) => {
+
+    /// The `nch` channels' names, units, scales and limits.
+    fn channels(&self, nch: u64, data_type: DataType) -> Result<Vec<Channel>, Rpc3Error> {
+        let mut channels = Vec::new();
+        for n in 1..=nch {
+            let (_, name) = self.need(&format!("DESC.CHAN_{n}"))?;
+            let unit = self.find(&format!("UNITS.CHAN_{n}")).map_or("", |(_, v)| v);
+            let key = format!("SCALE.CHAN_{n}");
+            let scale = match (self.find(&key), data_type) {
+                (Some(p), _) => real(&key, p)?,
+                (None, DataType::Float32) => 1.0,
+                (None, DataType::Int16) => {
+                    return Err(bad(
+                        0,
+                        format!("the header has no `{key}` for its int16 data"),
+                    ));
+                }
+            };
+            if data_type == DataType::Int16 && scale == 0.0 {
                 return Err(bad(
-                    0,
-                    format!("the header has no `{key}` for its int16 data"),
+                    self.find(&key).map_or(0, |p| p.0),
+                    format!("{key} is 0"),
                 ));
             }
-        };
-        if data_type == DataType::Int16 && scale == 0.0 {
-            return Err(bad(find(&key).map_or(0, |p| p.0), format!("{key} is 0")));
+            let lim = |k: &str| {
+                self.find(&format!("{k}.CHAN_{n}"))
+                    .and_then(|(_, v)| v.parse::<f64>().ok())
+                    .unwrap_or(f64::NAN)
+            };
+            channels.push(Channel {
+                name: name.to_string(),
+                unit: unit.to_string(),
+                scale,
+                limits: (lim("LOWER_LIMIT"), lim("UPPER_LIMIT")),
+            });
         }
-        let lim = |k: &str| {
-            find(&format!("{k}.CHAN_{n}"))
-                .and_then(|(_, v)| v.parse::<f64>().ok())
-                .unwrap_or(f64::NAN)
-        };
-        channels.push(Channel {
-            name: name.to_string(),
-            unit: unit.to_string(),
-            scale,
-            limits: (lim("LOWER_LIMIT"), lim("UPPER_LIMIT")),
-        });
+        Ok(channels)
     }
-    Ok(Header {
-        params,
-        data_type,
-        delta_t,
-        frames,
-        pts_per_frame: ppf,
-        pts_per_group: ppg,
-        samples,
-        channels,
-        header_bytes: (blocks * BLOCK) as u64,
-    })
 }
 
 /// Reads the data after [`read_header`]: for each sample in order, the values (engineering
@@ -535,6 +591,101 @@ pub struct Writer<W: Write> {
     at: u64,
 }
 
+/// The parameters a writer's header holds for `spec`, FORMAT, NUM_HEADER_BLOCKS and
+/// NUM_PARAMS first.
+fn header_params(spec: &Spec) -> Result<Vec<(String, String)>, Rpc3Error> {
+    let n = spec.channels.len();
+    let frames = spec.samples.div_ceil(WRITE_PTS as u64);
+    let mut p: Vec<(String, String)> = vec![
+        ("FILE_TYPE".into(), "TIME_HISTORY".into()),
+        ("TIME_TYPE".into(), spec.time_type.into()),
+        ("DATA_TYPE".into(), spec.data_type.key().into()),
+        ("DELTA_T".into(), num_text(spec.delta_t)),
+        ("CHANNELS".into(), n.to_string()),
+        ("PTS_PER_FRAME".into(), WRITE_PTS.to_string()),
+        ("PTS_PER_GROUP".into(), WRITE_PTS.to_string()),
+        ("FRAMES".into(), frames.to_string()),
+        ("SAMPLES".into(), spec.samples.to_string()),
+        ("HALF_FRAMES".into(), "0".into()),
+        ("REPEATS".into(), "1".into()),
+        ("BYPASS_FILTER".into(), "0".into()),
+        ("INT_FULL_SCALE".into(), "32752".into()),
+        ("PARTITIONS".into(), "1".into()),
+        ("PART.CHAN_1".into(), "1".into()),
+        ("PART.NCHAN_1".into(), n.to_string()),
+    ];
+    for (i, c) in spec.channels.iter().enumerate() {
+        let k = i + 1;
+        let scale = if spec.data_type == DataType::Int16 {
+            c.scale
+        } else {
+            1.0
+        };
+        if !(scale.is_finite() && scale > 0.0) {
+            return Err(Rpc3Error::Invalid(format!(
+                "channel {k} `{}`: scale {scale}",
+                c.name
+            )));
+        }
+        p.push((format!("DESC.CHAN_{k}"), c.name.clone()));
+        p.push((format!("UNITS.CHAN_{k}"), c.unit.clone()));
+        p.push((format!("SCALE.CHAN_{k}"), num_text(scale)));
+        p.push((format!("LOWER_LIMIT.CHAN_{k}"), num_text(c.limits.0)));
+        p.push((format!("UPPER_LIMIT.CHAN_{k}"), num_text(c.limits.1)));
+        p.push((format!("MAP.CHAN_{k}"), k.to_string()));
+    }
+    p.extend(spec.extra.iter().cloned());
+    let nparams = p.len() + 3;
+    let blocks = nparams.div_ceil(4);
+    if blocks as u64 > MAX_HEADER_BLOCKS {
+        return Err(Rpc3Error::Invalid(format!(
+            "{n} channels: too many for one header"
+        )));
+    }
+    let mut all = vec![
+        ("FORMAT".to_string(), "BINARY_IEEE_LITTLE_END".to_string()),
+        ("NUM_HEADER_BLOCKS".into(), blocks.to_string()),
+        ("NUM_PARAMS".into(), nparams.to_string()),
+    ];
+    all.extend(p);
+    Ok(all)
+}
+
+/// The header blocks of parameters `all`: each key ASCII, each value Latin-1 (as readers
+/// decode the header: `N·m` and `°` fit, control characters do not), within its field.
+fn header_blocks(all: &[(String, String)]) -> Result<Vec<u8>, Rpc3Error> {
+    let blocks = all.len().div_ceil(4);
+    let mut head = vec![0u8; blocks * BLOCK];
+    for (i, (k, v)) in all.iter().enumerate() {
+        // Latin-1, as readers decode the header: `N·m` and `°` fit, control characters do not.
+        let latin1 = |s: &str| -> Option<Vec<u8>> {
+            s.chars()
+                .map(|c| {
+                    u8::try_from(u32::from(c))
+                        .ok()
+                        .filter(|&b| b >= 0x20 && b != 0x7F)
+                })
+                .collect()
+        };
+        let (Some(kb), Some(vb)) = (
+            latin1(k).filter(|b| b.len() <= KEY && b.is_ascii()),
+            latin1(v),
+        ) else {
+            return Err(Rpc3Error::Invalid(format!(
+                "parameter `{k}` = `{v}`: keys are ASCII, values Latin-1 text"
+            )));
+        };
+        if vb.len() > PARAM - KEY {
+            return Err(Rpc3Error::Invalid(format!(
+                "parameter `{k}` = `{v}`: a value is at most 96 characters"
+            )));
+        }
+        head[i * PARAM..i * PARAM + kb.len()].copy_from_slice(&kb);
+        head[i * PARAM + KEY..i * PARAM + KEY + vb.len()].copy_from_slice(&vb);
+    }
+    Ok(head)
+}
+
 impl<W: Write> Writer<W> {
     /// Writes the header of `spec`.
     pub fn new(mut w: W, spec: Spec) -> Result<Self, Rpc3Error> {
@@ -547,87 +698,7 @@ impl<W: Write> Writer<W> {
             return Err(Rpc3Error::Invalid(format!("DELTA_T {} s", spec.delta_t)));
         }
         let n = spec.channels.len();
-        let frames = spec.samples.div_ceil(WRITE_PTS as u64);
-        let mut p: Vec<(String, String)> = vec![
-            ("FILE_TYPE".into(), "TIME_HISTORY".into()),
-            ("TIME_TYPE".into(), spec.time_type.into()),
-            ("DATA_TYPE".into(), spec.data_type.key().into()),
-            ("DELTA_T".into(), num_text(spec.delta_t)),
-            ("CHANNELS".into(), n.to_string()),
-            ("PTS_PER_FRAME".into(), WRITE_PTS.to_string()),
-            ("PTS_PER_GROUP".into(), WRITE_PTS.to_string()),
-            ("FRAMES".into(), frames.to_string()),
-            ("SAMPLES".into(), spec.samples.to_string()),
-            ("HALF_FRAMES".into(), "0".into()),
-            ("REPEATS".into(), "1".into()),
-            ("BYPASS_FILTER".into(), "0".into()),
-            ("INT_FULL_SCALE".into(), "32752".into()),
-            ("PARTITIONS".into(), "1".into()),
-            ("PART.CHAN_1".into(), "1".into()),
-            ("PART.NCHAN_1".into(), n.to_string()),
-        ];
-        for (i, c) in spec.channels.iter().enumerate() {
-            let k = i + 1;
-            let scale = if spec.data_type == DataType::Int16 {
-                c.scale
-            } else {
-                1.0
-            };
-            if !(scale.is_finite() && scale > 0.0) {
-                return Err(Rpc3Error::Invalid(format!(
-                    "channel {k} `{}`: scale {scale}",
-                    c.name
-                )));
-            }
-            p.push((format!("DESC.CHAN_{k}"), c.name.clone()));
-            p.push((format!("UNITS.CHAN_{k}"), c.unit.clone()));
-            p.push((format!("SCALE.CHAN_{k}"), num_text(scale)));
-            p.push((format!("LOWER_LIMIT.CHAN_{k}"), num_text(c.limits.0)));
-            p.push((format!("UPPER_LIMIT.CHAN_{k}"), num_text(c.limits.1)));
-            p.push((format!("MAP.CHAN_{k}"), k.to_string()));
-        }
-        p.extend(spec.extra.iter().cloned());
-        let nparams = p.len() + 3;
-        let blocks = nparams.div_ceil(4);
-        if blocks as u64 > MAX_HEADER_BLOCKS {
-            return Err(Rpc3Error::Invalid(format!(
-                "{n} channels: too many for one header"
-            )));
-        }
-        let mut all = vec![
-            ("FORMAT".to_string(), "BINARY_IEEE_LITTLE_END".to_string()),
-            ("NUM_HEADER_BLOCKS".into(), blocks.to_string()),
-            ("NUM_PARAMS".into(), nparams.to_string()),
-        ];
-        all.extend(p);
-        let mut head = vec![0u8; blocks * BLOCK];
-        for (i, (k, v)) in all.iter().enumerate() {
-            // Latin-1, as readers decode the header: `N·m` and `°` fit, control characters do not.
-            let latin1 = |s: &str| -> Option<Vec<u8>> {
-                s.chars()
-                    .map(|c| {
-                        u8::try_from(u32::from(c))
-                            .ok()
-                            .filter(|&b| b >= 0x20 && b != 0x7F)
-                    })
-                    .collect()
-            };
-            let (Some(kb), Some(vb)) = (
-                latin1(k).filter(|b| b.len() <= KEY && b.is_ascii()),
-                latin1(v),
-            ) else {
-                return Err(Rpc3Error::Invalid(format!(
-                    "parameter `{k}` = `{v}`: keys are ASCII, values Latin-1 text"
-                )));
-            };
-            if vb.len() > PARAM - KEY {
-                return Err(Rpc3Error::Invalid(format!(
-                    "parameter `{k}` = `{v}`: a value is at most 96 characters"
-                )));
-            }
-            head[i * PARAM..i * PARAM + kb.len()].copy_from_slice(&kb);
-            head[i * PARAM + KEY..i * PARAM + KEY + vb.len()].copy_from_slice(&vb);
-        }
+        let head = header_blocks(&header_params(&spec)?)?;
         w.write_all(&head)
             .map_err(|cause| Rpc3Error::Io { offset: 0, cause })?;
         Ok(Self {

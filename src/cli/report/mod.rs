@@ -64,116 +64,24 @@ pub fn case(
         .map_or("case".into(), |n| n.to_string_lossy().to_string());
     let lp = dir.join("loop.csv");
     let d = LoopData::load(&lp)?;
-    let need = |c: &str| {
-        d.col(c).ok_or_else(|| ReportError::Bad {
-            file: lp.clone(),
-            reason: format!("no column {c}"),
-        })
-    };
     // The deadline of each row: cycles an overrun skipped show as the gaps they were.
     let t: Vec<f64> = d
         .col("t_ns")
         .map(|v| v.iter().map(|ns| ns * 1e-9).collect())
         .unwrap_or_else(|| (0..d.rows.len()).map(|k| k as f64 * 1e-3).collect());
-    let mut images = Vec::new();
+    let mut figs = Figures {
+        out,
+        fonts,
+        name: &name,
+        images: Vec::new(),
+    };
     // A spring's plots for a spring, or for an assembly's first spring (its ports under a
     // prefix); a bogie's or a truck's equalizer and axle loads wherever it has them.
     if let Some(p) = spring_prefix(&d.header) {
-        let what = if p.is_empty() {
-            String::new()
-        } else {
-            format!("{} ", p.trim_end_matches('.'))
-        };
-        let (z, fz) = (
-            need(&format!("out:{p}z.z_mm"))?,
-            need(&format!("out:{p}z.fz_n"))?,
-        );
-        let bad = |e: String| ReportError::Bad {
-            file: out.to_path_buf(),
-            reason: e,
-        };
-        let stem = format!("{name}_force_deflection");
-        save(
-            out,
-            &stem,
-            &plot(
-                &format!("{name}: {what}vertical force against deflection"),
-                "z [mm]",
-                "Fz [N]",
-                &[series("Fz", &z, &fz, RED)],
-            )
-            .map_err(bad)?,
-            fonts,
-        )?;
-        images.push(stem);
-        let stem = format!("{name}_timeseries");
-        let mut top = vec![series("z [mm]", &t, &need(&format!("in:{p}z.z_mm"))?, BLUE)];
-        let mut bottom = vec![series(
-            "Fz [kN]",
-            &t,
-            &fz.iter().map(|v| v / 1e3).collect::<Vec<_>>(),
-            RED,
-        )];
-        for (col, label, c) in [
-            (format!("in:{p}brake.fx_n"), "brake force [kN]", GREEN),
-            (format!("in:{p}y.fy_n"), "lateral force [kN]", MAGENTA),
-        ] {
-            if let Some(v) = d.col(&col)
-                && v.iter().any(|x| *x != 0.0)
-            {
-                bottom.push(series(
-                    label,
-                    &t,
-                    &v.iter().map(|x| x / 1e3).collect::<Vec<_>>(),
-                    c,
-                ));
-            }
-        }
-        if let Some(y) = d.col(&format!("out:{p}y.y_mm"))
-            && y.iter().any(|v| v.abs() > 1e-6)
-        {
-            top.push(series("y [mm]", &t, &y, MAGENTA));
-        }
-        save(
-            out,
-            &stem,
-            &plot2(
-                [
-                    &format!("{name}: {what}commands"),
-                    &format!("{name}: {what}responses"),
-                ],
-                "t [s]",
-                ["mm", "kN"],
-                &top,
-                &bottom,
-            )
-            .map_err(bad)?,
-            fonts,
-        )?;
-        images.push(stem);
-        if matches!(name.as_str(), "K1" | "K2" | "K3") {
-            let stem = format!("{name}_fig6");
-            let bx = need(&format!("out:{p}brake.x_mm"))?;
-            save(
-                out,
-                &stem,
-                &plot2(
-                    [
-                        &format!("{name}: vertical force (cf. seed 001 Fig. 6, above)"),
-                        &format!("{name}: displacement of the brake cylinder (below)"),
-                    ],
-                    "t [s]",
-                    ["Fz [N]", "brake cylinder x [mm]"],
-                    &[series("Fz", &t, &fz, RED)],
-                    &[series("brake x", &t, &bx, BLUE)],
-                )
-                .map_err(bad)?,
-                fonts,
-            )?;
-            images.push(stem);
-        }
+        spring_plots(&d, &lp, &t, &p, &mut figs)?;
     }
-    equalizer_plots(&d, &t, &name, out, fonts, &mut images)?;
+    equalizer_plots(&d, &t, &mut figs)?;
+    let images = figs.images;
     let outs: Vec<String> = d
         .header
         .iter()
@@ -196,6 +104,124 @@ pub fn case(
     Ok((s, images))
 }
 
+/// Where a case's figures go, and which it made.
+struct Figures<'a> {
+    out: &'a Path,
+    fonts: &'a resvg::usvg::fontdb::Database,
+    /// The case's name, each figure's prefix.
+    name: &'a str,
+    /// The figures' stems, in order.
+    images: Vec<String>,
+}
+
+impl Figures<'_> {
+    /// Saves plot `svg` (or the plotter's refusal) as `<name>_<what>`.
+    fn add(&mut self, what: &str, svg: Result<String, String>) -> Result<(), ReportError> {
+        let stem = format!("{}_{what}", self.name);
+        let svg = svg.map_err(|reason| ReportError::Bad {
+            file: self.out.to_path_buf(),
+            reason,
+        })?;
+        save(self.out, &stem, &svg, self.fonts)?;
+        self.images.push(stem);
+        Ok(())
+    }
+}
+
+/// A spring's figures (its ports under prefix `p`) from `loop.csv` (`lp`) at times `t`
+/// \[s\]: force against deflection, commands and responses over time, and for K1–K3 the
+/// comparison with seed 001's Fig. 6.
+fn spring_plots(
+    d: &LoopData,
+    lp: &Path,
+    t: &[f64],
+    p: &str,
+    figs: &mut Figures,
+) -> Result<(), ReportError> {
+    let name = figs.name;
+    let need = |c: &str| {
+        d.col(c).ok_or_else(|| ReportError::Bad {
+            file: lp.to_path_buf(),
+            reason: format!("no column {c}"),
+        })
+    };
+    let what = if p.is_empty() {
+        String::new()
+    } else {
+        format!("{} ", p.trim_end_matches('.'))
+    };
+    let (z, fz) = (
+        need(&format!("out:{p}z.z_mm"))?,
+        need(&format!("out:{p}z.fz_n"))?,
+    );
+    figs.add(
+        "force_deflection",
+        plot(
+            &format!("{name}: {what}vertical force against deflection"),
+            "z [mm]",
+            "Fz [N]",
+            &[series("Fz", &z, &fz, RED)],
+        ),
+    )?;
+    let mut top = vec![series("z [mm]", t, &need(&format!("in:{p}z.z_mm"))?, BLUE)];
+    let mut bottom = vec![series(
+        "Fz [kN]",
+        t,
+        &fz.iter().map(|v| v / 1e3).collect::<Vec<_>>(),
+        RED,
+    )];
+    for (col, label, c) in [
+        (format!("in:{p}brake.fx_n"), "brake force [kN]", GREEN),
+        (format!("in:{p}y.fy_n"), "lateral force [kN]", MAGENTA),
+    ] {
+        if let Some(v) = d.col(&col)
+            && v.iter().any(|x| *x != 0.0)
+        {
+            bottom.push(series(
+                label,
+                t,
+                &v.iter().map(|x| x / 1e3).collect::<Vec<_>>(),
+                c,
+            ));
+        }
+    }
+    if let Some(y) = d.col(&format!("out:{p}y.y_mm"))
+        && y.iter().any(|v| v.abs() > 1e-6)
+    {
+        top.push(series("y [mm]", t, &y, MAGENTA));
+    }
+    figs.add(
+        "timeseries",
+        plot2(
+            [
+                &format!("{name}: {what}commands"),
+                &format!("{name}: {what}responses"),
+            ],
+            "t [s]",
+            ["mm", "kN"],
+            &top,
+            &bottom,
+        ),
+    )?;
+    if matches!(name, "K1" | "K2" | "K3") {
+        let bx = need(&format!("out:{p}brake.x_mm"))?;
+        figs.add(
+            "fig6",
+            plot2(
+                [
+                    &format!("{name}: vertical force (cf. seed 001 Fig. 6, above)"),
+                    &format!("{name}: displacement of the brake cylinder (below)"),
+                ],
+                "t [s]",
+                ["Fz [N]", "brake cylinder x [mm]"],
+                &[series("Fz", t, &fz, RED)],
+                &[series("brake x", t, &bx, BLUE)],
+            ),
+        )?;
+    }
+    Ok(())
+}
+
 /// The prefix of the first spring's ports in a record's header: `Some("")` for a spring,
 /// `Some("front.left.")` for an assembly's, `None` without one.
 fn spring_prefix(header: &[String]) -> Option<String> {
@@ -208,14 +234,8 @@ fn spring_prefix(header: &[String]) -> Option<String> {
 /// For a model with equalizers (a bogie, a truck): the equalizer bending angles in degrees
 /// (seed 000 §3.1 reports ±5° on a broken dirt road) with their moments, and every axle
 /// end's vertical force over its commanded deflection.
-fn equalizer_plots(
-    d: &LoopData,
-    t: &[f64],
-    name: &str,
-    out: &Path,
-    fonts: &resvg::usvg::fontdb::Database,
-    images: &mut Vec<String>,
-) -> Result<(), ReportError> {
+fn equalizer_plots(d: &LoopData, t: &[f64], figs: &mut Figures) -> Result<(), ReportError> {
+    let name = figs.name;
     let outs = |f: &dyn Fn(&str) -> bool| -> Vec<String> {
         d.header
             .iter()
@@ -228,10 +248,6 @@ fn equalizer_plots(
     if angles.is_empty() {
         return Ok(());
     }
-    let bad = |e: String| ReportError::Bad {
-        file: out.to_path_buf(),
-        reason: e,
-    };
     let colors = [RED, BLUE, GREEN, MAGENTA, CYAN, BLACK];
     let col = |c: &str| d.col(&format!("out:{c}")).unwrap_or_default();
     let label = |c: &str, tail: &str| {
@@ -256,11 +272,9 @@ fn equalizer_plots(
             series(&label(c, "equalizer_moment_nm"), t, &v, k)
         })
         .collect();
-    let stem = format!("{name}_equalizer");
-    save(
-        out,
-        &stem,
-        &plot2(
+    figs.add(
+        "equalizer",
+        plot2(
             [
                 &format!("{name}: equalizer bending angle Δφ (seed 000 eq. 8)"),
                 &format!("{name}: equalizer bending moment C_M·Δφ"),
@@ -269,11 +283,8 @@ fn equalizer_plots(
             ["Δφ [deg]", "M [kN·m]"],
             &deg,
             &moments,
-        )
-        .map_err(bad)?,
-        fonts,
+        ),
     )?;
-    images.push(stem);
     // Axle ends: a spring seat's `z.fz_n`, a bogie's `axleN.left|right.fz_n`.
     let ends = outs(&|h| {
         h.ends_with("z.fz_n")
@@ -294,11 +305,9 @@ fn equalizer_plots(
         let f: Vec<f64> = col(c).iter().map(|v| v / 1e3).collect();
         force.push(series(&l, t, &f, k));
     }
-    let stem = format!("{name}_axle_loads");
-    save(
-        out,
-        &stem,
-        &plot2(
+    figs.add(
+        "axle_loads",
+        plot2(
             [
                 &format!("{name}: axle-end deflections (commands)"),
                 &format!("{name}: axle-end vertical forces"),
@@ -307,11 +316,8 @@ fn equalizer_plots(
             ["z [mm]", "Fz [kN]"],
             &cmd,
             &force,
-        )
-        .map_err(bad)?,
-        fonts,
+        ),
     )?;
-    images.push(stem);
     Ok(())
 }
 

@@ -13,8 +13,8 @@
 //! Forces are those the rig applies to the spring at the seat; the seat carries +F_N at the
 //! design position (z = 0, the flat spring the beam model describes).
 //!
-//! Its rooms: [`kinematics`] (the pin and seat maps, the frames, the preload), [`solve`] (the
-//! bounded Newton solve with its predictor and continuation), [`ports`] (the port tables, the
+//! Its rooms: `kinematics` (the pin and seat maps, the frames, the preload), `solve` (the
+//! bounded Newton solve with its predictor and continuation), `ports` (the port tables, the
 //! step's reading and writing, live tuning).
 
 use nalgebra::Vector6;

@@ -204,85 +204,7 @@ impl LoadCase {
                     ),
                 )
             })?;
-            let mut t = 0.0;
-            let mut start = ports[port].1;
-            let mut pieces = Vec::new();
-            if c.segments.is_empty() {
-                return Err(err_at(
-                    &src,
-                    &format!("channel[{ci}].segments"),
-                    "[]",
-                    "a channel needs at least one segment",
-                ));
-            }
-            for (si, seg) in c.segments.iter().enumerate() {
-                let d = seg_duration(seg);
-                let skey = format!("channel[{ci}].segments[{si}].duration_s");
-                if !(d.is_finite() && d > 0.0) {
-                    return Err(err_at(
-                        &src,
-                        &skey,
-                        d,
-                        "must be a finite number of seconds > 0",
-                    ));
-                }
-                let nums: Vec<f64> = match *seg {
-                    Segment::Hold { value, .. } => value.into_iter().collect(),
-                    Segment::Ramp { to, from, .. } => std::iter::once(to).chain(from).collect(),
-                    Segment::Sine {
-                        amplitude,
-                        frequency_hz,
-                        offset,
-                        phase_deg,
-                        ..
-                    } => {
-                        if !(frequency_hz.is_finite()
-                            && frequency_hz > 0.0
-                            && frequency_hz < 0.5 / dt)
-                        {
-                            return Err(err_at(
-                                &src,
-                                &format!("channel[{ci}].segments[{si}].frequency_hz"),
-                                frequency_hz,
-                                format!(
-                                    "must be > 0 and below half the step rate ({} Hz)",
-                                    0.5 / dt
-                                ),
-                            ));
-                        }
-                        [amplitude, phase_deg].into_iter().chain(offset).collect()
-                    }
-                };
-                // Finite and of a size a rig can mean: sums of these stay finite, so no
-                // command is ever inf or NaN.
-                if let Some(bad) = nums
-                    .iter()
-                    .find(|v| !(v.is_finite() && v.abs() <= MAX_VALUE))
-                {
-                    return Err(err_at(
-                        &src,
-                        &format!("channel[{ci}].segments[{si}]"),
-                        bad,
-                        format!("values must be finite and within ±{MAX_VALUE:e}"),
-                    ));
-                }
-                pieces.push(Piece {
-                    t0: t,
-                    t1: t + d,
-                    seg: *seg,
-                    start,
-                });
-                start = end_value(seg, start);
-                t += d;
-            }
-            if t > MAX_DURATION_S {
-                return Err(err_at(
-                    &src,
-                    &format!("channel[{ci}].segments"),
-                    t,
-                    format!("the channel lasts {t} s: at most {MAX_DURATION_S} s (24 h)"),
-                ));
-            }
+            let (pieces, t) = pieces(&src, ci, c, ports[port].1, dt)?;
             duration = duration.max(t);
             channels.push(Channel { port, pieces });
         }
@@ -337,6 +259,102 @@ impl Stimulus for LoadCase {
         }
         k < self.ticks
     }
+}
+
+/// Channel `c`'s (the `ci`-th) segments as pieces from the port's `start` value, checked at a
+/// tick of `dt` \[s\]; and the channel's length \[s\].
+fn pieces(
+    src: &Source<'_>,
+    ci: usize,
+    c: &ChannelFile,
+    mut start: f64,
+    dt: f64,
+) -> Result<(Vec<Piece>, f64), ConfigError> {
+    let mut t = 0.0;
+    let mut pieces = Vec::new();
+    if c.segments.is_empty() {
+        return Err(err_at(
+            src,
+            &format!("channel[{ci}].segments"),
+            "[]",
+            "a channel needs at least one segment",
+        ));
+    }
+    for (si, seg) in c.segments.iter().enumerate() {
+        let d = seg_duration(seg);
+        let skey = format!("channel[{ci}].segments[{si}].duration_s");
+        if !(d.is_finite() && d > 0.0) {
+            return Err(err_at(
+                src,
+                &skey,
+                d,
+                "must be a finite number of seconds > 0",
+            ));
+        }
+        check_segment(src, (ci, si), seg, dt)?;
+        pieces.push(Piece {
+            t0: t,
+            t1: t + d,
+            seg: *seg,
+            start,
+        });
+        start = end_value(seg, start);
+        t += d;
+    }
+    if t > MAX_DURATION_S {
+        return Err(err_at(
+            src,
+            &format!("channel[{ci}].segments"),
+            t,
+            format!("the channel lasts {t} s: at most {MAX_DURATION_S} s (24 h)"),
+        ));
+    }
+    Ok((pieces, t))
+}
+
+/// Segment `seg` (`[ci].segments[si]`) checked: a sine's frequency below half the step rate
+/// of a tick of `dt` \[s\], every value finite and of a size a rig can mean.
+fn check_segment(
+    src: &Source<'_>,
+    (ci, si): (usize, usize),
+    seg: &Segment,
+    dt: f64,
+) -> Result<(), ConfigError> {
+    let nums: Vec<f64> = match *seg {
+        Segment::Hold { value, .. } => value.into_iter().collect(),
+        Segment::Ramp { to, from, .. } => std::iter::once(to).chain(from).collect(),
+        Segment::Sine {
+            amplitude,
+            frequency_hz,
+            offset,
+            phase_deg,
+            ..
+        } => {
+            if !(frequency_hz.is_finite() && frequency_hz > 0.0 && frequency_hz < 0.5 / dt) {
+                return Err(err_at(
+                    src,
+                    &format!("channel[{ci}].segments[{si}].frequency_hz"),
+                    frequency_hz,
+                    format!("must be > 0 and below half the step rate ({} Hz)", 0.5 / dt),
+                ));
+            }
+            [amplitude, phase_deg].into_iter().chain(offset).collect()
+        }
+    };
+    // Finite and of a size a rig can mean: sums of these stay finite, so no
+    // command is ever inf or NaN.
+    if let Some(bad) = nums
+        .iter()
+        .find(|v| !(v.is_finite() && v.abs() <= MAX_VALUE))
+    {
+        return Err(err_at(
+            src,
+            &format!("channel[{ci}].segments[{si}]"),
+            bad,
+            format!("values must be finite and within ±{MAX_VALUE:e}"),
+        ));
+    }
+    Ok(())
 }
 
 /// An error at a dotted key of a load case or trace file: its line, or its table's.

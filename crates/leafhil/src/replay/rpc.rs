@@ -25,6 +25,7 @@ use serde::Deserialize;
 use super::loadcase::MAX_DURATION_S;
 use super::trace::{CsvTrace, TraceError};
 use crate::can::map::same_unit;
+use crate::config::Source;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -98,62 +99,82 @@ fn bind(
     map: Option<&Path>,
     ports: &[(&str, &str)],
 ) -> Result<Bindings, TraceError> {
+    match map {
+        None => bind_by_name(path, h, ports),
+        Some(map) => bind_by_map(path, h, map, ports),
+    }
+}
+
+/// Each channel bound to the port of its name (units must agree); the others unbound.
+fn bind_by_name(
+    path: &Path,
+    h: &rpc3::Header,
+    ports: &[(&str, &str)],
+) -> Result<Bindings, TraceError> {
     let mut bound: Vec<(usize, Bound)> = Vec::new();
     let mut unbound = Vec::new();
-    let Some(map) = map else {
-        for (i, c) in h.channels.iter().enumerate() {
-            let Some(p) = port_of_name(&c.name, ports) else {
-                unbound.push((i + 1, c.name.clone()));
-                continue;
-            };
-            let (pname, punit) = ports[p];
-            if !c.unit.is_empty() && !same_unit(&c.unit, punit) {
-                return Err(binary(
-                    path,
-                    format!(
-                        "channel {} `{}` is in `{}`, the port in `{punit}`: give a channel map \
-                         (--rpc-map) with `scale`",
-                        i + 1,
-                        c.name,
-                        c.unit
-                    ),
-                ));
-            }
-            if let Some((_, b)) = bound.iter().find(|(q, _)| *q == p) {
-                return Err(binary(
-                    path,
-                    format!(
-                        "channels {} and {} both name port `{pname}`: give a channel map (--rpc-map)",
-                        b.channel,
-                        i + 1
-                    ),
-                ));
-            }
-            bound.push((
-                p,
-                Bound {
-                    channel: i + 1,
-                    name: c.name.clone(),
-                    port: pname.to_string(),
-                    scale: 1.0,
-                    offset: 0.0,
-                },
-            ));
-        }
-        if bound.is_empty() {
-            let names: Vec<String> = h.channels.iter().map(|c| format!("`{}`", c.name)).collect();
-            let known: Vec<&str> = ports.iter().map(|(n, _)| *n).collect();
+    for (i, c) in h.channels.iter().enumerate() {
+        let Some(p) = port_of_name(&c.name, ports) else {
+            unbound.push((i + 1, c.name.clone()));
+            continue;
+        };
+        let (pname, punit) = ports[p];
+        if !c.unit.is_empty() && !same_unit(&c.unit, punit) {
             return Err(binary(
                 path,
                 format!(
-                    "no channel ({}) names a command port ({}): give a channel map (--rpc-map)",
-                    names.join(", "),
-                    known.join(", ")
+                    "channel {} `{}` is in `{}`, the port in `{punit}`: give a channel map \
+                     (--rpc-map) with `scale`",
+                    i + 1,
+                    c.name,
+                    c.unit
                 ),
             ));
         }
-        return Ok((bound, unbound));
-    };
+        if let Some((_, b)) = bound.iter().find(|(q, _)| *q == p) {
+            return Err(binary(
+                path,
+                format!(
+                    "channels {} and {} both name port `{pname}`: give a channel map (--rpc-map)",
+                    b.channel,
+                    i + 1
+                ),
+            ));
+        }
+        bound.push((
+            p,
+            Bound {
+                channel: i + 1,
+                name: c.name.clone(),
+                port: pname.to_string(),
+                scale: 1.0,
+                offset: 0.0,
+            },
+        ));
+    }
+    if bound.is_empty() {
+        let names: Vec<String> = h.channels.iter().map(|c| format!("`{}`", c.name)).collect();
+        let known: Vec<&str> = ports.iter().map(|(n, _)| *n).collect();
+        return Err(binary(
+            path,
+            format!(
+                "no channel ({}) names a command port ({}): give a channel map (--rpc-map)",
+                names.join(", "),
+                known.join(", ")
+            ),
+        ));
+    }
+    Ok((bound, unbound))
+}
+
+/// Each `[[channel]]` of the channel map at `map` bound to its port.
+fn bind_by_map(
+    path: &Path,
+    h: &rpc3::Header,
+    map: &Path,
+    ports: &[(&str, &str)],
+) -> Result<Bindings, TraceError> {
+    let mut bound: Vec<(usize, Bound)> = Vec::new();
     let text = crate::config::read_text(map)?;
     let m: MapFile = crate::config::from_toml(map, &text)?;
     let src = crate::config::source(map, &text);
@@ -164,124 +185,148 @@ fn bind(
     }
     for (i, e) in m.channel.iter().enumerate() {
         let key = |k: &str| format!("channel[{i}].{k}");
-        let ch = match (e.rpc, &e.name) {
-            (Some(n), None) => usize::try_from(n)
-                .ok()
-                .filter(|&n| (1..=h.channels.len()).contains(&n))
-                .ok_or_else(|| {
-                    src.err(
-                        &key("rpc"),
-                        n,
-                        format!("{} has channels 1–{}", path.display(), h.channels.len()),
-                    )
-                })?,
-            (None, Some(name)) => {
-                let hits: Vec<usize> = (0..h.channels.len())
-                    .filter(|&c| h.channels[c].name == *name)
-                    .collect();
-                match hits[..] {
-                    [c] => c + 1,
-                    [] => {
-                        return Err(src
-                            .err(
-                                &key("name"),
-                                format!("\"{name}\""),
-                                format!("{} has no channel of that name", path.display()),
-                            )
-                            .into());
-                    }
-                    _ => {
-                        return Err(src
-                            .err(
-                                &key("name"),
-                                format!("\"{name}\""),
-                                format!(
-                                    "{} has {} channels of that name: use `rpc`",
-                                    path.display(),
-                                    hits.len()
-                                ),
-                            )
-                            .into());
-                    }
+        let ch = map_channel(&src, path, h, i, e)?;
+        let b = map_binding(&src, &key, h, ch, e, ports)?;
+        if let Some((_, old)) = bound.iter().find(|(q, _)| *q == b.0) {
+            return Err(src
+                .err(
+                    &key("port"),
+                    format!("\"{}\"", e.port),
+                    format!("channel {} already drives this port", old.channel),
+                )
+                .into());
+        }
+        bound.push(b);
+    }
+    Ok((bound, Vec::new()))
+}
+
+/// The channel number (1-based) map entry `e` (the `i`-th) names, by `rpc` or by `name`.
+fn map_channel(
+    src: &Source,
+    path: &Path,
+    h: &rpc3::Header,
+    i: usize,
+    e: &MapEntry,
+) -> Result<usize, TraceError> {
+    let key = |k: &str| format!("channel[{i}].{k}");
+    let ch = match (e.rpc, &e.name) {
+        (Some(n), None) => usize::try_from(n)
+            .ok()
+            .filter(|&n| (1..=h.channels.len()).contains(&n))
+            .ok_or_else(|| {
+                src.err(
+                    &key("rpc"),
+                    n,
+                    format!("{} has channels 1–{}", path.display(), h.channels.len()),
+                )
+            })?,
+        (None, Some(name)) => {
+            let hits: Vec<usize> = (0..h.channels.len())
+                .filter(|&c| h.channels[c].name == *name)
+                .collect();
+            match hits[..] {
+                [c] => c + 1,
+                [] => {
+                    return Err(src
+                        .err(
+                            &key("name"),
+                            format!("\"{name}\""),
+                            format!("{} has no channel of that name", path.display()),
+                        )
+                        .into());
+                }
+                _ => {
+                    return Err(src
+                        .err(
+                            &key("name"),
+                            format!("\"{name}\""),
+                            format!(
+                                "{} has {} channels of that name: use `rpc`",
+                                path.display(),
+                                hits.len()
+                            ),
+                        )
+                        .into());
                 }
             }
-            _ => {
-                return Err(src
-                    .err(
-                        &format!("channel[{i}]"),
-                        &e.port,
-                        "give exactly one of `rpc` (the channel number) and `name`",
-                    )
-                    .into());
-            }
-        };
-        let c = &h.channels[ch - 1];
-        let p = ports
-            .iter()
-            .position(|(n, _)| *n == e.port)
-            .ok_or_else(|| {
-                let known: Vec<&str> = ports.iter().map(|(n, _)| *n).collect();
-                src.err(
-                    &key("port"),
-                    format!("\"{}\"", e.port),
-                    format!("not a command port ({})", known.join(", ")),
-                )
-            })?;
-        let punit = ports[p].1;
-        if let Some(u) = &e.unit
-            && !same_unit(u, &c.unit)
-        {
+        }
+        _ => {
             return Err(src
                 .err(
-                    &key("unit"),
-                    format!("\"{u}\""),
-                    format!("channel {ch} `{}` says it is in `{}`", c.name, c.unit),
+                    &format!("channel[{i}]"),
+                    &e.port,
+                    "give exactly one of `rpc` (the channel number) and `name`",
                 )
                 .into());
         }
-        let scale = e.scale.unwrap_or(1.0);
-        if !(scale.is_finite() && scale != 0.0) {
-            return Err(src
-                .err(&key("scale"), scale, "must be a finite number, not 0")
-                .into());
-        }
-        let offset = e.offset.unwrap_or(0.0);
-        if !offset.is_finite() {
-            return Err(src.err(&key("offset"), offset, "must be finite").into());
-        }
-        let file_unit = e.unit.as_deref().unwrap_or(&c.unit);
-        if e.scale.is_none() && !file_unit.is_empty() && !same_unit(file_unit, punit) {
-            return Err(src
-                .err(
-                    &key("port"),
-                    format!("\"{}\"", e.port),
-                    format!(
-                        "channel {ch} is in `{file_unit}`, the port in `{punit}`: give `scale`"
-                    ),
-                )
-                .into());
-        }
-        if let Some((_, b)) = bound.iter().find(|(q, _)| *q == p) {
-            return Err(src
-                .err(
-                    &key("port"),
-                    format!("\"{}\"", e.port),
-                    format!("channel {} already drives this port", b.channel),
-                )
-                .into());
-        }
-        bound.push((
-            p,
-            Bound {
-                channel: ch,
-                name: c.name.clone(),
-                port: e.port.clone(),
-                scale,
-                offset,
-            },
-        ));
+    };
+    Ok(ch)
+}
+
+/// Map entry `e`'s binding of channel `ch` to its port, its unit, scale and offset checked.
+fn map_binding(
+    src: &Source,
+    key: &dyn Fn(&str) -> String,
+    h: &rpc3::Header,
+    ch: usize,
+    e: &MapEntry,
+    ports: &[(&str, &str)],
+) -> Result<(usize, Bound), TraceError> {
+    let c = &h.channels[ch - 1];
+    let p = ports
+        .iter()
+        .position(|(n, _)| *n == e.port)
+        .ok_or_else(|| {
+            let known: Vec<&str> = ports.iter().map(|(n, _)| *n).collect();
+            src.err(
+                &key("port"),
+                format!("\"{}\"", e.port),
+                format!("not a command port ({})", known.join(", ")),
+            )
+        })?;
+    let punit = ports[p].1;
+    if let Some(u) = &e.unit
+        && !same_unit(u, &c.unit)
+    {
+        return Err(src
+            .err(
+                &key("unit"),
+                format!("\"{u}\""),
+                format!("channel {ch} `{}` says it is in `{}`", c.name, c.unit),
+            )
+            .into());
     }
-    Ok((bound, unbound))
+    let scale = e.scale.unwrap_or(1.0);
+    if !(scale.is_finite() && scale != 0.0) {
+        return Err(src
+            .err(&key("scale"), scale, "must be a finite number, not 0")
+            .into());
+    }
+    let offset = e.offset.unwrap_or(0.0);
+    if !offset.is_finite() {
+        return Err(src.err(&key("offset"), offset, "must be finite").into());
+    }
+    let file_unit = e.unit.as_deref().unwrap_or(&c.unit);
+    if e.scale.is_none() && !file_unit.is_empty() && !same_unit(file_unit, punit) {
+        return Err(src
+            .err(
+                &key("port"),
+                format!("\"{}\"", e.port),
+                format!("channel {ch} is in `{file_unit}`, the port in `{punit}`: give `scale`"),
+            )
+            .into());
+    }
+    Ok((
+        p,
+        Bound {
+            channel: ch,
+            name: c.name.clone(),
+            port: e.port.clone(),
+            scale,
+            offset,
+        },
+    ))
 }
 
 /// An RPC-III time history at `path` as a trace of the command ports `ports` (`(name,

@@ -95,6 +95,47 @@ fn split_header(h: &str) -> Option<(&str, &str)> {
     Some((h[..open].trim(), unit.trim()))
 }
 
+/// The command port (index into `ports`) trace column header `h` (on line `hl`) names, its
+/// unit the port's.
+fn column_port(
+    path: &Path,
+    hl: usize,
+    h: &str,
+    ports: &[(&str, &str)],
+) -> Result<usize, TraceError> {
+    let (name, unit) = split_header(h).ok_or_else(|| {
+        bad(
+            path,
+            hl,
+            format!("column `{}` has no unit: write `name [unit]`", h.trim()),
+        )
+    })?;
+    let (pi, pu) = ports
+        .iter()
+        .enumerate()
+        .find(|(_, (n, _))| *n == name)
+        .map(|(i, (_, u))| (i, *u))
+        .ok_or_else(|| {
+            let known: Vec<&str> = ports.iter().map(|(n, _)| *n).collect();
+            bad(
+                path,
+                hl,
+                format!(
+                    "unknown column `{name}`: not a command port ({})",
+                    known.join(", ")
+                ),
+            )
+        })?;
+    if !same_unit(unit, pu) {
+        return Err(bad(
+            path,
+            hl,
+            format!("column `{name}` in `{unit}`, but the port is in `{pu}`"),
+        ));
+    }
+    Ok(pi)
+}
+
 impl CsvTrace {
     /// Parses a CSV trace against the model's command ports `(name, unit)`.
     pub fn parse(
@@ -128,37 +169,7 @@ impl CsvTrace {
         }
         let mut cols = Vec::new();
         for h in &heads[1..] {
-            let (name, unit) = split_header(h).ok_or_else(|| {
-                bad(
-                    path,
-                    hl + 1,
-                    format!("column `{}` has no unit: write `name [unit]`", h.trim()),
-                )
-            })?;
-            let (pi, pu) = ports
-                .iter()
-                .enumerate()
-                .find(|(_, (n, _))| *n == name)
-                .map(|(i, (_, u))| (i, *u))
-                .ok_or_else(|| {
-                    let known: Vec<&str> = ports.iter().map(|(n, _)| *n).collect();
-                    bad(
-                        path,
-                        hl + 1,
-                        format!(
-                            "unknown column `{name}`: not a command port ({})",
-                            known.join(", ")
-                        ),
-                    )
-                })?;
-            if !same_unit(unit, pu) {
-                return Err(bad(
-                    path,
-                    hl + 1,
-                    format!("column `{name}` in `{unit}`, but the port is in `{pu}`"),
-                ));
-            }
-            cols.push((pi, Vec::new()));
+            cols.push((column_port(path, hl + 1, h, ports)?, Vec::new()));
         }
         let mut times: Vec<f64> = Vec::new();
         let mut last_line = hl + 1;

@@ -576,65 +576,16 @@ impl Hil {
         self.bus_failed = false;
         self.take_swap();
         self.take_tunes();
-        let st = self.model.step(&self.inputs, &mut self.outputs);
-        if let Some(extra) = self
-            .faults
-            .as_ref()
-            .map(|f| f.0.add_exec_ns)
-            .filter(|n| *n > 0)
-        {
-            // Injected execution time: the cycle ends that much later, as a slow step would.
-            self.clock.sleep_until(self.clock.now_ns() + extra);
-        }
-        self.model_fault = !st.ok();
-        if self.model_fault {
-            self.counters.model_faults += 1;
-        }
+        self.step_model();
         self.apply_policy(wake);
         self.output_invalid = self.sent.iter().any(|v| !v.is_finite());
         if self.output_invalid {
             self.counters.invalid_outputs += 1;
         }
         self.fill_runtime(timeouts);
-        if let Some(o) = &mut self.observer {
-            o.on_cycle(
-                self.cycle,
-                deadline - self.start_ns,
-                &self.inputs,
-                &self.outputs,
-            );
-        }
-        if let Some(f) = &mut self.feed {
-            f.push(
-                self.cycle,
-                deadline - self.start_ns,
-                &self.inputs,
-                &self.outputs,
-                &self.rt,
-            );
-            self.counters.feed_drops = f.dropped;
-        }
+        self.notify(deadline);
         let tx0 = self.clock.now_ns();
-        let bus = &mut self.bus;
-        let mut bus_err = 0;
-        let clamped = self
-            .map
-            .transmit_due(self.cycle, &self.sent, &self.rt, |f| match bus.send(f) {
-                Ok(s) => s,
-                Err(_) => {
-                    bus_err += 1;
-                    Sent::Dropped
-                }
-            });
-        if bus_err > 0 {
-            // Seen by the state machine at the next cycle (these frames are out, or not).
-            self.counters.bus_errors += bus_err;
-            self.bus_failed = true;
-            self.try_reopen(wake);
-        }
-        if clamped {
-            self.counters.clamped_outputs += 1;
-        }
+        self.transmit(wake);
         let end = self.clock.now_ns();
         let exec = end.saturating_sub(wake);
         let next = deadline + self.set.period_ns;
@@ -648,23 +599,7 @@ impl Hil {
             end.saturating_sub(deadline),
             overrun,
         );
-        if let Some(t) = self.tap.as_mut().filter(|t| t.due(self.cycle)) {
-            let (hist, bus) = (&self.hist_latency, self.bus.stats());
-            t.publish(|s| {
-                s.cycle = self.cycle;
-                s.t_ns = deadline - self.start_ns;
-                s.state = self.state;
-                s.fault_reason = self.fault_reason;
-                s.latency_ns = latency;
-                s.exec_ns = exec;
-                s.counters = self.counters;
-                s.bus = bus;
-                super::tap::copy_into(&mut s.inputs, &self.inputs);
-                super::tap::copy_into(&mut s.outputs, &self.outputs);
-                super::tap::copy_into(&mut s.runtime, &self.rt);
-                s.latency_over = hist.copy_head(&mut s.latency_hist);
-            });
-        }
+        self.publish_tap(deadline, latency, exec);
         // Skipped cycles are not made up.
         self.deadline = super::clock::next_deadline(deadline, end, self.set.period_ns);
         let rec = CycleRecord {
@@ -687,6 +622,92 @@ impl Hil {
         self.cycle += 1;
         self.counters.cycles += 1;
         rec
+    }
+
+    /// The model's step on this cycle's inputs, with any injected execution time after it.
+    fn step_model(&mut self) {
+        let st = self.model.step(&self.inputs, &mut self.outputs);
+        if let Some(extra) = self
+            .faults
+            .as_ref()
+            .map(|f| f.0.add_exec_ns)
+            .filter(|n| *n > 0)
+        {
+            // Injected execution time: the cycle ends that much later, as a slow step would.
+            self.clock.sleep_until(self.clock.now_ns() + extra);
+        }
+        self.model_fault = !st.ok();
+        if self.model_fault {
+            self.counters.model_faults += 1;
+        }
+    }
+
+    /// Hands the cycle (its deadline `deadline`) to the observer and the DAQ feed.
+    fn notify(&mut self, deadline: u64) {
+        if let Some(o) = &mut self.observer {
+            o.on_cycle(
+                self.cycle,
+                deadline - self.start_ns,
+                &self.inputs,
+                &self.outputs,
+            );
+        }
+        if let Some(f) = &mut self.feed {
+            f.push(
+                self.cycle,
+                deadline - self.start_ns,
+                &self.inputs,
+                &self.outputs,
+                &self.rt,
+            );
+            self.counters.feed_drops = f.dropped;
+        }
+    }
+
+    /// Sends what is due; a bus error is seen by the state machine at the next cycle, and the
+    /// bus reopened (woken at `wake`).
+    fn transmit(&mut self, wake: u64) {
+        let bus = &mut self.bus;
+        let mut bus_err = 0;
+        let clamped = self
+            .map
+            .transmit_due(self.cycle, &self.sent, &self.rt, |f| match bus.send(f) {
+                Ok(s) => s,
+                Err(_) => {
+                    bus_err += 1;
+                    Sent::Dropped
+                }
+            });
+        if bus_err > 0 {
+            // Seen by the state machine at the next cycle (these frames are out, or not).
+            self.counters.bus_errors += bus_err;
+            self.bus_failed = true;
+            self.try_reopen(wake);
+        }
+        if clamped {
+            self.counters.clamped_outputs += 1;
+        }
+    }
+
+    /// Publishes the cycle to the operator's tap, when one is due.
+    fn publish_tap(&mut self, deadline: u64, latency: u64, exec: u64) {
+        if let Some(t) = self.tap.as_mut().filter(|t| t.due(self.cycle)) {
+            let (hist, bus) = (&self.hist_latency, self.bus.stats());
+            t.publish(|s| {
+                s.cycle = self.cycle;
+                s.t_ns = deadline - self.start_ns;
+                s.state = self.state;
+                s.fault_reason = self.fault_reason;
+                s.latency_ns = latency;
+                s.exec_ns = exec;
+                s.counters = self.counters;
+                s.bus = bus;
+                super::tap::copy_into(&mut s.inputs, &self.inputs);
+                super::tap::copy_into(&mut s.outputs, &self.outputs);
+                super::tap::copy_into(&mut s.runtime, &self.rt);
+                s.latency_over = hist.copy_head(&mut s.latency_hist);
+            });
+        }
     }
 
     fn account(&mut self, wake: u64, latency: u64, exec: u64, _tx: u64, w2tx: u64, overrun: bool) {

@@ -10,11 +10,11 @@
 //! DTOs cannot crowd the rig's frames off the bus. A DTO the bus does not take is counted.
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use super::protocol::Slave;
-use super::{Memory, XcpError};
+use super::{Memory, XcpError, serve};
 use crate::can::{Bus, Frame, Sent};
 use crate::rt::feed::FeedReader;
 
@@ -123,68 +123,27 @@ impl CanServer {
     /// Serves `slave` over `mem` (and DAQ over `feed`) on `bus` with the frames of `t`, on
     /// its own thread kept off `loop_cpu`, until `stop`.
     pub fn start<M: Memory + Send + 'static>(
-        mut bus: Box<dyn Bus>,
+        bus: Box<dyn Bus>,
         t: CanTransport,
-        mut slave: Slave,
-        mut mem: M,
-        mut feed: Option<FeedReader>,
+        slave: Slave,
+        mem: M,
+        feed: Option<FeedReader>,
         loop_cpu: Option<usize>,
         stop: Arc<AtomicBool>,
     ) -> Result<Self, XcpError> {
-        let handle = std::thread::Builder::new()
-            .name("leafhil-xcp-can".into())
-            .spawn(move || {
-                if let Some(cpu) = loop_cpu {
-                    crate::rt::sched::keep_off(cpu);
-                }
-                let mut stats = CanStats::default();
-                let mut res = Vec::with_capacity(64);
-                let mut refusals = 0;
-                while !stop.load(Ordering::Relaxed) {
-                    let mut busy = false;
-                    for _ in 0..READS_PER_TURN {
-                        match bus.try_recv() {
-                            Ok(Some(f)) => {
-                                busy = true;
-                                let key = (f.raw_id(), f.is_extended());
-                                if key != t.master && Some(key) != t.broadcast {
-                                    stats.others += 1;
-                                    continue;
-                                }
-                                stats.commands += 1;
-                                if let Some(a) = t.slave_id_answer(f.data()) {
-                                    send(bus.as_mut(), &t, &a, &mut stats);
-                                } else if key == t.master
-                                    && slave.handle(f.data(), &mut mem, &mut res)
-                                {
-                                    send(bus.as_mut(), &t, &res, &mut stats);
-                                }
-                            }
-                            Ok(None) => break,
-                            Err(_) => {
-                                stats.bus_errors += 1;
-                                let _ = bus.reopen();
-                                break;
-                            }
-                        }
-                    }
-                    super::say_load_refusals(&slave, &mut refusals);
-                    busy |= super::daq_turn(&mut slave, feed.as_mut(), &mut |p| {
-                        send(bus.as_mut(), &t, p, &mut stats)
-                    });
-                    if !busy {
-                        std::thread::sleep(POLL);
-                    }
-                }
-                if let Some(f) = feed.as_mut() {
-                    f.arm(false);
-                }
-                (slave, stats)
-            })
-            .map_err(|cause| XcpError::Spawn {
-                transport: "CAN",
-                cause,
-            })?;
+        let link = CanLink {
+            bus,
+            t,
+            stats: CanStats::default(),
+        };
+        let handle = serve::spawn(
+            ("leafhil-xcp-can", "CAN"),
+            link,
+            (slave, mem),
+            feed,
+            loop_cpu,
+            stop,
+        )?;
         Ok(Self { handle })
     }
 
@@ -192,6 +151,61 @@ impl CanServer {
     /// transport's counters.
     pub fn join(self) -> Option<(Slave, CanStats)> {
         self.handle.join().ok()
+    }
+}
+
+/// XCP on CAN's side of the serve loop.
+struct CanLink {
+    bus: Box<dyn Bus>,
+    t: CanTransport,
+    stats: CanStats,
+}
+
+impl serve::Link for CanLink {
+    type Stats = CanStats;
+
+    fn receive<M: Memory>(&mut self, slave: &mut Slave, mem: &mut M, res: &mut Vec<u8>) -> bool {
+        let (bus, t, stats) = (&mut self.bus, &self.t, &mut self.stats);
+        let mut busy = false;
+        for _ in 0..READS_PER_TURN {
+            match bus.try_recv() {
+                Ok(Some(f)) => {
+                    busy = true;
+                    let key = (f.raw_id(), f.is_extended());
+                    if key != t.master && Some(key) != t.broadcast {
+                        stats.others += 1;
+                        continue;
+                    }
+                    stats.commands += 1;
+                    if let Some(a) = t.slave_id_answer(f.data()) {
+                        send(bus.as_mut(), t, &a, stats);
+                    } else if key == t.master && slave.handle(f.data(), mem, res) {
+                        send(bus.as_mut(), t, res, stats);
+                    }
+                }
+                Ok(None) => break,
+                Err(_) => {
+                    stats.bus_errors += 1;
+                    let _ = bus.reopen();
+                    break;
+                }
+            }
+        }
+        busy
+    }
+
+    fn send_dto(&mut self, packet: &[u8]) {
+        send(self.bus.as_mut(), &self.t, packet, &mut self.stats);
+    }
+
+    fn end_turn(&mut self, busy: bool, _daq_running: bool) {
+        if !busy {
+            std::thread::sleep(POLL);
+        }
+    }
+
+    fn into_stats(self) -> CanStats {
+        self.stats
     }
 }
 

@@ -19,6 +19,8 @@ pub mod can;
 pub mod daq;
 pub mod memory;
 pub mod protocol;
+mod serve;
+pub mod slave;
 pub mod udp;
 
 /// Memory a master may read and write, by (address extension, address).
@@ -279,6 +281,25 @@ pub enum XcpError {
         /// The operating system's error.
         cause: std::io::Error,
     },
+    /// A transport that cannot be served.
+    #[error("XCP transport `{spec}`: {reason}")]
+    Transport {
+        /// The transport as given (`udp:ADDR:PORT`, `can`, `can:IFACE`).
+        spec: String,
+        /// Why not.
+        reason: String,
+    },
+    /// The CAN interface could not be opened.
+    #[error("XCP on CAN: cannot open {iface}: {reason}")]
+    Bus {
+        /// The interface.
+        iface: String,
+        /// The bus's error.
+        reason: String,
+    },
+    /// The HIL config's CAN map, which the A2L describes, could not be built.
+    #[error("XCP: the A2L's CAN map: {0}")]
+    Map(String),
     /// The transport's server thread could not be started.
     #[error("XCP on {transport}: cannot start the server's thread: {cause}")]
     Spawn {

@@ -9,11 +9,11 @@
 
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use super::protocol::Slave;
-use super::{Memory, XcpError};
+use super::{Memory, XcpError, serve};
 use crate::rt::feed::FeedReader;
 
 /// The transport header's length \[bytes\].
@@ -146,77 +146,92 @@ impl Bound {
     /// `loop_cpu`, until `stop`.
     pub fn serve<M: Memory + Send + 'static>(
         self,
-        mut slave: Slave,
-        mut mem: M,
-        mut feed: Option<FeedReader>,
+        slave: Slave,
+        mem: M,
+        feed: Option<FeedReader>,
         loop_cpu: Option<usize>,
         stop: Arc<AtomicBool>,
     ) -> Result<UdpServer, XcpError> {
-        let Bound { sock, addr } = self;
-        let local = addr;
-        let handle = std::thread::Builder::new()
-            .name("leafhil-xcp".into())
-            .spawn(move || {
-                if let Some(cpu) = loop_cpu {
-                    crate::rt::sched::keep_off(cpu);
-                }
-                let mut stats = UdpStats::default();
-                let mut buf = vec![0u8; 65_536];
-                let mut res = Vec::with_capacity(256);
-                let mut out = Outbox {
-                    buf: Vec::with_capacity(DATAGRAM),
-                    ctr: 0,
-                };
-                let mut peer: Option<SocketAddr> = None;
-                let mut polling = false;
-                let mut refusals = 0;
-                while !stop.load(Ordering::Relaxed) {
-                    if let Ok((n, from)) = sock.recv_from(&mut buf) {
-                        stats.datagrams += 1;
-                        let (pkts, whole) = packets(&buf[..n]);
-                        if !whole {
-                            stats.garbage += 1;
-                        }
-                        for (_, p) in pkts {
-                            if slave.handle(p, &mut mem, &mut res) {
-                                out.put(&res, &sock, from, &mut stats);
-                                // DTOs go to the master that is talking to the slave.
-                                peer = Some(from);
-                            }
-                        }
-                        out.flush(&sock, from, &mut stats);
-                    }
-                    super::say_load_refusals(&slave, &mut refusals);
-                    super::daq_turn(&mut slave, feed.as_mut(), &mut |p| {
-                        // DTOs go to the master that is talking to the slave (a list runs
-                        // only after its CONNECT, so there is one).
-                        if let Some(to) = peer {
-                            out.put(p, &sock, to, &mut stats);
-                        }
-                    });
-                    if let Some(to) = peer {
-                        out.flush(&sock, to, &mut stats);
-                    }
-                    let running = slave.daq_running();
-                    if running != polling {
-                        polling = running;
-                        let t = if running { DAQ_POLL } else { IDLE_POLL };
-                        let _ = sock.set_read_timeout(Some(t));
-                    }
-                }
-                if let Some(f) = feed.as_mut() {
-                    f.arm(false);
-                }
-                (slave, stats)
-            })
-            .map_err(|cause| XcpError::Spawn {
-                transport: "UDP",
-                cause,
-            })?;
-        Ok(UdpServer {
-            addr: local,
-            handle,
-        })
+        let addr = self.addr;
+        let link = UdpLink {
+            sock: self.sock,
+            buf: vec![0u8; 65_536],
+            out: Outbox {
+                buf: Vec::with_capacity(DATAGRAM),
+                ctr: 0,
+            },
+            peer: None,
+            polling: false,
+            stats: UdpStats::default(),
+        };
+        let handle = serve::spawn(
+            ("leafhil-xcp", "UDP"),
+            link,
+            (slave, mem),
+            feed,
+            loop_cpu,
+            stop,
+        )?;
+        Ok(UdpServer { addr, handle })
+    }
+}
+
+/// XCP on UDP's side of the serve loop.
+struct UdpLink {
+    sock: UdpSocket,
+    /// One datagram in.
+    buf: Vec<u8>,
+    out: Outbox,
+    /// The master that last sent a command: DTOs go to it.
+    peer: Option<SocketAddr>,
+    /// Whether the receive timeout is DAQ's (else idle).
+    polling: bool,
+    stats: UdpStats,
+}
+
+impl serve::Link for UdpLink {
+    type Stats = UdpStats;
+
+    fn receive<M: Memory>(&mut self, slave: &mut Slave, mem: &mut M, res: &mut Vec<u8>) -> bool {
+        let Ok((n, from)) = self.sock.recv_from(&mut self.buf) else {
+            return false;
+        };
+        self.stats.datagrams += 1;
+        let (pkts, whole) = packets(&self.buf[..n]);
+        if !whole {
+            self.stats.garbage += 1;
+        }
+        for (_, p) in pkts {
+            if slave.handle(p, mem, res) {
+                self.out.put(res, &self.sock, from, &mut self.stats);
+                // DTOs go to the master that is talking to the slave.
+                self.peer = Some(from);
+            }
+        }
+        self.out.flush(&self.sock, from, &mut self.stats);
+        true
+    }
+
+    fn send_dto(&mut self, packet: &[u8]) {
+        // A list runs only after its CONNECT, so there is a peer.
+        if let Some(to) = self.peer {
+            self.out.put(packet, &self.sock, to, &mut self.stats);
+        }
+    }
+
+    fn end_turn(&mut self, _busy: bool, daq_running: bool) {
+        if let Some(to) = self.peer {
+            self.out.flush(&self.sock, to, &mut self.stats);
+        }
+        if daq_running != self.polling {
+            self.polling = daq_running;
+            let t = if daq_running { DAQ_POLL } else { IDLE_POLL };
+            let _ = self.sock.set_read_timeout(Some(t));
+        }
+    }
+
+    fn into_stats(self) -> UdpStats {
+        self.stats
     }
 }
 

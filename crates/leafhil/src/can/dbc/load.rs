@@ -191,54 +191,53 @@ pub(super) fn parse(path: &Path, text: &str, encoding: &'static str) -> Result<D
     for m in &dbc.messages {
         *id_uses.entry(m.id).or_default() += 1;
     }
+    let ctx = Context {
+        dbc: &dbc,
+        lines: &lines,
+        id_uses: &id_uses,
+        cycle_default: &cycle_default,
+    };
     let mut messages = Vec::new();
     for (mi, m) in dbc.messages.iter().enumerate() {
-        if m.name == INDEPENDENT_SIGNALS {
-            continue;
+        if m.name != INDEPENDENT_SIGNALS {
+            messages.push(ctx.message(mi, m));
         }
+    }
+    Ok(Database {
+        file,
+        encoding,
+        messages,
+    })
+}
+
+/// What every message of a parse looks things up in.
+struct Context<'a> {
+    dbc: &'a can_dbc::Dbc,
+    lines: &'a Lines,
+    /// How many messages share each of can-dbc's IDs.
+    id_uses: &'a HashMap<can_dbc::MessageId, usize>,
+    /// The database's default cycle time, if it has one.
+    cycle_default: &'a Option<Result<Cycle, String>>,
+}
+
+impl Context<'_> {
+    /// Message `m` (the `mi`-th `BO_`) checked and narrowed, with its defects.
+    fn message(&self, mi: usize, m: &can_dbc::Message) -> Message {
         // can-dbc and the scan see the same BO_ lines in the same order; fall back to the name.
-        let li = if lines.messages.get(mi).is_some_and(|l| l.2 == m.name) {
+        let li = if self.lines.messages.get(mi).is_some_and(|l| l.2 == m.name) {
             Some(mi)
         } else {
-            lines.messages.iter().position(|l| l.2 == m.name)
+            self.lines.messages.iter().position(|l| l.2 == m.name)
         };
         let (line, raw_id) = li
-            .map(|i| (lines.messages[i].0, lines.messages[i].1))
+            .map(|i| (self.lines.messages[i].0, self.lines.messages[i].1))
             .unwrap_or((0, None));
         let raw_id = raw_id.unwrap_or(m.id.raw() as u64);
         let mut defects = Vec::new();
         let mut defect = |line: usize, text: String| defects.push(Defect { line, text });
 
-        // The frame ID: bit 31 marks 29 bits; without it the ID must fit 11.
-        let raw32 = u32::try_from(raw_id);
-        let (id, extended) = if raw32.is_err() {
-            defect(line, format!("ID {raw_id} does not fit 32 bits"));
-            (0, false)
-        } else if raw_id & 0x8000_0000 != 0 {
-            let id = raw32.unwrap_or(0) & 0x7FFF_FFFF;
-            if id > 0x1FFF_FFFF {
-                defect(
-                    line,
-                    format!(
-                        "ID {raw_id} (0x{raw_id:X}): extended ID 0x{id:X} does not fit 29 bits"
-                    ),
-                );
-            }
-            (id & 0x1FFF_FFFF, true)
-        } else if raw_id > 0x7FF {
-            defect(
-                line,
-                format!(
-                    "ID {raw_id} (0x{raw_id:X}) does not fit 11 bits and has no extended flag \
-                     (bit 31: a 29-bit ID 0x{raw_id:X} is written {})",
-                    raw_id | 0x8000_0000
-                ),
-            );
-            (0, false)
-        } else {
-            (raw32.unwrap_or(0), false)
-        };
-        if id_uses.get(&m.id).copied().unwrap_or(0) > 1 {
+        let (id, extended) = frame_id(raw_id, line, &mut defect);
+        if self.id_uses.get(&m.id).copied().unwrap_or(0) > 1 {
             defect(
                 line,
                 format!("ID {raw_id} is used by more than one message"),
@@ -257,46 +256,8 @@ pub(super) fn parse(path: &Path, text: &str, encoding: &'static str) -> Result<D
                 0
             }
         };
-        let cycle = match dbc
-            .attribute_values_message
-            .iter()
-            .find(|a| a.name == "GenMsgCycleTime" && a.message_id == m.id)
-        {
-            Some(a) => cycle_of(&a.value).unwrap_or_else(|e| {
-                let at = lines
-                    .extras
-                    .get(&(raw_id, "cycle", String::new()))
-                    .copied()
-                    .unwrap_or(line);
-                defect(at, e);
-                Cycle::Unset
-            }),
-            None => match &cycle_default {
-                None => Cycle::Unset,
-                Some(Ok(c)) => *c,
-                Some(Err(e)) => {
-                    defect(lines.cycle_default.unwrap_or(line), format!("default {e}"));
-                    Cycle::Unset
-                }
-            },
-        };
-
-        let mut signals = Vec::new();
-        for s in &m.signals {
-            let sline = li
-                .and_then(|i| lines.signals.get(&(i, s.name.clone())))
-                .copied()
-                .unwrap_or(line);
-            let vt_line = lines
-                .extras
-                .get(&(raw_id, "valtype", s.name.clone()))
-                .copied()
-                .unwrap_or(sline);
-            match signal(&dbc, m, s, sline, vt_line, dlc) {
-                Ok(sig) => signals.push(sig),
-                Err(d) => defects.push(d),
-            }
-        }
+        let cycle = self.cycle(m, raw_id, line, &mut defect);
+        let signals = self.signals(m, li, line, raw_id, dlc, &mut defects);
         let mut msg = Message {
             name: m.name.clone(),
             line,
@@ -305,11 +266,11 @@ pub(super) fn parse(path: &Path, text: &str, encoding: &'static str) -> Result<D
             dlc,
             signals,
             cycle,
-            comment: dbc.message_comment(m.id).map(str::to_string),
+            comment: self.dbc.message_comment(m.id).map(str::to_string),
             transmitter: m.transmitter.clone(),
             defects,
         };
-        multiplexing(&dbc, m, &lines, raw_id, &mut msg);
+        multiplexing(self.dbc, m, self.lines, raw_id, &mut msg);
         if let Some((a, b)) = msg.overlap() {
             let d = Defect {
                 line: b.line.max(a.line),
@@ -317,13 +278,108 @@ pub(super) fn parse(path: &Path, text: &str, encoding: &'static str) -> Result<D
             };
             msg.defects.push(d);
         }
-        messages.push(msg);
+        msg
     }
-    Ok(Database {
-        file,
-        encoding,
-        messages,
-    })
+
+    /// Message `m`'s cycle time: its own `GenMsgCycleTime`, else the default.
+    fn cycle(
+        &self,
+        m: &can_dbc::Message,
+        raw_id: u64,
+        line: usize,
+        defect: &mut impl FnMut(usize, String),
+    ) -> Cycle {
+        match self
+            .dbc
+            .attribute_values_message
+            .iter()
+            .find(|a| a.name == "GenMsgCycleTime" && a.message_id == m.id)
+        {
+            Some(a) => cycle_of(&a.value).unwrap_or_else(|e| {
+                let at = self
+                    .lines
+                    .extras
+                    .get(&(raw_id, "cycle", String::new()))
+                    .copied()
+                    .unwrap_or(line);
+                defect(at, e);
+                Cycle::Unset
+            }),
+            None => match self.cycle_default {
+                None => Cycle::Unset,
+                Some(Ok(c)) => *c,
+                Some(Err(e)) => {
+                    defect(
+                        self.lines.cycle_default.unwrap_or(line),
+                        format!("default {e}"),
+                    );
+                    Cycle::Unset
+                }
+            },
+        }
+    }
+
+    /// Message `m`'s signals (its `li`-th `BO_` at `line`), each checked against the frame's
+    /// `dlc` bytes; a signal that cannot be used is a defect in `defects` instead.
+    fn signals(
+        &self,
+        m: &can_dbc::Message,
+        li: Option<usize>,
+        line: usize,
+        raw_id: u64,
+        dlc: u8,
+        defects: &mut Vec<Defect>,
+    ) -> Vec<Signal> {
+        let mut signals = Vec::new();
+        for s in &m.signals {
+            let sline = li
+                .and_then(|i| self.lines.signals.get(&(i, s.name.clone())))
+                .copied()
+                .unwrap_or(line);
+            let vt_line = self
+                .lines
+                .extras
+                .get(&(raw_id, "valtype", s.name.clone()))
+                .copied()
+                .unwrap_or(sline);
+            match signal(self.dbc, m, s, sline, vt_line, dlc) {
+                Ok(sig) => signals.push(sig),
+                Err(d) => defects.push(d),
+            }
+        }
+        signals
+    }
+}
+
+/// The frame ID of raw DBC ID `raw_id` (at `line`) and whether it is 29-bit: bit 31 marks
+/// 29 bits; without it the ID must fit 11.
+fn frame_id(raw_id: u64, line: usize, defect: &mut impl FnMut(usize, String)) -> (u32, bool) {
+    let raw32 = u32::try_from(raw_id);
+    if raw32.is_err() {
+        defect(line, format!("ID {raw_id} does not fit 32 bits"));
+        (0, false)
+    } else if raw_id & 0x8000_0000 != 0 {
+        let id = raw32.unwrap_or(0) & 0x7FFF_FFFF;
+        if id > 0x1FFF_FFFF {
+            defect(
+                line,
+                format!("ID {raw_id} (0x{raw_id:X}): extended ID 0x{id:X} does not fit 29 bits"),
+            );
+        }
+        (id & 0x1FFF_FFFF, true)
+    } else if raw_id > 0x7FF {
+        defect(
+            line,
+            format!(
+                "ID {raw_id} (0x{raw_id:X}) does not fit 11 bits and has no extended flag \
+             (bit 31: a 29-bit ID 0x{raw_id:X} is written {})",
+                raw_id | 0x8000_0000
+            ),
+        );
+        (0, false)
+    } else {
+        (raw32.unwrap_or(0), false)
+    }
 }
 
 /// One `SG_` checked and narrowed, or the defect that keeps it out.
@@ -490,53 +546,65 @@ fn multiplexing(
         .iter()
         .filter(|e| e.message_id == m.id)
     {
-        let at = lines
-            .extras
-            .get(&(raw_id, "mulval", e.signal_name.clone()))
-            .copied()
-            .unwrap_or(msg.line);
-        let Some(mux) = muxors.first() else {
-            msg.defects.push(Defect {
-                line: at,
-                text: format!("SG_MUL_VAL_ for {} but no multiplexor", e.signal_name),
-            });
-            continue;
-        };
-        if e.multiplexor_signal_name != mux.name {
-            msg.defects.push(Defect {
-                line: at,
-                text: format!(
-                    "SG_MUL_VAL_: {} switched by {}, which is not the multiplexor {}",
-                    e.signal_name, e.multiplexor_signal_name, mux.name
-                ),
-            });
-            continue;
-        }
-        let Some(s) = msg
-            .signals
-            .iter_mut()
-            .find(|s| s.name == e.signal_name && matches!(s.mux, Mux::Multiplexed(_)))
-        else {
-            msg.defects.push(Defect {
-                line: at,
-                text: format!(
-                    "SG_MUL_VAL_ names {}, not a multiplexed signal",
-                    e.signal_name
-                ),
-            });
-            continue;
-        };
-        if let Some(r) = e.mappings.iter().find(|r| r.min_value > r.max_value) {
-            msg.defects.push(Defect {
-                line: at,
-                text: format!("SG_MUL_VAL_ range {}-{} is empty", r.min_value, r.max_value),
-            });
-            continue;
-        }
-        s.mux_ranges = e
-            .mappings
-            .iter()
-            .map(|r| (r.min_value, r.max_value))
-            .collect();
+        mux_ranges(e, muxors.first(), lines, raw_id, msg);
     }
+}
+
+/// `SG_MUL_VAL_` `e`'s ranges applied to its signal in `msg`, switched by `mux` (the message's
+/// one multiplexor); a defect where they cannot be.
+fn mux_ranges(
+    e: &can_dbc::ExtendedMultiplex,
+    mux: Option<&&can_dbc::Signal>,
+    lines: &Lines,
+    raw_id: u64,
+    msg: &mut Message,
+) {
+    let at = lines
+        .extras
+        .get(&(raw_id, "mulval", e.signal_name.clone()))
+        .copied()
+        .unwrap_or(msg.line);
+    let Some(mux) = mux else {
+        msg.defects.push(Defect {
+            line: at,
+            text: format!("SG_MUL_VAL_ for {} but no multiplexor", e.signal_name),
+        });
+        return;
+    };
+    if e.multiplexor_signal_name != mux.name {
+        msg.defects.push(Defect {
+            line: at,
+            text: format!(
+                "SG_MUL_VAL_: {} switched by {}, which is not the multiplexor {}",
+                e.signal_name, e.multiplexor_signal_name, mux.name
+            ),
+        });
+        return;
+    }
+    let Some(s) = msg
+        .signals
+        .iter_mut()
+        .find(|s| s.name == e.signal_name && matches!(s.mux, Mux::Multiplexed(_)))
+    else {
+        msg.defects.push(Defect {
+            line: at,
+            text: format!(
+                "SG_MUL_VAL_ names {}, not a multiplexed signal",
+                e.signal_name
+            ),
+        });
+        return;
+    };
+    if let Some(r) = e.mappings.iter().find(|r| r.min_value > r.max_value) {
+        msg.defects.push(Defect {
+            line: at,
+            text: format!("SG_MUL_VAL_ range {}-{} is empty", r.min_value, r.max_value),
+        });
+        return;
+    }
+    s.mux_ranges = e
+        .mappings
+        .iter()
+        .map(|r| (r.min_value, r.max_value))
+        .collect();
 }

@@ -245,7 +245,7 @@ pub(crate) fn loop_meta(dir: &Path) -> Result<(u64, Box<dyn crate::model::Model>
 
 /// What `rig.json` says: the IDs (and 29-bit flags) one side sent, the start \[ns since the
 /// Unix epoch\], the interface.
-type RigMeta = (Vec<(u32, bool)>, u64, String);
+pub(crate) type RigMeta = (Vec<(u32, bool)>, u64, String);
 
 /// A rig record's `rig.json`, read for one side.
 pub(crate) fn rig_meta(dir: &Path, side: Side) -> Result<RigMeta, ExportError> {

@@ -8,7 +8,8 @@
 //! each channel's range (the int16 scale must be in the header before the data), the second
 //! writes; one data group in memory.
 
-use std::io::{Seek, SeekFrom};
+use std::fs::File;
+use std::io::{BufReader, Seek, SeekFrom};
 use std::path::Path;
 
 use leafhil_formats::rpc3::{self, Channel, DataType, Spec};
@@ -116,6 +117,79 @@ fn parse_row(
     Ok(t)
 }
 
+/// What pass 1 over `loop.csv` found: the first and last cycle's `t_ns`, the cycles missing
+/// between (held over in the file), each channel's range.
+struct Span {
+    first: u64,
+    last: u64,
+    held: u64,
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+}
+
+/// Pass 1 over `loop.csv` (`r` after its header of `hlen` of `total` bytes, file `lp`):
+/// the span, the gaps, each channel's range; every row a later cycle of the `step_ns` step.
+fn span(
+    r: &mut BufReader<File>,
+    lp: &Path,
+    (width, cols): (usize, &[(usize, String, String)]),
+    (hlen, total): (u64, u64),
+    step_ns: u64,
+    progress: Progress,
+) -> Result<Span, ExportError> {
+    // Pass 1: the span, the gaps, each channel's range.
+    let mut vals = vec![0.0; cols.len()];
+    let mut lo = vec![f64::INFINITY; cols.len()];
+    let mut hi = vec![f64::NEG_INFINITY; cols.len()];
+    let (mut first, mut last) = (None::<u64>, 0u64);
+    let mut held = 0u64;
+    let mut rows = 0usize;
+    each_line(
+        r,
+        lp,
+        1,
+        |read| progress(hlen + read, 2 * total),
+        |li, line| {
+            rows = li;
+            let t = parse_row(line, width, cols, &mut vals, (lp, li))?;
+            if let Some(f) = first {
+                if t <= last || (t - f) % step_ns != 0 {
+                    return Err(ExportError::Unsupported {
+                        file: lp.to_path_buf(),
+                        line: li,
+                        reason: format!(
+                            "t_ns {t} after {last}: not a later cycle of the {step_ns} ns step"
+                        ),
+                    });
+                }
+                held += (t - last) / step_ns - 1;
+            } else {
+                first = Some(t);
+            }
+            last = t;
+            for ((v, l), h) in vals.iter().zip(&mut lo).zip(&mut hi) {
+                *l = l.min(*v);
+                *h = h.max(*v);
+            }
+            Ok(())
+        },
+    )?;
+    let Some(first) = first else {
+        return Err(ExportError::Unsupported {
+            file: lp.to_path_buf(),
+            line: rows.max(1),
+            reason: "the record holds no cycles".into(),
+        });
+    };
+    Ok(Span {
+        first,
+        last,
+        held,
+        lo,
+        hi,
+    })
+}
+
 /// The loop record in `dir` written to `out` as an RPC-III time history of the ports
 /// `ports` (every output when empty), stored as `data`.
 pub fn export_rpc3(
@@ -139,50 +213,21 @@ pub fn export_rpc3(
     };
     let cols = columns(&head, ports, model.as_ref(), &lp)?;
     let width = head.len();
-    // Pass 1: the span, the gaps, each channel's range.
-    let mut vals = vec![0.0; cols.len()];
-    let mut lo = vec![f64::INFINITY; cols.len()];
-    let mut hi = vec![f64::NEG_INFINITY; cols.len()];
-    let (mut first, mut last) = (None::<u64>, 0u64);
-    let mut held = 0u64;
-    let mut rows = 0usize;
-    each_line(
+    let Span {
+        first,
+        last,
+        held,
+        lo,
+        hi,
+    } = span(
         &mut r,
         &lp,
-        1,
-        |read| progress(hlen + read, 2 * total),
-        |li, line| {
-            rows = li;
-            let t = parse_row(line, width, &cols, &mut vals, (&lp, li))?;
-            if let Some(f) = first {
-                if t <= last || (t - f) % step_ns != 0 {
-                    return Err(ExportError::Unsupported {
-                        file: lp.clone(),
-                        line: li,
-                        reason: format!(
-                            "t_ns {t} after {last}: not a later cycle of the {step_ns} ns step"
-                        ),
-                    });
-                }
-                held += (t - last) / step_ns - 1;
-            } else {
-                first = Some(t);
-            }
-            last = t;
-            for ((v, l), h) in vals.iter().zip(&mut lo).zip(&mut hi) {
-                *l = l.min(*v);
-                *h = h.max(*v);
-            }
-            Ok(())
-        },
+        (width, &cols),
+        (hlen, total),
+        step_ns,
+        progress,
     )?;
-    let Some(first) = first else {
-        return Err(ExportError::Unsupported {
-            file: lp.clone(),
-            line: rows.max(1),
-            reason: "the record holds no cycles".into(),
-        });
-    };
+    let mut vals = vec![0.0; cols.len()];
     let samples = (last - first) / step_ns + 1;
     let channels: Vec<Channel> = cols
         .iter()

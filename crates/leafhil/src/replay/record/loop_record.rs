@@ -138,6 +138,133 @@ struct Written {
     error: Option<String>,
 }
 
+/// The writer thread's state: the two files, the digest of `loop.csv`, the cycle being
+/// assembled from its pieces and how much of it has come.
+struct RowWriter {
+    w: BufWriter<std::fs::File>,
+    ev: BufWriter<std::fs::File>,
+    /// `loop.csv`, for the error's message.
+    lp: PathBuf,
+    digest: Sha256,
+    line: String,
+    cur: Vec<f64>,
+    cur_cycle: Option<u64>,
+    filled: usize,
+    /// The model's tunables' names, by index.
+    tunables: Vec<String>,
+    failed: Arc<AtomicBool>,
+    out: Written,
+}
+
+impl RowWriter {
+    /// The first write error: said at once, not at the end (the run goes on, the record is
+    /// lost), and kept.
+    fn fail(&mut self, e: &std::io::Error) {
+        if self.out.error.is_none() {
+            let msg = format!("{}: {e}", self.lp.display());
+            eprintln!(
+                "leafhil: record write failed: {msg}; the loop keeps serving the rig, \
+                 the record is marked incomplete"
+            );
+            self.out.error = Some(msg);
+            self.failed.store(true, Ordering::Relaxed);
+        }
+    }
+
+    /// `events.csv`'s line of row `r`, if it is an event.
+    fn event_line(&self, r: &Row) -> Option<String> {
+        match r.first {
+            SWAP_EVENT => Some(format!(
+                "{},model.swap,{},0,{}\n",
+                r.cycle,
+                crate::num::saturating_u32(r.v[0]),
+                who_name(r.v[1])
+            )),
+            // For the reader: the model never sees a fault, `verify` skips it.
+            FAULT_EVENT => Some(format!(
+                "{},fault.{}.tx{},{:?},{:?},{}\n",
+                r.cycle,
+                crate::rt::fault::KIND_NAMES
+                    .get(crate::num::saturating_usize(r.v[0]))
+                    .copied()
+                    .unwrap_or("clear_all"),
+                crate::num::saturating_usize(r.v[1]),
+                r.v[4],
+                r.v[2],
+                who_name(r.v[3])
+            )),
+            EVENT => Some(format!(
+                "{},{},{:?},{:?},{}\n",
+                r.cycle,
+                self.tunables
+                    .get(crate::num::saturating_usize(r.v[0]))
+                    .map_or("?", String::as_str),
+                r.v[1],
+                r.v[2],
+                who_name(r.v[3])
+            )),
+            _ => None,
+        }
+    }
+
+    /// Takes one piece of a cycle (or an event) and writes what is whole.
+    fn take(&mut self, r: &Row) {
+        if self.out.error.is_some() {
+            return; // keep draining so the loop never waits on a dead disk
+        }
+        if let Some(l) = self.event_line(r) {
+            match self.ev.write_all(l.as_bytes()) {
+                Ok(()) => self.out.events += 1,
+                Err(e) => self.fail(&e),
+            }
+            return;
+        }
+        let (first, n) = (r.first as usize, r.n as usize);
+        let width = self.cur.len();
+        if first == 0 {
+            (self.cur_cycle, self.filled) = (Some(r.cycle), 0);
+        } else if self.cur_cycle != Some(r.cycle) || self.filled != first {
+            // The rest of a cycle whose start was dropped: counted there.
+            return;
+        }
+        if first + n > width {
+            return;
+        }
+        self.cur[first..first + n].copy_from_slice(&r.v[..n]);
+        self.filled = first + n;
+        if self.filled < width {
+            return;
+        }
+        self.line.clear();
+        let _ = write!(self.line, "{},{}", r.cycle, r.t_ns);
+        for v in &self.cur {
+            let _ = write!(self.line, ",{v:?}");
+        }
+        self.line.push('\n');
+        match self.w.write_all(self.line.as_bytes()) {
+            Ok(()) => {
+                self.digest.update(self.line.as_bytes());
+                self.out.rows += 1;
+                self.out.first_cycle.get_or_insert(r.cycle);
+                self.out.last_cycle = Some(r.cycle);
+            }
+            Err(e) => self.fail(&e),
+        }
+    }
+
+    /// Flushes and syncs both files; what was written.
+    fn finish(mut self) -> Written {
+        if let Err(e) = self.w.flush().and_then(|()| self.w.get_ref().sync_all()) {
+            self.fail(&e);
+        }
+        if let Err(e) = self.ev.flush().and_then(|()| self.ev.get_ref().sync_all()) {
+            self.fail(&e);
+        }
+        self.out.sha256 = hex(&self.digest.finalize());
+        self.out
+    }
+}
+
 /// The writer-side half.
 pub struct LoopRecordWriter {
     dir: PathBuf,
@@ -208,129 +335,43 @@ pub fn start_loop(
     let (tx, rx) = bounded::<Row>((4096 * width.div_ceil(CHUNK)).clamp(1, MAX_QUEUED));
     let dropped = Arc::new(AtomicU64::new(0));
     let failed = Arc::new(AtomicBool::new(false));
-    let failed2 = failed.clone();
-    let lp2 = lp.clone();
+    let mut digest = Sha256::new();
+    digest.update(header.as_bytes());
+    let mut rows = RowWriter {
+        w,
+        ev,
+        lp: lp.clone(),
+        digest,
+        line: String::with_capacity(4096),
+        cur: vec![0.0f64; width],
+        cur_cycle: None,
+        filled: 0,
+        tunables,
+        failed: failed.clone(),
+        out: Written {
+            rows: 0,
+            events: 0,
+            first_cycle: None,
+            last_cycle: None,
+            sha256: String::new(),
+            error: None,
+        },
+    };
     let handle = std::thread::Builder::new()
         .name("leafhil-record".into())
         .spawn(move || -> Written {
-            let mut out = Written {
-                rows: 0,
-                events: 0,
-                first_cycle: None,
-                last_cycle: None,
-                sha256: String::new(),
-                error: None,
-            };
-            let mut digest = Sha256::new();
-            digest.update(header.as_bytes());
-            let mut line = String::with_capacity(4096);
-            // The cycle being assembled from its pieces, and how much of it has come.
-            let mut cur = vec![0.0f64; width];
-            let (mut cur_cycle, mut filled) = (None, 0usize);
-            let fail = |e: std::io::Error, out: &mut Written| {
-                if out.error.is_none() {
-                    let msg = format!("{}: {e}", lp2.display());
-                    // Said at once, not at the end: the run goes on, the record is lost.
-                    eprintln!(
-                        "leafhil: record write failed: {msg}; the loop keeps serving the rig, \
-                         the record is marked incomplete"
-                    );
-                    out.error = Some(msg);
-                    failed2.store(true, Ordering::Relaxed);
-                }
-            };
             loop {
                 // Polled, so the loop never has to wake this thread (a futex wake would cost
                 // the real-time thread a syscall per row).
                 match rx.try_recv() {
-                    Ok(r) => {
-                        if out.error.is_some() {
-                            continue; // keep draining so the loop never waits on a dead disk
-                        }
-                        let event = match r.first {
-                            SWAP_EVENT => Some(format!(
-                                "{},model.swap,{},0,{}\n",
-                                r.cycle,
-                                crate::num::saturating_u32(r.v[0]),
-                                who_name(r.v[1])
-                            )),
-                            // For the reader: the model never sees a fault, `verify` skips it.
-                            FAULT_EVENT => Some(format!(
-                                "{},fault.{}.tx{},{:?},{:?},{}\n",
-                                r.cycle,
-                                crate::rt::fault::KIND_NAMES
-                                    .get(crate::num::saturating_usize(r.v[0]))
-                                    .copied()
-                                    .unwrap_or("clear_all"),
-                                crate::num::saturating_usize(r.v[1]),
-                                r.v[4],
-                                r.v[2],
-                                who_name(r.v[3])
-                            )),
-                            EVENT => Some(format!(
-                                "{},{},{:?},{:?},{}\n",
-                                r.cycle,
-                                tunables
-                                    .get(crate::num::saturating_usize(r.v[0]))
-                                    .map_or("?", String::as_str),
-                                r.v[1],
-                                r.v[2],
-                                who_name(r.v[3])
-                            )),
-                            _ => None,
-                        };
-                        if let Some(l) = event {
-                            match ev.write_all(l.as_bytes()) {
-                                Ok(()) => out.events += 1,
-                                Err(e) => fail(e, &mut out),
-                            }
-                            continue;
-                        }
-                        let (first, n) = (r.first as usize, r.n as usize);
-                        if first == 0 {
-                            (cur_cycle, filled) = (Some(r.cycle), 0);
-                        } else if cur_cycle != Some(r.cycle) || filled != first {
-                            // The rest of a cycle whose start was dropped: counted there.
-                            continue;
-                        }
-                        if first + n > width {
-                            continue;
-                        }
-                        cur[first..first + n].copy_from_slice(&r.v[..n]);
-                        filled = first + n;
-                        if filled < width {
-                            continue;
-                        }
-                        line.clear();
-                        let _ = write!(line, "{},{}", r.cycle, r.t_ns);
-                        for v in &cur {
-                            let _ = write!(line, ",{v:?}");
-                        }
-                        line.push('\n');
-                        match w.write_all(line.as_bytes()) {
-                            Ok(()) => {
-                                digest.update(line.as_bytes());
-                                out.rows += 1;
-                                out.first_cycle.get_or_insert(r.cycle);
-                                out.last_cycle = Some(r.cycle);
-                            }
-                            Err(e) => fail(e, &mut out),
-                        }
-                    }
+                    Ok(r) => rows.take(&r),
                     Err(TryRecvError::Empty) => {
                         std::thread::sleep(std::time::Duration::from_millis(2))
                     }
                     Err(TryRecvError::Disconnected) => break,
                 }
             }
-            if let Err(e) = w.flush().and_then(|()| w.get_ref().sync_all()) {
-                fail(e, &mut out);
-            }
-            if let Err(e) = ev.flush().and_then(|()| ev.get_ref().sync_all()) {
-                fail(e, &mut out);
-            }
-            out.sha256 = hex(&digest.finalize());
-            out
+            rows.finish()
         })
         .map_err(io(dir))?;
     Ok((
