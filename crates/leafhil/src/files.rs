@@ -6,13 +6,13 @@ use std::io::Read;
 use std::path::Path;
 
 /// Largest model or HIL config, DBC \[bytes\].
-pub const MAX_CONFIG_BYTES: u64 = 64 << 20;
+pub(crate) const MAX_CONFIG_BYTES: u64 = 64 << 20;
 /// Largest trace (candump, ASC or BLF log, CSV, RPC-III file) \[bytes\].
-pub const MAX_TRACE_BYTES: u64 = 4 << 30;
+pub(crate) const MAX_TRACE_BYTES: u64 = 4 << 30;
 
 /// `path` opened for reading, if it is a regular file of at most `limit` bytes (read it
 /// streaming: a file that grows past the limit is the reader's to stop).
-pub fn open_bounded(path: &Path, limit: u64) -> std::io::Result<std::fs::File> {
+pub(crate) fn open_bounded(path: &Path, limit: u64) -> std::io::Result<std::fs::File> {
     let f = std::fs::File::open(path)?;
     let meta = f.metadata()?;
     if !meta.is_file() {
@@ -35,7 +35,7 @@ pub fn open_bounded(path: &Path, limit: u64) -> std::io::Result<std::fs::File> {
 }
 
 /// The whole of `path`, if it is a regular file of at most `limit` bytes.
-pub fn read_bounded(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {
+pub(crate) fn read_bounded(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {
     let f = open_bounded(path, limit)?;
     let meta = f.metadata()?;
     let mut bytes = Vec::with_capacity(usize::try_from(meta.len().min(limit)).unwrap_or(0));
@@ -51,7 +51,7 @@ pub fn read_bounded(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {
 }
 
 /// As [`read_bounded`], as UTF-8 text.
-pub fn read_text_bounded(path: &Path, limit: u64) -> std::io::Result<String> {
+pub(crate) fn read_text_bounded(path: &Path, limit: u64) -> std::io::Result<String> {
     String::from_utf8(read_bounded(path, limit)?)
         .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e.utf8_error()))
 }

@@ -39,7 +39,7 @@ pub enum BusError {
 }
 
 /// The bus-off class bit of an error frame (linux/can/error.h `CAN_ERR_BUSOFF`).
-pub const CAN_ERR_BUSOFF: u32 = 0x040;
+pub(crate) const CAN_ERR_BUSOFF: u32 = 0x040;
 
 /// Error frames by cause (linux/can/error.h classes), and what the backend dropped.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]

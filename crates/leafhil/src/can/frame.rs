@@ -5,17 +5,17 @@ use embedded_can::{ExtendedId, Id, StandardId};
 use thiserror::Error;
 
 /// Largest payload (CAN FD).
-pub const MAX_DATA: usize = 64;
+pub(crate) const MAX_DATA: usize = 64;
 
 /// The payload length \[bytes\] of each DLC code 0…15 (ISO 11898-1): 0…8, then CAN FD's 12…64.
 /// The one table of these lengths in this crate.
-pub const DLC_LENGTHS: [u8; 16] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64];
+pub(crate) const DLC_LENGTHS: [u8; 16] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64];
 
 /// The CAN FD payload lengths above 8 bytes (DLC codes 9…15).
 pub const FD_LENGTHS: &[u8] = DLC_LENGTHS.split_at(9).1;
 
 /// The DLC code of a payload of `len` bytes, if a frame can carry exactly that many.
-pub fn dlc_of_len(len: usize) -> Option<u8> {
+pub(crate) fn dlc_of_len(len: usize) -> Option<u8> {
     DLC_LENGTHS
         .iter()
         .position(|&l| usize::from(l) == len)
@@ -94,7 +94,7 @@ impl Frame {
 
     /// A CAN FD data frame, whatever its length (a short FD frame is still FD on the wire:
     /// XCP on CAN FD answers in FD frames).
-    pub fn new_fd(id: u32, extended: bool, data: &[u8]) -> Result<Self, FrameError> {
+    pub(crate) fn new_fd(id: u32, extended: bool, data: &[u8]) -> Result<Self, FrameError> {
         let mut f = Self::new(id, extended, data)?;
         f.fd = true;
         Ok(f)
@@ -117,7 +117,7 @@ impl Frame {
         &self.data[..self.len as usize]
     }
     /// The payload, to write signals into.
-    pub fn data_mut(&mut self) -> &mut [u8] {
+    pub(crate) fn data_mut(&mut self) -> &mut [u8] {
         &mut self.data[..self.len as usize]
     }
 }

@@ -22,7 +22,7 @@ use crate::rt::fault::{FaultCommand, FaultKind, FaultRequest};
 /// A fault scenario file (`--faults`): faults the loop plays by its own cycle count.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct ScenarioFile {
+pub(crate) struct ScenarioFile {
     /// `[[fault]]` entries, in any order (sorted by start time when loaded).
     #[serde(default)]
     pub fault: Vec<FaultSpec>,
@@ -31,7 +31,7 @@ pub struct ScenarioFile {
 /// One fault of a scenario; every key documented in the module header.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct FaultSpec {
+pub(crate) struct FaultSpec {
     /// What to do. Required.
     pub kind: String,
     /// The sent message, for drop, delay, freeze_alive, corrupt_crc and stick.

@@ -151,7 +151,7 @@ impl XcpCanConfig {
 }
 
 /// The shortest XCP secret a HIL config may give \[characters\].
-pub const MIN_XCP_SECRET: usize = 16;
+pub(crate) const MIN_XCP_SECRET: usize = 16;
 
 /// The `[watchdog]` table: when the loop faults and what it sends then.
 #[derive(Debug, Clone, Deserialize)]

@@ -11,14 +11,14 @@ use crate::config::{ConfigError, Source, locate};
 use crate::model::AxisMode;
 
 /// The longest load case or trace leafhil plays \[s\]: a day.
-pub const MAX_DURATION_S: f64 = 86_400.0;
+pub(crate) const MAX_DURATION_S: f64 = 86_400.0;
 /// The largest magnitude a load-case value may have (in its port's unit).
-pub const MAX_VALUE: f64 = 1e9;
+pub(crate) const MAX_VALUE: f64 = 1e9;
 
 /// A load case file.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct LoadCaseFile {
+pub(crate) struct LoadCaseFile {
     /// Short name (`K1`). Required.
     pub name: String,
     /// What the case does, for reports.
@@ -35,7 +35,7 @@ pub struct LoadCaseFile {
 /// One `[[channel]]` of a load-case file: a command port and its time function.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct ChannelFile {
+pub(crate) struct ChannelFile {
     /// Command port (a model input, for example `z.z_mm`). Required.
     pub port: String,
     /// Segments in order; each starts where the previous ended.
@@ -45,7 +45,7 @@ pub struct ChannelFile {
 /// One piece of a channel's time function. Values are in the port's unit.
 #[derive(Debug, Clone, Copy, Deserialize)]
 #[serde(deny_unknown_fields, tag = "kind", rename_all = "snake_case")]
-pub enum Segment {
+pub(crate) enum Segment {
     /// Constant `value` (default: where the channel is) for `duration_s`.
     Hold {
         /// How long \[s\].

@@ -39,7 +39,7 @@ pub enum MeasuredError {
 }
 
 /// A time step longer than this many times the run's median step is a gap in the data.
-pub const GAP_FACTOR: f64 = 10.0;
+pub(crate) const GAP_FACTOR: f64 = 10.0;
 
 /// Every name a measured column may have for `model`: its ports bare, and `in:`/`out:` ones,
 /// each with its unit.

@@ -17,7 +17,7 @@
 use std::f64::consts::PI;
 
 /// ISO 8608 road classes A…H.
-pub const CLASSES: [(char, f64); 8] = [
+pub(crate) const CLASSES: [(char, f64); 8] = [
     ('A', 16e-6),
     ('B', 64e-6),
     ('C', 256e-6),
@@ -31,9 +31,9 @@ pub const CLASSES: [(char, f64); 8] = [
 /// Reference spatial frequency n₀ [cycle/m].
 pub const N0: f64 = 0.1;
 /// The lower end of the standard's band [cycle/m].
-pub const N_MIN: f64 = 0.011;
+pub(crate) const N_MIN: f64 = 0.011;
 /// The upper end of the standard's band [cycle/m].
-pub const N_MAX: f64 = 2.83;
+pub(crate) const N_MAX: f64 = 2.83;
 
 /// G_d(n₀) of a class letter \[m³\], or `None`.
 pub fn class_gd0(class: char) -> Option<f64> {
@@ -42,7 +42,7 @@ pub fn class_gd0(class: char) -> Option<f64> {
 }
 
 /// The class PSD at `n` [cycle/m]: G_d(n₀)·(n/n₀)⁻² \[m³\].
-pub fn psd(gd0: f64, n: f64) -> f64 {
+pub(crate) fn psd(gd0: f64, n: f64) -> f64 {
     gd0 * (N0 / n) * (N0 / n)
 }
 

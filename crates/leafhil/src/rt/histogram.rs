@@ -5,7 +5,7 @@ use serde::Serialize;
 
 const BUCKETS: usize = 20_000;
 /// The top of the histogram's range \[µs\].
-pub const RANGE_US: f64 = BUCKETS as f64;
+pub(crate) const RANGE_US: f64 = BUCKETS as f64;
 
 /// A quantile for a person: "> 20 ms" past the range.
 pub fn show_us(v: f64) -> String {
@@ -81,7 +81,7 @@ impl Histogram {
 
     /// Copies the first `out.len()` 1 µs buckets into `out` (no allocation: the live tap
     /// calls it in the loop) and returns how many samples lie beyond them.
-    pub fn copy_head(&self, out: &mut [u32]) -> u64 {
+    pub(crate) fn copy_head(&self, out: &mut [u32]) -> u64 {
         let n = out.len().min(self.counts.len());
         out[..n].copy_from_slice(&self.counts[..n]);
         let within: u64 = out[..n].iter().map(|&c| u64::from(c)).sum();
@@ -89,7 +89,7 @@ impl Histogram {
     }
 
     /// The value at quantile `q` \[µs\]: the upper edge of the bucket it falls in.
-    pub fn quantile_us(&self, q: f64) -> f64 {
+    pub(crate) fn quantile_us(&self, q: f64) -> f64 {
         if self.n == 0 {
             return 0.0;
         }

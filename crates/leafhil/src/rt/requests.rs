@@ -19,7 +19,7 @@ pub struct TuneRequest {
 pub const WHO: [&str; 5] = ["api", "page", "cli", "scenario", "xcp"];
 
 /// [`WHO`] index of an XCP master's download.
-pub const WHO_XCP: u8 = 4;
+pub(crate) const WHO_XCP: u8 = 4;
 
 /// The changes a cycle takes at most (more wait for the next): a bound on the loop's work.
 pub(crate) const TUNES_PER_CYCLE: usize = 8;
@@ -46,13 +46,13 @@ pub struct ModelSwap {
 }
 
 /// The console's end of the model hand-over.
-pub type SwapSender = crossbeam_channel::Sender<ModelSwap>;
+pub(crate) type SwapSender = crossbeam_channel::Sender<ModelSwap>;
 /// The loop's end of the model hand-over.
 pub type SwapReceiver = crossbeam_channel::Receiver<ModelSwap>;
 /// Models the loop let go, to be dropped off it.
 pub type RetiredSender = crossbeam_channel::Sender<Box<dyn crate::model::Model>>;
 /// Where retired models arrive, to be dropped off the loop.
-pub type RetiredReceiver = crossbeam_channel::Receiver<Box<dyn crate::model::Model>>;
+pub(crate) type RetiredReceiver = crossbeam_channel::Receiver<Box<dyn crate::model::Model>>;
 
 /// The hand-over of rebuilt models into the loop, and of the models it let go back out (so
 /// that the loop never frees one: the receiver drops them on its own thread).

@@ -19,7 +19,7 @@ use crate::can::{Bus, Frame, Sent};
 use crate::rt::feed::FeedReader;
 
 /// How long the thread sleeps when the bus had nothing for it.
-pub const POLL: Duration = Duration::from_micros(250);
+pub(crate) const POLL: Duration = Duration::from_micros(250);
 /// Frames read before the thread looks at the feed again.
 const READS_PER_TURN: usize = 64;
 /// `TRANSPORT_LAYER_CMD` and its `GET_SLAVE_ID` sub-command.
@@ -74,7 +74,7 @@ impl CanTransport {
 
     /// The answer to `GET_SLAVE_ID` (`F2 FF 'X' 'C' 'P' mode`): `FF`, the echo (mode 0) or
     /// its inverse (mode 1), and the master's ID as the A2L writes it (bit 31: 29-bit).
-    pub fn slave_id_answer(&self, p: &[u8]) -> Option<[u8; 8]> {
+    pub(crate) fn slave_id_answer(&self, p: &[u8]) -> Option<[u8; 8]> {
         let [
             TRANSPORT_LAYER_CMD,
             GET_SLAVE_ID,

@@ -20,7 +20,7 @@ use crate::rt::feed::Sample;
 /// DAQ command codes.
 pub mod cmd {
     /// `CLEAR_DAQ_LIST`.
-    pub const CLEAR_DAQ_LIST: u8 = 0xE3;
+    pub(crate) const CLEAR_DAQ_LIST: u8 = 0xE3;
     /// `SET_DAQ_PTR`.
     pub const SET_DAQ_PTR: u8 = 0xE2;
     /// `WRITE_DAQ`.
@@ -28,23 +28,23 @@ pub mod cmd {
     /// `SET_DAQ_LIST_MODE`.
     pub const SET_DAQ_LIST_MODE: u8 = 0xE0;
     /// `GET_DAQ_LIST_MODE`.
-    pub const GET_DAQ_LIST_MODE: u8 = 0xDF;
+    pub(crate) const GET_DAQ_LIST_MODE: u8 = 0xDF;
     /// `START_STOP_DAQ_LIST`.
     pub const START_STOP_DAQ_LIST: u8 = 0xDE;
     /// `START_STOP_SYNCH`.
-    pub const START_STOP_SYNCH: u8 = 0xDD;
+    pub(crate) const START_STOP_SYNCH: u8 = 0xDD;
     /// `GET_DAQ_CLOCK`.
-    pub const GET_DAQ_CLOCK: u8 = 0xDC;
+    pub(crate) const GET_DAQ_CLOCK: u8 = 0xDC;
     /// `GET_DAQ_PROCESSOR_INFO`.
-    pub const GET_DAQ_PROCESSOR_INFO: u8 = 0xDA;
+    pub(crate) const GET_DAQ_PROCESSOR_INFO: u8 = 0xDA;
     /// `GET_DAQ_RESOLUTION_INFO`.
-    pub const GET_DAQ_RESOLUTION_INFO: u8 = 0xD9;
+    pub(crate) const GET_DAQ_RESOLUTION_INFO: u8 = 0xD9;
     /// `GET_DAQ_LIST_INFO`.
-    pub const GET_DAQ_LIST_INFO: u8 = 0xD8;
+    pub(crate) const GET_DAQ_LIST_INFO: u8 = 0xD8;
     /// `GET_DAQ_EVENT_INFO`.
     pub const GET_DAQ_EVENT_INFO: u8 = 0xD7;
     /// `FREE_DAQ`.
-    pub const FREE_DAQ: u8 = 0xD6;
+    pub(crate) const FREE_DAQ: u8 = 0xD6;
     /// `ALLOC_DAQ`.
     pub const ALLOC_DAQ: u8 = 0xD5;
     /// `ALLOC_ODT`.
@@ -53,7 +53,7 @@ pub mod cmd {
     pub const ALLOC_ODT_ENTRY: u8 = 0xD3;
 
     /// Whether `code` is one of the DAQ commands above.
-    pub fn is_daq(code: u8) -> bool {
+    pub(crate) fn is_daq(code: u8) -> bool {
         matches!(code, 0xD3..=0xDA | 0xDC..=0xE3)
     }
 }
@@ -61,16 +61,16 @@ pub mod cmd {
 /// `EV_DAQ_OVERLOAD`: samples were lost between two DTOs.
 pub const EV_DAQ_OVERLOAD: u8 = 0x06;
 /// The most dynamic DAQ lists.
-pub const MAX_DAQ: u16 = 16;
+pub(crate) const MAX_DAQ: u16 = 16;
 /// The most ODTs over all lists: the absolute ODT number is one byte below the packet
 /// identifiers of responses, errors, events and service requests (0xFC…0xFF).
 pub const MAX_ODTS: usize = 0xFC;
 /// The most ODT entries over all lists.
-pub const MAX_ENTRIES: usize = 4096;
+pub(crate) const MAX_ENTRIES: usize = 4096;
 /// Bytes of a DTO's timestamp.
 pub const TIMESTAMP_BYTES: usize = 4;
 /// One timestamp tick \[ns\].
-pub const TIMESTAMP_TICK_NS: u64 = 1_000;
+pub(crate) const TIMESTAMP_TICK_NS: u64 = 1_000;
 
 /// `SET_DAQ_LIST_MODE` / `GET_DAQ_LIST_MODE` mode bits.
 const MODE_SELECTED: u8 = 0x01;
@@ -95,7 +95,7 @@ impl EventChannel {
     /// The period as XCP states it: (cycle, unit) with unit the power of ten of
     /// nanoseconds (0: 1 ns … 9: 1 s), the coarsest that states it exactly (1 ms is (1, 6));
     /// (0, 0) — "not cyclic" — for a period no byte can state exactly.
-    pub fn time_cycle(&self) -> (u8, u8) {
+    pub(crate) fn time_cycle(&self) -> (u8, u8) {
         let (mut n, mut unit) = (self.cycle_ns, 0u8);
         while unit < 9 && n >= 10 && n.is_multiple_of(10) {
             n /= 10;
@@ -110,7 +110,7 @@ impl EventChannel {
 
 /// The largest ODT entry for DTOs of `max_dto` bytes \[bytes\]: a byte's range, within one
 /// DTO after its identifier (`GET_DAQ_RESOLUTION_INFO` and the A2L's DAQ say it).
-pub fn max_entry_size(max_dto: usize) -> u8 {
+pub(crate) fn max_entry_size(max_dto: usize) -> u8 {
     u8::try_from(max_dto.saturating_sub(1)).unwrap_or(u8::MAX)
 }
 
@@ -152,7 +152,7 @@ impl Odt {
 
 /// One DAQ list as the master configured it.
 #[derive(Debug, Default)]
-pub struct List {
+pub(crate) struct List {
     odts: Vec<Odt>,
     first_pid: u8,
     event: Option<u16>,
@@ -219,14 +219,14 @@ impl Daq {
 
     /// Limits the lists to `per_s` data packets a second: a start that would send more is
     /// refused with `ERR_DAQ_CONFIG` (XCP on CAN, where DTOs share the rig's bus).
-    pub fn with_budget(mut self, per_s: f64) -> Self {
+    pub(crate) fn with_budget(mut self, per_s: f64) -> Self {
         self.budget_per_s = Some(per_s);
         self
     }
 
     /// Data packets a second the lists running, and those `also` picks, send: each list's
     /// ODTs at its event's rate over its prescaler.
-    pub fn packets_per_s(&self, also: impl Fn(usize, &List) -> bool) -> f64 {
+    pub(crate) fn packets_per_s(&self, also: impl Fn(usize, &List) -> bool) -> f64 {
         self.lists
             .iter()
             .enumerate()

@@ -29,7 +29,7 @@ use crate::rt::requests::{Tuner, WHO_XCP};
 use crate::rt::tap::TapReader;
 
 /// Base address of the input ports.
-pub const INPUTS: u32 = 0x0001_0000;
+pub(crate) const INPUTS: u32 = 0x0001_0000;
 /// Base address of the output ports.
 pub const OUTPUTS: u32 = 0x0002_0000;
 /// Base address of the runtime values.
@@ -39,9 +39,9 @@ pub const TUNABLES: u32 = 0x0004_0000;
 /// Address of the A2L file's text.
 pub const A2L: u32 = 0x0010_0000;
 /// Bytes of one value.
-pub const VALUE_BYTES: u32 = 8;
+pub(crate) const VALUE_BYTES: u32 = 8;
 /// The most values a region holds (its address range).
-pub const REGION_VALUES: u32 = 0x1_0000 / VALUE_BYTES;
+pub(crate) const REGION_VALUES: u32 = 0x1_0000 / VALUE_BYTES;
 
 /// A region of the map, by its base address.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -154,11 +154,6 @@ impl LoopMemory {
     pub fn with_daq(mut self, layout: Layout, clock: FeedClock) -> Self {
         self.daq = Some((layout, clock));
         self
-    }
-
-    /// Bytes of A2L text.
-    pub fn a2l_len(&self) -> usize {
-        self.a2l.len()
     }
 
     /// The values of `seg` now, in index order.

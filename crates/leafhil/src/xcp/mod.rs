@@ -46,13 +46,13 @@ pub mod cmd {
     /// `CONNECT`.
     pub const CONNECT: u8 = 0xFF;
     /// `DISCONNECT`.
-    pub const DISCONNECT: u8 = 0xFE;
+    pub(crate) const DISCONNECT: u8 = 0xFE;
     /// `GET_STATUS`.
     pub const GET_STATUS: u8 = 0xFD;
     /// `SYNCH`.
     pub const SYNCH: u8 = 0xFC;
     /// `GET_COMM_MODE_INFO`.
-    pub const GET_COMM_MODE_INFO: u8 = 0xFB;
+    pub(crate) const GET_COMM_MODE_INFO: u8 = 0xFB;
     /// `GET_ID`.
     pub const GET_ID: u8 = 0xFA;
     /// `GET_SEED`.
@@ -60,7 +60,7 @@ pub mod cmd {
     /// `UNLOCK`.
     pub const UNLOCK: u8 = 0xF7;
     /// `SET_MTA`.
-    pub const SET_MTA: u8 = 0xF6;
+    pub(crate) const SET_MTA: u8 = 0xF6;
     /// `UPLOAD`.
     pub const UPLOAD: u8 = 0xF5;
     /// `SHORT_UPLOAD`.
@@ -75,7 +75,7 @@ pub mod cmd {
     /// Every command this slave answers beyond the four every slave has (`CONNECT`,
     /// `DISCONNECT`, `GET_STATUS`, `SYNCH`), by its name in the A2L's `OPTIONAL_CMD`: the
     /// A2L lists these and the processor answers exactly these (a test holds them equal).
-    pub const OPTIONAL: [(u8, &str); 26] = [
+    pub(crate) const OPTIONAL: [(u8, &str); 26] = [
         (GET_COMM_MODE_INFO, "GET_COMM_MODE_INFO"),
         (GET_ID, "GET_ID"),
         (GET_SEED, "GET_SEED"),
@@ -110,11 +110,11 @@ pub mod cmd {
 /// Packet identifiers of slave → master packets.
 pub mod pid {
     /// A positive response (`RES`).
-    pub const RES: u8 = 0xFF;
+    pub(crate) const RES: u8 = 0xFF;
     /// An error packet (`ERR`).
-    pub const ERR: u8 = 0xFE;
+    pub(crate) const ERR: u8 = 0xFE;
     /// An event packet (`EV`).
-    pub const EV: u8 = 0xFD;
+    pub(crate) const EV: u8 = 0xFD;
 }
 
 /// Error codes of an `ERR` packet (the standard's names).
@@ -253,7 +253,7 @@ pub(crate) fn say_load_refusals(slave: &protocol::Slave, seen: &mut u64) {
 }
 
 /// Seeds from the kernel's random bytes (`getrandom(2)`).
-pub fn kernel_seeds() -> protocol::SeedSource {
+pub(crate) fn kernel_seeds() -> protocol::SeedSource {
     Box::new(|buf: &mut [u8]| {
         let mut filled = 0;
         while filled < buf.len() {

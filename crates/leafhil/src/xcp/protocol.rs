@@ -74,9 +74,9 @@ pub const SEED_LEN: usize = 16;
 /// Bytes of a key: the first of HMAC-SHA256(secret, seed).
 pub const KEY_LEN: usize = 16;
 /// The CAL/PAG resource bit (`CONNECT`, `GET_STATUS`, `GET_SEED`, `UNLOCK`).
-pub const RESOURCE_CALPAG: u8 = 0x01;
+pub(crate) const RESOURCE_CALPAG: u8 = 0x01;
 /// The DAQ resource bit.
-pub const RESOURCE_DAQ: u8 = 0x04;
+pub(crate) const RESOURCE_DAQ: u8 = 0x04;
 /// `GET_STATUS`'s session status bit: a DAQ list runs.
 const STATUS_DAQ_RUNNING: u8 = 0x40;
 
@@ -92,7 +92,7 @@ pub fn key_for(secret: &[u8], seed: &[u8]) -> [u8; KEY_LEN] {
 
 /// Where seeds come from (the kernel's random bytes in a server, [`super::kernel_seeds`]; a
 /// fixed sequence in a test); `false` when it has none to give.
-pub type SeedSource = Box<dyn FnMut(&mut [u8]) -> bool + Send>;
+pub(crate) type SeedSource = Box<dyn FnMut(&mut [u8]) -> bool + Send>;
 
 /// `GET_ID` types (the standard's numbering).
 const ID_ASCII: u8 = 0;
@@ -100,9 +100,9 @@ const ID_A2L_NAME: u8 = 1;
 const ID_A2L_UPLOAD: u8 = 4;
 
 /// `BUILD_CHECKSUM`'s type code for CRC-32 (IEEE 802.3, as zlib computes it).
-pub const CHECKSUM_CRC32: u8 = 0x09;
+pub(crate) const CHECKSUM_CRC32: u8 = 0x09;
 /// The largest block `BUILD_CHECKSUM` sums \[bytes\]: past it, `ERR_OUT_OF_RANGE`.
-pub const MAX_CHECKSUM_BLOCK: u32 = 16 << 20;
+pub(crate) const MAX_CHECKSUM_BLOCK: u32 = 16 << 20;
 
 /// The slave's session: connected or not, the memory transfer address, what it counted.
 pub struct Slave {

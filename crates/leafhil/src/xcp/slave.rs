@@ -19,7 +19,7 @@ use crate::rt::LoopClients;
 use crate::rt::feed::FeedReader;
 
 /// The MODULE's name in the A2L, which `GET_ID` type 1 reports.
-pub const A2L_NAME: &str = "leafhil";
+pub(crate) const A2L_NAME: &str = "leafhil";
 
 /// What the transport text takes, for its errors.
 const TRANSPORTS: &str =

@@ -17,7 +17,7 @@ use super::{Memory, XcpError, serve};
 use crate::rt::feed::FeedReader;
 
 /// The transport header's length \[bytes\].
-pub const HEADER: usize = 4;
+pub(crate) const HEADER: usize = 4;
 /// Largest command and response packet on UDP \[bytes\].
 pub const MAX_CTO: u8 = 255;
 /// Largest data packet on UDP \[bytes\]: one Ethernet frame's payload with room for the IP,

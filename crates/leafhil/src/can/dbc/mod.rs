@@ -271,7 +271,7 @@ impl Signal {
     }
 
     /// The raw value as a number before factor and offset: the integer, or the IEEE value.
-    pub fn raw_number(&self, data: &[u8]) -> f64 {
+    pub(crate) fn raw_number(&self, data: &[u8]) -> f64 {
         match self.value_type {
             // A float32 signal is 32 bits wide (load checks it): the mask loses nothing.
             ValueType::Float32 => f64::from(f32::from_bits(

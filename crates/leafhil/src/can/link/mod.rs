@@ -198,9 +198,9 @@ pub struct CanParams {
 }
 
 /// `CAN_CTRLMODE_FD`: the controller sends and receives CAN FD frames.
-pub const CAN_CTRLMODE_FD: u32 = 0x20;
+pub(crate) const CAN_CTRLMODE_FD: u32 = 0x20;
 /// `CAN_CTRLMODE_LISTENONLY`: the controller never sends, not even an ACK.
-pub const CAN_CTRLMODE_LISTENONLY: u32 = 0x02;
+pub(crate) const CAN_CTRLMODE_LISTENONLY: u32 = 0x02;
 /// `CANFD_MTU`: a link that carries CAN FD frames.
 pub const CANFD_MTU: u32 = 72;
 

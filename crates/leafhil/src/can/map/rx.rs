@@ -38,7 +38,7 @@ impl CanMap {
 
     /// IDs (id, 29-bit) another protocol shares the bus with: their frames are
     /// [`RxOutcome::Foreign`], not counted as unknown.
-    pub fn share_bus_with(&mut self, ids: &[(u32, bool)]) {
+    pub(crate) fn share_bus_with(&mut self, ids: &[(u32, bool)]) {
         self.foreign = ids.to_vec();
     }
 

@@ -70,7 +70,7 @@ impl CanMap {
     /// slower message of the cycle), and once `send` returns [`Sent::Dropped`] the rest of
     /// the cycle's messages are not tried — the queue is full, they are counted as dropped
     /// per message ([`Self::tx_drops`]) and go at their next period.
-    pub fn transmit_due(
+    pub(crate) fn transmit_due(
         &mut self,
         cycle: u64,
         outputs: &[f64],

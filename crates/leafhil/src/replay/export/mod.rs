@@ -87,7 +87,7 @@ pub(crate) struct Output {
 }
 
 impl Output {
-    pub(crate) fn create(out: &Path) -> Result<(Self, BufWriter<File>), ExportError> {
+    pub fn create(out: &Path) -> Result<(Self, BufWriter<File>), ExportError> {
         let mut name = out.file_name().unwrap_or_default().to_os_string();
         name.push(".part");
         let part = out.with_file_name(name);
