@@ -350,24 +350,7 @@ fn a_model_that_fails_at_the_start_is_named() {
 /// K1 replayed through the whole stack on the spring `truth` (a config text), recorded into
 /// `s/rec/K1/`.
 fn record_k1(s: &Scratch, truth: &str) {
-    std::fs::write(s.p("truth.toml"), truth).unwrap();
-    let hil = std::fs::read_to_string(common::hil_config_with(&s.0, "hil0.toml", ""))
-        .unwrap()
-        .replace(
-            &format!("{:?}", std::env::current_dir().unwrap().join(CONFIG)),
-            &format!("{:?}", s.p("truth.toml")),
-        );
-    std::fs::write(s.p("hil.toml"), hil).unwrap();
-    let (ok, _, err) = leafhil(&[
-        "replay",
-        "config/loadcases/K1.toml",
-        "--config",
-        &s.s("hil.toml"),
-        "--record",
-        &s.s("rec"),
-        "--quiet",
-    ]);
-    assert!(ok, "{err}");
+    common::record_case_on(s, truth, "config/loadcases/K1.toml");
 }
 
 /// The truth recorded by leafhil itself (`replay --record`: the loop's own inputs and outputs,

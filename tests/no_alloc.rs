@@ -115,6 +115,35 @@ fn bogie_steps_with_friction_allocate_nothing() {
 }
 
 #[test]
+fn a_compensated_spring_steps_and_retunes_allocating_nothing() {
+    use leafhil::model::compensate::{Compensated, CompensationDef};
+    let spring = config::load(Path::new("config/rig_spring.toml"))
+        .unwrap()
+        .into_model();
+    let def = CompensationDef {
+        ports: vec!["z.z_mm".into()],
+        order: 3,
+        delay_s: 3e-3,
+        max_lead: 5.0,
+    };
+    let mut m = Compensated::new(spring, &def).unwrap();
+    let delay = m.tunables().len() - 1;
+    let zi = m.input_index("z.z_mm").unwrap();
+    let before = allocated();
+    m.set_tunable(delay, 4.0).unwrap();
+    let after = allocated();
+    assert_eq!(after, before, "allocations in set_tunable");
+    let (bytes, count, ok) = steps(&mut m, 5_000, |k, inp| {
+        // A ripple with a jump: the prediction is limited at the jump.
+        let t = k as f64 * 1e-3;
+        inp[zi] = 20.0 * (2.0 * std::f64::consts::PI * 3.0 * t).sin()
+            + if k >= 2500 { 30.0 } else { 0.0 };
+    });
+    assert_eq!(ok, 5_000);
+    assert_eq!((bytes, count), (0, 0), "allocations in the step");
+}
+
+#[test]
 fn the_counter_counts() {
     let before = allocated();
     let v = std::hint::black_box(vec![1u8; 100]);

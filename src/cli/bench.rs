@@ -56,6 +56,10 @@ fn bench_one(a: &BenchArgs, name: &str, built: Built) -> anyhow::Result<Report> 
             Ok(Report::Bogie(rep))
         }
         Built::Assembly(_) => anyhow::bail!("{what}: an assembly inside an assembly"),
+        Built::Compensated(_) => anyhow::bail!(
+            "{what} has a [compensation] table: the bench measures the spring itself (remove \
+             the table to bench it; compensation belongs to a closed loop through a rig)"
+        ),
     }
 }
 

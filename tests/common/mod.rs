@@ -561,3 +561,34 @@ impl Drop for Scratch {
         let _ = std::fs::remove_dir_all(&self.0);
     }
 }
+
+/// Load case `case` replayed through the whole stack on a spring given as config text
+/// (`spring.toml` in `s`), with the shipped HIL config's bindings, recorded into
+/// `s/rec/<case's name>/`. Panics with the command's error if the replay fails.
+#[allow(dead_code)]
+pub fn record_case_on(s: &Scratch, spring_text: &str, case: &str) {
+    std::fs::write(s.p("spring.toml"), spring_text).unwrap();
+    let hil = std::fs::read_to_string(hil_config_with(&s.0, "hil0.toml", ""))
+        .unwrap()
+        .replace(
+            &format!(
+                "{:?}",
+                std::env::current_dir()
+                    .unwrap()
+                    .join("config/rig_spring.toml")
+            ),
+            &format!("{:?}", s.p("spring.toml")),
+        );
+    assert!(hil.contains("spring.toml"), "{hil}");
+    std::fs::write(s.p("hil.toml"), hil).unwrap();
+    let (ok, _, err) = leafhil(&[
+        "replay",
+        case,
+        "--config",
+        &s.s("hil.toml"),
+        "--record",
+        &s.s("rec"),
+        "--quiet",
+    ]);
+    assert!(ok, "{err}");
+}

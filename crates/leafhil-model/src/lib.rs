@@ -20,6 +20,8 @@
 pub mod assembly;
 pub mod beam;
 pub mod bench;
+pub mod closed_loop;
+pub mod compensate;
 pub mod config;
 pub mod detmath;
 pub mod equalizer;

@@ -59,6 +59,7 @@ pub(super) fn build_parts(
             Built::Spring { model, .. } => model.as_ref(),
             Built::Bogie(m) => m.as_ref(),
             Built::Assembly(m) => m.as_ref(),
+            Built::Compensated(m) => m.as_ref(),
         };
         if model.step_ns() != step_ns {
             return Err(src.err(

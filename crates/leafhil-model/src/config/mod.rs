@@ -24,6 +24,7 @@ pub use schema::*;
 use crate::Model;
 use crate::assembly::Assembly;
 use crate::bench::BenchSettings;
+use crate::compensate::{Compensated, CompensationDef, MAX_DELAY_S, MAX_ORDER};
 use crate::equalizer::Bogie;
 use crate::param;
 use crate::spring::LeafSpring;
@@ -45,6 +46,9 @@ pub enum Built {
     Bogie(Box<Bogie>),
     /// Named parts stepped together (`kind = "assembly"`).
     Assembly(Box<Assembly>),
+    /// Any of these with its displacement inputs predicted over the loop's delay
+    /// (`[compensation]`).
+    Compensated(Box<Compensated>),
 }
 
 impl Built {
@@ -54,6 +58,7 @@ impl Built {
             Built::Spring { model, .. } => model,
             Built::Bogie(b) => b,
             Built::Assembly(a) => a,
+            Built::Compensated(c) => c,
         }
     }
 }
@@ -170,7 +175,71 @@ fn parse_nested(
 ) -> Result<Built, ConfigError> {
     let file: ModelFile = from_toml(path, text)?;
     let src = Source { path, text, files };
-    let dt = step_s(&src, &file)?;
+    let built = build_kind(&src, &file, in_assembly)?;
+    match &file.compensation {
+        None => Ok(built),
+        Some(c) => {
+            compensated(&src, built.into_model(), c).map(|m| Built::Compensated(Box::new(m)))
+        }
+    }
+}
+
+/// `[compensation]` around `model`, each of its keys checked.
+fn compensated(
+    src: &Source,
+    model: Box<dyn Model>,
+    c: &CompensationConfig,
+) -> Result<Compensated, ConfigError> {
+    let order = match c.order {
+        None => 2,
+        Some(o) => usize::try_from(o)
+            .ok()
+            .filter(|o| (1..=MAX_ORDER).contains(o))
+            .ok_or_else(|| {
+                src.err(
+                    "compensation.order",
+                    o,
+                    format!("1 (linear) … {MAX_ORDER} (cubic)"),
+                )
+            })?,
+    };
+    if !(c.delay_ms.is_finite() && (0.0..=MAX_DELAY_S * 1e3).contains(&c.delay_ms)) {
+        return Err(src.err(
+            "compensation.delay_ms",
+            c.delay_ms,
+            format!("must be 0 … {} ms", MAX_DELAY_S * 1e3),
+        ));
+    }
+    let max_lead = c.max_lead.unwrap_or(5.0);
+    if !(max_lead.is_finite() && max_lead > 0.0 && max_lead <= 1000.0) {
+        return Err(src.err(
+            "compensation.max_lead",
+            max_lead,
+            "must be > 0 and at most 1000 (mm or mrad)",
+        ));
+    }
+    let ports = match &c.ports {
+        Some(p) => p.clone(),
+        None => model
+            .inputs()
+            .iter()
+            .filter(|p| p.unit == "mm" || p.unit == "mrad")
+            .map(|p| p.name.clone())
+            .collect(),
+    };
+    let def = CompensationDef {
+        ports,
+        order,
+        delay_s: c.delay_ms * 1e-3,
+        max_lead,
+    };
+    Compensated::new(model, &def)
+        .map_err(|reason| src.err("compensation.ports", format!("{:?}", def.ports), reason))
+}
+
+/// The model of `file`'s kind, uncompensated.
+fn build_kind(src: &Source, file: &ModelFile, in_assembly: bool) -> Result<Built, ConfigError> {
+    let dt = step_s(src, file)?;
     match file.kind {
         ModelKind::Spring => {
             let s = file.spring.as_ref().ok_or_else(|| {
@@ -181,7 +250,7 @@ fn parse_nested(
                 )
             })?;
             spring::build_spring(
-                &src,
+                src,
                 s,
                 file.rig.as_ref(),
                 file.friction.as_ref(),
@@ -198,7 +267,7 @@ fn parse_nested(
                     "kind = \"bogie\" needs a [bogie] table",
                 )
             })?;
-            bogie::build_bogie(&src, b, dt)
+            bogie::build_bogie(src, b, dt)
         }
         ModelKind::Assembly => {
             if in_assembly {
@@ -208,7 +277,7 @@ fn parse_nested(
                     "an assembly cannot be a part of another (one level: springs and bogies)",
                 ));
             }
-            assembly::build_assembly(&src, file.part.as_deref().unwrap_or(&[]), dt)
+            assembly::build_assembly(src, file.part.as_deref().unwrap_or(&[]), dt)
         }
     }
 }

@@ -33,6 +33,23 @@ pub struct ModelFile {
     pub bogie: Option<BogieConfig>,
     /// The parts of an assembly (kind = "assembly"), stepped in this order. Required there.
     pub part: Option<Vec<PartConfig>>,
+    /// Delay compensation for a closed loop through a rig (any kind). Default: none.
+    pub compensation: Option<CompensationConfig>,
+}
+
+/// Delay compensation: the displacement inputs predicted over the loop's delay by polynomial
+/// extrapolation (see `leafhil_model::compensate`).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CompensationConfig {
+    /// The input ports to predict. Default: every displacement input (unit `mm` or `mrad`).
+    pub ports: Option<Vec<String>>,
+    /// The extrapolation's order, 1 (linear) … 3 (cubic). Default 2.
+    pub order: Option<u32>,
+    /// The delay to predict over \[ms\], 0 … 50: the rig's measured round trip. Required.
+    pub delay_ms: f64,
+    /// The largest prediction, in each port's unit (mm, mrad), > 0. Default 5.
+    pub max_lead: Option<f64>,
 }
 
 /// One part of an assembly: a spring or bogie model config, its ports under `name`.
