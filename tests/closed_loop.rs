@@ -161,3 +161,29 @@ fn a_ramp_is_predicted_a_delay_ahead_and_a_jump_is_held_at_the_largest_lead() {
     assert!((out[pi] - inp[zi] - 5.0).abs() < 1e-12, "{}", out[pi]);
     assert_eq!(out[li], 1.0);
 }
+
+/// The emulator's force frame echoes the alive counter of the command it answered
+/// (`FORCE_ECHO = "@echo.RIG_CMD_A"`), and the rig times the round trip: on the in-process
+/// bus, in virtual time, exactly one loop tick for every command after the first.
+#[test]
+fn the_rig_times_the_round_trip_from_command_to_the_force_that_answers_it() {
+    let s = Scratch::new("closed-loop-round-trip");
+    let (ok, out, err) = common::leafhil(&[
+        "replay",
+        "config/loadcases/K1.toml",
+        "--record",
+        &s.s("rec"),
+        "--quiet",
+    ]);
+    assert!(ok, "{err}");
+    assert!(out.contains("K1: round trip command → force"), "{out}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(s.p("rec/summary.json")).unwrap()).unwrap();
+    let rt = &summary[0]["round_trip"];
+    let ticks = summary[0]["ticks"].as_u64().unwrap();
+    assert_eq!(rt["count"].as_u64(), Some(ticks - 1), "{rt}");
+    assert_eq!(rt["unmatched"].as_u64(), Some(0), "{rt}");
+    for q in ["p50_us", "p99_us", "max_us"] {
+        assert_eq!(rt[q].as_f64(), Some(1000.0), "{q}: {rt}");
+    }
+}

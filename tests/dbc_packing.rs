@@ -176,10 +176,10 @@ fn overlapping_signals_and_oversized_dlc_are_defects_of_their_message() {
         d[0].text.contains("BRAKE_X_MM") && d[0].text.contains("share bits"),
         "{d:?}"
     );
-    let d = defect(&base.replace(" SG_ BRAKE_X_MM : 16|16@1-", " SG_ BRAKE_X_MM : 24|16@1-"));
+    let d = defect(&base.replace(" SG_ BRAKE_X_MM : 16|16@1-", " SG_ BRAKE_X_MM : 40|16@1-"));
     assert_eq!(d[0].line, line);
     assert!(
-        d[0].text.contains("reaches byte 5") && d[0].text.contains("4 bytes long"),
+        d[0].text.contains("reaches byte 7") && d[0].text.contains("5 bytes long"),
         "{d:?}"
     );
     let e = Database::parse(

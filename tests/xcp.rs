@@ -758,7 +758,7 @@ fn an_xcp_can_id_of_a_dbc_message_is_refused() {
 #[test]
 fn dbc_check_counts_the_xcp_daq_budget_and_the_map_knows_xcps_ids() {
     let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("xcp_can_load");
-    // The shipped set-up takes 49.5 % of 500 kbit/s: at 1 Mbit/s there is room for XCP.
+    // The shipped set-up takes 51.5 % of 500 kbit/s: at 1 Mbit/s there is room for XCP.
     let with = |name: &str, xcp: &str| {
         let p = common::hil_config_with(&dir, name, &format!("[xcp.can]\n{xcp}"));
         let text = std::fs::read_to_string(&p).unwrap();
@@ -788,10 +788,10 @@ fn dbc_check_counts_the_xcp_daq_budget_and_the_map_knows_xcps_ids() {
     let (ok, _, err) = with("hil_3000.toml", &format!("{ids}\ndaq_frames_per_s = 3000"));
     assert!(
         !ok,
-        "3000 DAQ frames/s beside the rig's frames must not fit 50 %"
+        "3000 DAQ frames/s beside the rig's frames must not fit 55 %"
     );
     assert!(
-        err.contains("bus load") && err.contains("exceeds 50 %"),
+        err.contains("bus load") && err.contains("exceeds 55 %"),
         "{err}"
     );
     // The loop's map: XCP's frames are another protocol's.

@@ -398,6 +398,23 @@ pub fn print_table(rs: &[CaseStats]) {
     println!(
         "(windup: range in mrad; y: lateral range; rate: least-squares dFz/dz in N/mm; hyst: ∮Fz dz;\n faults: model steps that failed; clamp i/o: inputs clamped to the DBC range / cycles with a sent value clamped)"
     );
+    for r in rs {
+        if let Some(t) = &r.round_trip {
+            println!(
+                "{}: round trip command → force {} commands: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms{}",
+                r.name,
+                t.count,
+                t.p50_us * 1e-3,
+                t.p99_us * 1e-3,
+                t.max_us * 1e-3,
+                if t.unmatched > 0 {
+                    format!(" ({} answers unmatched)", t.unmatched)
+                } else {
+                    String::new()
+                }
+            );
+        }
+    }
 }
 
 pub fn verify(a: VerifyArgs) -> anyhow::Result<()> {

@@ -188,6 +188,11 @@ impl Checker {
         }
     }
 
+    /// The last accepted frame's alive counter, if one was.
+    pub(crate) fn last_counter(&self) -> Option<u8> {
+        self.last
+    }
+
     /// A frame in sequence has been seen since start-up.
     pub(crate) fn synchronised(&self) -> bool {
         self.last.is_some()

@@ -403,6 +403,25 @@ impl HilConfig {
         [find("@state"), find("@fault_reason"), find("@overruns")]
     }
 
+    /// The round trip's signals, where a sent message echoes a received one's alive counter
+    /// (`SIGNAL = "@echo.MESSAGE"`): (the command message, its alive signal, the answering
+    /// message, its echo signal).
+    pub fn echo_signals(&self) -> Option<(String, String, String, String)> {
+        self.spec.tx.iter().find_map(|t| {
+            t.bind.iter().find_map(|(sig, v)| {
+                let cmd = v.strip_prefix("@echo.")?;
+                let alive = self
+                    .spec
+                    .rx
+                    .iter()
+                    .find(|r| r.message == cmd)?
+                    .alive
+                    .clone()?;
+                Some((cmd.to_string(), alive, t.message.clone(), sig.clone()))
+            })
+        })
+    }
+
     /// The rig controller's side of the same map: it sends what the emulator receives and
     /// receives what the emulator sends, on ports named like the model's (`z.z_mm` …).
     pub fn rig_map(

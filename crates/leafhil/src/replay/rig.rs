@@ -81,6 +81,100 @@ pub struct RigPlayer {
     next_reopen_ns: u64,
     /// What the rig checks of the emulator's frames (see [`Watch`]).
     pub watch: Watch,
+    /// The round trip from a command to the force that answers it, where the emulator
+    /// echoes the command's alive counter (see [`RoundTrip`]).
+    pub round_trip: Option<RoundTrip>,
+}
+
+/// The delay the rig sees: from sending a command frame to receiving the first frame that
+/// echoes its alive counter (the emulator's `@echo.MESSAGE`), the force computed from it.
+/// Timed by the kernel's receive timestamp against the wall clock at the send where the bus
+/// gives timestamps (SocketCAN), else by the player's own clock (virtual time on the
+/// in-process bus, where it is a whole number of ticks).
+pub struct RoundTrip {
+    /// The command: its (ID, extended) and (message, alive signal) in the map's DBC.
+    cmd: ((u32, bool), (usize, usize)),
+    /// The answer: likewise, its echo signal.
+    echo: ((u32, bool), (usize, usize)),
+    /// Per alive counter value the send time of its command (player's clock, wall clock
+    /// \[ns\]), until its answer comes.
+    sent: [Option<(u64, u64)>; 16],
+    /// The last echo taken: later frames with the same echo answer the same command.
+    last_echo: Option<u64>,
+    /// Round trips \[ns\].
+    pub hist: crate::rt::histogram::Histogram,
+    /// Answers whose command's send time was not known (its counter reused, or sent before
+    /// the player started timing).
+    pub unmatched: u64,
+}
+
+impl RoundTrip {
+    /// The round trip of `map`'s messages named by `signals` (see
+    /// [`HilConfig::echo_signals`]); `None` where the DBC lacks one.
+    pub fn new(map: &CanMap, signals: &(String, String, String, String)) -> Option<Self> {
+        let (cmd, alive, ans, echo) = signals;
+        let find = |m: &str, sg: &str| {
+            let (mi, msg) = map
+                .db
+                .messages
+                .iter()
+                .enumerate()
+                .find(|(_, x)| x.name == m)?;
+            let si = msg.signals.iter().position(|x| x.name == sg)?;
+            Some(((msg.id, msg.extended), (mi, si)))
+        };
+        Some(Self {
+            cmd: find(cmd, alive)?,
+            echo: find(ans, echo)?,
+            sent: [None; 16],
+            last_echo: None,
+            hist: crate::rt::histogram::Histogram::new(),
+            unmatched: 0,
+        })
+    }
+
+    fn raw(map: &CanMap, (mi, si): (usize, usize), f: &Frame) -> u64 {
+        map.db.messages[mi].signals[si].get_raw(f.data())
+    }
+
+    /// A frame the rig sent at `now_ns` (its clock): a command's send time is kept.
+    fn on_sent(&mut self, map: &CanMap, f: &Frame, now_ns: u64) {
+        if (f.raw_id(), f.is_extended()) != self.cmd.0 {
+            return;
+        }
+        let c = Self::raw(map, self.cmd.1, f);
+        let wall = crate::rt::clock::wall_clock_ns();
+        if let Some(slot) = usize::try_from(c).ok().and_then(|c| self.sent.get_mut(c)) {
+            *slot = Some((now_ns, wall));
+        }
+    }
+
+    /// A frame the rig received at `now_ns` (its clock): the first answer to a command is
+    /// timed.
+    fn on_received(&mut self, map: &CanMap, f: &Frame, now_ns: u64) {
+        if (f.raw_id(), f.is_extended()) != self.echo.0 {
+            return;
+        }
+        let e = Self::raw(map, self.echo.1, f);
+        if e == u64::from(crate::rt::status::NO_ECHO) || self.last_echo == Some(e) {
+            return;
+        }
+        self.last_echo = Some(e);
+        let Some((t, wall)) = usize::try_from(e)
+            .ok()
+            .and_then(|i| self.sent.get_mut(i))
+            .and_then(Option::take)
+        else {
+            self.unmatched += 1;
+            return;
+        };
+        let ns = if f.timestamp_ns != 0 {
+            f.timestamp_ns.saturating_sub(wall)
+        } else {
+            now_ns.saturating_sub(t)
+        };
+        self.hist.record(ns);
+    }
 }
 
 /// What a rig controller's safety logic checks of the emulator's frames, per message: missing
@@ -341,6 +435,7 @@ impl RigPlayer {
             bus_errors: 0,
             next_reopen_ns: 0,
             watch: Watch::default(),
+            round_trip: None,
         }
     }
 
@@ -361,6 +456,9 @@ impl RigPlayer {
         );
         rig.dt = period as f64 * 1e-9;
         rig.watch = Watch::new(&rig.map, rig.dt, cfg.state_signals());
+        rig.round_trip = cfg
+            .echo_signals()
+            .and_then(|s| RoundTrip::new(&rig.map, &s));
         Ok(rig)
     }
 
@@ -381,6 +479,7 @@ impl RigPlayer {
         let rec = &mut self.recorder;
         let unsent = &mut self.unsent;
         let mut failed = false;
+        let mut sent_cmds = [None; 4];
         self.map.transmit_due(self.tick, &self.cmd, &[], |f| {
             // Only a frame the bus took is on the record: the log must not list frames that
             // never went out (a full queue, a failed bus).
@@ -388,6 +487,9 @@ impl RigPlayer {
                 Ok(Sent::Queued) => {
                     if let Some(r) = rec.as_mut() {
                         r.frame(t, f, Side::Rig);
+                    }
+                    if let Some(slot) = sent_cmds.iter_mut().find(|s| s.is_none()) {
+                        *slot = Some(*f);
                     }
                     Sent::Queued
                 }
@@ -402,6 +504,11 @@ impl RigPlayer {
                 }
             }
         });
+        if let Some(rt) = self.round_trip.as_mut() {
+            for f in sent_cmds.iter().flatten() {
+                rt.on_sent(&self.map, f, now_ns);
+            }
+        }
         if failed {
             self.bus_failed(now_ns);
         }
@@ -429,6 +536,9 @@ impl RigPlayer {
                     }
                     let outcome = self.map.on_frame(&f, now_ns, &mut self.fb);
                     self.watch.frame(&self.map, &f, outcome, self.tick);
+                    if let Some(rt) = self.round_trip.as_mut() {
+                        rt.on_received(&self.map, &f, now_ns);
+                    }
                 }
                 Ok(None) => break,
                 Err(_) => {

@@ -32,6 +32,36 @@ pub enum ReplayError {
     Config(#[from] Box<crate::config::ConfigError>),
 }
 
+/// The round trip the rig saw, from sending a command to receiving the force that answered
+/// it (see [`crate::replay::rig::RoundTrip`]).
+#[derive(Debug, Clone, Copy, Serialize, Default, PartialEq)]
+pub struct RoundTripStats {
+    /// Commands answered and timed.
+    pub count: u64,
+    /// Median \[µs\].
+    pub p50_us: f64,
+    /// 99th percentile \[µs\].
+    pub p99_us: f64,
+    /// Longest \[µs\].
+    pub max_us: f64,
+    /// Answers whose command's send time was not known.
+    pub unmatched: u64,
+}
+
+impl RoundTripStats {
+    /// The figures of `rt`, if it timed anything.
+    pub fn of(rt: &crate::replay::rig::RoundTrip) -> Option<Self> {
+        let s = rt.hist.summary();
+        (s.count > 0).then_some(Self {
+            count: s.count,
+            p50_us: s.p50_us,
+            p99_us: s.p99_us,
+            max_us: s.max_us,
+            unmatched: rt.unmatched,
+        })
+    }
+}
+
 /// What a case did, for the summary table and the report.
 #[derive(Debug, Clone, Serialize, Default)]
 pub struct CaseStats {
@@ -83,6 +113,9 @@ pub struct CaseStats {
     pub clamped_outputs: u64,
     /// Frames the rig received from the emulator.
     pub rig_frames_in: u64,
+    /// The round trip the rig saw, from a command to the force that answered it (`None`
+    /// where no sent signal echoes a command's alive counter).
+    pub round_trip: Option<RoundTripStats>,
     /// Whether the loop record verified (`None`: not recorded).
     pub verified: Option<bool>,
     /// Stopped by SIGINT/SIGTERM before its last tick.
@@ -302,13 +335,7 @@ impl<'a> RecordTo<'a> {
     }
 }
 
-/// Now on the wall clock [ns since the Unix epoch]; only ever a timestamp in a log, never an
-/// input to the loop.
-pub fn wall_clock_ns() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
-}
+pub use crate::rt::clock::wall_clock_ns;
 
 /// The rig's player on `bus`, with its record in `record` if given.
 fn rig_player(
@@ -423,6 +450,7 @@ pub fn run_sim_until(
     s.clamped_outputs = c.clamped_outputs;
     s.stopped = ran < ticks;
     s.rig_frames_in = rig.frames_in;
+    s.round_trip = rig.round_trip.as_ref().and_then(RoundTripStats::of);
     drop(hil.take_observer());
     if let Some(r) = rig.recorder.take() {
         r.finish()?;
@@ -475,6 +503,7 @@ pub fn run_rig_realtime(
     }
     let mut s = tr.finish();
     s.rig_frames_in = rig.frames_in;
+    s.round_trip = rig.round_trip.as_ref().and_then(RoundTripStats::of);
     s.final_state = "remote".into();
     s.stopped = s_stopped;
     if let Some(r) = rig.recorder.take() {

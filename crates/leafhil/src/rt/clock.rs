@@ -143,6 +143,14 @@ pub fn next_deadline(prev: u64, now: u64, period: u64) -> u64 {
     }
 }
 
+/// Now on the wall clock [ns since the Unix epoch]; only ever a timestamp in a log or a
+/// round trip against a kernel receive timestamp, never an input to the loop.
+pub fn wall_clock_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

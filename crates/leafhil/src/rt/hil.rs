@@ -197,7 +197,7 @@ impl Hil {
     ) -> Self {
         let inputs = model.default_inputs();
         let n_out = model.outputs().len();
-        let n_rt = RUNTIME.len() + map.rx_count();
+        let n_rt = RUNTIME.len() + 2 * map.rx_count();
         let start = clock.now_ns();
         Self {
             model,
@@ -494,8 +494,11 @@ impl Hil {
             self.controller.map_or(0, CanState::diag_code) as f64,
         ];
         self.rt[..v.len()].copy_from_slice(&v);
-        for i in 0..self.rt.len() - v.len() {
+        let n_rx = self.map.rx_count();
+        for i in 0..n_rx {
             self.rt[v.len() + i] = ((timeouts >> i) & 1) as f64;
+            let echo = self.map.last_alive(i).unwrap_or(super::status::NO_ECHO);
+            self.rt[v.len() + n_rx + i] = f64::from(echo);
         }
     }
 

@@ -148,14 +148,22 @@ pub const RUNTIME: [&str; 15] = [
 ];
 
 /// The runtime values' names (`@state`, `@cycle` … as a sent signal binds them, without the `@`),
-/// then one `timeout.MESSAGE` flag per received message.
+/// then one `timeout.MESSAGE` flag per received message, then one `echo.MESSAGE` per received
+/// message: the alive counter of its last accepted frame (15, which no sender sends, before
+/// any), so that a sent frame can say which command it answered and the rig can time the round
+/// trip.
 pub fn runtime_names(rx_names: &[String]) -> Vec<String> {
     RUNTIME
         .iter()
         .map(|s| s.to_string())
         .chain(rx_names.iter().map(|n| format!("timeout.{n}")))
+        .chain(rx_names.iter().map(|n| format!("echo.{n}")))
         .collect()
 }
+
+/// What `@echo.MESSAGE` carries before the message's first accepted frame: the one alive
+/// counter value no sender sends.
+pub const NO_ECHO: u8 = 15;
 
 /// The loop's counters since it started; each only ever grows (the `max_` one excepted, which is a
 /// maximum).

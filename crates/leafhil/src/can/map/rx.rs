@@ -52,6 +52,14 @@ impl CanMap {
         self.rx.len()
     }
 
+    /// The alive counter of receive message `i`'s last accepted frame, if it has a counter and
+    /// a frame was accepted.
+    pub(crate) fn last_alive(&self, i: usize) -> Option<u8> {
+        let rx = self.rx.get(i)?;
+        rx.e2e.as_ref()?;
+        rx.checker.last_counter()
+    }
+
     /// The received frame's E2E check and, if it passes, its bound signals into `inputs`.
     pub fn on_frame(&mut self, f: &Frame, now_ns: u64, inputs: &mut [f64]) -> RxOutcome {
         let key = (f.raw_id(), f.is_extended());
