@@ -4,7 +4,7 @@
 //! numbers between frames and named ports. It must not read clocks (timestamps arrive on
 //! frames or are handed in) and nothing on its per-cycle path allocates or blocks.
 
-pub mod bus;
+mod bus;
 pub mod dbc;
 pub mod e2e;
 pub mod frame;

@@ -3,7 +3,7 @@
 //! `restart-ms`, `txqueuelen`, driver — and what a HIL config needs of it.
 //!
 //! Three rooms: this module holds the link's vocabulary ([`LinkInfo`] and its parts, read from
-//! the kernel's structs); [`netlink`] the wire format (the `RTM_GETLINK` request, the parser of
+//! the kernel's structs); `netlink` the wire format (the `RTM_GETLINK` request, the parser of
 //! its answer, the query); [`mod@check`] the comparison with a [`Need`] and the fixes it proposes.
 //! The parser is a pure function over the bytes of a netlink datagram, so it is tested against
 //! messages laid out as the kernel's CAN driver layer writes them
@@ -12,7 +12,7 @@
 //! watcher and the command line call it).
 
 pub mod check;
-pub mod netlink;
+mod netlink;
 
 pub use check::{
     DEFAULT_DATA_BITRATE, DEFAULT_RESTART_MS, Finding, LinkVerdict, Need, QUEUE_BRIDGE_MS,

@@ -5,16 +5,16 @@
 //! The map is symmetric: the emulator receives the rig's commands and sends forces; the
 //! replayer playing the rig does the opposite with the same code.
 //!
-//! Rooms: [`spec`] (the config's view of a message), [`binding`] (a spec bound to a DBC and
-//! the ports, checked once), [`rx`] (received frames into ports, E2E and watchdog), [`tx`]
-//! (ports into frames, periods, counters, injected faults), [`load`] (what the map puts on
+//! Rooms: `spec` (the config's view of a message), `binding` (a spec bound to a DBC and
+//! the ports, checked once), `rx` (received frames into ports, E2E and watchdog), `tx`
+//! (ports into frames, periods, counters, injected faults), `load` (what the map puts on
 //! the wire). This module holds the compiled map's data, which all of them share.
 
-pub mod binding;
-pub mod load;
-pub mod rx;
-pub mod spec;
-pub mod tx;
+mod binding;
+mod load;
+mod rx;
+mod spec;
+mod tx;
 
 pub use binding::MapPorts;
 pub use load::arbitration_key;

@@ -8,12 +8,12 @@
 //! `canplayer`, `candump` tools and python-can read), the decoded signals per tick as CSV, and
 //! the commands as a CSV trace that `leafhil replay` reads back.
 //!
-//! Rooms: [`loop_record`] (the loop-side recorder and its writer thread), [`mod@verify`] (the
-//! offline recomputation of a loop record), [`rig`] (the rig's record). This module holds
+//! Rooms: `loop_record` (the loop-side recorder and its writer thread), [`mod@verify`] (the
+//! offline recomputation of a loop record), `rig` (the rig's record). This module holds
 //! what they share: the error, the row codes, the file helpers.
 
-pub mod loop_record;
-pub mod rig;
+mod loop_record;
+mod rig;
 pub mod verify;
 
 pub use loop_record::{
