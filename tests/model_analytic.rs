@@ -332,7 +332,11 @@ fn vertical_force_depends_on_axis_modes_consistently() {
     t[AX_Z] = (F, st.f_rig[AX_Z]);
     let mut s2 = LeafSpring::new(def()).unwrap();
     let st2 = s2.solve(&t, false).unwrap();
-    assert!((st2.r[AX_Z] - 0.04).abs() < 1e-7, "{}", st2.r[AX_Z]);
+    assert!(
+        (st2.rig_pose[AX_Z] - 0.04).abs() < 1e-7,
+        "{}",
+        st2.rig_pose[AX_Z]
+    );
     assert!(
         (st2.f_seat[0] - 3000.0).abs() < 0.2,
         "within the solver tolerance"

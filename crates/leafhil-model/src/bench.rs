@@ -235,7 +235,7 @@ pub fn run(
         curve.push(ShorteningPoint {
             z_mm: z / MM,
             fz_n: st.fz_elastic,
-            seat_x_mm: st.u[0] / MM,
+            seat_x_mm: st.seat_pose[0] / MM,
             front_shortening_mm: st.shortening[0] / MM,
             rear_shortening_mm: st.shortening[1] / MM,
             rear_eye_swing_mm: st.eye_swing[1] / MM,

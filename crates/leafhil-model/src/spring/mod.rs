@@ -132,10 +132,10 @@ pub const AXES: [Axis; 6] = [
 /// A converged static state of the spring on the rig.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct SpringState {
-    /// Rig coordinates (brake x, y, z \[m\]; roll, windup, yaw \[rad\]).
-    pub r: Vector6<f64>,
-    /// Seat motion (x, y, z, α, β, γ).
-    pub u: Vector6<f64>,
+    /// Rig coordinates r (brake x, y, z \[m\]; roll, windup, yaw \[rad\]).
+    pub rig_pose: Vector6<f64>,
+    /// Seat motion u (x, y, z \[m\]; α, β, γ \[rad\]).
+    pub seat_pose: Vector6<f64>,
     /// Generalized rig forces conjugate to `r` (N, N·m), friction and damper included.
     pub f_rig: Vector6<f64>,
     /// Seat forces and moments (Fx, Fy, Fz, Mx, My, Mz).

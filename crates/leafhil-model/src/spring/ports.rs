@@ -155,13 +155,13 @@ impl LeafSpring {
         for (k, a) in AXES.iter().enumerate() {
             // Divided, not multiplied by 1000: a command of 20.26 mm then echoes as 20.26, not
             // 20.260000000000005.
-            o[a.pos_out] = st.r[k] / a.pos_scale;
+            o[a.pos_out] = st.rig_pose[k] / a.pos_scale;
             o[a.force_out] = st.f_rig[k];
         }
         for (k, &i) in SEAT_OUT.iter().enumerate() {
             o[i] = st.f_seat[k];
         }
-        o[out::SEAT_X] = st.u[0] / MM;
+        o[out::SEAT_X] = st.seat_pose[0] / MM;
         for (eye, ports) in EYE_OUT.iter().enumerate() {
             for (axis, &i) in ports.iter().enumerate() {
                 o[i] = st.eye_force[eye][axis];

@@ -142,11 +142,11 @@ impl LeafSpring {
                 self.learn_curvature(targets, pred);
             }
             self.secant_update(targets, st);
-            self.warm_pose = st.r;
+            self.warm_pose = st.rig_pose;
             self.warm_swing = st.eye_swing;
             self.last_force = st.f_rig;
             self.shackle_residual = st.shackle_residual;
-            let z = st.r[AX_Z];
+            let z = st.rig_pose[AX_Z];
             if let Some(fr) = &mut self.friction {
                 fr.commit(z, st.friction);
             }
@@ -172,7 +172,7 @@ impl LeafSpring {
         }
         let mut dx = [0.0; 8];
         for (k, d) in dx.iter_mut().take(6).enumerate() {
-            *d = st.r[k] - self.warm_pose[k];
+            *d = st.rig_pose[k] - self.warm_pose[k];
         }
         for i in 0..2 {
             dx[6 + i] = st.eye_swing[i] - self.warm_swing[i];
@@ -338,7 +338,7 @@ impl LeafSpring {
                 *v = from + w * (*v - from);
             }
             let st = self.newton(&t, r, s)?;
-            r = st.r;
+            r = st.rig_pose;
             s = st.eye_swing;
             last = Some(st);
         }
@@ -611,8 +611,8 @@ impl LeafSpring {
         let (sols, f_r, fz_el, fd) = (&ev.sols, ev.f_r, ev.fz_el, ev.fd);
         let u = Vector6::from(self.seat_map.mul(&r.into()));
         let mut st = SpringState {
-            r,
-            u,
+            rig_pose: r,
+            seat_pose: u,
             f_rig: f_r,
             fz_elastic: fz_el,
             friction: f_r[AX_Z] - fd - fz_el,
