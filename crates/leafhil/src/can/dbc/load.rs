@@ -382,6 +382,21 @@ fn frame_id(raw_id: u64, line: usize, defect: &mut impl FnMut(usize, String)) ->
     }
 }
 
+/// Signal `s`'s value type: a `SIG_VALTYPE_` float where the DBC declares one, else its sign.
+fn value_type_of(dbc: &can_dbc::Dbc, m: &can_dbc::Message, s: &can_dbc::Signal) -> ValueType {
+    let declared = dbc
+        .signal_extended_value_type_list
+        .iter()
+        .find(|v| v.message_id == m.id && v.signal_name == s.name)
+        .map(|v| v.signal_extended_value_type);
+    match declared {
+        Some(can_dbc::SignalExtendedValueType::IEEEfloat32Bit) => ValueType::Float32,
+        Some(can_dbc::SignalExtendedValueType::IEEEdouble64bit) => ValueType::Float64,
+        _ if s.value_type == can_dbc::ValueType::Signed => ValueType::Signed,
+        _ => ValueType::Unsigned,
+    }
+}
+
 /// One `SG_` checked and narrowed, or the defect that keeps it out.
 fn signal(
     dbc: &can_dbc::Dbc,
@@ -411,17 +426,7 @@ fn signal(
             ));
         }
     };
-    let declared = dbc
-        .signal_extended_value_type_list
-        .iter()
-        .find(|v| v.message_id == m.id && v.signal_name == s.name)
-        .map(|v| v.signal_extended_value_type);
-    let value_type = match declared {
-        Some(can_dbc::SignalExtendedValueType::IEEEfloat32Bit) => ValueType::Float32,
-        Some(can_dbc::SignalExtendedValueType::IEEEdouble64bit) => ValueType::Float64,
-        _ if s.value_type == can_dbc::ValueType::Signed => ValueType::Signed,
-        _ => ValueType::Unsigned,
-    };
+    let value_type = value_type_of(dbc, m, s);
     let need = match value_type {
         ValueType::Float32 => Some(32),
         ValueType::Float64 => Some(64),
