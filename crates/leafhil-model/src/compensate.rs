@@ -156,7 +156,7 @@ impl Compensated {
         self.delay_s
     }
 
-    /// The prediction of port `k`'s history `h` (newest first), and whether it was limited.
+    /// The prediction from a port's history `h` (newest first), and whether it was limited.
     fn predict(&self, h: &[f64; MAX_ORDER + 1]) -> (f64, bool) {
         // Until the history is full the sample itself: a start from rest predicts nothing.
         if self.seen <= self.order {

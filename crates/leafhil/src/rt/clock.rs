@@ -107,9 +107,9 @@ impl MockClock {
     pub fn advance(&self, ns: u64) {
         self.t.fetch_add(ns, Ordering::SeqCst);
     }
-    #[cfg(test)]
     /// Makes each `sleep_until` overshoot its deadline by `ns` \[ns\], as a loaded kernel's
     /// wake-up would.
+    #[cfg(test)]
     pub(crate) fn set_wake_latency(&self, ns: u64) {
         self.wake_latency.store(ns, Ordering::SeqCst);
     }
