@@ -186,10 +186,10 @@ impl Plant {
                 diverged_at_s = Some(k as f64 * dt);
                 break;
             }
-            // The force the emulator sent `delay` steps ago reaches the actuator now.
-            line.rotate_right(1);
-            line[0] = out[fo];
-            f_act += alpha * (line[delay] - f_act);
+            // The force the emulator sent `delay` steps ago reaches the actuator now: a ring of
+            // `delay + 1` forces, the oldest the one after this step's.
+            line[k % (delay + 1)] = out[fo];
+            f_act += alpha * (line[(k + 1) % (delay + 1)] - f_act);
             let f_cell = f_act + self.noise_n * noise.uniform();
             let t = k as f64 * dt;
             let f_ext =

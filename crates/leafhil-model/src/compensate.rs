@@ -151,11 +151,6 @@ impl Compensated {
         Ok(c)
     }
 
-    /// The delay predicted over \[s\].
-    pub fn delay_s(&self) -> f64 {
-        self.delay_s
-    }
-
     /// The prediction from a port's history `h` (newest first), and whether it was limited.
     fn predict(&self, h: &[f64; MAX_ORDER + 1]) -> (f64, bool) {
         // Until the history is full the sample itself: a start from rest predicts nothing.
