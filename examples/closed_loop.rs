@@ -2,7 +2,8 @@
 //! emulated spring, driven near its resonance, the spring's force applied a delay later by a
 //! servo of finite bandwidth. Prints, per loop delay, the energy the loop adds per cycle as a
 //! share of the spring's own hysteresis energy, and whether the motion stayed bounded —
-//! without compensation and with each polynomial extrapolation order.
+//! without compensation, with each polynomial extrapolation order over the known delay, and
+//! with the adaptive quadratic that estimates the delay from the load cell as it runs.
 //!
 //! `cargo run --release --example closed_loop [SPRING.toml] [MASS_KG] [HZ]` (default: the
 //! shipped rig spring on 100 kg driven at 12 Hz).
@@ -11,7 +12,7 @@ use std::path::PathBuf;
 
 use leafhil::config;
 use leafhil::model::closed_loop::Plant;
-use leafhil::model::compensate::{Compensated, CompensationDef};
+use leafhil::model::compensate::{AdaptDef, Compensated, CompensationDef};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args_os().skip(1);
@@ -41,23 +42,38 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
     println!("delay ms  compensation   added/own   peak mm first→last   stable");
     for delay_ms in [0.0, 1.0, 2.0, 3.0, 5.0, 8.0, 12.0] {
-        for order in [0usize, 1, 2, 3] {
+        // Order 4 here: the adaptive quadratic, on a 0 ms fallback, estimating the delay from
+        // the load cell (which reads the cycle just ended: 1 ms of its own).
+        for order in [0usize, 1, 2, 3, 4] {
             let mut model = build()?;
             if order > 0 {
+                let adapt = (order == 4).then(|| AdaptDef {
+                    measured: "z.fz_n".into(),
+                    window_s: 0.1,
+                    cell_lag_s: 1e-3,
+                    min_fit: 0.9,
+                    max_delay_s: 0.02,
+                    min_std: 100.0,
+                });
                 let def = CompensationDef {
                     ports: vec!["z.z_mm".into()],
-                    order,
-                    delay_s: delay_ms * 1e-3,
-                    max_lead: 5.0,
+                    order: if order == 4 { 2 } else { order },
+                    delay_s: if adapt.is_some() {
+                        0.0
+                    } else {
+                        delay_ms * 1e-3
+                    },
+                    max_lead: if adapt.is_some() { 50.0 } else { 5.0 },
+                    adapt,
                 };
                 model = Box::new(Compensated::new(model, &def)?);
             }
             let mut reference = build()?;
             let e = plant(delay_ms).run(model.as_mut(), reference.as_mut())?;
-            let how = if order == 0 {
-                "none".to_string()
-            } else {
-                format!("order {order}")
+            let how = match order {
+                0 => "none".to_string(),
+                4 => "adaptive 2".to_string(),
+                _ => format!("order {order}"),
             };
             match e.diverged_at_s {
                 Some(t) => println!("{delay_ms:8.1}  {how:<12}   diverged at {t:.2} s"),

@@ -16,7 +16,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .nth(1)
         .map_or_else(|| PathBuf::from("target/example-K1"), PathBuf::from);
     let hil = config::hil::load(Path::new("config/hil.toml"))?;
-    let model_text = config::record_text(&hil.model_path)?;
+    let model_text = hil.model_text()?;
     let model = config::parse(&hil.model_path, &model_text)?.into_model();
     let dt = model.step_ns() as f64 * 1e-9;
     let mut k1 = LoadCase::load(

@@ -63,6 +63,7 @@ fn each_compensator_keeps_the_loop_stable_and_within_5_percent_of_the_spring() {
             order,
             delay_s: 3e-3,
             max_lead: 5.0,
+            adapt: None,
         };
         let mut model = Compensated::new(spring(), &def).unwrap();
         let e = plant().run(&mut model, spring().as_mut()).unwrap();
@@ -134,6 +135,7 @@ fn a_ramp_is_predicted_a_delay_ahead_and_a_jump_is_held_at_the_largest_lead() {
         order: 1,
         delay_s: 3e-3,
         max_lead: 5.0,
+        adapt: None,
     };
     let mut m = Compensated::new(spring(), &def).unwrap();
     let (zi, pi, li) = (
@@ -185,5 +187,256 @@ fn the_rig_times_the_round_trip_from_command_to_the_force_that_answers_it() {
     assert_eq!(rt["unmatched"].as_u64(), Some(0), "{rt}");
     for q in ["p50_us", "p99_us", "max_us"] {
         assert_eq!(rt[q].as_f64(), Some(1000.0), "{q}: {rt}");
+    }
+}
+
+/// `leafhil replay config/plant/light_mass.toml --config CONFIG --record REC --quiet`.
+fn replay_plant(config: &str, rec: &str) -> (bool, String, String) {
+    common::leafhil(&[
+        "replay",
+        "config/plant/light_mass.toml",
+        "--config",
+        config,
+        "--record",
+        rec,
+        "--quiet",
+    ])
+}
+
+/// `leafhil replay config/loadcases/K1.toml --config CONFIG --quiet`.
+fn replay_k1_with(config: &str) -> (bool, String, String) {
+    common::leafhil(&[
+        "replay",
+        "config/loadcases/K1.toml",
+        "--config",
+        config,
+        "--quiet",
+    ])
+}
+
+/// `closed_loop` of a replay's summary.json: (added share, stable, diverged).
+fn closed_loop_of(summary: &std::path::Path) -> (f64, bool, bool) {
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(summary).unwrap()).unwrap();
+    let e = &v[0]["closed_loop"];
+    let (added, spring) = (
+        e["added_j"].as_f64().unwrap(),
+        e["spring_j"].as_f64().unwrap(),
+    );
+    let peak = (
+        e["peak_mm"][0].as_f64().unwrap(),
+        e["peak_mm"][1].as_f64().unwrap(),
+    );
+    let diverged = !e["diverged_at_s"].is_null();
+    assert!(diverged || spring > 10.0, "the spring dissipates: {e}");
+    (
+        added / spring,
+        !e["diverged_at_s"].is_null() || peak.1 > 1.1 * peak.0,
+        !e["diverged_at_s"].is_null(),
+    )
+}
+
+/// The plant closes the loop through the whole stack on the in-process bus (`leafhil replay
+/// config/plant/light_mass.toml`): its 2 ms actuator delay plus the loop's own cycle make the
+/// uncompensated spring feed the mass; the HIL config's `[compensation]` over the 3 ms keeps
+/// it within 5 % of the spring's own hysteresis, and the record still verifies bit for bit.
+#[test]
+fn the_plant_closes_the_loop_through_the_stack_and_the_hil_configs_compensation_holds_it() {
+    let s = Scratch::new("closed-loop-plant");
+    let (_, out, err) = replay_plant("config/hil.toml", &s.s("raw"));
+    assert!(out.contains("light_mass: closed loop"), "{out}{err}");
+    let (share, grew, _) = closed_loop_of(&s.p("raw/summary.json"));
+    assert!(
+        grew || share > 1.0,
+        "uncompensated, the loop stayed true: {share} {out}"
+    );
+
+    let hil = common::hil_config_with(
+        &s.p("cfg"),
+        "hil.toml",
+        "[compensation]\nports = [\"z.z_mm\"]\norder = 2\ndelay_ms = 3.0",
+    );
+    let (ok, out, err) = replay_plant(hil.to_str().unwrap(), &s.s("comp"));
+    assert!(ok, "{out}{err}");
+    assert!(
+        out.contains("verified") && out.contains("motion stable"),
+        "{out}"
+    );
+    let (share, grew, diverged) = closed_loop_of(&s.p("comp/summary.json"));
+    assert!(!grew && !diverged, "{out}");
+    assert!(
+        share.abs() <= 0.05,
+        "the loop added {:.1} %: {out}",
+        100.0 * share
+    );
+    // The record carries the compensation it ran with: it verifies alone.
+    let model = std::fs::read_to_string(s.p("comp/light_mass/model.toml")).unwrap();
+    assert!(
+        model.contains("[compensation]") && model.contains("delay_ms = 3.0"),
+        "{model}"
+    );
+}
+
+/// The HIL config's `[compensation]` is checked as the model will be built, its errors named
+/// at the HIL file's key; a model config with its own table and a HIL config with one is
+/// refused, not silently doubled.
+#[test]
+fn the_hil_configs_compensation_is_checked_at_its_own_key() {
+    let s = Scratch::new("closed-loop-hil-comp");
+    let hil = common::hil_config_with(&s.p("a"), "hil.toml", "[compensation]\ndelay_ms = 80.0");
+    let (ok, _, err) = replay_k1_with(hil.to_str().unwrap());
+    assert!(!ok);
+    assert!(
+        err.contains("hil.toml") && err.contains("compensation.delay_ms") && err.contains("80"),
+        "{err}"
+    );
+    // Both places: the model config of the HIL config has a table of its own.
+    let spring = s.p("b/spring.toml");
+    std::fs::create_dir_all(s.p("b")).unwrap();
+    std::fs::write(
+        &spring,
+        std::fs::read_to_string(SPRING).unwrap() + "\n[compensation]\ndelay_ms = 3.0\n",
+    )
+    .unwrap();
+    let hil = common::hil_config_with(&s.p("b"), "hil.toml", "[compensation]\ndelay_ms = 3.0");
+    let text = std::fs::read_to_string(&hil).unwrap();
+    let root = std::env::current_dir().unwrap();
+    let text = text.replace(
+        &format!("model = {:?}", root.join("config/rig_spring.toml")),
+        &format!("model = {spring:?}"),
+    );
+    std::fs::write(&hil, text).unwrap();
+    let (ok, _, err) = replay_k1_with(hil.to_str().unwrap());
+    assert!(!ok);
+    assert!(
+        err.contains("its own [compensation]") && err.contains("one place"),
+        "{err}"
+    );
+}
+
+/// A plant file's parameters are range-checked, each named by its key and value.
+#[test]
+fn a_bad_plant_names_its_key_and_value() {
+    let s = Scratch::new("closed-loop-bad-plant");
+    let base = std::fs::read_to_string("config/plant/light_mass.toml").unwrap();
+    for (from, to, key) in [
+        ("mass_kg = 100.0", "mass_kg = -5.0", "plant.mass_kg"),
+        ("delay_ms = 2.0", "delay_ms = 4000.0", "plant.delay_ms"),
+        (
+            "duration_s = 4.0",
+            "duration_s = 100000.0",
+            "plant.duration_s",
+        ),
+        (
+            "frequency_hz = 12.0",
+            "frequency_hz = 0.0",
+            "plant.frequency_hz",
+        ),
+    ] {
+        let p = s.p("bad.toml");
+        std::fs::write(&p, base.replace(from, to)).unwrap();
+        let (ok, _, err) = common::leafhil(&["replay", p.to_str().unwrap(), "--quiet"]);
+        assert!(!ok, "{to}: taken");
+        let value = to.split(" = ").nth(1).unwrap().trim_end_matches(".0");
+        assert!(
+            err.contains("bad.toml") && err.contains(key) && err.contains(value),
+            "{to}: {err}"
+        );
+    }
+}
+
+/// The adaptive compensator (`config/hil_closed_loop.toml`): it starts on a 1 ms fallback
+/// (the loop's own cycle, not the plant's 3 ms), estimates the delay from the load cell's
+/// reading within its window, and holds the loop within 5 % of the spring's own hysteresis;
+/// the record holds every estimate and verifies bit for bit.
+#[test]
+fn the_adaptive_compensator_finds_the_loops_delay_from_the_load_cell() {
+    let s = Scratch::new("closed-loop-adaptive");
+    let (ok, out, err) = replay_plant("config/hil_closed_loop.toml", &s.s("rec"));
+    assert!(ok, "{out}{err}");
+    assert!(
+        out.contains("verified") && out.contains("motion stable"),
+        "{out}"
+    );
+    let (share, grew, _) = closed_loop_of(&s.p("rec/summary.json"));
+    assert!(!grew, "{out}");
+    assert!(
+        share.abs() <= 0.05,
+        "the loop added {:.1} %: {out}",
+        100.0 * share
+    );
+    // (delay used, on the estimate) per cycle: the fallback first, then the estimate — the
+    // plant's 2 ms and the loop's cycle.
+    let rows = common::loop_columns(
+        &s.p("rec/light_mass"),
+        &["out:compensation.delay_ms", "out:compensation.adapted"],
+    );
+    assert_eq!(rows[10], [1.0, 0.0]);
+    let first = rows
+        .iter()
+        .position(|r| r[1] == 1.0)
+        .expect("the estimate was trusted");
+    assert!(first < 500, "trusted only at cycle {first}");
+    for r in &rows[first + 100..] {
+        assert!(r[1] == 1.0 && (r[0] - 3.0).abs() < 0.1, "{r:?}");
+    }
+}
+
+/// `[compensation.adapt]`'s keys are range-checked, each error naming its key and value.
+#[test]
+fn a_bad_adaptive_compensation_names_its_key_and_value() {
+    let s = Scratch::new("closed-loop-bad-adapt");
+    let base = std::fs::read_to_string("config/hil_closed_loop.toml")
+        .unwrap()
+        .replace(
+            "\"rig_spring.toml\"",
+            &format!("{:?}", std::fs::canonicalize(SPRING).unwrap()),
+        )
+        .replace(
+            "\"../dbc/leafhil.dbc\"",
+            &format!("{:?}", std::fs::canonicalize("dbc/leafhil.dbc").unwrap()),
+        );
+    for (from, to, key) in [
+        (
+            "window_s = 0.1",
+            "window_s = 0.0",
+            "compensation.adapt.window_s",
+        ),
+        (
+            "cell_lag_ms = 1.0",
+            "cell_lag_ms = 70.0",
+            "compensation.adapt.cell_lag_ms",
+        ),
+        (
+            "min_fit = 0.9",
+            "min_fit = 1.5",
+            "compensation.adapt.min_fit",
+        ),
+        (
+            "max_delay_ms = 20.0",
+            "max_delay_ms = 0.0",
+            "compensation.adapt.max_delay_ms",
+        ),
+        (
+            "measured = \"z.fz_n\"",
+            "measured = \"z.nope\"",
+            "compensation",
+        ),
+    ] {
+        let p = s.p("hil.toml");
+        assert!(base.contains(from), "{from}");
+        std::fs::write(&p, base.replace(from, to)).unwrap();
+        let (ok, _, err) = replay_k1_with(p.to_str().unwrap());
+        assert!(!ok, "{to}: taken");
+        let value = to
+            .split(" = ")
+            .nth(1)
+            .unwrap()
+            .trim_end_matches(".0")
+            .trim_matches('"');
+        assert!(
+            err.contains("hil.toml") && err.contains(key) && err.contains(value),
+            "{to}: {err}"
+        );
     }
 }

@@ -25,7 +25,7 @@ fn shipped_configs_load() {
     // Every model and HIL config the repository ships, in every config folder (the load cases
     // are tests/loadcases.rs's); each folder must hold some, so a moved folder fails here.
     let mut loaded = 0;
-    for folder in ["config", "config/equalizer"] {
+    for folder in ["config", "config/equalizer", "config/plant"] {
         let before = loaded;
         for f in std::fs::read_dir(folder).unwrap_or_else(|e| panic!("{folder}: {e}")) {
             let p = f.unwrap().path();
@@ -43,11 +43,24 @@ fn load_shipped(p: &std::path::Path) {
         if p.file_name()
             .is_some_and(|n| n.to_string_lossy().starts_with("hil"))
         {
+            // The model as the HIL config runs it (with its own `[compensation]`).
             let h = config::hil::load(p).unwrap_or_else(|e| panic!("{e}"));
-            let m = config::load(&h.model_path)
-                .unwrap_or_else(|e| panic!("{e}"))
-                .into_model();
+            let m = h.model().unwrap_or_else(|e| panic!("{e}"));
             h.emulator_map(m.as_ref(), m.step_ns())
+                .unwrap_or_else(|e| panic!("{e}"));
+        } else if p.parent().is_some_and(|d| d.ends_with("plant")) {
+            let text = std::fs::read_to_string(p).unwrap();
+            assert!(
+                leafhil::replay::plant::is_plant_file(&text),
+                "{}",
+                p.display()
+            );
+            let spring = || {
+                config::load(Path::new("config/rig_spring.toml"))
+                    .unwrap()
+                    .into_model()
+            };
+            leafhil::replay::plant::PlantRig::parse(p, &text, spring().as_ref(), spring())
                 .unwrap_or_else(|e| panic!("{e}"));
         } else {
             config::load(p).unwrap_or_else(|e| panic!("{e}"));

@@ -134,7 +134,7 @@ fn physical_roundtrip_with_factor_offset_and_sign() {
 #[test]
 fn shipped_dbc_loads_with_units_ranges_and_comments() {
     let db = Database::load(Path::new("dbc/leafhil.dbc")).unwrap();
-    assert_eq!(db.messages.len(), 7);
+    assert_eq!(db.messages.len(), 8);
     for m in &db.messages {
         assert!(m.comment.is_some(), "{} has a comment", m.name);
         assert!(m.cycle.ms().is_some(), "{} has a cycle time", m.name);

@@ -125,6 +125,7 @@ fn a_compensated_spring_steps_and_retunes_allocating_nothing() {
         order: 3,
         delay_s: 3e-3,
         max_lead: 5.0,
+        adapt: None,
     };
     let mut m = Compensated::new(spring, &def).unwrap();
     let delay = m.tunables().len() - 1;
@@ -138,6 +139,43 @@ fn a_compensated_spring_steps_and_retunes_allocating_nothing() {
         let t = k as f64 * 1e-3;
         inp[zi] = 20.0 * (2.0 * std::f64::consts::PI * 3.0 * t).sin()
             + if k >= 2500 { 30.0 } else { 0.0 };
+    });
+    assert_eq!(ok, 5_000);
+    assert_eq!((bytes, count), (0, 0), "allocations in the step");
+}
+
+/// The adaptive compensator's estimate (a ring and an error per lag, allocated at
+/// construction) costs the step no allocation either, trusted or not.
+#[test]
+fn an_adaptive_compensator_estimates_allocating_nothing() {
+    use leafhil::model::compensate::{AdaptDef, Compensated, CompensationDef};
+    let spring = config::load(Path::new("config/rig_spring.toml"))
+        .unwrap()
+        .into_model();
+    let def = CompensationDef {
+        ports: vec!["z.z_mm".into()],
+        order: 2,
+        delay_s: 1e-3,
+        max_lead: 50.0,
+        adapt: Some(AdaptDef {
+            measured: "z.fz_n".into(),
+            window_s: 0.1,
+            cell_lag_s: 0.0,
+            min_fit: 0.9,
+            max_delay_s: 0.02,
+            min_std: 100.0,
+        }),
+    };
+    let mut m = Compensated::new(spring, &def).unwrap();
+    let (zi, mi) = (
+        m.input_index("z.z_mm").unwrap(),
+        m.input_index("measured.z.fz_n").unwrap(),
+    );
+    // The load cell reads 50 kN and a sine: something the model's force explains or not.
+    let (bytes, count, ok) = steps(&mut m, 5_000, |k, inp| {
+        let t = k as f64 * 1e-3;
+        inp[zi] = 20.0 * (2.0 * std::f64::consts::PI * 3.0 * t).sin();
+        inp[mi] = 50_000.0 + 20_000.0 * (2.0 * std::f64::consts::PI * 3.0 * (t - 4e-3)).sin();
     });
     assert_eq!(ok, 5_000);
     assert_eq!((bytes, count), (0, 0), "allocations in the step");

@@ -908,3 +908,63 @@ fn xcp_on_can_with_pyxcp(fd: bool) {
     );
     let _ = std::fs::remove_dir_all(&root);
 }
+
+/// The plant closes the loop over SocketCAN: `leafhil run --config config/hil_closed_loop.toml`
+/// on vcan0 against `leafhil replay config/plant/light_mass.toml` (a mass, a 2 ms actuator, a
+/// load cell) on vcan0, in real time. The emulator estimates the loop's delay from the load
+/// cell and predicts over it; the motion stays bounded, the rig times the round trip, and the
+/// emulator's record — its measured and predicted inputs, every estimate — verifies bit for
+/// bit. (Its energy share is printed, not bounded: a shared VM's scheduling moves it.)
+#[test]
+fn the_plant_closes_the_loop_over_vcan0_and_the_emulator_estimates_its_delay() {
+    let _vcan = vcan0();
+    let root = std::env::temp_dir().join(format!("leafhil-vcan-plant-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    std::fs::create_dir_all(&root).unwrap();
+    let rec = root.join("emu");
+    let run = common::spawn_run_on_vcan0("config/hil_closed_loop.toml", &rec);
+    let bin = env!("CARGO_BIN_EXE_leafhil");
+    let out = common::output_within(Command::new(bin).args([
+        "replay",
+        "config/plant/light_mass.toml",
+        "--config",
+        "config/hil_closed_loop.toml",
+        "--iface",
+        "vcan0",
+        "--quiet",
+    ]));
+    std::thread::sleep(Duration::from_millis(300));
+    let emu = run.stop();
+    assert!(out.status.success(), "{}{}", out.stdout, out.stderr);
+    eprintln!("{}", out.stdout);
+    let line = out
+        .stdout
+        .lines()
+        .find(|l| l.starts_with("light_mass: closed loop"))
+        .unwrap_or_else(|| panic!("{}", out.stdout));
+    assert!(line.contains("motion stable"), "{line}\n{emu}");
+    assert!(
+        out.stdout
+            .contains("light_mass: round trip command → force"),
+        "{}",
+        out.stdout
+    );
+    assert!(emu.contains("command→answer"), "{emu}");
+    let rows = common::loop_columns(
+        &rec,
+        &["out:compensation.delay_ms", "out:compensation.adapted"],
+    );
+    let last = rows.last().unwrap();
+    assert_eq!(last[1], 1.0, "the estimate is in use at the end");
+    eprintln!(
+        "the emulator's delay estimate at the end: {:.3} ms",
+        last[0]
+    );
+    assert!(
+        last[0] > 2.0,
+        "the loop's delay includes the plant's 2 ms actuator: {last:?}"
+    );
+    let v = leafhil::replay::record::verify(&rec).unwrap();
+    assert_eq!(v.first_mismatch, None);
+    let _ = std::fs::remove_dir_all(&root);
+}

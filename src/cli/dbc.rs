@@ -147,7 +147,7 @@ pub fn run(c: DbcCommand) -> anyhow::Result<()> {
     if let Some(d) = a.dbc {
         hil.dbc_path = d;
     }
-    let model = config::load(&hil.model_path)?.into_model();
+    let model = hil.model()?;
     let period = model.step_ns();
     let map = hil.emulator_map(model.as_ref(), period)?;
     let nominal = hil.spec.bitrate as f64;

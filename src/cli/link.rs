@@ -47,7 +47,7 @@ pub fn need(hil: &config::hil::HilConfig, map: &CanMap, cycle_ns: u64) -> Need {
 pub fn run(c: LinkCommand) -> anyhow::Result<()> {
     let LinkCommand::Check(a) = c;
     let hil = config::hil::load(&a.config)?;
-    let model = config::load(&hil.model_path)?.into_model();
+    let model = hil.model()?;
     let map = hil.emulator_map(model.as_ref(), model.step_ns())?;
     let need = need(&hil, &map, model.step_ns());
     let info = link::query(&a.iface)?;

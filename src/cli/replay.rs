@@ -69,12 +69,21 @@ fn stimulus(
     path: &Path,
     hil: &config::hil::HilConfig,
     model: &dyn leafhil::model::Model,
+    model_text: &str,
     rpc_map: Option<&Path>,
 ) -> anyhow::Result<(Box<dyn Stimulus>, u64)> {
     let dt = model.step_ns() as f64 * 1e-9;
     let units = leafhil::can::map::PortTable::of(model.inputs()).names;
     match path.extension().and_then(|e| e.to_str()) {
         Some("toml") => {
+            let text = config::read_text(path)?;
+            if leafhil::replay::plant::is_plant_file(&text) {
+                // The reference: the same spring without the emulator's compensation.
+                let reference = config::parse(&hil.model_path, model_text)?.uncompensated();
+                let p = leafhil::replay::plant::PlantRig::parse(path, &text, model, reference)?;
+                let n = p.ticks();
+                return Ok((Box::new(p), n));
+            }
             let lc = LoadCase::load(path, &model.input_defaults(), dt)?;
             let n = lc.ticks();
             Ok((Box::new(lc), n))
@@ -242,7 +251,7 @@ fn write_mf4(d: &Path) -> anyhow::Result<()> {
 pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
     let hil = config::hil::load(&a.config)?;
     // What records store: an assembly with its parts inlined, so a record verifies alone.
-    let model_text = config::record_text(&hil.model_path)?;
+    let model_text = hil.model_text()?;
     if a.iface != "sim" {
         // The rig side's link: what the rig player sends must fit it.
         let model = config::parse(&hil.model_path, &model_text)?.into_model();
@@ -281,7 +290,13 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
             break;
         }
         let model = config::parse(&hil.model_path, &model_text)?.into_model();
-        let (mut stim, ticks) = stimulus(&path, &hil, model.as_ref(), a.rpc_map.as_deref())?;
+        let (mut stim, ticks) = stimulus(
+            &path,
+            &hil,
+            model.as_ref(),
+            &model_text,
+            a.rpc_map.as_deref(),
+        )?;
         let name = session::unique_name(
             &mut used_names,
             &path
@@ -414,7 +429,35 @@ pub fn print_table(rs: &[CaseStats]) {
                 }
             );
         }
+        if let Some(e) = &r.closed_loop {
+            println!("{}: {}", r.name, closed_loop_line(e));
+        }
     }
+}
+
+/// A closed loop's figures in a line: the energy the rig recorded and the spring's own per
+/// cycle, what the loop added, and whether the motion grew.
+fn closed_loop_line(e: &leafhil::model::closed_loop::LoopEnergy) -> String {
+    if let Some(t) = e.diverged_at_s {
+        return format!(
+            "closed loop DIVERGED at {t:.3} s: the motion grew past a metre (the loop fed the \
+             mass; compensate the delay: docs/rig.md)"
+        );
+    }
+    let motion = if e.stable() {
+        format!("stable ({:.2} → {:.2} mm)", e.peak_mm.0, e.peak_mm.1)
+    } else {
+        format!("GROWING ({:.2} → {:.2} mm)", e.peak_mm.0, e.peak_mm.1)
+    };
+    format!(
+        "closed loop over {} cycles: the rig recorded {:.3} J a cycle, the spring's own {:.3} J; \
+         the loop added {:+.3} J ({:+.1} % of the spring's); motion {motion}",
+        e.cycles,
+        e.rig_j,
+        e.spring_j,
+        e.added_j,
+        100.0 * e.added_share()
+    )
 }
 
 pub fn verify(a: VerifyArgs) -> anyhow::Result<()> {

@@ -95,7 +95,7 @@ const FEED_SAMPLES: usize = 1000;
 
 pub fn run(a: RunArgs) -> anyhow::Result<()> {
     let hil = config::hil::load(&a.config)?;
-    let model = config::load(&hil.model_path)?.into_model();
+    let model = hil.model()?;
     let period = model.step_ns();
     let map = hil.emulator_map(model.as_ref(), period)?;
     let stop = Arc::new(AtomicBool::new(false));
@@ -146,7 +146,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     };
     let (recorder, writer) = match &a.record {
         Some(dir) => {
-            let text = config::record_text(&hil.model_path)?;
+            let text = hil.model_text()?;
             let (r, w) = leafhil::replay::record::start_loop(
                 dir,
                 &text,
@@ -596,11 +596,16 @@ pub fn print_summary(s: &RunSummary) {
         "  {:<18} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
         "µs", "min", "p50", "p90", "p99", "p99.9", "max"
     );
+    let answered =
+        (s.command_to_answer.count > 0).then_some(("command→answer", &s.command_to_answer));
     for (n, h) in [
         ("wake latency", &s.wake_latency),
         ("execution", &s.execution),
         ("wake→tx done", &s.wake_to_tx_done),
-    ] {
+    ]
+    .into_iter()
+    .chain(answered)
+    {
         use leafhil::rt::histogram::show_us;
         println!(
             "  {:<18} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8.1}{}",

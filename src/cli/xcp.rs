@@ -79,7 +79,7 @@ const DEFAULT_UDP: &str = "udp:127.0.0.1:5555";
 /// Writes the A2L of a HIL config's model.
 pub fn a2l(a: A2lArgs) -> anyhow::Result<()> {
     let hil = leafhil::config::hil::load(&a.config)?;
-    let model = leafhil::config::load(&hil.model_path)?.into_model();
+    let model = hil.model()?;
     let mut specs = a.xcp.clone();
     if specs.is_empty() {
         specs.push(DEFAULT_UDP.into());

@@ -430,6 +430,28 @@ pub fn loop_rows(dir: &Path) -> Vec<(u64, u64, Vec<u64>)> {
         .collect()
 }
 
+/// The named columns of a record's `loop.csv` (`out:compensation.delay_ms`), row by row.
+#[allow(dead_code)]
+pub fn loop_columns(dir: &Path, names: &[&str]) -> Vec<Vec<f64>> {
+    let text = std::fs::read_to_string(dir.join("loop.csv")).unwrap();
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let at: Vec<usize> = names
+        .iter()
+        .map(|n| {
+            head.iter()
+                .position(|h| h == n)
+                .unwrap_or_else(|| panic!("no {n}"))
+        })
+        .collect();
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            at.iter().map(|&i| f[i].parse().unwrap()).collect()
+        })
+        .collect()
+}
+
 /// What `tools/xcp_daq.py` measured (its JSON) against the record in `rec`: every sample at
 /// a row's `t_ns` (anchored by the first DTO's own timestamp), its values those of the row's
 /// ports bit for bit (`columns`: which of the row's input-then-output columns, if not all), and every row from the first sample to the last whose cycle

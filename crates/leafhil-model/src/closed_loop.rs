@@ -38,7 +38,7 @@ pub struct Plant {
 
 /// What a closed-loop run showed, over the whole cycles of its second half (the first is the
 /// transient).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct LoopEnergy {
     /// Whole cycles of the load case measured.
     pub cycles: u32,
@@ -151,9 +151,6 @@ impl Plant {
         let (zi, fo) = ports(model)?;
         let (rzi, rfo) = ports(reference)?;
         let dt = model.step_ns() as f64 * 1e-9;
-        let steps = crate::num::saturating_usize((self.duration_s / dt).round());
-        let delay = crate::num::saturating_usize((self.delay_s / dt).round());
-        let period = crate::num::saturating_usize((1.0 / (self.frequency_hz * dt)).round()).max(1);
         let (mut inp, mut out) = (model.default_inputs(), vec![0.0; model.outputs().len()]);
         let (mut rinp, mut rout) = (
             reference.default_inputs(),
@@ -162,70 +159,188 @@ impl Plant {
         // The design load: the force at the design position, which the load case rides on.
         model.step(&inp, &mut out);
         reference.step(&rinp, &mut rout);
-        let f0 = out[fo];
-        let mut line = vec![f0; delay + 1];
-        let alpha = if self.servo_hz > 0.0 {
-            1.0 - crate::detmath::exp(-2.0 * std::f64::consts::PI * self.servo_hz * dt)
+        let mut st = PlantState::new(self, dt, out[fo])?;
+        // An adaptive compensator reads the load cell (`measured.z.fz_n`).
+        let cell = model.input_index("measured.z.fz_n");
+        while !st.done() {
+            let z_mm = st.z_mm();
+            inp[zi] = z_mm;
+            rinp[rzi] = z_mm;
+            if let Some(c) = cell {
+                inp[c] = st.cell_n();
+            }
+            let ok = model.step(&inp, &mut out).ok() && reference.step(&rinp, &mut rout).ok();
+            st.step(out[fo], rout[rfo], ok);
+        }
+        Ok(st.energy())
+    }
+}
+
+/// The plant stepped one model step at a time, for a rig that closes the loop through a bus
+/// (the emulator's force arrives in a frame): what [`Plant::run`] does, bit for bit, with the
+/// two springs stepped by the caller.
+#[derive(Debug, Clone)]
+pub struct PlantState {
+    plant: Plant,
+    /// The step \[s\].
+    dt: f64,
+    /// The design load \[N\].
+    f0: f64,
+    /// The delay line: a ring of `delay + 1` forces.
+    line: Vec<f64>,
+    /// The servo's first-order gain a step.
+    alpha: f64,
+    /// Deflection \[m\], velocity \[m/s\], the actuator's force \[N\].
+    z: f64,
+    v: f64,
+    f_act: f64,
+    noise: Noise,
+    /// Steps taken.
+    k: usize,
+    /// Steps a load cycle; the first measured step; whole cycles measured; the last step.
+    period: usize,
+    first: usize,
+    cycles: usize,
+    end: usize,
+    /// ∮ (F_cell − F0) dz and ∮ (F_ref − F0) dz over the measured cycles \[J\].
+    rig_w: f64,
+    ref_w: f64,
+    peaks: (f64, f64),
+    diverged_at_s: Option<f64>,
+    /// The load cell's last reading \[N\].
+    cell: f64,
+}
+
+impl PlantState {
+    /// The plant at rest at the design position, carrying the design load `f0` \[N\], stepped
+    /// every `dt` \[s\] (its parameters checked).
+    pub fn new(plant: &Plant, dt: f64, f0: f64) -> Result<Self, LoopError> {
+        plant.check()?;
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(LoopError::Parameter {
+                name: "step",
+                value: dt,
+                reason: "must be > 0 s",
+            });
+        }
+        let steps = crate::num::saturating_usize((plant.duration_s / dt).round());
+        let delay = crate::num::saturating_usize((plant.delay_s / dt).round());
+        let period = crate::num::saturating_usize((1.0 / (plant.frequency_hz * dt)).round()).max(1);
+        let alpha = if plant.servo_hz > 0.0 {
+            1.0 - crate::detmath::exp(-2.0 * std::f64::consts::PI * plant.servo_hz * dt)
         } else {
             1.0
         };
-        let (mut z, mut v, mut f_act) = (0.0f64, 0.0f64, f0);
-        let mut noise = Noise(self.seed | 1);
         let first = (steps / 2).div_ceil(period) * period;
         let cycles = (steps - first.min(steps)) / period;
-        let end = first + cycles * period;
-        let (mut rig_w, mut ref_w) = (0.0, 0.0);
-        let mut peaks = (0.0f64, 0.0f64);
-        let mut diverged_at_s = None;
-        for k in 0..end {
-            let z_mm = z * 1e3;
-            inp[zi] = z_mm;
-            rinp[rzi] = z_mm;
-            let ok = model.step(&inp, &mut out).ok() && reference.step(&rinp, &mut rout).ok();
-            if !ok || !z.is_finite() || z.abs() > 1.0 {
-                diverged_at_s = Some(k as f64 * dt);
-                break;
-            }
-            // The force the emulator sent `delay` steps ago reaches the actuator now: a ring of
-            // `delay + 1` forces, the oldest the one after this step's.
-            line[k % (delay + 1)] = out[fo];
-            f_act += alpha * (line[(k + 1) % (delay + 1)] - f_act);
-            let f_cell = f_act + self.noise_n * noise.uniform();
-            let t = k as f64 * dt;
-            let f_ext =
-                self.amplitude_n * libm::sin(2.0 * std::f64::consts::PI * self.frequency_hz * t);
-            // Up is compression: the spring pushes the mass down by what it carries above its
-            // design load.
-            let a = (f_ext - (f_act - f0)) / self.mass_kg;
-            v += a * dt;
-            let dz = v * dt;
-            if k >= first {
-                rig_w += (f_cell - f0) * dz;
-                ref_w += (rout[rfo] - f0) * dz;
-                let c = (k - first) / period;
-                if c == 0 {
-                    peaks.0 = peaks.0.max(z_mm.abs());
-                }
-                if c + 1 == cycles {
-                    peaks.1 = peaks.1.max(z_mm.abs());
-                }
-            }
-            z += dz;
+        Ok(Self {
+            plant: *plant,
+            dt,
+            f0,
+            line: vec![f0; delay + 1],
+            alpha,
+            z: 0.0,
+            v: 0.0,
+            f_act: f0,
+            noise: Noise(plant.seed | 1),
+            k: 0,
+            period,
+            first,
+            cycles,
+            end: first + cycles * period,
+            rig_w: 0.0,
+            ref_w: 0.0,
+            peaks: (0.0, 0.0),
+            diverged_at_s: None,
+            cell: f0,
+        })
+    }
+
+    /// The deflection the rig commands this step \[mm\].
+    pub fn z_mm(&self) -> f64 {
+        self.z * 1e3
+    }
+
+    /// What the load cell read over the last step: the actuator's force, with its noise
+    /// \[N\] (the design load before the first step).
+    pub fn cell_n(&self) -> f64 {
+        self.cell
+    }
+
+    /// The design load \[N\].
+    pub fn design_load_n(&self) -> f64 {
+        self.f0
+    }
+
+    /// Steps the run takes: the transient and the whole measured cycles.
+    pub fn steps(&self) -> usize {
+        self.end
+    }
+
+    /// Every step taken, or the motion diverged.
+    pub fn done(&self) -> bool {
+        self.k >= self.end || self.diverged_at_s.is_some()
+    }
+
+    /// One step on the deflection [`Self::z_mm`]: `f` the emulator's force answering it, `f_ref`
+    /// the reference spring's, `ok` whether both steps succeeded. `false` once the motion
+    /// diverged (past a metre, or a failed step).
+    pub fn step(&mut self, f: f64, f_ref: f64, ok: bool) -> bool {
+        let k = self.k;
+        let z_mm = self.z * 1e3;
+        if !ok || !self.z.is_finite() || self.z.abs() > 1.0 {
+            self.diverged_at_s = Some(k as f64 * self.dt);
+            return false;
         }
+        // The force the emulator sent `delay` steps ago reaches the actuator now: a ring of
+        // `delay + 1` forces, the oldest the one after this step's.
+        let d = self.line.len();
+        self.line[k % d] = f;
+        self.f_act += self.alpha * (self.line[(k + 1) % d] - self.f_act);
+        let p = &self.plant;
+        let f_cell = self.f_act + p.noise_n * self.noise.uniform();
+        self.cell = f_cell;
+        let t = k as f64 * self.dt;
+        let f_ext = p.amplitude_n * libm::sin(2.0 * std::f64::consts::PI * p.frequency_hz * t);
+        // Up is compression: the spring pushes the mass down by what it carries above its
+        // design load.
+        let a = (f_ext - (self.f_act - self.f0)) / p.mass_kg;
+        self.v += a * self.dt;
+        let dz = self.v * self.dt;
+        if k >= self.first {
+            self.rig_w += (f_cell - self.f0) * dz;
+            self.ref_w += (f_ref - self.f0) * dz;
+            let c = (k - self.first) / self.period;
+            if c == 0 {
+                self.peaks.0 = self.peaks.0.max(z_mm.abs());
+            }
+            if c + 1 == self.cycles {
+                self.peaks.1 = self.peaks.1.max(z_mm.abs());
+            }
+        }
+        self.z += dz;
+        self.k += 1;
+        true
+    }
+
+    /// What the run showed so far, over the measured cycles.
+    pub fn energy(&self) -> LoopEnergy {
+        let cycles = self.cycles;
         let n = f64::from(u32::try_from(cycles.max(1)).unwrap_or(u32::MAX));
-        let (rig_j, spring_j) = (rig_w / n, ref_w / n);
-        Ok(LoopEnergy {
+        let (rig_j, spring_j) = (self.rig_w / n, self.ref_w / n);
+        LoopEnergy {
             cycles: u32::try_from(cycles).unwrap_or(u32::MAX),
             rig_j,
             spring_j,
             added_j: spring_j - rig_j,
-            peak_mm: peaks,
-            diverged_at_s,
-        })
+            peak_mm: self.peaks,
+            diverged_at_s: self.diverged_at_s,
+        }
     }
 }
 
 /// A deterministic uniform noise (xorshift64*), the same on every machine.
+#[derive(Debug, Clone)]
 struct Noise(u64);
 
 impl Noise {

@@ -18,6 +18,11 @@
 
 use crate::{Direction, Model, Port, StepStatus, Tunable, TuneError, tune_range};
 
+mod estimate;
+
+pub use estimate::AdaptDef;
+use estimate::DelayEstimator;
+
 /// The highest extrapolation order (a cubic through the last four samples).
 pub const MAX_ORDER: usize = 3;
 /// The longest delay a compensator predicts over \[s\]: past it the extrapolation of a rig's
@@ -36,6 +41,19 @@ pub struct CompensationDef {
     /// The largest prediction, in each port's own unit (mm, mrad): a prediction further
     /// from the measured value is held at this distance and reported.
     pub max_lead: f64,
+    /// Estimate the delay while the test runs from the force the rig measured (`None`: the
+    /// configured delay, always). The configured delay is then the fallback, used until the
+    /// estimate can be trusted and whenever it cannot.
+    pub adapt: Option<AdaptDef>,
+}
+
+/// The adaptive part of a compensator: the estimator, and where its measurement comes from.
+struct Adapt {
+    est: DelayEstimator,
+    /// The measured force: an input of the compensated model, after the inner model's.
+    measured_in: usize,
+    /// The inner model's output it measures.
+    measured_out: usize,
 }
 
 /// Lagrange weights that extrapolate samples at steps 0, −1, …, −`order` to step `s` ≥ 0.
@@ -75,9 +93,13 @@ pub struct Compensated {
     scratch: Vec<f64>,
     /// Inner outputs written here, then copied out ahead of the predictions.
     inner_out: Vec<f64>,
+    inputs: Vec<Port>,
     outputs: Vec<Port>,
     /// The inner model's tunables: the delay comes after them.
     inner_tunables: usize,
+    adapt: Option<Adapt>,
+    /// The delay predicted over this step \[s\]: the estimate, or the configured one.
+    used_delay_s: f64,
 }
 
 impl Compensated {
@@ -113,7 +135,13 @@ impl Compensated {
             }
             ports.push(i);
         }
+        let mut inputs = inner.inputs().to_vec();
         let mut outputs = inner.outputs().to_vec();
+        let dt = inner.step_ns() as f64 * 1e-9;
+        let adapt = match &def.adapt {
+            None => None,
+            Some(a) => Some(adapt_ports(inner.as_ref(), a, dt, &mut inputs)?),
+        };
         for &i in &ports {
             let p = &inner.inputs()[i];
             outputs.push(Port {
@@ -131,7 +159,9 @@ impl Compensated {
             default: 0.0,
             doc: "1 if a prediction was held at the largest lead this step",
         });
-        let dt = inner.step_ns() as f64 * 1e-9;
+        if adapt.is_some() {
+            adapt_outputs(&mut outputs);
+        }
         let mut c = Self {
             scratch: inner.default_inputs(),
             inner_out: vec![0.0; inner.outputs().len()],
@@ -145,10 +175,34 @@ impl Compensated {
             max_lead: def.max_lead,
             w: [0.0; MAX_ORDER + 1],
             seen: 0,
+            inputs,
             outputs,
+            adapt,
+            used_delay_s: def.delay_s,
         };
         c.w = weights(c.order, c.delay_s / c.dt);
         Ok(c)
+    }
+
+    /// The delay to predict over this step: the estimate from the measured force where it can
+    /// be trusted, else the configured one; the weights follow it. Returns whether the
+    /// estimate is used.
+    fn adapt_delay(&mut self, input: &[f64]) -> bool {
+        let Some(a) = self.adapt.as_mut() else {
+            return false;
+        };
+        let est = a.est.update(input[a.measured_in]);
+        let d = est.unwrap_or(self.delay_s);
+        if d.to_bits() != self.used_delay_s.to_bits() {
+            self.used_delay_s = d;
+            self.w = weights(self.order, d / self.dt);
+        }
+        est.is_some()
+    }
+
+    /// The model it wraps, as it is now.
+    pub fn into_inner(self) -> Box<dyn Model> {
+        self.inner
     }
 
     /// The prediction from a port's history `h` (newest first), and whether it was limited.
@@ -172,7 +226,7 @@ impl Compensated {
 
 impl Model for Compensated {
     fn inputs(&self) -> &[Port] {
-        self.inner.inputs()
+        &self.inputs
     }
 
     fn outputs(&self) -> &[Port] {
@@ -180,14 +234,16 @@ impl Model for Compensated {
     }
 
     fn step(&mut self, input: &[f64], output: &mut [f64]) -> StepStatus {
-        if input.len() != self.scratch.len() || output.len() != self.outputs.len() {
+        if input.len() != self.inputs.len() || output.len() != self.outputs.len() {
             return StepStatus {
                 invalid_input: true,
                 ..StepStatus::default()
             };
         }
+        let adapted = self.adapt_delay(input);
         self.seen = (self.seen + 1).min(self.order + 1);
-        self.scratch.copy_from_slice(input);
+        let n_in = self.scratch.len();
+        self.scratch.copy_from_slice(&input[..n_in]);
         let n_inner = self.inner_out.len();
         let mut limited = false;
         for k in 0..self.ports.len() {
@@ -203,12 +259,23 @@ impl Model for Compensated {
         output[n_inner + self.ports.len()] = if limited { 1.0 } else { 0.0 };
         let st = self.inner.step(&self.scratch, &mut self.inner_out);
         output[..n_inner].copy_from_slice(&self.inner_out);
+        if let Some(a) = self.adapt.as_mut() {
+            a.est.sent(self.inner_out[a.measured_out]);
+            let at = n_inner + self.ports.len() + 1;
+            output[at] = self.used_delay_s * 1e3;
+            output[at + 1] = if adapted { 1.0 } else { 0.0 };
+        }
         st
     }
 
     fn reset(&mut self) {
         self.inner.reset();
         self.seen = 0;
+        if let Some(a) = self.adapt.as_mut() {
+            a.est.reset();
+        }
+        self.used_delay_s = self.delay_s;
+        self.w = weights(self.order, self.delay_s / self.dt);
         for h in &mut self.history {
             *h = [0.0; MAX_ORDER + 1];
         }
@@ -241,9 +308,62 @@ impl Model for Compensated {
         let v = tune_range(value, 0.0, MAX_DELAY_S * 1e3)?;
         let old = self.delay_s * 1e3;
         self.delay_s = v * 1e-3;
-        self.w = weights(self.order, self.delay_s / self.dt);
+        // Adaptive: the configured delay is the fallback; the next step chooses.
+        if self.adapt.is_none() {
+            self.used_delay_s = self.delay_s;
+            self.w = weights(self.order, self.delay_s / self.dt);
+        }
         Ok(old)
     }
+}
+
+/// An adaptive compensator's input: the measured force after the inner model's inputs
+/// (`measured.<port>`); and its estimator.
+fn adapt_ports(
+    inner: &dyn Model,
+    a: &AdaptDef,
+    dt: f64,
+    inputs: &mut Vec<Port>,
+) -> Result<Adapt, String> {
+    let measured_out = inner.output_index(&a.measured).ok_or_else(|| {
+        format!(
+            "`{}` is not an output of the model (one of: {})",
+            a.measured,
+            inner.output_names().join(", ")
+        )
+    })?;
+    let unit = inner.outputs()[measured_out].unit;
+    inputs.push(Port {
+        name: format!("measured.{}", a.measured),
+        unit,
+        direction: Direction::Input,
+        default: 0.0,
+        doc: "the rig's measurement of the force the model sent (its load cell), for the delay estimate",
+    });
+    Ok(Adapt {
+        est: DelayEstimator::new(dt, a)?,
+        measured_in: inputs.len() - 1,
+        measured_out,
+    })
+}
+
+/// The adaptive outputs, after the predictions: the delay used (`compensation.delay_ms`) and
+/// whether it is the estimate (`compensation.adapted`).
+fn adapt_outputs(outputs: &mut Vec<Port>) {
+    outputs.push(Port {
+        name: "compensation.delay_ms".into(),
+        unit: "ms",
+        direction: Direction::Output,
+        default: 0.0,
+        doc: "the delay predicted over this step: the estimate, or the configured one",
+    });
+    outputs.push(Port {
+        name: "compensation.adapted".into(),
+        unit: "",
+        direction: Direction::Output,
+        default: 0.0,
+        doc: "1 while the delay is the estimate from the measured force, 0 on the configured one",
+    });
 }
 
 #[cfg(test)]

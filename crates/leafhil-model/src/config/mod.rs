@@ -24,7 +24,7 @@ pub use schema::*;
 use crate::Model;
 use crate::assembly::Assembly;
 use crate::bench::BenchSettings;
-use crate::compensate::{Compensated, CompensationDef, MAX_DELAY_S, MAX_ORDER};
+use crate::compensate::{AdaptDef, Compensated, CompensationDef, MAX_DELAY_S, MAX_ORDER};
 use crate::equalizer::Bogie;
 use crate::param;
 use crate::spring::LeafSpring;
@@ -59,6 +59,15 @@ impl Built {
             Built::Bogie(b) => b,
             Built::Assembly(a) => a,
             Built::Compensated(c) => c,
+        }
+    }
+
+    /// The model without its delay compensation (the spring itself, as a reference for
+    /// what the rig should feel); the model itself where it has none.
+    pub fn uncompensated(self) -> Box<dyn Model> {
+        match self {
+            Built::Compensated(c) => c.into_inner(),
+            other => other.into_model(),
         }
     }
 }
@@ -232,9 +241,61 @@ fn compensated(
         order,
         delay_s: c.delay_ms * 1e-3,
         max_lead,
+        adapt: c.adapt.as_ref().map(|a| adapt_def(src, a)).transpose()?,
     };
     Compensated::new(model, &def)
         .map_err(|reason| src.err("compensation.ports", format!("{:?}", def.ports), reason))
+}
+
+/// `[compensation.adapt]`, each key range-checked.
+fn adapt_def(src: &Source, a: &AdaptConfig) -> Result<AdaptDef, ConfigError> {
+    let check = |key: &str, v: f64, lo: f64, hi: f64, why: &str| {
+        if v.is_finite() && (lo..=hi).contains(&v) {
+            Ok(v)
+        } else {
+            Err(src.err(&format!("compensation.adapt.{key}"), v, why.to_string()))
+        }
+    };
+    let max_ms = MAX_DELAY_S * 1e3;
+    let max_delay_ms = check(
+        "max_delay_ms",
+        a.max_delay_ms.unwrap_or(20.0),
+        f64::MIN_POSITIVE,
+        max_ms,
+        "must be > 0 and at most 50 ms",
+    )?;
+    Ok(AdaptDef {
+        measured: a.measured.clone().unwrap_or_else(|| "z.fz_n".into()),
+        window_s: check(
+            "window_s",
+            a.window_s.unwrap_or(0.5),
+            0.05,
+            60.0,
+            "must be 0.05 … 60 s",
+        )?,
+        cell_lag_s: check(
+            "cell_lag_ms",
+            a.cell_lag_ms.unwrap_or(0.0),
+            0.0,
+            max_ms,
+            "must be 0 … 50 ms",
+        )? * 1e-3,
+        min_fit: check(
+            "min_fit",
+            a.min_fit.unwrap_or(0.9),
+            0.5,
+            1.0,
+            "must be 0.5 … 1",
+        )?,
+        max_delay_s: max_delay_ms * 1e-3,
+        min_std: check(
+            "min_std",
+            a.min_std.unwrap_or(100.0),
+            0.0,
+            1e9,
+            "must be ≥ 0",
+        )?,
+    })
 }
 
 /// The model of `file`'s kind, uncompensated.

@@ -38,18 +38,52 @@ pub struct ModelFile {
 }
 
 /// Delay compensation: the displacement inputs predicted over the loop's delay by polynomial
-/// extrapolation (see `leafhil_model::compensate`).
-#[derive(Debug, Clone, Deserialize)]
+/// extrapolation (see `leafhil_model::compensate`). A model config or the HIL config holds
+/// it (the HIL config's is written into the record's model text, so a record verifies alone).
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct CompensationConfig {
     /// The input ports to predict. Default: every displacement input (unit `mm` or `mrad`).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub ports: Option<Vec<String>>,
     /// The extrapolation's order, 1 (linear) … 3 (cubic). Default 2.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub order: Option<u32>,
     /// The delay to predict over \[ms\], 0 … 50: the rig's measured round trip. Required.
     pub delay_ms: f64,
     /// The largest prediction, in each port's unit (mm, mrad), > 0. Default 5.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub max_lead: Option<f64>,
+    /// `[compensation.adapt]`: estimate the delay while the test runs from the force the rig
+    /// measured; `delay_ms` is then the fallback. Default: none (the configured delay).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub adapt: Option<AdaptConfig>,
+}
+
+/// `[compensation.adapt]` (see `leafhil_model::compensate::AdaptDef`).
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct AdaptConfig {
+    /// The output whose measured value the rig sends back, as the input `measured.<port>`.
+    /// Default `z.fz_n`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub measured: Option<String>,
+    /// The estimate's memory \[s\], 0.05 … 60. Default 0.5.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub window_s: Option<f64>,
+    /// The measurement's own lag \[ms\], 0 … 50. Default 0.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cell_lag_ms: Option<f64>,
+    /// The share of the measured force's variance the delayed force must explain, 0.5 … 1.
+    /// Default 0.9.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub min_fit: Option<f64>,
+    /// The largest delay the estimate may give \[ms\], > 0 and ≤ 50. Default 20.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_delay_ms: Option<f64>,
+    /// The least standard deviation of the measured force (its unit), ≥ 0. Default 100.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub min_std: Option<f64>,
 }
 
 /// One part of an assembly: a spring or bogie model config, its ports under `name`.

@@ -46,6 +46,11 @@ pub struct HilFile {
     /// Messages the emulator sends.
     #[serde(default)]
     pub tx: Vec<TxSpec>,
+    /// `[compensation]`: the loop's delay compensation, around whatever model the config
+    /// names (the delay belongs to the loop, not the spring). Default: none. A model config
+    /// may hold its own instead, never both.
+    #[serde(default)]
+    pub compensation: Option<leafhil_model::config::CompensationConfig>,
 }
 
 fn default_bitrate() -> u32 {
@@ -384,11 +389,71 @@ impl HilConfig {
             policy: w.policy,
             ramp_ns: ms(w.ramp_ms),
             max_rx_per_cycle: 256,
+            answered_rx: self
+                .echo_signals()
+                .and_then(|(cmd, ..)| self.spec.rx.iter().position(|r| r.message == cmd)),
         }
     }
 }
 
 impl HilConfig {
+    /// The model config text the loop runs and a record stores: the model file with every
+    /// file it names inlined ([`super::record_text`]) and, where this config has a
+    /// `[compensation]` table, that table appended. Checked as the model will be built, a
+    /// compensation error named at this file's key.
+    pub fn model_text(&self) -> Result<String, ConfigError> {
+        let text = super::record_text(&self.model_path)?;
+        let Some(c) = &self.spec.compensation else {
+            return Ok(text);
+        };
+        let src = super::source(&self.file, &self.text);
+        let own = text
+            .parse::<toml::Table>()
+            .is_ok_and(|t| t.contains_key("compensation"));
+        if own {
+            return Err(src.err(
+                "compensation",
+                "[compensation]",
+                format!(
+                    "the model config {} has its own [compensation]: give it in one place",
+                    self.model_path.display()
+                ),
+            ));
+        }
+        // Serialized under its own key, so a nested table comes out as `[compensation.adapt]`.
+        #[derive(serde::Serialize)]
+        struct Table<'a> {
+            compensation: &'a leafhil_model::config::CompensationConfig,
+        }
+        let table = toml::to_string(&Table { compensation: c })
+            .map_err(|e| src.err("compensation", "", e.to_string()))?;
+        let text = format!(
+            "{text}\n\n# From the HIL config {}: the loop's delay compensation.\n{table}",
+            self.file.display()
+        );
+        match super::parse(&self.model_path, &text) {
+            Err(e)
+                if e.key
+                    .as_deref()
+                    .is_some_and(|k| k.starts_with("compensation")) =>
+            {
+                let key = e.key.clone().unwrap_or_default();
+                Err(ConfigError {
+                    file: self.file.clone(),
+                    line: src.line_of(&key).or_else(|| src.line_of("compensation")),
+                    ..e
+                })
+            }
+            Err(e) => Err(e),
+            Ok(_) => Ok(text),
+        }
+    }
+
+    /// The model the loop runs: [`Self::model_text`] built.
+    pub fn model(&self) -> Result<Box<dyn crate::model::Model>, ConfigError> {
+        Ok(super::parse(&self.model_path, &self.model_text()?)?.into_model())
+    }
+
     /// (message, signal) of the emulator's `@state`, `@fault_reason` and `@overruns` as the
     /// config binds them, for the rig's [`crate::replay::rig::Watch`].
     pub fn state_signals(&self) -> [Option<(String, String)>; 3] {

@@ -14,6 +14,17 @@ use crate::rt::status::{FaultReason, State};
 pub trait Stimulus: Send {
     /// Writes the commands for tick `k` into `cmd`; `false` once the stimulus has ended.
     fn at(&mut self, k: u64, cmd: &mut [f64]) -> bool;
+
+    /// The emulator's answers as the rig last decoded them (feedback ports, NaN until a
+    /// frame came), just before [`Self::at`]: a stimulus that closes the loop reads them; a
+    /// played trace ignores them.
+    fn feedback(&mut self, _fb: &[f64]) {}
+
+    /// What the closed loop did, for a stimulus that closes one (see
+    /// [`super::plant::PlantRig`]).
+    fn closed_loop(&self) -> Option<leafhil_model::closed_loop::LoopEnergy> {
+        None
+    }
 }
 
 /// A vertical sine, for a quick live rig: z = A·sin(2π f t) on every vertical displacement
@@ -464,6 +475,7 @@ impl RigPlayer {
 
     /// One rig tick at time `now_ns`: stimulus → frames out, frames in → feedback.
     pub fn tick(&mut self, stim: &mut dyn Stimulus, now_ns: u64) -> bool {
+        stim.feedback(&self.fb);
         let more = stim.at(self.tick, &mut self.cmd);
         self.send_due(now_ns);
         self.drain(now_ns);

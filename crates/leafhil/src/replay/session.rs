@@ -116,6 +116,8 @@ pub struct CaseStats {
     /// The round trip the rig saw, from a command to the force that answered it (`None`
     /// where no sent signal echoes a command's alive counter).
     pub round_trip: Option<RoundTripStats>,
+    /// What the loop did where the rig closed it through a plant (`None`: a played case).
+    pub closed_loop: Option<leafhil_model::closed_loop::LoopEnergy>,
     /// Whether the loop record verified (`None`: not recorded).
     pub verified: Option<bool>,
     /// Stopped by SIGINT/SIGTERM before its last tick.
@@ -451,6 +453,7 @@ pub fn run_sim_until(
     s.stopped = ran < ticks;
     s.rig_frames_in = rig.frames_in;
     s.round_trip = rig.round_trip.as_ref().and_then(RoundTripStats::of);
+    s.closed_loop = stim.closed_loop();
     drop(hil.take_observer());
     if let Some(r) = rig.recorder.take() {
         r.finish()?;
@@ -504,6 +507,7 @@ pub fn run_rig_realtime(
     let mut s = tr.finish();
     s.rig_frames_in = rig.frames_in;
     s.round_trip = rig.round_trip.as_ref().and_then(RoundTripStats::of);
+    s.closed_loop = stim.closed_loop();
     s.final_state = "remote".into();
     s.stopped = s_stopped;
     if let Some(r) = rig.recorder.take() {

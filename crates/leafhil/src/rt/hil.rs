@@ -46,6 +46,11 @@ pub struct LoopSettings {
     pub ramp_ns: u64,
     /// Most frames read in one cycle, so a flooded bus cannot starve the step.
     pub max_rx_per_cycle: usize,
+    /// The received message (its index in the map) whose alive counter a sent signal
+    /// echoes (`@echo.MESSAGE`): the loop times each of its frames from the kernel's receive
+    /// timestamp to the end of the transmit that answers it ([`RunSummary::command_to_answer`]).
+    /// `None`: nothing echoes a command, nothing is timed.
+    pub answered_rx: Option<usize>,
 }
 
 impl Default for LoopSettings {
@@ -58,6 +63,7 @@ impl Default for LoopSettings {
             policy: OutputPolicy::Hold,
             ramp_ns: 200_000_000,
             max_rx_per_cycle: 256,
+            answered_rx: None,
         }
     }
 }
@@ -82,6 +88,11 @@ pub struct RunSummary {
     /// From the deadline to the last frame handed to the bus: wake latency plus execution,
     /// what the rig sees.
     pub wake_to_tx_done: Summary,
+    /// The emulator's share of the rig's round trip: from the kernel's receive timestamp of
+    /// an echoed command frame to the end of the transmit that answers it (the wait in the
+    /// socket's queue, then the cycle); empty where nothing echoes a command. On the
+    /// in-process bus, which stamps no frame, from the read instead.
+    pub command_to_answer: Summary,
     /// The cycle \[µs\].
     pub period_us: f64,
     /// (message, frames the bus did not take), in send (arbitration) order.
@@ -163,6 +174,11 @@ pub struct Hil {
     hist_latency: Histogram,
     hist_exec: Histogram,
     hist_w2tx: Histogram,
+    hist_answer: Histogram,
+    /// The echoed command read this cycle: its kernel receive timestamp (wall clock \[ns\]),
+    /// or 0 where the bus stamps none.
+    answered: Option<u64>,
+    last_answer_ns: u64,
     last_latency_ns: u64,
     max_latency_ns: u64,
     last_exec_ns: u64,
@@ -229,6 +245,9 @@ impl Hil {
             hist_latency: Histogram::new(),
             hist_exec: Histogram::new(),
             hist_w2tx: Histogram::new(),
+            hist_answer: Histogram::new(),
+            answered: None,
+            last_answer_ns: 0,
             last_latency_ns: 0,
             max_latency_ns: 0,
             last_exec_ns: 0,
@@ -378,7 +397,10 @@ impl Hil {
             match self.bus.recv() {
                 Ok(Some(Received::Other)) => {}
                 Ok(Some(Received::Data(f))) => match self.map.on_frame(&f, now, &mut self.inputs) {
-                    RxOutcome::Accepted { clamped, .. } => {
+                    RxOutcome::Accepted { clamped, rx } => {
+                        if self.set.answered_rx == Some(rx) {
+                            self.answered = Some(f.timestamp_ns);
+                        }
                         if clamped {
                             self.input_clamped = true;
                             self.counters.clamped_inputs += 1;
@@ -492,6 +514,7 @@ impl Hil {
             self.output_invalid as u8 as f64,
             self.fault_reason.code(),
             self.controller.map_or(0, CanState::diag_code) as f64,
+            us(self.last_answer_ns),
         ];
         self.rt[..v.len()].copy_from_slice(&v);
         let n_rx = self.map.rx_count();
@@ -591,6 +614,7 @@ impl Hil {
         self.transmit(wake);
         let end = self.clock.now_ns();
         let exec = end.saturating_sub(wake);
+        self.time_answer(exec);
         let next = deadline + self.set.period_ns;
         // Ending exactly on the next deadline is too late for it: that is an overrun.
         let overrun = end >= next;
@@ -713,6 +737,21 @@ impl Hil {
         }
     }
 
+    /// The echoed command read this cycle, answered now: its age since the kernel stamped
+    /// it (the wall clock read once, only then), else the cycle's `exec` since the read.
+    fn time_answer(&mut self, exec: u64) {
+        let Some(stamp) = self.answered.take() else {
+            return;
+        };
+        let age = if stamp != 0 {
+            super::clock::wall_clock_ns().saturating_sub(stamp)
+        } else {
+            exec
+        };
+        self.hist_answer.record(age);
+        self.last_answer_ns = age;
+    }
+
     fn account(&mut self, wake: u64, latency: u64, exec: u64, _tx: u64, w2tx: u64, overrun: bool) {
         self.hist_latency.record(latency);
         self.hist_exec.record(exec);
@@ -781,17 +820,20 @@ impl Hil {
             wake_latency: self.hist_latency.summary(),
             execution: self.hist_exec.summary(),
             wake_to_tx_done: self.hist_w2tx.summary(),
+            command_to_answer: self.hist_answer.summary(),
             period_us: self.set.period_ns as f64 / 1e3,
             tx_drops: self.map.tx_drops(),
         }
     }
 
-    /// The three timing histograms by name: `wake_latency`, `execution`, `wake_to_tx_done`.
-    pub fn histograms(&self) -> [(&'static str, &Histogram); 3] {
+    /// The timing histograms by name: `wake_latency`, `execution`, `wake_to_tx_done`,
+    /// `command_to_answer`.
+    pub fn histograms(&self) -> [(&'static str, &Histogram); 4] {
         [
             ("wake_latency", &self.hist_latency),
             ("execution", &self.hist_exec),
             ("wake_to_tx_done", &self.hist_w2tx),
+            ("command_to_answer", &self.hist_answer),
         ]
     }
 }

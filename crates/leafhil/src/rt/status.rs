@@ -129,7 +129,7 @@ impl FaultReason {
 
 /// Runtime values a sent signal can carry as `@name`; `timeout.<message>` follow per receive
 /// message.
-pub const RUNTIME: [&str; 15] = [
+pub const RUNTIME: [&str; 16] = [
     "state",
     "input_clamped",
     "model_fault",
@@ -145,6 +145,7 @@ pub const RUNTIME: [&str; 15] = [
     "output_invalid",
     "fault_reason",
     "can_state",
+    "answer_us",
 ];
 
 /// The runtime values' names (`@state`, `@cycle` … as a sent signal binds them, without the `@`),
