@@ -54,6 +54,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     min_fit: 0.9,
                     max_delay_s: 0.02,
                     min_std: 100.0,
+                    hold_s: 1.0,
                 });
                 let def = CompensationDef {
                     ports: vec!["z.z_mm".into()],

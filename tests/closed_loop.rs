@@ -417,6 +417,7 @@ fn a_bad_adaptive_compensation_names_its_key_and_value() {
             "max_delay_ms = 0.0",
             "compensation.adapt.max_delay_ms",
         ),
+        ("hold_s = 1.0", "hold_s = -1.0", "compensation.adapt.hold_s"),
         (
             "measured = \"z.fz_n\"",
             "measured = \"z.nope\"",

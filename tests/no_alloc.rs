@@ -164,6 +164,7 @@ fn an_adaptive_compensator_estimates_allocating_nothing() {
             min_fit: 0.9,
             max_delay_s: 0.02,
             min_std: 100.0,
+            hold_s: 1.0,
         }),
     };
     let mut m = Compensated::new(spring, &def).unwrap();

@@ -56,21 +56,69 @@ struct Adapt {
     measured_out: usize,
 }
 
-/// Lagrange weights that extrapolate samples at steps 0, −1, …, −`order` to step `s` ≥ 0.
-fn weights(order: usize, s: f64) -> [f64; MAX_ORDER + 1] {
+/// Lagrange weights that extrapolate samples taken `ago[j]` steps ago (distinct, newest
+/// first) to `s` ≥ 0 steps ahead.
+fn weights_at(order: usize, s: f64, ago: &[f64; MAX_ORDER + 1]) -> [f64; MAX_ORDER + 1] {
     let mut w = [0.0; MAX_ORDER + 1];
     for (j, wj) in w.iter_mut().enumerate().take(order + 1) {
-        let tj = -(j as f64);
+        let tj = -ago[j];
         let mut p = 1.0;
         for m in 0..=order {
             if m != j {
-                let tm = -(m as f64);
+                let tm = -ago[m];
                 p *= (s - tm) / (tj - tm);
             }
         }
         *wj = p;
     }
     w
+}
+
+/// Lagrange weights over samples at steps 0, −1, …, −`order`, to step `s` ≥ 0.
+#[cfg(test)]
+fn weights(order: usize, s: f64) -> [f64; MAX_ORDER + 1] {
+    weights_at(order, s, &[0.0, 1.0, 2.0, 3.0])
+}
+
+/// One predicted port's samples: the last distinct arrivals, newest first, and how many
+/// steps ago each came. A value that repeats for one step is a frame that did not come (the
+/// rig's and the loop's cycles drift against each other, so now and then a cycle reads no new
+/// command and the next reads one a step further on), not a sample: extrapolating it as one
+/// doubles the slope at the next and throws the prediction about by the whole lead. A value
+/// that repeats a second step is the signal at rest, and a sample again.
+#[derive(Debug, Clone, Copy)]
+struct Track {
+    x: [f64; MAX_ORDER + 1],
+    ago: [f64; MAX_ORDER + 1],
+    /// Samples held (saturating at `MAX_ORDER + 1`).
+    n: usize,
+    /// The newest value was read again once already.
+    repeated: bool,
+}
+
+impl Track {
+    const EMPTY: Self = Self {
+        x: [0.0; MAX_ORDER + 1],
+        ago: [0.0; MAX_ORDER + 1],
+        n: 0,
+        repeated: false,
+    };
+
+    /// This step's value.
+    fn take(&mut self, v: f64) {
+        for a in &mut self.ago {
+            *a += 1.0;
+        }
+        if self.n > 0 && v.to_bits() == self.x[0].to_bits() && !self.repeated {
+            self.repeated = true;
+            return;
+        }
+        self.repeated = false;
+        self.x.copy_within(0..MAX_ORDER, 1);
+        self.ago.copy_within(0..MAX_ORDER, 1);
+        (self.x[0], self.ago[0]) = (v, 0.0);
+        self.n = (self.n + 1).min(MAX_ORDER + 1);
+    }
 }
 
 /// A model whose displacement inputs are predicted over the loop's delay.
@@ -83,12 +131,8 @@ pub struct Compensated {
     dt: f64,
     delay_s: f64,
     max_lead: f64,
-    /// Extrapolation weights over the newest sample first.
-    w: [f64; MAX_ORDER + 1],
-    /// Per predicted port its last samples, newest first.
-    history: Vec<[f64; MAX_ORDER + 1]>,
-    /// Samples seen since the start (saturating at `order + 1`).
-    seen: usize,
+    /// Per predicted port its last samples (see [`Track`]).
+    history: Vec<Track>,
     /// The inputs the inner model steps on.
     scratch: Vec<f64>,
     /// Inner outputs written here, then copied out ahead of the predictions.
@@ -162,41 +206,33 @@ impl Compensated {
         if adapt.is_some() {
             adapt_outputs(&mut outputs);
         }
-        let mut c = Self {
+        let c = Self {
             scratch: inner.default_inputs(),
             inner_out: vec![0.0; inner.outputs().len()],
             inner_tunables: inner.tunables().len(),
-            history: vec![[0.0; MAX_ORDER + 1]; ports.len()],
+            history: vec![Track::EMPTY; ports.len()],
             inner,
             ports,
             order: def.order,
             dt,
             delay_s: def.delay_s,
             max_lead: def.max_lead,
-            w: [0.0; MAX_ORDER + 1],
-            seen: 0,
             inputs,
             outputs,
             adapt,
             used_delay_s: def.delay_s,
         };
-        c.w = weights(c.order, c.delay_s / c.dt);
         Ok(c)
     }
 
     /// The delay to predict over this step: the estimate from the measured force where it can
-    /// be trusted, else the configured one; the weights follow it. Returns whether the
-    /// estimate is used.
+    /// be trusted, else the configured one. Returns whether the estimate is used.
     fn adapt_delay(&mut self, input: &[f64]) -> bool {
         let Some(a) = self.adapt.as_mut() else {
             return false;
         };
         let est = a.est.update(input[a.measured_in]);
-        let d = est.unwrap_or(self.delay_s);
-        if d.to_bits() != self.used_delay_s.to_bits() {
-            self.used_delay_s = d;
-            self.w = weights(self.order, d / self.dt);
-        }
+        self.used_delay_s = est.unwrap_or(self.delay_s);
         est.is_some()
     }
 
@@ -205,19 +241,21 @@ impl Compensated {
         self.inner
     }
 
-    /// The prediction from a port's history `h` (newest first), and whether it was limited.
-    fn predict(&self, h: &[f64; MAX_ORDER + 1]) -> (f64, bool) {
+    /// The prediction from a port's samples, `used_delay_s` ahead of this step, and whether
+    /// it was limited.
+    fn predict(&self, h: &Track) -> (f64, bool) {
         // Until the history is full the sample itself: a start from rest predicts nothing.
-        if self.seen <= self.order {
-            return (h[0], false);
+        if h.n <= self.order {
+            return (h.x[0], false);
         }
+        let w = weights_at(self.order, self.used_delay_s / self.dt, &h.ago);
         let mut p = 0.0;
-        for (w, x) in self.w.iter().zip(h).take(self.order + 1) {
+        for (w, x) in w.iter().zip(&h.x).take(self.order + 1) {
             p += w * x;
         }
-        let lead = p - h[0];
+        let lead = p - h.x[0];
         if lead.abs() > self.max_lead {
-            (h[0] + self.max_lead.copysign(lead), true)
+            (h.x[0] + self.max_lead.copysign(lead), true)
         } else {
             (p, false)
         }
@@ -241,16 +279,12 @@ impl Model for Compensated {
             };
         }
         let adapted = self.adapt_delay(input);
-        self.seen = (self.seen + 1).min(self.order + 1);
         let n_in = self.scratch.len();
         self.scratch.copy_from_slice(&input[..n_in]);
         let n_inner = self.inner_out.len();
         let mut limited = false;
         for k in 0..self.ports.len() {
-            let x = input[self.ports[k]];
-            let h = &mut self.history[k];
-            h.copy_within(0..MAX_ORDER, 1);
-            h[0] = x;
+            self.history[k].take(input[self.ports[k]]);
             let (p, l) = self.predict(&self.history[k]);
             limited |= l;
             self.scratch[self.ports[k]] = p;
@@ -270,15 +304,11 @@ impl Model for Compensated {
 
     fn reset(&mut self) {
         self.inner.reset();
-        self.seen = 0;
         if let Some(a) = self.adapt.as_mut() {
             a.est.reset();
         }
         self.used_delay_s = self.delay_s;
-        self.w = weights(self.order, self.delay_s / self.dt);
-        for h in &mut self.history {
-            *h = [0.0; MAX_ORDER + 1];
-        }
+        self.history.fill(Track::EMPTY);
     }
 
     fn step_ns(&self) -> u64 {
@@ -311,7 +341,6 @@ impl Model for Compensated {
         // Adaptive: the configured delay is the fallback; the next step chooses.
         if self.adapt.is_none() {
             self.used_delay_s = self.delay_s;
-            self.w = weights(self.order, self.delay_s / self.dt);
         }
         Ok(old)
     }
@@ -386,5 +415,41 @@ mod tests {
         assert_eq!(weights(1, 2.0)[..2], [3.0, -2.0]);
         // A zero delay predicts the sample itself.
         assert_eq!(weights(2, 0.0)[..3], [1.0, 0.0, 0.0]);
+    }
+
+    /// The rig samples a ramp every step; the loop's cycles drift against the rig's, so one
+    /// cycle reads the same command again and the next one a step further on. Each cycle's
+    /// prediction is still the ramp's value a delay ahead of it.
+    #[test]
+    fn a_frame_that_did_not_come_is_not_a_sample() {
+        let mut t = Track::EMPTY;
+        let ramp = |k: f64| 0.5 * k;
+        // Cycle 4 reads cycle 3's command again; cycle 5 reads the rig's sample 5.
+        for (cycle, read) in [
+            (0, 0.0),
+            (1, 1.0),
+            (2, 2.0),
+            (3, 3.0),
+            (4, 3.0),
+            (5, 5.0),
+            (6, 6.0),
+        ] {
+            t.take(ramp(read));
+            if cycle < 2 {
+                continue;
+            }
+            let w = weights_at(1, 3.0, &t.ago);
+            let p = w[0] * t.x[0] + w[1] * t.x[1];
+            assert!(
+                (p - ramp(f64::from(cycle) + 3.0)).abs() < 1e-12,
+                "cycle {cycle}: {p}"
+            );
+        }
+        // At rest, a value read a second time is a sample again: the prediction stays put.
+        let mut t = Track::EMPTY;
+        for _ in 0..6 {
+            t.take(2.0);
+        }
+        assert_eq!((t.n, t.x[0], t.x[1]), (3, 2.0, 2.0));
     }
 }

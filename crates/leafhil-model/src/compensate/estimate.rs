@@ -32,6 +32,10 @@ pub struct AdaptDef {
     /// The least standard deviation of the measured force, in the port's unit, for the
     /// estimate to be used: a rig at rest says nothing of its delay.
     pub min_std: f64,
+    /// How long the last trusted estimate is held while the estimate cannot be trusted (a
+    /// stretch of jitter, a pause in the motion) before the configured delay is used again
+    /// \[s\], 0 … 60.
+    pub hold_s: f64,
 }
 
 /// The estimator's state: a ring of the values sent, and per lag its weighted error.
@@ -50,6 +54,8 @@ pub(crate) struct DelayEstimator {
     var: f64,
     /// Measurements taken (for the warm-up: one window).
     taken: u64,
+    /// A measurement other than the input's default (0) has come.
+    started: bool,
     warmup: u64,
     /// The weight of the past, exp(−dt / window).
     lambda: f64,
@@ -58,6 +64,9 @@ pub(crate) struct DelayEstimator {
     min_fit: f64,
     max_delay_s: f64,
     min_var: f64,
+    /// The last trusted estimate \[s\] and the measurements taken since.
+    last: Option<(f64, u64)>,
+    hold: u64,
 }
 
 impl DelayEstimator {
@@ -87,6 +96,9 @@ impl DelayEstimator {
         if !(def.min_std.is_finite() && def.min_std >= 0.0) {
             return Err(format!("least standard deviation {}: ≥ 0", def.min_std));
         }
+        if !within(def.hold_s, 0.0, 60.0) {
+            return Err(format!("hold {} s: 0 … 60 s", def.hold_s));
+        }
         // Lags up to the largest delay plus the measurement's own, and one beyond for the
         // parabola.
         let lags =
@@ -99,6 +111,7 @@ impl DelayEstimator {
             mean: 0.0,
             var: 0.0,
             taken: 0,
+            started: false,
             warmup: crate::num::saturating_u64((def.window_s / dt).ceil()),
             lambda: crate::detmath::exp(-dt / def.window_s),
             dt,
@@ -106,6 +119,8 @@ impl DelayEstimator {
             min_fit: def.min_fit,
             max_delay_s: def.max_delay_s,
             min_var: def.min_std * def.min_std,
+            last: None,
+            hold: crate::num::saturating_u64((def.hold_s / dt).round()),
         })
     }
 
@@ -114,6 +129,8 @@ impl DelayEstimator {
         self.sent.fill(0.0);
         self.err.fill(0.0);
         (self.head, self.filled, self.taken) = (0, 0, 0);
+        self.started = false;
+        self.last = None;
         (self.mean, self.var) = (0.0, 0.0);
     }
 
@@ -130,7 +147,10 @@ impl DelayEstimator {
     /// with the measurement moving, the best lag explaining `min_fit` of its variance, and
     /// the delay within the largest.
     pub(crate) fn update(&mut self, measured: f64) -> Option<f64> {
-        if measured.is_finite() && self.filled == self.sent.len() {
+        // Until the rig's first measurement the input holds its default, 0: a loop that
+        // starts before the rig does must not read that as a force.
+        self.started |= measured != 0.0;
+        if self.started && measured.is_finite() && self.filled == self.sent.len() {
             let (l, n) = (self.lambda, self.sent.len());
             for lag in 1..=n {
                 let x = self.sent[(self.head + n - lag) % n];
@@ -146,7 +166,19 @@ impl DelayEstimator {
             self.var = l * self.var + (1.0 - l) * d * d;
             self.taken += 1;
         }
-        self.estimate()
+        match self.estimate() {
+            Some(d) => {
+                self.last = Some((d, 0));
+                Some(d)
+            }
+            // Untrusted: the last trusted estimate while it is fresh enough.
+            None => {
+                let (d, age) = self.last?;
+                let age = age + 1;
+                self.last = (age <= self.hold).then_some((d, age));
+                self.last.map(|(d, _)| d)
+            }
+        }
     }
 
     /// The trusted estimate from the errors as they stand.
@@ -197,6 +229,7 @@ mod tests {
             min_fit: 0.9,
             max_delay_s: 0.02,
             min_std: 1.0,
+            hold_s: 0.0,
         }
     }
 
@@ -220,6 +253,29 @@ mod tests {
             assert_eq!(still.update(5.0), None);
             still.sent(5.0);
         }
+    }
+
+    /// Before the rig's first measurement the input is 0: seconds of it, then the rig, and the
+    /// delay is found within a window of the rig's start, not after the zeros have faded.
+    #[test]
+    fn the_zeros_before_the_rig_starts_are_not_measurements() {
+        let dt = 1e-3;
+        let mut e = DelayEstimator::new(dt, &def()).unwrap();
+        let f = |t: f64| 50_000.0 + 5000.0 * (2.0 * std::f64::consts::PI * 7.0 * t).sin();
+        for k in 0..3000 {
+            assert_eq!(e.update(0.0), None);
+            e.sent(f(k as f64 * dt));
+        }
+        let mut first = None;
+        for k in 3000..4000 {
+            let t = k as f64 * dt;
+            if e.update(f(t - 3e-3)).is_some() && first.is_none() {
+                first = Some(k - 3000);
+            }
+            e.sent(f(t));
+        }
+        let first = first.expect("trusted");
+        assert!(first <= 250, "trusted {first} steps after the rig started");
     }
 
     /// A measurement unlike anything sent (noise alone) is not trusted.

@@ -295,6 +295,13 @@ fn adapt_def(src: &Source, a: &AdaptConfig) -> Result<AdaptDef, ConfigError> {
             1e9,
             "must be ≥ 0",
         )?,
+        hold_s: check(
+            "hold_s",
+            a.hold_s.unwrap_or(1.0),
+            0.0,
+            60.0,
+            "must be 0 … 60 s",
+        )?,
     })
 }
 

@@ -84,6 +84,10 @@ pub struct AdaptConfig {
     /// The least standard deviation of the measured force (its unit), ≥ 0. Default 100.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub min_std: Option<f64>,
+    /// How long the last trusted estimate is held while none can be trusted \[s\], 0 … 60.
+    /// Default 1.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hold_s: Option<f64>,
 }
 
 /// One part of an assembly: a spring or bogie model config, its ports under `name`.

@@ -473,12 +473,14 @@ impl RigPlayer {
         Ok(rig)
     }
 
-    /// One rig tick at time `now_ns`: stimulus → frames out, frames in → feedback.
+    /// One rig tick at time `now_ns`: the frames that came since the last tick → feedback,
+    /// stimulus → frames out. Reading first, as a rig controller's cycle does: an answer that
+    /// arrived between two ticks is in the feedback the next one acts on, not a tick later.
     pub fn tick(&mut self, stim: &mut dyn Stimulus, now_ns: u64) -> bool {
+        self.drain(now_ns);
         stim.feedback(&self.fb);
         let more = stim.at(self.tick, &mut self.cmd);
         self.send_due(now_ns);
-        self.drain(now_ns);
         self.end_tick();
         more
     }
