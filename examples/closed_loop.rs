@@ -5,17 +5,101 @@
 //! without compensation, with each polynomial extrapolation order over the known delay, and
 //! with the adaptive quadratic that estimates the delay from the load cell as it runs.
 //!
-//! `cargo run --release --example closed_loop [SPRING.toml] [MASS_KG] [HZ]` (default: the
-//! shipped rig spring on 100 kg driven at 12 Hz).
+//! `cargo run --release --example closed_loop [--svg LOOPS.svg] [SPRING.toml] [MASS_KG] [HZ]`
+//! (default: the shipped rig spring on 100 kg driven at 12 Hz). With `--svg`, also draws the
+//! hysteresis loop the rig records against the spring's own over the last cycle, at 1 ms
+//! uncompensated and at 3 ms with the quadratic (`docs/closed_loop_hysteresis.svg`).
 
 use std::path::PathBuf;
 
 use leafhil::config;
+use leafhil::model::Model;
 use leafhil::model::closed_loop::Plant;
 use leafhil::model::compensate::{AdaptDef, Compensated, CompensationDef};
+use plotters::prelude::*;
+
+/// The last cycle's loops: (z mm, the load cell's force above the design load kN, the
+/// spring's own kN).
+type Loop = Vec<(f64, f64, f64)>;
+
+/// Runs `plant` on `model` and returns its last cycle's loops.
+fn last_cycle(
+    plant: &Plant,
+    model: &mut dyn Model,
+    reference: &mut dyn Model,
+) -> Result<Loop, Box<dyn std::error::Error>> {
+    let mut pts = Loop::new();
+    plant.run_with(model, reference, |st, f_ref| {
+        let (period, _) = st.cycle_steps();
+        if st.step_index() + period > st.steps() {
+            let f0 = st.design_load_n();
+            pts.push((
+                st.stepped_z_mm(),
+                (st.cell_n() - f0) * 1e-3,
+                (f_ref - f0) * 1e-3,
+            ));
+        }
+    })?;
+    Ok(pts)
+}
+
+/// Two panels of loops side by side, as SVG at `path`.
+fn draw(
+    path: &std::path::Path,
+    panels: [(&str, &Loop); 2],
+) -> Result<(), Box<dyn std::error::Error>> {
+    let root = SVGBackend::new(path, (1000, 460)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let areas = root.split_evenly((1, 2));
+    for (area, (title, pts)) in areas.iter().zip(panels) {
+        let span = |f: fn(&(f64, f64, f64)) -> f64| {
+            let m = pts.iter().map(|p| f(p).abs()).fold(1e-9, f64::max) * 1.1;
+            -m..m
+        };
+        let mut chart = ChartBuilder::on(area)
+            .caption(title, ("sans-serif", 18))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(56)
+            .build_cartesian_2d(span(|p| p.0), span(|p| p.1.abs().max(p.2.abs())))?;
+        chart
+            .configure_mesh()
+            .x_desc("deflection z [mm]")
+            .y_desc("force above the design load [kN]")
+            .draw()?;
+        chart
+            .draw_series(LineSeries::new(
+                pts.iter().map(|p| (p.0, p.2)),
+                BLACK.stroke_width(2),
+            ))?
+            .label("the spring's own")
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(2)));
+        chart
+            .draw_series(LineSeries::new(
+                pts.iter().map(|p| (p.0, p.1)),
+                RED.stroke_width(1),
+            ))?
+            .label("what the rig's load cell records")
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RED));
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()?;
+    }
+    root.present()?;
+    Ok(())
+}
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let mut args = std::env::args_os().skip(1);
+    let mut args = std::env::args_os().skip(1).peekable();
+    let svg = if args.peek().is_some_and(|a| a == "--svg") {
+        args.next();
+        Some(PathBuf::from(args.next().ok_or("--svg needs a path")?))
+    } else {
+        None
+    };
     let path = args
         .next()
         .map_or_else(|| PathBuf::from("config/rig_spring.toml"), PathBuf::from);
@@ -88,6 +172,26 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 ),
             }
         }
+    }
+    if let Some(path) = svg {
+        let uncompensated = last_cycle(&plant(1.0), build()?.as_mut(), build()?.as_mut())?;
+        let def = CompensationDef {
+            ports: vec!["z.z_mm".into()],
+            order: 2,
+            delay_s: 3e-3,
+            max_lead: 5.0,
+            adapt: None,
+        };
+        let mut comp = Compensated::new(build()?, &def)?;
+        let compensated = last_cycle(&plant(3.0), &mut comp, build()?.as_mut())?;
+        draw(
+            &path,
+            [
+                ("1 ms loop delay, uncompensated", &uncompensated),
+                ("3 ms loop delay, quadratic prediction", &compensated),
+            ],
+        )?;
+        println!("the last cycle's hysteresis loops: {}", path.display());
     }
     Ok(())
 }

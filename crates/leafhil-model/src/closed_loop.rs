@@ -147,6 +147,17 @@ impl Plant {
         model: &mut dyn Model,
         reference: &mut dyn Model,
     ) -> Result<LoopEnergy, LoopError> {
+        self.run_with(model, reference, |_, _| {})
+    }
+
+    /// [`Self::run`], handing `on_step` the plant after each step with the reference
+    /// spring's force \[N\] on that step's deflection (to draw the hysteresis loops).
+    pub fn run_with(
+        &self,
+        model: &mut dyn Model,
+        reference: &mut dyn Model,
+        mut on_step: impl FnMut(&PlantState, f64),
+    ) -> Result<LoopEnergy, LoopError> {
         self.check()?;
         let (zi, fo) = ports(model)?;
         let (rzi, rfo) = ports(reference)?;
@@ -170,7 +181,9 @@ impl Plant {
                 inp[c] = st.cell_n();
             }
             let ok = model.step(&inp, &mut out).ok() && reference.step(&rinp, &mut rout).ok();
-            st.step(out[fo], rout[rfo], ok);
+            if st.step(out[fo], rout[rfo], ok) {
+                on_step(&st, rout[rfo]);
+            }
         }
         Ok(st.energy())
     }
@@ -209,6 +222,8 @@ pub struct PlantState {
     diverged_at_s: Option<f64>,
     /// The load cell's last reading \[N\].
     cell: f64,
+    /// The deflection the last step was taken on \[m\].
+    z_stepped: f64,
 }
 
 impl PlantState {
@@ -253,6 +268,7 @@ impl PlantState {
             peaks: (0.0, 0.0),
             diverged_at_s: None,
             cell: f0,
+            z_stepped: 0.0,
         })
     }
 
@@ -265,6 +281,21 @@ impl PlantState {
     /// \[N\] (the design load before the first step).
     pub fn cell_n(&self) -> f64 {
         self.cell
+    }
+
+    /// Steps taken.
+    pub fn step_index(&self) -> usize {
+        self.k
+    }
+
+    /// Steps a cycle of the load case, and the first step of the measured cycles.
+    pub fn cycle_steps(&self) -> (usize, usize) {
+        (self.period, self.first)
+    }
+
+    /// The deflection the last step was taken on \[mm\] (the one its forces answer).
+    pub fn stepped_z_mm(&self) -> f64 {
+        self.z_stepped * 1e3
     }
 
     /// The design load \[N\].
@@ -318,6 +349,7 @@ impl PlantState {
                 self.peaks.1 = self.peaks.1.max(z_mm.abs());
             }
         }
+        self.z_stepped = self.z;
         self.z += dz;
         self.k += 1;
         true

@@ -63,9 +63,9 @@ fn weights_at(order: usize, s: f64, ago: &[f64; MAX_ORDER + 1]) -> [f64; MAX_ORD
     for (j, wj) in w.iter_mut().enumerate().take(order + 1) {
         let tj = -ago[j];
         let mut p = 1.0;
-        for m in 0..=order {
+        for (m, am) in ago.iter().enumerate().take(order + 1) {
             if m != j {
-                let tm = -ago[m];
+                let tm = -am;
                 p *= (s - tm) / (tj - tm);
             }
         }

@@ -27,7 +27,6 @@ struct PlantFile {
     name: String,
     /// What it studies, for reports.
     #[serde(default)]
-    #[allow(dead_code)]
     description: String,
     plant: PlantTable,
 }
@@ -74,6 +73,8 @@ pub fn is_plant_file(text: &str) -> bool {
 pub struct PlantRig {
     /// The plant file's name.
     pub name: String,
+    /// What it studies, in words.
+    pub description: String,
     state: PlantState,
     reference: Box<dyn Model>,
     /// The reference's inputs and outputs.
@@ -151,6 +152,7 @@ impl PlantRig {
         let state = PlantState::new(&plant, dt, rout[rfo]).map_err(|e| plant_error(&src, &p, e))?;
         Ok(Self {
             name: f.name,
+            description: f.description,
             f: state.design_load_n(),
             f_applied: state.design_load_n(),
             cell: emulator.input_index("measured.z.fz_n"),
