@@ -18,7 +18,10 @@ fn main() -> std::process::ExitCode {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("leafhil: {e:#}");
-            std::process::ExitCode::FAILURE
+            match e.downcast_ref::<cli::Status>() {
+                Some(s) => std::process::ExitCode::from(s.code),
+                None => std::process::ExitCode::FAILURE,
+            }
         }
     }
 }

@@ -162,11 +162,22 @@ fn a_killed_or_lossy_record_says_so() {
     }
     m["complete"] = false.into();
     std::fs::write(dir.join("meta.json"), m.to_string()).unwrap();
-    let e = verify_err(&dir);
-    assert!(
-        e.contains("never finalised") && e.contains("truncated at cycle 119 after 120 rows"),
-        "{e}"
-    );
+    // A killed run's record is evidence up to its last whole row: every row verified.
+    let v = record::verify(&dir).unwrap();
+    assert_eq!((v.cycles, v.first_mismatch.clone()), (120, None), "{v:?}");
+    let k = v.killed.expect("said to be killed");
+    assert_eq!((k.last_cycle, k.torn), (Some(119), None));
+    // A row after a whole one that differs is still a mismatch.
+    let text = std::fs::read_to_string(dir.join("loop.csv")).unwrap();
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    let mut f: Vec<String> = lines[50].split(',').map(str::to_string).collect();
+    let last = f.len() - 1;
+    f[last] = "123.5".into();
+    lines[50] = f.join(",");
+    std::fs::write(dir.join("loop.csv"), lines.join("\n") + "\n").unwrap();
+    let v = record::verify(&dir).unwrap();
+    assert_eq!(v.first_mismatch.map(|m| m.cycle), Some(49));
+    std::fs::write(dir.join("loop.csv"), &text).unwrap();
     let dir = good_record("lossy", 50);
     for (v, want) in [
         (serde_json::json!(3), "incomplete: 3 rows were dropped"),
@@ -252,4 +263,63 @@ fn a_checked_in_record_verifies_on_this_machine() {
     // Made once (see tests/fixtures/records/README.md); any CPU and build must agree.
     let v = record::verify(Path::new("tests/fixtures/records/mixed_x86_64")).unwrap();
     assert_eq!((v.cycles, v.first_mismatch), (600, None));
+}
+
+/// A killed run's `loop.csv` cut at every byte of its last two rows (the page cache never
+/// written out, a write cut off): each whole row verifies, the torn one is named by its line
+/// and left out; a last row of the wrong width is torn too. `leafhil verify` says how far it
+/// verified and exits 3 — neither a clean pass (0) nor a mismatch (1).
+#[test]
+fn a_torn_last_row_is_named_at_every_byte_and_the_rows_before_it_verify() {
+    let dir = good_record("torn", 40);
+    let mut m = meta(&dir);
+    for k in ["rows", "first_cycle", "last_cycle", "sha256", "events"] {
+        m.as_object_mut().unwrap().remove(k);
+    }
+    std::fs::write(dir.join("meta.json"), m.to_string()).unwrap();
+    let text = std::fs::read_to_string(dir.join("loop.csv")).unwrap();
+    let ends: Vec<usize> = text.match_indices('\n').map(|(i, _)| i + 1).collect();
+    let n = ends.len(); // the header and 40 rows
+    for cut in ends[n - 3]..=text.len() {
+        std::fs::write(dir.join("loop.csv"), &text[..cut]).unwrap();
+        let v = record::verify(&dir).unwrap_or_else(|e| panic!("cut at {cut}: {e}"));
+        let whole = ends.iter().filter(|&&e| e <= cut).count() - 1;
+        let rows = u64::try_from(whole).unwrap();
+        assert_eq!(v.cycles, rows, "cut at {cut}");
+        let k = v.killed.expect("killed");
+        assert_eq!(k.last_cycle, Some(rows - 1), "cut at {cut}");
+        if ends.contains(&cut) {
+            assert_eq!(k.torn, None, "cut at {cut}, a line's end");
+        } else {
+            let t = k
+                .torn
+                .unwrap_or_else(|| panic!("cut at {cut}: nothing torn"));
+            assert_eq!(t.line, whole + 2, "cut at {cut}");
+            assert!(
+                t.reason.contains("partial row") && t.reason.contains("no end of line"),
+                "{t:?}"
+            );
+        }
+    }
+    // A whole line of the wrong width at the end.
+    std::fs::write(dir.join("loop.csv"), format!("{text}40,1,2,3\n")).unwrap();
+    let v = record::verify(&dir).unwrap();
+    assert_eq!(v.cycles, 40);
+    let t = v.killed.unwrap().torn.unwrap();
+    assert_eq!(t.line, 42);
+    assert!(t.reason.contains("4 values, the header has"), "{t:?}");
+    // The command line: how far it verified, and an exit status of its own.
+    std::fs::write(dir.join("loop.csv"), &text[..text.len() - 7]).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_leafhil"))
+        .arg("verify")
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(3), "{stdout}");
+    assert!(
+        stdout.contains("killed at cycle 38: 39 rows verified bit for bit, every output")
+            && stdout.contains("line 41 is torn"),
+        "{stdout}"
+    );
 }

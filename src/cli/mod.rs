@@ -19,6 +19,28 @@ mod xcp;
 
 use clap::{Parser, Subcommand};
 
+/// An outcome that is not a plain failure, with an exit status of its own that scripts can
+/// tell apart (`verify`: 3, every whole row of a killed run verified).
+#[derive(Debug)]
+pub struct Status {
+    /// The process's exit status.
+    pub code: u8,
+    /// What to say on stderr.
+    pub message: String,
+}
+
+impl std::fmt::Display for Status {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
+impl std::error::Error for Status {}
+
+/// `verify`'s exit status for a record whose run was killed: every whole row verified bit for
+/// bit, the run not finalised (0: a finalised record verified; 1: a mismatch or an error).
+pub const EXIT_KILLED_VERIFIED: u8 = 3;
+
 #[derive(Debug, Parser)]
 #[command(
     name = "leafhil",

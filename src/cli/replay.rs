@@ -476,9 +476,14 @@ pub fn verify(a: VerifyArgs) -> anyhow::Result<()> {
         bail!("{}: no loop record (loop.csv) here", a.record.display());
     }
     let mut failed = false;
+    let mut killed = 0;
     for d in dirs {
         let v = record::verify(&d)?;
         match v.first_mismatch {
+            None if v.killed.is_some() => {
+                killed += 1;
+                println!("{}: {}", d.display(), killed_line(&v));
+            }
             None => println!(
                 "{}: {} cycles, every output bit-identical",
                 d.display(),
@@ -500,7 +505,35 @@ pub fn verify(a: VerifyArgs) -> anyhow::Result<()> {
     if failed {
         bail!("verification failed");
     }
+    if killed > 0 {
+        return Err(crate::cli::Status {
+            code: crate::cli::EXIT_KILLED_VERIFIED,
+            message: format!(
+                "{killed} record(s) of a killed run: verified up to the last whole row, not finalised"
+            ),
+        }
+        .into());
+    }
     Ok(())
+}
+
+/// A killed run's verification in a line: where it was cut, how much verified, the torn row.
+fn killed_line(v: &record::Verified) -> String {
+    let Some(k) = &v.killed else {
+        return String::new();
+    };
+    let at = k
+        .last_cycle
+        .map_or("before its first whole row".to_string(), |c| {
+            format!("at cycle {c}")
+        });
+    let torn = k.torn.as_ref().map_or(String::new(), |t| {
+        format!("; loop.csv line {} is torn, left out: {}", t.line, t.reason)
+    });
+    format!(
+        "killed {at}: {} rows verified bit for bit, every output; the run was not finalised{torn}",
+        v.cycles
+    )
 }
 
 #[derive(Debug, Args)]

@@ -20,7 +20,7 @@ pub use loop_record::{
     Delivery, LOOP_FORMAT, LoopRecordWriter, LoopRecorder, RecordOutcome, start_loop,
 };
 pub use rig::{RIG_FORMAT, RigRecorder, Side};
-pub use verify::{Mismatch, Verified, verify};
+pub use verify::{Killed, Mismatch, Torn, Verified, verify};
 
 use std::path::{Path, PathBuf};
 

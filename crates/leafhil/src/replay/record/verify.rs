@@ -28,12 +28,38 @@ pub struct Verified {
     pub cycles: u64,
     /// `None`: every output of every cycle equal bit for bit.
     pub first_mismatch: Option<Mismatch>,
+    /// `Some`: the run was never finalised (killed, or its power lost); what was verified is
+    /// every whole row it left.
+    pub killed: Option<Killed>,
+}
+
+/// A record its run never finalised: the whole rows were verified; what came after them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Killed {
+    /// The last whole row's cycle (`None`: not one whole row).
+    pub last_cycle: Option<u64>,
+    /// The torn last row, left out and named.
+    pub torn: Option<Torn>,
+}
+
+/// A killed run's last row, cut off: left out, never read as data.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Torn {
+    /// Its line of `loop.csv` (1-based, the header line 1).
+    pub line: usize,
+    /// What is wrong with it: a partial line with no end, a row of the wrong width.
+    pub reason: String,
 }
 
 /// Recomputes a loop record offline from its own `model.toml` and compares every output bit.
 /// Before a single step it checks that the record is whole: `meta.json` finalised and
 /// complete (no drops, no write error), `loop.csv`'s SHA-256, row count and cycle range as
 /// `meta.json` says, every row's cycle one after the last and its width the header's.
+///
+/// A record whose run was never finalised (killed, a power loss: `meta.json` without its
+/// row count) is evidence up to its last whole row: every whole row is verified, a torn last
+/// row (no end of line, or the wrong width) is named in [`Killed`] and left out, never read
+/// as data; a bad row before the last is an error, as in any record.
 pub fn verify(dir: &Path) -> Result<Verified, RecordError> {
     let meta = Meta::read(dir)?;
     meta.check_complete()?;
@@ -48,19 +74,51 @@ pub fn verify(dir: &Path) -> Result<Verified, RecordError> {
     }
     let bytes = std::fs::read(&lp).map_err(io(&lp))?;
     let text = String::from_utf8_lossy(&bytes);
-    meta.check_rows(&lp, &bytes, &text)?;
+    let finalised = meta.finalised();
+    if finalised {
+        meta.check_rows(&lp, &bytes, &text)?;
+    }
     let model = load_model(&dir.join("model.toml"))?;
     let events = read_events(dir, model.as_ref(), &meta.value)?;
-    let mut replay = Replay::new(model, events, meta.uint("first_cycle")?);
-    for (li, line) in text.lines().enumerate() {
+    let width = 2 + model.inputs().len() + model.outputs().len();
+    let (rows, torn) = if finalised {
+        (text.as_ref(), None)
+    } else {
+        whole_rows(&lp, &text, width)?
+    };
+    let first = if finalised {
+        meta.uint("first_cycle")?
+    } else {
+        // The first row's cycle, where the run began recording.
+        rows.lines()
+            .nth(1)
+            .and_then(|l| l.split(',').next()?.parse().ok())
+            .unwrap_or(0)
+    };
+    let mut replay = Replay::new(model, events, first);
+    let killed = |replay: &Replay| {
+        (!finalised).then(|| Killed {
+            last_cycle: (replay.cycles > 0).then(|| replay.expect_cycle - 1),
+            torn: torn.clone(),
+        })
+    };
+    for (li, line) in rows.lines().enumerate() {
         if li == 0 {
             check_header(&lp, line, replay.model.as_ref())?;
         } else if let Some(m) = replay.row(dir, &lp, li + 1, line)? {
             return Ok(Verified {
                 cycles: replay.cycles,
                 first_mismatch: Some(m),
+                killed: killed(&replay),
             });
         }
+    }
+    if !finalised {
+        return Ok(Verified {
+            cycles: replay.cycles,
+            first_mismatch: None,
+            killed: killed(&replay),
+        });
     }
     if meta.value["last_cycle"].as_u64() != Some(replay.expect_cycle - 1) {
         return Err(meta.err(format!(
@@ -72,7 +130,55 @@ pub fn verify(dir: &Path) -> Result<Verified, RecordError> {
     Ok(Verified {
         cycles: replay.cycles,
         first_mismatch: None,
+        killed: None,
     })
+}
+
+/// An unfinalised `loop.csv`'s whole rows (the text up to the last complete line, the header
+/// first) and its torn last row, if it has one: a last line with no end of line (the writer
+/// was cut off inside it), or a last line of the wrong width.
+fn whole_rows<'a>(
+    lp: &Path,
+    text: &'a str,
+    width: usize,
+) -> Result<(&'a str, Option<Torn>), RecordError> {
+    let lines = text.lines().count();
+    if lines == 0 || (lines == 1 && !text.ends_with('\n')) {
+        return Err(RecordError::Format {
+            file: lp.to_path_buf(),
+            line: 1,
+            reason: "the run was killed before loop.csv's header was written whole".into(),
+        });
+    }
+    if !text.ends_with('\n') {
+        let cut = text.rfind('\n').map_or(0, |i| i + 1);
+        let reason = format!(
+            "a partial row of {} bytes with no end of line (the write was cut off)",
+            text.len() - cut
+        );
+        return Ok((
+            &text[..cut],
+            Some(Torn {
+                line: lines,
+                reason,
+            }),
+        ));
+    }
+    let body = text.trim_end_matches('\n');
+    let cut = body.rfind('\n').map_or(0, |i| i + 1);
+    let last = &body[cut..];
+    let n = last.split(',').count();
+    if lines > 1 && n != width {
+        let reason = format!("{n} values, the header has {width}");
+        return Ok((
+            &text[..cut],
+            Some(Torn {
+                line: lines,
+                reason,
+            }),
+        ));
+    }
+    Ok((text, None))
 }
 
 /// A record's `meta.json`.
@@ -412,6 +518,13 @@ fn read_events(
     }
     let text =
         crate::files::read_text_bounded(&ep, crate::files::MAX_TRACE_BYTES).map_err(io(&ep))?;
+    // A killed run's last event may be cut off inside its line: it never reached a row
+    // that is whole either, so it is left out.
+    let killed = meta.get("rows").is_none();
+    let text = match text.rfind('\n') {
+        Some(i) if killed && !text.ends_with('\n') => &text[..=i],
+        _ => text.as_str(),
+    };
     let names: Vec<String> = model.tunables().into_iter().map(|t| t.name).collect();
     let mut out: Vec<Event> = Vec::new();
     for (li, line) in text.lines().enumerate().skip(1) {
