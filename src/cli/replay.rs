@@ -248,15 +248,21 @@ fn write_mf4(d: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
-pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
-    let hil = config::hil::load(&a.config)?;
-    // What records store: an assembly with its parts inlined, so a record verifies alone.
-    let model_text = hil.model_text()?;
+/// The rig's console, where `--ui` asks for one.
+type RigConsole = Option<(leafhil::rt::tap::TapWriter, crate::cli::ui::Console)>;
+
+/// Before the first case: the link's preflight on a kernel interface, the stop flag that
+/// SIGINT and SIGTERM set, and the rig side's console if `--ui` asks for one.
+fn prepare(
+    a: &ReplayArgs,
+    hil: &config::hil::HilConfig,
+    model_text: &str,
+) -> anyhow::Result<(Arc<AtomicBool>, RigConsole)> {
     if a.iface != "sim" {
         // The rig side's link: what the rig player sends must fit it.
-        let model = config::parse(&hil.model_path, &model_text)?.into_model();
+        let model = config::parse(&hil.model_path, model_text)?.into_model();
         let rig_map = hil.rig_map(model.as_ref(), model.step_ns())?;
-        let need = crate::cli::link::need(&hil, &rig_map, model.step_ns());
+        let need = crate::cli::link::need(hil, &rig_map, model.step_ns());
         crate::cli::link::preflight(&a.iface, &need, a.link)?;
     }
     let stop = Arc::new(AtomicBool::new(false));
@@ -272,9 +278,17 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
                 "--ui watches a real-time rig: give --iface (vcan0, can0); a `sim` replay runs faster than real time"
             );
         }
-        let model = config::parse(&hil.model_path, &model_text)?.into_model();
-        console = Some(rig_console(addr, &hil, model.as_ref(), stop.clone())?);
+        let model = config::parse(&hil.model_path, model_text)?.into_model();
+        console = Some(rig_console(addr, hil, model.as_ref(), stop.clone())?);
     }
+    Ok((stop, console))
+}
+
+pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
+    let hil = config::hil::load(&a.config)?;
+    // What records store: an assembly with its parts inlined, so a record verifies alone.
+    let model_text = hil.model_text()?;
+    let (stop, mut console) = prepare(&a, &hil, &model_text)?;
     let mut results: Vec<CaseStats> = Vec::new();
     // A sim replay's bus log names the interface a candump of it would replay on.
     let log_iface = a

@@ -77,7 +77,7 @@ fn weights_at(order: usize, s: f64, ago: &[f64; MAX_ORDER + 1]) -> [f64; MAX_ORD
 /// Lagrange weights over samples at steps 0, −1, …, −`order`, to step `s` ≥ 0.
 #[cfg(test)]
 fn weights(order: usize, s: f64) -> [f64; MAX_ORDER + 1] {
-    weights_at(order, s, &[0.0, 1.0, 2.0, 3.0])
+    weights_at(order, s, &UNIFORM)
 }
 
 /// One predicted port's samples: the last distinct arrivals, newest first, and how many
@@ -144,7 +144,14 @@ pub struct Compensated {
     adapt: Option<Adapt>,
     /// The delay predicted over this step \[s\]: the estimate, or the configured one.
     used_delay_s: f64,
+    /// The weights over samples one step apart for `used_delay_s`: every cycle's case on the
+    /// in-process bus, and most on a real one, so they are computed when the delay changes,
+    /// not every step.
+    uniform_w: [f64; MAX_ORDER + 1],
 }
+
+/// Samples one step apart, the newest this step.
+const UNIFORM: [f64; MAX_ORDER + 1] = [0.0, 1.0, 2.0, 3.0];
 
 impl Compensated {
     /// Wraps `inner` with compensator `def`, refusing a port it does not have, an order or a
@@ -206,7 +213,7 @@ impl Compensated {
         if adapt.is_some() {
             adapt_outputs(&mut outputs);
         }
-        let c = Self {
+        let mut c = Self {
             scratch: inner.default_inputs(),
             inner_out: vec![0.0; inner.outputs().len()],
             inner_tunables: inner.tunables().len(),
@@ -221,7 +228,9 @@ impl Compensated {
             outputs,
             adapt,
             used_delay_s: def.delay_s,
+            uniform_w: [0.0; MAX_ORDER + 1],
         };
+        c.use_delay(def.delay_s);
         Ok(c)
     }
 
@@ -232,8 +241,17 @@ impl Compensated {
             return false;
         };
         let est = a.est.update(input[a.measured_in]);
-        self.used_delay_s = est.unwrap_or(self.delay_s);
+        let d = est.unwrap_or(self.delay_s);
+        if d.to_bits() != self.used_delay_s.to_bits() {
+            self.use_delay(d);
+        }
         est.is_some()
+    }
+
+    /// Predicts over `delay_s` from this step on.
+    fn use_delay(&mut self, delay_s: f64) {
+        self.used_delay_s = delay_s;
+        self.uniform_w = weights_at(self.order, delay_s / self.dt, &UNIFORM);
     }
 
     /// The model it wraps, as it is now.
@@ -248,7 +266,11 @@ impl Compensated {
         if h.n <= self.order {
             return (h.x[0], false);
         }
-        let w = weights_at(self.order, self.used_delay_s / self.dt, &h.ago);
+        let w = if h.ago == UNIFORM {
+            self.uniform_w
+        } else {
+            weights_at(self.order, self.used_delay_s / self.dt, &h.ago)
+        };
         let mut p = 0.0;
         for (w, x) in w.iter().zip(&h.x).take(self.order + 1) {
             p += w * x;
@@ -307,7 +329,7 @@ impl Model for Compensated {
         if let Some(a) = self.adapt.as_mut() {
             a.est.reset();
         }
-        self.used_delay_s = self.delay_s;
+        self.use_delay(self.delay_s);
         self.history.fill(Track::EMPTY);
     }
 
@@ -340,7 +362,7 @@ impl Model for Compensated {
         self.delay_s = v * 1e-3;
         // Adaptive: the configured delay is the fallback; the next step chooses.
         if self.adapt.is_none() {
-            self.used_delay_s = self.delay_s;
+            self.use_delay(self.delay_s);
         }
         Ok(old)
     }
