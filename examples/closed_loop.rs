@@ -18,6 +18,63 @@ use leafhil::model::closed_loop::Plant;
 use leafhil::model::compensate::{AdaptDef, Compensated, CompensationDef};
 use plotters::prelude::*;
 
+/// A column of the table: the spring alone, an extrapolation order told the loop's delay, or
+/// the adaptive quadratic that knows nothing of it (a 0 ms fallback) and estimates it from the
+/// load cell (which reads the cycle just ended: 1 ms of its own).
+#[derive(Clone, Copy)]
+enum Column {
+    None,
+    Order(usize),
+    Adaptive,
+}
+
+const COLUMNS: [Column; 5] = [
+    Column::None,
+    Column::Order(1),
+    Column::Order(2),
+    Column::Order(3),
+    Column::Adaptive,
+];
+
+impl Column {
+    fn label(self) -> String {
+        match self {
+            Column::None => "none".into(),
+            Column::Order(n) => format!("order {n}"),
+            Column::Adaptive => "adaptive 2".into(),
+        }
+    }
+
+    /// This column's compensator for a loop of `delay_ms` (`None`: the spring alone).
+    fn def(self, delay_ms: f64) -> Option<CompensationDef> {
+        let def = |order, delay_s, max_lead, adapt| CompensationDef {
+            ports: vec!["z.z_mm".into()],
+            order,
+            delay_s,
+            max_lead,
+            adapt,
+        };
+        match self {
+            Column::None => None,
+            Column::Order(n) => Some(def(n, delay_ms * 1e-3, 5.0, None)),
+            Column::Adaptive => Some(def(
+                2,
+                0.0,
+                50.0,
+                Some(AdaptDef {
+                    measured: "z.fz_n".into(),
+                    window_s: 0.1,
+                    cell_lag_s: 1e-3,
+                    min_fit: 0.9,
+                    max_delay_s: 0.02,
+                    min_std: 100.0,
+                    hold_s: 1.0,
+                }),
+            )),
+        }
+    }
+}
+
 /// The last cycle's loops: (z mm, the load cell's force above the design load kN, the
 /// spring's own kN).
 type Loop = Vec<(f64, f64, f64)>;
@@ -126,40 +183,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
     println!("delay ms  compensation   added/own   peak mm first→last   stable");
     for delay_ms in [0.0, 1.0, 2.0, 3.0, 5.0, 8.0, 12.0] {
-        // Order 4 here: the adaptive quadratic, on a 0 ms fallback, estimating the delay from
-        // the load cell (which reads the cycle just ended: 1 ms of its own).
-        for order in [0usize, 1, 2, 3, 4] {
+        for column in COLUMNS {
             let mut model = build()?;
-            if order > 0 {
-                let adapt = (order == 4).then(|| AdaptDef {
-                    measured: "z.fz_n".into(),
-                    window_s: 0.1,
-                    cell_lag_s: 1e-3,
-                    min_fit: 0.9,
-                    max_delay_s: 0.02,
-                    min_std: 100.0,
-                    hold_s: 1.0,
-                });
-                let def = CompensationDef {
-                    ports: vec!["z.z_mm".into()],
-                    order: if order == 4 { 2 } else { order },
-                    delay_s: if adapt.is_some() {
-                        0.0
-                    } else {
-                        delay_ms * 1e-3
-                    },
-                    max_lead: if adapt.is_some() { 50.0 } else { 5.0 },
-                    adapt,
-                };
+            if let Some(def) = column.def(delay_ms) {
                 model = Box::new(Compensated::new(model, &def)?);
             }
             let mut reference = build()?;
             let e = plant(delay_ms).run(model.as_mut(), reference.as_mut())?;
-            let how = match order {
-                0 => "none".to_string(),
-                4 => "adaptive 2".to_string(),
-                _ => format!("order {order}"),
-            };
+            let how = column.label();
             match e.diverged_at_s {
                 Some(t) => println!("{delay_ms:8.1}  {how:<12}   diverged at {t:.2} s"),
                 None => println!(
@@ -175,13 +206,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     if let Some(path) = svg {
         let uncompensated = last_cycle(&plant(1.0), build()?.as_mut(), build()?.as_mut())?;
-        let def = CompensationDef {
-            ports: vec!["z.z_mm".into()],
-            order: 2,
-            delay_s: 3e-3,
-            max_lead: 5.0,
-            adapt: None,
-        };
+        let def = Column::Order(2).def(3.0).ok_or("a compensator")?;
         let mut comp = Compensated::new(build()?, &def)?;
         let compensated = last_cycle(&plant(3.0), &mut comp, build()?.as_mut())?;
         draw(

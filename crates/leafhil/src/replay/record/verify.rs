@@ -79,7 +79,7 @@ pub fn verify(dir: &Path) -> Result<Verified, RecordError> {
         meta.check_rows(&lp, &bytes, &text)?;
     }
     let model = load_model(&dir.join("model.toml"))?;
-    let events = read_events(dir, model.as_ref(), &meta.value)?;
+    let events = read_events(dir, model.as_ref(), &meta)?;
     let width = 2 + model.inputs().len() + model.outputs().len();
     let (rows, torn) = if finalised {
         (text.as_ref(), None)
@@ -498,13 +498,9 @@ enum Change {
 
 /// `events.csv` (absent in records made before live tuning: no events), in cycle order, each
 /// name one of the model's tunables; as many as `meta.json` counts.
-fn read_events(
-    dir: &Path,
-    model: &dyn Model,
-    meta: &serde_json::Value,
-) -> Result<Vec<Event>, RecordError> {
+fn read_events(dir: &Path, model: &dyn Model, meta: &Meta) -> Result<Vec<Event>, RecordError> {
     let ep = dir.join("events.csv");
-    let want = meta["events"].as_u64().unwrap_or(0);
+    let want = meta.value["events"].as_u64().unwrap_or(0);
     if !ep.exists() {
         return if want == 0 {
             Ok(Vec::new())
@@ -520,9 +516,8 @@ fn read_events(
         crate::files::read_text_bounded(&ep, crate::files::MAX_TRACE_BYTES).map_err(io(&ep))?;
     // A killed run's last event may be cut off inside its line: it never reached a row
     // that is whole either, so it is left out.
-    let killed = meta.get("rows").is_none();
     let text = match text.rfind('\n') {
-        Some(i) if killed && !text.ends_with('\n') => &text[..=i],
+        Some(i) if !meta.finalised() && !text.ends_with('\n') => &text[..=i],
         _ => text.as_str(),
     };
     let names: Vec<String> = model.tunables().into_iter().map(|t| t.name).collect();
