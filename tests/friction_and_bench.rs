@@ -270,6 +270,70 @@ fn main_leaf_stress_is_the_beam_statics_at_the_design_load() {
     );
 }
 
+/// Each leaf's stress (issue 32, point 4): with one curvature for the stack, leaf i's fibre
+/// stress is M·E·(h_i/2)/ΣE·I — a thin leaf beside thick ones carries less, and a leaf is
+/// stressed only where it is. The main leaf's row is the bench's main-leaf figure; the
+/// construction block gives a solid model what the config resolved.
+#[test]
+fn each_leaf_reports_its_own_stress_and_shape() {
+    let v = bench_json("config/rig_spring.toml");
+    let leaves = v["leaves"].as_array().unwrap();
+    assert_eq!(leaves.len(), 12, "six leaves a half");
+    let rear_main = leaves
+        .iter()
+        .find(|l| l["half"] == "rear" && l["leaf"] == 1)
+        .unwrap();
+    assert_eq!(
+        rear_main["peak_stress_mpa"].as_f64(),
+        v["main_leaf_stress_mpa"].as_f64()
+    );
+    assert_eq!(rear_main["carries_eye_force"], true);
+    let wrapper = leaves
+        .iter()
+        .find(|l| l["half"] == "front" && l["leaf"] == 2)
+        .unwrap();
+    assert_eq!(wrapper["carries_eye_force"], true, "it wraps the eye");
+    assert_eq!(wrapper["length_mm"].as_f64(), Some(740.0));
+    let profile = wrapper["profile_mm"].as_array().unwrap();
+    assert_eq!(profile[0].as_array().unwrap()[0].as_f64(), Some(0.0));
+    assert!(profile.iter().all(|p| p[2].as_f64() == Some(15.0)));
+    let c = &v["construction"];
+    assert_eq!(c["rear"]["end"], "shackle");
+    assert_eq!(c["rear"]["shackle_length_mm"].as_f64(), Some(110.0));
+    assert_eq!(c["front"]["clamp_mm"].as_f64(), Some(90.0));
+    assert_eq!(c["brake_lever_mm"].as_f64(), Some(520.0));
+
+    // A stack of unequal leaves: a 15 mm main leaf over a 10 mm one, both to the eye.
+    let text = std::fs::read_to_string("config/rig_spring.toml")
+        .unwrap()
+        .replace(
+            "  { thickness_mm = 15, length_mm = 740, wraps_eye = true },   # wrapper leaf\n",
+            "",
+        );
+    let text = text.replacen(
+        "  { thickness_mm = 15, length_mm = 620 },",
+        "  { thickness_mm = 10, length_mm = 760 },",
+        1,
+    );
+    let dir = std::env::temp_dir().join(format!("leafhil-leaves-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("unequal.toml");
+    std::fs::write(&file, text).unwrap();
+    let v = bench_json(file.to_str().unwrap());
+    std::fs::remove_dir_all(&dir).unwrap();
+    let front: Vec<&serde_json::Value> = v["leaves"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|l| l["half"] == "front")
+        .collect();
+    let (s1, s2) = (
+        front[0]["peak_stress_mpa"].as_f64().unwrap(),
+        front[1]["peak_stress_mpa"].as_f64().unwrap(),
+    );
+    assert!((s2 / s1 - 10.0 / 15.0).abs() < 1e-9, "{s1} {s2}");
+}
+
 /// A bogie whose equalizer names a spring file (issue 10, point 3): C_M = k·l_b²/16 with k
 /// the spring's own tangent rate, so the bogie's common-mode end rate is k/2 (two ends share
 /// the trunnion) and it still equalizes.

@@ -97,6 +97,7 @@ fn print_spring(what: &str, rep: &BenchReport, fit: Option<leafhil::model::param
         "  main leaf stress       {:>12.1} MPa at {:.0} mm (design load, outer fibre)",
         rep.main_leaf_stress_mpa, rep.main_leaf_stress_at_mm
     );
+    print_leaves(rep);
     println!("  {:<22} {:>12} {:>12}", "rate", "tangent", "±1 mm secant");
     let deg = std::f64::consts::PI / 180.0;
     type Row = (&'static str, fn(&Rates) -> f64, f64, &'static str);
@@ -141,6 +142,27 @@ fn print_spring(what: &str, rep: &BenchReport, fit: Option<leafhil::model::param
             h.amplitude_mm, h.frequency_hz, h.loop_area_j, h.closure_n
         ),
         None => println!("  friction: none configured"),
+    }
+}
+
+/// Each leaf's peak stress, front and rear beside each other.
+fn print_leaves(rep: &BenchReport) {
+    println!("  leaf stress at the design load (one curvature for the stack), MPa at mm:");
+    let n = rep.leaves.iter().map(|l| l.leaf).max().unwrap_or(0);
+    for k in 1..=n {
+        let cell = |half: &str| {
+            rep.leaves
+                .iter()
+                .find(|l| l.half == half && l.leaf == k)
+                .map_or(String::from("-"), |l| {
+                    format!("{:7.1} at {:5.0}", l.peak_stress_mpa, l.peak_at_mm)
+                })
+        };
+        println!(
+            "    leaf {k:>2}   front {:>18}   rear {:>18}",
+            cell("front"),
+            cell("rear")
+        );
     }
 }
 

@@ -9,7 +9,9 @@
 use serde::Serialize;
 
 use super::AxisMode::{Displacement as D, Force as F};
-use super::spring::{AX_BRAKE, AX_ROLL, AX_WINDUP, AX_Y, AX_YAW, AX_Z, LeafSpring, SpringState};
+use super::spring::{
+    AX_BRAKE, AX_ROLL, AX_WINDUP, AX_Y, AX_YAW, AX_Z, EndKind, LeafSpring, SpringState,
+};
 use super::units::MM;
 use super::{AxisMode, Model};
 
@@ -111,10 +113,137 @@ pub struct BenchReport {
     pub main_leaf_stress_mpa: f64,
     /// Where the main leaf's stress peaks, from the seat centre \[mm\].
     pub main_leaf_stress_at_mm: f64,
+    /// Each leaf's peak bending stress at the design load, and its shape.
+    pub leaves: Vec<LeafReport>,
+    /// What the spring is built from, as its config resolved it.
+    pub construction: Construction,
     /// The vertical sweep, `sweep_points` points over ±`travel`.
     pub shortening_curve: Vec<ShorteningPoint>,
     /// The friction loop, for a spring with friction.
     pub hysteresis: Option<Hysteresis>,
+}
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+/// One leaf of one half: its peak bending stress at the design load and its shape.
+pub struct LeafReport {
+    /// `front` or `rear`.
+    pub half: &'static str,
+    /// 1 for the main leaf, counting down the stack.
+    pub leaf: usize,
+    /// Reach from the seat centre \[mm\].
+    pub length_mm: f64,
+    /// It carries the eye's axial force (reaches the eye or wraps it).
+    pub carries_eye_force: bool,
+    /// Peak outer-fibre bending stress at the design load \[MPa\] (the stack bending with one
+    /// curvature).
+    pub peak_stress_mpa: f64,
+    /// Where it peaks, from the seat centre \[mm\] (negative on the rear half).
+    pub peak_at_mm: f64,
+    /// `[x, width, thickness]` \[mm\] from the seat centre to the leaf's end.
+    pub profile_mm: Vec<[f64; 3]>,
+}
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+/// What one half is built from.
+pub struct HalfReport {
+    /// Seat centre to eye centre \[mm\].
+    pub length_mm: f64,
+    /// Rigid length from the seat centre (half the U-bolt seat) \[mm\].
+    pub clamp_mm: f64,
+    /// Eye centre above the beam axis \[mm\].
+    pub eye_radius_mm: f64,
+    /// `fixed` or `shackle`.
+    pub end: &'static str,
+    /// The shackle's link length \[mm\], for a shackle.
+    pub shackle_length_mm: Option<f64>,
+    /// A hanging shackle (else standing), for a shackle.
+    pub shackle_hanging: Option<bool>,
+    /// The bushing's radial rate (x and z) \[N/mm\]; `None`: a rigid eye.
+    pub eye_radial_n_per_mm: Option<f64>,
+    /// The bushing's axial rate (y) \[N/mm\].
+    pub eye_axial_n_per_mm: Option<f64>,
+    /// The bushing's conical rate about x \[N·m/rad\]; `None`: rigid.
+    pub eye_twist_nm_per_rad: Option<f64>,
+    /// The bushing's conical rate about z \[N·m/rad\]; `None`: free.
+    pub eye_yaw_nm_per_rad: Option<f64>,
+}
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+/// What the spring is built from, as its config resolved it (a stiffness-based spring's
+/// derived leaves included): enough to build a solid model of the same spring.
+pub struct Construction {
+    /// Young's modulus \[MPa\].
+    pub youngs_modulus_mpa: f64,
+    /// Shear modulus \[MPa\].
+    pub shear_modulus_mpa: f64,
+    /// The brake force line below the seat \[mm\].
+    pub brake_lever_mm: f64,
+    /// Front and rear half.
+    pub front: HalfReport,
+    /// See `front`.
+    pub rear: HalfReport,
+}
+
+const HALF_NAMES: [&str; 2] = ["front", "rear"];
+
+fn half_report(s: &LeafSpring, i: usize) -> HalfReport {
+    let g = &s.half(i).geometry;
+    let (end, shackle_length_mm, shackle_hanging) = match s.end_kind(i) {
+        EndKind::Fixed => ("fixed", None, None),
+        EndKind::Shackle { length, hanging } => ("shackle", Some(length / MM), Some(hanging)),
+    };
+    let b = g.bushing;
+    HalfReport {
+        length_mm: g.length / MM,
+        clamp_mm: g.clamp / MM,
+        eye_radius_mm: g.eye_radius / MM,
+        end,
+        shackle_length_mm,
+        shackle_hanging,
+        eye_radial_n_per_mm: b.map(|b| b.radial * MM),
+        eye_axial_n_per_mm: b.map(|b| b.axial * MM),
+        eye_twist_nm_per_rad: b.and_then(|b| b.twist),
+        eye_yaw_nm_per_rad: b.and_then(|b| b.yaw),
+    }
+}
+
+/// The spring's construction and each leaf's stress at the design load.
+pub fn construction(s: &LeafSpring) -> (Construction, Vec<LeafReport>) {
+    let g = &s.half(0).geometry;
+    let c = Construction {
+        youngs_modulus_mpa: g.youngs_modulus / 1e6,
+        shear_modulus_mpa: g.shear_modulus / 1e6,
+        brake_lever_mm: s.brake_lever() / MM,
+        front: half_report(s, 0),
+        rear: half_report(s, 1),
+    };
+    let stresses = s.leaf_stresses();
+    let mut leaves = Vec::new();
+    for (i, name) in HALF_NAMES.iter().enumerate() {
+        for (k, (shape, (sigma, at))) in s
+            .half(i)
+            .geometry
+            .leaves
+            .iter()
+            .zip(&stresses[i])
+            .enumerate()
+        {
+            leaves.push(LeafReport {
+                half: name,
+                leaf: k + 1,
+                length_mm: shape.length / MM,
+                carries_eye_force: shape.carries_eye_force,
+                peak_stress_mpa: sigma / 1e6,
+                peak_at_mm: at / MM,
+                profile_mm: shape
+                    .profile
+                    .iter()
+                    .map(|&(x, w, h)| [x / MM, w / MM, h / MM])
+                    .collect(),
+            });
+        }
+    }
+    (c, leaves)
 }
 
 /// Bench settings.
@@ -226,6 +355,7 @@ pub fn run(
     let tangent = tangent_rates(s)?;
     let secant = secant_rates(s)?;
     let (stress, at) = s.main_leaf_stress();
+    let (construction, leaves) = construction(s);
     let mut curve = Vec::with_capacity(set.sweep_points);
     s.reset();
     let n = set.sweep_points.max(2);
@@ -253,6 +383,8 @@ pub fn run(
         secant,
         main_leaf_stress_mpa: stress / 1e6,
         main_leaf_stress_at_mm: at / MM,
+        leaves,
+        construction,
         shortening_curve: curve,
         hysteresis,
     })

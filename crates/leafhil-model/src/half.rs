@@ -24,7 +24,9 @@
 use nalgebra::{DMatrix, Matrix3, SMatrix, Vector3};
 
 use super::ModelError;
-use super::beam::{self, Section};
+use super::beam;
+pub use super::leaves::SectionLaw;
+use super::leaves::{self, LeafShape};
 use super::table::Table;
 
 /// Reduced coordinates: x_b, y, z, α, ψ, c (S-bump node vertical displacement).
@@ -52,18 +54,6 @@ pub type PinMat = SMatrix<f64, NE, NE>;
 /// Maximum number of elements in one half (seed 001: "up to 10").
 pub const MAX_ELEMENTS: usize = 10;
 
-/// The cross-section law along the flexible part of one half.
-pub trait SectionLaw {
-    /// Section at distance `x` \[m\] from the seat centre.
-    fn section(&self, x: f64) -> Section;
-    /// Positions \[m\] where the section changes abruptly (leaf ends): nodes go there.
-    fn breakpoints(&self) -> Vec<f64>;
-    /// E · (half the main leaf's thickness) at `x` [Pa·m]: with leaves that share the
-    /// curvature (no shear between them), the main leaf's outer-fibre stress is
-    /// M · this / E·I_y.
-    fn main_leaf_fibre(&self, x: f64) -> f64;
-}
-
 /// Points per half at which the main leaf's stress is sampled (between and at the nodes).
 const STRESS_SAMPLES: usize = 400;
 
@@ -81,7 +71,7 @@ pub struct SBumpDef {
 }
 
 /// The eye bushing in series with the beam end.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Bushing {
     /// Radial stiffness (x and z) [N/m].
     pub radial: f64,
@@ -138,6 +128,28 @@ pub struct HalfSpring {
     pub full: FullSystem,
     /// (x [m], main-leaf stress per unit bending moment [1/m³]) along the flexible part.
     stress_per_moment: Vec<(f64, f64)>,
+    /// What the half is built from, leaf by leaf.
+    pub geometry: HalfGeometry,
+}
+
+/// What a half is built from, as its definition resolved it (SI): for the bench's report and
+/// for a solid model of the same spring.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HalfGeometry {
+    /// Seat centre to eye centre \[m\].
+    pub length: f64,
+    /// Rigid length from the seat centre \[m\].
+    pub clamp: f64,
+    /// Eye centre above the beam axis \[m\].
+    pub eye_radius: f64,
+    /// The eye bushing; `None`: rigid.
+    pub bushing: Option<Bushing>,
+    /// Young's modulus \[Pa\].
+    pub youngs_modulus: f64,
+    /// Shear modulus \[Pa\].
+    pub shear_modulus: f64,
+    /// The leaves, main leaf first.
+    pub leaves: Vec<LeafShape>,
 }
 
 /// The unreduced system after the eye transformation, for tests and the bench.
@@ -432,6 +444,15 @@ impl HalfSpring {
         }
         let (nodes, contact_node) = place_nodes(&def)?;
         let stress_per_moment = stress_samples(&def);
+        let geometry = HalfGeometry {
+            length: def.length,
+            clamp: def.clamp,
+            eye_radius: def.eye_radius,
+            bushing: def.bushing,
+            youngs_modulus: def.sections.youngs_modulus(),
+            shear_modulus: def.sections.shear_modulus(),
+            leaves: leaves::shapes(def.sections.as_ref(), def.clamp, def.length),
+        };
         let (k, h, end) = beam_system(&def, &nodes)?;
         let (k, h, mut masters) = attach_pin(k, h, &def, end);
         if let Some(cn) = contact_node {
@@ -450,6 +471,7 @@ impl HalfSpring {
             predictor: None,
             full: FullSystem { k, h, masters },
             stress_per_moment,
+            geometry,
         })
     }
 

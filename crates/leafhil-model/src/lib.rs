@@ -27,6 +27,7 @@ pub mod detmath;
 pub mod equalizer;
 pub mod friction;
 pub mod half;
+pub mod leaves;
 pub mod linalg;
 pub mod num;
 pub mod param;

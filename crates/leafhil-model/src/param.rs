@@ -7,7 +7,7 @@
 
 use super::ModelError;
 use super::beam::{Leaf, Section, stack_section};
-use super::half::SectionLaw;
+use super::leaves::SectionLaw;
 use super::table::Table;
 
 /// A stack of leaves; each leaf reaches `extent` \[m\] from the seat centre.
@@ -54,6 +54,30 @@ impl SectionLaw for LeafStack {
             .first()
             .map_or(0.0, |l| 0.5 * self.e * l.leaf.thickness)
     }
+    fn leaf_count(&self) -> usize {
+        self.leaves.len()
+    }
+    fn leaf_extent(&self, i: usize) -> f64 {
+        self.leaves.get(i).map_or(0.0, |l| l.extent)
+    }
+    fn leaf(&self, i: usize, _x: f64) -> Leaf {
+        self.leaves.get(i).map_or(
+            Leaf {
+                width: 0.0,
+                thickness: 0.0,
+            },
+            |l| l.leaf,
+        )
+    }
+    fn carries_eye_force(&self, i: usize) -> bool {
+        self.leaves.get(i).is_some_and(|l| l.axial)
+    }
+    fn youngs_modulus(&self) -> f64 {
+        self.e
+    }
+    fn shear_modulus(&self) -> f64 {
+        self.g
+    }
 }
 
 /// Width and thickness as tables over the distance from the seat centre, `count` equal leaves.
@@ -92,6 +116,27 @@ impl SectionLaw for Profile {
     }
     fn main_leaf_fibre(&self, x: f64) -> f64 {
         0.5 * self.e * self.thickness.eval(x).0
+    }
+    fn leaf_count(&self) -> usize {
+        self.count
+    }
+    fn leaf_extent(&self, _i: usize) -> f64 {
+        f64::INFINITY
+    }
+    fn leaf(&self, _i: usize, x: f64) -> Leaf {
+        Leaf {
+            width: self.width.eval(x).0,
+            thickness: self.thickness.eval(x).0,
+        }
+    }
+    fn carries_eye_force(&self, i: usize) -> bool {
+        i < self.eye_leaves
+    }
+    fn youngs_modulus(&self) -> f64 {
+        self.e
+    }
+    fn shear_modulus(&self) -> f64 {
+        self.g
     }
 }
 
@@ -158,6 +203,27 @@ impl SectionLaw for Parabolic {
     }
     fn main_leaf_fibre(&self, x: f64) -> f64 {
         0.5 * self.e * self.thickness(x)
+    }
+    fn leaf_count(&self) -> usize {
+        self.count
+    }
+    fn leaf_extent(&self, _i: usize) -> f64 {
+        self.length
+    }
+    fn leaf(&self, _i: usize, x: f64) -> Leaf {
+        Leaf {
+            width: self.width,
+            thickness: self.thickness(x),
+        }
+    }
+    fn carries_eye_force(&self, i: usize) -> bool {
+        i < self.eye_leaves
+    }
+    fn youngs_modulus(&self) -> f64 {
+        self.e
+    }
+    fn shear_modulus(&self) -> f64 {
+        self.g
     }
 }
 

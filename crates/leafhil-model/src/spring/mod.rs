@@ -165,6 +165,8 @@ pub struct SpringState {
 pub struct LeafSpring {
     halves: [HalfSpring; 2],
     ends: [EndKind; 2],
+    /// Brake force line below the seat \[m\].
+    brake_lever: f64,
     /// e_i = J_i u + s_i e_x, for the step's products.
     jac: [PinMap; 2],
     /// J_i T: pin motion straight from the rig coordinates.
@@ -225,6 +227,7 @@ impl LeafSpring {
         Ok(Self {
             halves: [front, rear],
             ends: [def.front_end, def.rear_end],
+            brake_lever: def.brake_lever,
             jac: maps.jac,
             jac_t: maps.jac_t,
             rot: maps.rot,
@@ -280,6 +283,33 @@ impl LeafSpring {
             }
         }
         best
+    }
+
+    /// How eye `i` (0 front, 1 rear) is held.
+    pub fn end_kind(&self, i: usize) -> EndKind {
+        self.ends[i]
+    }
+
+    /// The brake force line below the seat \[m\].
+    pub fn brake_lever(&self) -> f64 {
+        self.brake_lever
+    }
+
+    /// Each leaf's peak bending stress at the design load \[Pa\] and its place [m from the
+    /// seat centre, negative on the rear half], half by half, main leaf first.
+    pub fn leaf_stresses(&self) -> [Vec<(f64, f64)>; 2] {
+        std::array::from_fn(|i| {
+            let sign = if i == 0 { 1.0 } else { -1.0 };
+            self.halves[i]
+                .geometry
+                .leaves
+                .iter()
+                .map(|l| {
+                    let (sigma, x) = l.peak_stress(self.preload[i], self.lengths[i]);
+                    (sigma, sign * x)
+                })
+                .collect()
+        })
     }
 
     /// Whether eye `i` (0 front, 1 rear) hangs on a shackle.
