@@ -315,12 +315,17 @@ fn each_leaf_reports_its_own_stress_and_shape() {
         "  { thickness_mm = 10, length_mm = 760 },",
         1,
     );
-    let dir = std::env::temp_dir().join(format!("leafhil-leaves-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let file = dir.join("unequal.toml");
-    std::fs::write(&file, text).unwrap();
-    let v = bench_json(file.to_str().unwrap());
-    std::fs::remove_dir_all(&dir).unwrap();
+    // Removed when the test ends, passed or failed.
+    struct Gone(std::path::PathBuf);
+    impl Drop for Gone {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_file(&self.0);
+        }
+    }
+    let file =
+        Gone(std::env::temp_dir().join(format!("leafhil-unequal-{}.toml", std::process::id())));
+    std::fs::write(&file.0, text).unwrap();
+    let v = bench_json(file.0.to_str().unwrap());
     let front: Vec<&serde_json::Value> = v["leaves"]
         .as_array()
         .unwrap()
