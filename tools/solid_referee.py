@@ -115,7 +115,8 @@ class Mesh:
         self.elems = []  # (8 node ids)
         self.sets = {}
         self.surfaces = {}
-        self.leaf_elems = []  # per (half, leaf): (name, thickness-at-column, columns)
+        # per leaf of a half: (half, leaf number, the bench's leaf, [(x, h, [(elem, layer)])])
+        self.leaf_elems = []
         self.faces = {}  # (half, leaf, "top" | "bottom"): {(station, iw): node}
         self.stations = {}  # (half, leaf): x of each station [mm]
         self.liners = False
@@ -151,10 +152,10 @@ def mesh_spring(rep, dx, nt, nw):
             for l in leaves
         )
         m.liners = tapered
+        hc = [interp(l["profile_mm"], clamp)[1] for l in leaves]
 
         def top(k, x):
             if tapered:
-                hc = [interp(l["profile_mm"], clamp)[1] for l in leaves]
                 mid = hc[0] / 2 - sum(hc[:k]) - hc[k] / 2
                 return mid + interp(leaves[k]["profile_mm"], x)[1] / 2
             t = interp(leaves[0]["profile_mm"], x)[1] / 2.0

@@ -54,9 +54,6 @@ pub type PinMat = SMatrix<f64, NE, NE>;
 /// Maximum number of elements in one half (seed 001: "up to 10").
 pub const MAX_ELEMENTS: usize = 10;
 
-/// Points per half at which the main leaf's stress is sampled (between and at the nodes).
-const STRESS_SAMPLES: usize = 400;
-
 /// An S-bump (wind-up stop) fixed to the seat, acting on one node.
 #[derive(Debug, Clone)]
 pub struct SBumpDef {
@@ -126,8 +123,6 @@ pub struct HalfSpring {
     predictor: Option<(Pin, SMatrix<f64, 3, NE>)>,
     /// Full (unreduced) system kept for verification: stiffness, shortening, master indices.
     pub full: FullSystem,
-    /// (x [m], main-leaf stress per unit bending moment [1/m³]) along the flexible part.
-    stress_per_moment: Vec<(f64, f64)>,
     /// What the half is built from, leaf by leaf.
     pub geometry: HalfGeometry,
 }
@@ -261,20 +256,6 @@ struct Iterated {
     last_inv: [[f64; 3]; 3],
     /// The last step's size in x_b and c [m].
     last_dw: f64,
-}
-
-/// The main leaf's outer fibre over E·I along the half, `(x [m], fibre / E·I [1/(N·m)])`:
-/// sampled just inside each end and on a fine grid, so that a leaf end's step in E·I is seen
-/// from both sides within a 400th of the half.
-fn stress_samples(def: &HalfDef) -> Vec<(f64, f64)> {
-    (0..=STRESS_SAMPLES)
-        .map(|i| {
-            let f = i as f64 / STRESS_SAMPLES as f64;
-            let x = def.clamp + (def.length - def.clamp) * f.clamp(1e-6, 1.0 - 1e-6);
-            let ei = def.sections.section(x).ei_y;
-            (x, def.sections.main_leaf_fibre(x) / ei)
-        })
-        .collect()
 }
 
 /// The cantilever's stiffness and shortening matrices over the half's `nodes` [m] (node 0
@@ -443,7 +424,6 @@ impl HalfSpring {
             )));
         }
         let (nodes, contact_node) = place_nodes(&def)?;
-        let stress_per_moment = stress_samples(&def);
         let geometry = HalfGeometry {
             length: def.length,
             clamp: def.clamp,
@@ -470,7 +450,6 @@ impl HalfSpring {
             last_p: VecR::zeros(),
             predictor: None,
             full: FullSystem { k, h, masters },
-            stress_per_moment,
             geometry,
         })
     }
@@ -479,10 +458,10 @@ impl HalfSpring {
     /// centre] for a vertical load `eye_load` \[N\] on the flat half — the design position,
     /// where the beam is straight and the moment is the cantilever's F·(L − x).
     pub fn main_leaf_stress(&self, eye_load: f64, length: f64) -> (f64, f64) {
-        self.stress_per_moment
-            .iter()
-            .map(|&(x, s)| ((eye_load * (length - x) * s).abs(), x))
-            .fold((0.0, 0.0), |a, b| if b.0 > a.0 { b } else { a })
+        self.geometry
+            .leaves
+            .first()
+            .map_or((0.0, 0.0), |l| l.peak_stress(eye_load, length))
     }
 
     /// Back to the state right after construction.

@@ -14,10 +14,6 @@ pub trait SectionLaw {
     fn section(&self, x: f64) -> Section;
     /// Positions \[m\] where the section changes abruptly (leaf ends): nodes go there.
     fn breakpoints(&self) -> Vec<f64>;
-    /// E · (half the main leaf's thickness) at `x` [Pa·m]: with leaves that share the
-    /// curvature (no shear between them), the main leaf's outer-fibre stress is
-    /// M · this / E·I_y.
-    fn main_leaf_fibre(&self, x: f64) -> f64;
     /// How many leaves the stack has (a profile's equal leaves count one by one).
     fn leaf_count(&self) -> usize;
     /// Reach of leaf `i` (0 the main leaf) from the seat centre \[m\].
@@ -35,7 +31,9 @@ pub trait SectionLaw {
 /// Points per leaf at which its thickness is reported (besides the seat centre, the clamp
 /// edge and every breakpoint).
 const SHAPE_SAMPLES: usize = 64;
-/// Points per half at which a leaf's stress per unit moment is sampled.
+/// Points per half at which a leaf's stress per unit moment is sampled: with a point just
+/// inside each leaf's end, a leaf end's step in E·I is seen from both sides within a 400th of
+/// the half.
 const STRESS_SAMPLES: usize = 400;
 
 /// One leaf of a half as its section law builds it (SI units).

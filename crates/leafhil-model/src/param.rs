@@ -48,12 +48,6 @@ impl SectionLaw for LeafStack {
     fn breakpoints(&self) -> Vec<f64> {
         self.leaves.iter().map(|l| l.extent).collect()
     }
-    fn main_leaf_fibre(&self, _x: f64) -> f64 {
-        // The main leaf is listed first (the config says so).
-        self.leaves
-            .first()
-            .map_or(0.0, |l| 0.5 * self.e * l.leaf.thickness)
-    }
     fn leaf_count(&self) -> usize {
         self.leaves.len()
     }
@@ -113,9 +107,6 @@ impl SectionLaw for Profile {
     }
     fn breakpoints(&self) -> Vec<f64> {
         Vec::new()
-    }
-    fn main_leaf_fibre(&self, x: f64) -> f64 {
-        0.5 * self.e * self.thickness.eval(x).0
     }
     fn leaf_count(&self) -> usize {
         self.count
@@ -200,9 +191,6 @@ impl SectionLaw for Parabolic {
     }
     fn breakpoints(&self) -> Vec<f64> {
         vec![self.transition()]
-    }
-    fn main_leaf_fibre(&self, x: f64) -> f64 {
-        0.5 * self.e * self.thickness(x)
     }
     fn leaf_count(&self) -> usize {
         self.count
