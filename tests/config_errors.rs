@@ -249,3 +249,36 @@ fn a_bad_xcp_can_table_is_refused_with_its_line_key_and_value() {
         );
     }
 }
+
+#[test]
+fn a_stack_that_is_neither_tied_nor_summed_and_a_bad_liner_are_named() {
+    let text = GOOD.replace("elements = 8", "elements = 8\nstack = \"glued\"");
+    let e = err(&text);
+    let msg = e.to_string();
+    assert!(msg.contains("glued") && msg.contains("tied"), "{msg}");
+    assert_eq!(e.line, Some(line_of(&text, "stack = \"glued\"")), "{msg}");
+    let text = GOOD.replace("elements = 8", "elements = 8\ntip_liner_mm = 0");
+    let e = err(&text);
+    let msg = e.to_string();
+    assert_eq!(e.key.as_deref(), Some("spring.tip_liner_mm"), "{msg}");
+    assert!(msg.contains("1…500"), "{msg}");
+    assert_eq!(e.line, Some(line_of(&text, "tip_liner_mm = 0")));
+}
+
+#[test]
+fn the_summed_stack_is_there_when_asked_for_and_differs_from_the_tied_one() {
+    let lateral = |text: &str| {
+        let built = config::parse(Path::new("cfg/test_spring.toml"), text).unwrap();
+        let config::Built::Spring { mut model, .. } = built else {
+            panic!("not a spring")
+        };
+        leafhil::model::bench::tangent_rates(&mut model)
+            .unwrap()
+            .lateral_rate_n_per_m
+    };
+    let tied = lateral(GOOD);
+    let summed = lateral(&GOOD.replace("elements = 8", "elements = 8\nstack = \"summed\""));
+    // The referee's figures (docs/model.md): 9078 and 11462 N/mm.
+    assert!((tied / 9.0776e6 - 1.0).abs() < 1e-3, "{tied}");
+    assert!((summed / 11.462e6 - 1.0).abs() < 1e-3, "{summed}");
+}

@@ -3,7 +3,7 @@
 use leafhil::model::AxisMode::{Displacement as D, Force as F};
 use leafhil::model::beam::{Leaf, stack_section};
 use leafhil::model::half::{Bushing, Pin};
-use leafhil::model::half::{HalfDef, HalfSpring, SBumpDef};
+use leafhil::model::half::{HalfDef, HalfSpring, SBumpDef, Stack};
 use leafhil::model::param::{LeafStack, Parabolic, StackLeaf};
 use leafhil::model::spring::{AX_Z, EndKind, LeafSpring, SpringDef};
 use leafhil::model::table::Table;
@@ -43,6 +43,7 @@ fn half(length: f64, clamp: f64, elements: usize, leaves: &[(f64, f64, f64)]) ->
         bushing: None,
         s_bump: None,
         sections: stack(leaves),
+        stack: Stack::Summed,
     }
 }
 
@@ -137,6 +138,7 @@ fn parabolic_constant_stress_beam_matches_closed_form() {
         bushing: None,
         s_bump: None,
         sections: Box::new(p),
+        stack: Stack::Summed,
     })
     .unwrap();
     let lf = p.length - p.clamp;
@@ -433,6 +435,7 @@ fn axial_stiffness_comes_from_the_leaves_at_the_eye_only() {
             }),
             s_bump: None,
             sections: Box::new(LeafStack { leaves, e: E, g: G }),
+            stack: Stack::Summed,
         })
         .unwrap()
     };

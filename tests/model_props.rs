@@ -2,7 +2,7 @@
 //! failure reproduces on every machine.
 
 use leafhil::model::beam::Leaf;
-use leafhil::model::half::{Bushing, HalfDef, HalfSpring};
+use leafhil::model::half::{Bushing, HalfDef, HalfSpring, Stack};
 use leafhil::model::param::{LeafStack, StackLeaf};
 use proptest::prelude::*;
 use proptest::test_runner::{Config, TestRunner};
@@ -89,6 +89,7 @@ fn build(g: &Geo, scale: f64) -> Result<HalfSpring, leafhil::model::ModelError> 
             e: 206e9,
             g: 79e9,
         }),
+        stack: Stack::default(),
     })
 }
 

@@ -336,6 +336,18 @@ def sliding_ties(m, dofs):
                     # without their Poisson contraction across the width tied together.
                     if d == 2 and 2 * iw != m.nw:
                         continue
+                    gap = m.nodes[above[ix, iw] - 1][2] - m.nodes[n - 1][2]
+                    if d == 2 and gap > 1e-9:
+                        # Across a liner's gap the tie is a rigid link: the upper point moves
+                        # as the lower one turned by the section's twist, -gap·θx, θx from the
+                        # upper leaf's edges (so a rigid turn of the stack strains nothing; its
+                        # z is free in every other equation).
+                        a, b = above[ix, 0], above[ix, m.nw]
+                        dy = m.nodes[b - 1][1] - m.nodes[a - 1][1]
+                        lines += ["*EQUATION", "4",
+                                  f"{above[ix, iw]},2,1.0,{n},2,-1.0,"
+                                  f"{b},3,{gap / dy:.9e},{a},3,{-gap / dy:.9e}"]
+                        continue
                     lines += ["*EQUATION", "2", f"{n},{d},1.0,{above[ix, iw]},{d},-1.0"]
     return lines
 

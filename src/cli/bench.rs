@@ -147,7 +147,11 @@ fn print_spring(what: &str, rep: &BenchReport, fit: Option<leafhil::model::param
 
 /// Each leaf's peak stress, front and rear beside each other.
 fn print_leaves(rep: &BenchReport) {
-    println!("  leaf stress at the design load (one curvature for the stack), MPa at mm:");
+    let how = match rep.construction.stack {
+        "summed" => "summed stack: one curvature",
+        _ => "tied stack: each leaf its own beam",
+    };
+    println!("  leaf stress at the design load ({how}), MPa at mm:");
     let n = rep.leaves.iter().map(|l| l.leaf).max().unwrap_or(0);
     for k in 1..=n {
         let cell = |half: &str| {

@@ -139,7 +139,13 @@ fn fixture_layout(r: &Resources) -> Layout {
 
 #[test]
 fn the_checked_in_record_replays_bit_for_bit_through_fmi3_and_fmi2() {
-    let r = Resources::of("record", &Path::new(FIXTURE).join("model.toml"));
+    let mut r = Resources::of("record", &Path::new(FIXTURE).join("model.toml"));
+    // The fixture is a format-3 record, made when a spring's stack was summed: its config
+    // says so once it leaves the record (verify reads the format; an FMU has only the text).
+    let text = std::fs::read_to_string(r.0.join("model.toml")).unwrap();
+    let text = text.replacen("[spring]\n", "[spring]\nstack = \"summed\"\n", 1);
+    std::fs::write(r.0.join("model.toml"), &text).unwrap();
+    r.1 = leafhil_fmu::token(&text);
     let layout = fixture_layout(&r);
     let (header, rows) = record(Path::new(FIXTURE));
     let c = fmi3_new(&r, &r.1);

@@ -12,6 +12,7 @@ use super::AxisMode::{Displacement as D, Force as F};
 use super::spring::{
     AX_BRAKE, AX_ROLL, AX_WINDUP, AX_Y, AX_YAW, AX_Z, EndKind, LeafSpring, SpringState,
 };
+use super::stack::Stack;
 use super::units::MM;
 use super::{AxisMode, Model};
 
@@ -178,6 +179,10 @@ pub struct Construction {
     pub shear_modulus_mpa: f64,
     /// The brake force line below the seat \[mm\].
     pub brake_lever_mm: f64,
+    /// How the leaves share the load: `"tied"` or `"summed"` (`spring.stack`).
+    pub stack: &'static str,
+    /// A tied stack's tip liner between tapered leaves \[mm\]; `None` for a summed stack.
+    pub tip_liner_mm: Option<f64>,
     /// Front and rear half.
     pub front: HalfReport,
     /// See `front`.
@@ -214,6 +219,14 @@ pub fn construction(s: &LeafSpring) -> (Construction, Vec<LeafReport>) {
         youngs_modulus_mpa: g.youngs_modulus / 1e6,
         shear_modulus_mpa: g.shear_modulus / 1e6,
         brake_lever_mm: s.brake_lever() / MM,
+        stack: match g.stack {
+            Stack::Summed => "summed",
+            Stack::Tied { .. } => "tied",
+        },
+        tip_liner_mm: match g.stack {
+            Stack::Summed => None,
+            Stack::Tied { liner } => Some(liner / MM),
+        },
         front: half_report(s, 0),
         rear: half_report(s, 1),
     };

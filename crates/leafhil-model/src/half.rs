@@ -27,6 +27,8 @@ use super::ModelError;
 use super::beam;
 pub use super::leaves::SectionLaw;
 use super::leaves::{self, LeafShape};
+pub use super::stack::Stack;
+use super::stack::{self as tied, TiedDef};
 use super::table::Table;
 
 /// Reduced coordinates: x_b, y, z, α, ψ, c (S-bump node vertical displacement).
@@ -96,6 +98,8 @@ pub struct HalfDef {
     pub s_bump: Option<SBumpDef>,
     /// The leaves' sections along the half.
     pub sections: Box<dyn SectionLaw>,
+    /// How the leaves share the load.
+    pub stack: Stack,
 }
 
 /// The reduced half spring, ready to step.
@@ -145,6 +149,8 @@ pub struct HalfGeometry {
     pub shear_modulus: f64,
     /// The leaves, main leaf first.
     pub leaves: Vec<LeafShape>,
+    /// How they share the load.
+    pub stack: Stack,
 }
 
 /// The unreduced system after the eye transformation, for tests and the bench.
@@ -414,6 +420,63 @@ fn place_nodes(def: &HalfDef) -> Result<(Vec<f64>, Option<usize>), ModelError> {
     Ok((pts, contact))
 }
 
+/// The half's beams before the pin: stiffness and shortening over their DOFs, the beam end's
+/// first DOF, the S-bump's DOF, the nodes (or stations) and the S-bump's node among them.
+struct Assembled {
+    k: DMatrix<f64>,
+    h: DMatrix<f64>,
+    end: usize,
+    contact_dof: Option<usize>,
+    nodes: Vec<f64>,
+    contact_node: Option<usize>,
+}
+
+/// The half's leaves as its stack has them: one summed beam on the half's `nodes`, or each
+/// leaf its own beam (which also gives each leaf's stress per unit load to `leaves`).
+fn assemble(
+    def: &HalfDef,
+    nodes: Vec<f64>,
+    contact_node: Option<usize>,
+    leaves: &mut [LeafShape],
+) -> Result<Assembled, ModelError> {
+    match def.stack {
+        Stack::Summed => {
+            let (k, h, end) = beam_system(def, &nodes)?;
+            Ok(Assembled {
+                k,
+                h,
+                end,
+                contact_dof: contact_node.map(|cn| 6 * (cn - 1) + 2),
+                nodes,
+                contact_node,
+            })
+        }
+        Stack::Tied { liner } => {
+            let t = tied::assemble(&TiedDef {
+                law: def.sections.as_ref(),
+                clamp: def.clamp,
+                length: def.length,
+                eye_radius: def.eye_radius,
+                liner,
+                nodes: &nodes,
+                s_bump: def.s_bump.as_ref().map(|s| (s.x, s.direction > 0.0)),
+            })?;
+            for (leaf, s) in leaves.iter_mut().zip(t.stress_per_load) {
+                leaf.stress_per_load = s;
+            }
+            let at = |x: f64| t.stations.iter().position(|&p| (p - x).abs() < 1e-9);
+            Ok(Assembled {
+                k: t.k,
+                h: t.h,
+                end: t.end,
+                contact_dof: t.contact,
+                contact_node: def.s_bump.as_ref().and_then(|s| at(s.x)),
+                nodes: t.stations,
+            })
+        }
+    }
+}
+
 impl HalfSpring {
     /// Builds and reduces the half: beam elements, the eye transformation and bushing, the Guyan reduction onto the pin (and the S-bump node).
     pub fn new(def: HalfDef) -> Result<Self, ModelError> {
@@ -424,7 +487,7 @@ impl HalfSpring {
             )));
         }
         let (nodes, contact_node) = place_nodes(&def)?;
-        let geometry = HalfGeometry {
+        let mut geometry = HalfGeometry {
             length: def.length,
             clamp: def.clamp,
             eye_radius: def.eye_radius,
@@ -432,11 +495,19 @@ impl HalfSpring {
             youngs_modulus: def.sections.youngs_modulus(),
             shear_modulus: def.sections.shear_modulus(),
             leaves: leaves::shapes(def.sections.as_ref(), def.clamp, def.length),
+            stack: def.stack,
         };
-        let (k, h, end) = beam_system(&def, &nodes)?;
+        let Assembled {
+            k,
+            h,
+            end,
+            contact_dof,
+            nodes,
+            contact_node,
+        } = assemble(&def, nodes, contact_node, &mut geometry.leaves)?;
         let (k, h, mut masters) = attach_pin(k, h, &def, end);
-        if let Some(cn) = contact_node {
-            masters.push(6 * (cn - 1) + 2);
+        if let Some(c) = contact_dof {
+            masters.push(c);
         }
         let (kk, dd) = reduced(&k, &h, &masters)?;
         Ok(Self {
@@ -457,11 +528,11 @@ impl HalfSpring {
     /// The main leaf's peak outer-fibre bending stress \[Pa\] and where it is [m from the seat
     /// centre] for a vertical load `eye_load` \[N\] on the flat half — the design position,
     /// where the beam is straight and the moment is the cantilever's F·(L − x).
-    pub fn main_leaf_stress(&self, eye_load: f64, length: f64) -> (f64, f64) {
+    pub fn main_leaf_stress(&self, eye_load: f64) -> (f64, f64) {
         self.geometry
             .leaves
             .first()
-            .map_or((0.0, 0.0), |l| l.peak_stress(eye_load, length))
+            .map_or((0.0, 0.0), |l| l.peak_stress(eye_load))
     }
 
     /// Back to the state right after construction.

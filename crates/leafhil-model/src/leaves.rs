@@ -1,10 +1,12 @@
 //! Each leaf of a half on its own: its shape along the half (for the bench's report and for a
 //! solid model built from it) and its outer-fibre bending stress under the stack's moment.
 //!
-//! Owns the per-leaf sampling of a [`SectionLaw`] at construction. The stack bends with one
-//! curvature (the leaves slide freely, no shear between them), so leaf i's outer fibre sees
-//! σ_i = M · E·h_i/2 / E·I_y(x); a thin leaf of a stack is less stressed than a thick one at the
-//! same place. Runs at construction only; it may allocate, it never sees a clock or a bus.
+//! Owns the per-leaf sampling of a [`SectionLaw`] at construction. In the summed stack the
+//! leaves bend with one curvature (they slide freely, no shear between them), so leaf i's outer
+//! fibre sees σ_i = M · E·h_i/2 / E·I_y(x), M = F·(L − x); a thin leaf of a stack is less
+//! stressed than a thick one at the same place. A tied stack (`stack`) replaces that by each
+//! leaf's own moment. Runs at construction only; it may allocate, it never sees a clock or a
+//! bus.
 
 use super::beam::{Leaf, Section};
 
@@ -46,18 +48,17 @@ pub struct LeafShape {
     /// `(x [m] from the seat centre, width [m], thickness [m])` from the seat centre to the
     /// leaf's end; inside the clamp the leaf keeps its section at the clamp edge.
     pub profile: Vec<(f64, f64, f64)>,
-    /// `(x [m], σ per unit bending moment [1/m³])` over the flexible part.
-    stress_per_moment: Vec<(f64, f64)>,
+    /// `(x [m], σ per unit vertical eye load [Pa/N])` over the flexible part.
+    pub(crate) stress_per_load: Vec<(f64, f64)>,
 }
 
 impl LeafShape {
     /// The leaf's peak outer-fibre stress \[Pa\] and where it is [m from the seat centre] for
-    /// a vertical load `eye_load` \[N\] at the eye of a flat half `length` \[m\] long: the
-    /// cantilever's moment F·(L − x).
-    pub fn peak_stress(&self, eye_load: f64, length: f64) -> (f64, f64) {
-        self.stress_per_moment
+    /// a vertical load `eye_load` \[N\] at the eye of the flat half.
+    pub fn peak_stress(&self, eye_load: f64) -> (f64, f64) {
+        self.stress_per_load
             .iter()
-            .map(|&(x, s)| ((eye_load * (length - x) * s).abs(), x))
+            .map(|&(x, s)| ((eye_load * s).abs(), x))
             .fold((0.0, 0.0), |a, b| if b.0 > a.0 { b } else { a })
     }
 }
@@ -71,7 +72,7 @@ pub(crate) fn shapes(law: &dyn SectionLaw, clamp: f64, length: f64) -> Vec<LeafS
                 length: end,
                 carries_eye_force: law.carries_eye_force(i),
                 profile: profile(law, i, clamp, end),
-                stress_per_moment: stress_samples(law, i, clamp, length, end),
+                stress_per_load: stress_samples(law, i, clamp, length, end),
             }
         })
         .collect()
@@ -101,7 +102,8 @@ fn profile(law: &dyn SectionLaw, i: usize, clamp: f64, end: f64) -> Vec<(f64, f6
         .collect()
 }
 
-/// `(x, E·h_i/2 / E·I_y)` where leaf `i` is, on the half's grid and just inside its end.
+/// `(x, (L − x)·E·h_i/2 / E·I_y)` where leaf `i` is, on the half's grid and just inside its
+/// end: the summed stack's stress per unit eye load.
 fn stress_samples(
     law: &dyn SectionLaw,
     i: usize,
@@ -121,7 +123,7 @@ fn stress_samples(
     xs.into_iter()
         .map(|x| {
             let ei = law.section(x).ei_y;
-            (x, 0.5 * e * law.leaf(i, x).thickness / ei)
+            (x, (length - x) * 0.5 * e * law.leaf(i, x).thickness / ei)
         })
         .collect()
 }

@@ -33,6 +33,7 @@ pub mod num;
 pub mod param;
 pub mod ports;
 pub mod spring;
+pub mod stack;
 pub mod table;
 
 use thiserror::Error;

@@ -54,7 +54,7 @@ pub(super) fn build_parts(
     let mut built = Vec::with_capacity(parts.len());
     for (i, p) in parts.iter().enumerate() {
         let (path, text) = part_text(src, i, p)?;
-        let b = super::parse_nested(src.files, &path, &text, true)?;
+        let b = super::parse_nested(src.files, &path, &text, true, src.defaults)?;
         let model: &dyn crate::Model = match &b {
             Built::Spring { model, .. } => model.as_ref(),
             Built::Bogie(m) => m.as_ref(),
@@ -88,7 +88,12 @@ pub fn record_text(files: &dyn Files, path: &Path) -> Result<String, ConfigError
 
 fn inline(files: &dyn Files, path: &Path, text: &str) -> Result<String, ConfigError> {
     let file: ModelFile = from_toml(path, text)?;
-    let src = Source { path, text, files };
+    let src = Source {
+        path,
+        text,
+        files,
+        defaults: super::Defaults::default(),
+    };
     let mut doc: toml::Table = from_toml(path, text)?;
     match file.kind {
         ModelKind::Spring => return Ok(text.to_string()),

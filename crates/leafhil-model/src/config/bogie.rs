@@ -35,7 +35,7 @@ fn equalizer_leaf(src: &Source, eq: &EqualizerSpringConfig) -> Result<EqualizerL
         mut model,
         design_load,
         ..
-    } = super::parse_nested(src.files, &path, &text, true)?
+    } = super::parse_nested(src.files, &path, &text, true, src.defaults)?
     else {
         return Err(src.err(
             &format!("{key}.config"),

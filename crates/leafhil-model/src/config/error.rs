@@ -72,6 +72,28 @@ pub struct Source<'a> {
     pub text: &'a str,
     /// Where nested config files are read from.
     pub files: &'a dyn Files,
+    /// What the keys the text leaves out mean.
+    pub defaults: Defaults,
+}
+
+/// What a config's absent keys mean where that has changed over leafhil's life: today's
+/// ([`Defaults::default`]), or an older record's, so that it is rebuilt as it was made.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Defaults {
+    /// The stack of a spring that does not say (`spring.stack`).
+    pub stack: super::schema::StackKind,
+}
+
+impl Defaults {
+    /// Today's defaults.
+    pub const TODAY: Defaults = Defaults {
+        stack: super::schema::StackKind::Tied,
+    };
+    /// The defaults of records of format 3 ("leafhil loop record 3"), made before the tied
+    /// stack: a spring's stack was summed.
+    pub const RECORD_3: Defaults = Defaults {
+        stack: super::schema::StackKind::Summed,
+    };
 }
 
 impl Source<'_> {

@@ -18,7 +18,9 @@ mod spring;
 use std::path::Path;
 
 pub use bogie::PresetData;
-pub use error::{ConfigError, Files, NoFiles, Source, Spans, from_toml, locate, read_text};
+pub use error::{
+    ConfigError, Defaults, Files, NoFiles, Source, Spans, from_toml, locate, read_text,
+};
 pub use schema::*;
 
 use crate::Model;
@@ -76,8 +78,13 @@ pub use assembly::record_text;
 
 /// Reads (through `files`), parses and validates a model config file.
 pub fn load(files: &dyn Files, path: &Path) -> Result<Built, ConfigError> {
+    load_with(files, path, Defaults::default())
+}
+
+/// [`load`] with the meaning of absent keys given (an older record's, say).
+pub fn load_with(files: &dyn Files, path: &Path, defaults: Defaults) -> Result<Built, ConfigError> {
     let text = read_text(files, path)?;
-    parse(files, path, &text)
+    parse_nested(files, path, &text, false, defaults)
 }
 
 /// An assembly's parts, each built on its own (for `leafhil bench`), named by prefix; for a
@@ -89,6 +96,7 @@ pub fn load_parts(files: &dyn Files, path: &Path) -> Result<Vec<(String, Built)>
         path,
         text: &text,
         files,
+        defaults: Defaults::default(),
     };
     if file.kind != ModelKind::Assembly {
         return Ok(vec![(String::new(), parse(files, path, &text)?)]);
@@ -173,7 +181,7 @@ fn nested_text(
 /// Parses config text; `path` is used in messages (and an assembly's part files are found
 /// relative to it, read through `files`).
 pub fn parse(files: &dyn Files, path: &Path, text: &str) -> Result<Built, ConfigError> {
-    parse_nested(files, path, text, false)
+    parse_nested(files, path, text, false, Defaults::default())
 }
 
 fn parse_nested(
@@ -181,9 +189,15 @@ fn parse_nested(
     path: &Path,
     text: &str,
     in_assembly: bool,
+    defaults: Defaults,
 ) -> Result<Built, ConfigError> {
     let file: ModelFile = from_toml(path, text)?;
-    let src = Source { path, text, files };
+    let src = Source {
+        path,
+        text,
+        files,
+        defaults,
+    };
     let built = build_kind(&src, &file, in_assembly)?;
     match &file.compensation {
         None => Ok(built),

@@ -143,6 +143,30 @@ pub struct SpringConfig {
     pub rear: HalfConfig,
     /// Stiffness-based parameterization instead of per-half geometry. Default: none.
     pub stiffness: Option<StiffnessConfig>,
+    /// How the leaves share the load: `"tied"` (each leaf its own beam on its own axis, tied
+    /// to its neighbours where they touch, free to slide along them) or `"summed"` (seed 001's
+    /// one beam, the leaves' stiffnesses added). Default `"tied"`; a record made before the
+    /// tied stack (format 3) is rebuilt as `"summed"`.
+    pub stack: Option<StackKind>,
+    /// Length of the liner at a tapered lower leaf's tip, along the leaf \[mm\] (a tied stack
+    /// of parabolic leaves touches only there). Default 40.
+    #[serde(default = "default_tip_liner")]
+    pub tip_liner_mm: f64,
+}
+
+/// How the leaves of a stack share the load; see [`SpringConfig::stack`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum StackKind {
+    /// Each leaf its own beam, tied to its neighbours.
+    #[default]
+    Tied,
+    /// One beam, the leaves' stiffnesses summed (seed 001).
+    Summed,
+}
+
+fn default_tip_liner() -> f64 {
+    crate::stack::DEFAULT_LINER * 1e3
 }
 
 fn default_clamp() -> f64 {

@@ -7,7 +7,7 @@ use super::schema::*;
 use crate::beam::Leaf;
 use crate::bench::BenchSettings;
 use crate::friction::UmtriParams;
-use crate::half::{Bushing, HalfDef, SBumpDef, SectionLaw};
+use crate::half::{Bushing, HalfDef, SBumpDef, SectionLaw, Stack};
 use crate::param::{self, LeafStack, Parabolic, Profile, StackLeaf};
 use crate::spring::{EndKind, LeafSpring, SpringDef};
 use crate::table::Table;
@@ -68,6 +68,7 @@ struct HalfCommon {
     g: f64,
     clamp: f64,
     elements: usize,
+    stack: Stack,
 }
 
 /// One half of a spring from its config: length, sections (stiffness-based, leaf by leaf or
@@ -115,6 +116,7 @@ fn half_def(
             bushing: eye_bushing(src, key, h)?,
             s_bump: s_bump(src, key, h)?,
             sections,
+            stack: c.stack,
         },
         half_end(src, key, h)?,
     ))
@@ -348,6 +350,16 @@ fn half_end(src: &Source, key: &str, h: &HalfConfig) -> Result<EndKind, ConfigEr
     })
 }
 
+/// The stack as the config says, or as its defaults say where it does not.
+fn stack(src: &Source, s: &SpringConfig) -> Result<Stack, ConfigError> {
+    Ok(match s.stack.unwrap_or(src.defaults.stack) {
+        StackKind::Summed => Stack::Summed,
+        StackKind::Tied => Stack::Tied {
+            liner: src.within("spring.tip_liner_mm", s.tip_liner_mm, 1.0, 500.0)? * MM,
+        },
+    })
+}
+
 pub(super) fn build_spring(
     src: &Source,
     s: &SpringConfig,
@@ -371,6 +383,7 @@ pub(super) fn build_spring(
         g: src.within("spring.shear_modulus_mpa", s.shear_modulus_mpa, 1e2, 5e5)? * MPA,
         clamp: 0.5 * src.nonneg("spring.clamp_length_mm", s.clamp_length_mm)? * MM,
         elements,
+        stack: stack(src, s)?,
     };
     let design_load = src.nonneg("spring.design_load_n", s.design_load_n)?;
     let rig = rig.cloned().unwrap_or_default();

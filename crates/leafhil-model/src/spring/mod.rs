@@ -277,7 +277,7 @@ impl LeafSpring {
     pub fn main_leaf_stress(&self) -> (f64, f64) {
         let mut best = (0.0, 0.0);
         for i in 0..2 {
-            let (sigma, x) = self.halves[i].main_leaf_stress(self.preload[i], self.lengths[i]);
+            let (sigma, x) = self.halves[i].main_leaf_stress(self.preload[i]);
             if sigma > best.0 {
                 best = (sigma, if i == 0 { x } else { -x });
             }
@@ -305,7 +305,7 @@ impl LeafSpring {
                 .leaves
                 .iter()
                 .map(|l| {
-                    let (sigma, x) = l.peak_stress(self.preload[i], self.lengths[i]);
+                    let (sigma, x) = l.peak_stress(self.preload[i]);
                     (sigma, sign * x)
                 })
                 .collect()

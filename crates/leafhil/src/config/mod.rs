@@ -33,6 +33,11 @@ pub fn load(path: &Path) -> Result<Built, ConfigError> {
     leafhil_model::config::load(&DiskFiles, path)
 }
 
+/// [`load`] with the meaning of absent keys given: a record's of an older format.
+pub fn load_with(path: &Path, defaults: Defaults) -> Result<Built, ConfigError> {
+    leafhil_model::config::load_with(&DiskFiles, path, defaults)
+}
+
 /// Parses model config text; `path` is used in messages, and the files it names are read
 /// from disk relative to it.
 pub fn parse(path: &Path, text: &str) -> Result<Built, ConfigError> {
@@ -56,5 +61,6 @@ pub(crate) fn source<'a>(path: &'a Path, text: &'a str) -> Source<'a> {
         path,
         text,
         files: &DiskFiles,
+        defaults: Default::default(),
     }
 }

@@ -286,8 +286,16 @@ pub struct RecordOutcome {
     pub complete: bool,
 }
 
-/// `loop.csv`'s format tag in `meta.json`.
-pub const LOOP_FORMAT: &str = "leafhil loop record 3";
+/// `loop.csv`'s format tag in `meta.json`. Format 4 is format 3's files with today's config
+/// defaults (a spring's stack tied); `verify` reads both, each with its own defaults.
+pub const LOOP_FORMAT: &str = "leafhil loop record 4";
+
+/// The formats `verify` reads, and the meaning each gives the keys a record's config leaves
+/// out.
+pub const LOOP_FORMATS: [(&str, crate::config::Defaults); 2] = [
+    (LOOP_FORMAT, crate::config::Defaults::TODAY),
+    ("leafhil loop record 3", crate::config::Defaults::RECORD_3),
+];
 
 /// Starts a loop record in `dir`: `model.toml` (the config text), `loop.csv`, `meta.json`
 /// (written now with `"complete": false`, finalised by [`LoopRecordWriter::finish`] with the

@@ -17,7 +17,7 @@ mod rig;
 pub mod verify;
 
 pub use loop_record::{
-    Delivery, LOOP_FORMAT, LoopRecordWriter, LoopRecorder, RecordOutcome, start_loop,
+    Delivery, LOOP_FORMAT, LOOP_FORMATS, LoopRecordWriter, LoopRecorder, RecordOutcome, start_loop,
 };
 pub use rig::{RIG_FORMAT, RigRecorder, Side};
 pub use verify::{Killed, Mismatch, Torn, Verified, verify};

@@ -5,7 +5,8 @@ use std::path::Path;
 
 use sha2::{Digest, Sha256};
 
-use super::{LOOP_FORMAT, RecordError, hex, io};
+use super::{LOOP_FORMAT, LOOP_FORMATS, RecordError, hex, io};
+use crate::config::Defaults;
 use crate::model::{Model, Port};
 
 /// The first difference `verify` found.
@@ -78,7 +79,7 @@ pub fn verify(dir: &Path) -> Result<Verified, RecordError> {
     if finalised {
         meta.check_rows(&lp, &bytes, &text)?;
     }
-    let model = load_model(&dir.join("model.toml"))?;
+    let model = load_model(&dir.join("model.toml"), meta.defaults)?;
     let events = read_events(dir, model.as_ref(), &meta)?;
     let width = 2 + model.inputs().len() + model.outputs().len();
     let (rows, torn) = if finalised {
@@ -95,7 +96,7 @@ pub fn verify(dir: &Path) -> Result<Verified, RecordError> {
             .and_then(|l| l.split(',').next()?.parse().ok())
             .unwrap_or(0)
     };
-    let mut replay = Replay::new(model, events, first);
+    let mut replay = Replay::new(model, events, first, meta.defaults);
     let killed = |replay: &Replay| {
         (!finalised).then(|| Killed {
             last_cycle: (replay.cycles > 0).then(|| replay.expect_cycle - 1),
@@ -185,6 +186,8 @@ fn whole_rows<'a>(
 struct Meta {
     path: std::path::PathBuf,
     value: serde_json::Value,
+    /// What the record's configs leave out means, by its format.
+    defaults: Defaults,
 }
 
 impl Meta {
@@ -197,12 +200,23 @@ impl Meta {
                 line: e.line(),
                 reason: e.to_string(),
             })?;
-        let meta = Self { path, value };
-        if meta.value["format"] != LOOP_FORMAT {
-            return Err(meta.err(format!(
-                "format {}: this leafhil reads \"{LOOP_FORMAT}\"",
-                meta.value["format"]
-            )));
+        let mut meta = Self {
+            path,
+            value,
+            defaults: Defaults::TODAY,
+        };
+        match LOOP_FORMATS
+            .iter()
+            .find(|(f, _)| meta.value["format"] == *f)
+        {
+            Some(&(_, d)) => meta.defaults = d,
+            None => {
+                return Err(meta.err(format!(
+                    "format {}: this leafhil reads \"{LOOP_FORMAT}\" and older down to \"{}\"",
+                    meta.value["format"],
+                    LOOP_FORMATS[LOOP_FORMATS.len() - 1].0
+                )));
+            }
         }
         Ok(meta)
     }
@@ -291,8 +305,8 @@ impl Meta {
     }
 }
 
-fn load_model(path: &Path) -> Result<Box<dyn Model>, RecordError> {
-    Ok(crate::config::load(path)
+fn load_model(path: &Path, defaults: Defaults) -> Result<Box<dyn Model>, RecordError> {
+    Ok(crate::config::load_with(path, defaults)
         .map_err(|e| RecordError::Model(e.to_string()))?
         .into_model())
 }
@@ -333,10 +347,12 @@ struct Replay {
     cycles: u64,
     expect_cycle: u64,
     last_t: Option<u64>,
+    /// For the configs of rebuilt models.
+    defaults: Defaults,
 }
 
 impl Replay {
-    fn new(model: Box<dyn Model>, events: Vec<Event>, first: u64) -> Self {
+    fn new(model: Box<dyn Model>, events: Vec<Event>, first: u64, defaults: Defaults) -> Self {
         let (ni, no) = (model.inputs().len(), model.outputs().len());
         Self {
             model,
@@ -348,6 +364,7 @@ impl Replay {
             cycles: 0,
             expect_cycle: first,
             last_t: None,
+            defaults,
         }
     }
 
@@ -439,7 +456,7 @@ impl Replay {
                 Change::Swap { model } => {
                     // A rebuilt model took over at this cycle: the record keeps its config.
                     let mp = dir.join(format!("model_{model}.toml"));
-                    let next = load_model(&mp)?;
+                    let next = load_model(&mp, self.defaults)?;
                     let same = |a: &[Port], b: &[Port]| {
                         a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.name == y.name)
                     };
