@@ -61,7 +61,8 @@ fn parts_stepped_together_are_the_parts_stepped_alone() {
     let path = assembly_file(&dir);
     let mut a = config::load(&path).unwrap().into_model();
     assert_eq!(a.inputs().len(), 18 + 18 + 4);
-    assert_eq!(a.outputs().len(), 35 + 35 + 17);
+    // Each rig spring: 35 outputs and its twelve leaves' stresses.
+    assert_eq!(a.outputs().len(), (35 + 12) * 2 + 17);
     assert!(a.output_index("front.left.z.fz_n").is_some());
     assert!(a.output_index("rear.axle3.right.fz_n").is_some());
     assert!(a.input_index("front.right.brake.fx_n").is_some());

@@ -44,11 +44,11 @@ fn fmpy_validates_and_replays_our_fmus_bit_for_bit() {
     for fmi in ["3", "2"] {
         let f = d.s(&format!("spring{fmi}.fmu"));
         let said = fmu("config/rig_spring.toml", fmi, &f);
-        assert!(said.contains("18 inputs, 35 outputs"), "{said}");
+        assert!(said.contains("18 inputs, 47 outputs"), "{said}");
         assert_eq!(py(&["validate", &f])["problems"], 0);
         let r = py(&["replay", &f, &d.s("rec/K1/loop.csv")]);
         assert_eq!(r["rows"], 7000, "{r}");
-        assert_eq!(r["outputs"], 35, "{r}");
+        assert_eq!(r["outputs"], 47, "{r}");
         let two = py(&["two", &f]);
         assert!(
             two["a"].as_f64().unwrap() > two["b"].as_f64().unwrap(),

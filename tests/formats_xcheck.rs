@@ -213,7 +213,7 @@ fn rpc3_file_reads_our_responses_and_its_drive_file_replays_like_the_csv_trace()
     let lc = d.s("rec/K1/loop.csv");
     let out = leafhil_ok(&["export", &rec, "--format", "rpc3", "-o", &d.s("f.rsp")]);
     assert!(
-        out.contains("35 channels × 7000 samples (RPC-III float32)"),
+        out.contains("47 channels × 7000 samples (RPC-III float32)"),
         "{out}"
     );
     let names: Vec<(String, String)> =

@@ -394,3 +394,52 @@ fn table_1_springs_meet_their_rates_and_report_their_stress() {
         assert!((s - stress).abs() < 0.5, "{file}: {s} MPa");
     }
 }
+
+/// Each leaf's stress is an output of the step (issue 32, point 4): at the design position
+/// it is the bench's design-load stress of that leaf, it grows with the load the spring
+/// carries, and a record of format 3 is rebuilt without those outputs.
+#[test]
+fn each_leafs_stress_is_an_output_of_the_step() {
+    let v = bench_json("config/rig_spring.toml");
+    let mut m = config::load(Path::new("config/rig_spring.toml"))
+        .unwrap()
+        .into_model();
+    let mut input = m.default_inputs();
+    let mut output = vec![0.0; m.outputs().len()];
+    let zi = m.input_index("z.z_mm").unwrap();
+    let at = |m: &dyn leafhil::model::Model, name: &str| {
+        m.outputs().iter().position(|p| p.name == name).unwrap()
+    };
+    let mut stress = |z: f64, half: &str, leaf: usize| {
+        input[zi] = z;
+        for _ in 0..5 {
+            assert!(m.step(&input, &mut output).ok());
+        }
+        output[at(m.as_ref(), &format!("{half}.leaf{leaf}.stress_mpa"))]
+    };
+    for l in v["leaves"].as_array().unwrap() {
+        let (half, leaf) = (l["half"].as_str().unwrap(), l["leaf"].as_u64().unwrap());
+        let want = l["peak_stress_mpa"].as_f64().unwrap();
+        let got = stress(0.0, half, usize::try_from(leaf).unwrap());
+        assert!(
+            (got / want - 1.0).abs() < 1e-6,
+            "{half} leaf {leaf}: {got} vs {want}"
+        );
+    }
+    // 20 mm up adds some 9.6 kN to the 50 kN, 20 mm down takes as much away.
+    let (up, rest, down) = (
+        stress(20.0, "front", 1),
+        stress(0.0, "front", 1),
+        stress(-20.0, "front", 1),
+    );
+    assert!(up > 1.1 * rest && down < 0.9 * rest, "{down} {rest} {up}");
+    // A format-3 record's spring has no such outputs.
+    let old = config::load_with(
+        Path::new("config/rig_spring.toml"),
+        config::Defaults::RECORD_3,
+    )
+    .unwrap()
+    .into_model();
+    assert_eq!(old.outputs().len() + 12, m.outputs().len());
+    assert!(!old.outputs().iter().any(|p| p.name.contains(".leaf")));
+}

@@ -85,6 +85,7 @@ fn whole_spring_rate_is_sum_of_halves_for_symmetric_spring() {
         damper: None,
         dt: 1e-3,
         modes: [F, F, D, D, F, D],
+        leaf_stress_ports: false,
     };
     let mut s = LeafSpring::new(def).unwrap();
     let k = bench::vertical_rate(&mut s).unwrap();
@@ -320,6 +321,7 @@ fn vertical_force_depends_on_axis_modes_consistently() {
         damper: None,
         dt: 1e-3,
         modes: [F, F, D, D, F, D],
+        leaf_stress_ports: false,
     };
     let mut s = LeafSpring::new(def()).unwrap();
     let mut t: [(AxisMode, f64); 6] = [

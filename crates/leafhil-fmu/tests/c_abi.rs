@@ -140,10 +140,15 @@ fn fixture_layout(r: &Resources) -> Layout {
 #[test]
 fn the_checked_in_record_replays_bit_for_bit_through_fmi3_and_fmi2() {
     let mut r = Resources::of("record", &Path::new(FIXTURE).join("model.toml"));
-    // The fixture is a format-3 record, made when a spring's stack was summed: its config
-    // says so once it leaves the record (verify reads the format; an FMU has only the text).
+    // The fixture is a format-3 record, made when a spring's stack was summed and had no
+    // per-leaf outputs: its config says so once it leaves the record (verify reads the
+    // format; an FMU has only the text).
     let text = std::fs::read_to_string(r.0.join("model.toml")).unwrap();
-    let text = text.replacen("[spring]\n", "[spring]\nstack = \"summed\"\n", 1);
+    let text = text.replacen(
+        "[spring]\n",
+        "[spring]\nstack = \"summed\"\nleaf_stress_outputs = false\n",
+        1,
+    );
     std::fs::write(r.0.join("model.toml"), &text).unwrap();
     r.1 = leafhil_fmu::token(&text);
     let layout = fixture_layout(&r);

@@ -26,7 +26,7 @@ use nalgebra::{DMatrix, Matrix3, SMatrix, Vector3};
 use super::ModelError;
 use super::beam;
 pub use super::leaves::SectionLaw;
-use super::leaves::{self, LeafShape};
+use super::leaves::{self, LeafShape, StressSample};
 pub use super::stack::Stack;
 use super::stack::{self as tied, TiedDef};
 use super::table::Table;
@@ -129,6 +129,146 @@ pub struct HalfSpring {
     pub full: FullSystem,
     /// What the half is built from, leaf by leaf.
     pub geometry: HalfGeometry,
+    /// Each leaf's stress at the half's nodes over the reduced coordinates.
+    leaf_stress: LeafStress,
+}
+
+/// Each leaf's outer-fibre bending stress at the half's nodes, linear in the reduced
+/// coordinates about the design position plus the design load's share: σ = R p + F_N,i·s
+/// [Pa]. Linear: the axial force's second-order moment at large deflection is left out.
+///
+/// Stored for the step: R column by column, only its in-plane columns (x_b, z, c: a moment
+/// about y does not see the out-of-plane coordinates, whose columns are exact zeros), the
+/// samples leaf by leaf, and the design load's share kept until the load is retuned; so a
+/// step is three sweeps over the samples and one max per leaf over a slice.
+#[derive(Debug, Clone)]
+struct LeafStress {
+    /// R's in-plane columns, column-major: `rows` samples each [Pa per unit coordinate].
+    r: Vec<f64>,
+    /// s: each sample's stress per unit eye load [Pa/N].
+    per_load: Vec<f64>,
+    /// The eye load `base` is for \[N\], and F·s per sample \[Pa\].
+    load: f64,
+    base: Vec<f64>,
+    /// Each leaf's samples, `start..end` into the columns.
+    ranges: Vec<(usize, usize)>,
+    /// The step's σ per sample (scratch, sized at construction).
+    sigma: Vec<f64>,
+    /// How many leaves.
+    leaves: usize,
+}
+
+impl LeafStress {
+    /// From the assembled stiffness `k`, the reduction's basis `phi` and the samples over the
+    /// assembled DOFs.
+    fn new(
+        k: &DMatrix<f64>,
+        phi: &DMatrix<f64>,
+        mut samples: Vec<StressSample>,
+    ) -> Result<Self, ModelError> {
+        // A unit upward force on the eye, the pin held to it in every other direction: the
+        // design load's shape (the bushing passes it on whole).
+        let unit = unit_eye_load(k, phi)?;
+        samples.sort_by_key(|s| s.leaf);
+        let leaves = samples.iter().map(|s| s.leaf + 1).max().unwrap_or(0);
+        let rows = samples.len();
+        let mut r = vec![0.0; rows * IN_PLANE.len()];
+        let mut per_load = vec![0.0; rows];
+        for (row, s) in samples.iter().enumerate() {
+            for &(i, c) in &s.form {
+                for (col, &j) in IN_PLANE.iter().enumerate() {
+                    if j < phi.ncols() {
+                        r[col * rows + row] += c * phi[(i, j)];
+                    }
+                }
+                for &j in &OUT_OF_PLANE {
+                    if j < phi.ncols() && phi[(i, j)] != 0.0 {
+                        return Err(ModelError::Geometry(
+                            "internal: a leaf's bending stress sees an out-of-plane coordinate"
+                                .into(),
+                        ));
+                    }
+                }
+                per_load[row] += c * unit[i];
+            }
+        }
+        let ranges = (0..leaves)
+            .map(|l| {
+                let start = samples.partition_point(|s| s.leaf < l);
+                (start, samples.partition_point(|s| s.leaf <= l))
+            })
+            .collect();
+        Ok(Self {
+            r,
+            per_load,
+            load: 0.0,
+            base: vec![0.0; rows],
+            ranges,
+            sigma: vec![0.0; rows],
+            leaves,
+        })
+    }
+
+    /// Each leaf's peak |σ| \[Pa\] over its samples at reduced coordinates `p` and an eye load
+    /// `preload` \[N\], into `out[..leaves]`. No allocation.
+    fn peaks(&mut self, p: &VecR, preload: f64, out: &mut [f64]) {
+        let rows = self.sigma.len();
+        if preload.to_bits() != self.load.to_bits() {
+            self.load = preload;
+            for (b, s) in self.base.iter_mut().zip(&self.per_load) {
+                *b = preload * s;
+            }
+        }
+        self.sigma.copy_from_slice(&self.base);
+        for (col, j) in self.r.chunks_exact(rows.max(1)).zip(IN_PLANE) {
+            let pj = p[j];
+            for (o, rj) in self.sigma.iter_mut().zip(col) {
+                *o += rj * pj;
+            }
+        }
+        for (o, &(a, b)) in out.iter_mut().zip(&self.ranges) {
+            *o = self.sigma.get(a..b).map_or(0.0, peak);
+        }
+    }
+}
+
+/// The largest |x| of `xs`, in four independent lanes (a single running max is a chain of
+/// dependent comparisons as long as the slice). A plain comparison, not `f64::max`'s care for
+/// NaN: the stresses of a converged solve are finite.
+fn peak(xs: &[f64]) -> f64 {
+    let mut m = [0.0f64; 4];
+    let mut chunks = xs.chunks_exact(4);
+    for c in &mut chunks {
+        for (mk, x) in m.iter_mut().zip(c) {
+            let a = x.abs();
+            *mk = if a > *mk { a } else { *mk };
+        }
+    }
+    for (mk, x) in m.iter_mut().zip(chunks.remainder()) {
+        let a = x.abs();
+        *mk = if a > *mk { a } else { *mk };
+    }
+    m.into_iter().fold(0.0, |a, b| if b > a { b } else { a })
+}
+
+/// Every DOF under a unit vertical force on the eye, the pin's other in-plane coordinates
+/// (x_b, the S-bump's c) force-free: the in-plane block of the reduced stiffness solved, then
+/// Φ p. The out-of-plane coordinates stay at zero: a vertical force does not move them.
+fn unit_eye_load(k: &DMatrix<f64>, phi: &DMatrix<f64>) -> Result<Vec<f64>, ModelError> {
+    let kr = phi.transpose() * k * phi;
+    let idx: Vec<usize> = IN_PLANE.into_iter().filter(|&i| i < kr.nrows()).collect();
+    let block = DMatrix::from_fn(idx.len(), idx.len(), |a, b| kr[(idx[a], idx[b])]);
+    let mut f = nalgebra::DVector::<f64>::zeros(idx.len());
+    f[1] = 1.0; // z, IN_PLANE's second
+    let pb = block
+        .lu()
+        .solve(&f)
+        .ok_or_else(|| ModelError::Geometry("the half takes no vertical load".into()))?;
+    let mut p = nalgebra::DVector::<f64>::zeros(kr.nrows());
+    for (a, &i) in idx.iter().enumerate() {
+        p[i] = pb[a];
+    }
+    Ok((phi * p).iter().copied().collect())
 }
 
 /// What a half is built from, as its definition resolved it (SI): for the bench's report and
@@ -350,8 +490,8 @@ fn reduced(
     k: &DMatrix<f64>,
     h: &DMatrix<f64>,
     masters: &[usize],
-) -> Result<(MatR, MatR), ModelError> {
-    let (kr, dr) = reduce(k, h, masters)?;
+) -> Result<(MatR, MatR, DMatrix<f64>), ModelError> {
+    let (kr, dr, phi) = reduce_with_basis(k, h, masters)?;
     let mut kk = MatR::zeros();
     let mut dd = MatR::zeros();
     for i in 0..masters.len() {
@@ -370,7 +510,7 @@ fn reduced(
             }
         }
     }
-    Ok((kk, dd))
+    Ok((kk, dd, phi))
 }
 
 fn place_nodes(def: &HalfDef) -> Result<(Vec<f64>, Option<usize>), ModelError> {
@@ -429,6 +569,35 @@ struct Assembled {
     contact_dof: Option<usize>,
     nodes: Vec<f64>,
     contact_node: Option<usize>,
+    samples: Vec<StressSample>,
+}
+
+/// Each leaf's stress in the summed stack at the start of each element: the stack's moment
+/// M = −(the element's end force on θy), σ_i = M·E·(h_i/2)/E·I_y where leaf i is.
+fn summed_samples(def: &HalfDef, nodes: &[f64]) -> Vec<StressSample> {
+    let law = def.sections.as_ref();
+    let e = law.youngs_modulus();
+    let mut out = Vec::new();
+    for a in 0..nodes.len() - 1 {
+        let (xa, xb) = (nodes[a], nodes[a + 1]);
+        let ke = beam::element_stiffness(xb - xa, &|xi| law.section(xa + xi));
+        let inside = xa + 1e-9 * (xb - xa);
+        let ei = law.section(inside).ei_y;
+        // Node 0 is the clamp: its DOFs are not the system's.
+        let moment: Vec<(usize, f64)> = (0..12)
+            .filter(|&j| ke[(4, j)] != 0.0 && a + j / 6 >= 1)
+            .map(|j| (6 * (a + j / 6 - 1) + j % 6, -ke[(4, j)]))
+            .collect();
+        for leaf in 0..law.leaf_count() {
+            if law.leaf_extent(leaf) <= inside {
+                continue;
+            }
+            let f = 0.5 * e * law.leaf(leaf, inside).thickness / ei;
+            let form = moment.iter().map(|&(i, c)| (i, f * c)).collect();
+            out.push(StressSample { leaf, x: xa, form });
+        }
+    }
+    out
 }
 
 /// The half's leaves as its stack has them: one summed beam on the half's `nodes`, or each
@@ -447,6 +616,7 @@ fn assemble(
                 h,
                 end,
                 contact_dof: contact_node.map(|cn| 6 * (cn - 1) + 2),
+                samples: summed_samples(def, &nodes),
                 nodes,
                 contact_node,
             })
@@ -472,6 +642,7 @@ fn assemble(
                 contact_dof: t.contact,
                 contact_node: def.s_bump.as_ref().and_then(|s| at(s.x)),
                 nodes: t.stations,
+                samples: t.samples,
             })
         }
     }
@@ -504,12 +675,14 @@ impl HalfSpring {
             contact_dof,
             nodes,
             contact_node,
+            samples,
         } = assemble(&def, nodes, contact_node, &mut geometry.leaves)?;
         let (k, h, mut masters) = attach_pin(k, h, &def, end);
         if let Some(c) = contact_dof {
             masters.push(c);
         }
-        let (kk, dd) = reduced(&k, &h, &masters)?;
+        let (kk, dd, phi) = reduced(&k, &h, &masters)?;
+        let leaf_stress = LeafStress::new(&k, &phi, samples)?;
         Ok(Self {
             k: kk,
             d: dd,
@@ -522,6 +695,7 @@ impl HalfSpring {
             predictor: None,
             full: FullSystem { k, h, masters },
             geometry,
+            leaf_stress,
         })
     }
 
@@ -533,6 +707,18 @@ impl HalfSpring {
             .leaves
             .first()
             .map_or((0.0, 0.0), |l| l.peak_stress(eye_load))
+    }
+
+    /// How many leaves the per-leaf stresses cover.
+    pub fn leaf_count(&self) -> usize {
+        self.leaf_stress.leaves
+    }
+
+    /// Each leaf's peak outer-fibre bending stress \[Pa\] over the half's nodes at the last
+    /// converged solve with the eye load `preload` \[N\] of the design position on top, into
+    /// `out` (one per leaf, main leaf first). Never allocates.
+    pub fn leaf_stresses_now(&mut self, preload: f64, out: &mut [f64]) {
+        self.leaf_stress.peaks(&self.last_p, preload, out);
     }
 
     /// Back to the state right after construction.
@@ -836,6 +1022,18 @@ pub fn reduce(
     h: &DMatrix<f64>,
     masters: &[usize],
 ) -> Result<(DMatrix<f64>, DMatrix<f64>), ModelError> {
+    reduce_with_basis(k, h, masters).map(|(kr, dr, _)| (kr, dr))
+}
+
+/// The reduced stiffness, the reduced shortening form and the reduction's basis Φ.
+type Reduction = (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>);
+
+/// [`reduce`], and the reduction's basis Φ (every DOF for a unit value of each master).
+fn reduce_with_basis(
+    k: &DMatrix<f64>,
+    h: &DMatrix<f64>,
+    masters: &[usize],
+) -> Result<Reduction, ModelError> {
     let n = k.nrows();
     let slaves: Vec<usize> = (0..n).filter(|i| !masters.contains(i)).collect();
     let (nm, ns) = (masters.len(), slaves.len());
@@ -864,5 +1062,5 @@ pub fn reduce(
     // Symmetrise away round-off so the tangent stays exactly symmetric.
     let kr = (&kr + kr.transpose()) * 0.5;
     let dr = (&dr + dr.transpose()) * 0.5;
-    Ok((kr, dr))
+    Ok((kr, dr, phi))
 }

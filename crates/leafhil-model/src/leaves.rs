@@ -30,6 +30,18 @@ pub trait SectionLaw {
     fn shear_modulus(&self) -> f64;
 }
 
+/// One leaf's outer-fibre bending stress at one place as a linear form of a half's DOFs, built
+/// at construction for the step's per-leaf stress outputs: σ = Σ c·q over `(dof, c)`.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct StressSample {
+    /// Leaf index, 0 the main leaf.
+    pub leaf: usize,
+    /// Where, from the seat centre \[m\].
+    pub x: f64,
+    /// `(DOF of the half's assembled system, coefficient [Pa per unit DOF])`.
+    pub form: Vec<(usize, f64)>,
+}
+
 /// Points per leaf at which its thickness is reported (besides the seat centre, the clamp
 /// edge and every breakpoint).
 const SHAPE_SAMPLES: usize = 64;

@@ -29,7 +29,7 @@ use nalgebra::{DMatrix, DVector, SMatrix};
 
 use super::ModelError;
 use super::beam::{self, Leaf, Section};
-use super::leaves::SectionLaw;
+use super::leaves::{SectionLaw, StressSample};
 
 /// How the leaves of a half share its load.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -88,6 +88,8 @@ pub(crate) struct TiedSystem {
     pub stations: Vec<f64>,
     /// Each leaf's bending stress per unit vertical eye load, `(x [m], σ/F [Pa/N])`.
     pub stress_per_load: Vec<Vec<(f64, f64)>>,
+    /// Each leaf's stress at each of the half's nodes it reaches past, over the DOFs.
+    pub samples: Vec<StressSample>,
 }
 
 /// What the tied assembly needs of a half.
@@ -322,6 +324,7 @@ fn assemble_with(d: &TiedDef, ext: &[f64], count: usize) -> Result<TiedSystem, M
         .map(|(x, above)| contact_dof(&n, &xs, &ext, x, above))
         .transpose()?;
     let stress_per_load = stresses(d, &n, &xs, &k, end)?;
+    let samples = samples(d, &n, &xs);
     Ok(TiedSystem {
         k,
         h,
@@ -329,7 +332,39 @@ fn assemble_with(d: &TiedDef, ext: &[f64], count: usize) -> Result<TiedSystem, M
         contact,
         stations: xs,
         stress_per_load,
+        samples,
     })
+}
+
+/// Each leaf's outer-fibre stress at the start of its element at each of the half's nodes,
+/// σ = 6 M / (b h²) with M = −(the element's end force on θy), over the independent DOFs. The
+/// eye's offset does not enter: a moment about y sees only w and θy.
+fn samples(d: &TiedDef, n: &Numbering, xs: &[f64]) -> Vec<StressSample> {
+    let mut out = Vec::new();
+    for (leaf, nodes) in n.nodes.iter().enumerate() {
+        for &x in d.nodes {
+            let Some(s) = xs.iter().position(|&p| (p - x).abs() < 1e-9) else {
+                continue;
+            };
+            if s + 1 >= nodes.len() {
+                continue;
+            }
+            let ke = element(d, leaf, xs[s], xs[s + 1]);
+            let l = d.law.leaf(leaf, xs[s] + 1e-9 * (xs[s + 1] - xs[s]));
+            let factor = -6.0 / (l.width * l.thickness * l.thickness);
+            let dofs = element_dofs(n, leaf, s);
+            let form = (0..12)
+                .filter(|&j| ke[(TY, j)] != 0.0)
+                .flat_map(|j| {
+                    dofs[j]
+                        .iter()
+                        .map(move |&(i, c)| (i, factor * ke[(TY, j)] * c))
+                })
+                .collect();
+            out.push(StressSample { leaf, x, form });
+        }
+    }
+    out
 }
 
 fn single_dof(c: &Combo) -> Result<usize, ModelError> {

@@ -77,22 +77,32 @@ pub struct Source<'a> {
 }
 
 /// What a config's absent keys mean where that has changed over leafhil's life: today's
-/// ([`Defaults::default`]), or an older record's, so that it is rebuilt as it was made.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+/// ([`Defaults::TODAY`]), or an older record's, so that it is rebuilt as it was made.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Defaults {
     /// The stack of a spring that does not say (`spring.stack`).
     pub stack: super::schema::StackKind,
+    /// Whether a spring has per-leaf stress outputs (`spring.leaf_stress_outputs`).
+    pub leaf_stress_outputs: bool,
+}
+
+impl Default for Defaults {
+    fn default() -> Self {
+        Self::TODAY
+    }
 }
 
 impl Defaults {
     /// Today's defaults.
     pub const TODAY: Defaults = Defaults {
         stack: super::schema::StackKind::Tied,
+        leaf_stress_outputs: true,
     };
     /// The defaults of records of format 3 ("leafhil loop record 3"), made before the tied
-    /// stack: a spring's stack was summed.
+    /// stack: a spring's stack was summed and had no per-leaf outputs.
     pub const RECORD_3: Defaults = Defaults {
         stack: super::schema::StackKind::Summed,
+        leaf_stress_outputs: false,
     };
 }
 

@@ -152,6 +152,10 @@ pub struct SpringConfig {
     /// of parabolic leaves touches only there). Default 40.
     #[serde(default = "default_tip_liner")]
     pub tip_liner_mm: f64,
+    /// Each leaf's peak bending stress as an output port (`front.leaf1.stress_mpa`, … in
+    /// MPa), for the record, the console, XCP and the FMU. Default `true`; a record of format
+    /// 3 is rebuilt without them.
+    pub leaf_stress_outputs: Option<bool>,
 }
 
 /// How the leaves of a stack share the load; see [`SpringConfig::stack`].

@@ -417,6 +417,9 @@ pub(super) fn build_spring(
             damper: dp.clone(),
             dt,
             modes,
+            leaf_stress_ports: s
+                .leaf_stress_outputs
+                .unwrap_or(src.defaults.leaf_stress_outputs),
         })
         .map_err(|e| src.model("spring", e))
     };

@@ -74,6 +74,8 @@ pub struct SpringDef {
     pub dt: f64,
     /// Axis modes used before the rig says otherwise.
     pub modes: [AxisMode; 6],
+    /// Each leaf's peak bending stress as an output port (`front.leaf1.stress_mpa`, …).
+    pub leaf_stress_ports: bool,
 }
 
 /// The ports of one rig axis, as indices into [`inp`] and [`out`], and the scale from its
@@ -161,6 +163,10 @@ pub struct SpringState {
     pub shackle_residual: [f64; 2],
 }
 
+/// The per-leaf stress port's doc.
+const LEAF_STRESS_DOC: &str = "peak outer-fibre bending stress of the leaf over the nodes of \
+     its half (linear about the design position, the design load included)";
+
 /// The massless leaf spring of seed 001 on its test rig: two reduced halves, the eyes (fixed or shackled), six rig axes each displacement- or force-driven, friction and damper on the vertical axis.
 pub struct LeafSpring {
     halves: [HalfSpring; 2],
@@ -189,6 +195,8 @@ pub struct LeafSpring {
     f_rest: Vector6<f64>,
     inputs: Vec<Port>,
     outputs: Vec<Port>,
+    /// How many per-leaf stress outputs each half has after the table's (0: none).
+    leaf_ports: [usize; 2],
     /// Eye-to-seat length of each half \[m\].
     pub lengths: [f64; 2],
     dt: f64,
@@ -222,7 +230,20 @@ impl LeafSpring {
         for (a, mode) in AXES.iter().zip(def.modes) {
             inputs[a.mode].default = mode.code();
         }
-        let outputs = Port::from_table(&out::TABLE, Direction::Output);
+        let mut outputs = Port::from_table(&out::TABLE, Direction::Output);
+        let mut leaf_ports = [0; 2];
+        if def.leaf_stress_ports {
+            for (i, half) in [&front, &rear].into_iter().enumerate() {
+                leaf_ports[i] = half.leaf_count();
+                outputs.extend((1..=half.leaf_count()).map(|k| Port {
+                    name: format!("{}.leaf{k}.stress_mpa", ["front", "rear"][i]),
+                    unit: "MPa",
+                    direction: Direction::Output,
+                    default: 0.0,
+                    doc: LEAF_STRESS_DOC,
+                }));
+            }
+        }
         let maps = Maps::new([lf, lr], radii, def.brake_lever)?;
         Ok(Self {
             halves: [front, rear],
@@ -241,6 +262,7 @@ impl LeafSpring {
             f_rest: Vector6::new(0.0, 0.0, def.design_load, 0.0, 0.0, 0.0),
             inputs,
             outputs,
+            leaf_ports,
             lengths: [lf, lr],
             dt: def.dt,
             continuations: 0,

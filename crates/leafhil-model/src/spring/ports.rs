@@ -151,7 +151,27 @@ impl LeafSpring {
         Some(t)
     }
 
-    fn write_outputs(st: &SpringState, o: &mut [f64]) {
+    /// Each leaf's stress after the table's outputs, front half then rear, in MPa: from each
+    /// half's last solve, which is the committed state's.
+    fn write_leaf_stresses(&mut self, o: &mut [f64]) {
+        let mut at = out::COUNT;
+        for i in 0..2 {
+            let n = self.leaf_ports[i];
+            if n == 0 {
+                continue;
+            }
+            if let Some(slot) = o.get_mut(at..at + n) {
+                self.halves[i].leaf_stresses_now(self.preload[i], slot);
+                for s in slot.iter_mut() {
+                    *s /= 1e6;
+                }
+            }
+            at += n;
+        }
+    }
+
+    /// The table's outputs: a fixed-size array, so no write needs a bounds check.
+    fn write_outputs(st: &SpringState, o: &mut [f64; out::COUNT]) {
         for (k, a) in AXES.iter().enumerate() {
             // Divided, not multiplied by 1000: a command of 20.26 mm then echoes as 20.26, not
             // 20.260000000000005.
@@ -188,7 +208,7 @@ impl Model for LeafSpring {
         &self.outputs
     }
     fn step(&mut self, input: &[f64], output: &mut [f64]) -> StepStatus {
-        if input.len() != inp::COUNT || output.len() != out::COUNT {
+        if input.len() != inp::COUNT || output.len() != self.outputs.len() {
             return StepStatus {
                 invalid_input: true,
                 ..StepStatus::default()
@@ -200,16 +220,26 @@ impl Model for LeafSpring {
                 ..StepStatus::default()
             };
         };
+        let table = output.split_at_mut_checked(out::COUNT).map(|(t, _)| t);
+        let Some(Ok(table)) = table.map(<&mut [f64; out::COUNT]>::try_from) else {
+            return StepStatus {
+                invalid_input: true,
+                ..StepStatus::default()
+            };
+        };
         let written = self.solve_then(&targets, true, |st| {
-            Self::write_outputs(st, output);
+            Self::write_outputs(st, table);
             st.iterations
         });
         match written {
-            Some(iterations) => StepStatus {
-                converged: true,
-                iterations,
-                invalid_input: false,
-            },
+            Some(iterations) => {
+                self.write_leaf_stresses(output);
+                StepStatus {
+                    converged: true,
+                    iterations,
+                    invalid_input: false,
+                }
+            }
             None => {
                 output[out::CONVERGED] = 0.0;
                 StepStatus {
