@@ -159,14 +159,19 @@ fn bench_reports_a_bad_config_without_panicking() {
     assert!(!err.contains("panicked"), "{err}");
 }
 
+/// The shipped rig spring, its default inputs and an output buffer.
+fn rig_spring() -> (Box<dyn leafhil::model::Model>, Vec<f64>, Vec<f64>) {
+    let m = config::load(Path::new("config/rig_spring.toml"))
+        .unwrap()
+        .into_model();
+    let (input, output) = (m.default_inputs(), vec![0.0; m.outputs().len()]);
+    (m, input, output)
+}
+
 #[test]
 fn same_inputs_give_bit_identical_outputs() {
     let run = || {
-        let mut m = config::load(Path::new("config/rig_spring.toml"))
-            .unwrap()
-            .into_model();
-        let mut input = m.default_inputs();
-        let mut output = vec![0.0; m.outputs().len()];
+        let (mut m, mut input, mut output) = rig_spring();
         let zi = m.input_index("z.z_mm").unwrap();
         let bi = m.input_index("brake.fx_n").unwrap();
         let mut trace = Vec::new();
@@ -184,11 +189,7 @@ fn same_inputs_give_bit_identical_outputs() {
 
 #[test]
 fn invalid_input_is_reported_and_holds_the_outputs() {
-    let mut m = config::load(Path::new("config/rig_spring.toml"))
-        .unwrap()
-        .into_model();
-    let mut input = m.default_inputs();
-    let mut output = vec![0.0; m.outputs().len()];
+    let (mut m, mut input, mut output) = rig_spring();
     let zi = m.input_index("z.z_mm").unwrap();
     input[zi] = 10.0;
     assert!(m.step(&input, &mut output).ok());
@@ -401,11 +402,7 @@ fn table_1_springs_meet_their_rates_and_report_their_stress() {
 #[test]
 fn each_leafs_stress_is_an_output_of_the_step() {
     let v = bench_json("config/rig_spring.toml");
-    let mut m = config::load(Path::new("config/rig_spring.toml"))
-        .unwrap()
-        .into_model();
-    let mut input = m.default_inputs();
-    let mut output = vec![0.0; m.outputs().len()];
+    let (mut m, mut input, mut output) = rig_spring();
     let zi = m.input_index("z.z_mm").unwrap();
     let at = |m: &dyn leafhil::model::Model, name: &str| {
         m.outputs().iter().position(|p| p.name == name).unwrap()

@@ -60,7 +60,7 @@ import time
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BOUNDS = {"vertical": 0.03, "windup": 0.03, "lateral": 0.10, "torsional": 0.10}
 STRESS_BOUND = 0.10
-# The tip liner between tapered leaves: its length along the leaf [mm].
+# The tip liner between tapered leaves: its length along the leaf [mm], unless the bench says.
 LINER_MM = 40.0
 RATES = [
     # name, bench key, unit scale from the deck's (N, mm) to the bench's SI
@@ -120,6 +120,7 @@ class Mesh:
         self.faces = {}  # (half, leaf, "top" | "bottom"): {(station, iw): node}
         self.stations = {}  # (half, leaf): x of each station [mm]
         self.liners = False
+        self.liner = LINER_MM
 
     def node(self, x, y, z):
         self.nodes.append((x, y, z))
@@ -152,6 +153,8 @@ def mesh_spring(rep, dx, nt, nw):
             for l in leaves
         )
         m.liners = tapered
+        # The massless model's own liner where it has one (a tied stack), else the default.
+        m.liner = c.get("tip_liner_mm") or LINER_MM
         hc = [interp(l["profile_mm"], clamp)[1] for l in leaves]
 
         def top(k, x):
@@ -328,7 +331,7 @@ def sliding_ties(m, dofs):
         for (ix, iw), n in top.items():
             # Tapered leaves meet only through the liner at the lower leaf's tip; never where
             # the leaf above is the main leaf's end (that moves with the eye).
-            if m.liners and (xs[ix] < xs[-1] - LINER_MM or (k == 2 and ix == len(xs_above) - 1)):
+            if m.liners and (xs[ix] < xs[-1] - m.liner or (k == 2 and ix == len(xs_above) - 1)):
                 continue
             if ix > 0 and (ix, iw) in above:
                 for d in dofs:
