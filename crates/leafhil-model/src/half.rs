@@ -109,7 +109,7 @@ pub struct HalfSpring {
     pub k: MatR,
     /// Shortening form: Δ = ½ pᵀ D p [1/m].
     pub d: MatR,
-    /// Node positions from the seat centre \[m\], clamp root first.
+    /// Node positions from the seat centre \[m\], clamp root first (a tied stack's stations).
     pub nodes: Vec<f64>,
     /// Index of the S-bump node, if any.
     pub contact_node: Option<usize>,

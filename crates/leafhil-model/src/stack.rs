@@ -13,13 +13,17 @@
 //! free to slide along the leaf (no shear between them), held side to side along their centre
 //! line. Where leaf k touches the leaf above it, its deflection w, its twist θx and its slope
 //! θy are the upper leaf's, and its lateral displacement is the upper leaf's as one rigid
-//! section: v_k = v_(k−1) + c·θx, c the distance of their axes (the two half-thicknesses at the
-//! clamp, tapered leaves being flat and the liner rigid across the gap between them). So a stack twisted about its
-//! length bends its leaves sideways about one another (the box a tied stack is), and a side
-//! force on the main leaf twists the stack below it. Leaves of one thickness touch wherever
-//! both are; tapered leaves touch only through a liner at each lower leaf's tip. Every leaf
-//! slides along x at its end too, a wrapper included: tied there along x, a wrapper and the
-//! main leaf would bend as one section (the referee's vertical rate 75 % above, which no
+//! section: v_k = v_(k−1) + c·θx, c the distance of their axes (the two half-thicknesses at
+//! the clamp: tapered leaves are flat, the liner rigid across the gap between them). So a
+//! stack twisted about its length bends its leaves sideways about one another (the box a tied
+//! stack is), and a side force on the main leaf twists the stack below it.
+//!
+//! Leaves of one thickness touch wherever both are; tapered leaves touch only through a liner
+//! at each lower leaf's tip. The liner reaches the main leaf's end, where the referee's cannot
+//! (its end face is the eye's rigid body): left free there, a beam's last few millimetres of
+//! thin main leaf would twist as a strip, where the solid's short, wide end hardly twists.
+//! Every leaf slides along x at its end too, a wrapper included: tied there, a wrapper and the
+//! main leaf would bend as one section (the vertical rate 75 % above the referee's, which no
 //! wrapped spring shows: its wrap has clearance), so the eye's force goes through the main
 //! leaf alone.
 //!
@@ -94,10 +98,15 @@ pub(crate) struct TiedSystem {
 
 /// What the tied assembly needs of a half.
 pub(crate) struct TiedDef<'a> {
+    /// The leaves' sections, leaf by leaf.
     pub law: &'a dyn SectionLaw,
+    /// The clamp edge from the seat centre \[m\].
     pub clamp: f64,
+    /// Seat centre to eye \[m\].
     pub length: f64,
+    /// The eye's centre above the main leaf's axis \[m\].
     pub eye_radius: f64,
+    /// A tapered lower leaf's tip liner, along the leaf \[m\].
     pub liner: f64,
     /// The half's own nodes (the clamp edge, leaf ends, the S-bump) \[m\].
     pub nodes: &'a [f64],
