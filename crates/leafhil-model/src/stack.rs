@@ -59,9 +59,9 @@ impl Default for Stack {
     }
 }
 
-/// Stations per half at least (the half's nodes, each leaf's end and its liner besides): the
-/// side ties hold at stations, so their spacing sets how closely a tied stack's twist is
-/// followed; 24 settles the referee's rates within 0.3 % of 96 (a test holds it).
+/// Stations per half at least where leaves lie face on face (the half's nodes and each leaf's
+/// end besides): the side ties hold at stations, so their spacing sets how closely a tied
+/// stack's twist is followed; 24 settles the rates within 0.3 % of 96 (a test holds it).
 pub const STATIONS: usize = 24;
 
 /// Stations along a tip liner besides the tip (the referee's 10 mm mesh has four on 40 mm).
@@ -138,9 +138,11 @@ fn tapered(d: &TiedDef, ext: &[f64]) -> bool {
     })
 }
 
-/// The stations: the half's nodes, each leaf's end, a tapered leaf's liner, then every
-/// interval split evenly until none is longer than the half's flexible part over
-/// [`STATIONS`].
+/// The stations: the half's nodes, each leaf's end, a tapered leaf's liner; where leaves lie
+/// face on face, every interval then split evenly until none is longer than the half's
+/// flexible part over [`STATIONS`] (their side ties hold at stations). Tapered leaves are
+/// free between the clamp and their liners, and an element with the exact flexibility of its
+/// section needs no node between its ends: splitting them would only cost.
 fn stations(d: &TiedDef, ext: &[f64], liners: bool, count: usize) -> Vec<f64> {
     let mut pts: Vec<f64> = d.nodes.to_vec();
     for (k, &end) in ext.iter().enumerate() {
@@ -154,6 +156,9 @@ fn stations(d: &TiedDef, ext: &[f64], liners: bool, count: usize) -> Vec<f64> {
     pts.retain(|&x| x >= d.clamp - 1e-12 && x <= d.length + 1e-12);
     pts.sort_by(f64::total_cmp);
     pts.dedup_by(|a, b| (*a - *b).abs() < 1e-9);
+    if liners {
+        return pts;
+    }
     let most = (d.length - d.clamp) / count as f64;
     let mut out = vec![pts[0]];
     for w in pts.windows(2) {
@@ -548,7 +553,20 @@ mod tests {
     }
 
     #[test]
-    fn parabolic_leaves_share_their_tips_load_and_settle_with_the_stations() {
+    fn a_stepped_stack_settles_with_the_stations() {
+        let law = stack(&[(0.015, 0.76), (0.015, 0.62), (0.012, 0.45)]);
+        let (kc, kf) = (
+            end_stiffness(&build(&law, STATIONS)),
+            end_stiffness(&build(&law, 4 * STATIONS)),
+        );
+        for dof in [V, W, TX] {
+            let r = kc[(dof, dof)] / kf[(dof, dof)] - 1.0;
+            assert!(r.abs() < 3e-3, "dof {dof}: {r}");
+        }
+    }
+
+    #[test]
+    fn parabolic_leaves_share_their_tips_load_whatever_the_stations() {
         let law = Parabolic {
             length: 0.76,
             clamp: 0.09,
@@ -561,13 +579,10 @@ mod tests {
             e: E,
             g: G,
         };
+        // Apart between the clamp and their liners, tapered leaves need no stations there.
         let coarse = build(&law, STATIONS);
         let fine = build(&law, 4 * STATIONS);
-        let (kc, kf) = (end_stiffness(&coarse), end_stiffness(&fine));
-        for dof in [V, W, TX] {
-            let r = kc[(dof, dof)] / kf[(dof, dof)] - 1.0;
-            assert!(r.abs() < 3e-3, "dof {dof}: {r}");
-        }
+        assert_eq!(coarse.stations, fine.stations);
         // Three equal leaves tied at their tips: each takes a third of the clamp's moment.
         let at_clamp: Vec<f64> = coarse
             .stress_per_load
