@@ -154,21 +154,16 @@ struct LeafStress {
     ranges: Vec<(usize, usize)>,
     /// The step's σ per sample (scratch, sized at construction).
     sigma: Vec<f64>,
-    /// How many leaves.
-    leaves: usize,
 }
 
 impl LeafStress {
-    /// From the assembled stiffness `k`, the reduction's basis `phi` and the samples over the
-    /// assembled DOFs.
+    /// From the reduction's basis `phi`, the assembled DOFs under a unit eye load `unit` and
+    /// the samples over the assembled DOFs.
     fn new(
-        k: &DMatrix<f64>,
         phi: &DMatrix<f64>,
+        unit: &[f64],
         mut samples: Vec<StressSample>,
     ) -> Result<Self, ModelError> {
-        // A unit upward force on the eye, the pin held to it in every other direction: the
-        // design load's shape (the bushing passes it on whole).
-        let unit = unit_eye_load(k, phi)?;
         samples.sort_by_key(|s| s.leaf);
         let leaves = samples.iter().map(|s| s.leaf + 1).max().unwrap_or(0);
         let rows = samples.len();
@@ -189,8 +184,8 @@ impl LeafStress {
                         ));
                     }
                 }
-                per_load[row] += c * unit[i];
             }
+            per_load[row] = s.eval(unit);
         }
         let ranges = (0..leaves)
             .map(|l| {
@@ -205,7 +200,6 @@ impl LeafStress {
             base: vec![0.0; rows],
             ranges,
             sigma: vec![0.0; rows],
-            leaves,
         })
     }
 
@@ -251,12 +245,12 @@ fn peak(xs: &[f64]) -> f64 {
     m.into_iter().fold(0.0, |a, b| if b > a { b } else { a })
 }
 
-/// Every DOF under a unit vertical force on the eye, the pin's other in-plane coordinates
-/// (x_b, the S-bump's c) force-free: the in-plane block of the reduced stiffness solved, then
-/// Φ p. The out-of-plane coordinates stay at zero: a vertical force does not move them.
-fn unit_eye_load(k: &DMatrix<f64>, phi: &DMatrix<f64>) -> Result<Vec<f64>, ModelError> {
-    let kr = phi.transpose() * k * phi;
-    let idx: Vec<usize> = IN_PLANE.into_iter().filter(|&i| i < kr.nrows()).collect();
+/// Every assembled DOF under a unit vertical force on the eye, the pin's other in-plane
+/// coordinates (x_b, the S-bump's c) force-free: the in-plane block of the reduced stiffness
+/// `kr` solved, then Φ p. The out-of-plane coordinates stay at zero: a vertical force does not
+/// move them. (A unit upward force, the design load's shape: the bushing passes it on whole.)
+fn unit_eye_load(kr: &MatR, phi: &DMatrix<f64>) -> Result<Vec<f64>, ModelError> {
+    let idx: Vec<usize> = IN_PLANE.into_iter().filter(|&i| i < phi.ncols()).collect();
     let block = DMatrix::from_fn(idx.len(), idx.len(), |a, b| kr[(idx[a], idx[b])]);
     let mut f = nalgebra::DVector::<f64>::zeros(idx.len());
     f[1] = 1.0; // z, IN_PLANE's second
@@ -264,7 +258,7 @@ fn unit_eye_load(k: &DMatrix<f64>, phi: &DMatrix<f64>) -> Result<Vec<f64>, Model
         .lu()
         .solve(&f)
         .ok_or_else(|| ModelError::Geometry("the half takes no vertical load".into()))?;
-    let mut p = nalgebra::DVector::<f64>::zeros(kr.nrows());
+    let mut p = nalgebra::DVector::<f64>::zeros(phi.ncols());
     for (a, &i) in idx.iter().enumerate() {
         p[i] = pb[a];
     }
@@ -569,7 +563,11 @@ struct Assembled {
     contact_dof: Option<usize>,
     nodes: Vec<f64>,
     contact_node: Option<usize>,
+    /// Each leaf's stress at the half's nodes (the step's outputs).
     samples: Vec<StressSample>,
+    /// A tied stack's stress along each leaf (the bench's), over the DOFs; a summed stack's
+    /// comes from the statics (`leaves`).
+    profile: Option<Vec<StressSample>>,
 }
 
 /// Each leaf's stress in the summed stack at the start of each element: the stack's moment
@@ -601,12 +599,11 @@ fn summed_samples(def: &HalfDef, nodes: &[f64]) -> Vec<StressSample> {
 }
 
 /// The half's leaves as its stack has them: one summed beam on the half's `nodes`, or each
-/// leaf its own beam (which also gives each leaf's stress per unit load to `leaves`).
+/// leaf its own beam.
 fn assemble(
     def: &HalfDef,
     nodes: Vec<f64>,
     contact_node: Option<usize>,
-    leaves: &mut [LeafShape],
 ) -> Result<Assembled, ModelError> {
     match def.stack {
         Stack::Summed => {
@@ -617,6 +614,7 @@ fn assemble(
                 end,
                 contact_dof: contact_node.map(|cn| 6 * (cn - 1) + 2),
                 samples: summed_samples(def, &nodes),
+                profile: None,
                 nodes,
                 contact_node,
             })
@@ -631,9 +629,6 @@ fn assemble(
                 nodes: &nodes,
                 s_bump: def.s_bump.as_ref().map(|s| (s.x, s.direction > 0.0)),
             })?;
-            for (leaf, s) in leaves.iter_mut().zip(t.stress_per_load) {
-                leaf.stress_per_load = s;
-            }
             let at = |x: f64| t.stations.iter().position(|&p| (p - x).abs() < 1e-9);
             Ok(Assembled {
                 k: t.k,
@@ -643,6 +638,7 @@ fn assemble(
                 contact_node: def.s_bump.as_ref().and_then(|s| at(s.x)),
                 nodes: t.stations,
                 samples: t.samples,
+                profile: Some(t.profile),
             })
         }
     }
@@ -676,13 +672,26 @@ impl HalfSpring {
             nodes,
             contact_node,
             samples,
-        } = assemble(&def, nodes, contact_node, &mut geometry.leaves)?;
+            profile,
+        } = assemble(&def, nodes, contact_node)?;
         let (k, h, mut masters) = attach_pin(k, h, &def, end);
         if let Some(c) = contact_dof {
             masters.push(c);
         }
         let (kk, dd, phi) = reduced(&k, &h, &masters)?;
-        let leaf_stress = LeafStress::new(&k, &phi, samples)?;
+        let unit = unit_eye_load(&kk, &phi)?;
+        if let Some(profile) = profile {
+            // A tied stack's leaves carry their own moments, not the summed statics.
+            for leaf in &mut geometry.leaves {
+                leaf.stress_per_load.clear();
+            }
+            for sample in profile {
+                if let Some(leaf) = geometry.leaves.get_mut(sample.leaf) {
+                    leaf.stress_per_load.push((sample.x, sample.eval(&unit)));
+                }
+            }
+        }
+        let leaf_stress = LeafStress::new(&phi, &unit, samples)?;
         Ok(Self {
             k: kk,
             d: dd,
@@ -699,19 +708,9 @@ impl HalfSpring {
         })
     }
 
-    /// The main leaf's peak outer-fibre bending stress \[Pa\] and where it is [m from the seat
-    /// centre] for a vertical load `eye_load` \[N\] on the flat half — the design position,
-    /// where the beam is straight and the moment is the cantilever's F·(L − x).
-    pub fn main_leaf_stress(&self, eye_load: f64) -> (f64, f64) {
-        self.geometry
-            .leaves
-            .first()
-            .map_or((0.0, 0.0), |l| l.peak_stress(eye_load))
-    }
-
     /// How many leaves the per-leaf stresses cover.
     pub fn leaf_count(&self) -> usize {
-        self.leaf_stress.leaves
+        self.leaf_stress.ranges.len()
     }
 
     /// Each leaf's peak outer-fibre bending stress \[Pa\] over the half's nodes at the last

@@ -42,6 +42,16 @@ pub(crate) struct StressSample {
     pub form: Vec<(usize, f64)>,
 }
 
+impl StressSample {
+    /// σ \[Pa\] at the assembled DOFs `q`.
+    pub fn eval(&self, q: &[f64]) -> f64 {
+        self.form
+            .iter()
+            .map(|&(i, c)| c * q.get(i).copied().unwrap_or(0.0))
+            .sum()
+    }
+}
+
 /// Points per leaf at which its thickness is reported (besides the seat centre, the clamp
 /// edge and every breakpoint).
 const SHAPE_SAMPLES: usize = 64;

@@ -5,8 +5,7 @@
 //! Owns the tied stack's assembly at construction: the stations along the half, which leaf
 //! touches which where, each leaf's node as a combination of the system's independent degrees
 //! of freedom, the element matrices scattered through those combinations, the eye's offset,
-//! and each leaf's bending stress per unit eye load from a static solve of the assembled
-//! system. The half condenses the result onto the same reduced coordinates as the summed
+//! and each leaf's bending stress as a linear form of those DOFs. The half condenses the result onto the same reduced coordinates as the summed
 //! stack, so the step never knows which stack it runs and costs the same.
 //!
 //! What "tied" means, the referee's interface: neighbouring leaves are pressed together and
@@ -29,7 +28,7 @@
 //!
 //! Runs at construction only; it may allocate, it never sees a clock or a bus.
 
-use nalgebra::{DMatrix, DVector, SMatrix};
+use nalgebra::{DMatrix, SMatrix};
 
 use super::ModelError;
 use super::beam::{self, Leaf, Section};
@@ -90,9 +89,10 @@ pub(crate) struct TiedSystem {
     pub contact: Option<usize>,
     /// Stations from the seat centre \[m\], the clamp edge first.
     pub stations: Vec<f64>,
-    /// Each leaf's bending stress per unit vertical eye load, `(x [m], σ/F [Pa/N])`.
-    pub stress_per_load: Vec<Vec<(f64, f64)>>,
-    /// Each leaf's stress at each of the half's nodes it reaches past, over the DOFs.
+    /// Each leaf's stress along its length over the DOFs, main leaf first (for the bench).
+    pub profile: Vec<StressSample>,
+    /// Each leaf's stress at each of the half's nodes it reaches past, over the DOFs (for
+    /// the step).
     pub samples: Vec<StressSample>,
 }
 
@@ -306,10 +306,9 @@ pub(crate) fn assemble(d: &TiedDef) -> Result<TiedSystem, ModelError> {
 }
 
 fn assemble_with(d: &TiedDef, ext: &[f64], count: usize) -> Result<TiedSystem, ModelError> {
-    let ext = ext.to_vec();
-    let liner = tapered(d, &ext).then_some(d.liner);
-    let xs = stations(d, &ext, liner.is_some(), count);
-    let n = number(d, &xs, &ext, liner);
+    let liner = tapered(d, ext).then_some(d.liner);
+    let xs = stations(d, ext, liner.is_some(), count);
+    let n = number(d, &xs, ext, liner);
     let mut k = DMatrix::<f64>::zeros(n.count, n.count);
     let mut h = DMatrix::<f64>::zeros(n.count, n.count);
     for (leaf, nodes) in n.nodes.iter().enumerate() {
@@ -335,24 +334,46 @@ fn assemble_with(d: &TiedDef, ext: &[f64], count: usize) -> Result<TiedSystem, M
     eye_offset(&mut h, end, d.eye_radius);
     let contact = d
         .s_bump
-        .map(|(x, above)| contact_dof(&n, &xs, &ext, x, above))
+        .map(|(x, above)| contact_dof(&n, &xs, ext, x, above))
         .transpose()?;
-    let stress_per_load = stresses(d, &n, &xs, &k, end)?;
-    let samples = samples(d, &n, &xs);
     Ok(TiedSystem {
+        profile: profile(d, &n, &xs),
+        samples: samples(d, &n, &xs),
         k,
         h,
         end,
         contact,
         stations: xs,
-        stress_per_load,
-        samples,
     })
 }
 
-/// Each leaf's outer-fibre stress at the start of its element at each of the half's nodes,
-/// σ = 6 M / (b h²) with M = −(the element's end force on θy), over the independent DOFs. The
-/// eye's offset does not enter: a moment about y sees only w and θy.
+/// Leaf `leaf`'s outer-fibre stress in its element from station `s`, a fraction `t` along it,
+/// over the independent DOFs: σ = 6 M / (b h²), the section taken at `x`, M linear between
+/// the element's end moments (−its end force on θy at the start, + at the end). The eye's
+/// offset does not enter: a moment about y sees only w and θy.
+fn form_at(
+    d: &TiedDef,
+    n: &Numbering,
+    xs: &[f64],
+    leaf: usize,
+    s: usize,
+    t: f64,
+    x: f64,
+) -> StressSample {
+    let ke = element(d, leaf, xs[s], xs[s + 1]);
+    let l = d.law.leaf(leaf, x);
+    let scale = 6.0 / (l.width * l.thickness * l.thickness);
+    let dofs = element_dofs(n, leaf, s);
+    let form = (0..12)
+        .map(|j| (j, (1.0 - t) * -ke[(TY, j)] + t * ke[(6 + TY, j)]))
+        .filter(|&(_, m)| m != 0.0)
+        .flat_map(|(j, m)| dofs[j].iter().map(move |&(i, c)| (i, scale * m * c)))
+        .collect();
+    StressSample { leaf, x, form }
+}
+
+/// Each leaf's stress at the start of its element at each of the half's nodes: the step's
+/// per-leaf outputs.
 fn samples(d: &TiedDef, n: &Numbering, xs: &[f64]) -> Vec<StressSample> {
     let mut out = Vec::new();
     for (leaf, nodes) in n.nodes.iter().enumerate() {
@@ -360,22 +381,33 @@ fn samples(d: &TiedDef, n: &Numbering, xs: &[f64]) -> Vec<StressSample> {
             let Some(s) = xs.iter().position(|&p| (p - x).abs() < 1e-9) else {
                 continue;
             };
-            if s + 1 >= nodes.len() {
-                continue;
+            if s + 1 < nodes.len() {
+                let inside = xs[s] + 1e-9 * (xs[s + 1] - xs[s]);
+                let mut sample = form_at(d, n, xs, leaf, s, 0.0, inside);
+                sample.x = x;
+                out.push(sample);
             }
-            let ke = element(d, leaf, xs[s], xs[s + 1]);
-            let l = d.law.leaf(leaf, xs[s] + 1e-9 * (xs[s + 1] - xs[s]));
-            let factor = -6.0 / (l.width * l.thickness * l.thickness);
-            let dofs = element_dofs(n, leaf, s);
-            let form = (0..12)
-                .filter(|&j| ke[(TY, j)] != 0.0)
-                .flat_map(|j| {
-                    dofs[j]
-                        .iter()
-                        .map(move |&(i, c)| (i, factor * ke[(TY, j)] * c))
-                })
-                .collect();
-            out.push(StressSample { leaf, x, form });
+        }
+    }
+    out
+}
+
+/// Samples per element of a leaf's stress profile (the moment is linear along it, the
+/// section is not).
+const PROFILE_SAMPLES: usize = 8;
+
+/// Each leaf's stress along its whole length, `PROFILE_SAMPLES + 1` places an element just
+/// inside its ends: the bench's design-load stress, once the half has the unit eye load's
+/// displacements.
+fn profile(d: &TiedDef, n: &Numbering, xs: &[f64]) -> Vec<StressSample> {
+    let mut out = Vec::new();
+    for (leaf, nodes) in n.nodes.iter().enumerate() {
+        for s in 0..nodes.len() - 1 {
+            for j in 0..=PROFILE_SAMPLES {
+                let t = (j as f64 / PROFILE_SAMPLES as f64).clamp(1e-6, 1.0 - 1e-6);
+                let x = xs[s] + (xs[s + 1] - xs[s]) * t;
+                out.push(form_at(d, n, xs, leaf, s, t, x));
+            }
         }
     }
     out
@@ -412,55 +444,6 @@ fn contact_dof(
             .unwrap_or(0)
     };
     single_dof(&n.nodes[leaf][s][W])
-}
-
-/// Samples per element at which a leaf's stress is taken (the moment is linear along it, the
-/// section is not).
-const STRESS_SAMPLES: usize = 8;
-
-/// Each leaf's outer-fibre bending stress per unit vertical load at the eye: the clamped
-/// stack solved for Fz = 1 N, each element's end moments from its own stiffness, the moment
-/// linear between them, σ = 6 M / (b h²) where the leaf is.
-fn stresses(
-    d: &TiedDef,
-    n: &Numbering,
-    xs: &[f64],
-    k: &DMatrix<f64>,
-    end: usize,
-) -> Result<Vec<Vec<(f64, f64)>>, ModelError> {
-    let mut f = DVector::<f64>::zeros(k.nrows());
-    f[end + W] = 1.0;
-    let q = k
-        .clone()
-        .cholesky()
-        .ok_or_else(|| ModelError::Geometry("the tied stack is not positive definite".into()))?
-        .solve(&f);
-    // Back from the eye's point to the main leaf's end: u = P_x − r θy, v = P_y + r θx.
-    let mut q = q;
-    q[end] -= d.eye_radius * q[end + TY];
-    q[end + V] += d.eye_radius * q[end + TX];
-    let value = |c: &Combo| c.iter().map(|&(i, x)| x * q[i]).sum::<f64>();
-    let mut out = Vec::with_capacity(n.nodes.len());
-    for (leaf, nodes) in n.nodes.iter().enumerate() {
-        let mut samples = Vec::new();
-        for s in 0..nodes.len() - 1 {
-            let (xa, xb) = (xs[s], xs[s + 1]);
-            let dofs = element_dofs(n, leaf, s);
-            let qe = SMatrix::<f64, 12, 1>::from_fn(|i, _| value(dofs[i]));
-            let fe = element(d, leaf, xa, xb) * qe;
-            // The section's moment about y: −(end force on θy) at the start, +at the end.
-            let (ma, mb) = (-fe[TY], fe[6 + TY]);
-            for j in 0..=STRESS_SAMPLES {
-                let t = (j as f64 / STRESS_SAMPLES as f64).clamp(1e-6, 1.0 - 1e-6);
-                let x = xa + (xb - xa) * t;
-                let l = d.law.leaf(leaf, x);
-                let m = ma + (mb - ma) * t;
-                samples.push((x, 6.0 * m / (l.width * l.thickness * l.thickness)));
-            }
-        }
-        out.push(samples);
-    }
-    Ok(out)
 }
 
 #[cfg(test)]
@@ -508,6 +491,21 @@ mod tests {
         reduce(&t.k, &t.h, &masters).unwrap().0
     }
 
+    /// Each leaf's profile under a unit upward force on the eye, the stack clamped and free
+    /// otherwise (as the half has it, without the pin): `(x, σ/F)` leaf by leaf.
+    fn stress_per_load(t: &TiedSystem) -> Vec<Vec<(f64, f64)>> {
+        let mut f = nalgebra::DVector::<f64>::zeros(t.k.nrows());
+        f[t.end + W] = 1.0;
+        let q = t.k.clone().cholesky().unwrap().solve(&f);
+        let q: Vec<f64> = q.iter().copied().collect();
+        let mut out: Vec<Vec<(f64, f64)>> = Vec::new();
+        for s in &t.profile {
+            out.resize_with(out.len().max(s.leaf + 1), Vec::new);
+            out[s.leaf].push((s.x, s.eval(&q)));
+        }
+        out
+    }
+
     fn build(law: &dyn SectionLaw, count: usize) -> TiedSystem {
         let nodes = [0.09, 0.76];
         let d = def(law, &nodes);
@@ -527,7 +525,7 @@ mod tests {
             "{kzz}"
         );
         // σ/F = (L − x)·6/(b h²) at every sample: the moment's sign at both element ends.
-        for &(x, s) in &t.stress_per_load[0] {
+        for &(x, s) in &stress_per_load(&t)[0] {
             let want = (0.76 - x) * 6.0 / (0.09 * 0.015 * 0.015);
             assert!(
                 (s.abs() - want).abs() < 1e-6 * want.max(1.0),
@@ -584,8 +582,7 @@ mod tests {
         let fine = build(&law, 4 * STATIONS);
         assert_eq!(coarse.stations, fine.stations);
         // Three equal leaves tied at their tips: each takes a third of the clamp's moment.
-        let at_clamp: Vec<f64> = coarse
-            .stress_per_load
+        let at_clamp: Vec<f64> = stress_per_load(&coarse)
             .iter()
             .map(|s| s[0].1.abs())
             .collect();

@@ -159,11 +159,10 @@ pub struct SpringConfig {
 }
 
 /// How the leaves of a stack share the load; see [`SpringConfig::stack`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum StackKind {
-    /// Each leaf its own beam, tied to its neighbours.
-    #[default]
+    /// Each leaf its own beam, tied to its neighbours (the default: [`super::Defaults`]).
     Tied,
     /// One beam, the leaves' stiffnesses summed (seed 001).
     Summed,

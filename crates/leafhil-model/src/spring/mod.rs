@@ -195,8 +195,8 @@ pub struct LeafSpring {
     f_rest: Vector6<f64>,
     inputs: Vec<Port>,
     outputs: Vec<Port>,
-    /// How many per-leaf stress outputs each half has after the table's (0: none).
-    leaf_ports: [usize; 2],
+    /// Whether each half's per-leaf stresses follow the table's outputs.
+    leaf_outputs: bool,
     /// Eye-to-seat length of each half \[m\].
     pub lengths: [f64; 2],
     dt: f64,
@@ -231,10 +231,8 @@ impl LeafSpring {
             inputs[a.mode].default = mode.code();
         }
         let mut outputs = Port::from_table(&out::TABLE, Direction::Output);
-        let mut leaf_ports = [0; 2];
         if def.leaf_stress_ports {
             for (i, half) in [&front, &rear].into_iter().enumerate() {
-                leaf_ports[i] = half.leaf_count();
                 outputs.extend((1..=half.leaf_count()).map(|k| Port {
                     name: format!("{}.leaf{k}.stress_mpa", ["front", "rear"][i]),
                     unit: "MPa",
@@ -262,7 +260,7 @@ impl LeafSpring {
             f_rest: Vector6::new(0.0, 0.0, def.design_load, 0.0, 0.0, 0.0),
             inputs,
             outputs,
-            leaf_ports,
+            leaf_outputs: def.leaf_stress_ports,
             lengths: [lf, lr],
             dt: def.dt,
             continuations: 0,
@@ -297,14 +295,10 @@ impl LeafSpring {
     /// The main leaf's peak bending stress at the design load \[Pa\] and its place [m from the
     /// seat centre, negative on the rear half].
     pub fn main_leaf_stress(&self) -> (f64, f64) {
-        let mut best = (0.0, 0.0);
-        for i in 0..2 {
-            let (sigma, x) = self.halves[i].main_leaf_stress(self.preload[i]);
-            if sigma > best.0 {
-                best = (sigma, if i == 0 { x } else { -x });
-            }
-        }
-        best
+        self.leaf_stresses()
+            .iter()
+            .filter_map(|half| half.first().copied())
+            .fold((0.0, 0.0), |best, s| if s.0 > best.0 { s } else { best })
     }
 
     /// How eye `i` (0 front, 1 rear) is held.

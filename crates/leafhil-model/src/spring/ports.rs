@@ -154,12 +154,12 @@ impl LeafSpring {
     /// Each leaf's stress after the table's outputs, front half then rear, in MPa: from each
     /// half's last solve, which is the committed state's.
     fn write_leaf_stresses(&mut self, o: &mut [f64]) {
+        if !self.leaf_outputs {
+            return;
+        }
         let mut at = out::COUNT;
         for i in 0..2 {
-            let n = self.leaf_ports[i];
-            if n == 0 {
-                continue;
-            }
+            let n = self.halves[i].leaf_count();
             if let Some(slot) = o.get_mut(at..at + n) {
                 self.halves[i].leaf_stresses_now(self.preload[i], slot);
                 for s in slot.iter_mut() {
