@@ -10,11 +10,9 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use leafhil::config;
-use leafhil::replay::loadcase::LoadCase;
 use leafhil::replay::record;
 use leafhil::replay::rig::Stimulus;
 use leafhil::replay::session::{self, CaseStats};
-use leafhil::replay::trace::{CandumpTrace, CsvTrace};
 use leafhil::rt::status::State;
 
 #[derive(Debug, Args)]
@@ -65,6 +63,7 @@ pub struct VerifyArgs {
     pub record: PathBuf,
 }
 
+/// The stimulus `path` plays, with what a person should hear about it said on stderr.
 fn stimulus(
     path: &Path,
     hil: &config::hil::HilConfig,
@@ -72,80 +71,11 @@ fn stimulus(
     model_text: &str,
     rpc_map: Option<&Path>,
 ) -> anyhow::Result<(Box<dyn Stimulus>, u64)> {
-    let dt = model.step_ns() as f64 * 1e-9;
-    let units = leafhil::can::map::PortTable::of(model.inputs()).names;
-    match path.extension().and_then(|e| e.to_str()) {
-        Some("toml") => {
-            let text = config::read_text(path)?;
-            if leafhil::replay::plant::is_plant_file(&text) {
-                // The reference: the same spring without the emulator's compensation.
-                let reference = config::parse(&hil.model_path, model_text)?.uncompensated();
-                let p = leafhil::replay::plant::PlantRig::parse(path, &text, model, reference)?;
-                let n = p.ticks();
-                return Ok((Box::new(p), n));
-            }
-            let lc = LoadCase::load(path, &model.input_defaults(), dt)?;
-            let n = lc.ticks();
-            Ok((Box::new(lc), n))
-        }
-        Some("csv") => {
-            let t = CsvTrace::load(path, &units, dt)?;
-            let n = t.ticks();
-            Ok((Box::new(t), n))
-        }
-        Some("log") | Some("asc") | Some("blf") => {
-            let t = CandumpTrace::load(path, hil.emulator_map(model, model.step_ns())?, dt)?;
-            if t.skipped.other > 0 {
-                eprintln!(
-                    "{}: {} objects that are not CAN frames (markers, texts, other buses) skipped",
-                    path.display(),
-                    t.skipped.other
-                );
-            }
-            let n = t.ticks();
-            Ok((Box::new(t), n))
-        }
-        Some("rsp") | Some("drv") | Some("tim") | Some("rpc") => {
-            let (t, info) = leafhil::replay::rpc::load_rpc3(path, rpc_map, &units, dt)?;
-            let bound: Vec<String> = info
-                .bound
-                .iter()
-                .map(|b| {
-                    let mut s = format!("{} `{}` → {}", b.channel, b.name, b.port);
-                    if b.scale != 1.0 {
-                        s += &format!(" ×{}", b.scale);
-                    }
-                    if b.offset != 0.0 {
-                        s += &format!(" {:+}", b.offset);
-                    }
-                    s
-                })
-                .collect();
-            eprintln!(
-                "{}: RPC-III, {} channels × {} samples at {} s; {}",
-                path.display(),
-                info.channels,
-                info.samples,
-                info.delta_t,
-                bound.join(", ")
-            );
-            if !info.unbound.is_empty() {
-                let u: Vec<String> = info
-                    .unbound
-                    .iter()
-                    .map(|(n, name)| format!("{n} `{name}`"))
-                    .collect();
-                eprintln!("  not played (no port of that name): {}", u.join(", "));
-            }
-            let n = t.ticks();
-            Ok((Box::new(t), n))
-        }
-        _ => bail!(
-            "{}: a load case is .toml, a CSV trace .csv, a CAN log .log (candump), .asc or .blf \
-             (Vector), an RPC-III time history .rsp, .drv, .tim or .rpc",
-            path.display()
-        ),
+    let o = leafhil::replay::stimulus::open(path, hil, model, model_text, rpc_map)?;
+    for n in &o.notes {
+        eprintln!("{n}");
     }
+    Ok((o.stim, o.ticks))
 }
 
 pub fn case_list(a: &ReplayArgs) -> anyhow::Result<Vec<PathBuf>> {

@@ -148,6 +148,81 @@ pub(crate) fn set_number(v: &mut Value, x: f64) {
     *v.decor_mut() = decor;
 }
 
+/// A value a design study writes over a config's key: a number, an integer, a switch, a word
+/// (`spring.stack = "summed"`).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Setting {
+    /// A float, written as TOML writes one (the shortest text that reads back the same bits).
+    Number(f64),
+    /// An integer.
+    Integer(i64),
+    /// A switch.
+    Bool(bool),
+    /// A string.
+    Text(String),
+}
+
+impl Setting {
+    fn value(&self) -> Value {
+        match self {
+            Setting::Number(x) => Value::from(*x),
+            Setting::Integer(i) => Value::from(*i),
+            Setting::Bool(b) => Value::from(*b),
+            Setting::Text(t) => Value::from(t.as_str()),
+        }
+    }
+}
+
+/// `text` with each `(path, setting)` written over the values its path names (wildcards
+/// allowed, every match set), in order, keeping the rest of the file as it was. A plain path
+/// that names no key is added to the table it ends in, when that table is there (a key left at
+/// its default); a path into no table is an error that names it. Whether the model takes the
+/// value is the model's own check, when the text is built.
+pub fn apply(text: &str, settings: &[(String, Setting)]) -> Result<String, String> {
+    let mut doc: DocumentMut = text
+        .parse()
+        .map_err(|e| format!("the config is not TOML: {e}"))?;
+    for (path, setting) in settings {
+        let p = KeyPath::parse(path).map_err(|e| format!("`{path}`: {e}"))?;
+        let mut hits = 0usize;
+        p.visit(&mut doc, &mut |_, v| {
+            let decor = v.decor().clone();
+            *v = setting.value();
+            *v.decor_mut() = decor;
+            hits += 1;
+        });
+        if hits == 0 {
+            p.insert(&mut doc, setting.value())?;
+        }
+    }
+    Ok(doc.to_string())
+}
+
+impl KeyPath {
+    /// Adds the key a plain path ends in to the table its other steps name.
+    fn insert(&self, doc: &mut DocumentMut, value: Value) -> Result<(), String> {
+        let absent = || {
+            format!(
+                "`{self}` names no key of the config, and no table it could be added to \
+                 (a wildcard or an array element must be there already)"
+            )
+        };
+        let Some((Seg::Key(last), parents)) = self.segs.split_last() else {
+            return Err(absent());
+        };
+        let mut table: &mut dyn toml_edit::TableLike = doc.as_table_mut();
+        for seg in parents {
+            table = match seg {
+                Seg::Key(k) => table.get_mut(k).and_then(Item::as_table_like_mut),
+                _ => None,
+            }
+            .ok_or_else(absent)?;
+        }
+        table.insert(last, Item::Value(value));
+        Ok(())
+    }
+}
+
 enum Node<'a> {
     Item(&'a mut Item),
     Value(&'a mut Value),
@@ -265,6 +340,37 @@ prefix = "a"
         for bad in ["spring..x", "a[x]", "a[1", "a b", "a]"] {
             assert!(KeyPath::parse(bad).is_err(), "{bad}");
         }
+    }
+
+    #[test]
+    fn settings_overwrite_every_match_add_an_absent_key_and_refuse_a_missing_table() {
+        let out = apply(
+            DOC,
+            &[
+                (
+                    "spring.*.leaves[*].thickness_mm".into(),
+                    Setting::Number(12.5),
+                ),
+                ("spring.clamp_length_mm".into(), Setting::Integer(150)),
+                ("spring.stack".into(), Setting::Text("summed".into())),
+            ],
+        )
+        .unwrap();
+        let mut d: DocumentMut = out.parse().unwrap();
+        let p = KeyPath::parse("spring.*.leaves[*].thickness_mm").unwrap();
+        assert!(p.find(&mut d).unwrap().iter().all(|(_, v)| *v == 12.5));
+        assert!(
+            out.contains("clamp_length_mm = 150   # U-bolt seat"),
+            "{out}"
+        );
+        assert_eq!(d["spring"]["stack"].as_str(), Some("summed"));
+        for bad in ["nothing.here", "spring.front.leaves[7].thickness_mm"] {
+            let e = apply(DOC, &[(bad.into(), Setting::Number(1.0))]).unwrap_err();
+            assert!(e.contains(bad) && e.contains("no table"), "{e}");
+        }
+        let e = apply(DOC, &[("a b".into(), Setting::Bool(true))]).unwrap_err();
+        assert!(e.contains("`a b`"), "{e}");
+        assert!(apply("x = [", &[]).unwrap_err().contains("not TOML"));
     }
 
     #[test]

@@ -90,16 +90,25 @@ pub fn load_with(files: &dyn Files, path: &Path, defaults: Defaults) -> Result<B
 /// An assembly's parts, each built on its own (for `leafhil bench`), named by prefix; for a
 /// spring or bogie file, that one model under the name "".
 pub fn load_parts(files: &dyn Files, path: &Path) -> Result<Vec<(String, Built)>, ConfigError> {
-    let text = read_text(files, path)?;
-    let file: ModelFile = from_toml(path, &text)?;
+    parse_parts(files, path, &read_text(files, path)?)
+}
+
+/// [`load_parts`] of a config's text (`path` names it in errors; the files it names are read
+/// relative to it through `files`).
+pub fn parse_parts(
+    files: &dyn Files,
+    path: &Path,
+    text: &str,
+) -> Result<Vec<(String, Built)>, ConfigError> {
+    let file: ModelFile = from_toml(path, text)?;
     let src = Source {
         path,
-        text: &text,
+        text,
         files,
         defaults: Defaults::default(),
     };
     if file.kind != ModelKind::Assembly {
-        return Ok(vec![(String::new(), parse(files, path, &text)?)]);
+        return Ok(vec![(String::new(), parse(files, path, text)?)]);
     }
     let dt = step_s(&src, &file)?;
     assembly::build_parts(&src, file.part.as_deref().unwrap_or(&[]), dt)

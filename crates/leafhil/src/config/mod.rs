@@ -50,6 +50,11 @@ pub fn load_parts(path: &Path) -> Result<Vec<(String, Built)>, ConfigError> {
     leafhil_model::config::load_parts(&DiskFiles, path)
 }
 
+/// [`load_parts`] of a config's text; the files it names are read from disk relative to `path`.
+pub fn parse_parts(path: &Path, text: &str) -> Result<Vec<(String, Built)>, ConfigError> {
+    leafhil_model::config::parse_parts(&DiskFiles, path, text)
+}
+
 /// The model config text a record stores: the file with every file it names inlined.
 pub fn record_text(path: &Path) -> Result<String, ConfigError> {
     leafhil_model::config::record_text(&DiskFiles, path)

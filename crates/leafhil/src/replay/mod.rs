@@ -16,4 +16,5 @@ pub mod rig;
 pub mod road;
 pub mod rpc;
 pub mod session;
+pub mod stimulus;
 pub mod trace;
