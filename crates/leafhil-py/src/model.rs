@@ -36,6 +36,9 @@ pub struct PyModel {
     /// The outputs as the last step left them (the ports' defaults before the first): a step
     /// that fails leaves them, as the loop's buffer does.
     out: Vec<f64>,
+    /// Each tunable's value as configured: what a reset sets back (a model's own reset may
+    /// keep a tuned value).
+    tuned_from: Vec<f64>,
     last: StepStatus,
 }
 
@@ -74,6 +77,7 @@ impl PyModel {
             let owned = |v: Vec<&str>| v.into_iter().map(String::from).collect();
             Ok(Self {
                 out: model.outputs().iter().map(|p| p.default).collect(),
+                tuned_from: model.tunables().iter().map(|t| t.value).collect(),
                 input_names: owned(model.input_names()),
                 output_names: owned(model.output_names()),
                 model: Mutex::new(model),
@@ -217,6 +221,11 @@ impl PyModel {
     /// Back to the state right after construction (tuned values back to the config's).
     fn reset(&mut self) {
         self.model().reset();
+        for i in 0..self.tuned_from.len() {
+            let v = self.tuned_from[i];
+            // Each was taken from the model's own tunables: in range.
+            let _ = self.model().set_tunable(i, v);
+        }
         let defaults = self.model().outputs().iter().map(|p| p.default).collect();
         self.out = defaults;
         self.last = StepStatus::default();

@@ -28,7 +28,10 @@ pub(crate) enum Report {
     /// A bogie's.
     Bogie(BogieReport),
     /// An assembly's parts by prefix.
-    Parts(std::collections::BTreeMap<String, Report>),
+    Parts {
+        /// Each part's report.
+        parts: std::collections::BTreeMap<String, Report>,
+    },
 }
 
 /// The bench of the config `text` (`path` names it).
@@ -61,7 +64,7 @@ pub(crate) fn bench(path: &Path, text: &str) -> PyResult<Report> {
         }
         reports.insert(name, rep);
     }
-    Ok(Report::Parts(reports))
+    Ok(Report::Parts { parts: reports })
 }
 
 /// One case replayed in virtual time through the whole stack under the HIL config `config`,

@@ -18,6 +18,11 @@ from . import _native
 PathLike = Union[str, "os.PathLike[str]"]
 
 
+# The shortest decimal Rust wrote reads back to the same bits: pandas 3's default parser does
+# that (and deprecates the argument); before it, only "round_trip" does.
+_EXACT = {} if int(pd.__version__.split(".")[0]) >= 3 else {"float_precision": "round_trip"}
+
+
 def bench(config: PathLike) -> dict:
     """The virtual test bench of a spring (its rates, leaf stresses, shortening curve,
     friction loop), a bogie, or each part of an assembly by prefix: what
@@ -54,8 +59,7 @@ def read_record(record: PathLike) -> pd.DataFrame:
         torn = raw.count(b"\n", 0, end + 1) + 1
         raw = raw[: end + 1]
     try:
-        # round_trip: the shortest decimal that Rust wrote reads back to the same bits.
-        df = pd.read_csv(io.BytesIO(raw), float_precision="round_trip")
+        df = pd.read_csv(io.BytesIO(raw), **_EXACT)
     except (ValueError, pd.errors.ParserError) as e:
         raise _native.RecordError(f"{lp}: {e}") from None
     (ins, outs) = _native.record_ports(d)
