@@ -47,6 +47,39 @@ pub(crate) fn checked<'py>(
     Ok(typed.readonly())
 }
 
+/// `out` as the `(n, names.len())` float64 array a run writes its outputs into, or why it
+/// cannot be one.
+pub(crate) fn output<'py>(
+    out: &Bound<'py, PyAny>,
+    n: usize,
+    names: &[&str],
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let cols = names.len();
+    let want = format!("out: expected a C-contiguous, writeable float64 array of shape ({n}, {cols})");
+    let arr = out
+        .cast::<PyArray2<f64>>()
+        .map_err(|_| PyTypeError::new_err(format!("{want}, not {}", type_text(out))))?;
+    let shape = arr.shape().to_vec();
+    if shape != [n, cols] {
+        return Err(PyValueError::new_err(format!(
+            "{want}, not shape {}",
+            shape_text(&shape)
+        )));
+    }
+    if !arr.is_c_contiguous() {
+        return Err(PyValueError::new_err(format!("{want}: this one is not C-contiguous")));
+    }
+    Ok(arr.clone())
+}
+
+/// What `v` is, for a message: its dtype and shape if an array, else its type.
+fn type_text(v: &Bound<'_, PyAny>) -> String {
+    match v.cast::<PyUntypedArray>() {
+        Ok(a) => format!("dtype {} shape {}", a.dtype(), shape_text(a.shape())),
+        Err(_) => v.get_type().name().map_or("?".into(), |n| n.to_string()),
+    }
+}
+
 /// A shape as numpy writes it: `(3,)`, `(2, 5)`.
 fn shape_text(shape: &[usize]) -> String {
     match shape {

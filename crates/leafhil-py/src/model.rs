@@ -8,6 +8,7 @@ use std::path::Path;
 use std::sync::Mutex;
 
 use numpy::ndarray::{Array1, Array2};
+use numpy::PyArrayMethods;
 use numpy::{IntoPyArray, PyArray1, PyArray2};
 use pyo3::exceptions::{PyKeyError, PyValueError};
 use pyo3::prelude::*;
@@ -186,13 +187,15 @@ impl PyModel {
     }
 
     /// Steps every row of `inputs` (a float64 array of shape (n, inputs)) in order, from the
-    /// state the model is in: the outputs, shape (n, outputs). With `status`, also an array of
-    /// n booleans: the step converged on valid input.
-    #[pyo3(signature = (inputs, *, status=false))]
+    /// state the model is in: the outputs, shape (n, outputs), written into `out` if given (a
+    /// C-contiguous float64 array of that shape: no allocation, as numpy's `out=`). With
+    /// `status`, also an array of n booleans: the step converged on valid input.
+    #[pyo3(signature = (inputs, *, out=None, status=false))]
     fn run<'py>(
         &mut self,
         py: Python<'py>,
         inputs: &Bound<'py, PyAny>,
+        out: Option<Bound<'py, PyAny>>,
         status: bool,
     ) -> PyResult<Bound<'py, PyAny>> {
         let names = Self::names(&self.input_names);
@@ -200,21 +203,28 @@ impl PyModel {
         let data = arrays::row_major(&ro);
         arrays::finite(&data, "inputs", &names)?;
         let ni = self.input_names.len();
+        let n = data.len().checked_div(ni).unwrap_or(0);
+        let target = match out {
+            Some(o) => arrays::output(&o, n, &Self::names(&self.output_names))?,
+            None => PyArray2::zeros(py, [n, self.output_names.len()], false),
+        };
+        let mut rw = target
+            .try_readwrite()
+            .map_err(|e| PyValueError::new_err(format!("out: {e}")))?;
+        let slice = rw
+            .as_slice_mut()
+            .map_err(|e| PyValueError::new_err(format!("out: {e}")))?;
         let mut cur = std::mem::take(&mut self.out);
-        let no = cur.len();
         let model = self.model();
-        let (out, ok, last) = py.detach(|| run_rows(model.as_mut(), &data, ni, &mut cur));
+        let (ok, last) = py.detach(|| run_rows(model.as_mut(), &data, ni, &mut cur, slice));
+        drop(rw);
         self.out = cur;
         self.last = last;
-        let n = ok.len();
-        let out = Array2::from_shape_vec((n, no), out)
-            .map_err(|e| PyValueError::new_err(e.to_string()))?
-            .into_pyarray(py);
         if status {
             let ok = Array1::from(ok).into_pyarray(py);
-            Ok((out, ok).into_pyobject(py)?.into_any())
+            Ok((target, ok).into_pyobject(py)?.into_any())
         } else {
-            Ok(out.into_any())
+            Ok(target.into_any())
         }
     }
 
@@ -305,23 +315,24 @@ impl PyModel {
 }
 
 /// Steps each row of `data` (`ni` inputs each) into `cur`, the outputs as the last step left
-/// them: every step's outputs (row-major), each step's status, the last status.
+/// them, each step's copied into its row of `out`: each step's status, the last status.
 fn run_rows(
     model: &mut dyn Model,
     data: &[f64],
     ni: usize,
     cur: &mut [f64],
-) -> (Vec<f64>, Vec<bool>, StepStatus) {
+    out: &mut [f64],
+) -> (Vec<bool>, StepStatus) {
     let n = data.len().checked_div(ni).unwrap_or(0);
-    let mut out = Vec::with_capacity(n * cur.len());
     let mut ok = Vec::with_capacity(n);
     let mut last = StepStatus::default();
-    for row in data.chunks_exact(ni.max(1)).take(n) {
+    let rows = data.chunks_exact(ni.max(1)).take(n);
+    for (row, o) in rows.zip(out.chunks_exact_mut(cur.len().max(1))) {
         last = model.step(row, cur);
-        out.extend_from_slice(cur);
+        o.copy_from_slice(cur);
         ok.push(last.ok());
     }
-    (out, ok, last)
+    (ok, last)
 }
 
 /// The rows a case plays into `model`.

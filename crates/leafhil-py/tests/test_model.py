@@ -168,3 +168,24 @@ def test_many_model_lifetimes_leak_nothing():
     grown = rss_kib() - before
     # A rig spring's model and its 2000×47 outputs take some 5 MiB: 200 kept would be 1 GiB.
     assert grown < 8 * 1024, f"{grown} KiB more after 200 lifetimes"
+
+
+def test_run_writes_into_a_given_out_array_and_refuses_one_that_does_not_fit(k1_record):
+    d, df = k1_record
+    m = leafhil.Model(d / "model.toml")
+    x = df[[f"in:{n}" for n in m.input_names]].to_numpy()
+    want = df[[f"out:{n}" for n in m.output_names]].to_numpy()
+    buf = np.full((len(x), len(m.output_names)), np.nan)
+    got = m.run(x, out=buf)
+    assert got is buf and np.array_equal(bits(buf), bits(want))
+    no = len(m.output_names)
+    with pytest.raises(ValueError, match=rf"out: expected .* shape \({len(x)}, {no}\), not shape \(3, {no}\)"):
+        m.run(x, out=np.zeros((3, no)))
+    with pytest.raises(TypeError, match="not dtype float32"):
+        m.run(x, out=np.zeros((len(x), no), dtype=np.float32))
+    with pytest.raises(ValueError, match="not C-contiguous"):
+        m.run(x, out=np.zeros((no, len(x))).T)
+    ro = np.zeros((len(x), no))
+    ro.setflags(write=False)
+    with pytest.raises(ValueError, match="out: "):
+        m.run(x, out=ro)
