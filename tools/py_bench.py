@@ -77,6 +77,10 @@ def designs():
 CASES = ["config/loadcases/K1.toml", "config/loadcases/K5.toml"]
 
 
+def _list(designs):
+    return designs() if callable(designs) else designs
+
+
 def timed(f):
     ts = []
     for _ in range(REPEATS):
@@ -87,20 +91,20 @@ def timed(f):
     return statistics.median(ts), df
 
 
-def on_ray(workers, **kw):
+def on_ray(workers, designs=designs, cases=CASES, **kw):
     import ray
 
     t = time.perf_counter()
     ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
     start = time.perf_counter() - t
     try:
-        s, df = timed(lambda: leafhil.study(designs(), CASES, config=CONFIG, engine="ray", **kw))
+        s, df = timed(lambda: leafhil.study(_list(designs), cases, config=CONFIG, engine="ray", **kw))
     finally:
         ray.shutdown()
     return s, start, df
 
 
-def on_dask(workers, **kw):
+def on_dask(workers, designs=designs, cases=CASES, **kw):
     from distributed import Client, LocalCluster
 
     t = time.perf_counter()
@@ -108,7 +112,9 @@ def on_dask(workers, **kw):
     client = Client(cluster)
     start = time.perf_counter() - t
     try:
-        s, df = timed(lambda: leafhil.study(designs(), CASES, config=CONFIG, engine="dask", client=client, **kw))
+        s, df = timed(
+            lambda: leafhil.study(_list(designs), cases, config=CONFIG, engine="dask", client=client, **kw)
+        )
     finally:
         client.close()
         cluster.close()
@@ -120,25 +126,35 @@ def scaling():
     local1, ref = timed(lambda: leafhil.study(designs(), CASES, config=CONFIG, engine="local", workers=1))
     print(f"study of {n} tasks: local, one thread: {local1:.2f} s ({local1 / n * 1e3:.2f} ms a task)")
     res = {"tasks": n, "local_1_s": local1, "work_ms_per_task": local1 / n * 1e3}
+    # The engines' own cost a task: 1 000 designs of one case each, so a task is the same
+    # work (its model built, K1 played) however the tasks are batched.
+    single = [{"friction.coulomb_n": c} for c in np.linspace(1000.0, 4000.0, n)]
+    k1 = CASES[:1]
+    local_single, _ = timed(lambda: leafhil.study(single, k1, config=CONFIG, engine="local", workers=1))
+    res["work_ms_per_single_task"] = local_single / n * 1e3
     for name, run in (("ray", on_ray), ("dask", on_dask)):
         one, start1, df1 = run(1)
         two, start2, df2 = run(2)
-        each, _, _ = run(1, batch_size=1)
         assert df1.equals(ref) and df2.equals(ref), f"{name}: not the local DataFrame"
-        over = (each - one) / n * 1e3
+        each, _, _ = run(1, designs=single, cases=k1, batch_size=1)
+        batched, _, _ = run(1, designs=single, cases=k1)
+        over = (each - batched) / n * 1e3
         res[name] = {
             "one_worker_s": one,
             "two_workers_s": two,
             "scaling": one / two,
             "start_s": [start1, start2],
             "overhead_ms_per_engine_task": over,
-            "overhead_share_batched": (one - local1) / local1,
+            "one_task_a_batch_s": each,
+            "batched_s": batched,
+            "one_worker_over_local_thread": one / local1,
         }
         print(
             f"  {name}: 1 worker {one:.2f} s, 2 workers {two:.2f} s: {one / two:.2f}×; "
-            f"{over:.2f} ms overhead an engine task (a task a batch: {each:.2f} s); batched, the "
-            f"engine adds {(one - local1) / local1 * 100:+.1f} % to one thread's time; "
-            f"cluster start {start1:.1f} s"
+            f"{over:.2f} ms an engine task ({n} one-case designs, one a batch {each:.2f} s, "
+            f"batched {batched:.2f} s; a task's work {local_single / n * 1e3:.2f} ms); "
+            f"one worker takes {one / local1:.2f}× one local thread's time; cluster start "
+            f"{start1:.1f} s"
         )
     return res
 
