@@ -55,7 +55,8 @@ pub(crate) fn output<'py>(
     names: &[&str],
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let cols = names.len();
-    let want = format!("out: expected a C-contiguous, writeable float64 array of shape ({n}, {cols})");
+    let want =
+        format!("out: expected a C-contiguous, writeable float64 array of shape ({n}, {cols})");
     let arr = out
         .cast::<PyArray2<f64>>()
         .map_err(|_| PyTypeError::new_err(format!("{want}, not {}", type_text(out))))?;
@@ -67,7 +68,9 @@ pub(crate) fn output<'py>(
         )));
     }
     if !arr.is_c_contiguous() {
-        return Err(PyValueError::new_err(format!("{want}: this one is not C-contiguous")));
+        return Err(PyValueError::new_err(format!(
+            "{want}: this one is not C-contiguous"
+        )));
     }
     Ok(arr.clone())
 }

@@ -126,10 +126,15 @@ fn verify<'py>(py: Python<'py>, record: PathBuf) -> PyResult<Bound<'py, PyAny>> 
     tasks::verified_dict(py, &record, &v)
 }
 
-/// Model port names and units of a record's model, in `loop.csv`'s column order.
+/// Model port names and units of a record's model (of the record's `format`), in
+/// `loop.csv`'s column order.
 #[pyfunction]
-fn record_ports(py: Python<'_>, record: PathBuf) -> PyResult<(model::Ports, model::Ports)> {
-    py.detach(|| tasks::record_ports(&record))
+fn record_ports(
+    py: Python<'_>,
+    record: PathBuf,
+    format: &str,
+) -> PyResult<(model::Ports, model::Ports)> {
+    py.detach(|| tasks::record_ports(&record, format))
 }
 
 /// The fit of a config's keys to measured runs (see `leafhil fit`).

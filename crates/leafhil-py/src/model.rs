@@ -7,8 +7,8 @@
 use std::path::Path;
 use std::sync::Mutex;
 
-use numpy::ndarray::{Array1, Array2};
 use numpy::PyArrayMethods;
+use numpy::ndarray::{Array1, Array2};
 use numpy::{IntoPyArray, PyArray1, PyArray2};
 use pyo3::exceptions::{PyKeyError, PyValueError};
 use pyo3::prelude::*;

@@ -132,10 +132,25 @@ pub(crate) fn verified_dict<'py>(
     Ok(d.into_any())
 }
 
-/// A record's model's inputs and outputs, `(name, unit)` each, in `loop.csv`'s column order.
-pub(crate) fn record_ports(record: &Path) -> PyResult<(crate::model::Ports, crate::model::Ports)> {
+/// A record's model's inputs and outputs, `(name, unit)` each, in `loop.csv`'s column order:
+/// its `model.toml` built with the defaults of the record's `format` (as `verify` builds it).
+pub(crate) fn record_ports(
+    record: &Path,
+    format: &str,
+) -> PyResult<(crate::model::Ports, crate::model::Ports)> {
     let p = record.join("model.toml");
-    let model = config::load(&p).map_err(record_err)?.into_model();
+    let formats = leafhil::replay::record::LOOP_FORMATS;
+    let Some(&(_, defaults)) = formats.iter().find(|(f, _)| *f == format) else {
+        let known: Vec<&str> = formats.iter().map(|(f, _)| *f).collect();
+        return Err(record_err(format!(
+            "{}: format {format:?}: not one this leafhil reads ({})",
+            record.join("meta.json").display(),
+            known.join(", ")
+        )));
+    };
+    let model = config::load_with(&p, defaults)
+        .map_err(record_err)?
+        .into_model();
     let of = |ports: &[leafhil::model::Port]| {
         ports
             .iter()

@@ -107,3 +107,15 @@ def test_fit_finds_the_friction_a_run_was_made_with(tmp_path):
     assert f"coulomb_n = {p['value']!r}" in fitted.config_text
     with pytest.raises(ValueError, match="nothing"):
         leafhil.fit(measured, start, ["nothing"])
+
+
+def test_an_older_formats_record_reads_with_its_own_ports_and_verifies():
+    d = "tests/fixtures/records/mixed_x86_64"
+    df = leafhil.read_record(d)
+    assert df.attrs["meta"]["format"] == "leafhil loop record 3"
+    # Format 3 had no per-leaf outputs: its model is rebuilt as it was made.
+    assert not any(o.endswith("stress_mpa") and ".leaf" in o for o in df.attrs["outputs"])
+    assert list(df.columns[2:]) == [f"in:{n}" for n in df.attrs["inputs"]] + [
+        f"out:{n}" for n in df.attrs["outputs"]
+    ]
+    assert leafhil.verify(d)["ok"]

@@ -62,7 +62,7 @@ def read_record(record: PathLike) -> pd.DataFrame:
         df = pd.read_csv(io.BytesIO(raw), **_EXACT)
     except (ValueError, pd.errors.ParserError) as e:
         raise _native.RecordError(f"{lp}: {e}") from None
-    (ins, outs) = _native.record_ports(d)
+    (ins, outs) = _native.record_ports(d, str(meta.get("format", "")))
     units = {"cycle": "", "t_ns": "ns"}
     units.update({f"in:{n}": u for n, u in ins})
     units.update({f"out:{n}": u for n, u in outs})

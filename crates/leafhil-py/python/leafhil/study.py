@@ -186,7 +186,9 @@ def _dask(jobs, payload, names, funcs, workers, client=None):
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
             client = own = Client(cluster)
     try:
-        ref = client.scatter(payload, broadcast=True)
+        # A key of its own (not the data's hash): a study run again with the same payload
+        # must not share a key the last one's release is still dropping ("lost dependencies").
+        ref = client.scatter(payload, broadcast=True, hash=False)
         futs = [client.submit(_run_batch, b, d, ref, names, funcs, pure=False) for b, d in jobs]
         return [_result(f.result) for f in futs]
     finally:
