@@ -323,3 +323,27 @@ fn a_torn_last_row_is_named_at_every_byte_and_the_rows_before_it_verify() {
         "{stdout}"
     );
 }
+
+#[test]
+fn an_older_formats_record_exports_with_the_ports_it_was_made_with() {
+    // Format 3: a summed stack, no per-leaf outputs. Built with today's defaults its model
+    // would have outputs loop.csv has no column for.
+    let dir = Path::new("tests/fixtures/records/mixed_x86_64");
+    let out = tmp("old-export").with_extension("rsp");
+    let e = leafhil::replay::export::rpc3::export_rpc3(
+        dir,
+        &[],
+        leafhil_formats::rpc3::DataType::Float32,
+        &out,
+        &mut |_, _| {},
+    )
+    .unwrap();
+    assert_eq!(e.samples, 600);
+    assert!(e.cut.is_none());
+    assert!(
+        !e.channels.iter().any(|(n, _)| n.contains(".leaf")),
+        "{:?}",
+        e.channels
+    );
+    let _ = std::fs::remove_file(&out);
+}

@@ -112,6 +112,9 @@ pub fn run(a: ExportArgs) -> anyhow::Result<()> {
                 e.events,
                 e.frames
             );
+            if let Some(c) = e.cut {
+                println!("  {} (the file comment says so)", c.note());
+            }
             return Ok(());
         }
     };
@@ -140,6 +143,9 @@ pub fn run(a: ExportArgs) -> anyhow::Result<()> {
                 DataType::Int16 => "int16",
             }
         );
+        if let Some(c) = &e.cut {
+            println!("  {} (its header's LEAFHIL_RECORD says so)", c.note());
+        }
         if e.held > 0 {
             println!(
                 "  {} cycles the record skipped (overruns) hold the cycle before",

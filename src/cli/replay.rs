@@ -474,8 +474,12 @@ fn killed_line(v: &record::Verified) -> String {
     let torn = k.torn.as_ref().map_or(String::new(), |t| {
         format!("; loop.csv line {} is torn, left out: {}", t.line, t.reason)
     });
+    let synced = k.synced_rows.map_or(String::new(), |n| {
+        format!(" (its last checkpoint had synced {n} of them to the disk)")
+    });
     format!(
-        "killed {at}: {} rows verified bit for bit, every output; the run was not finalised{torn}",
+        "killed {at}: {} rows verified bit for bit, every output{synced}; the run was not \
+         finalised{torn}",
         v.cycles
     )
 }

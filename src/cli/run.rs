@@ -53,6 +53,14 @@ pub struct RunArgs {
     /// `leafhil verify`.
     #[arg(long)]
     pub record: Option<PathBuf>,
+    /// With `--record`: the recorder's writer thread syncs what it wrote to the disk (and
+    /// checkpoints meta.json) every MS milliseconds, so a power loss costs at most that much
+    /// of the record; the loop never waits for the disk (10 … 600000).
+    #[arg(long, value_name = "MS", requires = "record",
+          default_value_t = leafhil::replay::record::DEFAULT_SYNC_MS,
+          value_parser = clap::value_parser!(u64).range(
+              leafhil::replay::record::SYNC_MS_RANGE.0..=leafhil::replay::record::SYNC_MS_RANGE.1))]
+    pub record_sync_ms: u64,
     /// With `--iface sim`: also start an in-process rig that drives a vertical sine (±30 mm
     /// at 1.5 Hz) on every vertical displacement port, so the whole stack runs without
     /// hardware.
@@ -147,11 +155,12 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     let (recorder, writer) = match &a.record {
         Some(dir) => {
             let text = hil.model_text()?;
-            let (r, w) = leafhil::replay::record::start_loop(
+            let (r, w) = leafhil::replay::record::start_loop_synced(
                 dir,
                 &text,
                 model.as_ref(),
                 leafhil::replay::record::Delivery::DropCounted,
+                std::time::Duration::from_millis(a.record_sync_ms),
             )?;
             (Some(r), Some(w))
         }

@@ -58,12 +58,18 @@ pub fn case(
     dir: &Path,
     out: &Path,
     fonts: &resvg::usvg::fontdb::Database,
-) -> Result<(CaseStats, Vec<String>), ReportError> {
+) -> Result<(CaseStats, Vec<String>, Option<String>), ReportError> {
     let name = dir
         .file_name()
         .map_or("case".into(), |n| n.to_string_lossy().to_string());
     let lp = dir.join("loop.csv");
-    let d = LoopData::load(&lp)?;
+    let verified = leafhil::replay::record::verify(dir).ok();
+    // A killed run's record: its whole rows, the torn last one left out, and said so.
+    let killed = verified.as_ref().and_then(|v| v.killed.clone());
+    let torn = killed
+        .as_ref()
+        .and_then(|k| k.torn.as_ref().map(|t| t.line));
+    let d = LoopData::load_before(&lp, torn)?;
     // The deadline of each row: cycles an overrun skipped show as the gaps they were.
     let t: Vec<f64> = d
         .col("t_ns")
@@ -98,10 +104,20 @@ pub fn case(
         tr.update(&r[first_out..]);
     }
     let mut s = tr.finish();
-    s.verified = leafhil::replay::record::verify(dir)
-        .ok()
-        .map(|v| v.first_mismatch.is_none());
-    Ok((s, images))
+    s.verified = verified.as_ref().map(|v| v.first_mismatch.is_none());
+    let cut = killed.map(|k| {
+        let at = k
+            .last_cycle
+            .map_or("before its first row".into(), |c| format!("at cycle {c}"));
+        format!(
+            "cut short: the run was killed {at} and never finalised; {} whole rows here{}",
+            d.rows.len(),
+            torn.map_or(String::new(), |l| format!(
+                ", loop.csv line {l} (torn) left out"
+            ))
+        )
+    });
+    Ok((s, images, cut))
 }
 
 /// Where a case's figures go, and which it made.
@@ -350,8 +366,9 @@ pub fn write(record: &Path, out: &Path) -> Result<Vec<CaseStats>, ReportError> {
         "# leafhil report\n\n| case | s | Fz min N | Fz max N | max abs Fx N | wind-up range mrad | lateral range mm | rate N/mm | hysteresis J | S-bump max N | equalizer range mrad | verified |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     let mut sections = String::new();
+    let mut cut_short = Vec::new();
     for d in &dirs {
-        let (s, imgs) = case(d, out, &fonts)?;
+        let (s, imgs, cut) = case(d, out, &fonts)?;
         let _ = writeln!(
             md,
             "| {} | {} | {} |",
@@ -364,10 +381,33 @@ pub fn write(record: &Path, out: &Path) -> Result<Vec<CaseStats>, ReportError> {
             }
         );
         let _ = writeln!(sections, "<h2>{}</h2>", s.name);
+        if let Some(c) = cut {
+            let _ = writeln!(sections, "<p><strong>{c}</strong></p>");
+            cut_short.push(format!("{}: {c}", s.name));
+        }
         for i in imgs {
             let _ = writeln!(sections, "<img src=\"{i}.png\" alt=\"{i}\">");
         }
         stats.push(s);
+    }
+    if !cut_short.is_empty() {
+        // The title says it first: these rows are not a whole run's.
+        let list = cut_short.join("; ");
+        html = html.replacen(
+            "leafhil report</title>",
+            "leafhil report — CUT SHORT</title>",
+            1,
+        );
+        html = html.replacen(
+            "<h1>leafhil report</h1>",
+            &format!("<h1>leafhil report — CUT SHORT</h1><p><strong>{list}</strong></p>"),
+            1,
+        );
+        md = md.replacen(
+            "# leafhil report\n",
+            &format!("# leafhil report — CUT SHORT\n\n{list}\n"),
+            1,
+        );
     }
     let timing = record.join("timing.json");
     if let Ok(t) = std::fs::read_to_string(&timing) {

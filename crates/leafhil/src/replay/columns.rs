@@ -44,8 +44,14 @@ pub struct LoopData {
 impl LoopData {
     /// Reads `path` (a `loop.csv`): every row complete and numeric, at least one row.
     pub fn load(path: &Path) -> Result<Self, ColumnsError> {
+        Self::load_before(path, None)
+    }
+
+    /// [`Self::load`] of the lines before `end_line` (1-based; the header is line 1): a
+    /// killed run's record without its torn last row, which `verify` names.
+    pub fn load_before(path: &Path, end_line: Option<usize>) -> Result<Self, ColumnsError> {
         let text = std::fs::read_to_string(path).map_err(io(path))?;
-        let mut lines = text.lines();
+        let mut lines = text.lines().take(end_line.map_or(usize::MAX, |l| l - 1));
         let header: Vec<String> = lines
             .next()
             .unwrap_or("")

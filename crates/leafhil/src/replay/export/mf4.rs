@@ -35,6 +35,9 @@ pub struct Mf4Export {
     pub frames: u64,
     /// Events written as markers.
     pub events: usize,
+    /// The run was never finalised: exported to its last whole row (the file comment says
+    /// so).
+    pub cut: Option<super::CutShort>,
 }
 
 /// `events.csv` as (cycle, marker name, comment), in the file's order.
@@ -92,8 +95,11 @@ pub fn export_mf4(dir: &Path, out: &Path, progress: Progress) -> Result<Mf4Expor
     let chans = loop_channels(&lc.head, model.as_ref(), &lc.path)?;
     let (output, w) = Output::create(out)?;
     let refused = refused(out);
-    let mut mw =
-        Writer::new(w, epoch_ns, &format!("leafhil record {}", dir.display())).map_err(refused)?;
+    let comment = match &lc.cut {
+        Some(c) => format!("leafhil record {} — {}", dir.display(), c.note()),
+        None => format!("leafhil record {}", dir.display()),
+    };
+    let mut mw = Writer::new(w, epoch_ns, &comment).map_err(refused)?;
     mw.begin(Group {
         name: "loop".into(),
         comment: format!("the loop's record: one row per cycle, step {step_ns} ns"),
@@ -121,6 +127,7 @@ pub fn export_mf4(dir: &Path, out: &Path, progress: Progress) -> Result<Mf4Expor
         cycles,
         frames,
         events: evs.len(),
+        cut: lc.cut,
     })
 }
 
@@ -202,8 +209,9 @@ fn loop_rows(
     let width = head.len();
     let mut rec = Vec::with_capacity(8 * (width + 1));
     let mut cycles = 0u64;
+    let size = lc.size;
     each_line(
-        &mut lc.r,
+        &mut LoopCsv::rows(&mut lc.r, hlen, size),
         lp,
         1,
         |read| progress(hlen + read, sizes.total),

@@ -168,14 +168,96 @@ pub(crate) fn each_line(
 pub(crate) struct LoopCsv {
     /// The file.
     pub path: PathBuf,
-    /// Reading on from the first row.
+    /// Reading on from the first row. Read its rows through [`LoopCsv::rows`]: a cut-short
+    /// record's torn last row is past them.
     pub r: BufReader<File>,
     /// The header's column names (`cycle`, `t_ns`, `in:…`, `out:…`).
     pub head: Vec<String>,
     /// The header line's length \[bytes\]: where the rows start.
     pub head_bytes: u64,
-    /// The file's size \[bytes\].
+    /// Where the whole rows end \[bytes\]: the file's size, or before a killed run's torn
+    /// last row.
     pub size: u64,
+    /// The run was never finalised (see [`CutShort`]).
+    pub cut: Option<CutShort>,
+}
+
+impl LoopCsv {
+    /// The whole rows from where `r` is (after the header) on: a reader that ends before a
+    /// torn last row.
+    pub fn rows(r: &mut BufReader<File>, head_bytes: u64, size: u64) -> impl BufRead + '_ {
+        std::io::Read::take(r, size.saturating_sub(head_bytes))
+    }
+}
+
+/// A record whose run was never finalised (killed, an emergency stop, a power loss): its
+/// whole rows are exported, a torn last row (cut off inside, or of the wrong width) left out,
+/// and every export says so where its readers look.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CutShort {
+    /// The torn last row's line in `loop.csv`, if there was one.
+    pub torn_line: Option<usize>,
+}
+
+impl CutShort {
+    /// What an export's comment says of it (at most 96 characters: an RPC-III value).
+    pub fn note(&self) -> String {
+        match self.torn_line {
+            Some(_) => {
+                "CUT SHORT: run never finalised (killed); to its last whole row, torn row left out"
+                    .into()
+            }
+            None => "CUT SHORT: run never finalised (killed); every row it wrote is here".into(),
+        }
+    }
+}
+
+/// Where the whole rows of an unfinalised `loop.csv` of `size` bytes and `width` columns end,
+/// and the torn last row's line if one is left out: the end of the last complete line, one
+/// line less if that line has the wrong width. Reads only the file's tail.
+fn whole_end(
+    file: &mut File,
+    path: &Path,
+    (head_bytes, size, width): (u64, u64, usize),
+) -> Result<(u64, Option<usize>), ExportError> {
+    use std::io::{Read, Seek, SeekFrom};
+    let io = |cause| ExportError::Io {
+        file: path.to_path_buf(),
+        cause,
+    };
+    // A row is a few kB; 4 MiB holds the last two of any record leafhil writes.
+    let from = size.saturating_sub(4 << 20).max(head_bytes);
+    file.seek(SeekFrom::Start(from)).map_err(io)?;
+    let mut tail = Vec::new();
+    Read::take(&mut *file, size - from)
+        .read_to_end(&mut tail)
+        .map_err(io)?;
+    let mut lines_before = || -> Result<usize, ExportError> {
+        // Only for the message: the torn row's line, counted over the whole file once.
+        let mut n = 0usize;
+        file.seek(SeekFrom::Start(0)).map_err(io)?;
+        let mut buf = vec![0u8; 1 << 20];
+        loop {
+            let got = file.read(&mut buf).map_err(io)?;
+            if got == 0 {
+                return Ok(n);
+            }
+            n += buf[..got].iter().filter(|&&b| b == b'\n').count();
+        }
+    };
+    let end = tail.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    if end < tail.len() {
+        // A partial row with no end of line.
+        return Ok((from + end as u64, Some(lines_before()? + 1)));
+    }
+    let body = &tail[..end.saturating_sub(1)];
+    let start = body.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    let last = &body[start..];
+    let cols = last.iter().filter(|&&b| b == b',').count() + 1;
+    if from + (start as u64) >= head_bytes && !last.is_empty() && cols != width {
+        return Ok((from + start as u64, Some(lines_before()?)));
+    }
+    Ok((size, None))
 }
 
 /// Opens `dir/loop.csv` (size-bounded) and reads its header, which must be a loop record's.
@@ -198,12 +280,25 @@ pub(crate) fn open_loop_csv(dir: &Path) -> Result<LoopCsv, ExportError> {
             reason: "not a loop record's header (`cycle,t_ns,…`)".into(),
         });
     }
+    let head_bytes = header.len() as u64;
+    let finalised = read_json(&dir.join("meta.json"))?.get("rows").is_some();
+    let (size, cut) = if finalised {
+        (size, None)
+    } else {
+        let (end, torn_line) = whole_end(r.get_mut(), &path, (head_bytes, size, head.len()))?;
+        // Back to the first row: the tail's reads moved the file, not the buffer.
+        let mut file = r.into_inner();
+        std::io::Seek::seek(&mut file, std::io::SeekFrom::Start(head_bytes)).map_err(io)?;
+        r = BufReader::with_capacity(1 << 20, file);
+        (end, Some(CutShort { torn_line }))
+    };
     Ok(LoopCsv {
         path,
         r,
         head,
-        head_bytes: header.len() as u64,
+        head_bytes,
         size,
+        cut,
     })
 }
 
@@ -226,15 +321,29 @@ pub(crate) fn read_json(p: &Path) -> Result<serde_json::Value, ExportError> {
 /// the units.
 pub(crate) fn loop_meta(dir: &Path) -> Result<(u64, Box<dyn crate::model::Model>), ExportError> {
     let mp = dir.join("meta.json");
-    let step_ns = read_json(&mp)?["step_ns"]
+    let meta = read_json(&mp)?;
+    let step_ns = meta["step_ns"]
         .as_u64()
         .filter(|&s| s > 0)
         .ok_or_else(|| ExportError::Meta {
             file: mp.clone(),
             reason: "no `step_ns` (a whole number of ns > 0): not a loop record".into(),
         })?;
+    // The model as the record's format built it (a format-3 spring is summed, without
+    // per-leaf outputs): its ports are loop.csv's columns.
+    let defaults = super::record::LOOP_FORMATS
+        .iter()
+        .find(|(f, _)| meta["format"] == *f)
+        .map(|&(_, d)| d)
+        .ok_or_else(|| ExportError::Meta {
+            file: mp.clone(),
+            reason: format!(
+                "format {}: not a loop record format this leafhil reads",
+                meta["format"]
+            ),
+        })?;
     let model_path = dir.join("model.toml");
-    let model = crate::config::load(&model_path)
+    let model = crate::config::load_with(&model_path, defaults)
         .map_err(|e| ExportError::Meta {
             file: model_path.clone(),
             reason: e.to_string(),

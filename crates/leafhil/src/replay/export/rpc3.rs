@@ -25,6 +25,9 @@ pub struct Rpc3Export {
     pub held: u64,
     /// The channels, as `loop.csv` names them, with their units.
     pub channels: Vec<(String, String)>,
+    /// The run was never finalised: exported to its last whole row (the header's
+    /// `LEAFHIL_RECORD` says so).
+    pub cut: Option<super::CutShort>,
 }
 
 /// The columns `wanted` names, as (column index, name, unit): a `loop.csv` column name
@@ -145,7 +148,7 @@ fn span(
     let mut held = 0u64;
     let mut rows = 0usize;
     each_line(
-        r,
+        &mut LoopCsv::rows(r, hlen, total),
         lp,
         1,
         |read| progress(hlen + read, 2 * total),
@@ -206,6 +209,7 @@ pub fn export_rpc3(
         head,
         head_bytes: hlen,
         size: total,
+        cut,
     } = open_loop_csv(dir)?;
     let io = |cause| ExportError::Io {
         file: lp.clone(),
@@ -254,7 +258,10 @@ pub fn export_rpc3(
                 "OPERATION".into(),
                 format!("leafhil {} export", env!("CARGO_PKG_VERSION")),
             ),
-        ],
+        ]
+        .into_iter()
+        .chain(cut.as_ref().map(|c| ("LEAFHIL_RECORD".into(), c.note())))
+        .collect(),
     };
     // Pass 2: write, holding the last row over gaps.
     r.seek(SeekFrom::Start(hlen)).map_err(io)?;
@@ -267,7 +274,7 @@ pub fn export_rpc3(
     let mut prev: Option<u64> = None;
     let mut row = vec![0.0; cols.len()];
     each_line(
-        &mut r,
+        &mut LoopCsv::rows(&mut r, hlen, total),
         &lp,
         1,
         |read| progress(total + hlen + read, 2 * total),
@@ -290,5 +297,6 @@ pub fn export_rpc3(
         samples,
         held,
         channels: cols.into_iter().map(|(_, n, u)| (n, u)).collect(),
+        cut,
     })
 }

@@ -154,6 +154,20 @@ struct RowWriter {
     tunables: Vec<String>,
     failed: Arc<AtomicBool>,
     out: Written,
+    /// `loop.csv`'s bytes so far, its header included.
+    bytes: u64,
+    /// The durability policy: what is written reaches the disk at most this long after.
+    sync: Checkpoints,
+}
+
+/// The writer's periodic sync: both files to the disk, then `meta.json`'s checkpoint (rows,
+/// bytes and the digest of what is now on the disk), so a power loss costs at most one
+/// interval and `verify` can tell a killed run's record from a cut copy of one.
+struct Checkpoints {
+    every: std::time::Duration,
+    last: std::time::Instant,
+    meta_path: PathBuf,
+    meta: serde_json::Value,
 }
 
 impl RowWriter {
@@ -168,6 +182,34 @@ impl RowWriter {
             );
             self.out.error = Some(msg);
             self.failed.store(true, Ordering::Relaxed);
+        }
+    }
+
+    /// Syncs and checkpoints if an interval has passed since the last (see [`Checkpoints`]).
+    fn maybe_sync(&mut self) {
+        if self.out.error.is_some() || self.sync.last.elapsed() < self.sync.every {
+            return;
+        }
+        self.sync.last = std::time::Instant::now();
+        let synced = self
+            .w
+            .flush()
+            .and_then(|()| self.w.get_ref().sync_data())
+            .and_then(|()| self.ev.flush())
+            .and_then(|()| self.ev.get_ref().sync_data());
+        if let Err(e) = synced {
+            return self.fail(&e);
+        }
+        let mut meta = self.sync.meta.clone();
+        meta["checkpoint"] = serde_json::json!({
+            "rows": self.out.rows,
+            "bytes": self.bytes,
+            "last_cycle": self.out.last_cycle,
+            "events": self.out.events,
+            "sha256": hex(&self.digest.clone().finalize()),
+        });
+        if let Err(e) = replace_synced(&self.sync.meta_path, &meta) {
+            self.fail(&e);
         }
     }
 
@@ -244,6 +286,7 @@ impl RowWriter {
         match self.w.write_all(self.line.as_bytes()) {
             Ok(()) => {
                 self.digest.update(self.line.as_bytes());
+                self.bytes += self.line.len() as u64;
                 self.out.rows += 1;
                 self.out.first_cycle.get_or_insert(r.cycle);
                 self.out.last_cycle = Some(r.cycle);
@@ -264,6 +307,30 @@ impl RowWriter {
         self.out
     }
 }
+
+/// Writes `value` to `path` so that a power loss leaves the old file or the new one, never
+/// half of either: a temporary file beside it, synced, renamed over it, the folder synced.
+fn replace_synced(path: &Path, value: &serde_json::Value) -> std::io::Result<()> {
+    let tmp = path.with_extension("json.tmp");
+    let text = serde_json::to_vec_pretty(value).map_err(std::io::Error::other)?;
+    {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(&text)?;
+        f.sync_all()?;
+    }
+    std::fs::rename(&tmp, path)?;
+    if let Some(dir) = path.parent() {
+        std::fs::File::open(dir)?.sync_all()?;
+    }
+    Ok(())
+}
+
+/// How often the writer syncs a record to the disk by default \[ms\]: a power loss costs at
+/// most this much of a run (`leafhil run --record-sync-ms`).
+pub const DEFAULT_SYNC_MS: u64 = 1000;
+
+/// The shortest and the longest sync interval a run takes \[ms\].
+pub const SYNC_MS_RANGE: (u64, u64) = (10, 600_000);
 
 /// The writer-side half.
 pub struct LoopRecordWriter {
@@ -305,6 +372,24 @@ pub fn start_loop(
     model_config: &str,
     model: &dyn Model,
     delivery: Delivery,
+) -> Result<(LoopRecorder, LoopRecordWriter), RecordError> {
+    start_loop_synced(
+        dir,
+        model_config,
+        model,
+        delivery,
+        std::time::Duration::from_millis(DEFAULT_SYNC_MS),
+    )
+}
+
+/// [`start_loop`] whose writer syncs what it wrote to the disk every `sync_every` (and
+/// checkpoints `meta.json`): the writer thread does it, the loop never waits for the disk.
+pub fn start_loop_synced(
+    dir: &Path,
+    model_config: &str,
+    model: &dyn Model,
+    delivery: Delivery,
+    sync_every: std::time::Duration,
 ) -> Result<(LoopRecorder, LoopRecordWriter), RecordError> {
     if model.inputs().len() > MAX_PORTS || model.outputs().len() > MAX_PORTS {
         return Err(RecordError::TooManyPorts(
@@ -356,6 +441,13 @@ pub fn start_loop(
         filled: 0,
         tunables,
         failed: failed.clone(),
+        bytes: header.len() as u64,
+        sync: Checkpoints {
+            every: sync_every,
+            last: std::time::Instant::now(),
+            meta_path: metap.clone(),
+            meta: meta.clone(),
+        },
         out: Written {
             rows: 0,
             events: 0,
@@ -378,6 +470,7 @@ pub fn start_loop(
                     }
                     Err(TryRecvError::Disconnected) => break,
                 }
+                rows.maybe_sync();
             }
             rows.finish()
         })
@@ -425,7 +518,11 @@ impl LoopRecordWriter {
         meta["dropped"] = dropped.into();
         meta["write_error"] = w.error.clone().into();
         meta["complete"] = complete.into();
-        write_json(&metap, &meta)?;
+        // Finalised, the record says all a checkpoint said and more.
+        if let Some(m) = meta.as_object_mut() {
+            m.remove("checkpoint");
+        }
+        replace_synced(&metap, &meta).map_err(io(&metap))?;
         Ok(RecordOutcome {
             rows: w.rows,
             dropped,

@@ -17,7 +17,8 @@ mod rig;
 pub mod verify;
 
 pub use loop_record::{
-    Delivery, LOOP_FORMAT, LOOP_FORMATS, LoopRecordWriter, LoopRecorder, RecordOutcome, start_loop,
+    DEFAULT_SYNC_MS, Delivery, LOOP_FORMAT, LOOP_FORMATS, LoopRecordWriter, LoopRecorder,
+    RecordOutcome, SYNC_MS_RANGE, start_loop, start_loop_synced,
 };
 pub use rig::{RIG_FORMAT, RigRecorder, Side};
 pub use verify::{Killed, Mismatch, Torn, Verified, verify};

@@ -41,6 +41,9 @@ pub struct Killed {
     pub last_cycle: Option<u64>,
     /// The torn last row, left out and named.
     pub torn: Option<Torn>,
+    /// Rows the run's last checkpoint had synced to the disk (`None`: it made none, or its
+    /// record predates checkpoints): what a power loss could not have taken.
+    pub synced_rows: Option<u64>,
 }
 
 /// A killed run's last row, cut off: left out, never read as data.
@@ -97,10 +100,16 @@ pub fn verify(dir: &Path) -> Result<Verified, RecordError> {
             .unwrap_or(0)
     };
     let mut replay = Replay::new(model, events, first, meta.defaults);
+    let synced_rows = if finalised {
+        None
+    } else {
+        meta.check_checkpoint(&lp, &bytes)?
+    };
     let killed = |replay: &Replay| {
         (!finalised).then(|| Killed {
             last_cycle: (replay.cycles > 0).then(|| replay.expect_cycle - 1),
             torn: torn.clone(),
+            synced_rows,
         })
     };
     for (li, line) in rows.lines().enumerate() {
@@ -236,6 +245,41 @@ impl Meta {
                 self.value[k]
             ))
         })
+    }
+
+    /// An unfinalised record's last checkpoint against its `loop.csv`: the bytes it synced
+    /// must all be there and be what it hashed. Fewer, or others, is not what a killed run
+    /// leaves (the disk had them) but a cut or changed copy: refused. The rows it synced.
+    fn check_checkpoint(&self, lp: &Path, bytes: &[u8]) -> Result<Option<u64>, RecordError> {
+        let Some(cp) = self.value.get("checkpoint") else {
+            return Ok(None);
+        };
+        let field = |k: &str| {
+            cp[k].as_u64().ok_or_else(|| {
+                self.err(format!(
+                    "`checkpoint.{k}` = {}: must be a whole number ≥ 0",
+                    cp[k]
+                ))
+            })
+        };
+        let (rows, synced) = (field("rows")?, field("bytes")?);
+        let cut = |reason: String| RecordError::Format {
+            file: lp.to_path_buf(),
+            line: 1,
+            reason,
+        };
+        let Some(prefix) = usize::try_from(synced).ok().and_then(|n| bytes.get(..n)) else {
+            return Err(cut(format!(
+                "{} bytes, fewer than the {synced} ({rows} rows) the run's last checkpoint had                  synced to the disk: not what a killed run leaves but a cut copy of one",
+                bytes.len()
+            )));
+        };
+        if hex(&Sha256::digest(prefix)) != cp["sha256"].as_str().unwrap_or_default() {
+            return Err(cut(format!(
+                "its first {synced} bytes ({rows} rows) are not what the run's last checkpoint                  synced (SHA-256 differs): changed after it was written"
+            )));
+        }
+        Ok(Some(rows))
     }
 
     /// Finalised: `rows` is written at the end of a run.
