@@ -14,14 +14,7 @@
 //! different campaign by hand.
 
 use std::path::{Path, PathBuf};
-use std::sync::mpsc;
-use std::time::Duration;
 
-use leafhil::can::dbc::Database;
-use leafhil::config;
-use leafhil::replay::loadcase::LoadCase;
-use leafhil::replay::rig::Stimulus;
-use leafhil::replay::trace::{CsvTrace, parse_asc, parse_candump};
 use proptest::test_runner::{RngAlgorithm, TestRng};
 use rand_core::RngCore;
 
@@ -146,171 +139,60 @@ fn mutate(text: &str, r: &mut Rng) -> String {
 
 type Entry = fn(&str);
 
+// The entry points are leafhil-fuzz's (the cargo fuzz targets' own), fed text.
 fn model_config(t: &str) {
-    if let Ok(b) = config::parse(Path::new("fuzz.toml"), t) {
-        let mut m = b.into_model();
-        let input = m.default_inputs();
-        let mut out = vec![0.0; m.outputs().len()];
-        for _ in 0..20 {
-            m.step(&input, &mut out);
-        }
-    }
+    leafhil_fuzz::text::config_model(t.as_bytes());
 }
 
 fn hil_config(t: &str) {
-    let dir = std::env::temp_dir().join(format!("leafhil-fuzz-hil-{}", std::process::id()));
-    let _ = std::fs::create_dir_all(&dir);
-    let root = std::env::current_dir().unwrap();
-    let t = t
-        .replace(
-            "\"rig_spring.toml\"",
-            &format!("\"{}\"", root.join("config/rig_spring.toml").display()),
-        )
-        .replace(
-            "\"../dbc/leafhil.dbc\"",
-            &format!("\"{}\"", root.join("dbc/leafhil.dbc").display()),
-        );
-    let p = dir.join("hil.toml");
-    std::fs::write(&p, t).unwrap();
-    if let Ok(h) = config::hil::load(&p)
-        && let Ok(b) = config::load(&h.model_path)
-    {
-        let m = b.into_model();
-        let _ = h.emulator_map(m.as_ref(), m.step_ns());
-        let _ = h.rig_map(m.as_ref(), m.step_ns());
-    }
+    leafhil_fuzz::text::config_hil(t.as_bytes());
 }
 
 fn load_case(t: &str) {
-    let names = [
-        "z.mode",
-        "brake.mode",
-        "y.mode",
-        "z.z_mm",
-        "brake.fx_n",
-        "y.fy_n",
-    ];
-    if let Ok(mut lc) = LoadCase::parse(Path::new("k.toml"), t, &names.map(|n| (n, 0.0)), 1e-3) {
-        let mut cmd = [0.0; 6];
-        let n = lc.ticks();
-        for k in (0..100).chain([n / 2, n.saturating_sub(1), n]) {
-            lc.at(k, &mut cmd);
-            assert!(cmd.iter().all(|v| v.is_finite()), "a command is not finite");
-        }
-    }
+    leafhil_fuzz::text::config_loadcase(t.as_bytes());
 }
 
 fn dbc(t: &str) {
-    if let Ok(db) = Database::parse(Path::new("f.dbc"), t) {
-        let mut d = [0u8; 64];
-        for m in &db.messages {
-            for s in &m.signals {
-                s.encode(&mut d, 1.0);
-                let _ = s.decode(&d);
-            }
-        }
-    }
+    leafhil_fuzz::text::dbc(t.as_bytes());
 }
 
 fn candump(t: &str) {
-    let _ = parse_candump(Path::new("f.log"), t, |_, _| true);
+    leafhil_fuzz::text::candump(t.as_bytes());
 }
 
 fn asc(t: &str) {
-    let _ = parse_asc(Path::new("f.asc"), t, |_, _| true);
+    leafhil_fuzz::text::asc(t.as_bytes());
 }
 
 fn csv(t: &str) {
-    let ports = [("z.z_mm", "mm"), ("brake.fx_n", "N")];
-    if let Ok(mut tr) = CsvTrace::parse(Path::new("f.csv"), t, &ports, 1e-3) {
-        let mut cmd = [0.0; 2];
-        let n = tr.ticks();
-        for k in (0..50).chain([n.saturating_sub(1)]) {
-            tr.at(k, &mut cmd);
-        }
-    }
+    leafhil_fuzz::text::csv_trace(t.as_bytes());
 }
 
 fn record_meta(t: &str) {
-    let dir = std::env::temp_dir().join(format!("leafhil-fuzz-rec-{}", std::process::id()));
-    let _ = std::fs::create_dir_all(&dir);
-    let src = Path::new("tests/fixtures/records/mixed_x86_64");
-    for f in ["loop.csv", "model.toml"] {
-        if !dir.join(f).exists() {
-            std::fs::copy(src.join(f), dir.join(f)).unwrap();
-        }
-    }
-    std::fs::write(dir.join("meta.json"), t).unwrap();
-    let _ = leafhil::replay::record::verify(&dir);
+    leafhil_fuzz::text::record_meta(t.as_bytes());
 }
 
-/// Hex lines as datagrams, each through the XCP-on-UDP framing and a slave with a secret over
-/// the rig spring's memory map; a non-hex character ends its line's bytes.
+/// Hex lines as datagrams (a non-hex character ends its line's bytes), each through the
+/// XCP-on-UDP framing into a slave with a secret over the rig spring's memory map.
 fn xcp(t: &str) {
-    use leafhil::xcp::memory::LoopMemory;
-    use leafhil::xcp::protocol::{Slave, SlaveInfo};
-    let model = config::load(Path::new("config/rig_spring.toml"))
-        .unwrap()
-        .into_model();
-    let (_w, r) = leafhil::rt::tap::tap(model.inputs().len(), model.outputs().len(), 15, 1);
-    let (tx, _rx) = leafhil::rt::requests::tune_channel();
-    let tuner = leafhil::rt::requests::Tuner::new(tx, model.tunables());
-    let reader = std::sync::Arc::new(std::sync::Mutex::new(r));
-    let layout = leafhil::rt::feed::Layout {
-        inputs: model.inputs().len(),
-        outputs: model.outputs().len(),
-        runtime: 15,
-    };
-    let (mut fw, mut fr) = leafhil::rt::feed::feed(layout, 4);
-    let mut mem = LoopMemory::new(reader, tuner, b"ASAP2_VERSION 1 71".to_vec(), false)
-        .with_daq(layout, fr.clock());
-    let info = SlaveInfo {
-        max_cto: 255,
-        max_dto: 1400,
-        ascii_id: "fuzz".into(),
-        a2l_name: "leafhil".into(),
-        a2l_at: Some((0, leafhil::xcp::memory::A2L, 18)),
-        secret: t
-            .len()
-            .is_multiple_of(2)
-            .then(|| b"sixteen chars ok".to_vec()),
-        protect_daq: t.len().is_multiple_of(4),
-        events: leafhil::xcp::daq::loop_events(1_000_000),
-        daq_budget_per_s: None,
-    };
-    let mut slave = Slave::new(
-        info,
-        Box::new(|b: &mut [u8]| {
-            b.fill(7);
-            true
-        }),
+    let grams: Vec<Vec<u8>> = t
+        .lines()
+        .map(|line| {
+            line.as_bytes()
+                .chunks(2)
+                .map_while(|c| {
+                    std::str::from_utf8(c)
+                        .ok()
+                        .and_then(|h| u8::from_str_radix(h, 16).ok())
+                })
+                .collect()
+        })
+        .collect();
+    leafhil_fuzz::structured::xcp_session(
+        &grams,
+        t.len().is_multiple_of(2),
+        t.len().is_multiple_of(4),
     );
-    let mut out = Vec::new();
-    let mut cycle = 0u64;
-    for line in t.lines() {
-        let hex: Vec<u8> = line
-            .as_bytes()
-            .chunks(2)
-            .map_while(|c| {
-                std::str::from_utf8(c)
-                    .ok()
-                    .and_then(|h| u8::from_str_radix(h, 16).ok())
-            })
-            .collect();
-        let (pkts, _) = leafhil::xcp::udp::packets(&hex);
-        for (_, p) in pkts {
-            if slave.handle(p, &mut mem, &mut out) {
-                assert!(matches!(out.first(), Some(0xFF | 0xFE)) && out.len() <= 255);
-            }
-        }
-        // A sample after each datagram: whatever lists the garbage built, each DTO fits.
-        fr.arm(slave.daq_running());
-        cycle += 1;
-        fw.push(cycle, cycle * 1_000_000, &[1.5; 8], &[2.5; 8], &[0.0; 15]);
-        while let Some(s) = fr.pop() {
-            slave.daq_sample(&s, &mut |d| assert!(!d.is_empty() && d.len() <= 1400));
-        }
-    }
 }
 
 fn entries() -> Vec<(&'static str, Entry, Vec<String>, usize)> {
@@ -391,21 +273,7 @@ fn run_guarded(f: Entry, input: String) -> Result<(), String> {
 
 /// Runs `job` on a worker thread: `Err` if it panicked (with its message) or took over 20 s.
 fn run_job(job: impl FnOnce() + Send + 'static) -> Result<(), String> {
-    let (tx, rx) = mpsc::channel();
-    std::thread::spawn(move || {
-        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(job));
-        let _ = tx.send(r.map_err(|p| {
-            p.downcast_ref::<String>()
-                .cloned()
-                .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
-                .unwrap_or_default()
-        }));
-    });
-    match rx.recv_timeout(Duration::from_secs(20)) {
-        Ok(Ok(())) => Ok(()),
-        Ok(Err(msg)) => Err(format!("panicked: {msg}")),
-        Err(_) => Err("did not finish within 20 s (a hang)".into()),
-    }
+    leafhil_fuzz::guarded(job)
 }
 
 /// Crash inputs kept in the source tree: each once failed and was fixed; they replay as tests.
@@ -497,31 +365,15 @@ fn mutated_inputs_never_panic_or_hang() {
 
 type BinEntry = fn(&[u8]);
 
-/// A BLF from bytes through the streaming reader to its end.
+/// A BLF from bytes through the streaming reader to its end (leafhil-fuzz's target, its
+/// plain-bytes path).
 fn blf(b: &[u8]) {
-    if let Ok(r) = leafhil_formats::blf::Reader::new(std::io::Cursor::new(b)) {
-        for o in r {
-            if o.is_err() {
-                break;
-            }
-        }
-    }
+    leafhil_fuzz::structured::blf(&[&[1u8][..], b].concat());
 }
 
 /// An RPC-III file from bytes: header, length check, every channel's data.
 fn rpc3(b: &[u8]) {
-    let mut c = std::io::Cursor::new(b);
-    if let Ok(h) = leafhil_formats::rpc3::read_header(&mut c)
-        && h.check_len(b.len() as u64).is_ok()
-    {
-        let all: Vec<usize> = (0..h.channels.len()).collect();
-        let mut n = 0u64;
-        let _ = leafhil_formats::rpc3::read_data(&mut c, &h, &all, |_, v| {
-            assert_eq!(v.len(), all.len());
-            n += 1;
-        });
-        assert!(n <= h.samples);
-    }
+    leafhil_fuzz::structured::rpc3(&[&[1u8][..], b].concat());
 }
 
 /// One byte-level mutation: flips, 32-bit fields set to extremes (sizes, counts, offsets),

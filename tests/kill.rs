@@ -139,15 +139,18 @@ fn a_killed_runs_export_and_report_say_it_was_cut_short() {
     };
     let d = dir.to_str().unwrap();
     let mf4 = dir.join("r.mf4");
-    let said = run(&[
-        "export",
-        d,
-        "--format",
-        "mf4",
-        "--quiet",
-        "-o",
-        mf4.to_str().unwrap(),
-    ]);
+    let export = |format: &str, out: &Path| {
+        run(&[
+            "export",
+            d,
+            "--format",
+            format,
+            "--quiet",
+            "-o",
+            out.to_str().unwrap(),
+        ])
+    };
+    let said = export("mf4", &mf4);
     assert!(said.contains(&format!("{} cycles", v.cycles)), "{said}");
     assert!(said.contains("CUT SHORT"), "{said}");
     let bytes = std::fs::read(&mf4).unwrap();
@@ -157,15 +160,7 @@ fn a_killed_runs_export_and_report_say_it_was_cut_short() {
         "the file comment"
     );
     let rsp = dir.join("r.rsp");
-    let said = run(&[
-        "export",
-        d,
-        "--format",
-        "rpc3",
-        "--quiet",
-        "-o",
-        rsp.to_str().unwrap(),
-    ]);
+    let said = export("rpc3", &rsp);
     // As many samples as cycles from the first row to the last whole one (a cycle an overrun
     // skipped holds the one before).
     let samples: u64 = said

@@ -20,12 +20,11 @@ def test_the_rate_map_draws_the_grid(tmp_path):
     assert out.stat().st_size > 10_000
 
 
-def test_the_tolerance_study_runs_its_population_on_dask(tmp_path):
+def test_the_tolerance_study_runs_its_population(tmp_path):
     pytest.importorskip("matplotlib")
-    pytest.importorskip("distributed")
     out = tmp_path / "tol.png"
     text = run(
-        ["examples/python/tolerance_study.py", "--n", "30", "--engine", "dask", "--out", str(out)],
+        ["examples/python/tolerance_study.py", "--n", "30", "--engine", "local", "--out", str(out)],
         tmp_path,
     )
     assert "30 of 30 springs ran" in text
