@@ -102,6 +102,7 @@ fn a_run_killed_at_any_moment_leaves_a_record_that_verifies_to_its_last_whole_ro
         let _ = std::fs::remove_dir_all(&dir);
     }
     // The process starts in some tens of milliseconds: most kills find rows to verify.
+    eprintln!("{with_rows} of 12 kills left rows, every one verified");
     assert!(with_rows >= 9, "only {with_rows} of 12 kills left rows");
 }
 
