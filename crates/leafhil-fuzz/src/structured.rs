@@ -405,6 +405,7 @@ pub fn can_e2e(data: &[u8]) {
     let mut cmd = vec![0.0; n];
     let mut inputs = vec![0.0; n];
     let mut last: Option<leafhil::can::Frame> = None;
+    let mut seen: Vec<u32> = Vec::new();
     for (k, s) in (0u64..).zip(steps.iter().take(500)) {
         for (c, v) in cmd.iter_mut().zip(&s.values) {
             *c = f64::from(*v) / 100.0;
@@ -430,7 +431,14 @@ pub fn can_e2e(data: &[u8]) {
             };
             for g in &sent {
                 let o = emu.on_frame(g, k * 1_000_000, &mut inputs);
-                if clean {
+                // A message's first frame only starts its sequence (E2E profile 1: "no
+                // sequence yet", not accepted itself); every one after it, sent in order,
+                // must be taken.
+                let first = !seen.contains(&g.raw_id());
+                if first {
+                    seen.push(g.raw_id());
+                }
+                if clean && !first {
                     assert!(
                         matches!(
                             o,
