@@ -390,25 +390,7 @@ pub fn write(record: &Path, out: &Path) -> Result<Vec<CaseStats>, ReportError> {
         }
         stats.push(s);
     }
-    if !cut_short.is_empty() {
-        // The title says it first: these rows are not a whole run's.
-        let list = cut_short.join("; ");
-        html = html.replacen(
-            "leafhil report</title>",
-            "leafhil report — CUT SHORT</title>",
-            1,
-        );
-        html = html.replacen(
-            "<h1>leafhil report</h1>",
-            &format!("<h1>leafhil report — CUT SHORT</h1><p><strong>{list}</strong></p>"),
-            1,
-        );
-        md = md.replacen(
-            "# leafhil report\n",
-            &format!("# leafhil report — CUT SHORT\n\n{list}\n"),
-            1,
-        );
-    }
+    mark_cut_short(&mut html, &mut md, &cut_short);
     let timing = record.join("timing.json");
     if let Ok(t) = std::fs::read_to_string(&timing) {
         if let Ok(v) = serde_json::from_str::<serde_json::Value>(&t) {
@@ -455,6 +437,30 @@ pub fn write(record: &Path, out: &Path) -> Result<Vec<CaseStats>, ReportError> {
     let mp = out.join("summary.md");
     std::fs::write(&mp, md).map_err(io(&mp))?;
     Ok(stats)
+}
+
+/// A report of killed runs' records says so first, in both titles: these rows are not a
+/// whole run's.
+fn mark_cut_short(html: &mut String, md: &mut String, cut_short: &[String]) {
+    if cut_short.is_empty() {
+        return;
+    }
+    let list = cut_short.join("; ");
+    *html = html.replacen(
+        "leafhil report</title>",
+        "leafhil report — CUT SHORT</title>",
+        1,
+    );
+    *html = html.replacen(
+        "<h1>leafhil report</h1>",
+        &format!("<h1>leafhil report — CUT SHORT</h1><p><strong>{list}</strong></p>"),
+        1,
+    );
+    *md = md.replacen(
+        "# leafhil report\n",
+        &format!("# leafhil report — CUT SHORT\n\n{list}\n"),
+        1,
+    );
 }
 
 /// The system's fonts, with "sans-serif" (what the plots ask for) mapped to a face this

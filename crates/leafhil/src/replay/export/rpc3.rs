@@ -193,6 +193,47 @@ fn span(
     })
 }
 
+/// The header of an export of `cols` (their ranges `lo`, `hi`), `samples` at `step_ns`: the
+/// channels with their scales, the date, the exporter, and a cut-short run's note.
+fn spec(
+    cols: &[(usize, String, String)],
+    (lo, hi): (&[f64], &[f64]),
+    (step_ns, samples): (u64, u64),
+    data: DataType,
+    cut: Option<&super::CutShort>,
+) -> Spec {
+    let channels: Vec<Channel> = cols
+        .iter()
+        .zip(lo.iter().zip(hi))
+        .map(|((_, name, unit), (&l, &h))| Channel {
+            name: name.clone(),
+            unit: unit.clone(),
+            scale: rpc3::int16_scale(l.abs().max(h.abs())),
+            limits: (l, h),
+        })
+        .collect();
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    Spec {
+        delta_t: step_ns as f64 * 1e-9,
+        data_type: data,
+        time_type: "RESPONSE",
+        channels,
+        samples,
+        extra: vec![
+            ("DATE".into(), leafhil_formats::time::iso8601(now)),
+            (
+                "OPERATION".into(),
+                format!("leafhil {} export", env!("CARGO_PKG_VERSION")),
+            ),
+        ]
+        .into_iter()
+        .chain(cut.map(|c| ("LEAFHIL_RECORD".into(), c.note())))
+        .collect(),
+    }
+}
+
 /// The loop record in `dir` written to `out` as an RPC-III time history of the ports
 /// `ports` (every output when empty), stored as `data`.
 pub fn export_rpc3(
@@ -233,36 +274,7 @@ pub fn export_rpc3(
     )?;
     let mut vals = vec![0.0; cols.len()];
     let samples = (last - first) / step_ns + 1;
-    let channels: Vec<Channel> = cols
-        .iter()
-        .zip(lo.iter().zip(&hi))
-        .map(|((_, name, unit), (&l, &h))| Channel {
-            name: name.clone(),
-            unit: unit.clone(),
-            scale: rpc3::int16_scale(l.abs().max(h.abs())),
-            limits: (l, h),
-        })
-        .collect();
-    let now = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_secs());
-    let spec = Spec {
-        delta_t: step_ns as f64 * 1e-9,
-        data_type: data,
-        time_type: "RESPONSE",
-        channels,
-        samples,
-        extra: vec![
-            ("DATE".into(), leafhil_formats::time::iso8601(now)),
-            (
-                "OPERATION".into(),
-                format!("leafhil {} export", env!("CARGO_PKG_VERSION")),
-            ),
-        ]
-        .into_iter()
-        .chain(cut.as_ref().map(|c| ("LEAFHIL_RECORD".into(), c.note())))
-        .collect(),
-    };
+    let spec = spec(&cols, (&lo, &hi), (step_ns, samples), data, cut.as_ref());
     // Pass 2: write, holding the last row over gaps.
     r.seek(SeekFrom::Start(hlen)).map_err(io)?;
     let (output, w) = Output::create(out)?;

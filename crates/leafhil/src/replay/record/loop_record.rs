@@ -430,7 +430,7 @@ pub fn start_loop_synced(
     let failed = Arc::new(AtomicBool::new(false));
     let mut digest = Sha256::new();
     digest.update(header.as_bytes());
-    let mut rows = RowWriter {
+    let rows = RowWriter {
         w,
         ev,
         lp: lp.clone(),
@@ -457,7 +457,29 @@ pub fn start_loop_synced(
             error: None,
         },
     };
-    let handle = std::thread::Builder::new()
+    let handle = spawn_writer(rows, rx).map_err(io(dir))?;
+    Ok((
+        LoopRecorder {
+            tx,
+            delivery,
+            dropped: dropped.clone(),
+        },
+        LoopRecordWriter {
+            dir: dir.to_path_buf(),
+            handle,
+            dropped,
+            failed,
+        },
+    ))
+}
+
+/// The writer thread: takes the loop's rows as they come, syncs at its interval, and at the
+/// end (the recorder dropped) flushes and syncs what is left.
+fn spawn_writer(
+    mut rows: RowWriter,
+    rx: crossbeam_channel::Receiver<Row>,
+) -> std::io::Result<JoinHandle<Written>> {
+    std::thread::Builder::new()
         .name("leafhil-record".into())
         .spawn(move || -> Written {
             loop {
@@ -474,20 +496,6 @@ pub fn start_loop_synced(
             }
             rows.finish()
         })
-        .map_err(io(dir))?;
-    Ok((
-        LoopRecorder {
-            tx,
-            delivery,
-            dropped: dropped.clone(),
-        },
-        LoopRecordWriter {
-            dir: dir.to_path_buf(),
-            handle,
-            dropped,
-            failed,
-        },
-    ))
 }
 
 impl LoopRecordWriter {
