@@ -16,10 +16,9 @@ use leafhil_model::Model;
 use leafhil_model::bench;
 use leafhil_model::config::{Built, ConfigError};
 
-use crate::replay::loadcase::LoadCase;
 use crate::replay::rig::Stimulus;
 use crate::replay::session::{CaseStats, Tracker};
-use crate::replay::trace::{CsvTrace, TraceError};
+use crate::replay::stimulus::StimulusError;
 
 /// The case name that puts a design on the virtual bench instead of playing a case.
 pub const BENCH: &str = "bench";
@@ -41,9 +40,9 @@ pub enum StudyError {
     /// The model refuses the design's config, or a load case's.
     #[error(transparent)]
     Config(#[from] ConfigError),
-    /// A trace that cannot be played.
+    /// A load case or trace that cannot be played.
     #[error(transparent)]
-    Trace(#[from] TraceError),
+    Stimulus(#[from] StimulusError),
     /// The design's own error (a setting, its config), repeated for each of its cases.
     #[error("{0}")]
     Design(String),
@@ -97,32 +96,25 @@ pub fn stimulus(
     case: &CaseText,
     model: &dyn Model,
 ) -> Result<(Box<dyn Stimulus>, u64), StudyError> {
-    let dt = model.step_ns() as f64 * 1e-9;
-    match case.file.extension().and_then(|e| e.to_str()) {
-        Some("toml") => {
-            if crate::replay::plant::is_plant_file(&case.text) {
-                return Err(StudyError::Case {
-                    file: case.file.clone(),
-                    reason: "a plant closes the loop through a rig: `leafhil replay` plays it, \
-                             a study plays cases straight into the model"
-                        .into(),
-                });
-            }
-            let lc = LoadCase::parse(&case.file, &case.text, &model.input_defaults(), dt)?;
-            let n = lc.ticks();
-            Ok((Box::new(lc), n))
-        }
-        Some("csv") => {
-            let units = crate::can::map::PortTable::of(model.inputs()).names;
-            let t = CsvTrace::parse(&case.file, &case.text, &units, dt)?;
-            let n = t.ticks();
-            Ok((Box::new(t), n))
-        }
-        _ => Err(StudyError::Case {
+    let plant = case.file.extension().is_some_and(|e| e == "toml")
+        && crate::replay::plant::is_plant_file(&case.text);
+    let known = matches!(
+        case.file.extension().and_then(|e| e.to_str()),
+        Some("toml" | "csv")
+    );
+    if plant || !known {
+        return Err(StudyError::Case {
             file: case.file.clone(),
-            reason: "a study plays load cases (.toml) and CSV traces (.csv), or `bench`".into(),
-        }),
+            reason: if plant {
+                "a plant closes the loop through a rig: `leafhil replay` plays it, a study \
+                 plays cases straight into the model"
+            } else {
+                "a study plays load cases (.toml) and CSV traces (.csv), or `bench`"
+            }
+            .into(),
+        });
     }
+    crate::replay::stimulus::from_text(&case.file, &case.text, model).map_err(StudyError::from)
 }
 
 /// The inputs a case plays, row by row (`ticks × inputs`, row-major), from the model's

@@ -76,14 +76,12 @@ pub fn open(
                 let n = p.ticks();
                 return Ok(plain(Box::new(p), n));
             }
-            let lc = LoadCase::load(path, &model.input_defaults(), dt)?;
-            let n = lc.ticks();
-            Ok(plain(Box::new(lc), n))
+            let (stim, ticks) = from_text(path, &text, model)?;
+            Ok(plain(stim, ticks))
         }
         Some("csv") => {
-            let t = CsvTrace::load(path, &units, dt)?;
-            let n = t.ticks();
-            Ok(plain(Box::new(t), n))
+            let (stim, ticks) = from_text(path, &crate::replay::trace::read(path)?, model)?;
+            Ok(plain(stim, ticks))
         }
         Some("log") | Some("asc") | Some("blf") => {
             let t = CandumpTrace::load(path, hil.emulator_map(model, model.step_ns())?, dt)?;
@@ -110,6 +108,31 @@ pub fn open(
                 ticks,
                 notes: rpc_notes(path, &info),
             })
+        }
+        _ => Err(StimulusError::Kind(path.to_path_buf())),
+    }
+}
+
+/// A load case (`.toml`) or a CSV trace (`.csv`) from its text, `path` naming it and saying
+/// its kind, bound to `model`'s inputs: the kinds that need no file but their own (a
+/// design study's cases arrive so). A plant is not one of them: it needs the rig.
+pub fn from_text(
+    path: &Path,
+    text: &str,
+    model: &dyn Model,
+) -> Result<(Box<dyn Stimulus>, u64), StimulusError> {
+    let dt = model.step_ns() as f64 * 1e-9;
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("toml") => {
+            let lc = LoadCase::parse(path, text, &model.input_defaults(), dt)?;
+            let n = lc.ticks();
+            Ok((Box::new(lc), n))
+        }
+        Some("csv") => {
+            let units = crate::can::map::PortTable::of(model.inputs()).names;
+            let t = CsvTrace::parse(path, text, &units, dt)?;
+            let n = t.ticks();
+            Ok((Box::new(t), n))
         }
         _ => Err(StimulusError::Kind(path.to_path_buf())),
     }

@@ -70,7 +70,7 @@ pub(crate) fn open_binary(path: &Path) -> Result<(std::fs::File, u64), TraceErro
     Ok((file, len))
 }
 
-fn read(path: &Path) -> Result<String, TraceError> {
+pub(crate) fn read(path: &Path) -> Result<String, TraceError> {
     crate::files::read_text_bounded(path, crate::files::MAX_TRACE_BYTES).map_err(|source| {
         TraceError::Read {
             file: path.to_path_buf(),
