@@ -377,17 +377,20 @@ struct FrameStep {
 }
 
 /// The shipped HIL set-up's two maps (the rig's, which encodes, and the emulator's, which
-/// checks and decodes), built for each input so their counters start afresh.
+/// checks and decodes), bound once and cloned for each input so their counters start afresh:
+/// binding them from the DBC for every input held the target to 40 inputs a second.
 fn maps() -> Option<(leafhil::can::map::CanMap, leafhil::can::map::CanMap, usize)> {
-    static HIL: OnceLock<leafhil::config::hil::HilConfig> = OnceLock::new();
-    let h = HIL.get_or_init(|| {
-        leafhil::config::hil::load(&crate::root().join("config/hil.toml"))
-            .unwrap_or_else(|e| panic!("config/hil.toml: {e}"))
-    });
-    let m = crate::text::shared_spring();
-    let rig = h.rig_map(m.as_ref(), m.step_ns()).ok()?;
-    let emu = h.emulator_map(m.as_ref(), m.step_ns()).ok()?;
-    Some((rig, emu, m.inputs().len()))
+    type Maps = Option<(leafhil::can::map::CanMap, leafhil::can::map::CanMap, usize)>;
+    static MAPS: OnceLock<Maps> = OnceLock::new();
+    MAPS.get_or_init(|| {
+        let h = leafhil::config::hil::load(&crate::root().join("config/hil.toml"))
+            .unwrap_or_else(|e| panic!("config/hil.toml: {e}"));
+        let m = crate::text::shared_spring();
+        let rig = h.rig_map(m.as_ref(), m.step_ns()).ok()?;
+        let emu = h.emulator_map(m.as_ref(), m.step_ns()).ok()?;
+        Some((rig, emu, m.inputs().len()))
+    })
+    .clone()
 }
 
 /// The rig's commands encoded by its DBC map (alive counters and CRCs as the rig sends

@@ -135,6 +135,7 @@ pub struct BindError {
 /// The most receive messages a map takes: the width of the timeout bit masks.
 pub const MAX_RX: usize = 32;
 
+#[derive(Clone)]
 struct E2e {
     /// CRC signal, the first byte it occupies and its kind (by width); `None` for a message
     /// with an alive counter only.
@@ -143,6 +144,7 @@ struct E2e {
     data_id: DataId,
 }
 
+#[derive(Clone)]
 struct Rx {
     msg: usize,
     period_ms: f64,
@@ -153,6 +155,7 @@ struct Rx {
     last_ok_ns: Option<u64>,
 }
 
+#[derive(Clone)]
 struct Tx {
     msg: usize,
     /// Frames of this message the bus did not take (full queue, bus error).
@@ -195,6 +198,10 @@ struct Tx {
 /// }
 /// assert_eq!(got[fz], 12_345.0);
 /// ```
+///
+/// A clone is the map as it stands, counters and all: a fresh copy of a freshly bound map
+/// costs no second binding.
+#[derive(Clone)]
 pub struct CanMap {
     /// The DBC the map was bound from.
     pub db: Database,
