@@ -728,7 +728,7 @@ fn a_full_transmit_queue_is_counted_per_message_and_never_blocks() {
         "a full queue is not a bus error"
     );
     // Every frame due went out or is counted against its message: nothing vanishes. (Which
-    // message wins a short queue is timing here; tests/link.rs shows it deterministically.)
+    // message wins a short queue is timing here; tests/suite/link.rs shows it deterministically.)
     let h = leafhil::config::hil::load(std::path::Path::new("config/hil.toml")).unwrap();
     let model = common::model();
     let mut map = h.emulator_map(model.as_ref(), model.step_ns()).unwrap();

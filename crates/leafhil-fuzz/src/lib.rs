@@ -9,8 +9,8 @@
 //! frames, XCP packets with their lengths and counters right, CAN frames the rig's map encoded
 //! with their alive counters and CRCs, netlink messages with aligned attributes. It is used by
 //! `fuzz/` (`cargo fuzz`, libFuzzer, nightly) and by the stable tests that replay every
-//! checked-in corpus file (`tests/fuzz_corpus.rs`) and run the seeded mutation campaign
-//! (`tests/fuzz.rs`). It must not write into the source tree: a target that needs a file
+//! checked-in corpus file (`tests/suite/fuzz_corpus.rs`) and run the seeded mutation campaign
+//! (`tests/suite/fuzz.rs`). It must not write into the source tree: a target that needs a file
 //! writes it under the system's temporary directory.
 
 pub mod structured;
