@@ -981,3 +981,141 @@ fn the_plant_closes_the_loop_over_vcan0_and_the_emulator_estimates_its_delay() {
     assert_eq!(v.first_mismatch, None);
     let _ = std::fs::remove_dir_all(&root);
 }
+
+/// Every frame on vcan0 with one of `ids`, in order, from the call until `stop` is set: what
+/// candump beside the rig would have logged of it.
+fn sniff(
+    ids: &'static [(u32, bool)],
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+) -> std::thread::JoinHandle<Vec<Frame>> {
+    let mut bus = open();
+    std::thread::spawn(move || {
+        let mut seen = Vec::new();
+        while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+            match bus.try_recv().unwrap() {
+                Some(f) if ids.contains(&(f.raw_id(), f.is_extended())) => seen.push(f),
+                Some(_) => {}
+                None => std::thread::sleep(Duration::from_micros(100)),
+            }
+        }
+        seen
+    })
+}
+
+/// A real-time `replay` killed (SIGKILL, the rig's PC gone) at three moments of K1 while
+/// `leafhil run` emulates on vcan0. Each record the rig left is evidence to its last flush:
+/// every frame its `bus.log` holds is, in order, a frame the rig put on the bus (a socket
+/// beside it saw them all), it lost at most its flush interval's worth, `leafhil export`
+/// takes it and says it was cut short. The emulator lived through all three and its own
+/// record verifies bit for bit.
+#[test]
+fn a_replay_killed_in_real_time_leaves_a_rig_record_true_to_its_last_flush() {
+    use leafhil::replay::record::RIG_FLUSH_S;
+    use std::sync::{Arc, atomic::AtomicBool};
+    // What the rig sends (dbc/leafhil.dbc): RIG_CMD_A every 1 ms, RIG_CMD_B every 100 ms.
+    static RIG: [(u32, bool); 2] = [(0x100, false), (0x101, false)];
+    let _vcan = vcan0();
+    // The VM's temporary directory: the build's tree is mounted read-only there.
+    let root =
+        std::env::temp_dir().join(format!("leafhil-vcan-replay-kill-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    std::fs::create_dir_all(&root).unwrap();
+    let emu = root.join("emu");
+    let run = common::spawn_run_on_vcan0("config/hil.toml", &emu);
+    let bin = env!("CARGO_BIN_EXE_leafhil");
+    for (k, ms) in [1300u64, 2500, 4100].into_iter().enumerate() {
+        let stop = Arc::new(AtomicBool::new(false));
+        let sniffer = sniff(&RIG, stop.clone());
+        let rec = root.join(format!("rig{k}"));
+        let mut replay = common::ChildGuard::spawn(
+            Command::new(bin)
+                .args([
+                    "replay",
+                    "config/loadcases/K1.toml",
+                    "--iface",
+                    "vcan0",
+                    "--quiet",
+                ])
+                .arg("--record")
+                .arg(&rec)
+                .stdout(Stdio::null())
+                .stderr(std::fs::File::create(root.join(format!("rig{k}.err"))).unwrap()),
+        );
+        // The moment counts from the case's start (its record created): the VM may take a
+        // while to load the binary and build the model.
+        let case = rec.join("K1");
+        for _ in 0..3000 {
+            if case.join("rig.json").exists() {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        std::thread::sleep(Duration::from_millis(ms));
+        replay.signal(libc::SIGKILL);
+        let status = replay.wait_within(Duration::from_secs(10));
+        assert!(!status.success(), "killed at {ms} ms");
+        std::thread::sleep(Duration::from_millis(200));
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        let sent = sniffer.join().unwrap();
+        let said = std::fs::read_to_string(root.join(format!("rig{k}.err"))).unwrap();
+        let meta = std::fs::read_to_string(case.join("rig.json"))
+            .unwrap_or_else(|e| panic!("killed at {ms} ms: {e}; it said: {said}"));
+        let meta: serde_json::Value = serde_json::from_str(&meta).unwrap();
+        assert_eq!(meta["finished"], false, "killed at {ms} ms: {meta}");
+        let log = std::fs::read_to_string(case.join("bus.log")).unwrap();
+        let logged: Vec<Frame> = log
+            .lines()
+            .enumerate()
+            .filter_map(|(i, l)| {
+                match leafhil::replay::trace::parse_candump_line(&case, i + 1, l).unwrap() {
+                    Some(leafhil::replay::trace::CandumpItem::Data { frame, .. })
+                        if RIG.contains(&(frame.raw_id(), frame.is_extended())) =>
+                    {
+                        Some(frame)
+                    }
+                    _ => None,
+                }
+            })
+            .collect();
+        assert!(log.is_empty() || log.ends_with('\n'), "a whole last line");
+        assert!(!logged.is_empty(), "killed at {ms} ms, after a flush");
+        let same = |a: &Frame, b: &Frame| a.raw_id() == b.raw_id() && a.data() == b.data();
+        assert!(
+            logged.len() <= sent.len() && logged.iter().zip(&sent).all(|(a, b)| same(a, b)),
+            "killed at {ms} ms: the record's {} rig frames are not the first of the {} on the bus",
+            logged.len(),
+            sent.len()
+        );
+        // 1 010 rig frames a second: at most a flush interval's worth lost, and a generous
+        // second more for a loaded VM's scheduling.
+        let lost = sent.len() - logged.len();
+        assert!(
+            lost as f64 <= 1010.0 * (RIG_FLUSH_S + 1.0),
+            "killed at {ms} ms: {lost} frames lost"
+        );
+        let out = common::output_within(
+            Command::new(bin)
+                .args(["export", "--format", "log", "--side", "rig", "--out"])
+                .arg(root.join(format!("rig{k}.log")))
+                .arg(&case),
+        );
+        assert!(out.status.success(), "{}{}", out.stdout, out.stderr);
+        assert!(
+            out.stdout
+                .contains(&format!("{} frames the rig sent", logged.len()))
+                && out.stdout.contains("CUT SHORT: the replay never finished"),
+            "{}",
+            out.stdout
+        );
+        eprintln!(
+            "killed at {ms} ms: {} of {} rig frames on the record ({lost} lost)",
+            logged.len(),
+            sent.len()
+        );
+    }
+    run.stop();
+    let v = leafhil::replay::record::verify(&emu).unwrap();
+    assert_eq!(v.first_mismatch, None);
+    assert!(v.cycles > 5000, "{} cycles", v.cycles);
+    let _ = std::fs::remove_dir_all(&root);
+}

@@ -171,7 +171,7 @@ pub fn run(a: ExportArgs) -> anyhow::Result<()> {
         b.set_length(total);
         b.set_position(done);
     };
-    let n = export(
+    let e = export(
         &a.record,
         side,
         a.iface.as_deref(),
@@ -180,6 +180,13 @@ pub fn run(a: ExportArgs) -> anyhow::Result<()> {
         &mut progress,
     )?;
     b.finish_and_clear();
-    println!("{}: {n} frames the {side_name} sent", out.display());
+    println!(
+        "{}: {} frames the {side_name} sent",
+        out.display(),
+        e.frames
+    );
+    if let Some(c) = &e.cut {
+        println!("  {}", c.note());
+    }
     Ok(())
 }

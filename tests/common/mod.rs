@@ -546,8 +546,9 @@ pub fn export_text(
     format: leafhil::replay::export::Format,
 ) -> (String, usize) {
     let out = dir.join(format!("export-{}.txt", std::process::id()));
-    let n =
-        leafhil::replay::export::export(dir, side, iface, format, &out, &mut |_, _| {}).unwrap();
+    let n = leafhil::replay::export::export(dir, side, iface, format, &out, &mut |_, _| {})
+        .unwrap()
+        .frames;
     let text = std::fs::read_to_string(&out).unwrap();
     std::fs::remove_file(&out).unwrap();
     (text, n)

@@ -210,3 +210,71 @@ fn a_copy_cut_below_its_last_checkpoint_is_refused_not_taken_for_a_kill() {
     assert!(e.contains("SHA-256 differs"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The rig's record as a killed `replay` leaves it (the recorder never finished: forgotten, so
+/// nothing flushes it on the way out, as SIGKILL would). It holds every frame and row up to
+/// its last flush, whole lines only; `rig.json` says it was not finished and lists what was
+/// sent; the export takes it and says it was cut short; a torn last line (a power loss mid
+/// write) is named and left out, never read as a frame.
+#[test]
+fn a_killed_replays_rig_record_holds_everything_to_its_last_flush() {
+    use leafhil::can::Frame;
+    use leafhil::replay::export::{self, Format};
+    use leafhil::replay::record::{RIG_FLUSH_S, RigRecorder, Side};
+    let dir = tmp("rig");
+    let mut r = RigRecorder::create(&dir, "vcan0", 0, &[("z", "mm")], &[("fz", "N")]).unwrap();
+    // 2.5 s at 1 kHz, a frame every 10 ms: the flushes at 1 s and 2 s are on the disk. The
+    // last half second's frames are not: 250 lines never fill the 8 KiB buffer, so only the
+    // flushes put any of them on the disk.
+    let ticks: u32 = 2500;
+    for k in 0..ticks {
+        let t = f64::from(k) * 1e-3;
+        if k % 10 == 0 {
+            let cmd = Frame::new(0x100, false, &(k / 10).to_le_bytes()).unwrap();
+            r.frame(t, &cmd, Side::Rig);
+        }
+        r.tick(t, &[f64::from(k)], &[2.0 * f64::from(k)]);
+    }
+    std::mem::forget(r);
+    assert_eq!(RIG_FLUSH_S, 1.0);
+    let log = std::fs::read_to_string(dir.join("bus.log")).unwrap();
+    assert!(log.ends_with('\n'));
+    let rig: Vec<&str> = log.lines().collect();
+    assert_eq!(
+        rig.len(),
+        201,
+        "the frames of ticks 0 ..= 2000, flushed at 2.000 s"
+    );
+    for (k, l) in (0u32..).zip(&rig) {
+        let hex: String = k.to_le_bytes().iter().map(|b| format!("{b:02X}")).collect();
+        assert!(l.ends_with(&format!("vcan0 100#{hex}")), "frame {k}: {l}");
+    }
+    // The rows fill their buffer too, and hand it on whole lines at a time.
+    let flushed = 2001;
+    let commands = std::fs::read_to_string(dir.join("commands.csv")).unwrap();
+    assert!(commands.ends_with('\n'));
+    let rows: Vec<&str> = commands.lines().skip(1).collect();
+    assert!(rows.len() >= flushed, "{} rows", rows.len());
+    for (k, row) in (0u32..).zip(&rows) {
+        assert_eq!(
+            row.split(',').nth(1),
+            Some(format!("{:?}", f64::from(k)).as_str())
+        );
+    }
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("rig.json")).unwrap()).unwrap();
+    assert_eq!(meta["finished"], false);
+    assert_eq!(meta["rig_tx_ids"], serde_json::json!(["100"]));
+    let out = dir.join("rig.log");
+    let e = export::export(&dir, Side::Rig, None, Format::Log, &out, &mut |_, _| {}).unwrap();
+    assert_eq!(e.frames, rig.len());
+    assert_eq!(e.cut.as_ref().unwrap().torn_line, None);
+    // Power lost in the middle of a write: the last line has no end.
+    std::fs::write(dir.join("bus.log"), format!("{log}(0.002001) vcan0 100#D1")).unwrap();
+    let e = export::export(&dir, Side::Rig, None, Format::Log, &out, &mut |_, _| {}).unwrap();
+    assert_eq!(e.frames, rig.len());
+    let torn = e.cut.unwrap();
+    assert_eq!(torn.torn_line, Some(log.lines().count() + 1));
+    assert!(torn.note().contains("torn and left out"), "{}", torn.note());
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -21,7 +21,8 @@ use std::path::Path;
 use leafhil_formats::mf4::{BusSource, Channel, Group, Kind, Writer};
 
 use super::{
-    ExportError, LoopCsv, Output, Progress, RigMeta, each_line, loop_meta, open_loop_csv, rig_meta,
+    ExportError, LoopCsv, Output, Progress, RigMeta, each_line, each_log_line, loop_meta,
+    open_loop_csv, rig_meta,
 };
 use crate::replay::record::Side;
 use crate::replay::trace::{CandumpItem, parse_candump_line};
@@ -81,7 +82,7 @@ pub fn export_mf4(dir: &Path, out: &Path, progress: Progress) -> Result<Mf4Expor
     } else {
         None
     };
-    let epoch_ns = rig.as_ref().map_or(0, |r| r.1);
+    let epoch_ns = rig.as_ref().map_or(0, |r| r.epoch_ns);
     let mut lc = open_loop_csv(dir)?;
     let log_len = rig
         .as_ref()
@@ -276,7 +277,12 @@ fn bus_group(
     mw: &mut Mf4Writer,
     dir: &Path,
     out: &Path,
-    (rig_ids, epoch_ns, iface): RigMeta,
+    RigMeta {
+        ids: rig_ids,
+        epoch_ns,
+        iface,
+        finished,
+    }: RigMeta,
     sizes: Sizes,
     progress: Progress,
 ) -> Result<u64, ExportError> {
@@ -299,10 +305,10 @@ fn bus_group(
     // Pass 1: does the log hold CAN FD (the data field's width)?
     let mut fd = false;
     let open = || std::fs::File::open(&bp).map(|f| BufReader::with_capacity(1 << 20, f));
-    each_line(
+    let torn = each_log_line(
         &mut open().map_err(io(&bp))?,
         &bp,
-        0,
+        finished,
         |read| progress(loop_len + read, total),
         |li, line| {
             if let Some(CandumpItem::Data { frame, .. }) = parse_candump_line(&bp, li, line)? {
@@ -316,7 +322,13 @@ fn bus_group(
     let frame_bytes: u32 = members.iter().map(|c| c.kind.size()).sum();
     mw.begin(Group {
         name: "CAN1".into(),
-        comment: format!("the rig's bus log ({iface}), as ASAM MDF bus logging"),
+        comment: match torn {
+            Some(l) => format!(
+                "the rig's bus log ({iface}), as ASAM MDF bus logging; its replay was killed: \
+                 line {l} torn, left out"
+            ),
+            None => format!("the rig's bus log ({iface}), as ASAM MDF bus logging"),
+        },
         master: "Timestamp".into(),
         channels: vec![Channel {
             members,
@@ -333,10 +345,10 @@ fn bus_group(
         }),
     })
     .map_err(refused)?;
-    each_line(
+    each_log_line(
         &mut open().map_err(io(&bp))?,
         &bp,
-        0,
+        finished,
         |read| progress(loop_len + log_len + read, total),
         |li, line| {
             let Some(CandumpItem::Data { t_us, frame: f }) = parse_candump_line(&bp, li, line)?

@@ -352,9 +352,18 @@ pub(crate) fn loop_meta(dir: &Path) -> Result<(u64, Box<dyn crate::model::Model>
     Ok((step_ns, model))
 }
 
-/// What `rig.json` says: the IDs (and 29-bit flags) one side sent, the start \[ns since the
-/// Unix epoch\], the interface.
-pub(crate) type RigMeta = (Vec<(u32, bool)>, u64, String);
+/// What `rig.json` says.
+pub(crate) struct RigMeta {
+    /// The IDs (and 29-bit flags) the side asked for sent.
+    pub ids: Vec<(u32, bool)>,
+    /// The record's start \[ns since the Unix epoch\].
+    pub epoch_ns: u64,
+    /// The interface its log names.
+    pub iface: String,
+    /// The replay finished; false for one that was killed (its log may end in a torn line).
+    /// A record from before the flag was written was always finished.
+    pub finished: bool,
+}
 
 /// A rig record's `rig.json`, read for one side.
 pub(crate) fn rig_meta(dir: &Path, side: Side) -> Result<RigMeta, ExportError> {
@@ -394,12 +403,75 @@ pub(crate) fn rig_meta(dir: &Path, side: Side) -> Result<RigMeta, ExportError> {
         .as_str()
         .ok_or_else(|| bad("no `iface`".into()))?
         .to_string();
-    Ok((ids, epoch_ns, iface))
+    let finished = match &meta["finished"] {
+        serde_json::Value::Null => true,
+        v => v
+            .as_bool()
+            .ok_or_else(|| bad(format!("`finished`: `{v}` is not true or false")))?,
+    };
+    Ok(RigMeta {
+        ids,
+        epoch_ns,
+        iface,
+        finished,
+    })
+}
+
+/// A rig record's `bus.log` line by line, as [`each_line`]. A replay that never finished
+/// (killed) may have left its last line torn, with no end of line: that line is left out,
+/// never read as a frame, and its number returned.
+pub(crate) fn each_log_line(
+    r: &mut impl BufRead,
+    file: &Path,
+    finished: bool,
+    report: impl FnMut(u64),
+    mut f: impl FnMut(usize, &str) -> Result<(), ExportError>,
+) -> Result<Option<usize>, ExportError> {
+    let mut torn = None;
+    each_line(r, file, 0, report, |li, line| {
+        if !finished && !line.ends_with('\n') {
+            torn = Some(li);
+            return Ok(());
+        }
+        f(li, line)
+    })?;
+    Ok(torn)
+}
+
+/// What a side's export wrote.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SideExport {
+    /// Frames written.
+    pub frames: usize,
+    /// The replay never finished (killed): exported to its log's last whole line.
+    pub cut: Option<ReplayCutShort>,
+}
+
+/// A rig record whose replay was killed: its `rig.json` was never finished.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ReplayCutShort {
+    /// The torn last line of `bus.log`, left out, if there was one.
+    pub torn_line: Option<usize>,
+}
+
+impl ReplayCutShort {
+    /// What the command line says of it.
+    pub fn note(&self) -> String {
+        match self.torn_line {
+            Some(l) => format!(
+                "CUT SHORT: the replay never finished (killed); bus.log to its last whole line, \
+                 line {l} torn and left out"
+            ),
+            None => {
+                "CUT SHORT: the replay never finished (killed); every line its bus.log holds".into()
+            }
+        }
+    }
 }
 
 /// One side of the rig record in `dir` written to `out` in `format`; `iface` renames the
-/// interface of a candump log (default: the one the record names). Returns the number of
-/// frames written.
+/// interface of a candump log (default: the one the record names). A killed replay's record
+/// is exported to its log's last whole line, and says so.
 pub fn export(
     dir: &Path,
     side: Side,
@@ -407,8 +479,13 @@ pub fn export(
     format: Format,
     out: &Path,
     progress: Progress,
-) -> Result<usize, ExportError> {
-    let (ids, epoch_ns, rec_iface) = rig_meta(dir, side)?;
+) -> Result<SideExport, ExportError> {
+    let RigMeta {
+        ids,
+        epoch_ns,
+        iface: rec_iface,
+        finished,
+    } = rig_meta(dir, side)?;
     let iface = iface.unwrap_or(&rec_iface);
     let lp = dir.join("bus.log");
     let log = crate::files::open_bounded(&lp, crate::files::MAX_TRACE_BYTES).map_err(|cause| {
@@ -446,10 +523,10 @@ pub fn export(
     };
     let start_ms_ns = (epoch_ns / 1_000_000) * 1_000_000;
     let mut n = 0;
-    each_line(
+    let torn = each_log_line(
         &mut log,
         &lp,
-        0,
+        finished,
         |read| progress(read, total),
         |li, line| {
             let Some(CandumpItem::Data { t_us, frame: f }) = parse_candump_line(&lp, li, line)?
@@ -480,7 +557,10 @@ pub fn export(
     };
     drop(io);
     output.commit(w)?;
-    Ok(n)
+    Ok(SideExport {
+        frames: n,
+        cut: (!finished).then_some(ReplayCutShort { torn_line: torn }),
+    })
 }
 
 enum Sink {

@@ -20,7 +20,7 @@ pub use loop_record::{
     DEFAULT_SYNC_MS, Delivery, LOOP_FORMAT, LOOP_FORMATS, LoopRecordWriter, LoopRecorder,
     RecordOutcome, SYNC_MS_RANGE, start_loop, start_loop_synced,
 };
-pub use rig::{RIG_FORMAT, RigRecorder, Side};
+pub use rig::{RIG_FLUSH_S, RIG_FORMAT, RigRecorder, Side};
 pub use verify::{Killed, Mismatch, Torn, Verified, verify};
 
 use std::path::{Path, PathBuf};
