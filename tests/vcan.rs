@@ -5,6 +5,7 @@
 
 mod common;
 
+use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
@@ -1002,6 +1003,59 @@ fn sniff(
     })
 }
 
+/// What the rig sends (dbc/leafhil.dbc): RIG_CMD_A every 1 ms, RIG_CMD_B every 100 ms.
+static RIG: [(u32, bool); 2] = [(0x100, false), (0x101, false)];
+
+/// A real-time `replay` of K1 recording into `rec`, SIGKILLed `ms` after its case began (its
+/// record created: the VM may take a while to load the binary and build the model). Returns
+/// every rig frame a socket beside it saw on vcan0, and the case's record folder.
+fn kill_replay(rec: &Path, err: &Path, ms: u64) -> (Vec<Frame>, PathBuf) {
+    use std::sync::{Arc, atomic::AtomicBool};
+    let stop = Arc::new(AtomicBool::new(false));
+    let sniffer = sniff(&RIG, stop.clone());
+    let mut replay = common::ChildGuard::spawn(
+        Command::new(env!("CARGO_BIN_EXE_leafhil"))
+            .args(["replay", "config/loadcases/K1.toml", "--iface", "vcan0"])
+            .args(["--quiet", "--record"])
+            .arg(rec)
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(err).unwrap()),
+    );
+    let case = rec.join("K1");
+    for _ in 0..3000 {
+        if case.join("rig.json").exists() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    std::thread::sleep(Duration::from_millis(ms));
+    replay.signal(libc::SIGKILL);
+    let status = replay.wait_within(Duration::from_secs(10));
+    assert!(!status.success(), "killed at {ms} ms");
+    std::thread::sleep(Duration::from_millis(200));
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    (sniffer.join().unwrap(), case)
+}
+
+/// The rig frames a rig record's `bus.log` holds, in order; its last line must be whole.
+fn rig_frames_logged(case: &Path) -> Vec<Frame> {
+    let log = std::fs::read_to_string(case.join("bus.log")).unwrap();
+    assert!(log.is_empty() || log.ends_with('\n'), "a whole last line");
+    log.lines()
+        .enumerate()
+        .filter_map(|(i, l)| {
+            match leafhil::replay::trace::parse_candump_line(case, i + 1, l).unwrap() {
+                Some(leafhil::replay::trace::CandumpItem::Data { frame, .. })
+                    if RIG.contains(&(frame.raw_id(), frame.is_extended())) =>
+                {
+                    Some(frame)
+                }
+                _ => None,
+            }
+        })
+        .collect()
+}
+
 /// A real-time `replay` killed (SIGKILL, the rig's PC gone) at three moments of K1 while
 /// `leafhil run` emulates on vcan0. Each record the rig left is evidence to its last flush:
 /// every frame its `bus.log` holds is, in order, a frame the rig put on the bus (a socket
@@ -1011,9 +1065,6 @@ fn sniff(
 #[test]
 fn a_replay_killed_in_real_time_leaves_a_rig_record_true_to_its_last_flush() {
     use leafhil::replay::record::RIG_FLUSH_S;
-    use std::sync::{Arc, atomic::AtomicBool};
-    // What the rig sends (dbc/leafhil.dbc): RIG_CMD_A every 1 ms, RIG_CMD_B every 100 ms.
-    static RIG: [(u32, bool); 2] = [(0x100, false), (0x101, false)];
     let _vcan = vcan0();
     // The VM's temporary directory: the build's tree is mounted read-only there.
     let root =
@@ -1022,62 +1073,16 @@ fn a_replay_killed_in_real_time_leaves_a_rig_record_true_to_its_last_flush() {
     std::fs::create_dir_all(&root).unwrap();
     let emu = root.join("emu");
     let run = common::spawn_run_on_vcan0("config/hil.toml", &emu);
-    let bin = env!("CARGO_BIN_EXE_leafhil");
     for (k, ms) in [1300u64, 2500, 4100].into_iter().enumerate() {
-        let stop = Arc::new(AtomicBool::new(false));
-        let sniffer = sniff(&RIG, stop.clone());
-        let rec = root.join(format!("rig{k}"));
-        let mut replay = common::ChildGuard::spawn(
-            Command::new(bin)
-                .args([
-                    "replay",
-                    "config/loadcases/K1.toml",
-                    "--iface",
-                    "vcan0",
-                    "--quiet",
-                ])
-                .arg("--record")
-                .arg(&rec)
-                .stdout(Stdio::null())
-                .stderr(std::fs::File::create(root.join(format!("rig{k}.err"))).unwrap()),
-        );
-        // The moment counts from the case's start (its record created): the VM may take a
-        // while to load the binary and build the model.
-        let case = rec.join("K1");
-        for _ in 0..3000 {
-            if case.join("rig.json").exists() {
-                break;
-            }
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        std::thread::sleep(Duration::from_millis(ms));
-        replay.signal(libc::SIGKILL);
-        let status = replay.wait_within(Duration::from_secs(10));
-        assert!(!status.success(), "killed at {ms} ms");
-        std::thread::sleep(Duration::from_millis(200));
-        stop.store(true, std::sync::atomic::Ordering::Relaxed);
-        let sent = sniffer.join().unwrap();
-        let said = std::fs::read_to_string(root.join(format!("rig{k}.err"))).unwrap();
-        let meta = std::fs::read_to_string(case.join("rig.json"))
-            .unwrap_or_else(|e| panic!("killed at {ms} ms: {e}; it said: {said}"));
+        let err = root.join(format!("rig{k}.err"));
+        let (sent, case) = kill_replay(&root.join(format!("rig{k}")), &err, ms);
+        let meta = std::fs::read_to_string(case.join("rig.json")).unwrap_or_else(|e| {
+            let said = std::fs::read_to_string(&err).unwrap_or_default();
+            panic!("killed at {ms} ms: {e}; it said: {said}")
+        });
         let meta: serde_json::Value = serde_json::from_str(&meta).unwrap();
         assert_eq!(meta["finished"], false, "killed at {ms} ms: {meta}");
-        let log = std::fs::read_to_string(case.join("bus.log")).unwrap();
-        let logged: Vec<Frame> = log
-            .lines()
-            .enumerate()
-            .filter_map(|(i, l)| {
-                match leafhil::replay::trace::parse_candump_line(&case, i + 1, l).unwrap() {
-                    Some(leafhil::replay::trace::CandumpItem::Data { frame, .. })
-                        if RIG.contains(&(frame.raw_id(), frame.is_extended())) =>
-                    {
-                        Some(frame)
-                    }
-                    _ => None,
-                }
-            })
-            .collect();
-        assert!(log.is_empty() || log.ends_with('\n'), "a whole last line");
+        let logged = rig_frames_logged(&case);
         assert!(!logged.is_empty(), "killed at {ms} ms, after a flush");
         let same = |a: &Frame, b: &Frame| a.raw_id() == b.raw_id() && a.data() == b.data();
         assert!(
@@ -1094,7 +1099,7 @@ fn a_replay_killed_in_real_time_leaves_a_rig_record_true_to_its_last_flush() {
             "killed at {ms} ms: {lost} frames lost"
         );
         let out = common::output_within(
-            Command::new(bin)
+            Command::new(env!("CARGO_BIN_EXE_leafhil"))
                 .args(["export", "--format", "log", "--side", "rig", "--out"])
                 .arg(root.join(format!("rig{k}.log")))
                 .arg(&case),
