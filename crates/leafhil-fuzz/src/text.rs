@@ -91,12 +91,20 @@ pub fn config_loadcase(data: &[u8]) {
 }
 
 /// A plant (a mass on the spring through a delayed actuator), bound to the rig spring and
-/// stepped as the rig would, the spring answering.
+/// stepped as the rig would, the spring answering. The plant takes its reference spring by
+/// value, so one is built for every input that is TOML at all (text that is not fails in the
+/// TOML reader every config shares, before any spring is looked at); the spring it steps is
+/// the process's one, set back to its start.
 pub fn config_plant(data: &[u8]) {
-    let mut m = rig_spring();
+    let text = text(data);
+    if text.parse::<toml::Table>().is_err() {
+        return;
+    }
+    let mut m = shared_spring();
+    m.reset();
     let Ok(mut p) = leafhil::replay::plant::PlantRig::parse(
         Path::new("p.toml"),
-        &text(data),
+        &text,
         m.as_ref(),
         rig_spring(),
     ) else {
@@ -109,7 +117,7 @@ pub fn config_plant(data: &[u8]) {
         if !p.at(k, &mut cmd) {
             break;
         }
-        m.step(&cmd, &mut out);
+        let _ = m.step(&cmd, &mut out);
     }
 }
 
