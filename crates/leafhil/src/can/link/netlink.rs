@@ -145,17 +145,23 @@ pub fn parse_answer(iface: &str, buf: &[u8]) -> Result<LinkInfo, LinkError> {
                     .get(..4)
                     .map(|s| i32::from_ne_bytes([s[0], s[1], s[2], s[3]]))
                     .ok_or_else(|| bad("an error message without its code"))?;
-                if code == 0 {
-                    // An acknowledgement, not an answer.
-                } else if -code == libc::ENODEV {
-                    return Err(LinkError::NoSuchDevice {
-                        iface: iface.to_string(),
-                    });
-                } else {
-                    return Err(LinkError::Io {
-                        iface: iface.to_string(),
-                        cause: std::io::Error::from_raw_os_error(-code),
-                    });
+                // The kernel sends a negative errno, or 0 for an acknowledgement (not an
+                // answer). Anything else (a positive code; i32::MIN, which has no negation:
+                // found by libFuzzer) is a malformed reply, never negated blindly.
+                match code.checked_neg() {
+                    Some(0) => {}
+                    Some(libc::ENODEV) => {
+                        return Err(LinkError::NoSuchDevice {
+                            iface: iface.to_string(),
+                        });
+                    }
+                    Some(errno) if errno > 0 => {
+                        return Err(LinkError::Io {
+                            iface: iface.to_string(),
+                            cause: std::io::Error::from_raw_os_error(errno),
+                        });
+                    }
+                    _ => return Err(bad("an error message whose code is not a negative errno")),
                 }
             }
             RTM_NEWLINK => {

@@ -122,6 +122,16 @@ fn errors_and_truncation_are_named_not_panicked_on() {
         parse_answer("can9", &e),
         Err(LinkError::NoSuchDevice { .. })
     ));
+    // A code that is not a negative errno is a malformed reply: i32::MIN has no negation
+    // (libFuzzer's netlink target found it panicking here), a positive code is no errno.
+    for code in [i32::MIN, 5] {
+        let mut e = e.clone();
+        e[16..20].copy_from_slice(&code.to_ne_bytes());
+        assert!(
+            matches!(parse_answer("can9", &e), Err(LinkError::Malformed { .. })),
+            "code {code}"
+        );
+    }
     let m = newlink_can(IFF_UP, 500_000, 0, 100, 10);
     for cut in 0..m.len() {
         let _ = parse_answer("can0", &m[..cut]);
