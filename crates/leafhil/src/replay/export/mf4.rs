@@ -322,13 +322,12 @@ fn bus_group(
     let frame_bytes: u32 = members.iter().map(|c| c.kind.size()).sum();
     mw.begin(Group {
         name: "CAN1".into(),
-        comment: match torn {
-            Some(l) => format!(
-                "the rig's bus log ({iface}), as ASAM MDF bus logging; its replay was killed: \
-                 line {l} torn, left out"
-            ),
-            None => format!("the rig's bus log ({iface}), as ASAM MDF bus logging"),
-        },
+        comment: format!(
+            "the rig's bus log ({iface}), as ASAM MDF bus logging{}",
+            torn.map_or(String::new(), |l| format!(
+                "; its replay was killed: line {l} torn, left out"
+            ))
+        ),
         master: "Timestamp".into(),
         channels: vec![Channel {
             members,

@@ -86,12 +86,15 @@ impl RigRecorder {
         Ok(s)
     }
 
+    /// Keeps the session's first write error (of `file`), for [`RigRecorder::finish`].
     fn keep(&mut self, r: std::io::Result<()>, file: &str) {
+        let r = r.map_err(io(&self.dir.join(file)));
+        self.keep_err(r);
+    }
+
+    fn keep_err(&mut self, r: Result<(), RecordError>) {
         if let (Err(e), None) = (r, &self.error) {
-            self.error = Some(RecordError::Io {
-                file: self.dir.join(file),
-                cause: e,
-            });
+            self.error = Some(e);
         }
     }
 
@@ -104,9 +107,7 @@ impl RigRecorder {
             // A new ID is on the record at once (a handful a run, all in its first
             // moments): a killed replay's log is split by what `rig.json` lists.
             let r = self.write_meta(false);
-            if let (Err(e), None) = (r, &self.error) {
-                self.error = Some(e);
-            }
+            self.keep_err(r);
         }
         self.frames[k] += 1;
         let us =
